@@ -1,0 +1,57 @@
+# slipsense: every user-facing job is a target here. Each target does its own set-up.
+#   make demo      the SIL demo on the default virtual bus with the committed model
+#   make test      every test: C unit tests (ctest) and pytest
+#   make firmware  the flash-ready STM32F405 image in build/firmware/
+SHELL := /bin/bash
+VENV  := .venv
+PY    := $(VENV)/bin/python
+SLIPSENSE := $(VENV)/bin/slipsense
+JOBS  ?= $(shell nproc)
+ARM_TOOLCHAIN := firmware/cmake/arm-none-eabi.cmake
+
+.PHONY: setup test test-c test-py firmware firmware-host flash demo bench fuzz lint clean help
+
+help:
+	@sed -n 's/^#   //p' Makefile
+
+setup:
+	@scripts/setup.sh
+
+# Host build of the firmware core (tests run under ASan/UBSan) plus the POSIX SIL node.
+firmware-host: setup
+	@cmake -S firmware -B build/host -DCMAKE_BUILD_TYPE=Debug -DSLIPSENSE_SANITIZE=ON \
+	  -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
+	@cmake --build build/host -j $(JOBS)
+
+# Cross build for the STM32F405: build/firmware/slipsense.{elf,bin,hex,map} and a size report.
+firmware: setup
+	@cmake -S firmware -B build/firmware -DCMAKE_TOOLCHAIN_FILE=$(abspath $(ARM_TOOLCHAIN)) \
+	  -DCMAKE_BUILD_TYPE=MinSizeRel -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
+	@cmake --build build/firmware -j $(JOBS)
+
+# Flash a real board over SWD (ST-LINK); cannot run on machines without a probe.
+flash: firmware
+	@if command -v st-flash >/dev/null; then st-flash --reset write build/firmware/slipsense.bin 0x08000000; \
+	elif command -v openocd >/dev/null; then openocd -f interface/stlink.cfg -f target/stm32f4x.cfg \
+	  -c "program build/firmware/slipsense.elf verify reset exit"; \
+	else echo "flash: install stlink-tools or openocd (see docs/firmware.md)"; exit 1; fi
+
+test-c: firmware-host
+	@ctest --test-dir build/host --output-on-failure -j $(JOBS)
+
+test-py: setup firmware-host firmware
+	@$(VENV)/bin/pytest -q
+
+test: test-c test-py
+
+demo: setup
+	@$(SLIPSENSE) simulate --strides 100 --plot build/demo/simulate.png
+
+bench: setup firmware-host firmware
+	@$(PY) -m bench
+
+lint: setup
+	@$(VENV)/bin/ruff check hil_sim model_export host tests bench
+
+clean:
+	rm -rf build

@@ -1,0 +1,1 @@
+"""slipsense benchmarks: `python -m bench` runs them all (make bench)."""

@@ -1,0 +1,59 @@
+"""`slipsense`: one command, with subcommands contributed by each package.
+
+Each package exposes ``register(subparsers)`` in its own ``cli`` module and sets ``func`` on the
+parsers it adds. Those modules import heavy dependencies (torch, scipy) inside the handlers, so
+``slipsense --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Modules that contribute subcommands, in the order they appear in --help.
+COMMAND_MODULES = ("hil_sim.cli", "model_export.cli", "host.log_cli")
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit status 2, no traceback."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="slipsense",
+        description=(
+            "Apex-state estimation for SLIP runners from a foot contact switch: the SLIP model, "
+            "the estimator, the firmware exporter, the SIL bench and the CAN tools. All physics "
+            "quantities are non-dimensional (lengths / L, time * sqrt(g/L)) unless an option "
+            "says otherwise."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:  # that part of the tool is not built yet
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CliError as exc:
+        print(f"slipsense {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"slipsense {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""slipsense model_export: dataset, training, quantization, integer reference and C exporter."""
