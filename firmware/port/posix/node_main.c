@@ -1,0 +1,287 @@
+/* slipsense_node: the firmware's core and application as a host process on a CAN bus (SIL).
+ *
+ * The port does for the application what the STM32 port's interrupts and main loop do: it feeds
+ * received frames to ss_app_on_can_rx(), contact edges to ss_app_on_edge(), and calls
+ * ss_app_poll() with the current time. SIL stimulus frames (SIM_CONTACT_EDGE, SIM_CLOCK) stand in
+ * for the timer input capture and are handled here, not by the application.
+ *
+ * Clock modes:
+ *   lockstep   the node's clock is the simulated time in SIM_CONTACT_EDGE / SIM_CLOCK frames;
+ *              nothing depends on the host's timing, so runs are deterministic
+ *   real time  CLOCK_MONOTONIC microseconds (32-bit, wrapping); edges are stamped on arrival, or
+ *              with the frame's EdgeTime (--edge-time frame, for a simulator sharing this clock)
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <errno.h>
+#include <fcntl.h>
+#include <getopt.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "model_default.h"
+#include "slipsense.h"
+#include "ss_app.h"
+#include "ss_posix_bus.h"
+
+static volatile sig_atomic_t g_stop = 0;
+
+static void on_signal(int sig) { g_stop = sig; }
+
+typedef struct {
+    const char *bus_spec;
+    bool lockstep;
+    bool edge_time_from_frame;
+    long boot_id; /* -1: drawn at start */
+    long debounce_us, stuck_timeout_us, heartbeat_us;
+    bool quiet;
+} node_options_t;
+
+static void usage(FILE *out) {
+    fprintf(out,
+            "usage: slipsense_node [--bus SPEC] [--lockstep] [--edge-time arrival|frame]\n"
+            "                      [--boot-id N] [--debounce-us US] [--stuck-timeout-us US]\n"
+            "                      [--heartbeat-us US] [--quiet] [--help]\n"
+            "\n"
+            "The slipsense firmware (core, application, the linked ss_model_default network) as a\n"
+            "host process on a CAN bus, for software-in-the-loop runs. Runs until SIGINT/SIGTERM.\n"
+            "\n"
+            "  --bus SPEC            socketcan:IFACE (vcan0, can0), udp_multicast (python-can's\n"
+            "                        default group %s, port %u),\n"
+            "                        udp_multicast:GROUP, udp_multicast:GROUP:PORT (IPv4) or\n"
+            "                        udp_multicast:[GROUP]:PORT (IPv6). Default: socketcan:vcan0\n"
+            "                        when that interface exists, else udp_multicast.\n"
+            "  --lockstep            the node's clock follows SIM_CONTACT_EDGE/SIM_CLOCK times\n"
+            "                        (deterministic); default: real time (CLOCK_MONOTONIC)\n"
+            "  --edge-time MODE      real time only: stamp edges on 'arrival' (default) or with\n"
+            "                        the frame's EdgeTime ('frame')\n"
+            "  --boot-id N           NODE_STATUS.BootId 0..255 (default: drawn at start)\n"
+            "  --debounce-us US      minimum phase duration; shorter edge pairs are bounces\n"
+            "                        (default: the application's)\n"
+            "  --stuck-timeout-us US no edge for this long is a stuck switch (default: the app's)\n"
+            "  --heartbeat-us US     NODE_STATUS/NODE_COUNTERS period (default 100000)\n"
+            "  --quiet               no start/stop lines on stdout\n"
+            "  --help                this text\n",
+            SS_UDP_DEFAULT_GROUP, SS_UDP_DEFAULT_PORT);
+}
+
+static bool parse_long(const char *text, long lo, long hi, long *out) {
+    char *end = NULL;
+    errno = 0;
+    long v = strtol(text, &end, 0);
+    if (errno != 0 || end == text || *end != '\0' || v < lo || v > hi) {
+        return false;
+    }
+    *out = v;
+    return true;
+}
+
+static int parse_options(int argc, char **argv, node_options_t *o) {
+    static const struct option longopts[] = {
+        {"bus", required_argument, NULL, 'b'},
+        {"lockstep", no_argument, NULL, 'l'},
+        {"edge-time", required_argument, NULL, 'e'},
+        {"boot-id", required_argument, NULL, 'i'},
+        {"debounce-us", required_argument, NULL, 'd'},
+        {"stuck-timeout-us", required_argument, NULL, 's'},
+        {"heartbeat-us", required_argument, NULL, 'H'},
+        {"quiet", no_argument, NULL, 'q'},
+        {"help", no_argument, NULL, 'h'},
+        {NULL, 0, NULL, 0},
+    };
+    int c;
+    while ((c = getopt_long(argc, argv, "", longopts, NULL)) != -1) {
+        bool ok = true;
+        switch (c) {
+        case 'b':
+            o->bus_spec = optarg;
+            break;
+        case 'l':
+            o->lockstep = true;
+            break;
+        case 'e':
+            ok = strcmp(optarg, "arrival") == 0 || strcmp(optarg, "frame") == 0;
+            o->edge_time_from_frame = strcmp(optarg, "frame") == 0;
+            break;
+        case 'i':
+            ok = parse_long(optarg, 0, 255, &o->boot_id);
+            break;
+        case 'd':
+            ok = parse_long(optarg, 0, 10000000, &o->debounce_us);
+            break;
+        case 's':
+            ok = parse_long(optarg, 1, 2000000000, &o->stuck_timeout_us);
+            break;
+        case 'H':
+            ok = parse_long(optarg, 1000, 10000000, &o->heartbeat_us);
+            break;
+        case 'q':
+            o->quiet = true;
+            break;
+        case 'h':
+            usage(stdout);
+            exit(0);
+        default:
+            usage(stderr);
+            return 2;
+        }
+        if (!ok) {
+            fprintf(stderr, "slipsense_node: error: bad value '%s' for --%s\n", optarg,
+                    c == 'e' ? "edge-time (arrival or frame)"
+                    : c == 'i' ? "boot-id (0..255)"
+                    : c == 'd' ? "debounce-us (0..10000000)"
+                    : c == 's' ? "stuck-timeout-us (1..2000000000)"
+                               : "heartbeat-us (1000..10000000)");
+            return 2;
+        }
+    }
+    if (optind < argc) {
+        fprintf(stderr, "slipsense_node: error: unexpected argument '%s'\n", argv[optind]);
+        return 2;
+    }
+    return 0;
+}
+
+static uint32_t monotonic_us(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    uint64_t us = (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
+    return (uint32_t)us; /* the target's 32-bit microsecond timer wraps the same way */
+}
+
+static uint8_t draw_boot_id(void) {
+    uint8_t b = 0;
+    int fd = open("/dev/urandom", O_RDONLY);
+    if (fd < 0 || read(fd, &b, 1) != 1) {
+        b = (uint8_t)(monotonic_us() ^ (uint32_t)getpid());
+    }
+    if (fd >= 0) {
+        close(fd);
+    }
+    return b;
+}
+
+static bool send_frame(void *ctx, const ss_can_frame_t *frame) {
+    ss_bus_t *bus = ctx;
+    return bus->ops->send(bus, frame);
+}
+
+typedef struct {
+    uint32_t edges, clocks, rx_app, stimulus_rejected;
+} port_counts_t;
+
+/* A SIL stimulus frame: handled by the port, never passed to the application. */
+static void on_stimulus(ss_app_t *app, const ss_can_frame_t *f, const node_options_t *o,
+                        uint32_t *clock_us, port_counts_t *pc) {
+    if (f->id == SLIPSENSE_SIM_CONTACT_EDGE_FRAME_ID) {
+        struct slipsense_sim_contact_edge_t edge;
+        if (slipsense_sim_contact_edge_unpack(&edge, f->data, f->len) != 0) {
+            pc->stimulus_rejected++;
+            return;
+        }
+        uint32_t t = (o->lockstep || o->edge_time_from_frame) ? edge.edge_time : monotonic_us();
+        if (o->lockstep) {
+            *clock_us = t;
+        }
+        pc->edges++;
+        ss_app_on_edge(app, t, edge.contact != 0u);
+    } else {
+        struct slipsense_sim_clock_t tick;
+        if (slipsense_sim_clock_unpack(&tick, f->data, f->len) != 0) {
+            pc->stimulus_rejected++;
+            return;
+        }
+        pc->clocks++;
+        if (o->lockstep) {
+            *clock_us = tick.sim_time;
+        }
+    }
+}
+
+int main(int argc, char **argv) {
+    node_options_t o = {NULL, false, false, -1, -1, -1, 100000, false};
+    int rc = parse_options(argc, argv, &o);
+    if (rc != 0) {
+        return rc;
+    }
+    const char *spec = o.bus_spec != NULL ? o.bus_spec : ss_bus_default_spec();
+    ss_bus_t bus;
+    char err[256];
+    if (!ss_bus_open(&bus, spec, err, sizeof err)) {
+        fprintf(stderr, "slipsense_node: error: %s\n", err);
+        return 1;
+    }
+
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal; /* no SA_RESTART: a signal ends the current wait at once */
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+
+    ss_app_config_t cfg;
+    ss_app_config_defaults(&cfg);
+    cfg.send = send_frame;
+    cfg.send_ctx = &bus;
+    cfg.boot_id = o.boot_id >= 0 ? (uint8_t)o.boot_id : draw_boot_id();
+    cfg.heartbeat_period_us = (uint32_t)o.heartbeat_us;
+    if (o.debounce_us >= 0) {
+        cfg.debounce_us = (uint32_t)o.debounce_us;
+    }
+    if (o.stuck_timeout_us >= 0) {
+        cfg.stuck_timeout_us = (uint32_t)o.stuck_timeout_us;
+    }
+    static ss_app_t app;
+    if (!ss_app_init(&app, &ss_model_default, &cfg)) {
+        fprintf(stderr, "slipsense_node: error: the linked model fails ss_model_check()\n");
+        bus.ops->close(&bus);
+        return 1;
+    }
+    /* In lockstep the clock starts at 0 and only stimulus frames move it. */
+    uint32_t clock_us = o.lockstep ? 0u : monotonic_us();
+    if (!o.quiet) {
+        printf("slipsense_node: ready on %s, %s clock, boot id %u, model id 0x%04x\n", bus.name,
+               o.lockstep ? "lockstep" : "real-time", (unsigned)cfg.boot_id,
+               (unsigned)ss_model_default.model_id);
+        fflush(stdout);
+    }
+
+    port_counts_t pc = {0, 0, 0, 0};
+    rc = 0;
+    while (!g_stop) {
+        ss_can_frame_t f;
+        /* Real time: wake at least every millisecond for the heartbeat and stuck-switch checks. */
+        ss_bus_rx_t got = bus.ops->recv(&bus, &f, o.lockstep ? 100000u : 1000u);
+        if (got == SS_BUS_ERROR) {
+            fprintf(stderr, "slipsense_node: error: receive failed on %s: %s\n", bus.name,
+                    strerror(errno));
+            rc = 1;
+            break;
+        }
+        if (got == SS_BUS_FRAME) {
+            if (f.id == SLIPSENSE_SIM_CONTACT_EDGE_FRAME_ID || f.id == SLIPSENSE_SIM_CLOCK_FRAME_ID) {
+                on_stimulus(&app, &f, &o, &clock_us, &pc);
+            } else {
+                pc.rx_app++;
+                ss_app_on_can_rx(&app, &f);
+            }
+        }
+        if (!o.lockstep) {
+            clock_us = monotonic_us();
+        }
+        ss_app_poll(&app, clock_us);
+    }
+    if (!o.quiet) {
+        printf("slipsense_node: stopped (%s): %u edges, %u clock ticks, %u frames to the app, "
+               "%u bad stimulus frames, %u ignored, %u malformed datagrams\n",
+               g_stop == SIGINT ? "SIGINT" : g_stop == SIGTERM ? "SIGTERM" : "error",
+               (unsigned)pc.edges, (unsigned)pc.clocks, (unsigned)pc.rx_app,
+               (unsigned)pc.stimulus_rejected, (unsigned)bus.rx_ignored, (unsigned)bus.rx_malformed);
+        fflush(stdout);
+    }
+    bus.ops->close(&bus);
+    return rc;
+}
