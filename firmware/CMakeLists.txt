@@ -1,0 +1,73 @@
+# slipsense firmware: the hardware-independent core, the model, and (per build) the STM32F405 port
+# (cross build) or the host tests and the POSIX SIL node (host build).
+cmake_minimum_required(VERSION 3.20)
+project(slipsense_firmware C)
+
+set(CMAKE_C_STANDARD 11)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+# Warnings for every target of the project (host and target builds alike).
+set(SS_WARNINGS -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -Wpedantic)
+
+# Sanitizers only on host test targets: option is meaningless (and ignored) when cross compiling.
+if(NOT CMAKE_CROSSCOMPILING)
+  option(SLIPSENSE_SANITIZE "Build host tests and tools with ASan + UBSan" OFF)
+  set(SS_SANITIZE_FLAGS "")
+  if(SLIPSENSE_SANITIZE)
+    set(SS_SANITIZE_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all
+        -fno-omit-frame-pointer)
+  endif()
+endif()
+
+# Apply the sanitizer flags to a host target (tests, host tools); a no-op when they are off.
+function(ss_sanitize target)
+  if(NOT CMAKE_CROSSCOMPILING AND SS_SANITIZE_FLAGS)
+    target_compile_options(${target} PRIVATE ${SS_SANITIZE_FLAGS})
+    target_link_options(${target} PRIVATE ${SS_SANITIZE_FLAGS})
+  endif()
+endfunction()
+
+# The core: contact timing, fixed-point MLP, CRC-8, the application, and the CAN codec generated
+# from host/slipsense.dbc (committed in gen/; tests/test_codec_current.py keeps it current).
+file(GLOB SS_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/core/src/*.c)
+add_library(ss_core STATIC ${SS_CORE_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/gen/slipsense.c)
+target_include_directories(ss_core PUBLIC
+  ${CMAKE_CURRENT_SOURCE_DIR}/core/include
+  ${CMAKE_CURRENT_SOURCE_DIR}/gen)
+target_compile_options(ss_core PRIVATE ${SS_WARNINGS})
+
+# The network the image runs (a deterministic test network until the exporter replaces it).
+add_library(ss_model_default STATIC ${CMAKE_CURRENT_SOURCE_DIR}/models/model_default.c)
+target_include_directories(ss_model_default PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/models)
+target_link_libraries(ss_model_default PUBLIC ss_core)
+target_compile_options(ss_model_default PRIVATE ${SS_WARNINGS})
+
+if(CMAKE_CROSSCOMPILING)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/port/stm32f4/CMakeLists.txt)
+    add_subdirectory(port/stm32f4)
+  endif()
+else()
+  # Host-side instrumented copies of the core for the tests: ss_core itself stays uninstrumented
+  # so the POSIX node and host tools link the same code as the target.
+  add_library(ss_core_test STATIC ${SS_CORE_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/gen/slipsense.c
+    ${CMAKE_CURRENT_SOURCE_DIR}/models/model_default.c)
+  target_include_directories(ss_core_test PUBLIC
+    ${CMAKE_CURRENT_SOURCE_DIR}/core/include
+    ${CMAKE_CURRENT_SOURCE_DIR}/gen
+    ${CMAKE_CURRENT_SOURCE_DIR}/models)
+  target_compile_options(ss_core_test PRIVATE ${SS_WARNINGS})
+  ss_sanitize(ss_core_test)
+
+  enable_testing()
+  add_subdirectory(tests)
+  add_subdirectory(core/host_tools)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/port/posix/CMakeLists.txt)
+    add_subdirectory(port/posix)
+  endif()
+endif()
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/CMakeLists.txt)
+  add_subdirectory(tools)
+endif()

@@ -1,0 +1,134 @@
+/* ss_infer: run the firmware's fixed-point inference (ss_mlp_infer with the linked
+ * ss_model_default) on raw input vectors. The firmware backend of `slipsense estimate` and the
+ * reference side of the bit-exact tests. */
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "model_default.h"
+#include "ss_mlp.h"
+
+#define LINE_MAX_CHARS 512
+
+static const char *const k_input_names[SS_MLP_MAX_INPUTS] = {
+    "t_flight", "t_stance", "phi_td", "leg_length_td",
+    "t_stance_prev", "phi_td_prev", "leg_length_td_prev",
+};
+
+static void usage(FILE *f)
+{
+    fputs("usage: ss_infer [--help] [--info]\n"
+          "\n"
+          "Reads raw input vectors from stdin, one per line: 7 comma-separated int32 values\n"
+          "t_flight,t_stance [us], phi_td [1e-4 rad], leg_length_td [1e-4 m], t_stance_prev [us],\n"
+          "phi_td_prev [1e-4 rad], leg_length_td_prev [1e-4 m] (docs/fixedpoint.md). A four-input\n"
+          "model uses the first four. Empty lines and lines starting with '#' are skipped.\n"
+          "Writes one line per vector: out0,out1,out2,out3,status (xdot_i [0.001 m/s], y_i\n"
+          "[0.0001 m], xdot_next, y_next, APEX_ESTIMATE.Status bits 1 and 32).\n"
+          "Stops at the first malformed line with a message naming the line and field (exit 2).\n"
+          "\n"
+          "  --help  this text\n"
+          "  --info  print the linked model's id, inputs, layer sizes and MACs, then exit\n",
+          f);
+}
+
+static int print_info(const ss_model_t *m)
+{
+    printf("model_id=0x%04x n_inputs=%u layers=", (unsigned)m->model_id, (unsigned)m->n_inputs);
+    for (uint8_t l = 0; l < m->n_layers; l++) {
+        printf("%s%ux%u", l ? "," : "", (unsigned)m->layers[l].n_in,
+               (unsigned)m->layers[l].n_out);
+    }
+    printf(" macs=%lu\n", (unsigned long)ss_mlp_macs(m));
+    return 0;
+}
+
+/* Parse one CSV line into 7 int32; returns 0, or 1 with a message on stderr. */
+static int parse_line(char *line, unsigned long lineno, int32_t raw[SS_MLP_MAX_INPUTS])
+{
+    char *p = line;
+    for (unsigned k = 0; k < SS_MLP_MAX_INPUTS; k++) {
+        char *end = NULL;
+        errno = 0;
+        const long long v = strtoll(p, &end, 10);
+        if (end == p) {
+            fprintf(stderr, "ss_infer: line %lu: field %u (%s): expected an integer\n", lineno,
+                    k + 1u, k_input_names[k]);
+            return 1;
+        }
+        if (errno == ERANGE || v < INT32_MIN || v > INT32_MAX) {
+            fprintf(stderr, "ss_infer: line %lu: field %u (%s): %lld is outside int32\n", lineno,
+                    k + 1u, k_input_names[k], v);
+            return 1;
+        }
+        raw[k] = (int32_t)v;
+        while (*end == ' ' || *end == '\t') {
+            end++;
+        }
+        const char want = (k + 1u < SS_MLP_MAX_INPUTS) ? ',' : '\0';
+        if (*end != want) {
+            fprintf(stderr, "ss_infer: line %lu: field %u (%s): %s\n", lineno, k + 1u,
+                    k_input_names[k],
+                    want == ',' ? "expected 7 comma-separated fields" : "trailing characters");
+            return 1;
+        }
+        p = end + 1;
+    }
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    const ss_model_t *model = &ss_model_default;
+    for (int i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--help") == 0 || strcmp(argv[i], "-h") == 0) {
+            usage(stdout);
+            return 0;
+        }
+        if (strcmp(argv[i], "--info") == 0) {
+            return print_info(model);
+        }
+        fprintf(stderr, "ss_infer: unknown option %s\n", argv[i]);
+        usage(stderr);
+        return 2;
+    }
+    const ss_model_status_t st = ss_model_check(model);
+    if (st != SS_MODEL_OK) {
+        fprintf(stderr, "ss_infer: the linked model fails ss_model_check: %s\n",
+                ss_model_status_str(st));
+        return 3;
+    }
+
+    char line[LINE_MAX_CHARS];
+    unsigned long lineno = 0;
+    while (fgets(line, sizeof line, stdin) != NULL) {
+        lineno++;
+        size_t len = strlen(line);
+        if (len == sizeof line - 1u && line[len - 1u] != '\n') {
+            fprintf(stderr, "ss_infer: line %lu: longer than %d characters\n", lineno,
+                    LINE_MAX_CHARS - 2);
+            return 2;
+        }
+        while (len > 0u && (line[len - 1u] == '\n' || line[len - 1u] == '\r')) {
+            line[--len] = '\0';
+        }
+        if (len == 0u || line[0] == '#') {
+            continue;
+        }
+        int32_t raw[SS_MLP_MAX_INPUTS];
+        if (parse_line(line, lineno, raw) != 0) {
+            return 2;
+        }
+        int32_t out[SS_MLP_N_OUTPUTS];
+        uint8_t status = 0;
+        (void)ss_mlp_infer(model, raw, out, &status);
+        printf("%ld,%ld,%ld,%ld,%u\n", (long)out[0], (long)out[1], (long)out[2], (long)out[3],
+               (unsigned)status);
+    }
+    if (ferror(stdin)) {
+        fprintf(stderr, "ss_infer: read error on stdin\n");
+        return 2;
+    }
+    return 0;
+}

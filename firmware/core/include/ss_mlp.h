@@ -1,0 +1,122 @@
+/* Fixed-point MLP engine. The arithmetic is docs/fixedpoint.md, to the bit; the Python integer
+ * reference (model_export/qref.py) reproduces it. */
+#ifndef SS_MLP_H
+#define SS_MLP_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Widest layer (n_in or n_out) the engine runs; sizes the two static activation buffers. */
+#define SS_MLP_MAX_WIDTH 64u
+/* Most layers a model may have. */
+#define SS_MLP_MAX_LAYERS 8u
+/* Raw inputs a model may use: the first 4 (t_flight, t_stance, phi_td, leg_length_td) or all 7
+ * (plus t_stance_prev, phi_td_prev, leg_length_td_prev); see docs/fixedpoint.md. */
+#define SS_MLP_MAX_INPUTS 7u
+#define SS_MLP_N_OUTPUTS 4u
+
+/* Status bits, the same values as APEX_ESTIMATE.Status in host/slipsense.dbc. */
+#define SS_MLP_STATUS_OUT_OF_REGION 0x01u /* a raw input outside [in_min, in_max] */
+#define SS_MLP_STATUS_SATURATED 0x20u     /* a sat16 changed a value, or an output was clamped */
+
+/* Raw output ranges: the DBC signals Xdot/XdotNext (int16) and Y/YNext (uint16). */
+#define SS_MLP_XDOT_RAW_MIN (-32768)
+#define SS_MLP_XDOT_RAW_MAX 32767
+#define SS_MLP_Y_RAW_MIN 0
+#define SS_MLP_Y_RAW_MAX 65535
+
+typedef struct {
+    uint16_t n_in, n_out;
+    const int16_t *weights; /* n_out * n_in, row-major */
+    const int32_t *bias;    /* n_out */
+    int32_t mult;
+    uint8_t shift;
+    uint8_t relu; /* 1: ReLU after saturation */
+} ss_dense_t;
+
+typedef struct {
+    uint16_t model_id; /* from the weights; NODE_STATUS.ModelId */
+    uint8_t n_inputs;  /* 4 or 7 raw inputs */
+    uint8_t n_layers;
+    const ss_dense_t *layers;
+    int32_t in_offset[8], in_mult[8];
+    uint8_t in_shift[8];
+    int32_t in_min[8], in_max[8];
+    int32_t out_offset[4], out_mult[4];
+    uint8_t out_shift[4];
+} ss_model_t;
+
+/* Result of ss_model_check(): 0 when the model can run, else the first problem found. */
+typedef enum {
+    SS_MODEL_OK = 0,
+    SS_MODEL_ERR_NULL = -1,         /* model, layers, weights or bias pointer is NULL */
+    SS_MODEL_ERR_N_INPUTS = -2,     /* n_inputs is not 4 or 7, or exceeds the first n_in */
+    SS_MODEL_ERR_N_LAYERS = -3,     /* 0 or more than SS_MLP_MAX_LAYERS layers */
+    SS_MODEL_ERR_WIDTH = -4,        /* n_in or n_out 0 or above SS_MLP_MAX_WIDTH */
+    SS_MODEL_ERR_ODD_N_IN = -5,     /* n_in not even */
+    SS_MODEL_ERR_CHAIN = -6,        /* n_in of a layer differs from n_out of the one before */
+    SS_MODEL_ERR_N_OUTPUTS = -7,    /* last layer does not have 4 outputs */
+    SS_MODEL_ERR_REQUANT = -8,      /* a layer's mult <= 0, shift outside 1..62, relu not 0/1 */
+    SS_MODEL_ERR_LAST_RELU = -9,    /* the last layer has a ReLU */
+    SS_MODEL_ERR_OVERFLOW = -10,    /* a row breaks |b| + 32768 * sum|W| <= 2^31 - 1 */
+    SS_MODEL_ERR_IN_SCALING = -11,  /* an input shift outside 1..62, or in_min > in_max */
+    SS_MODEL_ERR_OUT_SCALING = -12, /* an output shift outside 1..62 */
+} ss_model_status_t;
+
+/* Validate a descriptor once at start-up (the firmware refuses to run a model that fails). */
+ss_model_status_t ss_model_check(const ss_model_t *model);
+
+/* Human-readable name of a check result, for logs and test messages. */
+const char *ss_model_status_str(ss_model_status_t status);
+
+/**
+ * One dense layer, q15 activations: y = relu?(sat16(rshift_round(b + W x, mult, shift))).
+ *
+ * @param[in]  layer  descriptor; n_in even, 2 <= n_in <= SS_MLP_MAX_WIDTH,
+ *                    1 <= n_out <= SS_MLP_MAX_WIDTH; weights int16 [n_out][n_in] row-major
+ *                    (any alignment), bias int32 [n_out] in the accumulator's scale,
+ *                    mult int32 in 1..2^31-1, shift 1..62, relu 0/1; every row meets the
+ *                    no-overflow bound (ss_model_check), so the int32 accumulator never wraps.
+ * @param[in]  x      int16 [n_in], any value in [-32768, 32767]; 4-byte aligned on the DSP path
+ *                    (the engine's buffers are).
+ * @param[out] y      int16 [n_out]; must not overlap x.
+ * @return            the number of outputs whose sat16 changed the value (0 when none).
+ *
+ * On a Cortex-M4 (__ARM_FEATURE_DSP) this is the SMLAD kernel: two output rows per pass, two
+ * int16 per 32-bit load; elsewhere, or with SS_MLP_PORTABLE defined, it is the portable C kernel.
+ * Both give the same bits (no accumulator overflow is possible).
+ */
+uint32_t ss_dense_q15(const ss_dense_t *layer, const int16_t *x, int16_t *y);
+
+/* The portable C kernel, always built: the reference the DSP kernel is tested against. Same
+ * contract as ss_dense_q15. */
+uint32_t ss_dense_q15_portable(const ss_dense_t *layer, const int16_t *x, int16_t *y);
+
+/**
+ * Run the model on raw bus-unit inputs.
+ *
+ * @param[in]  model   a descriptor that passed ss_model_check.
+ * @param[in]  raw_in  int32 [model->n_inputs], docs/fixedpoint.md order and units (us, 1e-4 rad,
+ *                     1e-4 m); any int32 value is safe.
+ * @param[out] out_raw int32 [4]: xdot_i, y_i (apex i), xdot_next, y_next, in CAN raw units
+ *                     (0.001 m/s, 0.0001 m), clamped to the DBC signal ranges.
+ * @param[out] status  SS_MLP_STATUS_* bits (OUT_OF_REGION, SATURATED); 0 when clean.
+ * @return 0, or -1 when a pointer is NULL (nothing written).
+ *
+ * Uses two static activation buffers: call from one context only (the main loop).
+ */
+int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[4],
+                 uint8_t *status);
+
+/* Multiply-accumulates per inference (sum of n_in * n_out), for benchmarks. */
+uint32_t ss_mlp_macs(const ss_model_t *model);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* SS_MLP_H */

@@ -1,0 +1,306 @@
+/* Fixed-point MLP engine: docs/fixedpoint.md, to the bit. */
+#include "ss_mlp.h"
+
+#include <stddef.h>
+#include <string.h>
+
+#if defined(__ARM_FEATURE_DSP) && !defined(SS_MLP_PORTABLE)
+#include <arm_acle.h>
+#define SS_MLP_USE_DSP 1
+#else
+#define SS_MLP_USE_DSP 0
+#endif
+
+/* rshift_round(v, s) = (v + 2^(s-1)) >> s with an arithmetic (floor) shift, 1 <= s <= 62.
+ * Only for |v| <= 2^62, where the rounding add cannot overflow (layer requantization, outputs). */
+static inline int64_t rshift_round(int64_t v, uint8_t s)
+{
+    return (v + ((int64_t)1 << (s - 1u))) >> s;
+}
+
+/* The same value for every int64 v: floor(v / 2^s) plus the bit just below the cut, so there is
+ * no rounding add to overflow. The input conversion needs it: (raw - offset) * mult spans 2^63. */
+static inline int64_t rshift_round_wide(int64_t v, uint8_t s)
+{
+    return (v >> s) + ((v >> (s - 1u)) & 1);
+}
+
+static inline int16_t sat16(int64_t v, uint32_t *n_sat)
+{
+    if (v > INT16_MAX) {
+        (*n_sat)++;
+        return INT16_MAX;
+    }
+    if (v < INT16_MIN) {
+        (*n_sat)++;
+        return INT16_MIN;
+    }
+    return (int16_t)v;
+}
+
+/* CMSIS-NN style requantization (arm_nn_requantize's role): acc * mult / 2^shift, rounded half
+ * up, saturated to int16, then the optional ReLU. */
+static inline int16_t requantize(int32_t acc, int32_t mult, uint8_t shift, uint8_t relu,
+                                 uint32_t *n_sat)
+{
+    int16_t y = sat16(rshift_round((int64_t)acc * mult, shift), n_sat);
+    if (relu != 0u && y < 0) {
+        y = 0;
+    }
+    return y;
+}
+
+static inline uint32_t dense_portable(const ss_dense_t *layer, const int16_t *x, int16_t *y)
+{
+    const uint16_t n_in = layer->n_in;
+    uint32_t n_sat = 0;
+    for (uint16_t o = 0; o < layer->n_out; o++) {
+        const int16_t *w = layer->weights + (size_t)o * n_in;
+        int32_t acc = layer->bias[o];
+        for (uint16_t i = 0; i < n_in; i++) {
+            acc += (int32_t)w[i] * x[i];
+        }
+        y[o] = requantize(acc, layer->mult, layer->shift, layer->relu, &n_sat);
+    }
+    return n_sat;
+}
+
+uint32_t ss_dense_q15_portable(const ss_dense_t *layer, const int16_t *x, int16_t *y)
+{
+    return dense_portable(layer, x, y);
+}
+
+#if SS_MLP_USE_DSP
+/* Two int16 as one word (low half = lower index, little endian). memcpy because exported weight
+ * arrays are only 2-byte aligned; the M4 does unaligned LDR, and GCC emits exactly one. */
+static inline int32_t load_pair(const int16_t *p)
+{
+    int32_t v;
+    memcpy(&v, p, sizeof v);
+    return v;
+}
+
+/* SMLAD kernel: two rows per pass share each x load; eight inputs per loop turn keep the loop
+ * overhead (compare, branch) at 2 instructions per 16 MACs. */
+static uint32_t dense_dsp(const ss_dense_t *layer, const int16_t *x, int16_t *y)
+{
+    const uint16_t n_in = layer->n_in;
+    const uint16_t n_out = layer->n_out;
+    const int16_t *const x_end = x + n_in;
+    const int16_t *const x_end8 = x + (n_in & ~7u);
+    const int16_t *w0 = layer->weights;
+    uint32_t n_sat = 0;
+    uint16_t o = 0;
+
+    for (; (uint16_t)(o + 1u) < n_out; o = (uint16_t)(o + 2u)) {
+        const int16_t *w1 = w0 + n_in;
+        const int16_t *xp = x;
+        int32_t acc0 = layer->bias[o];
+        int32_t acc1 = layer->bias[o + 1u];
+        while (xp < x_end8) {
+            const int32_t xa = load_pair(xp), xb = load_pair(xp + 2);
+            const int32_t xc = load_pair(xp + 4), xd = load_pair(xp + 6);
+            acc0 = __smlad(load_pair(w0), xa, acc0);
+            acc1 = __smlad(load_pair(w1), xa, acc1);
+            acc0 = __smlad(load_pair(w0 + 2), xb, acc0);
+            acc1 = __smlad(load_pair(w1 + 2), xb, acc1);
+            acc0 = __smlad(load_pair(w0 + 4), xc, acc0);
+            acc1 = __smlad(load_pair(w1 + 4), xc, acc1);
+            acc0 = __smlad(load_pair(w0 + 6), xd, acc0);
+            acc1 = __smlad(load_pair(w1 + 6), xd, acc1);
+            xp += 8;
+            w0 += 8;
+            w1 += 8;
+        }
+        while (xp < x_end) {
+            const int32_t xa = load_pair(xp);
+            acc0 = __smlad(load_pair(w0), xa, acc0);
+            acc1 = __smlad(load_pair(w1), xa, acc1);
+            xp += 2;
+            w0 += 2;
+            w1 += 2;
+        }
+        y[o] = requantize(acc0, layer->mult, layer->shift, layer->relu, &n_sat);
+        y[o + 1u] = requantize(acc1, layer->mult, layer->shift, layer->relu, &n_sat);
+        w0 = w1; /* w1 ended at the start of the next row pair */
+    }
+    if (o < n_out) { /* odd last row */
+        int32_t acc = layer->bias[o];
+        for (const int16_t *xp = x; xp < x_end; xp += 2, w0 += 2) {
+            acc = __smlad(load_pair(w0), load_pair(xp), acc);
+        }
+        y[o] = requantize(acc, layer->mult, layer->shift, layer->relu, &n_sat);
+    }
+    return n_sat;
+}
+#endif
+
+uint32_t ss_dense_q15(const ss_dense_t *layer, const int16_t *x, int16_t *y)
+{
+#if SS_MLP_USE_DSP
+    return dense_dsp(layer, x, y);
+#else
+    return dense_portable(layer, x, y);
+#endif
+}
+
+/* Activations between layers; word aligned for the pair loads. One context only. */
+static _Alignas(4) int16_t s_act[2][SS_MLP_MAX_WIDTH];
+
+int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[4],
+                 uint8_t *status)
+{
+    if (model == NULL || raw_in == NULL || out_raw == NULL || status == NULL) {
+        return -1;
+    }
+    uint8_t st = 0;
+    uint32_t n_sat = 0;
+    int16_t *cur = s_act[0];
+    int16_t *nxt = s_act[1];
+
+    const uint16_t n0 = model->layers[0].n_in;
+    for (uint16_t k = 0; k < n0; k++) {
+        if (k >= model->n_inputs) {
+            cur[k] = 0; /* padding inputs */
+            continue;
+        }
+        const int32_t r = raw_in[k];
+        if (r < model->in_min[k] || r > model->in_max[k]) {
+            st |= SS_MLP_STATUS_OUT_OF_REGION;
+        }
+        const int64_t v = ((int64_t)r - model->in_offset[k]) * (int64_t)model->in_mult[k];
+        cur[k] = sat16(rshift_round_wide(v, model->in_shift[k]), &n_sat);
+    }
+
+    for (uint8_t l = 0; l < model->n_layers; l++) {
+        n_sat += ss_dense_q15(&model->layers[l], cur, nxt);
+        int16_t *t = cur;
+        cur = nxt;
+        nxt = t;
+    }
+
+    for (unsigned k = 0; k < SS_MLP_N_OUTPUTS; k++) {
+        const int64_t lo = (k % 2u == 0u) ? SS_MLP_XDOT_RAW_MIN : SS_MLP_Y_RAW_MIN;
+        const int64_t hi = (k % 2u == 0u) ? SS_MLP_XDOT_RAW_MAX : SS_MLP_Y_RAW_MAX;
+        int64_t v = rshift_round((int64_t)cur[k] * model->out_mult[k], model->out_shift[k]) +
+                    model->out_offset[k];
+        if (v < lo || v > hi) {
+            v = (v < lo) ? lo : hi;
+            n_sat++;
+        }
+        out_raw[k] = (int32_t)v;
+    }
+    if (n_sat != 0u) {
+        st |= SS_MLP_STATUS_SATURATED;
+    }
+    *status = st;
+    return 0;
+}
+
+static bool shift_ok(uint8_t s)
+{
+    return s >= 1u && s <= 62u;
+}
+
+static ss_model_status_t check_layer(const ss_dense_t *layer)
+{
+    if (layer->weights == NULL || layer->bias == NULL) {
+        return SS_MODEL_ERR_NULL;
+    }
+    if (layer->n_in == 0u || layer->n_out == 0u || layer->n_in > SS_MLP_MAX_WIDTH ||
+        layer->n_out > SS_MLP_MAX_WIDTH) {
+        return SS_MODEL_ERR_WIDTH;
+    }
+    if (layer->n_in % 2u != 0u) {
+        return SS_MODEL_ERR_ODD_N_IN;
+    }
+    if (layer->mult <= 0 || !shift_ok(layer->shift) || layer->relu > 1u) {
+        return SS_MODEL_ERR_REQUANT;
+    }
+    for (uint16_t o = 0; o < layer->n_out; o++) {
+        const int16_t *w = layer->weights + (size_t)o * layer->n_in;
+        int64_t sum_abs = 0;
+        for (uint16_t i = 0; i < layer->n_in; i++) {
+            sum_abs += (w[i] < 0) ? -(int64_t)w[i] : (int64_t)w[i];
+        }
+        const int64_t b = layer->bias[o];
+        const int64_t bound = ((b < 0) ? -b : b) + 32768 * sum_abs;
+        if (bound > INT32_MAX) {
+            return SS_MODEL_ERR_OVERFLOW;
+        }
+    }
+    return SS_MODEL_OK;
+}
+
+ss_model_status_t ss_model_check(const ss_model_t *model)
+{
+    if (model == NULL || model->layers == NULL) {
+        return SS_MODEL_ERR_NULL;
+    }
+    if (model->n_layers == 0u || model->n_layers > SS_MLP_MAX_LAYERS) {
+        return SS_MODEL_ERR_N_LAYERS;
+    }
+    if (model->n_inputs != 4u && model->n_inputs != 7u) {
+        return SS_MODEL_ERR_N_INPUTS;
+    }
+    for (unsigned k = 0; k < model->n_inputs; k++) {
+        if (!shift_ok(model->in_shift[k]) || model->in_min[k] > model->in_max[k]) {
+            return SS_MODEL_ERR_IN_SCALING;
+        }
+    }
+    for (unsigned k = 0; k < SS_MLP_N_OUTPUTS; k++) {
+        if (!shift_ok(model->out_shift[k])) {
+            return SS_MODEL_ERR_OUT_SCALING;
+        }
+    }
+    for (uint8_t l = 0; l < model->n_layers; l++) {
+        const ss_dense_t *layer = &model->layers[l];
+        const ss_model_status_t st = check_layer(layer);
+        if (st != SS_MODEL_OK) {
+            return st;
+        }
+        if (l == 0u && layer->n_in < model->n_inputs) {
+            return SS_MODEL_ERR_N_INPUTS;
+        }
+        if (l > 0u && layer->n_in != model->layers[l - 1u].n_out) {
+            return SS_MODEL_ERR_CHAIN;
+        }
+    }
+    const ss_dense_t *last = &model->layers[model->n_layers - 1u];
+    if (last->n_out != SS_MLP_N_OUTPUTS) {
+        return SS_MODEL_ERR_N_OUTPUTS;
+    }
+    if (last->relu != 0u) {
+        return SS_MODEL_ERR_LAST_RELU;
+    }
+    return SS_MODEL_OK;
+}
+
+const char *ss_model_status_str(ss_model_status_t status)
+{
+    switch (status) {
+    case SS_MODEL_OK: return "ok";
+    case SS_MODEL_ERR_NULL: return "NULL model, layer, weights or bias pointer";
+    case SS_MODEL_ERR_N_INPUTS: return "n_inputs not 4 or 7, or above the first layer's n_in";
+    case SS_MODEL_ERR_N_LAYERS: return "n_layers 0 or above SS_MLP_MAX_LAYERS";
+    case SS_MODEL_ERR_WIDTH: return "layer n_in/n_out 0 or above SS_MLP_MAX_WIDTH";
+    case SS_MODEL_ERR_ODD_N_IN: return "layer n_in not even";
+    case SS_MODEL_ERR_CHAIN: return "layer n_in differs from the previous layer's n_out";
+    case SS_MODEL_ERR_N_OUTPUTS: return "last layer does not have 4 outputs";
+    case SS_MODEL_ERR_REQUANT: return "layer mult <= 0, shift outside 1..62 or relu not 0/1";
+    case SS_MODEL_ERR_LAST_RELU: return "last layer has a ReLU";
+    case SS_MODEL_ERR_OVERFLOW: return "a row can overflow the int32 accumulator";
+    case SS_MODEL_ERR_IN_SCALING: return "input shift outside 1..62 or in_min > in_max";
+    case SS_MODEL_ERR_OUT_SCALING: return "output shift outside 1..62";
+    }
+    return "unknown model status";
+}
+
+uint32_t ss_mlp_macs(const ss_model_t *model)
+{
+    uint32_t macs = 0;
+    for (uint8_t l = 0; l < model->n_layers; l++) {
+        macs += (uint32_t)model->layers[l].n_in * model->layers[l].n_out;
+    }
+    return macs;
+}
