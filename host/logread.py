@@ -1,0 +1,122 @@
+"""Read CAN log files with python-can's readers, surviving damage instead of stopping at it.
+
+Text formats (.log candump -L, .asc, .csv) are fed to python-can one line at a time, so a garbled
+line is reported with its number and the lines after it still decode; a last line without its
+newline is a line the writer never finished (killed mid-write) and is reported as truncated. Binary
+formats (.blf, .mf4) decode up to the first damaged object, which is reported as truncated_file.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+from can.io.asc import ASC_MESSAGE_REGEX, ASCReader
+from can.io.canutils import CanutilsLogReader
+from can.io.csv import CSVReader
+
+TEXT_SUFFIXES = (".log", ".asc", ".csv")
+BINARY_SUFFIXES = (".blf", ".mf4")
+READABLE_SUFFIXES = TEXT_SUFFIXES + BINARY_SUFFIXES
+CSV_LOG_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+_ASC_HEADER_END = re.compile(r"^\s*begin\s+triggerblock", re.IGNORECASE)
+_ASC_NOT_FRAMES = re.compile(r"^\s*(end\s+triggerblock|\d+\.\d+\s+start of measurement)",
+                             re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class LogFrame:
+    msg: can.Message
+    where: str  # "file.log:12" (line) or "file.blf#40" (frame index)
+
+
+@dataclass(frozen=True)
+class LogDamage:
+    kind: str  # garbled_line, truncated_line or truncated_file
+    where: str
+    reason: str
+
+
+def suffix_of(path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in READABLE_SUFFIXES:
+        raise ValueError(f"{path}: unknown log format {suffix!r}; readable: "
+                         f"{', '.join(READABLE_SUFFIXES)}")
+    return suffix
+
+
+def read_log(path: Path) -> Iterator[LogFrame | LogDamage]:
+    """Frames of a log in file order, with damage reported in place."""
+    suffix = suffix_of(path)
+    if suffix in TEXT_SUFFIXES:
+        yield from _read_text(path, suffix)
+    else:
+        yield from _read_binary(path)
+
+
+def _read_binary(path: Path) -> Iterator[LogFrame | LogDamage]:
+    n = 0
+    try:
+        for msg in can.LogReader(path):
+            yield LogFrame(msg, f"{path.name}#{n}")
+            n += 1
+    except ImportError as exc:
+        raise ValueError(f"{path}: reading {path.suffix} needs an extra package: {exc}") from None
+    except Exception as exc:  # every way a cut-off container fails: struct, zlib, EOF
+        yield LogDamage("truncated_file", f"{path.name}#{n}",
+                        f"file damaged after frame {n}: {type(exc).__name__}: {exc}")
+
+
+def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
+    with open(path, encoding="utf-8", errors="replace", newline="") as f:
+        lines = iter(enumerate(f, start=1))
+        header = ""
+        if suffix == ".csv":
+            first = next(lines, None)
+            if first is None:
+                return
+            if first[1].strip() != CSV_LOG_HEADER:
+                raise ValueError(f"{path}:1: not a python-can CSV log (header must be "
+                                 f"{CSV_LOG_HEADER!r})")
+            header = first[1]
+        elif suffix == ".asc":
+            for _, line in lines:
+                header += line
+                if _ASC_HEADER_END.match(line):
+                    break
+        for number, line in lines:
+            where = f"{path.name}:{number}"
+            if not line.endswith("\n"):
+                if line.strip():
+                    yield LogDamage("truncated_line", where,
+                                    f"line {number} ends without a newline: {line[:60]!r}")
+                return
+            if not line.strip():
+                continue
+            yield from _parse_line(suffix, header, line, where, number)
+
+
+def _parse_line(suffix: str, header: str, line: str, where: str,
+                number: int) -> Iterator[LogFrame | LogDamage]:
+    text = io.StringIO(header + line)
+    try:
+        if suffix == ".log":
+            msgs = list(CanutilsLogReader(text))
+        elif suffix == ".csv":
+            msgs = list(CSVReader(text))
+        else:
+            msgs = list(ASCReader(text, relative_timestamp=False))
+    except Exception as exc:
+        yield LogDamage("garbled_line", where,
+                        f"line {number}: {type(exc).__name__}: {exc}: {line.strip()[:60]!r}")
+        return
+    if not msgs and suffix == ".asc" and ASC_MESSAGE_REGEX.match(line.strip()) \
+            and not _ASC_NOT_FRAMES.match(line):
+        yield LogDamage("garbled_line", where,
+                        f"line {number}: not a readable frame: {line.strip()[:60]!r}")
+    for msg in msgs:
+        yield LogFrame(msg, where)

@@ -1,0 +1,127 @@
+"""Record a bus to a log file with python-can's writers (format by suffix), rotating by size.
+
+The writers buffer (BLF keeps a whole container in memory), so the recorder flushes the writer and
+its file every FLUSH_INTERVAL: a recording killed with SIGKILL loses at most that much.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+
+WRITABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".mf4")
+FLUSH_INTERVAL = 0.05  # s; the SIGKILL loss bound is this plus one receive wait
+RECV_TIMEOUT = 0.02  # s; how long one receive may wait before the loop checks its clocks
+
+
+@dataclass
+class RecordStats:
+    frames: int = 0
+    seconds: float = 0.0
+    stopped_by: str = ""  # duration, frames, stop (signal or caller), interrupt
+    files: tuple[Path, ...] = ()
+
+
+def check_out_path(out: Path) -> None:
+    """ValueError naming the accepted suffixes (and the mf4 extra) before anything is opened."""
+    suffix = out.suffix.lower()
+    if suffix not in WRITABLE_SUFFIXES:
+        raise ValueError(f"--out {out}: unknown log format {suffix!r}; "
+                         f"use one of {', '.join(WRITABLE_SUFFIXES)}")
+    if suffix == ".mf4":
+        try:
+            import asammdf  # noqa: F401
+        except ImportError:
+            raise ValueError("--out .mf4 needs python-can's mf4 extra (asammdf), which is not "
+                             "installed; use .blf for a binary log") from None
+    if not out.parent.is_dir():
+        raise ValueError(f"--out {out}: folder {out.parent} does not exist")
+
+
+class _RotatingNames:
+    """run.blf rotates to run.000.blf, run.001.blf, ... so parts sort in recording order."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self.parts: list[Path] = []
+
+    def __call__(self, _default: str) -> str:
+        part = self.out.with_name(f"{self.out.stem}.{len(self.parts):03d}{self.out.suffix}")
+        self.parts.append(part)
+        return str(part)
+
+
+def _open_writer(out: Path, max_bytes: int) -> tuple[can.Listener, _RotatingNames | None]:
+    if max_bytes > 0:
+        logger = can.SizedRotatingLogger(base_filename=out, max_bytes=max_bytes)
+        names = _RotatingNames(out)
+        logger.namer = names
+        return logger, names
+    return can.Logger(out), None
+
+
+def flush_writer(listener: can.Listener) -> None:
+    """Push what a python-can writer holds to the OS (BLF: close the open container first)."""
+    writer = getattr(listener, "writer", listener)  # a rotating logger wraps its current writer
+    pending = getattr(writer, "_flush", None)  # BLFWriter compresses its buffer here
+    if callable(pending):
+        pending()
+    file = getattr(writer, "file", None)
+    if file is not None and not file.closed:
+        file.flush()
+
+
+def record(
+    bus: can.BusABC,
+    out: Path,
+    *,
+    duration: float | None = None,
+    frames: int | None = None,
+    max_bytes: int = 0,
+    on_message: Callable[[can.Message], None] | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
+    on_tick: Callable[[], None] | None = None,
+) -> RecordStats:
+    """Record until duration/frames is reached, should_stop() says so or Ctrl-C; the file is
+    always closed cleanly (BLF header written) unless the process is killed."""
+    check_out_path(out)
+    listener, names = _open_writer(out, max_bytes)
+    stats = RecordStats()
+    start = last_flush = time.monotonic()
+    dirty = False
+    try:
+        while True:
+            now = time.monotonic()
+            if duration is not None and now - start >= duration:
+                stats.stopped_by = "duration"
+                break
+            if frames is not None and stats.frames >= frames:
+                stats.stopped_by = "frames"
+                break
+            if should_stop():
+                stats.stopped_by = "stop"
+                break
+            msg = bus.recv(RECV_TIMEOUT)
+            if msg is not None:
+                listener.on_message_received(msg)
+                stats.frames += 1
+                dirty = True
+                if on_message is not None:
+                    on_message(msg)
+            if dirty and time.monotonic() - last_flush >= FLUSH_INTERVAL:
+                flush_writer(listener)
+                last_flush, dirty = time.monotonic(), False
+            if on_tick is not None:
+                on_tick()
+    except KeyboardInterrupt:
+        stats.stopped_by = "interrupt"
+    finally:
+        listener.stop()
+        stats.seconds = time.monotonic() - start
+    parts = tuple(names.parts) if names else ()
+    stats.files = parts + ((out,) if out.exists() else ())
+    return stats
