@@ -1,0 +1,235 @@
+"""`slipsense dataset`, `slipsense train`, `slipsense estimate` (heavy imports inside handlers)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from host.cli import CliError
+
+DEFAULT_DATASET = Path("build/dataset/dataset.npz")
+
+
+def _hidden(text: str) -> list[int]:
+    try:
+        widths = [int(w) for w in text.split(",") if w.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--hidden: expected widths like 32,32,32, got {text!r}"
+        ) from None
+    if not widths:
+        raise argparse.ArgumentTypeError("--hidden: at least one width")
+    return widths
+
+
+def _inputs(text: str) -> tuple[str, ...]:
+    from model_export.features import FOUR_INPUTS, HISTORY_INPUTS, check_inputs
+
+    presets = {"four": FOUR_INPUTS, "history": HISTORY_INPUTS}
+    if text in presets:
+        return presets[text]
+    try:
+        return check_inputs([s.strip() for s in text.split(",") if s.strip()])
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--inputs: {exc}") from None
+
+
+def _params_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--beta",
+        type=float,
+        default=None,
+        help="leg stiffness k*L/(m*g) (default: hil_sim.model.SlipParams default)",
+    )
+    p.add_argument(
+        "--c-zeta", type=float, default=None, help="radial leg damping (default: SlipParams)"
+    )
+    p.add_argument(
+        "--c-phi", type=float, default=None, help="angular damping (default: SlipParams)"
+    )
+
+
+def _params(args: argparse.Namespace):
+    from hil_sim.model import SlipParams
+
+    kw = {
+        k: v
+        for k, v in (("beta", args.beta), ("c_zeta", args.c_zeta), ("c_phi", args.c_phi))
+        if v is not None
+    }
+    try:
+        return SlipParams(**kw)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _created_with() -> str:
+    return "slipsense " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    import time
+
+    from model_export.dataset import generate
+
+    if args.samples < 1:
+        raise CliError(f"--samples must be >= 1, got {args.samples}")
+    t0 = time.perf_counter()
+    ds = generate(args.samples, params=_params(args), seed=args.seed, progress=not args.quiet)
+    ds.meta["created_with"] = _created_with()
+    ds.save(args.out)
+    print(
+        f"dataset: {len(ds)} samples from {ds.meta['runners']} runners "
+        f"({ds.meta['strides_simulated']} strides) in {time.perf_counter() - t0:.1f} s "
+        f"-> {args.out}"
+    )
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from model_export.dataset import TYPICAL_SENSOR, load_dataset
+    from model_export.train import TrainConfig, train_on_dataset
+
+    try:
+        ds = load_dataset(args.dataset)
+        config = TrainConfig(
+            hidden=args.hidden,
+            lr=args.lr,
+            batch_size=args.batch_size,
+            max_epochs=args.epochs,
+            patience=args.patience,
+            seed=args.seed,
+            threads=args.threads,
+            max_seconds=None if args.max_minutes is None else args.max_minutes * 60,
+        )
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.limit is not None:
+        ds = ds.subset(slice(0, args.limit))
+    train_on_dataset(
+        ds,
+        args.name,
+        args.inputs,
+        config,
+        args.out_dir,
+        typical=TYPICAL_SENSOR,
+        train_sensor=TYPICAL_SENSOR if args.train_noise else None,
+        created_with=_created_with(),
+        progress=not args.quiet,
+    )
+    return 0
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    from model_export.card import ModelError
+    from model_export.estimate import CsvError, estimate_csv
+
+    try:
+        n, flagged = estimate_csv(args.model, args.in_path, args.out_path)
+    except (ModelError, CsvError) as exc:
+        raise CliError(str(exc)) from None
+    print(
+        f"estimate: {n} rows -> {args.out_path}"
+        + (f" ({flagged} outside the trained region: status bit 1)" if flagged else "")
+    )
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "dataset",
+        help="simulate the estimator's training set (.npz)",
+        description="Run multi-stride SLIP rollouts (dead-beat commands plus noise, "
+        "docs/estimator.md) and save true switch edges, commands and apex targets as .npz.",
+    )
+    p.add_argument(
+        "--samples", type=int, default=240_000, help="number of strides to keep (default 240000)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--out", type=Path, default=DEFAULT_DATASET, help=f"output .npz (default {DEFAULT_DATASET})"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _params_args(p)
+    p.set_defaults(func=cmd_dataset)
+
+    p = subparsers.add_parser(
+        "train",
+        help="train an estimator MLP and write its model card",
+        description="Train an MLP on a dataset from `slipsense dataset`, evaluate it on held-out "
+        "runners noise-free and with the typical sensor errors, write NAME.pt and NAME.json.",
+    )
+    p.add_argument(
+        "--dataset",
+        type=Path,
+        default=DEFAULT_DATASET,
+        help=f"dataset .npz (default {DEFAULT_DATASET})",
+    )
+    p.add_argument(
+        "--name", default="default", help="model name: the file stem (default 'default')"
+    )
+    p.add_argument(
+        "--inputs",
+        type=_inputs,
+        default="history",
+        help="'history' (7 inputs), 'four' (T_f, T_s, phi_td, zeta_td) or a comma list "
+        "of feature names (default history)",
+    )
+    p.add_argument(
+        "--hidden",
+        type=_hidden,
+        default=[32, 32, 32],
+        help="hidden widths, comma separated, at most 3 layers of at most 32 (default 32,32,32)",
+    )
+    p.add_argument(
+        "--out-dir",
+        type=Path,
+        default=Path("model_export/models"),
+        help="where NAME.json and NAME.pt go (default model_export/models)",
+    )
+    p.add_argument("--epochs", type=int, default=300, help="maximum epochs (default 300)")
+    p.add_argument(
+        "--patience",
+        type=int,
+        default=25,
+        help="stop after this many epochs without validation improvement (default 25)",
+    )
+    p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate (default 3e-3)")
+    p.add_argument("--batch-size", type=int, default=512, help="minibatch size (default 512)")
+    p.add_argument(
+        "--max-minutes", type=float, default=None, help="wall-clock cap on training (default none)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the split, init and shuffling (default 0)"
+    )
+    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument(
+        "--limit", type=int, default=None, help="use only the first N samples (default all)"
+    )
+    p.add_argument(
+        "--train-noise",
+        action="store_true",
+        help="measure the training set with the typical sensor errors (augmentation)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
+
+    p = subparsers.add_parser(
+        "estimate",
+        help="apex estimates for a CSV of measured durations and commands",
+        description="Read IN.csv (columns t_flight,t_stance,phi_td,zeta_td, plus t_stance_prev,"
+        "phi_td_prev,zeta_td_prev for a history model; non-dimensional time, rad, leg length/L) "
+        "and write OUT.csv with xdot,y,xdot_next,y_next,status. status: 0 inside the trained "
+        "region, bit 1 (value 1) set when an input lies outside it (the estimate is still given).",
+    )
+    p.add_argument(
+        "--model",
+        default="default",
+        help="model card path (NAME.json), weights path (NAME.pt) or a committed model "
+        "name from model_export/models (default 'default')",
+    )
+    p.add_argument("--in", dest="in_path", type=Path, required=True, help="input CSV")
+    p.add_argument("--out", dest="out_path", type=Path, required=True, help="output CSV")
+    p.set_defaults(func=cmd_estimate)
