@@ -127,14 +127,89 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from model_export.estimate import CsvError, estimate_csv
 
     try:
-        n, flagged = estimate_csv(args.model, args.in_path, args.out_path)
+        if args.backend == "float":
+            n, flagged = estimate_csv(args.model, args.in_path, args.out_path)
+        else:
+            n, flagged = _estimate_integer(args)
     except (ModelError, CsvError) as exc:
         raise CliError(str(exc)) from None
     print(
         f"estimate: {n} rows -> {args.out_path}"
         + (f" ({flagged} outside the trained region: status bit 1)" if flagged else "")
+        if args.backend == "float"
+        else f"estimate ({args.backend}): {n} rows -> {args.out_path}"
+        + (f" ({flagged} with a nonzero status: bit 1 out of region, 32 saturated)"
+           if flagged else "")
     )
     return 0
+
+
+# --- export and the integer estimate backends (helper E2: model_export/export.py, backends.py)
+def _robot(args: argparse.Namespace):
+    from model_export.quantize import QuantizeError, Robot
+
+    try:
+        return Robot(leg_length=args.leg_length, gravity=args.gravity)
+    except QuantizeError as exc:
+        raise CliError(f"--leg-length/--gravity: {exc}") from None
+
+
+def _estimate_integer(args: argparse.Namespace) -> tuple[int, int]:
+    from model_export.backends import BackendError, estimate_csv
+
+    try:
+        return estimate_csv(args.model, args.in_path, args.out_path, args.backend, _robot(args),
+                            args.ss_infer)
+    except (BackendError, ValueError) as exc:  # ModelError/CsvError are ValueErrors too
+        raise CliError(str(exc)) from None
+
+
+def _robot_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--leg-length", type=float, default=1.0,
+                   help="robot free leg length L in m: scales raw durations and leg lengths "
+                   "(default 1.0)")
+    p.add_argument("--gravity", type=float, default=9.81,
+                   help="gravity g in m/s^2 (default 9.81)")
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from model_export.card import ModelError, load_model
+    from model_export.export import ExportError, export_model
+
+    robot = _robot(args)
+    try:
+        model = load_model(args.model)
+        paths = export_model(model, args.out, args.name, robot, model_arg=args.model,
+                             out_arg=str(args.out), golden_count=args.golden)
+    except (ModelError, ExportError) as exc:
+        raise CliError(str(exc)) from None
+    print(f"export: {model.name} -> " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _register_export(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "export",
+        help="quantize a model and write the firmware's C source, header and golden vectors",
+        description="Quantize a model (int16 weights, int32 biases, multiplier-and-shift "
+        "requantization, docs/fixedpoint.md) for a robot with leg length L and gravity g, and "
+        "write DIR/model_NAME.c, model_NAME.h (const arrays, ss_model_t ss_model_NAME, the card "
+        "constants) and golden_NAME.csv (raw inputs and the integer reference's outputs). The "
+        "same model and options give the same bytes. A model the firmware cannot run is refused "
+        "and nothing is written.",
+    )
+    p.add_argument("--model", required=True,
+                   help="model card path (NAME.json), weights path (NAME.pt) or a committed model "
+                   "name from model_export/models")
+    p.add_argument("--out", type=Path, required=True,
+                   help="output directory (firmware/models for the firmware build)")
+    p.add_argument("--name", default=None,
+                   help="C name: files model_NAME.c/.h and symbol ss_model_NAME (default: the "
+                   "card's name)")
+    p.add_argument("--golden", type=int, default=1000,
+                   help="number of golden vectors in golden_NAME.csv (default 1000)")
+    _robot_args(p)
+    p.set_defaults(func=cmd_export)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -232,4 +307,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--in", dest="in_path", type=Path, required=True, help="input CSV")
     p.add_argument("--out", dest="out_path", type=Path, required=True, help="output CSV")
+    p.add_argument("--backend", choices=("float", "reference", "firmware"), default="float",
+                   help="float: the torch network; reference: the quantized model in the Python "
+                   "integer reference; firmware: the host-built firmware core (build/host/"
+                   "ss_infer, which must hold this model's export). The integer backends round "
+                   "inputs to the bus's raw units and also set status bit 32 (saturated) "
+                   "(default float)")
+    p.add_argument("--ss-infer", type=Path, default=None,
+                   help="ss_infer binary for --backend firmware (default build/host/ss_infer)")
+    _robot_args(p)
     p.set_defaults(func=cmd_estimate)
+    _register_export(subparsers)
