@@ -1,0 +1,244 @@
+"""Batch stride map: N strides at once, vectorized numpy.
+
+Flight is closed form. Stance uses a fixed-step 8th-order Runge-Kutta (the Dormand-Prince 8(5,3)
+tableau that scipy's DOP853 uses, without step control) on all strides still in stance; at the step
+in which an event function changes sign, a bracketed Newton iteration on the length of a fresh RK
+step from the step's start locates the event to ~1e-14 in time. The integration error at STEP is
+below 1e-11 over the documented ranges (tests/test_model_batch.py compares with the reference).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from scipy.integrate._ivp import dop853_coefficients as _dop
+
+from hil_sim import dynamics as dyn
+from hil_sim.model import T_STANCE_MAX, Failure, SlipParams, command_in_limits
+
+STEP = 0.02  # divides T_STANCE_MAX exactly
+_NS = _dop.N_STAGES
+# The tableau's nonzero entries: (stage j, coefficient) lists, one per stage, and for the update.
+_A_NZ = [[(int(j), float(_dop.A[i, j])) for j in np.flatnonzero(_dop.A[i, :i])] for i in range(_NS)]
+_B_NZ = [(int(j), float(_dop.B[j])) for j in np.flatnonzero(_dop.B)]
+_NEWTON_MAX_IT = 40
+_NEWTON_TOL = 1e-14
+
+
+@dataclass(frozen=True)
+class BatchStrides:
+    """Per-stride float64 arrays of shape (N,) and int8 failure codes.
+
+    x positions are measured from each stride's starting apex; y is absolute. Quantities past the
+    event at which a stride failed are NaN (e.g. a stride whose body touches the ground keeps t_fall
+    and its touchdown state; the next apex is NaN for every failed stride), and `failure` says why.
+    """
+
+    t_fall: np.ndarray
+    t_stance: np.ndarray
+    t_rise: np.ndarray
+    xdot_next: np.ndarray
+    y_next: np.ndarray
+    x_next: np.ndarray  # horizontal distance apex to next apex
+    x_td: np.ndarray
+    y_td: np.ndarray
+    xdot_td: np.ndarray
+    ydot_td: np.ndarray
+    x_foot: np.ndarray
+    x_lo: np.ndarray
+    y_lo: np.ndarray
+    xdot_lo: np.ndarray
+    ydot_lo: np.ndarray
+    zeta_lo: np.ndarray
+    phi_lo: np.ndarray
+    failure: np.ndarray
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.failure == Failure.NONE
+
+    def __len__(self) -> int:
+        return len(self.failure)
+
+    def take(self, index) -> BatchStrides:
+        """The strides selected by an index or mask, as a new BatchStrides."""
+        return BatchStrides(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
+
+def _rk_step(params: SlipParams, s: np.ndarray, dt) -> np.ndarray:
+    """One 8th-order RK step of length dt (scalar or per-stride array) for states s (4, n)."""
+    k = [dyn.stance_rhs(params, s)]
+    for terms in _A_NZ[1:]:
+        k.append(dyn.stance_rhs(params, s + dt * _combine(terms, k)))
+    return s + dt * _combine(_B_NZ, k)
+
+
+def _combine(terms, k) -> np.ndarray:
+    """sum_j a_j k_j over the tableau's nonzero entries, accumulated in place.
+
+    Plain numpy on purpose: BLAS axpy threads on large vectors and loses badly on a busy machine.
+    """
+    (j0, a0), rest = terms[0], terms[1:]
+    acc = k[j0] * a0
+    tmp = np.empty_like(acc)
+    for j, a in rest:
+        np.multiply(k[j], a, out=tmp)
+        acc += tmp
+    return acc
+
+
+def _locate(params: SlipParams, s0: np.ndarray, dt: float, g, g_rate, g0, g1):
+    """Time tau in (0, dt] and state where g crosses from g0 > 0 to g1 <= 0 (bracketed Newton)."""
+    a = np.zeros_like(g0)
+    b = np.full_like(g0, dt)
+    tau = dt * g0 / (g0 - g1)
+    for _ in range(_NEWTON_MAX_IT):
+        st = _rk_step(params, s0, tau)
+        gv = g(st)
+        pos = gv > 0
+        a = np.where(pos, tau, a)
+        b = np.where(pos, b, tau)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cand = tau - gv / g_rate(st, dyn.stance_rhs(params, st))
+        inside = (cand >= a) & (cand <= b)
+        new = np.where(inside, cand, 0.5 * (a + b))
+        done = np.abs(new - tau) < _NEWTON_TOL
+        tau = new
+        if done.all():
+            break
+    return tau, _rk_step(params, s0, tau)
+
+
+def _stance_batch(params: SlipParams, s0: np.ndarray):
+    """Integrate stances s0 (4, n) to their first event. Returns (t, state (4, n), failure).
+
+    Steps all strides still in stance together; the brackets found are solved at the end, in one
+    vectorized call per event kind, so the cost per event is not paid step by step.
+    """
+    n = s0.shape[1]
+    fail = np.full(n, Failure.NO_LIFTOFF, dtype=np.int8)
+    idx = np.arange(n)
+    s = s0.copy()
+    f_prev = dyn.leg_force(params, s)
+    h_prev = dyn.body_height(s)
+    # Per bracketed stride: step start time, state at step start, event values at both ends.
+    t_br = np.full(n, np.nan)
+    s_br = np.full((4, n), np.nan)
+    g_br = np.full((4, n), np.nan)  # f0, f1, h0, h1
+    n_steps = int(round(T_STANCE_MAX / STEP))
+    for k in range(n_steps):
+        if idx.size == 0:
+            break
+        s_new = _rk_step(params, s, STEP)
+        f_new = dyn.leg_force(params, s_new)
+        h_new = dyn.body_height(s_new)
+        # A non-finite state only if zeta collapsed to 0 within one step: the body hit the ground.
+        h_new[~np.isfinite(s_new).all(axis=0)] = -np.inf
+        hit = (f_new <= 0) | (h_new <= 0)
+        if hit.any():
+            where = idx[hit]
+            t_br[where] = k * STEP
+            s_br[:, where] = s[:, hit]
+            g_br[:, where] = np.stack((f_prev[hit], f_new[hit], h_prev[hit], h_new[hit]))
+            keep = ~hit
+            idx, s, f_prev, h_prev = idx[keep], s_new[:, keep], f_new[keep], h_new[keep]
+        else:
+            s, f_prev, h_prev = s_new, f_new, h_new
+
+    t_ev = np.full(n, np.nan)
+    s_ev = np.full((4, n), np.nan)
+    tau_lo = np.full(n, np.inf)
+    tau_body = np.full(n, np.inf)
+    lo = np.flatnonzero(g_br[1] <= 0)
+    if lo.size:
+        tau_lo[lo], s_ev[:, lo] = _locate(
+            params, s_br[:, lo], STEP,
+            lambda st: dyn.leg_force(params, st),
+            lambda st, ds: dyn.leg_force_rate(params, st, ds),
+            g_br[0, lo], g_br[1, lo],
+        )
+    body = np.flatnonzero(np.isfinite(g_br[3]) & (g_br[3] <= 0))
+    if body.size:
+        tau_body[body], _ = _locate(
+            params, s_br[:, body], STEP, dyn.body_height, dyn.body_height_rate,
+            g_br[2, body], g_br[3, body],
+        )
+    tau_body[g_br[3] == -np.inf] = 0.0
+    hit = np.isfinite(t_br)
+    body_first = hit & (tau_body <= tau_lo)
+    lifted = hit & ~body_first
+    fail[body_first] = Failure.BODY_TOUCHES_GROUND
+    fail[lifted] = Failure.NONE
+    t_ev[lifted] = t_br[lifted] + tau_lo[lifted]
+    s_ev[:, ~lifted] = np.nan
+    return t_ev, s_ev, fail
+
+
+def _as_batch(**arrays) -> dict[str, np.ndarray]:
+    out = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in arrays.values()))
+    if out[0].ndim != 1:
+        raise ValueError(f"stride_batch: arguments must broadcast to (N,), got {out[0].shape}")
+    return dict(zip(arrays, out, strict=True))
+
+
+def stride_batch(
+    params: SlipParams, xdot, y, phi_td, zeta_td, h=0.0
+) -> BatchStrides:
+    """Strides from apex states (xdot, y) under commands (phi_td, zeta_td) onto ground heights h.
+
+    All arguments broadcast to shape (N,). Non-finite inputs give Failure.INVALID_INPUT, commands
+    outside the limits (angles outside (0, pi) included) Failure.COMMAND_OUT_OF_LIMITS.
+    """
+    a = _as_batch(xdot=xdot, y=y, phi_td=phi_td, zeta_td=zeta_td, h=h)
+    xdot, y, phi, zeta, hh = a["xdot"], a["y"], a["phi_td"], a["zeta_td"], a["h"]
+    n = xdot.size
+    out = {f.name: np.full(n, np.nan) for f in fields(BatchStrides)}
+    failure = np.zeros(n, dtype=np.int8)
+
+    finite = np.isfinite(xdot) & np.isfinite(y) & np.isfinite(phi) & np.isfinite(zeta)
+    finite &= np.isfinite(hh)
+    failure[~finite] = Failure.INVALID_INPUT
+    with np.errstate(invalid="ignore"):
+        bad_cmd = finite & ~command_in_limits(phi, zeta)
+    failure[bad_cmd] = Failure.COMMAND_OUT_OF_LIMITS
+    go = failure == Failure.NONE
+    with np.errstate(invalid="ignore"):
+        drop, t_fall, ydot_td = dyn.fall(y, hh, phi, zeta)
+        low = go & ~(drop > 0)
+    failure[low] = Failure.APEX_BELOW_TOUCHDOWN
+    go &= ~low
+
+    out["t_fall"][go] = t_fall[go]
+    out["x_td"][go] = xdot[go] * t_fall[go]
+    out["y_td"][go] = y[go] - drop[go]
+    out["xdot_td"][go] = xdot[go]
+    out["ydot_td"][go] = ydot_td[go]
+    out["x_foot"][go] = out["x_td"][go] - zeta[go] * np.cos(phi[go])
+
+    gi = np.flatnonzero(go)
+    s0 = dyn.touchdown_polar(xdot[gi], ydot_td[gi], phi[gi], zeta[gi])
+    t_st, s_lo, f_st = _stance_batch(params, s0)
+    failure[gi] = f_st
+    lifted = gi[f_st == Failure.NONE]
+    s_lo = s_lo[:, f_st == Failure.NONE]
+    rx, ry, vx, vy = dyn.polar_to_cartesian(s_lo)
+    out["t_stance"][lifted] = t_st[f_st == Failure.NONE]
+    out["x_lo"][lifted] = out["x_foot"][lifted] + rx
+    out["y_lo"][lifted] = hh[lifted] + ry
+    out["xdot_lo"][lifted] = vx
+    out["ydot_lo"][lifted] = vy
+    out["zeta_lo"][lifted] = s_lo[0]
+    out["phi_lo"][lifted] = s_lo[1]
+    back = vx <= 0
+    failure[lifted[back]] = Failure.BOUNCES_BACK
+    down = ~back & (vy <= 0)
+    failure[lifted[down]] = Failure.NO_FLIGHT
+
+    ok = failure == Failure.NONE
+    out["t_rise"][ok] = out["ydot_lo"][ok]
+    out["xdot_next"][ok] = out["xdot_lo"][ok]
+    out["y_next"][ok] = out["y_lo"][ok] + 0.5 * out["ydot_lo"][ok] ** 2
+    out["x_next"][ok] = out["x_lo"][ok] + out["xdot_lo"][ok] * out["t_rise"][ok]
+    out["failure"] = failure
+    return BatchStrides(**out)
