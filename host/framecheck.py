@@ -2,9 +2,9 @@
 
 Every frame gets, in this order: error frame, unknown identifier, wrong length, bad check value
 (host.protocol.check_ok), out-of-range signal (cantools' physical value against the DBC's
-[min|max]), and the alive counter. The first four reject a frame. An out-of-range frame is rejected
-too but still advances its counter (the node did send it). A counter that does not step by 1 mod 16
-is reported and the frame kept: its data are valid, the event is what matters.
+[min|max]), and the alive counter. The first five reject a frame, and a rejected frame counts as
+not received for the counter. A counter that does not step by 1 mod 16 is reported and the frame
+kept: its data are valid, the event is what matters.
 """
 
 from __future__ import annotations
@@ -74,11 +74,12 @@ class FrameChecker:
         if not problems and frame is not None:
             signals = frame.decode(bytes(msg.data), decode_choices=False, scaling=True)
             problems.extend(_range_problems(frame, signals))
-            gap = self._counter_step(frame, signals)
-            if gap is not None:
-                problems.append(gap)
-            if any(p.kind == "out_of_range" for p in problems):
+            if problems:
                 signals = None
+            else:
+                gap = self._counter_step(frame, signals)
+                if gap is not None:
+                    problems.append(gap)
         for p in problems:
             self.counts[p.kind] += 1
         return CheckResult(frame, signals, problems)
@@ -110,19 +111,21 @@ class FrameChecker:
             return None
         now = int(signals[COUNTER_SIGNAL])
         last = self._last_counter.get(frame.frame_id)
-        self._last_counter[frame.frame_id] = now
         if last is None:
+            self._last_counter[frame.frame_id] = now
             return None
         step = (now - last) % protocol.COUNTER_MODULO
         if step == 1:
+            self._last_counter[frame.frame_id] = now
             return None
         if step == 0:
             self.gaps.duplicated += 1
             what = "duplicated"
         elif step <= _MAX_LOST_STEP:
             self.gaps.lost += step - 1
+            self._last_counter[frame.frame_id] = now
             what = f"{step - 1} lost"
-        else:
+        else:  # a late frame: keep the newest counter so the next in-order frame passes
             self.gaps.out_of_order += 1
             what = "out of order"
         return Problem("counter_gap", f"{frame.name} Counter {last} -> {now}: {what}")

@@ -9,13 +9,14 @@ formats (.blf, .mf4) decode up to the first damaged object, which is reported as
 from __future__ import annotations
 
 import io
+import itertools
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import can
-from can.io.asc import ASC_MESSAGE_REGEX, ASCReader
+from can.io.asc import ASCReader
 from can.io.canutils import CanutilsLogReader
 from can.io.csv import CSVReader
 
@@ -23,7 +24,10 @@ TEXT_SUFFIXES = (".log", ".asc", ".csv")
 BINARY_SUFFIXES = (".blf", ".mf4")
 READABLE_SUFFIXES = TEXT_SUFFIXES + BINARY_SUFFIXES
 CSV_LOG_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
-_ASC_HEADER_END = re.compile(r"^\s*begin\s+triggerblock", re.IGNORECASE)
+# What python-can's ASCReader reads as header (date, base, events, comments) and a triggerblock.
+_ASC_HEADER = re.compile(r"^\s*(date\s|base\s|(no\s+)?internal\s+events|//|begin\s+triggerblock)",
+                         re.IGNORECASE)
+_ASC_EVENT = re.compile(r"^\s*\d+\.\d+")  # a timestamped line: a frame or another event
 _ASC_NOT_FRAMES = re.compile(r"^\s*(end\s+triggerblock|\d+\.\d+\s+start of measurement)",
                              re.IGNORECASE)
 
@@ -58,17 +62,44 @@ def read_log(path: Path) -> Iterator[LogFrame | LogDamage]:
         yield from _read_binary(path)
 
 
+class _ShortReadWatch(io.BufferedReader):
+    """Notes a read that got fewer bytes than asked for: the file ends inside an object."""
+
+    short = False
+
+    def read(self, size: int | None = -1) -> bytes:
+        data = super().read(size)
+        if size is not None and size > 0 and 0 < len(data) < size:
+            self.short = True
+        return data
+
+
 def _read_binary(path: Path) -> Iterator[LogFrame | LogDamage]:
     n = 0
+    watch = None
     try:
-        for msg in can.LogReader(path):
+        if path.suffix.lower() == ".blf":
+            # BLFReader ends quietly at a cut-off container (after the frames it could inflate),
+            # so the damage is seen from the short read instead.
+            watch = _ShortReadWatch(io.FileIO(path))
+            reader = can.BLFReader(watch)
+        else:
+            reader = can.LogReader(path)
+        for msg in reader:
             yield LogFrame(msg, f"{path.name}#{n}")
             n += 1
     except ImportError as exc:
         raise ValueError(f"{path}: reading {path.suffix} needs an extra package: {exc}") from None
-    except Exception as exc:  # every way a cut-off container fails: struct, zlib, EOF
+    except Exception as exc:  # every other way a damaged file fails: struct, zlib, parse errors
         yield LogDamage("truncated_file", f"{path.name}#{n}",
                         f"file damaged after frame {n}: {type(exc).__name__}: {exc}")
+        return
+    finally:
+        if watch is not None:
+            watch.close()
+    if watch is not None and watch.short:
+        yield LogDamage("truncated_file", f"{path.name}#{n}",
+                        f"file ends inside a BLF object after frame {n}")
 
 
 def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
@@ -83,12 +114,14 @@ def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
                 raise ValueError(f"{path}:1: not a python-can CSV log (header must be "
                                  f"{CSV_LOG_HEADER!r})")
             header = first[1]
-        elif suffix == ".asc":
-            for _, line in lines:
-                header += line
-                if _ASC_HEADER_END.match(line):
+        pending: list[tuple[int, str]] = []
+        if suffix == ".asc":  # header lines until the first other line, which is the body's
+            for number, line in lines:
+                if not _ASC_HEADER.match(line):
+                    pending.append((number, line))
                     break
-        for number, line in lines:
+                header += line
+        for number, line in itertools.chain(pending, lines):
             where = f"{path.name}:{number}"
             if not line.endswith("\n"):
                 if line.strip():
@@ -114,8 +147,7 @@ def _parse_line(suffix: str, header: str, line: str, where: str,
         yield LogDamage("garbled_line", where,
                         f"line {number}: {type(exc).__name__}: {exc}: {line.strip()[:60]!r}")
         return
-    if not msgs and suffix == ".asc" and ASC_MESSAGE_REGEX.match(line.strip()) \
-            and not _ASC_NOT_FRAMES.match(line):
+    if not msgs and suffix == ".asc" and _ASC_EVENT.match(line) and not _ASC_NOT_FRAMES.match(line):
         yield LogDamage("garbled_line", where,
                         f"line {number}: not a readable frame: {line.strip()[:60]!r}")
     for msg in msgs:

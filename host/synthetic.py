@@ -7,6 +7,8 @@ exists. Every payload is built through host.protocol.encode, i.e. through the DB
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import can
 import numpy as np
 
@@ -101,3 +103,14 @@ def synthetic_run(strides: int = 40, seed: int = 0, channel: str = "vcan0") -> l
     for t, name, signals in sorted(events, key=lambda e: e[0]):
         b.add(t, name, signals)
     return b.out
+
+
+def write_log(msgs: list[can.Message], path: Path) -> Path:
+    """Write frames with the python-can writer for the suffix of ``path`` (as `slipsense log`)."""
+    writer = can.Logger(path)
+    try:
+        for m in msgs:
+            writer.on_message_received(m)
+    finally:
+        writer.stop()
+    return path
