@@ -1,0 +1,145 @@
+/* The slipsense node application, hardware independent.
+ *
+ * A port (STM32F4, POSIX SIL node) provides a non-blocking CAN send function and calls:
+ *   ss_app_on_edge    from the capture ISR, with the hardware timestamp (only pushes to a ring);
+ *   ss_app_on_can_rx  for each received frame (main loop context);
+ *   ss_app_poll       from the main loop with the current time: turns edges into strides, runs
+ *                     the estimator at each liftoff (APEX_ESTIMATE, APEX_PREDICTION,
+ *                     PHASE_TIMING), sends NODE_STATUS + NODE_COUNTERS every heartbeat period and
+ *                     checks for a stuck switch.
+ * All times are microseconds of one 32-bit wrapping clock. Frames are packed with the codec
+ * generated from host/slipsense.dbc (firmware/gen/slipsense.h). */
+#ifndef SS_APP_H
+#define SS_APP_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "ss_contact.h"
+#include "ss_mlp.h"
+#include "ss_ring.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+typedef struct {
+    uint32_t id; /* 11-bit standard identifier */
+    uint8_t len;
+    uint8_t data[8];
+} ss_can_frame_t;
+
+/* Non-blocking send: false when no mailbox is free (the frame is dropped, counted in TxDropped). */
+typedef bool (*ss_can_send_fn)(void *ctx, const ss_can_frame_t *frame);
+
+/* APEX_ESTIMATE.Status bits besides the model's (SS_MLP_STATUS_OUT_OF_REGION 1, SATURATED 32). */
+#define SS_STATUS_DEBOUNCE 0x02u   /* an edge was rejected by the debounce in this stride */
+#define SS_STATUS_MISSING 0x04u    /* an edge was missing (resynchronised) */
+#define SS_STATUS_STALE_CMD 0x08u  /* no fresh leg command for this stride (last one used) */
+#define SS_STATUS_NO_CMD 0x10u     /* no leg command since boot (default used) */
+#define SS_STATUS_STUCK 0x40u      /* the stuck-switch timeout fired before this stride */
+
+/* NODE_STATUS.State */
+#define SS_STATE_BOOTING 0u
+#define SS_STATE_WAITING 1u /* no stride yet */
+#define SS_STATE_RUNNING 2u
+#define SS_STATE_FAULT 3u /* model rejected by ss_model_check, or the switch is stuck */
+
+#define SS_APP_DEFAULT_HEARTBEAT_US 100000u /* 10 Hz */
+#define SS_APP_ERR_CONFIG (-100)
+
+typedef struct {
+    ss_can_send_fn send;
+    void *send_ctx;
+    uint32_t debounce_us;         /* minimum phase duration, e.g. 5000 */
+    uint32_t stuck_timeout_us;    /* longest flight or stance, e.g. 2000000; <= 2^31 - 1 */
+    uint32_t heartbeat_period_us; /* SS_APP_DEFAULT_HEARTBEAT_US */
+    uint8_t boot_id;              /* drawn at each boot (NODE_STATUS.BootId) */
+    uint16_t default_phi_raw;     /* command used until the first LEG_COMMAND, 1e-4 rad */
+    uint16_t default_leg_length_raw; /* 1e-4 m */
+    uint16_t leg_length_max_raw;  /* the robot's free leg length L, 1e-4 m: longest command */
+} ss_app_config_t;
+
+/* Event counters since boot (sent modulo 256 in NODE_COUNTERS). */
+typedef struct {
+    uint32_t cmd_rejected;
+    uint32_t out_of_region;
+    uint32_t rx_unknown;
+    uint32_t tx_dropped;
+    uint32_t cmd_accepted;
+    uint32_t estimates;
+} ss_app_counters_t;
+
+typedef struct {
+    uint16_t phi_raw;
+    uint16_t leg_length_raw;
+} ss_leg_cmd_t;
+
+/* Result of ss_app_on_can_rx. */
+typedef enum {
+    SS_RX_ACCEPTED = 0, /* a valid LEG_COMMAND, now the active command */
+    SS_RX_REJECTED,     /* a LEG_COMMAND that failed a check (counted in CmdRejected) */
+    SS_RX_IGNORED,      /* a frame of the DBC the node does not consume (e.g. another node's) */
+    SS_RX_UNKNOWN,      /* an identifier not in the DBC (counted in RxUnknown) */
+} ss_rx_result_t;
+
+typedef struct {
+    const ss_model_t *model;
+    ss_app_config_t cfg;
+    bool model_ok;
+    int init_status; /* 0, SS_APP_ERR_CONFIG, or the ss_model_status_t of the model */
+    ss_ring_t ring;
+    ss_contact_t contact;
+    uint32_t ring_overflows_seen;
+
+    /* leg commands */
+    ss_leg_cmd_t active;     /* the latest accepted command (or the default) */
+    bool have_cmd;           /* a command was accepted since boot */
+    bool cmd_fresh;          /* accepted since the last touchdown */
+    bool have_counter;
+    uint8_t last_counter;
+    ss_leg_cmd_t td_cmd;     /* the command active at the current stance's touchdown */
+    uint8_t td_cmd_status;   /* SS_STATUS_STALE_CMD / SS_STATUS_NO_CMD for it */
+
+    /* the previous emitted stride, for a 7-input model */
+    bool prev_valid;
+    uint32_t prev_index;
+    uint32_t prev_t_stance_us;
+    ss_leg_cmd_t prev_cmd;
+
+    /* clock, heartbeat */
+    bool started;
+    uint32_t last_now_us;
+    uint32_t uptime_ms;
+    uint32_t uptime_rem_us;
+    uint32_t next_heartbeat_us;
+
+    uint8_t tx_counter[4]; /* alive counters: estimate, prediction, timing, status/counters */
+    uint8_t counters_counter;
+    ss_app_counters_t counters;
+    uint8_t state;
+} ss_app_t;
+
+/* Defaults: debounce 5 ms, stuck timeout 2 s, heartbeat 100 ms, boot id 0, default command
+ * phi 1.9 rad / leg length 1.0 m, L = 1.0 m; send must still be set. */
+void ss_app_config_defaults(ss_app_config_t *cfg);
+
+/* true: ready. false: the config is bad (NULL send, zero heartbeat period, stuck timeout >= 2^31;
+ * the node stays silent) or the model fails ss_model_check (the node runs in FAULT state:
+ * heartbeats only, no estimates); app->init_status says which. */
+bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *cfg);
+
+/* ISR safe: pushes the edge to the ring (false: ring full, the edge is lost and counted). */
+bool ss_app_on_edge(ss_app_t *app, uint32_t t_us, bool closed);
+
+/* Main loop: one received frame. Never crashes on any content (len > 8 is rejected). */
+ss_rx_result_t ss_app_on_can_rx(ss_app_t *app, const ss_can_frame_t *frame);
+
+/* Main loop: all periodic work at time now_us. */
+void ss_app_poll(ss_app_t *app, uint32_t now_us);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* SS_APP_H */

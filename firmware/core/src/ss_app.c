@@ -1,0 +1,352 @@
+/* The node application: edges -> strides -> estimate frames, leg commands, heartbeat. */
+#include "ss_app.h"
+
+#include <string.h>
+
+#include "slipsense.h"
+#include "ss_crc8.h"
+
+enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_N };
+
+#define COUNTER_MASK 0x0Fu      /* 4-bit alive counters */
+#define COUNTER_MAX_ADVANCE 8u  /* a LEG_COMMAND counter 1..8 ahead is new; 0 or behind is stale */
+#define PHASE_TIMING_MAX 0xFFFFFFu /* TFlight/TStance are 24-bit */
+
+static inline bool time_reached(uint32_t now, uint32_t deadline)
+{
+    return (uint32_t)(now - deadline) < 0x80000000u;
+}
+
+void ss_app_config_defaults(ss_app_config_t *cfg)
+{
+    memset(cfg, 0, sizeof *cfg);
+    cfg->debounce_us = 5000u;
+    cfg->stuck_timeout_us = 2000000u;
+    cfg->heartbeat_period_us = SS_APP_DEFAULT_HEARTBEAT_US;
+    cfg->default_phi_raw = 19000u;
+    cfg->default_leg_length_raw = 10000u;
+    cfg->leg_length_max_raw = 10000u;
+}
+
+bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *cfg)
+{
+    memset(app, 0, sizeof *app);
+    if (cfg == NULL || cfg->send == NULL || cfg->heartbeat_period_us == 0u ||
+        cfg->stuck_timeout_us >= 0x80000000u) {
+        app->state = SS_STATE_FAULT;
+        app->init_status = SS_APP_ERR_CONFIG;
+        return false;
+    }
+    app->cfg = *cfg;
+    app->model = model;
+    ss_ring_init(&app->ring);
+    ss_contact_init(&app->contact, cfg->debounce_us, cfg->stuck_timeout_us);
+    app->active.phi_raw = cfg->default_phi_raw;
+    app->active.leg_length_raw = cfg->default_leg_length_raw;
+    app->td_cmd = app->active;
+    app->td_cmd_status = SS_STATUS_NO_CMD;
+    const ss_model_status_t st = ss_model_check(model);
+    app->model_ok = (st == SS_MODEL_OK);
+    app->state = app->model_ok ? SS_STATE_WAITING : SS_STATE_FAULT;
+    app->init_status = (int)st;
+    return app->model_ok;
+}
+
+bool ss_app_on_edge(ss_app_t *app, uint32_t t_us, bool closed)
+{
+    return ss_ring_push(&app->ring, t_us, closed);
+}
+
+static void send(ss_app_t *app, uint32_t id, const uint8_t data[8], uint8_t len)
+{
+    ss_can_frame_t f;
+    memset(&f, 0, sizeof f);
+    f.id = id;
+    f.len = len;
+    memcpy(f.data, data, len);
+    if (!app->cfg.send(app->cfg.send_ctx, &f)) {
+        app->counters.tx_dropped++;
+    }
+}
+
+static uint8_t next_counter(ss_app_t *app, unsigned which)
+{
+    const uint8_t c = app->tx_counter[which];
+    app->tx_counter[which] = (uint8_t)((c + 1u) & COUNTER_MASK);
+    return c;
+}
+
+/* ---- receive ---- */
+
+static ss_rx_result_t reject(ss_app_t *app)
+{
+    app->counters.cmd_rejected++;
+    return SS_RX_REJECTED;
+}
+
+static ss_rx_result_t rx_leg_command(ss_app_t *app, const ss_can_frame_t *frame)
+{
+    struct slipsense_leg_command_t m;
+    if (frame->len != SLIPSENSE_LEG_COMMAND_LENGTH ||
+        slipsense_leg_command_unpack(&m, frame->data, frame->len) != 0) {
+        return reject(app);
+    }
+    if (m.crc != ss_frame_check_value(frame->id, frame->data)) {
+        return reject(app);
+    }
+    if (app->have_counter) {
+        const uint32_t advance = (uint32_t)(m.counter - app->last_counter) & COUNTER_MASK;
+        if (advance == 0u || advance > COUNTER_MAX_ADVANCE) {
+            return reject(app); /* repeated or older frame */
+        }
+    }
+    if (!slipsense_leg_command_phi_td_is_in_range(m.phi_td) ||
+        !slipsense_leg_command_leg_length_td_is_in_range(m.leg_length_td) ||
+        m.leg_length_td > app->cfg.leg_length_max_raw) {
+        return reject(app);
+    }
+    app->have_counter = true;
+    app->last_counter = m.counter;
+    app->active.phi_raw = m.phi_td;
+    app->active.leg_length_raw = m.leg_length_td;
+    app->have_cmd = true;
+    app->cmd_fresh = true;
+    app->counters.cmd_accepted++;
+    return SS_RX_ACCEPTED;
+}
+
+static bool in_dbc(uint32_t id)
+{
+    switch (id) {
+    case SLIPSENSE_SIM_CONTACT_EDGE_FRAME_ID:
+    case SLIPSENSE_SIM_CLOCK_FRAME_ID:
+    case SLIPSENSE_LEG_COMMAND_FRAME_ID:
+    case SLIPSENSE_APEX_ESTIMATE_FRAME_ID:
+    case SLIPSENSE_APEX_PREDICTION_FRAME_ID:
+    case SLIPSENSE_PHASE_TIMING_FRAME_ID:
+    case SLIPSENSE_NODE_STATUS_FRAME_ID:
+    case SLIPSENSE_NODE_COUNTERS_FRAME_ID:
+    case SLIPSENSE_SIM_TRUTH_APEX_FRAME_ID:
+        return true;
+    default:
+        return false;
+    }
+}
+
+ss_rx_result_t ss_app_on_can_rx(ss_app_t *app, const ss_can_frame_t *frame)
+{
+    if (frame->len > 8u) {
+        if (frame->id == SLIPSENSE_LEG_COMMAND_FRAME_ID) {
+            return reject(app);
+        }
+        app->counters.rx_unknown++;
+        return SS_RX_UNKNOWN;
+    }
+    if (frame->id == SLIPSENSE_LEG_COMMAND_FRAME_ID) {
+        return rx_leg_command(app, frame);
+    }
+    if (in_dbc(frame->id)) {
+        return SS_RX_IGNORED; /* the SIL port consumes SIM_* itself; the rest is others' output */
+    }
+    app->counters.rx_unknown++;
+    return SS_RX_UNKNOWN;
+}
+
+/* ---- strides ---- */
+
+static void latch_command(ss_app_t *app)
+{
+    app->td_cmd = app->active;
+    app->td_cmd_status = !app->have_cmd ? SS_STATUS_NO_CMD
+                         : app->cmd_fresh ? 0u
+                                          : SS_STATUS_STALE_CMD;
+    app->cmd_fresh = false;
+}
+
+static int32_t duration_raw(uint32_t us)
+{
+    return us > (uint32_t)INT32_MAX ? INT32_MAX : (int32_t)us;
+}
+
+static uint8_t stride_status(uint8_t flags)
+{
+    uint8_t st = 0;
+    st |= (flags & SS_STRIDE_DEBOUNCE) ? SS_STATUS_DEBOUNCE : 0u;
+    st |= (flags & SS_STRIDE_MISSING) ? SS_STATUS_MISSING : 0u;
+    st |= (flags & SS_STRIDE_STUCK) ? SS_STATUS_STUCK : 0u;
+    return st;
+}
+
+static void send_checked(ss_app_t *app, uint32_t id, uint8_t data[8])
+{
+    data[7] = ss_frame_check_value(id, data); /* Crc is bits 56..63 of every checked frame */
+    send(app, id, data, 8u);
+}
+
+static void send_estimate(ss_app_t *app, const ss_stride_t *s, const int32_t out[4],
+                          uint8_t status)
+{
+    uint8_t data[8];
+    struct slipsense_apex_estimate_t est = {
+        .xdot = (int16_t)out[0],
+        .y = (uint16_t)out[1],
+        .stride = (uint8_t)(s->index & 0xFFu),
+        .status = status,
+        .counter = next_counter(app, TX_ESTIMATE),
+        .crc = 0,
+    };
+    (void)slipsense_apex_estimate_pack(data, &est, sizeof data);
+    send_checked(app, SLIPSENSE_APEX_ESTIMATE_FRAME_ID, data);
+
+    struct slipsense_apex_prediction_t pred = {
+        .xdot_next = (int16_t)out[2],
+        .y_next = (uint16_t)out[3],
+        .stride = (uint8_t)(s->index & 0xFFu),
+        .status = status,
+        .counter = next_counter(app, TX_PREDICTION),
+        .crc = 0,
+    };
+    (void)slipsense_apex_prediction_pack(data, &pred, sizeof data);
+    send_checked(app, SLIPSENSE_APEX_PREDICTION_FRAME_ID, data);
+}
+
+static void send_timing(ss_app_t *app, const ss_stride_t *s)
+{
+    uint8_t data[8];
+    struct slipsense_phase_timing_t m = {
+        .t_flight = s->t_flight_us > PHASE_TIMING_MAX ? PHASE_TIMING_MAX : s->t_flight_us,
+        .t_stance = s->t_stance_us > PHASE_TIMING_MAX ? PHASE_TIMING_MAX : s->t_stance_us,
+        .stride = (uint8_t)(s->index & 0xFFu),
+        .counter = next_counter(app, TX_TIMING),
+        .flags = s->flags,
+    };
+    (void)slipsense_phase_timing_pack(data, &m, sizeof data);
+    send(app, SLIPSENSE_PHASE_TIMING_FRAME_ID, data, SLIPSENSE_PHASE_TIMING_LENGTH);
+}
+
+/* Estimate from the stride and the command latched at its touchdown. A 7-input model also needs
+ * stride i-1; without it (first stride, or a gap) no estimate is sent, only PHASE_TIMING. */
+static void on_stride(ss_app_t *app, const ss_stride_t *s)
+{
+    const bool history = app->prev_valid && app->prev_index + 1u == s->index;
+    if (app->model_ok && (app->model->n_inputs == 4u || history)) {
+        const int32_t raw[SS_MLP_MAX_INPUTS] = {
+            duration_raw(s->t_flight_us), duration_raw(s->t_stance_us),
+            app->td_cmd.phi_raw,          app->td_cmd.leg_length_raw,
+            duration_raw(app->prev_t_stance_us), app->prev_cmd.phi_raw,
+            app->prev_cmd.leg_length_raw,
+        };
+        int32_t out[SS_MLP_N_OUTPUTS];
+        uint8_t mlp_status = 0;
+        (void)ss_mlp_infer(app->model, raw, out, &mlp_status);
+        if (mlp_status & SS_MLP_STATUS_OUT_OF_REGION) {
+            app->counters.out_of_region++;
+        }
+        app->counters.estimates++;
+        const uint8_t status =
+            (uint8_t)(mlp_status | stride_status(s->flags) | app->td_cmd_status);
+        send_estimate(app, s, out, status);
+    }
+    send_timing(app, s);
+    app->prev_valid = true;
+    app->prev_index = s->index;
+    app->prev_t_stance_us = s->t_stance_us;
+    app->prev_cmd = app->td_cmd;
+}
+
+static void drain_edges(ss_app_t *app)
+{
+    const uint32_t ov = ss_ring_overflows(&app->ring);
+    if (ov != app->ring_overflows_seen) {
+        /* edges were dropped somewhere among those queued: start over rather than pair the
+         * wrong ones */
+        ss_contact_resync(&app->contact, ov - app->ring_overflows_seen);
+        app->ring_overflows_seen = ov;
+    }
+    ss_edge_t e;
+    while (ss_ring_pop(&app->ring, &e)) {
+        ss_stride_t s;
+        switch (ss_contact_on_edge(&app->contact, e.t_us, e.closed != 0u, &s)) {
+        case SS_CONTACT_TOUCHDOWN: latch_command(app); break;
+        case SS_CONTACT_STRIDE: on_stride(app, &s); break;
+        case SS_CONTACT_NONE:
+        case SS_CONTACT_LIFTOFF: break;
+        }
+    }
+}
+
+/* ---- heartbeat ---- */
+
+static uint8_t node_state(const ss_app_t *app)
+{
+    if (!app->model_ok || ss_contact_is_stuck(&app->contact)) {
+        return SS_STATE_FAULT;
+    }
+    return app->contact.strides == 0u ? SS_STATE_WAITING : SS_STATE_RUNNING;
+}
+
+static void send_heartbeat(ss_app_t *app)
+{
+    uint8_t data[8];
+    app->state = node_state(app);
+    struct slipsense_node_status_t st = {
+        .uptime = app->uptime_ms,
+        .model_id = app->model_ok ? app->model->model_id : 0u,
+        .boot_id = app->cfg.boot_id,
+        .state = app->state,
+        .counter = next_counter(app, TX_STATUS),
+    };
+    (void)slipsense_node_status_pack(data, &st, sizeof data);
+    send(app, SLIPSENSE_NODE_STATUS_FRAME_ID, data, SLIPSENSE_NODE_STATUS_LENGTH);
+
+    const ss_contact_t *c = &app->contact;
+    struct slipsense_node_counters_t nc = {
+        .cmd_rejected = (uint8_t)(app->counters.cmd_rejected & 0xFFu),
+        .debounce_rejects = (uint8_t)(c->debounce_rejects & 0xFFu),
+        .stuck_switch = (uint8_t)(c->stuck_events & 0xFFu),
+        .missing_edges = (uint8_t)(c->missing_edges & 0xFFu),
+        .out_of_region = (uint8_t)(app->counters.out_of_region & 0xFFu),
+        .rx_unknown = (uint8_t)(app->counters.rx_unknown & 0xFFu),
+        /* frames dropped up to now; this frame's own fate shows in the next one */
+        .tx_dropped = (uint8_t)(app->counters.tx_dropped & 0xFFu),
+        .counter = next_counter(app, TX_COUNTERS),
+    };
+    (void)slipsense_node_counters_pack(data, &nc, sizeof data);
+    send(app, SLIPSENSE_NODE_COUNTERS_FRAME_ID, data, SLIPSENSE_NODE_COUNTERS_LENGTH);
+}
+
+static void advance_clock(ss_app_t *app, uint32_t now_us)
+{
+    if (!app->started) {
+        app->started = true;
+        app->last_now_us = now_us;
+        app->next_heartbeat_us = now_us; /* announce at once */
+        return;
+    }
+    const uint32_t dt = now_us - app->last_now_us;
+    if (dt >= 0x80000000u) {
+        return; /* the clock went back: keep the uptime monotonic */
+    }
+    app->last_now_us = now_us;
+    app->uptime_rem_us += dt;
+    app->uptime_ms += app->uptime_rem_us / 1000u;
+    app->uptime_rem_us %= 1000u;
+}
+
+void ss_app_poll(ss_app_t *app, uint32_t now_us)
+{
+    if (app->cfg.send == NULL) {
+        return; /* init refused the config */
+    }
+    advance_clock(app, now_us);
+    drain_edges(app);
+    ss_contact_poll(&app->contact, now_us);
+    if (time_reached(now_us, app->next_heartbeat_us)) {
+        send_heartbeat(app);
+        app->next_heartbeat_us += app->cfg.heartbeat_period_us;
+        if (time_reached(now_us, app->next_heartbeat_us)) {
+            /* more than a period late: no burst of catch-up heartbeats */
+            app->next_heartbeat_us = now_us + app->cfg.heartbeat_period_us;
+        }
+    }
+}
