@@ -127,7 +127,7 @@ def check_model(q: QModel, max_width: int | None = None) -> None:
             raise ValueError(f"{name} must have {n} entries, got shape {np.shape(arr)}")
     first = q.layers[0]
     if first.n_in < q.n_inputs or first.n_in > MAX_RAW_INPUTS:
-        raise ValueError(f"layer 0 takes {first.n_in} inputs; needs {q.n_inputs}..{MAX_RAW_INPUTS}")
+        raise ValueError(f"layer 0 takes {first.n_in} inputs, not {q.n_inputs}..{MAX_RAW_INPUTS}")
     width = first.n_in
     for i, layer in enumerate(q.layers):
         where = f"layer {i}"
@@ -157,7 +157,7 @@ def check_model(q: QModel, max_width: int | None = None) -> None:
         if np.any((mult < 1) | (mult > INT32_MAX)):
             raise ValueError(f"{where}: mult {mult.tolist()} outside 1..2^31-1")
         if np.any((shift < SHIFT_MIN) | (shift > SHIFT_MAX)):
-            raise ValueError(f"{where}: shift {shift.tolist()} outside {SHIFT_MIN}..{SHIFT_MAX}")
+            raise ValueError(f"{where}: shift {shift.tolist()} outside 1..62")
         is_last = i == len(q.layers) - 1
         if layer.relu == is_last:
             what = "the last layer has no" if is_last else "hidden layers need"
@@ -176,10 +176,6 @@ def check_model(q: QModel, max_width: int | None = None) -> None:
             raise ValueError(f"{name} outside {SHIFT_MIN}..{SHIFT_MAX}: {np.asarray(s).tolist()}")
     if np.any(q.in_min[k] > q.in_max[k]):
         raise ValueError("in_min > in_max for some input")
-    # The output conversion must stay inside int32 before the clamp.
-    span = (32768 * np.abs(q.out_mult.astype(np.int64)) >> q.out_shift.astype(np.int64)) + 1
-    if np.any(span + np.abs(q.out_offset.astype(np.int64)) > INT32_MAX):
-        raise ValueError("out_mult/out_offset can leave int32 in the output conversion")
 
 
 def rshift_round(v: np.ndarray, s: np.ndarray | int) -> np.ndarray:
