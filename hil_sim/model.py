@@ -42,6 +42,7 @@ class Failure(enum.IntEnum):
     COMMAND_OUT_OF_LIMITS = 5  # phi_td or zeta_td outside [PHI_TD_MIN, MAX] x [ZETA_TD_MIN, MAX]
     NO_FLIGHT = 6  # y' <= 0 at liftoff: no apex follows
     INVALID_INPUT = 7  # a non-finite state, command or ground height (batch and rollout paths)
+    NO_GAIT = 8  # dead-beat solver: no command inside the limits returns the runner to its apex
 
     @property
     def word(self) -> str:
