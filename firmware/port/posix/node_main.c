@@ -15,6 +15,7 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <getopt.h>
+#include <math.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -27,6 +28,14 @@
 #include "ss_app.h"
 #include "ss_posix_bus.h"
 
+/* The robot's free leg length L: the longest leg command accepted. The exporter writes it into
+ * the model header; without it (the test network) the application's default is kept. */
+#ifdef MODEL_DEFAULT_LEG_LENGTH_M
+#define SS_NODE_LEG_LENGTH_M (MODEL_DEFAULT_LEG_LENGTH_M)
+#else
+#define SS_NODE_LEG_LENGTH_M (-1.0)
+#endif
+
 static volatile sig_atomic_t g_stop = 0;
 
 static void on_signal(int sig) { g_stop = sig; }
@@ -37,6 +46,7 @@ typedef struct {
     bool edge_time_from_frame;
     long boot_id; /* -1: drawn at start */
     long debounce_us, stuck_timeout_us, heartbeat_us;
+    double leg_length_m;
     bool quiet;
 } node_options_t;
 
@@ -44,7 +54,7 @@ static void usage(FILE *out) {
     fprintf(out,
             "usage: slipsense_node [--bus SPEC] [--lockstep] [--edge-time arrival|frame]\n"
             "                      [--boot-id N] [--debounce-us US] [--stuck-timeout-us US]\n"
-            "                      [--heartbeat-us US] [--quiet] [--help]\n"
+            "                      [--heartbeat-us US] [--leg-length-m L] [--quiet] [--help]\n"
             "\n"
             "The slipsense firmware (core, application, the linked ss_model_default network) as a\n"
             "host process on a CAN bus, for software-in-the-loop runs. Runs until SIGINT/SIGTERM.\n"
@@ -60,9 +70,12 @@ static void usage(FILE *out) {
             "                        the frame's EdgeTime ('frame')\n"
             "  --boot-id N           NODE_STATUS.BootId 0..255 (default: drawn at start)\n"
             "  --debounce-us US      minimum phase duration; shorter edge pairs are bounces\n"
-            "                        (default: the application's)\n"
-            "  --stuck-timeout-us US no edge for this long is a stuck switch (default: the app's)\n"
+            "                        (default: the application's, 5000)\n"
+            "  --stuck-timeout-us US no edge for this long is a stuck switch (default: the\n"
+            "                        application's, 2000000)\n"
             "  --heartbeat-us US     NODE_STATUS/NODE_COUNTERS period (default 100000)\n"
+            "  --leg-length-m L      the robot's free leg length: longest leg command accepted\n"
+            "                        (default: the model header's, else the application's 1 m)\n"
             "  --quiet               no start/stop lines on stdout\n"
             "  --help                this text\n",
             SS_UDP_DEFAULT_GROUP, SS_UDP_DEFAULT_PORT);
@@ -88,6 +101,7 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
         {"debounce-us", required_argument, NULL, 'd'},
         {"stuck-timeout-us", required_argument, NULL, 's'},
         {"heartbeat-us", required_argument, NULL, 'H'},
+        {"leg-length-m", required_argument, NULL, 'L'},
         {"quiet", no_argument, NULL, 'q'},
         {"help", no_argument, NULL, 'h'},
         {NULL, 0, NULL, 0},
@@ -113,11 +127,17 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
             ok = parse_long(optarg, 0, 10000000, &o->debounce_us);
             break;
         case 's':
-            ok = parse_long(optarg, 1, 2000000000, &o->stuck_timeout_us);
+            ok = parse_long(optarg, 1, 2147483647, &o->stuck_timeout_us);
             break;
         case 'H':
             ok = parse_long(optarg, 1000, 10000000, &o->heartbeat_us);
             break;
+        case 'L': {
+            char *end = NULL;
+            o->leg_length_m = strtod(optarg, &end);
+            ok = end != optarg && *end == '\0' && o->leg_length_m > 0.0 && o->leg_length_m <= 6.5535;
+            break;
+        }
         case 'q':
             o->quiet = true;
             break;
@@ -133,7 +153,8 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
                     c == 'e' ? "edge-time (arrival or frame)"
                     : c == 'i' ? "boot-id (0..255)"
                     : c == 'd' ? "debounce-us (0..10000000)"
-                    : c == 's' ? "stuck-timeout-us (1..2000000000)"
+                    : c == 's' ? "stuck-timeout-us (1..2147483647)"
+                    : c == 'L' ? "leg-length-m (0 < L <= 6.5535)"
                                : "heartbeat-us (1000..10000000)");
             return 2;
         }
@@ -202,7 +223,7 @@ static void on_stimulus(ss_app_t *app, const ss_can_frame_t *f, const node_optio
 }
 
 int main(int argc, char **argv) {
-    node_options_t o = {NULL, false, false, -1, -1, -1, 100000, false};
+    node_options_t o = {NULL, false, false, -1, -1, -1, -1, SS_NODE_LEG_LENGTH_M, false};
     int rc = parse_options(argc, argv, &o);
     if (rc != 0) {
         return rc;
@@ -227,18 +248,31 @@ int main(int argc, char **argv) {
     cfg.send = send_frame;
     cfg.send_ctx = &bus;
     cfg.boot_id = o.boot_id >= 0 ? (uint8_t)o.boot_id : draw_boot_id();
-    cfg.heartbeat_period_us = (uint32_t)o.heartbeat_us;
+    if (o.heartbeat_us >= 0) {
+        cfg.heartbeat_period_us = (uint32_t)o.heartbeat_us;
+    }
     if (o.debounce_us >= 0) {
         cfg.debounce_us = (uint32_t)o.debounce_us;
     }
     if (o.stuck_timeout_us >= 0) {
         cfg.stuck_timeout_us = (uint32_t)o.stuck_timeout_us;
     }
+    if (o.leg_length_m > 0.0) {
+        cfg.leg_length_max_raw = (uint16_t)lround(o.leg_length_m * 1e4);
+    }
+    if (cfg.default_leg_length_raw > cfg.leg_length_max_raw) {
+        cfg.default_leg_length_raw = cfg.leg_length_max_raw;
+    }
     static ss_app_t app;
     if (!ss_app_init(&app, &ss_model_default, &cfg)) {
-        fprintf(stderr, "slipsense_node: error: the linked model fails ss_model_check()\n");
-        bus.ops->close(&bus);
-        return 1;
+        if (app.init_status == SS_APP_ERR_CONFIG) {
+            fprintf(stderr, "slipsense_node: error: the application refused its configuration\n");
+            bus.ops->close(&bus);
+            return 1;
+        }
+        /* like the target: the node still runs, in FAULT state (heartbeats only) */
+        fprintf(stderr, "slipsense_node: warning: the linked model fails ss_model_check: %s\n",
+                ss_model_status_str((ss_model_status_t)app.init_status));
     }
     /* In lockstep the clock starts at 0 and only stimulus frames move it. */
     uint32_t clock_us = o.lockstep ? 0u : monotonic_us();
