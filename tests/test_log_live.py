@@ -25,7 +25,7 @@ def test_live_view_shows_node_rates_and_signals():
     screen = view.render(now)
     last_beat = max(m.timestamp for m in msgs if m.arbitration_id == 0x300) - START_TIME
     shown = re.search(r"node: running, uptime ([0-9.]+) s", screen)
-    assert shown and abs(float(shown.group(1)) - last_beat) <= 0.05  # the generator's Uptime
+    assert shown and abs(float(shown.group(1)) - last_beat) <= 0.06  # shown to 0.1 s
     assert f"model id 0x{MODEL_ID:04X}, boot id {BOOT_ID}" in screen
     assert "errors: none" in screen and "counter gaps: 0 lost, 0 duplicated" in screen
     # NODE_STATUS is a 10 Hz heartbeat; a stride takes about 0.57 s here.
