@@ -148,8 +148,11 @@ def cmd_estimate(args: argparse.Namespace) -> int:
 def _robot(args: argparse.Namespace):
     from model_export.quantize import QuantizeError, Robot
 
+    kw = {"leg_length": args.leg_length}
+    if args.gravity is not None:
+        kw["gravity"] = args.gravity
     try:
-        return Robot(leg_length=args.leg_length, gravity=args.gravity)
+        return Robot(**kw)
     except QuantizeError as exc:
         raise CliError(f"--leg-length/--gravity: {exc}") from None
 
@@ -168,8 +171,8 @@ def _robot_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--leg-length", type=float, default=1.0,
                    help="robot free leg length L in m: scales raw durations and leg lengths "
                    "(default 1.0)")
-    p.add_argument("--gravity", type=float, default=9.81,
-                   help="gravity g in m/s^2 (default 9.81)")
+    p.add_argument("--gravity", type=float, default=None,
+                   help="gravity g in m/s^2 (default hil_sim.units.G_STANDARD, 9.81)")
 
 
 def cmd_export(args: argparse.Namespace) -> int:

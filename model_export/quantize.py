@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hil_sim.units import G_STANDARD
 from model_export.features import FEATURES, OUTPUTS
 from model_export.qref import (
     INT16_MAX,
@@ -66,7 +67,7 @@ class Robot:
     """The robot the firmware runs on: free leg length L [m] and gravity g [m/s^2]."""
 
     leg_length: float = 1.0
-    gravity: float = 9.81
+    gravity: float = G_STANDARD
 
     def __post_init__(self) -> None:
         for name in ("leg_length", "gravity"):
@@ -91,15 +92,15 @@ def _signal(frame: str, name: str) -> tuple[float, float]:
 
 def _nondim_per_si(kind: str, robot: Robot) -> float:
     """Non-dimensional value of one SI unit of this kind of quantity (hil_sim.units)."""
-    from hil_sim import units
+    from hil_sim.units import Units
 
-    L, g = robot.leg_length, robot.gravity
+    u = Units(leg_length=robot.leg_length, g=robot.gravity)
     if kind == "time":
-        return float(units.time_to_nondim(1.0, L, g))
+        return float(u.time_from_si(1.0))
     if kind == "speed":
-        return float(units.speed_to_nondim(1.0, L, g))
+        return float(u.speed_from_si(1.0))
     if kind == "length":
-        return float(units.length_to_nondim(1.0, L))
+        return float(u.length_from_si(1.0))
     if kind == "angle":
         return 1.0
     raise AssertionError(kind)
