@@ -17,7 +17,7 @@ import pytest
 from host import bus, recorder
 from host.cli import main
 from host.logread import LogFrame, read_log
-from host.synthetic import synthetic_run
+from host.synthetic import synthetic_run, write_log
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -202,3 +202,21 @@ def test_synthetic_run_is_deterministic():
         [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in b]
     c = synthetic_run(10, seed=2)
     assert [bytes(m.data) for m in a] != [bytes(m.data) for m in c]
+
+
+def test_can_player_replay_records_the_same_frames(tmp_path):
+    """Interop: a run replayed with python-can's player onto the bus records to the same frames."""
+    run = synthetic_run(8)
+    src = write_log(run, tmp_path / "src.log")
+    spec, out = _udp_spec(), tmp_path / "replayed.log"
+    group, port = bus.parse_bus_spec(spec).channel, bus.parse_bus_spec(spec).port
+    proc = _start_recorder(spec, out)
+    subprocess.run([sys.executable, "-m", "can.player", "-i", "udp_multicast", "-c", group,
+                    "--bus-kwargs", f"port={port}", "--ignore-timestamps", "-g", "0.0005",
+                    str(src)], check=True, capture_output=True, timeout=60)
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=10)
+    got = _frames(out)
+    assert [(m.arbitration_id, bytes(m.data)) for m in got] == \
+        [(m.arbitration_id, bytes(m.data)) for m in run]
