@@ -182,8 +182,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     robot = _robot(args)
     try:
         model = load_model(args.model)
-        paths = export_model(model, args.out, args.name, robot, model_arg=args.model,
-                             out_arg=str(args.out), golden_count=args.golden)
+        paths = export_model(model, args.out, args.name, robot, golden_count=args.golden)
     except (ModelError, ExportError) as exc:
         raise CliError(str(exc)) from None
     print(f"export: {model.name} -> " + ", ".join(str(p) for p in paths))
@@ -282,7 +281,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--seed", type=int, default=0, help="seed of the split, init and shuffling (default 0)"
     )
-    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: faster on a shared 2-core machine)")
     p.add_argument(
         "--limit", type=int, default=None, help="use only the first N samples (default all)"
     )

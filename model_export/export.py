@@ -257,8 +257,10 @@ def render_h(q: QModel, name: str, card: Mapping[str, Any], robot: Robot) -> str
     return "\n".join(lines) + "\n"
 
 
-def export_command(model_arg: str, out_arg: str, name: str, robot: Robot) -> str:
-    cmd = f"slipsense export --model {model_arg} --out {out_arg} --name {name}"
+def export_command(model_name: str, name: str, robot: Robot) -> str:
+    """The regenerate line written into the C file: no paths, so the bytes depend on the model
+    and the options only."""
+    cmd = f"slipsense export --model {model_name} --out <this directory> --name {name}"
     if robot != Robot():
         cmd += f" --leg-length {robot.leg_length!r} --gravity {robot.gravity!r}"
     return cmd
@@ -293,8 +295,6 @@ def export_model(
     name: str | None = None,
     robot: Robot | None = None,
     *,
-    model_arg: str | None = None,
-    out_arg: str | None = None,
     golden_count: int = GOLDEN_COUNT,
 ) -> list[Path]:
     """Quantize a LoadedModel and write model_<name>.c/.h and golden_<name>.csv into out_dir."""
@@ -304,6 +304,6 @@ def export_model(
         q = quantize_loaded(model, robot)
     except QuantizeError as exc:
         raise ExportError(str(exc)) from None
-    command = export_command(model_arg or name, out_arg or str(out_dir), name, robot)
+    command = export_command(str(model.card["name"]), name, robot)
     files = render(q, name, model.card, robot, command, golden_count)
     return files.write(out_dir)
