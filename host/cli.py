@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # Modules that contribute subcommands, in the order they appear in --help.
-COMMAND_MODULES = ("hil_sim.cli", "model_export.cli", "host.log_cli")
+COMMAND_MODULES = ("hil_sim.cli", "model_export.cli", "host.log_cli", "hil_sim.sil_cli")
 
 
 class CliError(Exception):
