@@ -173,3 +173,75 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
     est, status = backend.estimate(X)
     write_estimates(out_path, est, status)
     return len(X), int(np.count_nonzero(status))
+
+
+def accuracy_allowance(float_mae: np.ndarray) -> np.ndarray:
+    """How much the quantized model's MAE may exceed the float model's, per output (issue 5):
+    10% of the float MAE or 0.0002, whichever is larger."""
+    return np.maximum(0.1 * np.asarray(float_mae), 2e-4)
+
+
+def compare_on_test_set(model: Any, ds: Any, robot: Robot | None = None, sensor: Any = None,
+                        test_only: bool = True, per_channel: bool = False) -> dict[str, Any]:
+    """MAE per output of the float and the quantized (reference) model against the dataset's
+    true apexes, on the held-out test runners of the model's own split (E1's split_runners with
+    the card's seed), or on every sample when ``test_only`` is False (a fresh dataset)."""
+    from model_export.features import OUTPUTS, feature_matrix
+    from model_export.train import split_runners
+
+    robot = robot or Robot()
+    mask = (split_runners(ds.runner, int(model.card.get("seed", 0)))[2] if test_only
+            else np.ones(len(ds), dtype=bool))
+    X = feature_matrix(ds.features(sensor, seed=1), model.inputs)[mask]
+    Y = ds.targets[mask]
+    ref = ReferenceBackend(model, robot, quantize_loaded(model, robot, per_channel=per_channel))
+    q_est, status = ref.estimate(X)
+    f_mae = np.abs(model.predict(X) - Y).mean(axis=0)
+    q_mae = np.abs(q_est - Y).mean(axis=0)
+    return {
+        "samples": int(mask.sum()),
+        "outputs": list(OUTPUTS),
+        "float_mae": f_mae,
+        "quantized_mae": q_mae,
+        "allowance": accuracy_allowance(f_mae),
+        "status_nonzero": int(np.count_nonzero(status)),
+        "model_id": ref.q.model_id,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print float vs quantized MAE on a dataset's test split as a markdown table."""
+    import argparse
+
+    from model_export.card import load_model
+    from model_export.dataset import TYPICAL_SENSOR, load_dataset
+
+    p = argparse.ArgumentParser(
+        prog="python -m model_export.backends",
+        description="Float vs quantized (integer reference) MAE per output on the test runners "
+        "of a dataset from `slipsense dataset`, noise-free and with the typical sensor errors.")
+    p.add_argument("--model", default="default", help="model name or card path (default default)")
+    p.add_argument("--dataset", type=Path, default=Path("build/dataset/dataset.npz"),
+                   help="dataset .npz the model was trained on (default build/dataset/dataset.npz)")
+    p.add_argument("--per-channel", action="store_true",
+                   help="quantize weights per output row (reference only; the C has one scale)")
+    p.add_argument("--leg-length", type=float, default=1.0, help="L in m (default 1.0)")
+    args = p.parse_args(argv)
+    model = load_model(args.model)
+    ds = load_dataset(args.dataset)
+    robot = Robot(leg_length=args.leg_length)
+    print("| model | sensor | test samples | output | float MAE | quantized MAE | excess | "
+          "allowed | status != 0 |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for label, sensor in (("noise-free", None), ("typical", TYPICAL_SENSOR)):
+        r = compare_on_test_set(model, ds, robot, sensor, per_channel=args.per_channel)
+        for k, name in enumerate(r["outputs"]):
+            f, q, a = r["float_mae"][k], r["quantized_mae"][k], r["allowance"][k]
+            print(f"| {model.name}{' (per-channel)' if args.per_channel else ''} | {label} | "
+                  f"{r['samples']} | {name} | {f:.6f} | {q:.6f} | {q - f:+.6f} | {a:.6f} | "
+                  f"{r['status_nonzero']} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

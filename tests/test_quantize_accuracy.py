@@ -1,0 +1,31 @@
+"""Issue 5: the quantized committed models lose at most max(10% of the float MAE, 0.0002) per
+output against the true apex. Measured on a fresh dataset (a seed the training set does not use,
+so every runner is held out); docs/results.md has the figures on the training run's test split."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from model_export.backends import compare_on_test_set
+from model_export.card import load_model
+from model_export.dataset import generate
+from model_export.quantize import Robot
+
+
+@pytest.fixture(scope="module")
+def fresh_dataset():
+    return generate(20000, seed=90210, progress=False)
+
+
+@pytest.mark.parametrize("name", ["default", "four_input"])
+def test_quantized_mae_within_allowance(fresh_dataset, name):
+    model = load_model(name)
+    r = compare_on_test_set(model, fresh_dataset, Robot(), test_only=False)
+    excess = r["quantized_mae"] - r["float_mae"]
+    assert np.all(excess <= r["allowance"]), (
+        f"{name}: float MAE {r['float_mae']}, quantized {r['quantized_mae']}, "
+        f"allowed excess {r['allowance']}"
+    )
+    # The float model itself must be the trained one, not a constant (guards the comparison).
+    assert np.all(r["float_mae"] < 0.05)
