@@ -47,6 +47,7 @@ typedef bool (*ss_can_send_fn)(void *ctx, const ss_can_frame_t *frame);
 
 #define SS_APP_DEFAULT_HEARTBEAT_US 100000u /* 10 Hz */
 #define SS_APP_ERR_CONFIG (-100)
+#define SS_APP_N_TX 5u /* frames the node sends, each with its own alive counter */
 
 typedef struct {
     ss_can_send_fn send;
@@ -103,9 +104,10 @@ typedef struct {
 
     /* the previous emitted stride, for a 7-input model */
     bool prev_valid;
-    uint32_t prev_index;
+    uint32_t prev_t_lo_us; /* its liftoff: the next stride continues it if it starts there */
     uint32_t prev_t_stance_us;
     ss_leg_cmd_t prev_cmd;
+    uint8_t pending_status; /* stride status bits of strides sent without an estimate */
 
     /* clock, heartbeat */
     bool started;
@@ -114,8 +116,8 @@ typedef struct {
     uint32_t uptime_rem_us;
     uint32_t next_heartbeat_us;
 
-    uint8_t tx_counter[4]; /* alive counters: estimate, prediction, timing, status/counters */
-    uint8_t counters_counter;
+    uint8_t tx_counter[SS_APP_N_TX]; /* alive counters: estimate, prediction, timing, status,
+                                        counters */
     ss_app_counters_t counters;
     uint8_t state;
 } ss_app_t;

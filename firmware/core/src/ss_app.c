@@ -7,6 +7,7 @@
 #include "ss_crc8.h"
 
 enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_N };
+_Static_assert(TX_N == SS_APP_N_TX, "one alive counter per sent frame");
 
 #define COUNTER_MASK 0x0Fu      /* 4-bit alive counters */
 #define COUNTER_MAX_ADVANCE 8u  /* a LEG_COMMAND counter 1..8 ahead is new; 0 or behind is stale */
@@ -225,10 +226,14 @@ static void send_timing(ss_app_t *app, const ss_stride_t *s)
 }
 
 /* Estimate from the stride and the command latched at its touchdown. A 7-input model also needs
- * stride i-1; without it (first stride, or a gap) no estimate is sent, only PHASE_TIMING. */
+ * stride i-1, the stride that ended at this one's starting liftoff; without it (first stride, or
+ * a gap) no estimate is sent, only PHASE_TIMING, and the stride's status bits wait for the next
+ * estimate so that none is lost. */
 static void on_stride(ss_app_t *app, const ss_stride_t *s)
 {
-    const bool history = app->prev_valid && app->prev_index + 1u == s->index;
+    const uint32_t t_lo_before = s->t_td_us - s->t_flight_us;
+    const bool history = app->prev_valid && app->prev_t_lo_us == t_lo_before;
+    const uint8_t stride_st = stride_status(s->flags);
     if (app->model_ok && (app->model->n_inputs == 4u || history)) {
         const int32_t raw[SS_MLP_MAX_INPUTS] = {
             duration_raw(s->t_flight_us), duration_raw(s->t_stance_us),
@@ -244,12 +249,15 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
         }
         app->counters.estimates++;
         const uint8_t status =
-            (uint8_t)(mlp_status | stride_status(s->flags) | app->td_cmd_status);
+            (uint8_t)(mlp_status | stride_st | app->pending_status | app->td_cmd_status);
+        app->pending_status = 0;
         send_estimate(app, s, out, status);
+    } else {
+        app->pending_status |= stride_st;
     }
     send_timing(app, s);
     app->prev_valid = true;
-    app->prev_index = s->index;
+    app->prev_t_lo_us = s->t_lo_us;
     app->prev_t_stance_us = s->t_stance_us;
     app->prev_cmd = app->td_cmd;
 }

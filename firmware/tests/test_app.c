@@ -1,0 +1,548 @@
+/* The node application: leg command checks, unknown frames, heartbeat, estimate frames at
+ * liftoff (decoded with the generated unpack), TX drops, stuck switch, lost edges. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+#include <cmocka.h>
+
+#include "model_default.h"
+#include "slipsense.h"
+#include "ss_app.h"
+#include "ss_crc8.h"
+
+#define MAX_FRAMES 512
+
+typedef struct {
+    ss_can_frame_t frames[MAX_FRAMES];
+    uint32_t t_us[MAX_FRAMES]; /* the poll time at which each was sent */
+    unsigned n;
+    bool fail; /* simulate "no mailbox free" */
+    uint32_t now;
+} bus_t;
+
+static bus_t bus;
+static ss_app_t app;
+
+static bool fake_send(void *ctx, const ss_can_frame_t *f)
+{
+    bus_t *b = ctx;
+    if (b->fail) {
+        return false;
+    }
+    if (b->n < MAX_FRAMES) {
+        b->t_us[b->n] = b->now;
+        b->frames[b->n++] = *f;
+    }
+    return true;
+}
+
+static ss_app_config_t config(void)
+{
+    ss_app_config_t cfg;
+    ss_app_config_defaults(&cfg);
+    cfg.send = fake_send;
+    cfg.send_ctx = &bus;
+    cfg.boot_id = 42;
+    cfg.leg_length_max_raw = 10000;
+    return cfg;
+}
+
+static int setup(void **state)
+{
+    (void)state;
+    memset(&bus, 0, sizeof bus);
+    const ss_app_config_t cfg = config();
+    assert_true(ss_app_init(&app, &ss_model_default, &cfg));
+    return 0;
+}
+
+static void poll(uint32_t t)
+{
+    bus.now = t;
+    ss_app_poll(&app, t);
+}
+
+static unsigned count_id(uint32_t id)
+{
+    unsigned n = 0;
+    for (unsigned i = 0; i < bus.n; i++) {
+        n += bus.frames[i].id == id;
+    }
+    return n;
+}
+
+static const ss_can_frame_t *last_id(uint32_t id)
+{
+    for (unsigned i = bus.n; i-- > 0;) {
+        if (bus.frames[i].id == id) {
+            return &bus.frames[i];
+        }
+    }
+    return NULL;
+}
+
+/* Bytes from host.protocol.encode("LEG_COMMAND", {...}, counter=...): independent of this code. */
+static const uint8_t k_cmd_py_1[8] = {0x38, 0x4A, 0x1C, 0x25, 0x03, 0x00, 0x01, 0xD5};
+/* PhiTd 1.9, LegLengthTd 0.95, Stride 3, counter 1 */
+static const uint8_t k_cmd_py_2[8] = {0x20, 0x4E, 0x28, 0x23, 0x04, 0x00, 0x02, 0xE5};
+/* PhiTd 2.0, LegLengthTd 0.9, Stride 4, counter 2 */
+
+static ss_can_frame_t frame(uint32_t id, const uint8_t *data, uint8_t len)
+{
+    ss_can_frame_t f;
+    memset(&f, 0, sizeof f);
+    f.id = id;
+    f.len = len;
+    memcpy(f.data, data, len > 8 ? 8 : len);
+    return f;
+}
+
+/* A LEG_COMMAND built with the generated pack and the frame check value. */
+static ss_can_frame_t leg_cmd(uint16_t phi, uint16_t leg, uint8_t counter)
+{
+    struct slipsense_leg_command_t m = {.phi_td = phi, .leg_length_td = leg, .stride = 0,
+                                        .counter = counter, .crc = 0};
+    uint8_t d[8];
+    assert_int_equal(slipsense_leg_command_pack(d, &m, sizeof d), 8);
+    d[7] = ss_frame_check_value(SLIPSENSE_LEG_COMMAND_FRAME_ID, d);
+    return frame(SLIPSENSE_LEG_COMMAND_FRAME_ID, d, 8);
+}
+
+static ss_rx_result_t rx(ss_can_frame_t f)
+{
+    return ss_app_on_can_rx(&app, &f);
+}
+
+/* ---- leg commands ---- */
+
+static void test_python_encoded_commands_accepted(void **state)
+{
+    (void)state;
+    assert_int_equal(rx(frame(0x100, k_cmd_py_1, 8)), SS_RX_ACCEPTED);
+    assert_int_equal(app.active.phi_raw, 19000);
+    assert_int_equal(app.active.leg_length_raw, 9500);
+    assert_int_equal(rx(frame(0x100, k_cmd_py_2, 8)), SS_RX_ACCEPTED);
+    assert_int_equal(app.active.phi_raw, 20000);
+    assert_int_equal(app.active.leg_length_raw, 9000);
+    assert_int_equal(app.counters.cmd_rejected, 0);
+}
+
+static void test_bad_crc_rejected(void **state)
+{
+    (void)state;
+    uint8_t d[8];
+    memcpy(d, k_cmd_py_1, 8);
+    d[7] ^= 0x01;
+    assert_int_equal(rx(frame(0x100, d, 8)), SS_RX_REJECTED);
+    memcpy(d, k_cmd_py_1, 8);
+    d[0] ^= 0x10; /* payload changed, Crc not */
+    assert_int_equal(rx(frame(0x100, d, 8)), SS_RX_REJECTED);
+    assert_int_equal(app.counters.cmd_rejected, 2);
+    assert_false(app.have_cmd);
+    assert_int_equal(app.active.phi_raw, 19000); /* still the default */
+}
+
+static void test_wrong_length_rejected(void **state)
+{
+    (void)state;
+    assert_int_equal(rx(frame(0x100, k_cmd_py_1, 7)), SS_RX_REJECTED);
+    assert_int_equal(rx(frame(0x100, k_cmd_py_1, 0)), SS_RX_REJECTED);
+    ss_can_frame_t f = frame(0x100, k_cmd_py_1, 8);
+    f.len = 200; /* never read past data[8] */
+    assert_int_equal(rx(f), SS_RX_REJECTED);
+    assert_int_equal(app.counters.cmd_rejected, 3);
+    assert_false(app.have_cmd);
+}
+
+static void test_stale_counter_rejected(void **state)
+{
+    (void)state;
+    assert_int_equal(rx(leg_cmd(19000, 9500, 5)), SS_RX_ACCEPTED);
+    assert_int_equal(rx(leg_cmd(18000, 9500, 5)), SS_RX_REJECTED); /* repeated */
+    assert_int_equal(rx(leg_cmd(18000, 9500, 4)), SS_RX_REJECTED); /* behind */
+    assert_int_equal(rx(leg_cmd(18000, 9500, 14)), SS_RX_REJECTED); /* 9 ahead = 7 behind */
+    assert_int_equal(app.active.phi_raw, 19000);
+    assert_int_equal(rx(leg_cmd(18000, 9500, 7)), SS_RX_ACCEPTED); /* one frame lost: fine */
+    assert_int_equal(rx(leg_cmd(17000, 9500, 15)), SS_RX_ACCEPTED); /* 8 ahead */
+    assert_int_equal(rx(leg_cmd(16000, 9500, 0)), SS_RX_ACCEPTED); /* wraps modulo 16 */
+    assert_int_equal(app.active.phi_raw, 16000);
+    assert_int_equal(app.counters.cmd_rejected, 3);
+}
+
+static void test_out_of_range_rejected(void **state)
+{
+    (void)state;
+    assert_int_equal(rx(leg_cmd(0, 9500, 1)), SS_RX_REJECTED);     /* phi = 0 */
+    assert_int_equal(rx(leg_cmd(31416, 9500, 1)), SS_RX_REJECTED); /* phi = pi */
+    assert_int_equal(rx(leg_cmd(65535, 9500, 1)), SS_RX_REJECTED);
+    assert_int_equal(rx(leg_cmd(19000, 0, 1)), SS_RX_REJECTED);     /* length 0 */
+    assert_int_equal(rx(leg_cmd(19000, 10001, 1)), SS_RX_REJECTED); /* longer than the leg */
+    assert_int_equal(app.counters.cmd_rejected, 5);
+    assert_false(app.have_cmd);
+    assert_int_equal(rx(leg_cmd(31415, 10000, 1)), SS_RX_ACCEPTED); /* both at their limits */
+    assert_int_equal(rx(leg_cmd(1, 1, 2)), SS_RX_ACCEPTED);
+}
+
+static void test_unknown_and_foreign_frames(void **state)
+{
+    (void)state;
+    const uint8_t d[8] = {0};
+    assert_int_equal(rx(frame(0x123, d, 8)), SS_RX_UNKNOWN);
+    assert_int_equal(rx(frame(0x7FF, d, 0)), SS_RX_UNKNOWN);
+    assert_int_equal(rx(frame(0x1FFFFFFF, d, 8)), SS_RX_UNKNOWN);
+    ss_can_frame_t f = frame(0x555, d, 8);
+    f.len = 255;
+    assert_int_equal(rx(f), SS_RX_UNKNOWN);
+    assert_int_equal(app.counters.rx_unknown, 4);
+    /* in the DBC, but not the node's to consume: not errors */
+    assert_int_equal(rx(frame(SLIPSENSE_SIM_TRUTH_APEX_FRAME_ID, d, 8)), SS_RX_IGNORED);
+    assert_int_equal(rx(frame(SLIPSENSE_APEX_ESTIMATE_FRAME_ID, d, 3)), SS_RX_IGNORED);
+    assert_int_equal(app.counters.rx_unknown, 4);
+    assert_int_equal(app.counters.cmd_rejected, 0);
+    poll(0); /* and they show on the bus */
+    struct slipsense_node_counters_t nc;
+    const ss_can_frame_t *c = last_id(SLIPSENSE_NODE_COUNTERS_FRAME_ID);
+    assert_non_null(c);
+    assert_int_equal(slipsense_node_counters_unpack(&nc, c->data, c->len), 0);
+    assert_int_equal(nc.rx_unknown, 4);
+}
+
+/* ---- heartbeat ---- */
+
+static void test_heartbeat_period(void **state)
+{
+    (void)state;
+    const uint32_t t0 = 123456;
+    for (uint32_t t = 0; t <= 1000000; t += 10000) {
+        poll(t0 + t);
+    }
+    /* at t0, t0 + 100 ms, ..., t0 + 1 s */
+    assert_int_equal(count_id(SLIPSENSE_NODE_STATUS_FRAME_ID), 11);
+    assert_int_equal(count_id(SLIPSENSE_NODE_COUNTERS_FRAME_ID), 11);
+    unsigned k = 0;
+    for (unsigned i = 0; i < bus.n; i++) {
+        if (bus.frames[i].id != SLIPSENSE_NODE_STATUS_FRAME_ID) {
+            continue;
+        }
+        assert_int_equal(bus.t_us[i], t0 + 100000u * k);
+        struct slipsense_node_status_t st;
+        assert_int_equal(slipsense_node_status_unpack(&st, bus.frames[i].data, bus.frames[i].len),
+                         0);
+        assert_int_equal(st.uptime, 100u * k); /* ms since the first poll */
+        assert_int_equal(st.model_id, ss_model_default.model_id);
+        assert_int_equal(st.boot_id, 42);
+        assert_int_equal(st.state, SS_STATE_WAITING);
+        assert_int_equal(st.counter, k % 16u);
+        k++;
+    }
+}
+
+static void test_heartbeat_across_timer_wrap_and_late_poll(void **state)
+{
+    (void)state;
+    poll(UINT32_MAX - 50000u);
+    poll(49999u); /* 100 ms later, across the wrap */
+    assert_int_equal(count_id(SLIPSENSE_NODE_STATUS_FRAME_ID), 2);
+    poll(49999u + 350000u); /* 350 ms late: one heartbeat, not a burst */
+    assert_int_equal(count_id(SLIPSENSE_NODE_STATUS_FRAME_ID), 3);
+    poll(49999u + 400000u);
+    assert_int_equal(count_id(SLIPSENSE_NODE_STATUS_FRAME_ID), 3);
+    poll(49999u + 450000u);
+    assert_int_equal(count_id(SLIPSENSE_NODE_STATUS_FRAME_ID), 4);
+    struct slipsense_node_status_t st;
+    const ss_can_frame_t *f = last_id(SLIPSENSE_NODE_STATUS_FRAME_ID);
+    slipsense_node_status_unpack(&st, f->data, f->len);
+    assert_int_equal(st.uptime, 550); /* ms */
+}
+
+/* ---- strides ---- */
+
+static void check_crc(const ss_can_frame_t *f)
+{
+    assert_int_equal(f->len, 8);
+    assert_int_equal(f->data[7], ss_frame_check_value(f->id, f->data));
+}
+
+static void run_stride(uint32_t td, uint32_t lo)
+{
+    assert_true(ss_app_on_edge(&app, td, true));
+    poll(td);
+    assert_true(ss_app_on_edge(&app, lo, false));
+    poll(lo);
+}
+
+static void test_estimate_frames_at_liftoff(void **state)
+{
+    (void)state;
+    assert_true(ss_app_on_edge(&app, 1000, false));
+    poll(1000);
+    rx(leg_cmd(19000, 9500, 1));
+    run_stride(401000, 601000); /* stride 0: no history yet for the 7-input model */
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 0);
+    assert_int_equal(count_id(SLIPSENSE_PHASE_TIMING_FRAME_ID), 1);
+    const ss_can_frame_t *f = last_id(SLIPSENSE_PHASE_TIMING_FRAME_ID);
+    struct slipsense_phase_timing_t pt;
+    assert_int_equal(slipsense_phase_timing_unpack(&pt, f->data, f->len), 0);
+    assert_int_equal(pt.t_flight, 400000);
+    assert_int_equal(pt.t_stance, 200000);
+    assert_int_equal(pt.stride, 0);
+    assert_int_equal(pt.flags, 0);
+
+    rx(leg_cmd(18000, 9000, 2));
+    run_stride(1001000, 1151000); /* stride 1: T_f 400000, T_s 150000 */
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 1);
+    unsigned before = 0;
+    while (bus.frames[before].id != SLIPSENSE_APEX_ESTIMATE_FRAME_ID) {
+        before++;
+    }
+    /* order: estimate, prediction, timing */
+    assert_int_equal(bus.frames[before].id, SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    assert_int_equal(bus.frames[before + 1].id, SLIPSENSE_APEX_PREDICTION_FRAME_ID);
+    assert_int_equal(bus.frames[before + 2].id, SLIPSENSE_PHASE_TIMING_FRAME_ID);
+    assert_int_equal(bus.t_us[before], 1151000); /* sent in the poll that saw the liftoff */
+
+    const int32_t raw[7] = {400000, 150000, 18000, 9000, 200000, 19000, 9500};
+    int32_t out[4];
+    uint8_t mst;
+    ss_mlp_infer(&ss_model_default, raw, out, &mst);
+    assert_int_equal(mst, 0); /* the vector is inside the trained region */
+
+    struct slipsense_apex_estimate_t est;
+    f = &bus.frames[before];
+    check_crc(f);
+    assert_int_equal(slipsense_apex_estimate_unpack(&est, f->data, f->len), 0);
+    assert_int_equal(est.xdot, out[0]);
+    assert_int_equal(est.y, out[1]);
+    assert_int_equal(est.stride, 1);
+    assert_int_equal(est.status, 0);
+    assert_int_equal(est.counter, 0);
+    struct slipsense_apex_prediction_t pred;
+    f = &bus.frames[before + 1];
+    check_crc(f);
+    assert_int_equal(slipsense_apex_prediction_unpack(&pred, f->data, f->len), 0);
+    assert_int_equal(pred.xdot_next, out[2]);
+    assert_int_equal(pred.y_next, out[3]);
+    assert_int_equal(pred.stride, 1);
+    assert_int_equal(pred.status, 0);
+
+    /* stride 2 without a new command: the last one is used and flagged */
+    run_stride(1551000, 1751000);
+    f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    assert_int_equal(slipsense_apex_estimate_unpack(&est, f->data, f->len), 0);
+    assert_int_equal(est.status & SS_STATUS_STALE_CMD, SS_STATUS_STALE_CMD);
+    assert_int_equal(est.stride, 2);
+    assert_int_equal(est.counter, 1);
+    const int32_t raw2[7] = {400000, 200000, 18000, 9000, 150000, 18000, 9000};
+    ss_mlp_infer(&ss_model_default, raw2, out, &mst);
+    assert_int_equal(est.xdot, out[0]);
+    assert_int_equal(est.y, out[1]);
+}
+
+static void test_no_command_since_boot_flagged(void **state)
+{
+    (void)state;
+    ss_app_on_edge(&app, 1000, false);
+    poll(1000);
+    run_stride(401000, 601000);
+    run_stride(1001000, 1201000);
+    const ss_can_frame_t *f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    assert_non_null(f);
+    struct slipsense_apex_estimate_t est;
+    slipsense_apex_estimate_unpack(&est, f->data, f->len);
+    assert_int_equal(est.status & (SS_STATUS_NO_CMD | SS_STATUS_STALE_CMD), SS_STATUS_NO_CMD);
+}
+
+static void test_debounce_flag_reaches_estimate_and_counters(void **state)
+{
+    (void)state;
+    ss_app_on_edge(&app, 1000, false);
+    run_stride(401000, 601000);
+    ss_app_on_edge(&app, 1001000, true);
+    ss_app_on_edge(&app, 1001200, false); /* bounce */
+    ss_app_on_edge(&app, 1001400, true);
+    ss_app_on_edge(&app, 1201000, false);
+    poll(1201000);
+    const ss_can_frame_t *f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    assert_non_null(f);
+    struct slipsense_apex_estimate_t est;
+    slipsense_apex_estimate_unpack(&est, f->data, f->len);
+    assert_int_equal(est.status & SS_STATUS_DEBOUNCE, SS_STATUS_DEBOUNCE);
+    struct slipsense_phase_timing_t pt;
+    f = last_id(SLIPSENSE_PHASE_TIMING_FRAME_ID);
+    slipsense_phase_timing_unpack(&pt, f->data, f->len);
+    assert_int_equal(pt.flags, SS_STRIDE_DEBOUNCE);
+    assert_int_equal(pt.t_stance, 200000);
+    poll(1201000 + 100000); /* next heartbeat */
+    struct slipsense_node_counters_t nc;
+    f = last_id(SLIPSENSE_NODE_COUNTERS_FRAME_ID);
+    slipsense_node_counters_unpack(&nc, f->data, f->len);
+    assert_int_equal(nc.debounce_rejects, 1);
+}
+
+static void test_stuck_switch_fault_state(void **state)
+{
+    (void)state;
+    ss_app_on_edge(&app, 1000, false);
+    run_stride(401000, 601000);
+    for (uint32_t t = 700000; t <= 3000000; t += 100000) {
+        poll(t); /* no edge for more than 2 s */
+    }
+    struct slipsense_node_status_t st;
+    const ss_can_frame_t *f = last_id(SLIPSENSE_NODE_STATUS_FRAME_ID);
+    slipsense_node_status_unpack(&st, f->data, f->len);
+    assert_int_equal(st.state, SS_STATE_FAULT);
+    struct slipsense_node_counters_t nc;
+    f = last_id(SLIPSENSE_NODE_COUNTERS_FRAME_ID);
+    slipsense_node_counters_unpack(&nc, f->data, f->len);
+    assert_int_equal(nc.stuck_switch, 1);
+    /* the switch works again: two strides later the estimate carries the stuck bit */
+    run_stride(3100000, 3300000);
+    run_stride(3700000, 3900000);
+    run_stride(4300000, 4500000);
+    f = last_id(SLIPSENSE_PHASE_TIMING_FRAME_ID);
+    struct slipsense_phase_timing_t pt;
+    slipsense_phase_timing_unpack(&pt, f->data, f->len);
+    assert_int_equal(pt.t_flight, 400000);
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 1); /* the stride with history */
+    struct slipsense_apex_estimate_t est;
+    f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    slipsense_apex_estimate_unpack(&est, f->data, f->len);
+    assert_int_equal(est.status & SS_STATUS_STUCK, SS_STATUS_STUCK); /* not lost on the way */
+    poll(4600000);
+    f = last_id(SLIPSENSE_NODE_STATUS_FRAME_ID);
+    slipsense_node_status_unpack(&st, f->data, f->len);
+    assert_int_equal(st.state, SS_STATE_RUNNING);
+}
+
+static void test_tx_dropped_counted(void **state)
+{
+    (void)state;
+    ss_app_config_t cfg = config();
+    cfg.heartbeat_period_us = 10000000; /* no heartbeat inside the window of failures */
+    cfg.stuck_timeout_us = 20000000;
+    ss_app_init(&app, &ss_model_default, &cfg);
+    ss_app_on_edge(&app, 1000, false);
+    run_stride(401000, 601000);
+    bus.fail = true;
+    run_stride(1001000, 1201000); /* estimate, prediction, timing: 3 drops */
+    assert_int_equal(app.counters.tx_dropped, 3);
+    bus.fail = false;
+    poll(401000 + 10000000);
+    struct slipsense_node_counters_t nc;
+    const ss_can_frame_t *f = last_id(SLIPSENSE_NODE_COUNTERS_FRAME_ID);
+    slipsense_node_counters_unpack(&nc, f->data, f->len);
+    assert_int_equal(nc.tx_dropped, 3);
+    /* the counters still advanced: the receiver sees the gap */
+    run_stride(1601000, 1801000);
+    struct slipsense_apex_estimate_t est;
+    f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    slipsense_apex_estimate_unpack(&est, f->data, f->len);
+    assert_int_equal(est.counter, 1);
+}
+
+static void test_ring_overflow_resyncs(void **state)
+{
+    (void)state;
+    uint32_t t = 1000;
+    for (unsigned i = 0; i < SS_RING_SIZE + 6u; i++) { /* the main loop stalls */
+        ss_app_on_edge(&app, t, (i % 2u) == 1u);
+        t += 200000;
+    }
+    poll(t);
+    struct slipsense_node_counters_t nc;
+    const ss_can_frame_t *f = last_id(SLIPSENSE_NODE_COUNTERS_FRAME_ID);
+    slipsense_node_counters_unpack(&nc, f->data, f->len);
+    assert_int_equal(nc.missing_edges, 6);
+    /* the queued edges were replayed from an unknown phase; the first stride is flagged */
+    unsigned i = 0;
+    while (i < bus.n && bus.frames[i].id != SLIPSENSE_PHASE_TIMING_FRAME_ID) {
+        i++;
+    }
+    assert_true(i < bus.n);
+    struct slipsense_phase_timing_t pt;
+    slipsense_phase_timing_unpack(&pt, bus.frames[i].data, bus.frames[i].len);
+    assert_int_equal(pt.flags, SS_STRIDE_MISSING);
+    assert_int_equal(pt.t_flight, 200000);
+}
+
+static void test_missing_edge_gap_gets_no_false_history(void **state)
+{
+    (void)state;
+    ss_app_on_edge(&app, 1000, false);
+    run_stride(401000, 601000);
+    run_stride(1001000, 1201000); /* estimated, with stride 0 as history */
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 1);
+    /* the touchdown at 1601000 is lost: the liftoff at 1801000 repeats the open state */
+    ss_app_on_edge(&app, 1801000, false);
+    poll(1801000);
+    run_stride(2201000, 2401000); /* its stride i-1 is unknown: timing only */
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 1);
+    assert_int_equal(count_id(SLIPSENSE_PHASE_TIMING_FRAME_ID), 3);
+    run_stride(2801000, 3001000);
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 2);
+    struct slipsense_apex_estimate_t est;
+    const ss_can_frame_t *f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    slipsense_apex_estimate_unpack(&est, f->data, f->len);
+    assert_int_equal(est.status & SS_STATUS_MISSING, SS_STATUS_MISSING);
+}
+
+static void test_bad_model_runs_in_fault(void **state)
+{
+    (void)state;
+    ss_model_t bad = ss_model_default;
+    bad.n_inputs = 5;
+    const ss_app_config_t cfg = config();
+    assert_false(ss_app_init(&app, &bad, &cfg));
+    assert_int_equal(app.init_status, SS_MODEL_ERR_N_INPUTS);
+    ss_app_on_edge(&app, 1000, false);
+    run_stride(401000, 601000);
+    run_stride(1001000, 1201000);
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 0);
+    struct slipsense_node_status_t st;
+    const ss_can_frame_t *f = last_id(SLIPSENSE_NODE_STATUS_FRAME_ID);
+    slipsense_node_status_unpack(&st, f->data, f->len);
+    assert_int_equal(st.state, SS_STATE_FAULT);
+}
+
+static void test_bad_config_refused(void **state)
+{
+    (void)state;
+    ss_app_config_t cfg = config();
+    cfg.send = NULL;
+    assert_false(ss_app_init(&app, &ss_model_default, &cfg));
+    assert_int_equal(app.init_status, SS_APP_ERR_CONFIG);
+    ss_app_poll(&app, 0); /* harmless */
+    cfg = config();
+    cfg.heartbeat_period_us = 0;
+    assert_false(ss_app_init(&app, &ss_model_default, &cfg));
+    cfg = config();
+    cfg.stuck_timeout_us = 0x80000000u;
+    assert_false(ss_app_init(&app, &ss_model_default, &cfg));
+    assert_int_equal(bus.n, 0);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test_setup(test_python_encoded_commands_accepted, setup),
+        cmocka_unit_test_setup(test_bad_crc_rejected, setup),
+        cmocka_unit_test_setup(test_wrong_length_rejected, setup),
+        cmocka_unit_test_setup(test_stale_counter_rejected, setup),
+        cmocka_unit_test_setup(test_out_of_range_rejected, setup),
+        cmocka_unit_test_setup(test_unknown_and_foreign_frames, setup),
+        cmocka_unit_test_setup(test_heartbeat_period, setup),
+        cmocka_unit_test_setup(test_heartbeat_across_timer_wrap_and_late_poll, setup),
+        cmocka_unit_test_setup(test_estimate_frames_at_liftoff, setup),
+        cmocka_unit_test_setup(test_no_command_since_boot_flagged, setup),
+        cmocka_unit_test_setup(test_debounce_flag_reaches_estimate_and_counters, setup),
+        cmocka_unit_test_setup(test_stuck_switch_fault_state, setup),
+        cmocka_unit_test_setup(test_tx_dropped_counted, setup),
+        cmocka_unit_test_setup(test_ring_overflow_resyncs, setup),
+        cmocka_unit_test_setup(test_missing_edge_gap_gets_no_false_history, setup),
+        cmocka_unit_test_setup(test_bad_model_runs_in_fault, setup),
+        cmocka_unit_test_setup(test_bad_config_refused, setup),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
