@@ -55,12 +55,22 @@ class FaultInjector:
         self.counts = InjectedFaults()
         self._quiet: dict[int, int] = {}
         self._held: dict[int, can.Message] = {}
+        self._drop_pending: dict[int, bool] = {}  # the last thing done to this id was a drop
 
     @property
     def active(self) -> bool:
         return any(self.p)
 
     def __call__(self, msg: can.Message) -> Iterator[can.Message]:
+        for m in self._inject(msg):
+            self._drop_pending[m.arbitration_id] = False
+            yield m
+
+    def undetectable_drops(self) -> int:
+        """Drops after which no frame of that identifier came: no counter can see them."""
+        return sum(self._drop_pending.values())
+
+    def _inject(self, msg: can.Message) -> Iterator[can.Message]:
         fid = msg.arbitration_id
         held = self._held.pop(fid, None)
         if held is not None:  # the swap: this frame first, then the one held back
@@ -76,6 +86,7 @@ class FaultInjector:
         self._quiet[fid] = 2
         if u < drop:
             self.counts.dropped += 1
+            self._drop_pending[fid] = True
         elif u < drop + dup:
             self.counts.duplicated += 1
             yield msg
