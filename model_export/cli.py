@@ -138,8 +138,11 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         + (f" ({flagged} outside the trained region: status bit 1)" if flagged else "")
         if args.backend == "float"
         else f"estimate ({args.backend}): {n} rows -> {args.out_path}"
-        + (f" ({flagged} with a nonzero status: bit 1 out of region, 32 saturated)"
-           if flagged else "")
+        + (
+            f" ({flagged} with a nonzero status: bit 1 out of region, 32 saturated)"
+            if flagged
+            else ""
+        )
     )
     return 0
 
@@ -161,18 +164,26 @@ def _estimate_integer(args: argparse.Namespace) -> tuple[int, int]:
     from model_export.backends import BackendError, estimate_csv
 
     try:
-        return estimate_csv(args.model, args.in_path, args.out_path, args.backend, _robot(args),
-                            args.ss_infer)
+        return estimate_csv(
+            args.model, args.in_path, args.out_path, args.backend, _robot(args), args.ss_infer
+        )
     except (BackendError, ValueError) as exc:  # ModelError/CsvError are ValueErrors too
         raise CliError(str(exc)) from None
 
 
 def _robot_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--leg-length", type=float, default=1.0,
-                   help="robot free leg length L in m: scales raw durations and leg lengths "
-                   "(default 1.0)")
-    p.add_argument("--gravity", type=float, default=None,
-                   help="gravity g in m/s^2 (default hil_sim.units.G_STANDARD, 9.81)")
+    p.add_argument(
+        "--leg-length",
+        type=float,
+        default=1.0,
+        help="robot free leg length L in m: scales raw durations and leg lengths (default 1.0)",
+    )
+    p.add_argument(
+        "--gravity",
+        type=float,
+        default=None,
+        help="gravity g in m/s^2 (default hil_sim.units.G_STANDARD, 9.81)",
+    )
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -200,16 +211,29 @@ def _register_export(subparsers: argparse._SubParsersAction) -> None:
         "same model and options give the same bytes. A model the firmware cannot run is refused "
         "and nothing is written.",
     )
-    p.add_argument("--model", required=True,
-                   help="model card path (NAME.json), weights path (NAME.pt) or a committed model "
-                   "name from model_export/models")
-    p.add_argument("--out", type=Path, required=True,
-                   help="output directory (firmware/models for the firmware build)")
-    p.add_argument("--name", default=None,
-                   help="C name: files model_NAME.c/.h and symbol ss_model_NAME (default: the "
-                   "card's name)")
-    p.add_argument("--golden", type=int, default=1000,
-                   help="number of golden vectors in golden_NAME.csv (default 1000)")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="model card path (NAME.json), weights path (NAME.pt) or a committed model "
+        "name from model_export/models",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output directory (firmware/models for the firmware build)",
+    )
+    p.add_argument(
+        "--name",
+        default=None,
+        help="C name: files model_NAME.c/.h and symbol ss_model_NAME (default: the card's name)",
+    )
+    p.add_argument(
+        "--golden",
+        type=int,
+        default=1000,
+        help="number of golden vectors in golden_NAME.csv (default 1000)",
+    )
     _robot_args(p)
     p.set_defaults(func=cmd_export)
 
@@ -281,7 +305,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--seed", type=int, default=0, help="seed of the split, init and shuffling (default 0)"
     )
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: faster on a shared 2-core machine)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (default 1: faster on a shared 2-core machine)",
+    )
     p.add_argument(
         "--limit", type=int, default=None, help="use only the first N samples (default all)"
     )
@@ -309,14 +338,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--in", dest="in_path", type=Path, required=True, help="input CSV")
     p.add_argument("--out", dest="out_path", type=Path, required=True, help="output CSV")
-    p.add_argument("--backend", choices=("float", "reference", "firmware"), default="float",
-                   help="float: the torch network; reference: the quantized model in the Python "
-                   "integer reference; firmware: the host-built firmware core (build/host/"
-                   "ss_infer, which must hold this model's export). The integer backends round "
-                   "inputs to the bus's raw units and also set status bit 32 (saturated) "
-                   "(default float)")
-    p.add_argument("--ss-infer", type=Path, default=None,
-                   help="ss_infer binary for --backend firmware (default build/host/ss_infer)")
+    p.add_argument(
+        "--backend",
+        choices=("float", "reference", "firmware"),
+        default="float",
+        help="float: the torch network; reference: the quantized model in the Python "
+        "integer reference; firmware: the host-built firmware core (build/host/"
+        "ss_infer, which must hold this model's export). The integer backends round "
+        "inputs to the bus's raw units and also set status bit 32 (saturated) "
+        "(default float)",
+    )
+    p.add_argument(
+        "--ss-infer",
+        type=Path,
+        default=None,
+        help="ss_infer binary for --backend firmware (default build/host/ss_infer)",
+    )
     _robot_args(p)
     p.set_defaults(func=cmd_estimate)
     _register_export(subparsers)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -130,13 +131,15 @@ def load_dataset(path: Path) -> Dataset:
     raw = path.read_bytes()
     try:
         with np.load(path, allow_pickle=False) as z:
-            missing = [a for a in (*_ARRAYS, "meta") if a not in z.files]
-            if missing:
-                raise ValueError(f"{path}: not a slipsense dataset: missing array(s) {missing}")
-            arrays = {a: z[a] for a in _ARRAYS}
-            meta = json.loads(str(z["meta"]))
-    except (OSError, EOFError) as exc:  # np.load: not an npz / truncated
+            files = set(z.files)
+            missing = [a for a in (*_ARRAYS, "meta") if a not in files]
+            arrays = {a: z[a] for a in _ARRAYS if a in files}
+            meta_text = str(z["meta"]) if "meta" in files else "{}"
+    except (OSError, EOFError, ValueError) as exc:  # np.load: not an npz, truncated, pickled
         raise ValueError(f"{path}: not a slipsense dataset ({exc})") from None
+    if missing:
+        raise ValueError(f"{path}: not a slipsense dataset: missing array(s) {missing}")
+    meta = json.loads(meta_text)
     n = len(arrays["targets"])
     for a, v in arrays.items():
         if len(v) != n:
@@ -146,35 +149,51 @@ def load_dataset(path: Path) -> Dataset:
     return Dataset(**arrays, meta=meta)
 
 
-def deadbeat_policy(params, ranges: dict[str, Any], rng: np.random.Generator):
-    """A rollout policy: dead-beat command of the current apex (grid + linear interpolation)
-    plus Gaussian command noise, clipped to the command limits."""
+@lru_cache(maxsize=8)
+def _deadbeat_grid(params, state_json: str, grid_json: str):
+    """Dead-beat commands on a grid over the state range (cached: the solve takes seconds).
+
+    Grid points without a gait are filled from their nearest neighbours so the grid is complete.
+    Returns (xs, ys, phi (nx, ny), zeta (nx, ny), fraction of points with a gait)."""
+    from scipy.interpolate import NearestNDInterpolator
+
     from hil_sim.deadbeat import deadbeat
-    from scipy.interpolate import NearestNDInterpolator, RegularGridInterpolator
 
-    from hil_sim import model
-
-    g = ranges["deadbeat_grid"]
-    (x0, x1), (y0, y1) = ranges["state"]["xdot"], ranges["state"]["y"]
-    m = g["margin"]
+    state, g = json.loads(state_json), json.loads(grid_json)
+    (x0, x1), (y0, y1), m = state["xdot"], state["y"], g["margin"]
     xs = np.linspace(x0 - m, x1 + m, g["n_xdot"])
     ys = np.linspace(y0 - m, y1 + m, g["n_y"])
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     db = deadbeat(params, X.ravel(), Y.ravel())
-    ok = (np.asarray(db.failure) == 0) & np.isfinite(db.phi_td) & np.isfinite(db.zeta_td)
+    ok = np.asarray(db.ok)
     if ok.sum() < 3:
         raise RuntimeError("no dead-beat gait over the sampling range: check the parameters")
     pts = np.column_stack([X.ravel(), Y.ravel()])
-    # Fill grid points without a gait from their nearest neighbours so the grid is complete.
-    tables = []
-    for v in (np.asarray(db.phi_td), np.asarray(db.zeta_td)):
-        filled = np.where(ok, v, NearestNDInterpolator(pts[ok], v[ok])(pts))
-        tables.append(
-            RegularGridInterpolator(
-                (xs, ys), filled.reshape(X.shape), bounds_error=False, fill_value=None
-            )
-        )
+    tables = [
+        np.where(ok, v, NearestNDInterpolator(pts[ok], v[ok])(pts)).reshape(X.shape)
+        for v in (np.asarray(db.phi_td), np.asarray(db.zeta_td))
+    ]
+    return xs, ys, tables[0], tables[1], float(ok.mean())
+
+
+def deadbeat_policy(params, ranges: dict[str, Any], rng: np.random.Generator):
+    """A rollout policy: dead-beat command of the current apex (grid + linear interpolation)
+    plus Gaussian command noise, clipped to the command limits. Returns (policy, coverage)."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    from hil_sim import model
+
+    xs, ys, phi_g, zeta_g, coverage = _deadbeat_grid(
+        params,
+        json.dumps(ranges["state"], sort_keys=True),
+        json.dumps(ranges["deadbeat_grid"], sort_keys=True),
+    )
+    tables = [
+        RegularGridInterpolator((xs, ys), t, bounds_error=False, fill_value=None)
+        for t in (phi_g, zeta_g)
+    ]
     cn = ranges["command_noise"]
+    x0, y0 = ranges["state"]["xdot"][0], ranges["state"]["y"][0]
 
     def policy(stride_index: int, xdot: np.ndarray, y: np.ndarray):
         q = np.column_stack([np.nan_to_num(xdot, nan=x0), np.nan_to_num(y, nan=y0)])
@@ -185,7 +204,7 @@ def deadbeat_policy(params, ranges: dict[str, Any], rng: np.random.Generator):
             np.clip(zeta, model.ZETA_TD_MIN, model.ZETA_TD_MAX),
         )
 
-    return policy, float(ok.mean())
+    return policy, coverage
 
 
 def generate(
@@ -197,10 +216,10 @@ def generate(
     progress: bool = True,
 ) -> Dataset:
     """Run rollouts until n_samples strides are collected; deterministic for a seed."""
-    from hil_sim.rollout import rollout
     from tqdm import tqdm
 
     from hil_sim.model import SlipParams
+    from hil_sim.rollout import rollout
     from model_export.card import code_version
 
     params = params or SlipParams()

@@ -66,8 +66,8 @@ def window_features(
     """All features of stride i from a two-stride window of (measured) edges and commands.
 
     Each argument has shape (N, 2): column 0 is stride i-1, column 1 stride i. Edge times are
-    the switch's touchdown/liftoff times (already passed through the sensor model), so the
-    durations follow DESIGN.md section 2 exactly.
+    the switch's touchdown/liftoff times (already passed through the sensor model); the
+    durations come from hil_sim.sensor.phase_durations (DESIGN.md section 2).
     """
     t_td, t_lo, phi_td, zeta_td = (
         np.asarray(a, dtype=np.float64) for a in (t_td, t_lo, phi_td, zeta_td)
@@ -75,12 +75,15 @@ def window_features(
     for name, a in (("t_td", t_td), ("t_lo", t_lo), ("phi_td", phi_td), ("zeta_td", zeta_td)):
         if a.ndim != 2 or a.shape[1] != 2:
             raise ValueError(f"{name}: expected shape (N, 2), got {a.shape}")
+    from hil_sim.sensor import phase_durations  # the one definition of T_f and T_s
+
+    t_f, t_s = phase_durations(t_td, t_lo)
     return {
-        "t_flight": t_td[:, 1] - t_lo[:, 0],
-        "t_stance": t_lo[:, 1] - t_td[:, 1],
+        "t_flight": t_f[:, 1],
+        "t_stance": t_s[:, 1],
         "phi_td": phi_td[:, 1],
         "zeta_td": zeta_td[:, 1],
-        "t_stance_prev": t_lo[:, 0] - t_td[:, 0],
+        "t_stance_prev": t_s[:, 0],
         "phi_td_prev": phi_td[:, 0],
         "zeta_td_prev": zeta_td[:, 0],
     }

@@ -44,7 +44,7 @@ class TrainConfig:
     lr_patience: int = 8  # epochs without improvement before halving the learning rate
     min_lr: float = 1e-5
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # 2 threads were 13x slower per step on the shared 2-core VM (docs)
     max_seconds: float | None = None  # wall-clock cap on the epoch loop
 
     def __post_init__(self) -> None:

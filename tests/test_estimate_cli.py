@@ -18,7 +18,9 @@ from model_export.features import FOUR_INPUTS, OUTPUTS
 from model_export.train import TrainConfig, fit, network_card
 
 # Known map from the four inputs to the four outputs (any smooth map would do).
-A = np.array([[0.5, 0.0, 0.2, -0.1], [0.1, 0.3, 0.0, 0.2], [0.0, 0.4, 0.1, 0.0], [0.2, 0.0, 0.0, 0.5]])
+A = np.array(
+    [[0.5, 0.0, 0.2, -0.1], [0.1, 0.3, 0.0, 0.2], [0.0, 0.4, 0.1, 0.0], [0.2, 0.0, 0.0, 0.5]]
+)
 LO = np.array([0.6, 0.2, 1.8, 0.85])
 HI = np.array([1.2, 0.4, 2.2, 1.0])
 
@@ -31,9 +33,14 @@ def truth(X: np.ndarray) -> np.ndarray:
 def model_card(tmp_path_factory: pytest.TempPathFactory) -> Path:
     rng = np.random.default_rng(1)
     X = rng.uniform(LO, HI, (4000, 4))
-    res = fit(X[:3000], truth(X[:3000]), X[3000:], truth(X[3000:]),
-              TrainConfig(hidden=[8], max_epochs=60, patience=60, lr=1e-2, batch_size=128),
-              progress=False)
+    res = fit(
+        X[:3000],
+        truth(X[:3000]),
+        X[3000:],
+        truth(X[3000:]),
+        TrainConfig(hidden=[8], max_epochs=60, patience=60, lr=1e-2, batch_size=128),
+        progress=False,
+    )
     card = network_card(res, "lin", FOUR_INPUTS, [8], X[:3000])
     return card_mod.save_model(res.net, card, tmp_path_factory.mktemp("models"))
 
@@ -71,10 +78,14 @@ def test_estimate_matches_known_map_and_flags_out_of_region(model_card, tmp_path
     [
         ("", "line 1: empty file"),
         ("t_flight,t_stance,phi_td\n0.9,0.3,2.0\n", "line 1: missing column(s) ['zeta_td']"),
-        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,abc,2.0,0.9\n",
-         "line 3: column 't_stance': 'abc' is not a number"),
-        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,0.3,nan,0.9\n",
-         "line 3: column 'phi_td': 'nan' is not finite"),
+        (
+            "t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,abc,2.0,0.9\n",
+            "line 3: column 't_stance': 'abc' is not a number",
+        ),
+        (
+            "t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,0.3,nan,0.9\n",
+            "line 3: column 'phi_td': 'nan' is not finite",
+        ),
         ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0\n", "line 2: 3 fields, header has 4"),
         ("t_flight,t_stance,phi_td,zeta_td\n", "no data rows"),
     ],
