@@ -182,7 +182,8 @@ def accuracy_allowance(float_mae: np.ndarray) -> np.ndarray:
 
 
 def compare_on_test_set(model: Any, ds: Any, robot: Robot | None = None, sensor: Any = None,
-                        test_only: bool = True, per_channel: bool = False) -> dict[str, Any]:
+                        test_only: bool = True, per_channel: bool = False,
+                        weight_bits: int = 16) -> dict[str, Any]:
     """MAE per output of the float and the quantized (reference) model against the dataset's
     true apexes, on the held-out test runners of the model's own split (E1's split_runners with
     the card's seed), or on every sample when ``test_only`` is False (a fresh dataset)."""
@@ -194,9 +195,11 @@ def compare_on_test_set(model: Any, ds: Any, robot: Robot | None = None, sensor:
             else np.ones(len(ds), dtype=bool))
     X = feature_matrix(ds.features(sensor, seed=1), model.inputs)[mask]
     Y = ds.targets[mask]
-    ref = ReferenceBackend(model, robot, quantize_loaded(model, robot, per_channel=per_channel))
+    q = quantize_loaded(model, robot, per_channel=per_channel, weight_bits=weight_bits)
+    ref = ReferenceBackend(model, robot, q)
     q_est, status = ref.estimate(X)
-    f_mae = np.abs(model.predict(X) - Y).mean(axis=0)
+    f_est = model.predict(X)
+    f_mae = np.abs(f_est - Y).mean(axis=0)
     q_mae = np.abs(q_est - Y).mean(axis=0)
     return {
         "samples": int(mask.sum()),
@@ -204,6 +207,8 @@ def compare_on_test_set(model: Any, ds: Any, robot: Robot | None = None, sensor:
         "float_mae": f_mae,
         "quantized_mae": q_mae,
         "allowance": accuracy_allowance(f_mae),
+        "q_vs_float_mae": np.abs(q_est - f_est).mean(axis=0),
+        "q_vs_float_max": np.abs(q_est - f_est).max(axis=0),
         "status_nonzero": int(np.count_nonzero(status)),
         "model_id": ref.q.model_id,
     }
@@ -225,21 +230,25 @@ def main(argv: list[str] | None = None) -> int:
                    help="dataset .npz the model was trained on (default build/dataset/dataset.npz)")
     p.add_argument("--per-channel", action="store_true",
                    help="quantize weights per output row (reference only; the C has one scale)")
+    p.add_argument("--weight-bits", type=int, default=16,
+                   help="bits kept per weight, 8..16 (8: what int8 weights would cost; default 16)")
     p.add_argument("--leg-length", type=float, default=1.0, help="L in m (default 1.0)")
     args = p.parse_args(argv)
     model = load_model(args.model)
     ds = load_dataset(args.dataset)
     robot = Robot(leg_length=args.leg_length)
-    print("| model | sensor | test samples | output | float MAE | quantized MAE | excess | "
-          "allowed | status != 0 |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    variant = (f"int{args.weight_bits}" + (" per-channel" if args.per_channel else " per-layer"))
+    print("| model | weights | sensor | test samples | output | float MAE | quantized MAE | excess "
+          "| allowed | mean / max abs(quantized - float) | status != 0 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for label, sensor in (("noise-free", None), ("typical", TYPICAL_SENSOR)):
-        r = compare_on_test_set(model, ds, robot, sensor, per_channel=args.per_channel)
+        r = compare_on_test_set(model, ds, robot, sensor, per_channel=args.per_channel,
+                                weight_bits=args.weight_bits)
         for k, name in enumerate(r["outputs"]):
             f, q, a = r["float_mae"][k], r["quantized_mae"][k], r["allowance"][k]
-            print(f"| {model.name}{' (per-channel)' if args.per_channel else ''} | {label} | "
-                  f"{r['samples']} | {name} | {f:.6f} | {q:.6f} | {q - f:+.6f} | {a:.6f} | "
-                  f"{r['status_nonzero']} |")
+            print(f"| {model.name} | {variant} | {label} | {r['samples']} | {name} | {f:.6f} | "
+                  f"{q:.6f} | {q - f:+.6f} | {a:.6f} | {r['q_vs_float_mae'][k]:.6f} / "
+                  f"{r['q_vs_float_max'][k]:.6f} | {r['status_nonzero']} |")
     return 0
 
 

@@ -244,13 +244,18 @@ def quantize(
     *,
     per_channel: bool = False,
     calib: np.ndarray | None = None,
+    weight_bits: int = 16,
 ) -> QModel:
     """Quantize a float network with its card's normalization into a ``QModel``.
 
     ``calib``: extra calibration features (card order), e.g. the training set; the trained
     region's box is always used. ``per_channel`` gives each output row its own weight scale and
     multiplier: the reference can run it, the C descriptor cannot (one mult per layer).
+    ``weight_bits`` < 16 keeps only that many bits per weight (int16 storage), to measure what
+    int8 weights would cost.
     """
+    if not 8 <= weight_bits <= 16:
+        raise QuantizeError(f"weight_bits must be 8..16, got {weight_bits}")
     inputs = list(card["inputs"])
     n = firmware_input_count(inputs)
     if list(card["outputs"]) != list(OUTPUTS):
@@ -305,7 +310,8 @@ def quantize(
         # Both signs even under a ReLU: the firmware flags any sat16 clip as SATURATED.
         amax = float(np.abs(a).max())
         s_out = INT16_MAX / (max(amax, 1e-12) * HEADROOM)
-        q = _quantize_dense(w, b, s_prev, s_out, ly.relu, per_channel, f"layer {i}")
+        q = _quantize_dense(w, b, s_prev, s_out, ly.relu, per_channel, f"layer {i}",
+                            2 ** (weight_bits - 1) - 1)
         qlayers.append(q)
         s_prev = s_out
 
@@ -355,7 +361,7 @@ def _check_shapes(card: Mapping[str, Any], layers: Sequence[FloatLayer]) -> None
 
 def _quantize_dense(
     w: np.ndarray, b: np.ndarray, s_in: float, s_out: float, relu: bool, per_channel: bool,
-    what: str,
+    what: str, w_limit: int = INT16_MAX,
 ) -> QDense:
     """One layer: weight scale as large as int16 and the accumulator bound allow."""
     n_out, n_in = w.shape
@@ -364,7 +370,7 @@ def _quantize_dense(
     need = np.abs(b) * s_in + 32768 * np.abs(w).sum(axis=1)  # per row, per unit weight scale
     wmax = np.abs(w).max(axis=1) if per_channel else np.full(n_out, np.abs(w).max())
     with np.errstate(divide="ignore"):
-        s_w = np.minimum(np.where(wmax > 0, INT16_MAX / wmax, np.inf),
+        s_w = np.minimum(np.where(wmax > 0, w_limit / wmax, np.inf),
                          np.where(need > 0, limit / need, np.inf))
     if not per_channel:
         s_w = np.full(n_out, s_w.min())
@@ -373,14 +379,15 @@ def _quantize_dense(
     bq = np.rint(b * s_w * s_in)
     if np.any(np.abs(bq) > INT32_MAX):
         raise QuantizeError(f"{what}: biases overflow int32 (weights overflow the format)")
-    big = np.abs(wq).max(axis=1)
-    thin = (wmax > 0) & (big < 2 ** (MIN_WEIGHT_BITS - 1))
+    # The largest weight of the layer (of each row, per channel) must keep its bits: only the
+    # accumulator bound, i.e. a bias too large for its weights, can squeeze it.
+    big = np.abs(wq).max(axis=1) if per_channel else np.full(n_out, np.abs(wq).max())
+    thin = (wmax > 0) & (big < min(2 ** (MIN_WEIGHT_BITS - 1), (w_limit + 1) // 2))
     if thin.any():
         row = int(np.argmax(thin))
         raise QuantizeError(
-            f"{what}: row {row} keeps only {int(big[row]).bit_length()} bits of its weights under "
-            "the no-overflow bound (its bias is too large for the weights: weights overflow the "
-            "format)"
+            f"{what}: the largest weight keeps only {int(big[row]).bit_length()} bits under the "
+            "no-overflow bound (a bias too large for the weights: weights overflow the format)"
         )
     mults = [to_mult_shift(s_out / (s_w[o] * s_in), 31, f"{what} requantization")
              for o in (range(n_out) if per_channel else [0])]
