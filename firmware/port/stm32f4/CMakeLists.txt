@@ -27,7 +27,7 @@ function(ss_image target)
     COMMAND ${CMAKE_OBJCOPY} -O binary $<TARGET_FILE:${target}> ${CMAKE_BINARY_DIR}/${target}.bin
     COMMAND ${CMAKE_OBJCOPY} -O ihex $<TARGET_FILE:${target}> ${CMAKE_BINARY_DIR}/${target}.hex
     COMMAND ${CMAKE_COMMAND} -DELF=$<TARGET_FILE:${target}> -DSIZE=${CMAKE_SIZE} ${ARGN}
-            -P ${SS_PORT_DIR}/size_report.cmake
+            -P ${CMAKE_CURRENT_FUNCTION_LIST_DIR}/size_report.cmake
     VERBATIM)
 endfunction()
 

@@ -1,0 +1,169 @@
+"""Run slipsense STM32F405 images under QEMU's netduinoplus2: the golden-vector runner, the
+flash image's boot, and instruction counts with the project's insn_count TCG plugin.
+
+Shared by tests/test_qemu_*.py and bench/bench_firmware.py (import it with
+``sys.path.insert(0, "firmware/qemu")``); every missing tool or build product raises
+QemuSetupError with what to run.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+BUILD_FW = ROOT / "build" / "firmware"
+BUILD_HOST = ROOT / "build" / "host"
+FLASH_ELF = BUILD_FW / "slipsense.elf"
+GOLDEN_ELF = BUILD_FW / "slipsense_golden.elf"
+GOLDEN_PORTABLE_ELF = BUILD_FW / "slipsense_golden_portable.elf"
+GOLDEN_HOST = BUILD_HOST / "slipsense_golden"
+PLUGIN = BUILD_HOST / "qemu" / "libinsn_count.so"
+QEMU_BASE = ["-M", "netduinoplus2", "-nographic", "-semihosting-config",
+             "enable=on,target=native"]
+
+
+class QemuSetupError(RuntimeError):
+    """A tool or build product the QEMU runs need is missing."""
+
+
+def need(path: Path, make_target: str) -> Path:
+    if not path.exists():
+        raise QemuSetupError(f"{path.relative_to(ROOT)} is missing: run `make {make_target}`")
+    return path
+
+
+def qemu_binary() -> str:
+    exe = shutil.which("qemu-system-arm")
+    if exe is None:
+        raise QemuSetupError("qemu-system-arm not found: run `make setup` (Debian qemu-system-arm)")
+    return exe
+
+
+def tool(name: str) -> str:
+    exe = shutil.which(name)
+    if exe is None:
+        raise QemuSetupError(f"{name} not found: run `make setup` (Debian binutils-arm-none-eabi)")
+    return exe
+
+
+def run_golden_host(records: str) -> str:
+    exe = need(GOLDEN_HOST, "firmware-host")
+    res = subprocess.run([str(exe)], input=records, capture_output=True, text=True, timeout=60,
+                         check=False)
+    if res.returncode != 0:
+        raise RuntimeError(f"host golden runner failed ({res.returncode}): {res.stdout[-500:]}"
+                           f"{res.stderr[-500:]}")
+    return res.stdout
+
+
+def run_golden_arm(records: str, elf: Path = GOLDEN_ELF, plugin_args: list[str] | None = None,
+                   timeout: float = 120.0) -> str:
+    """Run the golden image on records (the golden.h format); returns its output text."""
+    need(elf, "firmware")
+    with tempfile.TemporaryDirectory(prefix="ss_qemu_") as tmp:
+        src, dst = Path(tmp) / "in.txt", Path(tmp) / "out.txt"
+        src.write_text(records)
+        cmd = [qemu_binary(), *QEMU_BASE, "-kernel", str(elf), "-append", f"{src} {dst}"]
+        if plugin_args is not None:
+            cmd += ["-plugin", ",".join([str(need(PLUGIN, "firmware-host")), *plugin_args])]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False,
+                             stdin=subprocess.DEVNULL)
+        out = dst.read_text() if dst.exists() else ""
+        if res.returncode != 0:
+            raise RuntimeError(f"QEMU golden run failed ({res.returncode}): {res.stderr[-800:]}"
+                               f" output tail: {out[-300:]}")
+        return out
+
+
+@dataclass(frozen=True)
+class Boot:
+    lines: list[str]
+    seconds: float      # until `want` appeared (or the timeout)
+    running: bool       # QEMU was still running when killed (the image did not stop or lock up)
+
+
+def boot_flash_image(want: str = "slipsense alive", timeout: float = 10.0) -> Boot:
+    """Boot the real flash image, collect its USART (stdout) and semihosting (stderr) lines until
+    one contains `want` or the timeout passes, then kill QEMU."""
+    need(FLASH_ELF, "firmware")
+    cmd = [qemu_binary(), *QEMU_BASE, "-kernel", str(FLASH_ELF)]
+    with tempfile.TemporaryFile("w+") as log:
+        t0 = time.monotonic()
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, text=True)
+        try:
+            while time.monotonic() - t0 < timeout and proc.poll() is None:
+                log.seek(0)
+                if want in log.read():
+                    break
+                time.sleep(0.05)
+            elapsed = time.monotonic() - t0
+            # a moment more so the lines after `want` (init status) arrive too
+            time.sleep(0.3)
+            running = proc.poll() is None
+        finally:
+            proc.kill()
+            proc.wait(timeout=10)
+        log.seek(0)
+        text = log.read()
+    return Boot([ln.strip() for ln in text.splitlines() if ln.strip()], elapsed, running)
+
+
+def symbol_ranges(elf: Path, names: list[str]) -> dict[str, tuple[int, int]]:
+    """[start, end) of each function symbol, Thumb bit cleared, from arm-none-eabi-nm -S."""
+    res = subprocess.run([tool("arm-none-eabi-nm"), "-S", str(elf)], capture_output=True,
+                         text=True, check=True)
+    found: dict[str, tuple[int, int]] = {}
+    for line in res.stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[2] in "tT" and parts[3] in names:
+            start = int(parts[0], 16) & ~1
+            found[parts[3]] = (start, start + int(parts[1], 16))
+    missing = [n for n in names if n not in found]
+    if missing:
+        raise QemuSetupError(f"{elf.name} has no function symbol(s) {', '.join(missing)}")
+    return found
+
+
+def callees(elf: Path, func: str) -> list[str]:
+    """Functions `func` calls directly (bl/b.w to a symbol), from the disassembly."""
+    res = subprocess.run([tool("arm-none-eabi-objdump"), "-d", f"--disassemble={func}", str(elf)],
+                         capture_output=True, text=True, check=True)
+    out = set(re.findall(r"\tb(?:l|\.w)?\s+[0-9a-f]+ <([A-Za-z_][A-Za-z0-9_.]*)>", res.stdout))
+    out.discard(func)
+    return sorted(out)
+
+
+@dataclass(frozen=True)
+class RangeCount:
+    insns: int
+    calls: int
+
+
+def count_instructions(records: str, elf: Path,
+                       ranges: dict[str, tuple[int, int]]) -> tuple[dict[str, RangeCount], int]:
+    """Run the golden image on records with the insn_count plugin over the given ranges; returns
+    per-range counts and the total instructions of the run."""
+    with tempfile.TemporaryDirectory(prefix="ss_icount_") as tmp:
+        report = Path(tmp) / "counts.txt"
+        args = [f"range{i}={name}:{lo:#x}:{hi:#x}"
+                for i, (name, (lo, hi)) in enumerate(ranges.items())]
+        run_golden_arm(records, elf, [*args, f"out={report}"])
+        counts: dict[str, RangeCount] = {}
+        total = -1
+        for line in report.read_text().splitlines():
+            m = re.fullmatch(r"range (\S+) insns (\d+) calls (\d+)", line)
+            if m:
+                counts[m.group(1)] = RangeCount(int(m.group(2)), int(m.group(3)))
+            m = re.fullmatch(r"total insns (\d+)", line)
+            if m:
+                total = int(m.group(1))
+        if set(counts) != set(ranges) or total < 0:
+            raise RuntimeError(f"insn_count report incomplete: {report.read_text()!r}")
+        return counts, total

@@ -1,0 +1,58 @@
+# Golden-vector runner (one source, host and ARM), host tests of the STM32 driver logic against
+# fake register blocks, and the QEMU instruction-count plugin (host build).
+set(SS_PORT_STM32_DIR ${PROJECT_SOURCE_DIR}/port/stm32f4)
+
+if(CMAKE_CROSSCOMPILING)
+  if(TARGET ss_port_rt)
+    # build/firmware/slipsense_golden.elf: the core as the flash image builds it (DSP kernel).
+    add_executable(slipsense_golden golden.c golden_arm.c)
+    target_link_libraries(slipsense_golden PRIVATE ss_port_rt ss_core ss_model_default ss_port_link)
+    target_compile_options(slipsense_golden PRIVATE ${SS_WARNINGS})
+    ss_image(slipsense_golden)
+
+    # The same with the portable C kernel (SS_MLP_PORTABLE): the benchmark's baseline.
+    add_library(ss_core_portable STATIC ${SS_CORE_SOURCES} ${PROJECT_SOURCE_DIR}/gen/slipsense.c)
+    target_include_directories(ss_core_portable PUBLIC ${PROJECT_SOURCE_DIR}/core/include
+      ${PROJECT_SOURCE_DIR}/gen ${PROJECT_SOURCE_DIR}/models)
+    target_compile_definitions(ss_core_portable PUBLIC SS_MLP_PORTABLE)
+    target_compile_options(ss_core_portable PRIVATE ${SS_WARNINGS})
+    add_executable(slipsense_golden_portable golden.c golden_arm.c
+      ${PROJECT_SOURCE_DIR}/models/model_default.c)
+    target_link_libraries(slipsense_golden_portable PRIVATE ss_port_rt ss_core_portable
+      ss_port_link)
+    target_compile_options(slipsense_golden_portable PRIVATE ${SS_WARNINGS})
+    ss_image(slipsense_golden_portable)
+  endif()
+else()
+  # build/host/slipsense_golden
+  add_executable(slipsense_golden_host golden.c golden_host.c)
+  set_target_properties(slipsense_golden_host PROPERTIES OUTPUT_NAME slipsense_golden
+    RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+  target_link_libraries(slipsense_golden_host PRIVATE ss_core ss_model_default)
+  target_compile_options(slipsense_golden_host PRIVATE ${SS_WARNINGS})
+
+  find_package(PkgConfig QUIET)
+  if(PKG_CONFIG_FOUND)
+    pkg_check_modules(SS_CMOCKA QUIET cmocka)
+  endif()
+  if(NOT SS_CMOCKA_FOUND)
+    find_library(SS_CMOCKA_LIBRARIES cmocka)
+    find_path(SS_CMOCKA_INCLUDE_DIRS cmocka.h)
+    if(NOT SS_CMOCKA_LIBRARIES OR NOT SS_CMOCKA_INCLUDE_DIRS)
+      message(FATAL_ERROR "cmocka not found: install libcmocka-dev (make setup does)")
+    endif()
+  endif()
+  add_executable(test_stm32_drivers ${SS_PORT_STM32_DIR}/tests/test_drivers.c
+    ${SS_PORT_STM32_DIR}/clock.c ${SS_PORT_STM32_DIR}/tim2.c ${SS_PORT_STM32_DIR}/iwdg.c
+    ${SS_PORT_STM32_DIR}/usart.c ${SS_PORT_STM32_DIR}/bxcan.c ${SS_PORT_STM32_DIR}/fault.c
+    ${SS_PORT_STM32_DIR}/text.c)
+  target_include_directories(test_stm32_drivers PRIVATE ${SS_PORT_STM32_DIR}
+    ${PROJECT_SOURCE_DIR}/core/include ${PROJECT_SOURCE_DIR}/gen ${SS_CMOCKA_INCLUDE_DIRS})
+  target_link_libraries(test_stm32_drivers PRIVATE ${SS_CMOCKA_LIBRARIES})
+  target_compile_options(test_stm32_drivers PRIVATE ${SS_WARNINGS})
+  ss_sanitize(test_stm32_drivers)
+  add_test(NAME test_stm32_drivers COMMAND test_stm32_drivers)
+  set_tests_properties(test_stm32_drivers PROPERTIES TIMEOUT 60)
+
+  add_subdirectory(${PROJECT_SOURCE_DIR}/qemu ${CMAKE_BINARY_DIR}/qemu)
+endif()

@@ -1,0 +1,245 @@
+/* golden.c: see golden.h. Parsing and formatting by hand (no sscanf/printf) so the ARM image and
+ * the host binary run exactly the same code. */
+#include "golden.h"
+
+#include <string.h>
+
+#include "model_default.h"
+#include "ss_contact.h"
+#include "ss_mlp.h"
+
+#define LINE_CAP 256u
+
+typedef struct {
+    const ss_golden_io_t *io;
+    uint32_t line_no;
+    char out[160];
+    uint32_t out_len;
+} run_t;
+
+static void out_str(run_t *r, const char *s)
+{
+    size_t n = strlen(s);
+    if (r->out_len + n < sizeof r->out) {
+        memcpy(r->out + r->out_len, s, n + 1u);
+        r->out_len += (uint32_t)n;
+    }
+}
+
+static void out_i64(run_t *r, int64_t v)
+{
+    char buf[24];
+    uint32_t n = 0u;
+    uint64_t m = v < 0 ? (uint64_t)(-(v + 1)) + 1u : (uint64_t)v;
+    do {
+        buf[sizeof buf - 2u - n] = (char)('0' + (int)(m % 10u));
+        n++;
+        m /= 10u;
+    } while (m != 0u);
+    if (v < 0) {
+        buf[sizeof buf - 2u - n] = '-';
+        n++;
+    }
+    buf[sizeof buf - 1u] = '\0';
+    out_str(r, " ");
+    out_str(r, &buf[sizeof buf - 1u - n]);
+}
+
+static void flush_line(run_t *r)
+{
+    out_str(r, "\n");
+    r->io->write(r->io->ctx, r->out);
+    r->out_len = 0u;
+    r->out[0] = '\0';
+}
+
+static int fail(run_t *r, const char *field, const char *why)
+{
+    r->out_len = 0u;
+    r->out[0] = '\0';
+    out_str(r, "ERROR line");
+    out_i64(r, r->line_no);
+    out_str(r, ": ");
+    out_str(r, field);
+    out_str(r, ": ");
+    out_str(r, why);
+    flush_line(r);
+    return 1;
+}
+
+/* Next space-separated token as an integer in [lo, hi]. */
+static const char *parse_int(const char *p, int64_t lo, int64_t hi, int64_t *out, const char **err)
+{
+    while (*p == ' ' || *p == '\t' || *p == '\r') {
+        p++;
+    }
+    if (*p == '\0') {
+        *err = "missing";
+        return NULL;
+    }
+    bool neg = false;
+    if (*p == '-' || *p == '+') {
+        neg = *p == '-';
+        p++;
+    }
+    if (*p < '0' || *p > '9') {
+        *err = "not an integer";
+        return NULL;
+    }
+    uint64_t v = 0u;
+    while (*p >= '0' && *p <= '9') {
+        v = v * 10u + (uint64_t)(*p - '0');
+        if (v > (uint64_t)1 << 40) {
+            *err = "out of range";
+            return NULL;
+        }
+        p++;
+    }
+    if (*p != '\0' && *p != ' ' && *p != '\t' && *p != '\r') {
+        *err = "not an integer";
+        return NULL;
+    }
+    int64_t s = neg ? -(int64_t)v : (int64_t)v;
+    if (s < lo || s > hi) {
+        *err = "out of range";
+        return NULL;
+    }
+    *out = s;
+    return p;
+}
+
+static bool at_end(const char *p)
+{
+    while (*p == ' ' || *p == '\t' || *p == '\r') {
+        p++;
+    }
+    return *p == '\0';
+}
+
+static int run_mlp(run_t *r, const char *p)
+{
+    static const char *const names[7] = {"r0", "r1", "r2", "r3", "r4", "r5", "r6"};
+    int32_t raw[7];
+    for (uint32_t k = 0u; k < 7u; k++) {
+        int64_t v;
+        const char *err = "";
+        p = parse_int(p, INT32_MIN, INT32_MAX, &v, &err);
+        if (p == NULL) {
+            return fail(r, names[k], err);
+        }
+        raw[k] = (int32_t)v;
+    }
+    if (!at_end(p)) {
+        return fail(r, "M", "more than 7 fields");
+    }
+    int32_t out[4];
+    uint8_t status = 0u;
+    out_str(r, "M");
+    if (ss_mlp_infer(&ss_model_default, raw, out, &status) != 0) {
+        out_str(r, " error");
+    } else {
+        for (uint32_t k = 0u; k < 4u; k++) {
+            out_i64(r, out[k]);
+        }
+        out_i64(r, status);
+    }
+    flush_line(r);
+    return 0;
+}
+
+int ss_golden_run(const ss_golden_io_t *io)
+{
+    static ss_contact_t contact;
+    char line[LINE_CAP];
+    bool too_long = false;
+    run_t r = {io, 0u, {0}, 0u};
+    uint32_t records = 0u;
+    ss_contact_init(&contact, 5000u, 2000000u);
+
+    while (io->read_line(io->ctx, line, sizeof line, &too_long)) {
+        r.line_no++;
+        if (too_long) {
+            return fail(&r, "line", "longer than 255 characters");
+        }
+        const char *p = line;
+        while (*p == ' ' || *p == '\t') {
+            p++;
+        }
+        if (*p == '\0' || *p == '#') {
+            continue;
+        }
+        char kind = *p++;
+        int64_t a, b;
+        const char *err = "";
+        records++;
+        switch (kind) {
+        case 'M':
+            if (run_mlp(&r, p) != 0) {
+                return 1;
+            }
+            break;
+        case 'C':
+            if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
+                return fail(&r, "debounce_us", err);
+            }
+            if ((p = parse_int(p, 0, INT32_MAX, &b, &err)) == NULL) {
+                return fail(&r, "stuck_us", err);
+            }
+            if (!at_end(p)) {
+                return fail(&r, "C", "more than 2 fields");
+            }
+            ss_contact_init(&contact, (uint32_t)a, (uint32_t)b);
+            out_str(&r, "C");
+            out_i64(&r, a);
+            out_i64(&r, b);
+            flush_line(&r);
+            break;
+        case 'E': {
+            if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
+                return fail(&r, "t_us", err);
+            }
+            if ((p = parse_int(p, 0, 1, &b, &err)) == NULL) {
+                return fail(&r, "closed", err);
+            }
+            if (!at_end(p)) {
+                return fail(&r, "E", "more than 2 fields");
+            }
+            ss_stride_t s;
+            ss_contact_event_t ev = ss_contact_on_edge(&contact, (uint32_t)a, b != 0, &s);
+            out_str(&r, "E");
+            out_i64(&r, (int64_t)ev);
+            if (ev == SS_CONTACT_STRIDE) {
+                out_i64(&r, s.t_flight_us);
+                out_i64(&r, s.t_stance_us);
+                out_i64(&r, s.t_td_us);
+                out_i64(&r, s.t_lo_us);
+                out_i64(&r, s.index);
+                out_i64(&r, s.flags);
+            }
+            flush_line(&r);
+            break;
+        }
+        case 'P':
+            if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
+                return fail(&r, "now_us", err);
+            }
+            if (!at_end(p)) {
+                return fail(&r, "P", "more than 1 field");
+            }
+            ss_contact_poll(&contact, (uint32_t)a);
+            out_str(&r, "P");
+            out_i64(&r, ss_contact_is_stuck(&contact) ? 1 : 0);
+            out_i64(&r, contact.stuck_events);
+            out_i64(&r, contact.debounce_rejects);
+            out_i64(&r, contact.missing_edges);
+            flush_line(&r);
+            break;
+        default:
+            return fail(&r, "record", "unknown kind (want M, C, E or P)");
+        }
+    }
+    out_str(&r, "END records");
+    out_i64(&r, records);
+    flush_line(&r);
+    return 0;
+}

@@ -1,0 +1,34 @@
+/* golden.h: the golden-vector runner, one source for the host build and the ARM image under QEMU.
+ *
+ * Input, one record per line (fields separated by spaces; '#' starts a comment line):
+ *   M r0 r1 r2 r3 r4 r5 r6     run ss_mlp_infer(ss_model_default) on 7 int32 raw inputs
+ *   C debounce_us stuck_us     (re)initialise the contact-timing state machine
+ *   E t_us closed              feed one edge (closed 0/1) to ss_contact_on_edge
+ *   P now_us                   ss_contact_poll
+ * Output, one line per input record:
+ *   M o0 o1 o2 o3 status       (rc -1 from ss_mlp_infer prints "M error")
+ *   C debounce_us stuck_us
+ *   E event [t_flight t_stance t_td t_lo index flags]   (stride fields only for event 3)
+ *   P stuck stuck_events debounce_rejects missing_edges
+ * and a last line "END records N". A bad line stops the run with
+ * "ERROR line L: <field>: <reason>" and a failing exit status.
+ */
+#ifndef SS_GOLDEN_H
+#define SS_GOLDEN_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+typedef struct {
+    /* Next input line without its newline into buf (NUL-terminated); false at end of input. A
+     * line longer than cap - 1 sets *too_long. */
+    bool (*read_line)(void *ctx, char *buf, uint32_t cap, bool *too_long);
+    /* Write a NUL-terminated string. */
+    void (*write)(void *ctx, const char *s);
+    void *ctx;
+} ss_golden_io_t;
+
+/* Runs every record; returns 0 when all lines were valid, 1 otherwise. */
+int ss_golden_run(const ss_golden_io_t *io);
+
+#endif /* SS_GOLDEN_H */

@@ -1,0 +1,25 @@
+"""The real flash image (build/firmware/slipsense.elf) boots under QEMU netduinoplus2 and says it
+is alive, so startup and clock code do not hang where the chip is not fully emulated."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "firmware" / "qemu"))
+
+import ssqemu  # noqa: E402
+
+
+def test_flash_image_boots_and_reports_alive() -> None:
+    boot = ssqemu.boot_flash_image(want="running", timeout=10.0)
+    text = "\n".join(boot.lines)
+    alive = [ln for ln in boot.lines if ln.startswith("slipsense alive")]
+    assert alive, f"no 'slipsense alive' line within 10 s; output:\n{text}"
+    assert boot.seconds < 5.0, f"alive only after {boot.seconds:.1f} s"
+    # QEMU has no RCC model: the clock code must time out on HSE and fall back to the HSI.
+    assert "clock: 16 MHz HSI (fallback: hse-timeout)" in alive[0], alive[0]
+    assert any(ln.startswith("init: app ok") for ln in boot.lines), text
+    assert "running" in boot.lines, text
+    assert not any(ln.startswith("fault:") for ln in boot.lines), text
+    assert boot.running, f"QEMU stopped by itself (lockup or exit):\n{text}"

@@ -1,0 +1,129 @@
+"""The core built for the host and for the STM32F405 (run under QEMU netduinoplus2) gives the
+same bits on golden vectors: the MLP (the ARM build uses the SMLAD kernel, the host the portable
+C one) on >= 1000 input vectors, random and edge cases incl. saturating ones, and the contact
+timing state machine on edge streams with bounces, missing edges, stuck gaps and timer wraps."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "firmware" / "qemu"))
+
+import ssqemu  # noqa: E402
+
+I32_MIN, I32_MAX = -(2**31), 2**31 - 1
+NOMINAL = [300_000, 250_000, 19_000, 10_000, 250_000, 19_000, 10_000]
+
+
+def mlp_vectors(rng: np.random.Generator) -> np.ndarray:
+    lo = np.array([50_000, 50_000, 12_000, 5_000, 50_000, 12_000, 5_000])
+    hi = np.array([800_000, 500_000, 28_000, 10_000, 500_000, 28_000, 10_000])
+    realistic = rng.integers(lo, hi, size=(600, 7), endpoint=True)
+    full = rng.integers(I32_MIN, I32_MAX, size=(400, 7), endpoint=True)
+    # one input at a time at the int32 extremes and around 0, the others nominal
+    edges = []
+    for k in range(7):
+        for v in (I32_MIN, I32_MIN + 1, -1, 0, 1, I32_MAX - 1, I32_MAX):
+            row = list(NOMINAL)
+            row[k] = v
+            edges.append(row)
+    corners = [[I32_MIN] * 7, [I32_MAX] * 7, [0] * 7, [I32_MAX, I32_MIN] * 3 + [I32_MAX]]
+    # far outside the trained region but not at the int32 limits: saturates inside the network
+    saturating = rng.integers(10**8, 10**9, size=(100, 7)) * rng.choice([-1, 1], size=(100, 7))
+    return np.vstack([realistic, full, np.array(edges), np.array(corners), saturating])
+
+
+def contact_records(rng: np.random.Generator) -> list[str]:
+    recs = ["C 5000 2000000",
+            # a clean stride first, hand-computed below: T_f = 300000, T_s = 250000
+            "E 1000 1", "E 300000 0", "E 600000 1", "E 850000 0"]
+    t = 850_000
+    for start in (1_000_000, 2**32 - 1_500_000):   # the second stream wraps the 32-bit timer
+        t = start
+        closed = 1
+        for _ in range(300):
+            r = rng.random()
+            if r < 0.08:
+                gap = int(rng.integers(100, 4_999))          # a bounce inside the debounce
+            elif r < 0.12:
+                closed ^= 1                                  # a missing edge: same kind twice
+                gap = int(rng.integers(100_000, 400_000))
+            elif r < 0.14:
+                gap = int(rng.integers(2_000_001, 3_000_000))  # stuck longer than the timeout
+                recs.append(f"P {(t + gap - 1000) % 2**32}")
+            else:
+                gap = int(rng.integers(100_000, 600_000))
+            t = (t + gap) % 2**32
+            recs.append(f"E {t} {closed}")
+            closed ^= 1
+            if rng.random() < 0.1:
+                recs.append(f"P {(t + int(rng.integers(0, 3_000_000))) % 2**32}")
+        recs.append("C 3000 1000000")
+    # a clean stride across the 32-bit wrap, hand-computed below: T_f = 300000, T_s = 250000
+    w = 2**32
+    recs += ["C 5000 2000000", f"E {w - 700_000} 1", f"E {w - 400_000} 0", f"E {w - 100_000} 1",
+             "E 150000 0"]
+    return recs
+
+
+@pytest.fixture(scope="module")
+def golden_records() -> str:
+    rng = np.random.default_rng(20261214)
+    lines = ["# slipsense golden vectors"]
+    lines += ["M " + " ".join(str(int(v)) for v in row) for row in mlp_vectors(rng)]
+    lines += contact_records(rng)
+    return "\n".join(lines) + "\n"
+
+
+def test_host_and_arm_agree_bit_for_bit(golden_records: str) -> None:
+    host = ssqemu.run_golden_host(golden_records).splitlines()
+    arm = ssqemu.run_golden_arm(golden_records).splitlines()
+    n_records = sum(1 for ln in golden_records.splitlines() if ln and not ln.startswith("#"))
+    assert host[-1] == f"END records {n_records}"
+    assert len(arm) == len(host), (len(arm), len(host))
+    diff = [(i, h, a) for i, (h, a) in enumerate(zip(host, arm, strict=True)) if h != a]
+    assert not diff, f"{len(diff)} lines differ, first: {diff[:3]}"
+
+    mlp = [ln.split() for ln in host if ln.startswith("M ")]
+    assert len(mlp) >= 1000
+    assert all(len(f) == 6 for f in mlp), "every vector gives 4 outputs and a status"
+    outs = np.array([[int(x) for x in f[1:]] for f in mlp])
+    assert len({tuple(r) for r in outs[:, :4]}) > 500, "outputs barely vary: a degenerate run"
+    assert np.any(outs[:, 4] & 32), "no vector saturated: the edge cases did not reach the clamp"
+    assert np.any(outs[:, 4] & 1), "no vector was flagged outside the trained region"
+    assert outs[:, 0].min() >= -32768 and outs[:, 0].max() <= 32767      # Xdot raw range
+    assert outs[:, 1].min() >= 0 and outs[:, 1].max() <= 65535            # Y raw range
+
+    # the hand-computed first stride: edges 1000 (td), 300000 (lo), 600000 (td), 850000 (lo)
+    strides = [ln.split() for ln in host if ln.startswith("E 3 ")]
+    assert strides[0][2:7] == ["300000", "250000", "600000", "850000", "1"]
+    assert strides[-1][2:7] == ["300000", "250000", str(2**32 - 100_000), "150000", "1"]
+    assert int(strides[-1][7]) & 8, "the stride across the wrap is not flagged as wrapped"
+    flags = {int(s[7]) for s in strides}
+    assert any(f & 1 for f in flags) and any(f & 2 for f in flags), flags
+    polls = [ln.split() for ln in host if ln.startswith("P ")]
+    assert any(p[1] == "1" for p in polls), "the stuck-switch timeout never fired"
+
+
+@pytest.mark.parametrize(("records", "message"), [
+    ("M 1 2 x 4 5 6 7\n", "ERROR line 1: r2: not an integer"),
+    ("# c\nM 1 2 3\n", "ERROR line 2: r3: missing"),
+    ("M 1 2 3 4 5 6 2147483648\n", "ERROR line 1: r6: out of range"),
+    ("E 5 2\n", "ERROR line 1: closed: out of range"),
+    ("X 1\n", "ERROR line 1: record: unknown kind (want M, C, E or P)"),
+])
+def test_bad_records_name_line_and_field_on_both(records: str, message: str) -> None:
+    with pytest.raises(RuntimeError, match="failed"):
+        ssqemu.run_golden_host(records)
+    with pytest.raises(RuntimeError, match="failed"):
+        ssqemu.run_golden_arm(records)
+    import subprocess
+
+    res = subprocess.run([str(ssqemu.GOLDEN_HOST)], input=records, capture_output=True,
+                         text=True, check=False)
+    assert res.returncode == 1
+    assert res.stdout.splitlines()[-1] == message
