@@ -177,7 +177,12 @@ class SilRobot:
         NodeLost when the node has been silent too long."""
         wait = timeout
         while True:
-            msg = self.bus.recv(timeout=wait)
+            try:
+                msg = self.bus.recv(timeout=wait)
+            except can.CanOperationError:  # a datagram that is no CAN frame: count, go on
+                self.watch.malformed += 1
+                wait = 0.0
+                continue
             if msg is not None:
                 self._take(msg)
             silent = self.watch.silent_for(self._t0)

@@ -116,6 +116,7 @@ class NodeWatch:
     last_counters: dict[str, int] = field(default_factory=dict)
     received: dict[str, int] = field(default_factory=dict)  # node frames per name, passed checks
     uptime_backwards: int = 0  # NODE_STATUS.Uptime decreasing: a second node or a reboot
+    malformed: int = 0  # datagrams on the bus that are no CAN frame
     _last_uptime: float | None = None
 
     def take(self, msg: can.Message) -> Received | None:
