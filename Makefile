@@ -44,8 +44,11 @@ test-py: setup firmware-host firmware
 
 test: test-c test-py
 
-demo: setup
-	@$(SLIPSENSE) simulate --strides 100 --plot build/demo/simulate.png
+# The SIL node + the SLIP robot + a recorder on the default bus (vcan0, else udp_multicast):
+# 100 strides from x' = 1.6, y = 1.3; summary on stdout, bus log and figure in build/demo/.
+demo: setup firmware-host
+	@$(SLIPSENSE) sil --record build/demo/demo.log --plot build/demo/demo.png \
+	  --json build/demo/summary.json
 
 bench: setup firmware-host firmware
 	@$(PY) -m bench
