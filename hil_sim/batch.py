@@ -1,10 +1,12 @@
 """Batch stride map: N strides at once, vectorized numpy.
 
 Flight is closed form. Stance uses a fixed-step 8th-order Runge-Kutta (the Dormand-Prince 8(5,3)
-tableau that scipy's DOP853 uses, without step control) on all strides still in stance; at the step
-in which an event function changes sign, a bracketed Newton iteration on the length of a fresh RK
-step from the step's start locates the event to ~1e-14 in time. The integration error at STEP is
-below 1e-11 over the documented ranges (tests/test_model_batch.py compares with the reference).
+tableau that scipy's DOP853 uses, without step control) on all strides still in stance, on the
+stance equations in their Cartesian form about the foot (hil_sim.dynamics: the same physics with
+no sin/cos in the inner loop). At the step in which an event function changes sign, a bracketed
+Newton iteration on the length of a fresh RK step from the step's start locates the event to
+~1e-14 in time. The integration error at STEP is about 1e-11 over the documented ranges
+(tests/test_model_batch.py compares with the polar reference).
 """
 
 from __future__ import annotations
@@ -68,9 +70,9 @@ class BatchStrides:
 
 def _rk_step(params: SlipParams, s: np.ndarray, dt) -> np.ndarray:
     """One 8th-order RK step of length dt (scalar or per-stride array) for states s (4, n)."""
-    k = [dyn.stance_rhs(params, s)]
+    k = [dyn.stance_rhs_cartesian(params, s)]
     for terms in _A_NZ[1:]:
-        k.append(dyn.stance_rhs(params, s + dt * _combine(terms, k)))
+        k.append(dyn.stance_rhs_cartesian(params, s + dt * _combine(terms, k)))
     return s + dt * _combine(_B_NZ, k)
 
 
@@ -100,7 +102,7 @@ def _locate(params: SlipParams, s0: np.ndarray, dt: float, g, g_rate, g0, g1):
         a = np.where(pos, tau, a)
         b = np.where(pos, b, tau)
         with np.errstate(divide="ignore", invalid="ignore"):
-            cand = tau - gv / g_rate(st, dyn.stance_rhs(params, st))
+            cand = tau - gv / g_rate(st, dyn.stance_rhs_cartesian(params, st))
         inside = (cand >= a) & (cand <= b)
         new = np.where(inside, cand, 0.5 * (a + b))
         done = np.abs(new - tau) < _NEWTON_TOL
@@ -111,7 +113,9 @@ def _locate(params: SlipParams, s0: np.ndarray, dt: float, g, g_rate, g0, g1):
 
 
 def _stance_batch(params: SlipParams, s0: np.ndarray):
-    """Integrate stances s0 (4, n) to their first event. Returns (t, state (4, n), failure).
+    """Integrate stances from Cartesian states s0 (4, n) about the foot to their first event.
+
+    Returns (t, Cartesian state (4, n), failure); NaN where the stance did not lift off.
 
     Steps all strides still in stance together; the brackets found are solved at the end, in one
     vectorized call per event kind, so the cost per event is not paid step by step.
@@ -120,8 +124,8 @@ def _stance_batch(params: SlipParams, s0: np.ndarray):
     fail = np.full(n, Failure.NO_LIFTOFF, dtype=np.int8)
     idx = np.arange(n)
     s = s0.copy()
-    f_prev = dyn.leg_force(params, s)
-    h_prev = dyn.body_height(s)
+    f_prev = dyn.leg_force_cartesian(params, s)
+    h_prev = dyn.body_height_cartesian(s)
     # Per bracketed stride: step start time, state at step start, event values at both ends.
     t_br = np.full(n, np.nan)
     s_br = np.full((4, n), np.nan)
@@ -131,8 +135,8 @@ def _stance_batch(params: SlipParams, s0: np.ndarray):
         if idx.size == 0:
             break
         s_new = _rk_step(params, s, STEP)
-        f_new = dyn.leg_force(params, s_new)
-        h_new = dyn.body_height(s_new)
+        f_new = dyn.leg_force_cartesian(params, s_new)
+        h_new = dyn.body_height_cartesian(s_new)
         # A non-finite state only if zeta collapsed to 0 within one step: the body hit the ground.
         h_new[~np.isfinite(s_new).all(axis=0)] = -np.inf
         hit = (f_new <= 0) | (h_new <= 0)
@@ -154,14 +158,14 @@ def _stance_batch(params: SlipParams, s0: np.ndarray):
     if lo.size:
         tau_lo[lo], s_ev[:, lo] = _locate(
             params, s_br[:, lo], STEP,
-            lambda st: dyn.leg_force(params, st),
-            lambda st, ds: dyn.leg_force_rate(params, st, ds),
+            lambda st: dyn.leg_force_cartesian(params, st),
+            lambda st, ds: dyn.leg_force_rate_cartesian(params, st, ds),
             g_br[0, lo], g_br[1, lo],
         )
     body = np.flatnonzero(np.isfinite(g_br[3]) & (g_br[3] <= 0))
     if body.size:
         tau_body[body], _ = _locate(
-            params, s_br[:, body], STEP, dyn.body_height, dyn.body_height_rate,
+            params, s_br[:, body], STEP, dyn.body_height_cartesian, dyn.body_height_rate_cartesian,
             g_br[2, body], g_br[3, body],
         )
     tau_body[g_br[3] == -np.inf] = 0.0
@@ -217,12 +221,13 @@ def stride_batch(
     out["x_foot"][go] = out["x_td"][go] - zeta[go] * np.cos(phi[go])
 
     gi = np.flatnonzero(go)
-    s0 = dyn.touchdown_polar(xdot[gi], ydot_td[gi], phi[gi], zeta[gi])
-    t_st, s_lo, f_st = _stance_batch(params, s0)
+    s0 = dyn.polar_state_to_cartesian(dyn.touchdown_polar(xdot[gi], ydot_td[gi], phi[gi], zeta[gi]))
+    t_st, u_lo, f_st = _stance_batch(params, s0)
     failure[gi] = f_st
     lifted = gi[f_st == Failure.NONE]
-    s_lo = s_lo[:, f_st == Failure.NONE]
-    rx, ry, vx, vy = dyn.polar_to_cartesian(s_lo)
+    u_lo = u_lo[:, f_st == Failure.NONE]
+    rx, ry, vx, vy = u_lo
+    s_lo = dyn.cartesian_to_polar(u_lo)
     out["t_stance"][lifted] = t_st[f_st == Failure.NONE]
     out["x_lo"][lifted] = out["x_foot"][lifted] + rx
     out["y_lo"][lifted] = hh[lifted] + ry

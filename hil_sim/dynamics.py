@@ -1,8 +1,12 @@
-"""The SLIP equations of DESIGN.md section 2, written once and shared by both integrators.
+"""The SLIP equations of DESIGN.md section 2, written once for both integrators.
 
-Stance state s = (zeta, phi, zeta', phi') about the foot; every function works on scalars or on
-arrays (a leading axis of 4 for the state), so the reference (one stride) and the batch path (N
-strides) evaluate the very same expressions.
+Stance state s = (zeta, phi, zeta', phi') about the foot: the contract's polar equations, used by
+the reference. The batch integrator steps the same equations written in Cartesian coordinates
+about the foot, u = (X, Y, X', Y') = body - foot: per unit mass the leg force
+F = beta*(1 - zeta) - c_zeta*zeta' along the leg, the angular damping -c_phi*zeta*phi' across it,
+and gravity. That form needs no sin/cos, which are most of the cost of a numpy step;
+tests/test_model_energy.py checks that both are Newton's law with these forces. Every function
+works on scalars or on arrays with a leading state axis of 4.
 """
 
 from __future__ import annotations
@@ -66,3 +70,54 @@ def polar_to_cartesian(s: np.ndarray):
     zeta, phi, zd, pd = s[0], s[1], s[2], s[3]
     c, sn = np.cos(phi), np.sin(phi)
     return zeta * c, zeta * sn, zd * c - zeta * pd * sn, zd * sn + zeta * pd * c
+
+
+# --- Cartesian form about the foot, u = (X, Y, X', Y'), for the batch integrator ---------------
+
+
+def polar_state_to_cartesian(s: np.ndarray) -> np.ndarray:
+    """u = (X, Y, X', Y') from the polar stance state s."""
+    return np.stack(polar_to_cartesian(s))
+
+
+def cartesian_to_polar(u: np.ndarray) -> np.ndarray:
+    """The polar stance state s from u (phi in (-pi, pi])."""
+    x, y, xd, yd = u[0], u[1], u[2], u[3]
+    zeta = np.hypot(x, y)
+    return np.stack((zeta, np.arctan2(y, x), (x * xd + y * yd) / zeta, (x * yd - y * xd) / zeta**2))
+
+
+def _radial(params: SlipParams, u: np.ndarray):
+    """(1/zeta, zeta', leg force F, tangential speed zeta*phi')."""
+    x, y, xd, yd = u[0], u[1], u[2], u[3]
+    inv = 1.0 / np.sqrt(x * x + y * y)
+    zd = (x * xd + y * yd) * inv
+    force = params.beta * (1.0 - 1.0 / inv) - params.c_zeta * zd
+    return inv, zd, force, (x * yd - y * xd) * inv
+
+
+def stance_rhs_cartesian(params: SlipParams, u: np.ndarray) -> np.ndarray:
+    """du/dt: a = F e_r - c_phi*(zeta*phi') e_t - (0, 1), e_r = (X, Y)/zeta, e_t = (-Y, X)/zeta."""
+    x, y = u[0], u[1]
+    inv, _, force, vt = _radial(params, u)
+    damp = params.c_phi * vt
+    return np.stack((u[2], u[3], (force * x + damp * y) * inv, (force * y - damp * x) * inv - 1.0))
+
+
+def leg_force_cartesian(params: SlipParams, u: np.ndarray) -> np.ndarray:
+    return _radial(params, u)[2]
+
+
+def leg_force_rate_cartesian(params: SlipParams, u: np.ndarray, du: np.ndarray) -> np.ndarray:
+    """dF/dt = -beta*zeta' - c_zeta*zeta'', zeta'' = a.e_r + (zeta*phi')^2/zeta."""
+    inv, zd, _, vt = _radial(params, u)
+    zdd = (u[0] * du[2] + u[1] * du[3]) * inv + vt * vt * inv
+    return -params.beta * zd - params.c_zeta * zdd
+
+
+def body_height_cartesian(u: np.ndarray) -> np.ndarray:
+    return u[1]
+
+
+def body_height_rate_cartesian(u: np.ndarray, du: np.ndarray) -> np.ndarray:
+    return du[1]

@@ -33,7 +33,7 @@ def _failed(failure: Failure, t_fall: float = math.nan, td: BodyState | None = N
     return StrideResult(t_fall if td else nan, nan, nan, td, None, None, failure, x_foot)
 
 
-def _stance(params: SlipParams, s0: np.ndarray, dense: bool = False):
+def solve_stance(params: SlipParams, s0: np.ndarray, dense: bool = False):
     """Integrate stance until liftoff, body contact or T_STANCE_MAX; the solve_ivp result."""
 
     def liftoff(_t, s):
@@ -74,7 +74,7 @@ def stride(
     x_foot = x_td - command.zeta_td * math.cos(command.phi_td)
 
     s0 = dyn.touchdown_polar(apex.xdot, ydot_td, command.phi_td, command.zeta_td)
-    sol = _stance(params, s0)
+    sol = solve_stance(params, s0)
     if sol.status != 1:  # no terminal event before T_STANCE_MAX
         return _failed(Failure.NO_LIFTOFF, t_fall, td, x_foot)
     t_lo_ev, t_body_ev = sol.t_events
@@ -105,7 +105,7 @@ def trajectory(
     tf = np.linspace(0.0, res.t_fall, n)
     parts_t, parts_x, parts_y = [tf], [apex.xdot * tf], [apex.y - 0.5 * tf * tf]
     s0 = dyn.touchdown_polar(apex.xdot, res.touchdown.ydot, command.phi_td, command.zeta_td)
-    sol = _stance(params, s0, dense=True)
+    sol = solve_stance(params, s0, dense=True)
     ts = np.linspace(0.0, sol.t[-1], n)
     rx, ry, _, _ = dyn.polar_to_cartesian(sol.sol(ts))
     parts_t.append(res.t_fall + ts)
