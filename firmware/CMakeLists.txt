@@ -38,6 +38,18 @@ target_include_directories(ss_core PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/gen)
 target_compile_options(ss_core PRIVATE ${SS_WARNINGS})
 
+# The MLP is the hot path: -O2 there even in a size-optimised (MinSizeRel) target build, which
+# keeps the SMLAD loop unrolled and requantize inlined (about 600 bytes more than -Os).
+if(CMAKE_CROSSCOMPILING)
+  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/core/src/ss_mlp.c
+    PROPERTIES COMPILE_OPTIONS -O2)
+endif()
+# The plain C kernel everywhere (the benchmark's baseline): -DSLIPSENSE_MLP_PORTABLE=ON.
+option(SLIPSENSE_MLP_PORTABLE "Use the portable C dense kernel even where the M4 DSP one exists" OFF)
+if(SLIPSENSE_MLP_PORTABLE)
+  target_compile_definitions(ss_core PUBLIC SS_MLP_PORTABLE=1)
+endif()
+
 # The network the image runs (a deterministic test network until the exporter replaces it).
 add_library(ss_model_default STATIC ${CMAKE_CURRENT_SOURCE_DIR}/models/model_default.c)
 target_include_directories(ss_model_default PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/models)
@@ -47,6 +59,14 @@ target_compile_options(ss_model_default PRIVATE ${SS_WARNINGS})
 if(CMAKE_CROSSCOMPILING)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/port/stm32f4/CMakeLists.txt)
     add_subdirectory(port/stm32f4)
+  endif()
+  # build/firmware/ss_kernel_selftest.elf: SMLAD vs portable kernel on the target (QEMU).
+  if(TARGET ss_port_rt AND COMMAND ss_image)
+    add_executable(ss_kernel_selftest tests/arm_kernel_selftest.c)
+    target_link_libraries(ss_kernel_selftest PRIVATE ss_port_rt ss_core ss_port_link)
+    target_include_directories(ss_kernel_selftest PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/port/stm32f4)
+    target_compile_options(ss_kernel_selftest PRIVATE ${SS_WARNINGS})
+    ss_image(ss_kernel_selftest)
   endif()
 else()
   # Host-side instrumented copies of the core for the tests: ss_core itself stays uninstrumented

@@ -38,12 +38,36 @@ static inline int16_t sat16(int64_t v, uint32_t *n_sat)
     return (int16_t)v;
 }
 
-/* CMSIS-NN style requantization (arm_nn_requantize's role): acc * mult / 2^shift, rounded half
- * up, saturated to int16, then the optional ReLU. */
-static inline int16_t requantize(int32_t acc, int32_t mult, uint8_t shift, uint8_t relu,
-                                 uint32_t *n_sat)
+/* sat16 of an int32 (GCC emits SSAT for the clamp on the M4). */
+static inline int16_t sat16_32(int32_t v, uint32_t *n_sat)
 {
-    int16_t y = sat16(rshift_round((int64_t)acc * mult, shift), n_sat);
+    const int32_t s = v > INT16_MAX ? INT16_MAX : (v < INT16_MIN ? INT16_MIN : v);
+    if (s != v) {
+        (*n_sat)++;
+    }
+    return (int16_t)s;
+}
+
+/* The rounding term 2^(shift-1) of a layer, computed once per layer, not per row. */
+static inline int64_t round_term(uint8_t shift)
+{
+    return (int64_t)1 << (shift - 1u);
+}
+
+/* CMSIS-NN style requantization (arm_nn_requantize's role): acc * mult / 2^shift, rounded half
+ * up, saturated to int16, then the optional ReLU. |acc * mult| < 2^62, so adding the rounding
+ * term cannot overflow. For shift >= 32 only the high word is shifted (on the M4: SMLAL, then
+ * one ASR): floor(floor(v / 2^32) / 2^(shift-32)) = floor(v / 2^shift), the same bits. */
+static inline int16_t requantize(int32_t acc, int32_t mult, uint8_t shift, int64_t round,
+                                 uint8_t relu, uint32_t *n_sat)
+{
+    const int64_t v = (int64_t)acc * mult + round;
+    int16_t y;
+    if (shift >= 32u) {
+        y = sat16_32((int32_t)(v >> 32) >> (shift - 32u), n_sat);
+    } else {
+        y = sat16(v >> shift, n_sat);
+    }
     if (relu != 0u && y < 0) {
         y = 0;
     }
@@ -53,6 +77,9 @@ static inline int16_t requantize(int32_t acc, int32_t mult, uint8_t shift, uint8
 static inline uint32_t dense_portable(const ss_dense_t *layer, const int16_t *x, int16_t *y)
 {
     const uint16_t n_in = layer->n_in;
+    const int32_t mult = layer->mult;
+    const uint8_t shift = layer->shift, relu = layer->relu;
+    const int64_t round = round_term(shift);
     uint32_t n_sat = 0;
     for (uint16_t o = 0; o < layer->n_out; o++) {
         const int16_t *w = layer->weights + (size_t)o * n_in;
@@ -60,7 +87,7 @@ static inline uint32_t dense_portable(const ss_dense_t *layer, const int16_t *x,
         for (uint16_t i = 0; i < n_in; i++) {
             acc += (int32_t)w[i] * x[i];
         }
-        y[o] = requantize(acc, layer->mult, layer->shift, layer->relu, &n_sat);
+        y[o] = requantize(acc, mult, shift, round, relu, &n_sat);
     }
     return n_sat;
 }
@@ -71,24 +98,47 @@ uint32_t ss_dense_q15_portable(const ss_dense_t *layer, const int16_t *x, int16_
 }
 
 #if SS_MLP_USE_DSP
-/* Two int16 as one word (low half = lower index, little endian). memcpy because exported weight
- * arrays are only 2-byte aligned; the M4 does unaligned LDR, and GCC emits exactly one. */
-static inline int32_t load_pair(const int16_t *p)
+/* Two int16 as one word (low half = lower index, little endian), advancing the pointer: GCC
+ * folds the advance into a post-indexed LDR. memcpy because exported weight arrays are only
+ * 2-byte aligned; the M4 does unaligned LDR (never LDRD/LDM, which it would fault on). */
+static inline int32_t next_pair(const int16_t **p)
 {
     int32_t v;
-    memcpy(&v, p, sizeof v);
+    memcpy(&v, *p, sizeof v);
+    *p += 2;
     return v;
 }
 
+/* Four int16 as two words from a word-aligned pointer: one post-indexed LDRD. Written out
+ * because GCC splits a 4-byte-aligned 8-byte memcpy into two LDRs. The "m" operand tells the
+ * compiler which memory the load reads. */
+static inline void next_quad(const int16_t **p, int32_t *lo, int32_t *hi)
+{
+    const int16_t *q = *p;
+    int32_t a, b;
+    __asm__("ldrd %0, %1, [%2], #8"
+            : "=r"(a), "=r"(b), "+r"(q)
+            : "m"(*(const int16_t(*)[4])q));
+    *lo = a;
+    *hi = b;
+    *p = q;
+}
+
 /* SMLAD kernel: two rows per pass share each x load; eight inputs per loop turn keep the loop
- * overhead (compare, branch) at 2 instructions per 16 MACs. */
+ * overhead (compare, branch) at 2 instructions per 16 MACs. Word-aligned weights (the engine's x
+ * buffers always are) take LDRD, four int16 per load; others LDR, two per load. */
 static uint32_t dense_dsp(const ss_dense_t *layer, const int16_t *x, int16_t *y)
 {
     const uint16_t n_in = layer->n_in;
     const uint16_t n_out = layer->n_out;
+    const int32_t mult = layer->mult;
+    const uint8_t shift = layer->shift, relu = layer->relu;
+    const int64_t round = round_term(shift);
     const int16_t *const x_end = x + n_in;
     const int16_t *const x_end8 = x + (n_in & ~7u);
     const int16_t *w0 = layer->weights;
+    /* rows are n_in (even) int16 apart, so every row shares the first row's word alignment */
+    const bool aligned = (((uintptr_t)w0 | (uintptr_t)x) & 3u) == 0u;
     uint32_t n_sat = 0;
     uint16_t o = 0;
 
@@ -97,39 +147,55 @@ static uint32_t dense_dsp(const ss_dense_t *layer, const int16_t *x, int16_t *y)
         const int16_t *xp = x;
         int32_t acc0 = layer->bias[o];
         int32_t acc1 = layer->bias[o + 1u];
-        while (xp < x_end8) {
-            const int32_t xa = load_pair(xp), xb = load_pair(xp + 2);
-            const int32_t xc = load_pair(xp + 4), xd = load_pair(xp + 6);
-            acc0 = __smlad(load_pair(w0), xa, acc0);
-            acc1 = __smlad(load_pair(w1), xa, acc1);
-            acc0 = __smlad(load_pair(w0 + 2), xb, acc0);
-            acc1 = __smlad(load_pair(w1 + 2), xb, acc1);
-            acc0 = __smlad(load_pair(w0 + 4), xc, acc0);
-            acc1 = __smlad(load_pair(w1 + 4), xc, acc1);
-            acc0 = __smlad(load_pair(w0 + 6), xd, acc0);
-            acc1 = __smlad(load_pair(w1 + 6), xd, acc1);
-            xp += 8;
-            w0 += 8;
-            w1 += 8;
+        if (aligned) {
+            while (xp < x_end8) {
+                int32_t xa, xb, wa, wb, va, vb;
+                next_quad(&xp, &xa, &xb);
+                next_quad(&w0, &wa, &wb);
+                next_quad(&w1, &va, &vb);
+                acc0 = __smlad(wa, xa, acc0);
+                acc1 = __smlad(va, xa, acc1);
+                acc0 = __smlad(wb, xb, acc0);
+                acc1 = __smlad(vb, xb, acc1);
+                next_quad(&xp, &xa, &xb);
+                next_quad(&w0, &wa, &wb);
+                next_quad(&w1, &va, &vb);
+                acc0 = __smlad(wa, xa, acc0);
+                acc1 = __smlad(va, xa, acc1);
+                acc0 = __smlad(wb, xb, acc0);
+                acc1 = __smlad(vb, xb, acc1);
+            }
+        } else {
+            while (xp < x_end8) {
+                int32_t xv = next_pair(&xp);
+                acc0 = __smlad(next_pair(&w0), xv, acc0);
+                acc1 = __smlad(next_pair(&w1), xv, acc1);
+                xv = next_pair(&xp);
+                acc0 = __smlad(next_pair(&w0), xv, acc0);
+                acc1 = __smlad(next_pair(&w1), xv, acc1);
+                xv = next_pair(&xp);
+                acc0 = __smlad(next_pair(&w0), xv, acc0);
+                acc1 = __smlad(next_pair(&w1), xv, acc1);
+                xv = next_pair(&xp);
+                acc0 = __smlad(next_pair(&w0), xv, acc0);
+                acc1 = __smlad(next_pair(&w1), xv, acc1);
+            }
         }
         while (xp < x_end) {
-            const int32_t xa = load_pair(xp);
-            acc0 = __smlad(load_pair(w0), xa, acc0);
-            acc1 = __smlad(load_pair(w1), xa, acc1);
-            xp += 2;
-            w0 += 2;
-            w1 += 2;
+            const int32_t xv = next_pair(&xp);
+            acc0 = __smlad(next_pair(&w0), xv, acc0);
+            acc1 = __smlad(next_pair(&w1), xv, acc1);
         }
-        y[o] = requantize(acc0, layer->mult, layer->shift, layer->relu, &n_sat);
-        y[o + 1u] = requantize(acc1, layer->mult, layer->shift, layer->relu, &n_sat);
+        y[o] = requantize(acc0, mult, shift, round, relu, &n_sat);
+        y[o + 1u] = requantize(acc1, mult, shift, round, relu, &n_sat);
         w0 = w1; /* w1 ended at the start of the next row pair */
     }
     if (o < n_out) { /* odd last row */
         int32_t acc = layer->bias[o];
-        for (const int16_t *xp = x; xp < x_end; xp += 2, w0 += 2) {
-            acc = __smlad(load_pair(w0), load_pair(xp), acc);
+        for (const int16_t *xp = x; xp < x_end;) {
+            acc = __smlad(next_pair(&w0), next_pair(&xp), acc);
         }
-        y[o] = requantize(acc, layer->mult, layer->shift, layer->relu, &n_sat);
+        y[o] = requantize(acc, mult, shift, round, relu, &n_sat);
     }
     return n_sat;
 }
