@@ -73,7 +73,7 @@ def contact_records(rng: np.random.Generator) -> list[str]:
 @pytest.fixture(scope="module")
 def golden_records() -> str:
     rng = np.random.default_rng(20261214)
-    lines = ["# slipsense golden vectors"]
+    lines = ["# slipsense golden vectors", "I"]
     lines += ["M " + " ".join(str(int(v)) for v in row) for row in mlp_vectors(rng)]
     lines += contact_records(rng)
     return "\n".join(lines) + "\n"
@@ -114,7 +114,7 @@ def test_host_and_arm_agree_bit_for_bit(golden_records: str) -> None:
     ("# c\nM 1 2 3\n", "ERROR line 2: r3: missing"),
     ("M 1 2 3 4 5 6 2147483648\n", "ERROR line 1: r6: out of range"),
     ("E 5 2\n", "ERROR line 1: closed: out of range"),
-    ("X 1\n", "ERROR line 1: record: unknown kind (want M, C, E or P)"),
+    ("X 1\n", "ERROR line 1: record: unknown kind (want M, C, E, P or I)"),
 ])
 def test_bad_records_name_line_and_field_on_both(records: str, message: str) -> None:
     with pytest.raises(RuntimeError, match="failed"):

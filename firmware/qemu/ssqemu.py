@@ -140,24 +140,88 @@ def callees(elf: Path, func: str) -> list[str]:
     return sorted(out)
 
 
+def call_tree(elf: Path, root: str) -> list[str]:
+    """root and every function it reaches through direct calls, root first."""
+    seen = [root]
+    todo = [root]
+    while todo:
+        for callee in callees(elf, todo.pop()):
+            if callee not in seen:
+                seen.append(callee)
+                todo.append(callee)
+    return seen
+
+
+# Multiply-accumulates per instruction of the Cortex-M4 MAC instructions the kernels use.
+MAC_OPS = {"smlad": 2, "smladx": 2, "mla": 1, "smlabb": 1, "smlabt": 1, "smlatb": 1, "smlatt": 1}
+
+
+def mac_instructions(elf: Path, func: str) -> dict[int, int]:
+    """Address -> multiply-accumulates of each MAC instruction in `func` (from the disassembly)."""
+    res = subprocess.run([tool("arm-none-eabi-objdump"), "-d", f"--disassemble={func}", str(elf)],
+                         capture_output=True, text=True, check=True)
+    macs: dict[int, int] = {}
+    for line in res.stdout.splitlines():
+        m = re.match(r"\s*([0-9a-f]+):\t[0-9a-f]{4}(?: [0-9a-f]{4})?\s*\t([a-z]+)", line)
+        if m and m.group(2) in MAC_OPS:
+            macs[int(m.group(1), 16)] = MAC_OPS[m.group(2)]
+    return macs
+
+
+@dataclass(frozen=True)
+class InnerLoop:
+    insns: int     # instructions executed by the hot loop
+    macs: int      # multiply-accumulates it did
+
+    @property
+    def per_mac(self) -> float:
+        return self.insns / self.macs
+
+
+def inner_loop(profile: dict[int, int], mac_ops: dict[int, int]) -> InnerLoop:
+    """The kernel's hot loop from an instruction profile: every instruction that ran at least as
+    often as the most-run MAC instruction (the loop body and its test; the per-row set-up,
+    requantization and tail loops run less often)."""
+    hot = max((profile.get(a, 0) for a in mac_ops), default=0)
+    if hot == 0:
+        raise RuntimeError("no MAC instruction of the kernel ran")
+    in_loop = {a: c for a, c in profile.items() if c >= hot}
+    return InnerLoop(sum(in_loop.values()),
+                     sum(c * mac_ops[a] for a, c in in_loop.items() if a in mac_ops))
+
+
 @dataclass(frozen=True)
 class RangeCount:
     insns: int
     calls: int
 
 
-def count_instructions(records: str, elf: Path,
-                       ranges: dict[str, tuple[int, int]]) -> tuple[dict[str, RangeCount], int]:
-    """Run the golden image on records with the insn_count plugin over the given ranges; returns
-    per-range counts and the total instructions of the run."""
+@dataclass(frozen=True)
+class Counts:
+    ranges: dict[str, RangeCount]
+    total: int                       # instructions of the whole run
+    profile: dict[int, int]          # address -> executions (profile=True only)
+
+
+def count_instructions(records: str, elf: Path, ranges: dict[str, tuple[int, int]],
+                       profile: bool = False) -> Counts:
+    """Run the golden image on records with the insn_count plugin over the given ranges."""
     with tempfile.TemporaryDirectory(prefix="ss_icount_") as tmp:
         report = Path(tmp) / "counts.txt"
         args = [f"range{i}={name}:{lo:#x}:{hi:#x}"
                 for i, (name, (lo, hi)) in enumerate(ranges.items())]
+        if profile:
+            args.append("profile=on")
         run_golden_arm(records, elf, [*args, f"out={report}"])
         counts: dict[str, RangeCount] = {}
+        prof: dict[int, int] = {}
         total = -1
         for line in report.read_text().splitlines():
+            m = re.fullmatch(r"insn ([0-9a-f]+) (\d+)", line)
+            if m:
+                prof[int(m.group(1), 16)] = int(m.group(2))
+            if line.startswith("profile incomplete"):
+                raise RuntimeError(f"insn_count: {line}")
             m = re.fullmatch(r"range (\S+) insns (\d+) calls (\d+)", line)
             if m:
                 counts[m.group(1)] = RangeCount(int(m.group(2)), int(m.group(3)))
@@ -165,5 +229,5 @@ def count_instructions(records: str, elf: Path,
             if m:
                 total = int(m.group(1))
         if set(counts) != set(ranges) or total < 0:
-            raise RuntimeError(f"insn_count report incomplete: {report.read_text()!r}")
-        return counts, total
+            raise RuntimeError(f"insn_count report incomplete: {report.read_text()[:500]!r}")
+        return Counts(counts, total, prof)

@@ -10,18 +10,25 @@ if(CMAKE_CROSSCOMPILING)
     target_compile_options(slipsense_golden PRIVATE ${SS_WARNINGS})
     ss_image(slipsense_golden)
 
-    # The same with the portable C kernel (SS_MLP_PORTABLE): the benchmark's baseline.
-    add_library(ss_core_portable STATIC ${SS_CORE_SOURCES} ${PROJECT_SOURCE_DIR}/gen/slipsense.c)
-    target_include_directories(ss_core_portable PUBLIC ${PROJECT_SOURCE_DIR}/core/include
-      ${PROJECT_SOURCE_DIR}/gen ${PROJECT_SOURCE_DIR}/models)
-    target_compile_definitions(ss_core_portable PUBLIC SS_MLP_PORTABLE)
-    target_compile_options(ss_core_portable PRIVATE ${SS_WARNINGS})
-    add_executable(slipsense_golden_portable golden.c golden_arm.c
-      ${PROJECT_SOURCE_DIR}/models/model_default.c)
-    target_link_libraries(slipsense_golden_portable PRIVATE ss_port_rt ss_core_portable
-      ss_port_link)
-    target_compile_options(slipsense_golden_portable PRIVATE ${SS_WARNINGS})
-    ss_image(slipsense_golden_portable)
+    # Benchmark variants of the golden image from their own copies of the core: the portable C
+    # kernel (SS_MLP_PORTABLE, the baseline) and both kernels at -O2 (how much -Os costs).
+    function(ss_golden_variant name)
+      cmake_parse_arguments(V "" "" "DEFS;OPTS" ${ARGN})
+      add_library(ss_core_${name} STATIC ${SS_CORE_SOURCES} ${PROJECT_SOURCE_DIR}/gen/slipsense.c)
+      target_include_directories(ss_core_${name} PUBLIC ${PROJECT_SOURCE_DIR}/core/include
+        ${PROJECT_SOURCE_DIR}/gen ${PROJECT_SOURCE_DIR}/models)
+      target_compile_definitions(ss_core_${name} PUBLIC ${V_DEFS})
+      target_compile_options(ss_core_${name} PRIVATE ${SS_WARNINGS} ${V_OPTS})
+      add_executable(slipsense_golden_${name} golden.c golden_arm.c
+        ${PROJECT_SOURCE_DIR}/models/model_default.c)
+      target_link_libraries(slipsense_golden_${name} PRIVATE ss_port_rt ss_core_${name}
+        ss_port_link)
+      target_compile_options(slipsense_golden_${name} PRIVATE ${SS_WARNINGS})
+      ss_image(slipsense_golden_${name})
+    endfunction()
+    ss_golden_variant(portable DEFS SS_MLP_PORTABLE)
+    ss_golden_variant(dsp_o2 OPTS -O2)
+    ss_golden_variant(portable_o2 DEFS SS_MLP_PORTABLE OPTS -O2)
   endif()
 else()
   # build/host/slipsense_golden

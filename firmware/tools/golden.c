@@ -234,8 +234,19 @@ int ss_golden_run(const ss_golden_io_t *io)
             out_i64(&r, contact.missing_edges);
             flush_line(&r);
             break;
+        case 'I':
+            if (!at_end(p)) {
+                return fail(&r, "I", "takes no fields");
+            }
+            out_str(&r, "I");
+            out_i64(&r, ss_model_default.model_id);
+            out_i64(&r, ss_model_default.n_inputs);
+            out_i64(&r, ss_model_default.n_layers);
+            out_i64(&r, ss_mlp_macs(&ss_model_default));
+            flush_line(&r);
+            break;
         default:
-            return fail(&r, "record", "unknown kind (want M, C, E or P)");
+            return fail(&r, "record", "unknown kind (want M, C, E, P or I)");
         }
     }
     out_str(&r, "END records");

@@ -5,11 +5,13 @@
  *   C debounce_us stuck_us     (re)initialise the contact-timing state machine
  *   E t_us closed              feed one edge (closed 0/1) to ss_contact_on_edge
  *   P now_us                   ss_contact_poll
+ *   I                          describe the linked model
  * Output, one line per input record:
  *   M o0 o1 o2 o3 status       (rc -1 from ss_mlp_infer prints "M error")
  *   C debounce_us stuck_us
  *   E event [t_flight t_stance t_td t_lo index flags]   (stride fields only for event 3)
  *   P stuck stuck_events debounce_rejects missing_edges
+ *   I model_id n_inputs n_layers macs      (macs: multiply-accumulates per inference)
  * and a last line "END records N". A bad line stops the run with
  * "ERROR line L: <field>: <reason>" and a failing exit status.
  */

@@ -1,0 +1,106 @@
+"""Firmware inference cost on the STM32F405 image, counted by the project's QEMU TCG plugin.
+
+Instructions per inference and per multiply-accumulate (MAC) of the default network, with the
+Cortex-M4 DSP (SMLAD) kernel the flash image uses and with the portable C kernel as the
+baseline, both as shipped (-Os) and at -O2; plus the flash image's flash and static RAM.
+QEMU executes instructions, not cycles (it does not model the M4 pipeline or flash wait states).
+
+    python -m bench.bench_firmware [--vectors N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "firmware" / "qemu"))
+
+import ssqemu  # noqa: E402
+
+VARIANTS = (   # (label, image) ; the first two are the headline pair
+    ("DSP kernel, -Os (shipped)", "slipsense_golden"),
+    ("portable C kernel, -Os", "slipsense_golden_portable"),
+    ("DSP kernel, -O2", "slipsense_golden_dsp_o2"),
+    ("portable C kernel, -O2", "slipsense_golden_portable_o2"),
+)
+
+
+@dataclass(frozen=True)
+class Cost:
+    per_inference: float   # instructions in ss_mlp_infer and everything it calls
+    kernel: float          # of those, in the dense kernel function(s) (0 when inlined)
+    inner_per_mac: float   # the hot MAC loop alone
+
+
+def vectors(n: int) -> str:
+    rng = np.random.default_rng(1)
+    lo = np.array([150_000, 100_000, 17_000, 8_000, 100_000, 17_000, 8_000])
+    hi = np.array([500_000, 350_000, 22_000, 10_000, 350_000, 22_000, 10_000])
+    rows = rng.integers(lo, hi, size=(n, 7), endpoint=True)
+    return "".join("M " + " ".join(str(int(v)) for v in r) + "\n" for r in rows)
+
+
+def measure(elf: Path, records: str, n: int) -> Cost:
+    tree = ssqemu.call_tree(elf, "ss_mlp_infer")
+    counts = ssqemu.count_instructions(records, elf, ssqemu.symbol_ranges(elf, tree),
+                                       profile=True)
+    calls = counts.ranges["ss_mlp_infer"].calls
+    if calls != n:
+        raise RuntimeError(f"{elf.name}: ss_mlp_infer ran {calls} times, expected {n}")
+    macs: dict[int, int] = {}
+    for f in tree:
+        macs.update(ssqemu.mac_instructions(elf, f))
+    kernel = sum(c.insns for name, c in counts.ranges.items() if name != "ss_mlp_infer")
+    return Cost(sum(c.insns for c in counts.ranges.values()) / n, kernel / n,
+                ssqemu.inner_loop(counts.profile, macs).per_mac)
+
+
+def image_size(elf: Path) -> tuple[int, int]:
+    """(flash, static RAM) bytes, the same split as the build's size report."""
+    out = subprocess.run([ssqemu.tool("arm-none-eabi-size"), "-A", "-d", str(elf)],
+                         capture_output=True, text=True, check=True).stdout
+    sec = {p[0]: int(p[1]) for p in (ln.split() for ln in out.splitlines())
+           if len(p) >= 3 and p[0].startswith(".") and p[1].isdigit()}
+    flash = sum(sec.get(s, 0) for s in (".isr_vector", ".text", ".ARM.exidx", ".data"))
+    ram = sum(sec.get(s, 0) for s in (".data", ".bss", ".noinit", ".stack"))
+    return flash, ram
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m bench.bench_firmware", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--vectors", type=int, default=50,
+                    help="inferences per image (random in-region inputs, seeded; default 50)")
+    args = ap.parse_args(argv)
+    if args.vectors < 1:
+        ap.error("--vectors must be at least 1")
+    info = ssqemu.run_golden_host("I\n").split()
+    model_id, n_layers, macs = int(info[1]), int(info[3]), int(info[4])
+    records = vectors(args.vectors)
+    print(f"model {model_id}: {n_layers} layers, {macs} MACs per inference; "
+          f"{args.vectors} inferences per image, instructions counted by insn_count under QEMU")
+    print(f"{'kernel':28s} {'instr/inference':>16s} {'instr/MAC':>10s} {'kernel/MAC':>11s} "
+          f"{'inner loop/MAC':>15s}")
+    costs: dict[str, Cost] = {}
+    for label, image in VARIANTS:
+        c = measure(ssqemu.need(ssqemu.BUILD_FW / f"{image}.elf", "firmware"), records,
+                    args.vectors)
+        costs[image] = c
+        kern = f"{c.kernel / macs:11.2f}" if c.kernel else f"{'inlined':>11s}"
+        print(f"{label:28s} {c.per_inference:16.0f} {c.per_inference / macs:10.2f} {kern} "
+              f"{c.inner_per_mac:15.2f}")
+    dsp, ref = costs["slipsense_golden"], costs["slipsense_golden_portable"]
+    print(f"ratio portable / DSP (-Os): {ref.per_inference / dsp.per_inference:.2f}x per "
+          f"inference, {ref.inner_per_mac / dsp.inner_per_mac:.2f}x in the inner loop")
+    flash, ram = image_size(ssqemu.need(ssqemu.FLASH_ELF, "firmware"))
+    print(f"flash image slipsense.elf: flash {flash} B (budget 32768, goal 16384), "
+          f"static RAM {ram} B incl. stack (budget 8192, goal 4096)")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
