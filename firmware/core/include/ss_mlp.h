@@ -77,8 +77,10 @@ const char *ss_model_status_str(ss_model_status_t status);
  * One dense layer, q15 activations: y = relu?(sat16(rshift_round(b + W x, mult, shift))).
  *
  * @param[in]  layer  descriptor; n_in even, 2 <= n_in <= SS_MLP_MAX_WIDTH,
- *                    1 <= n_out <= SS_MLP_MAX_WIDTH; weights int16 [n_out][n_in] row-major
- *                    (any alignment), bias int32 [n_out] in the accumulator's scale,
+ *                    1 <= n_out <= SS_MLP_MAX_WIDTH; weights int16 [n_out][n_in] row-major,
+ *                    any alignment (word-aligned arrays, _Alignas(4), take the M4's faster
+ *                    LDRD path: four int16 per load), bias int32 [n_out] in the accumulator's
+ *                    scale,
  *                    mult int32 in 1..2^31-1, shift 1..62, relu 0/1; every row meets the
  *                    no-overflow bound (ss_model_check), so the int32 accumulator never wraps.
  * @param[in]  x      int16 [n_in], any value in [-32768, 32767]; 4-byte aligned on the DSP path
@@ -87,8 +89,11 @@ const char *ss_model_status_str(ss_model_status_t status);
  * @return            the number of outputs whose sat16 changed the value (0 when none).
  *
  * On a Cortex-M4 (__ARM_FEATURE_DSP) this is the SMLAD kernel: two output rows per pass, two
- * int16 per 32-bit load; elsewhere, or with SS_MLP_PORTABLE defined, it is the portable C kernel.
- * Both give the same bits (no accumulator overflow is possible).
+ * int16 per 32-bit word (LDRD of two words where aligned, else LDR), 8 inputs per loop turn: 16
+ * instructions per 16 MACs in the aligned loop; elsewhere, or with SS_MLP_PORTABLE defined, it is
+ * the portable C kernel. Both give the same bits (no accumulator overflow is possible).
+ * Requantization costs about 14 instructions per output row on the M4 (SMLAL + ASR when
+ * shift >= 32, the CMSIS-NN normalised-multiplier case; a 64-bit shift otherwise).
  */
 uint32_t ss_dense_q15(const ss_dense_t *layer, const int16_t *x, int16_t *y);
 
