@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -33,9 +34,9 @@ _TOL = 1e-11  # residual norm (non-dimensional time) counted as converged
 
 @dataclass
 class Inversion:
-    estimate: np.ndarray  # (N, 4) xdot, y, xdot_next, y_next (NaN where not converged)
-    residual: np.ndarray  # (N,) final residual norm
-    converged: np.ndarray  # (N,) bool
+    estimate: np.ndarray  # (N, 4) xdot, y, xdot_next, y_next (NaN where no stride solved)
+    residual: np.ndarray  # (N,) final residual norm (non-dimensional time)
+    converged: np.ndarray  # (N,) residual < 1e-8: an exact fit (noisy durations fit inexactly)
     sensitivity: np.ndarray  # (N,) largest singular value of d(apex)/d(measured durations)
     iterations: int
 
@@ -172,7 +173,7 @@ def invert_steady(params, X: np.ndarray) -> Inversion:
     b = _batch(params, u[:, 0], u[:, 1], X[:, 2], X[:, 3])
     est = np.column_stack([u, b.xdot_next, b.y_next])
     conv = res < 1e-8
-    est[~conv] = np.nan
+    est[~np.isfinite(res)] = np.nan  # with noisy durations the least-squares residual is > 0
     return Inversion(est, res, conv, _sensitivity(make_durations(X), u), it)
 
 
@@ -204,5 +205,118 @@ def invert_history(params, X: np.ndarray) -> Inversion:
     b0, b1 = forward(X, u)
     est = np.column_stack([b0.xdot_next, b0.y_next, b1.xdot_next, b1.y_next])
     conv = res < 1e-8
-    est[~conv] = np.nan
+    est[~np.isfinite(res)] = np.nan  # with noisy durations the least-squares residual is > 0
     return Inversion(est, res, conv, _sensitivity(make_durations(X), u, apex_i), it)
+
+
+def _mae_p95(est: np.ndarray, truth: np.ndarray) -> str:
+    err = np.abs(est[:, :2] - truth[:, :2])
+    ok = np.all(np.isfinite(err), axis=1)
+    e = err[ok]
+    return " | ".join(f"{np.mean(e[:, k]):.4f} / {np.percentile(e[:, k], 95):.4f}" for k in (0, 1))
+
+
+def _span(a: np.ndarray) -> str:
+    return f"{np.percentile(a, 10):.2f}...{np.percentile(a, 90):.2f}"
+
+
+def compare(dataset: Path, models: list[str], n: int) -> str:
+    """Markdown table: the inversion baselines and the models on n held-out test samples, noise
+    free and with the typical sensor errors, plus the hard-region split by sensitivity."""
+    import time
+
+    from hil_sim.model import SlipParams
+    from model_export.card import load_model
+    from model_export.dataset import TYPICAL_SENSOR, load_dataset
+    from model_export.features import feature_matrix
+    from model_export.train import split_runners
+
+    ds = load_dataset(dataset)
+    loaded = [load_model(m) for m in models]
+    seed = int(loaded[0].card.get("seed", 0)) if loaded else 0
+    te = np.flatnonzero(split_runners(ds.runner, seed)[2])[:n]
+    sub = ds.subset(te)
+    params = SlipParams(**ds.meta["params"])
+    views = {"noise-free": sub.features(), "typical": sub.features(TYPICAL_SENSOR, seed=seed + 2)}
+    rows, sens = [], None
+    for label, inv_fn, cols in (
+        ("inversion, steady gait", invert_steady, FOUR_INPUTS),
+        ("inversion, history", invert_history, HISTORY_INPUTS),
+    ):
+        cells = []
+        for view, feats in views.items():
+            t0 = time.perf_counter()
+            inv = inv_fn(params, feature_matrix(feats, cols))
+            dt = (time.perf_counter() - t0) / len(te) * 1e3
+            cells.append(_mae_p95(inv.estimate, sub.targets))
+            if view == "noise-free" and cols is HISTORY_INPUTS:
+                sens = inv.sensitivity
+        rows.append(f"| {label} | {len(cols)} | {cells[0]} | {cells[1]} | {dt:.2f} ms |")
+    for m in loaded:
+        cells = []
+        for feats in views.values():
+            t0 = time.perf_counter()
+            est = m.predict(feature_matrix(feats, m.inputs))
+            dt = (time.perf_counter() - t0) / len(te) * 1e3
+            cells.append(_mae_p95(est, sub.targets))
+        rows.append(
+            f"| MLP `{m.name}` {m.card['hidden']} | {len(m.inputs)} | {cells[0]} | "
+            f"{cells[1]} | {dt:.4f} ms |"
+        )
+    head = (
+        "| estimator | inputs | noise-free x' MAE / p95 | noise-free y MAE / p95 | typical x' "
+        "MAE / p95 | typical y MAE / p95 | time per sample |\n|---|---|---|---|---|---|---|"
+    )
+    out = [head, *rows]
+    if sens is not None and loaded:
+        hard = sens >= np.nanpercentile(sens, 90)
+        out += [
+            "",
+            f"Hard region: the 10% of test samples with the largest timing sensitivity "
+            f"|d apex / d durations| >= {np.nanpercentile(sens, 90):.1f} (median "
+            f"{np.nanmedian(sens):.1f}); typical-noise MAE x' / y there vs elsewhere:",
+            "",
+        ]
+        for m in loaded:
+            for view, feats in views.items():
+                err = np.abs(m.predict(feature_matrix(feats, m.inputs))[:, :2] - sub.targets[:, :2])
+                out.append(
+                    f"- `{m.name}`, {view}: hard {err[hard, 0].mean():.4f} / "
+                    f"{err[hard, 1].mean():.4f}, elsewhere {err[~hard, 0].mean():.4f} / "
+                    f"{err[~hard, 1].mean():.4f}"
+                )
+        xy, allxy = sub.targets[hard, :2], sub.targets[:, :2]
+        out.append(
+            f"- hard samples (10th-90th percentile): x' {_span(xy[:, 0])}, y {_span(xy[:, 1])}; "
+            f"all samples: x' {_span(allxy[:, 0])}, y {_span(allxy[:, 1])}"
+        )
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m model_export.baseline",
+        description="Compare the inversion baselines with trained models on held-out test "
+        "samples of a dataset (noise-free and with the typical sensor errors); prints Markdown.",
+    )
+    p.add_argument(
+        "--dataset",
+        type=Path,
+        default=Path("build/dataset/dataset.npz"),
+        help="dataset .npz from `slipsense dataset` (default build/dataset/dataset.npz)",
+    )
+    p.add_argument(
+        "--models",
+        nargs="*",
+        default=["default", "four_input"],
+        help="model names or card paths (default: default four_input)",
+    )
+    p.add_argument("--n", type=int, default=1000, help="test samples to use (default 1000)")
+    args = p.parse_args(argv)
+    print(compare(args.dataset, args.models, args.n))
+
+
+if __name__ == "__main__":
+    main()

@@ -81,11 +81,33 @@ class SensorSpec:
         return model.edge_times(t_td, t_lo)
 
 
-# "Typical" sensor errors (docs/estimator.md explains the choice): for a leg of L = 0.5 m one unit
-# of non-dimensional time is sqrt(L/g) = 0.226 s, so noise_std 0.001 is about 0.23 ms of jitter and
-# the +-0.002 bias about 0.45 ms: a force-threshold switch that closes after touchdown and opens
-# before liftoff (shorter stance, longer flight); quantum: a 1 MHz timer.
-TYPICAL_SENSOR = SensorSpec(noise_std=0.001, bias_td=0.002, bias_lo=-0.002, quantum=1e-6 / 0.2258)
+# "Typical" sensor errors, in seconds for the reference robot of the SIL scenario (L = 1 m; see
+# docs/estimator.md): 0.15 ms of jitter per edge, a force-threshold switch that closes 0.3 ms after
+# touchdown and opens 0.3 ms before liftoff (stance 0.6 ms short, flight 0.6 ms long), a 1 MHz
+# timer. Non-dimensional: noise 0.00047, bias +-0.00094.
+TYPICAL_SENSOR_SI = {
+    "leg_length_m": 1.0,
+    "noise_std_s": 150e-6,
+    "bias_td_s": 300e-6,
+    "bias_lo_s": -300e-6,
+    "quantum_s": 1e-6,
+}
+
+
+def _typical() -> SensorSpec:
+    from hil_sim.units import Units
+
+    t = Units(TYPICAL_SENSOR_SI["leg_length_m"]).time_scale  # seconds per time unit
+    si = TYPICAL_SENSOR_SI
+    return SensorSpec(
+        noise_std=si["noise_std_s"] / t,
+        bias_td=si["bias_td_s"] / t,
+        bias_lo=si["bias_lo_s"] / t,
+        quantum=si["quantum_s"] / t,
+    )
+
+
+TYPICAL_SENSOR = _typical()
 
 
 @dataclass
@@ -262,8 +284,9 @@ def generate(
                     "runner": runners + np.flatnonzero(keep),
                 }
             )
-            have += int(keep.sum())
-            bar.update(int(keep.sum()))
+            kept = int(keep.sum())
+            bar.update(min(kept, max(n_samples - have, 0)))
+            have += kept
         runners += m
     bar.close()
     arrays = {a: np.concatenate([p[a] for p in parts])[:n_samples] for a in _ARRAYS}
