@@ -54,6 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "`slipsense plot` of the recording); needs --record")
     p.add_argument("--json", type=Path, default=None, metavar="FILE",
                    help="write the summary as JSON")
+    p.add_argument("--strides-csv", type=Path, default=None, metavar="FILE",
+                   help="write one CSV row per stride: truth, command, edge times, the node's "
+                   "estimate, prediction and phase times, and their raw frame bytes")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_sil)
 
@@ -84,7 +87,7 @@ def _sil(args: argparse.Namespace) -> int:
     from hil_sim.sil import SilRobot
     from hil_sim.sil_node import NodeProcess, NodeStartError
     from hil_sim.sil_recorder import BusRecorder
-    from hil_sim.sil_report import summarize
+    from hil_sim.sil_report import summarize, write_strides_csv
     from host import bus as host_bus
     from host import decoder, runplot
 
@@ -120,6 +123,8 @@ def _sil(args: argparse.Namespace) -> int:
     print(summary.text())
     if args.json is not None:
         summary.to_json(args.json)
+    if args.strides_csv is not None:
+        write_strides_csv(run, args.strides_csv)
     if args.plot is not None:
         result = decoder.decode_files([args.record], progress=False)
         args.plot.parent.mkdir(parents=True, exist_ok=True)

@@ -32,6 +32,7 @@ class Received:
     phys: dict[str, float]
     t_wall: float  # time.monotonic() when the robot took it
     t_bus: float  # the bus's receive timestamp (time.time() scale; kernel time on socketcan/udp)
+    data: bytes  # the frame as it was on the bus
 
 
 @dataclass
@@ -131,7 +132,7 @@ class NodeWatch:
             return None  # rejected: FrameChecker counted why
         raw = protocol.message(name).decode(bytes(msg.data), decode_choices=False, scaling=False)
         rec = Received(name, {k: int(v) for k, v in raw.items()}, dict(result.signals), now,
-                       msg.timestamp)
+                       msg.timestamp, bytes(msg.data))
         self.received[name] = self.received.get(name, 0) + 1
         if name == "NODE_STATUS":
             self._status(rec)

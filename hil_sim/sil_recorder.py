@@ -30,7 +30,7 @@ def _record(spec: str, out: str, ready, stop, result) -> None:
 class BusRecorder:
     """Context manager: records spec to out from enter to exit; `frames` is the count after."""
 
-    def __init__(self, spec: str, out: Path, start_timeout_s: float = 20.0) -> None:
+    def __init__(self, spec: str, out: Path, start_timeout_s: float = 60.0) -> None:
         self.spec, self.out, self.timeout = spec, Path(out), start_timeout_s
         ctx = mp.get_context("spawn")
         self._ready, self._result = ctx.Queue(), ctx.Queue()

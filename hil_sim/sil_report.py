@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -170,3 +171,38 @@ def summarize(run: SilRun) -> SilSummary:
         node_lost=run.node_lost, node_counters=dict(w.last_counters),
         flagged_estimates=sum(1 for s in status if s),
     )
+
+
+STRIDE_COLUMNS = (
+    "stride", "xdot", "y", "h", "control_source", "phi_td", "zeta_td", "phi_raw", "leg_raw",
+    "t_td_us", "t_lo_us", "failure", "est_xdot", "est_y", "pred_xdot_next", "pred_y_next",
+    "status", "t_flight", "t_stance", "estimate_hex", "prediction_hex", "timing_hex",
+)
+
+
+def write_strides_csv(run: SilRun, path: Path) -> None:
+    """One row per stride: the truth (non-dimensional), the command, the edges sent, and the
+    node's answer in SI units and as the raw frame bytes (comparable across buses)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(STRIDE_COLUMNS)
+        for r in run.records:
+            resp = r.response
+
+            def hexdata(name: str, resp=resp) -> str:
+                return resp[name].data.hex() if name in resp else ""
+
+            status = resp["APEX_ESTIMATE"].raw["Status"] if "APEX_ESTIMATE" in resp else ""
+            w.writerow([
+                r.index, f"{r.xdot:.12g}", f"{r.y:.12g}", f"{r.h:.12g}", r.control_source,
+                f"{r.phi_td:.12g}", f"{r.zeta_td:.12g}", r.cmd_raw[0], r.cmd_raw[1], r.t_td_us,
+                r.t_lo_us, Failure(r.failure).word,
+                *(f"{v:.6g}" if math.isfinite(v) else "" for v in (
+                    r.est("APEX_ESTIMATE", "Xdot"), r.est("APEX_ESTIMATE", "Y"),
+                    r.est("APEX_PREDICTION", "XdotNext"), r.est("APEX_PREDICTION", "YNext"))),
+                status,
+                *(f"{v:.6f}" if math.isfinite(v) else "" for v in (
+                    r.est("PHASE_TIMING", "TFlight"), r.est("PHASE_TIMING", "TStance"))),
+                hexdata("APEX_ESTIMATE"), hexdata("APEX_PREDICTION"), hexdata("PHASE_TIMING"),
+            ])
