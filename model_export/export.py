@@ -150,13 +150,13 @@ def _wrap(text: str) -> list[str]:
                          subsequent_indent=" *       ", break_on_hyphens=False)
 
 
-def _c_array(ctype: str, name: str, values: np.ndarray, per_line: int) -> str:
+def _c_array(ctype: str, name: str, values: np.ndarray, per_line: int, align: str = "") -> str:
     flat = [int(v) for v in np.asarray(values).ravel()]
     lines = []
     for i in range(0, len(flat), per_line):
         lines.append("    " + ", ".join(f"{v:d}" for v in flat[i : i + per_line]) + ",")
     dims = " * ".join(str(d) for d in np.shape(values))
-    return f"static const {ctype} {name}[{dims}] = {{\n" + "\n".join(lines) + "\n};\n"
+    return f"static const {align}{ctype} {name}[{dims}] = {{\n" + "\n".join(lines) + "\n};\n"
 
 
 def _init(values: np.ndarray) -> str:
@@ -184,7 +184,8 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
             f"/* layer {i}: {layer.n_in} -> {layer.n_out}{', ReLU' if layer.relu else ''}; "
             f"requantization {int(layer.mult)} / 2^{int(layer.shift)} */"
         )
-        body.append(_c_array("int16_t", wname, layer.weights, min(layer.n_in, 16)))
+        # Word-aligned weights take the M4 kernel's LDRD path (ss_mlp.h).
+        body.append(_c_array("int16_t", wname, layer.weights, min(layer.n_in, 16), "_Alignas(4) "))
         body.append(_c_array("int32_t", bname, layer.bias, 8))
         layer_inits.append(
             f"    {{{layer.n_in}u, {layer.n_out}u, {wname}, {bname}, {int(layer.mult)}, "

@@ -34,7 +34,7 @@ def test_export_writes_c_header_and_golden_reproducibly(tmp_path):
     h = (tmp_path / "a" / "model_x.h").read_text()
     q = quantize_loaded(load_model(card), Robot())
     assert f".model_id = 0x{q.model_id:04X}u" in c
-    assert "const ss_model_t ss_model_x = {" in c and "static const int16_t" in c
+    assert "const ss_model_t ss_model_x = {" in c and "static const _Alignas(4) int16_t" in c
     assert "extern const ss_model_t ss_model_x;" in h
     assert "#define SS_MODEL_X_BETA 25.0" in h and "#define SS_MODEL_X_LEG_LENGTH_M 1.0" in h
     golden = (tmp_path / "a" / "golden_x.csv").read_text().splitlines()
