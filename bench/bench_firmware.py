@@ -60,6 +60,36 @@ def measure(elf: Path, records: str, n: int) -> Cost:
                 ssqemu.inner_loop(counts.profile, macs).per_mac)
 
 
+def stride_records(n: int) -> str:
+    """n strides through the whole application, polled once at each liftoff: each poll drains
+    a touchdown and a liftoff edge, runs the estimator and packs APEX_ESTIMATE,
+    APEX_PREDICTION, PHASE_TIMING plus the heartbeat pair (due at every liftoff: a stride takes
+    longer than the 100 ms heartbeat period)."""
+    recs, t = ["S 1", "T 0"], 10_000
+    for _ in range(n):
+        recs += [f"X {t} 1", f"X {t + 220_000} 0", f"T {t + 220_100}"]
+        t += 220_000 + 330_000
+    return "\n".join(recs) + "\n"
+
+
+def stride_path(elf: Path, n: int) -> tuple[float, float, float]:
+    """Instructions per ss_app_on_edge (the ISR's core call), per liftoff ss_app_poll, and of
+    that poll the share in ss_mlp_infer; the first two strides (no history yet) excluded by
+    differencing two runs."""
+    names = ssqemu.call_tree(elf, "ss_app_poll") + ssqemu.call_tree(elf, "ss_app_on_edge")
+    ranges = ssqemu.symbol_ranges(elf, list(dict.fromkeys(names)))
+    infer = set(ssqemu.call_tree(elf, "ss_mlp_infer"))
+    runs = [ssqemu.count_instructions(stride_records(k), elf, ranges) for k in (2, 2 + n)]
+    def part(c: ssqemu.Counts, sel: set[str]) -> int:
+        return sum(v.insns for name, v in c.ranges.items() if name in sel)
+    edge = set(ssqemu.call_tree(elf, "ss_app_on_edge"))
+    poll = set(ranges) - edge
+    d_edge = part(runs[1], edge) - part(runs[0], edge)
+    d_poll = part(runs[1], poll) - part(runs[0], poll)
+    d_inf = part(runs[1], infer) - part(runs[0], infer)
+    return d_edge / (2 * n), d_poll / n, d_inf / n
+
+
 def image_size(elf: Path) -> tuple[int, int]:
     """(flash, static RAM) bytes, the same split as the build's size report."""
     out = subprocess.run([ssqemu.tool("arm-none-eabi-size"), "-A", "-d", str(elf)],
@@ -97,6 +127,10 @@ def main(argv: list[str] | None = None) -> None:
     dsp, ref = costs["slipsense_golden"], costs["slipsense_golden_portable"]
     print(f"ratio portable / DSP (-Os): {ref.per_inference / dsp.per_inference:.2f}x per "
           f"inference, {ref.inner_per_mac / dsp.inner_per_mac:.2f}x in the inner loop")
+    edge, poll, inf = stride_path(ssqemu.GOLDEN_ELF, 20)
+    print(f"stride path (DSP, -Os): ss_app_on_edge {edge:.0f} instr per edge; ss_app_poll at a "
+          f"liftoff {poll:.0f} instr (of which ss_mlp_infer {inf:.0f}); at 168 MHz and 1 cycle "
+          f"per instruction that poll is {poll / 168:.0f} us")
     flash, ram = image_size(ssqemu.need(ssqemu.FLASH_ELF, "firmware"))
     print(f"flash image slipsense.elf: flash {flash} B (budget 32768, goal 16384), "
           f"static RAM {ram} B incl. stack (budget 8192, goal 4096)")

@@ -5,6 +5,7 @@ timing state machine on edge streams with bounces, missing edges, stuck gaps and
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
@@ -14,6 +15,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "firmware" / "qemu"))
 
 import ssqemu  # noqa: E402
+
+from host import protocol  # noqa: E402
 
 I32_MIN, I32_MAX = -(2**31), 2**31 - 1
 NOMINAL = [300_000, 250_000, 19_000, 10_000, 250_000, 19_000, 10_000]
@@ -70,12 +73,45 @@ def contact_records(rng: np.random.Generator) -> list[str]:
     return recs
 
 
+def frame_record(frame_id: int, data: bytes) -> str:
+    return f"R {frame_id} {len(data)} " + " ".join(str(b) for b in data)
+
+
+def app_records(rng: np.random.Generator) -> list[str]:
+    """The whole application: strides with a leg command before each touchdown, heartbeats,
+    and bad frames (wrong check value, wrong length, stale counter, unknown id)."""
+    leg_id = protocol.message("LEG_COMMAND").frame_id
+    recs = ["S 42", "T 0"]
+    t, counter = 10_000, 0
+    for i in range(40):
+        counter += 1
+        phi, leg = float(rng.uniform(1.75, 2.05)), float(rng.uniform(0.85, 1.0))
+        data = protocol.encode("LEG_COMMAND", {"PhiTd": phi, "LegLengthTd": leg,
+                                               "Stride": i % 256}, counter=counter)
+        recs.append(frame_record(leg_id, data))
+        if i % 10 == 3:
+            recs.append(frame_record(leg_id, data[:7]))                       # wrong length
+            recs.append(frame_record(leg_id, data[:7] + bytes([data[7] ^ 0x5A])))  # bad check
+            recs.append(frame_record(leg_id, data))                           # stale counter
+            recs.append(frame_record(0x123, data))                            # unknown id
+        t_stance = int(rng.integers(150_000, 300_000))
+        t_flight = int(rng.integers(250_000, 450_000))
+        recs += [f"X {t} 1", f"T {t + 1000}"]
+        t += t_stance
+        recs += [f"X {t} 0", f"T {t + 500}"]
+        for k in range(1, t_flight // 100_000 + 1):   # heartbeats in flight
+            recs.append(f"T {t + 100_000 * k}")
+        t += t_flight
+    return recs
+
+
 @pytest.fixture(scope="module")
 def golden_records() -> str:
     rng = np.random.default_rng(20261214)
     lines = ["# slipsense golden vectors", "I"]
     lines += ["M " + " ".join(str(int(v)) for v in row) for row in mlp_vectors(rng)]
     lines += contact_records(rng)
+    lines += app_records(rng)
     return "\n".join(lines) + "\n"
 
 
@@ -108,21 +144,35 @@ def test_host_and_arm_agree_bit_for_bit(golden_records: str) -> None:
     polls = [ln.split() for ln in host if ln.startswith("P ")]
     assert any(p[1] == "1" for p in polls), "the stuck-switch timeout never fired"
 
+    # the application's frames: each decodes through the DBC and carries a valid check value
+    frames = [[int(x) for x in ln.split()[1:]] for ln in host if ln.startswith("F ")]
+    names = []
+    for fid, n, *data in frames:
+        assert n == len(data)
+        assert protocol.check_ok(fid, bytes(data)), f"bad check value in frame {fid:#x}"
+        names.append(protocol.message(fid).name)
+        protocol.message(fid).decode(bytes(data))
+    assert names.count("APEX_ESTIMATE") >= 30 and names.count("APEX_PREDICTION") >= 30
+    assert names.count("PHASE_TIMING") >= 38 and names.count("NODE_STATUS") >= 40
+    rx = [ln.split()[1] for ln in host if ln.startswith("R ")]
+    # 40 accepted; per bad group: length and check rejected, stale rejected, unknown id
+    assert rx.count("0") == 40 and rx.count("1") == 12 and rx.count("3") == 4, rx
+
 
 @pytest.mark.parametrize(("records", "message"), [
     ("M 1 2 x 4 5 6 7\n", "ERROR line 1: r2: not an integer"),
     ("# c\nM 1 2 3\n", "ERROR line 2: r3: missing"),
     ("M 1 2 3 4 5 6 2147483648\n", "ERROR line 1: r6: out of range"),
     ("E 5 2\n", "ERROR line 1: closed: out of range"),
-    ("X 1\n", "ERROR line 1: record: unknown kind (want M, C, E, P or I)"),
+    ("Z 1\n", "ERROR line 1: record: unknown kind (want M, C, E, P, I, S, X, T or R)"),
+    ("T 5\n", "ERROR line 1: record: application record before S"),
+    ("S 1\nR 256 2 1 300\n", "ERROR line 2: b1: out of range"),
 ])
 def test_bad_records_name_line_and_field_on_both(records: str, message: str) -> None:
     with pytest.raises(RuntimeError, match="failed"):
         ssqemu.run_golden_host(records)
     with pytest.raises(RuntimeError, match="failed"):
         ssqemu.run_golden_arm(records)
-    import subprocess
-
     res = subprocess.run([str(ssqemu.GOLDEN_HOST)], input=records, capture_output=True,
                          text=True, check=False)
     assert res.returncode == 1

@@ -24,7 +24,7 @@
 
 QEMU_PLUGIN_EXPORT int qemu_plugin_version = QEMU_PLUGIN_VERSION;
 
-#define MAX_RANGES 16
+#define MAX_RANGES 64
 
 typedef struct {
     char name[64];

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "model_default.h"
+#include "ss_app.h"
 #include "ss_contact.h"
 #include "ss_mlp.h"
 
@@ -116,6 +117,114 @@ static bool at_end(const char *p)
     return *p == '\0';
 }
 
+/* The application's CAN send: print each frame at once, as the record's output. */
+typedef struct {
+    run_t *run;
+    uint32_t frames;
+} app_sink_t;
+
+static bool sink_send(void *ctx, const ss_can_frame_t *f)
+{
+    app_sink_t *k = ctx;
+    out_str(k->run, "F");
+    out_i64(k->run, f->id);
+    out_i64(k->run, f->len);
+    for (uint32_t i = 0u; i < f->len && i < 8u; i++) {
+        out_i64(k->run, f->data[i]);
+    }
+    flush_line(k->run);
+    k->frames++;
+    return true;
+}
+
+static ss_app_t s_app;
+static app_sink_t s_sink;
+static bool s_app_started;
+
+static int run_app(run_t *r, char kind, const char *p)
+{
+    int64_t a, b;
+    const char *err = "";
+    s_sink.run = r;
+    s_sink.frames = 0u;
+    if (kind != 'S' && !s_app_started) {
+        return fail(r, "record", "application record before S");
+    }
+    switch (kind) {
+    case 'S': {
+        if ((p = parse_int(p, 0, 255, &a, &err)) == NULL) {
+            return fail(r, "boot_id", err);
+        }
+        if (!at_end(p)) {
+            return fail(r, "S", "more than 1 field");
+        }
+        ss_app_config_t cfg;
+        ss_app_config_defaults(&cfg);
+        cfg.send = sink_send;
+        cfg.send_ctx = &s_sink;
+        cfg.boot_id = (uint8_t)a;
+        s_app_started = true;
+        out_str(r, "S");
+        out_i64(r, ss_app_init(&s_app, &ss_model_default, &cfg) ? 1 : 0);
+        break;
+    }
+    case 'X':
+        if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
+            return fail(r, "t_us", err);
+        }
+        if ((p = parse_int(p, 0, 1, &b, &err)) == NULL) {
+            return fail(r, "closed", err);
+        }
+        if (!at_end(p)) {
+            return fail(r, "X", "more than 2 fields");
+        }
+        out_str(r, "X");
+        out_i64(r, ss_app_on_edge(&s_app, (uint32_t)a, b != 0) ? 1 : 0);
+        break;
+    case 'T':
+        if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
+            return fail(r, "now_us", err);
+        }
+        if (!at_end(p)) {
+            return fail(r, "T", "more than 1 field");
+        }
+        ss_app_poll(&s_app, (uint32_t)a);
+        out_str(r, "T");
+        out_i64(r, s_sink.frames);
+        break;
+    default: {   /* 'R' */
+        static const char *const names[8] = {"b0", "b1", "b2", "b3", "b4", "b5", "b6", "b7"};
+        ss_can_frame_t f;
+        memset(&f, 0, sizeof f);
+        if ((p = parse_int(p, 0, 0x7FF, &a, &err)) == NULL) {
+            return fail(r, "id", err);
+        }
+        if ((p = parse_int(p, 0, 8, &b, &err)) == NULL) {
+            return fail(r, "len", err);
+        }
+        f.id = (uint32_t)a;
+        f.len = (uint8_t)b;
+        for (int64_t i = 0; i < b; i++) {
+            int64_t v;
+            if ((p = parse_int(p, 0, 255, &v, &err)) == NULL) {
+                return fail(r, names[i], err);
+            }
+            f.data[i] = (uint8_t)v;
+        }
+        if (!at_end(p)) {
+            return fail(r, "R", "more data bytes than len");
+        }
+        ss_rx_result_t res = ss_app_on_can_rx(&s_app, &f);
+        out_str(r, "R");
+        out_i64(r, (int64_t)res);
+        out_i64(r, s_sink.frames);
+        break;
+    }
+    }
+    flush_line(r);
+    return 0;
+}
+
 static int run_mlp(run_t *r, const char *p)
 {
     static const char *const names[7] = {"r0", "r1", "r2", "r3", "r4", "r5", "r6"};
@@ -153,6 +262,7 @@ int ss_golden_run(const ss_golden_io_t *io)
     char line[LINE_CAP];
     bool too_long = false;
     run_t r = {io, 0u, {0}, 0u};
+    s_app_started = false;
     uint32_t records = 0u;
     ss_contact_init(&contact, 5000u, 2000000u);
 
@@ -245,8 +355,16 @@ int ss_golden_run(const ss_golden_io_t *io)
             out_i64(&r, ss_mlp_macs(&ss_model_default));
             flush_line(&r);
             break;
+        case 'S':
+        case 'X':
+        case 'T':
+        case 'R':
+            if (run_app(&r, kind, p) != 0) {
+                return 1;
+            }
+            break;
         default:
-            return fail(&r, "record", "unknown kind (want M, C, E, P or I)");
+            return fail(&r, "record", "unknown kind (want M, C, E, P, I, S, X, T or R)");
         }
     }
     out_str(&r, "END records");

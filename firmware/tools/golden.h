@@ -6,12 +6,20 @@
  *   E t_us closed              feed one edge (closed 0/1) to ss_contact_on_edge
  *   P now_us                   ss_contact_poll
  *   I                          describe the linked model
+ *   S boot_id                  (re)start the whole application (ss_app_init, core defaults)
+ *   X t_us closed              ss_app_on_edge
+ *   T now_us                   ss_app_poll
+ *   R id len b0 .. b7          ss_app_on_can_rx (len data bytes given, 0..8, decimal)
  * Output, one line per input record:
  *   M o0 o1 o2 o3 status       (rc -1 from ss_mlp_infer prints "M error")
  *   C debounce_us stuck_us
  *   E event [t_flight t_stance t_td t_lo index flags]   (stride fields only for event 3)
  *   P stuck stuck_events debounce_rejects missing_edges
  *   I model_id n_inputs n_layers macs      (macs: multiply-accumulates per inference)
+ *   S ok                       (ok: 1 when ss_app_init accepted config and model)
+ *   X pushed
+ *   F id len b0 .. b(len-1)    one per frame the application sent during the record, then
+ *   T frames                   (for T) or R result frames (for R: ss_rx_result_t)
  * and a last line "END records N". A bad line stops the run with
  * "ERROR line L: <field>: <reason>" and a failing exit status.
  */
