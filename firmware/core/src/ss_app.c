@@ -136,6 +136,10 @@ static bool in_dbc(uint32_t id)
 
 ss_rx_result_t ss_app_on_can_rx(ss_app_t *app, const ss_can_frame_t *frame)
 {
+    if (frame == NULL) {
+        app->counters.rx_unknown++;
+        return SS_RX_UNKNOWN;
+    }
     if (frame->len > 8u) {
         if (frame->id == SLIPSENSE_LEG_COMMAND_FRAME_ID) {
             return reject(app);
