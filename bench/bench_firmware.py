@@ -3,7 +3,9 @@
 Instructions per inference and per multiply-accumulate (MAC) of the default network, with the
 Cortex-M4 DSP (SMLAD) kernel the flash image uses and with the portable C kernel as the
 baseline, both as shipped (-Os) and at -O2; plus the flash image's flash and static RAM.
-QEMU executes instructions, not cycles (it does not model the M4 pipeline or flash wait states).
+The shipped build compiles ss_mlp.c at -O2 and the rest at -Os; the -Os rows show the kernels
+with everything at -Os. QEMU counts instructions, not cycles (it does not model the M4 pipeline
+or flash wait states).
 
     python -m bench.bench_firmware [--vectors N]
 """
@@ -22,11 +24,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "firmware" / "qemu"
 
 import ssqemu  # noqa: E402
 
-VARIANTS = (   # (label, image) ; the first two are the headline pair
-    ("DSP kernel, -Os (shipped)", "slipsense_golden"),
-    ("portable C kernel, -Os", "slipsense_golden_portable"),
-    ("DSP kernel, -O2", "slipsense_golden_dsp_o2"),
-    ("portable C kernel, -O2", "slipsense_golden_portable_o2"),
+VARIANTS = (   # (label, image); the first two are the headline pair, both with ss_mlp.c at -O2
+    ("DSP kernel (shipped)", "slipsense_golden"),
+    ("portable C kernel", "slipsense_golden_portable_o2"),
+    ("DSP kernel, all -Os", "slipsense_golden_dsp_os"),
+    ("portable C kernel, all -Os", "slipsense_golden_portable_os"),
 )
 
 
@@ -124,11 +126,11 @@ def main(argv: list[str] | None = None) -> None:
         kern = f"{c.kernel / macs:11.2f}" if c.kernel else f"{'inlined':>11s}"
         print(f"{label:28s} {c.per_inference:16.0f} {c.per_inference / macs:10.2f} {kern} "
               f"{c.inner_per_mac:15.2f}")
-    dsp, ref = costs["slipsense_golden"], costs["slipsense_golden_portable"]
-    print(f"ratio portable / DSP (-Os): {ref.per_inference / dsp.per_inference:.2f}x per "
+    dsp, ref = costs["slipsense_golden"], costs["slipsense_golden_portable_o2"]
+    print(f"ratio portable / DSP: {ref.per_inference / dsp.per_inference:.2f}x per "
           f"inference, {ref.inner_per_mac / dsp.inner_per_mac:.2f}x in the inner loop")
     edge, poll, inf = stride_path(ssqemu.GOLDEN_ELF, 20)
-    print(f"stride path (DSP, -Os): ss_app_on_edge {edge:.0f} instr per edge; ss_app_poll at a "
+    print(f"stride path (shipped core): ss_app_on_edge {edge:.0f} instr per edge; ss_app_poll at a "
           f"liftoff {poll:.0f} instr (of which ss_mlp_infer {inf:.0f}); at 168 MHz and 1 cycle "
           f"per instruction that poll is {poll / 168:.0f} us")
     flash, ram = image_size(ssqemu.need(ssqemu.FLASH_ELF, "firmware"))

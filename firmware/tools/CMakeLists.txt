@@ -10,8 +10,10 @@ if(CMAKE_CROSSCOMPILING)
     target_compile_options(slipsense_golden PRIVATE ${SS_WARNINGS})
     ss_image(slipsense_golden)
 
-    # Benchmark variants of the golden image from their own copies of the core: the portable C
-    # kernel (SS_MLP_PORTABLE, the baseline) and both kernels at -O2 (how much -Os costs).
+    # Benchmark variants of the golden image from their own copies of the core (the whole copy
+    # at one optimisation level; the shipped ss_core builds ss_mlp.c at -O2, the rest -Os): the
+    # portable C kernel (SS_MLP_PORTABLE) at -O2 is the baseline, the -Os builds show what the
+    # size optimisation would cost.
     function(ss_golden_variant name)
       cmake_parse_arguments(V "" "" "DEFS;OPTS" ${ARGN})
       add_library(ss_core_${name} STATIC ${SS_CORE_SOURCES} ${PROJECT_SOURCE_DIR}/gen/slipsense.c)
@@ -26,9 +28,9 @@ if(CMAKE_CROSSCOMPILING)
       target_compile_options(slipsense_golden_${name} PRIVATE ${SS_WARNINGS})
       ss_image(slipsense_golden_${name})
     endfunction()
-    ss_golden_variant(portable DEFS SS_MLP_PORTABLE)
-    ss_golden_variant(dsp_o2 OPTS -O2)
     ss_golden_variant(portable_o2 DEFS SS_MLP_PORTABLE OPTS -O2)
+    ss_golden_variant(portable_os DEFS SS_MLP_PORTABLE)
+    ss_golden_variant(dsp_os)
   endif()
 else()
   # build/host/slipsense_golden

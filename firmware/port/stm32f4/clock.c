@@ -19,22 +19,23 @@ bool ss_clock_pll_factors(uint32_t hse_hz, uint32_t sysclk_hz, ss_pll_factors_t 
     if (hse_hz < 4000000u || hse_hz > 26000000u || sysclk_hz == 0u || sysclk_hz > 168000000u) {
         return false;
     }
-    /* Smallest M first: VCO input as close to 2 MHz as allowed. */
+    /* Smallest M first: VCO input as close to 2 MHz as allowed. Only exact VCO inputs (M divides
+     * the crystal), which keeps the arithmetic in 32 bits (no 64-bit division pulled in). */
     for (uint32_t m = (hse_hz + 1999999u) / 2000000u; m <= 63u; m++) {
-        if (m < 2u || hse_hz / m < 1000000u) {
+        uint32_t vco_in = hse_hz / m;
+        if (m < 2u || vco_in < 1000000u || hse_hz % m != 0u) {
             continue;
         }
         for (uint32_t p = 2u; p <= 8u; p += 2u) {
-            uint64_t num = (uint64_t)sysclk_hz * p * m;
-            if (num % hse_hz != 0u) {
+            uint32_t vco = sysclk_hz * p;   /* <= 1344 MHz: fits */
+            if (vco % vco_in != 0u || vco < 100000000u || vco > 432000000u) {
                 continue;
             }
-            uint64_t n = num / hse_hz;
-            uint64_t vco = (uint64_t)sysclk_hz * p;
-            if (n < 50u || n > 432u || vco < 100000000u || vco > 432000000u) {
+            uint32_t n = vco / vco_in;
+            if (n < 50u || n > 432u) {
                 continue;
             }
-            uint64_t q = (vco + 47999999u) / 48000000u;   /* USB clock <= 48 MHz */
+            uint32_t q = (vco + 47999999u) / 48000000u;   /* USB clock <= 48 MHz */
             if (q < 2u) {
                 q = 2u;
             }
