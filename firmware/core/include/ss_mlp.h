@@ -78,22 +78,22 @@ const char *ss_model_status_str(ss_model_status_t status);
  *
  * @param[in]  layer  descriptor; n_in even, 2 <= n_in <= SS_MLP_MAX_WIDTH,
  *                    1 <= n_out <= SS_MLP_MAX_WIDTH; weights int16 [n_out][n_in] row-major,
- *                    any alignment (word-aligned arrays, _Alignas(4), take the M4's faster
- *                    LDRD path: four int16 per load), bias int32 [n_out] in the accumulator's
- *                    scale,
- *                    mult int32 in 1..2^31-1, shift 1..62, relu 0/1; every row meets the
+ *                    any alignment (the M4 kernel needs word-aligned arrays, _Alignas(4)),
+ *                    bias int32 [n_out] in the accumulator's scale, mult int32 in
+ *                    1..2^31-1, shift 1..62, relu 0/1; every row meets the
  *                    no-overflow bound (ss_model_check), so the int32 accumulator never wraps.
  * @param[in]  x      int16 [n_in], any value in [-32768, 32767]; 4-byte aligned on the DSP path
  *                    (the engine's buffers are).
  * @param[out] y      int16 [n_out]; must not overlap x.
  * @return            the number of outputs whose sat16 changed the value (0 when none).
  *
- * On a Cortex-M4 (__ARM_FEATURE_DSP) this is the SMLAD kernel: two output rows per pass, two
- * int16 per 32-bit word (LDRD of two words where aligned, else LDR), 8 inputs per loop turn: 16
- * instructions per 16 MACs in the aligned loop; elsewhere, or with SS_MLP_PORTABLE defined, it is
- * the portable C kernel. Both give the same bits (no accumulator overflow is possible).
- * Requantization costs about 14 instructions per output row on the M4 (SMLAL + ASR when
- * shift >= 32, the CMSIS-NN normalised-multiplier case; a 64-bit shift otherwise).
+ * On a Cortex-M4 (__ARM_FEATURE_DSP) this is the SMLAD kernel: two output rows per pass, 8
+ * inputs per loop turn read with LDRD (four int16 per load): 16 instructions per 16 MACs; then
+ * requantization without branches (SMLAL, ASR, SSAT, the ReLU as a floor), about 16
+ * instructions per row. It covers layers with shift >= 32 (CMSIS-NN's normalised multipliers,
+ * what the exporter writes) and word-aligned weights; other layers, every layer elsewhere, and
+ * all layers with SS_MLP_PORTABLE defined run the portable C kernel. Both give the same bits (no
+ * accumulator overflow is possible).
  */
 uint32_t ss_dense_q15(const ss_dense_t *layer, const int16_t *x, int16_t *y);
 

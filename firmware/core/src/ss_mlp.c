@@ -98,17 +98,6 @@ uint32_t ss_dense_q15_portable(const ss_dense_t *layer, const int16_t *x, int16_
 }
 
 #if SS_MLP_USE_DSP
-/* Two int16 as one word (low half = lower index, little endian), advancing the pointer: GCC
- * folds the advance into a post-indexed LDR. memcpy because exported weight arrays are only
- * 2-byte aligned; the M4 does unaligned LDR (never LDRD/LDM, which it would fault on). */
-static inline int32_t next_pair(const int16_t **p)
-{
-    int32_t v;
-    memcpy(&v, *p, sizeof v);
-    *p += 2;
-    return v;
-}
-
 /* Four int16 as two words from a word-aligned pointer: one post-indexed LDRD. Written out
  * because GCC splits a 4-byte-aligned 8-byte memcpy into two LDRs. The "m" operand tells the
  * compiler which memory the load reads. */
@@ -124,78 +113,89 @@ static inline void next_quad(const int16_t **p, int32_t *lo, int32_t *hi)
     *p = q;
 }
 
-/* SMLAD kernel: two rows per pass share each x load; eight inputs per loop turn keep the loop
- * overhead (compare, branch) at 2 instructions per 16 MACs. Word-aligned weights (the engine's x
- * buffers always are) take LDRD, four int16 per load; others LDR, two per load. */
+/* Two int16 as one word from a word-aligned pointer (the n_in % 8 tail). */
+static inline int32_t next_pair(const int16_t **p)
+{
+    int32_t v;
+    memcpy(&v, __builtin_assume_aligned(*p, 4), sizeof v);
+    *p += 2;
+    return v;
+}
+
+/* requantize() for shift >= 32, branch-free: SMLAL into the rounding term, ASR of the high word
+ * (floor(floor(v / 2^32) / 2^(shift-32)) = floor(v / 2^shift)), SSAT, then the ReLU as a floor
+ * (0 with ReLU, -32768 without). Same bits as requantize(). */
+static inline int16_t requantize_hi(int32_t acc, int32_t mult, int64_t round, uint32_t sh,
+                                    int32_t floor, uint32_t *n_sat)
+{
+    const int32_t r = (int32_t)(((int64_t)acc * mult + round) >> 32) >> sh;
+    /* __builtin_arm_ssat: ACLE's __ssat macro trips -Wsign-conversion in GCC 12's header */
+    int32_t y = (int32_t)__builtin_arm_ssat(r, 16);
+    *n_sat += (y != r) ? 1u : 0u;
+    y = (y < floor) ? floor : y;
+    return (int16_t)y;
+}
+
+/* SMLAD kernel: two rows per pass share each x load, eight inputs per loop turn, word-aligned
+ * weights and x read with LDRD (four int16 per load): 6 LDRD + 8 SMLAD + compare + branch per 16
+ * MACs. Layers it does not cover (shift < 32, weights not word aligned) run the portable kernel:
+ * the same bits, more instructions. */
 static uint32_t dense_dsp(const ss_dense_t *layer, const int16_t *x, int16_t *y)
 {
+    if (layer->shift < 32u || (((uintptr_t)layer->weights | (uintptr_t)x) & 3u) != 0u) {
+        return dense_portable(layer, x, y);
+    }
     const uint16_t n_in = layer->n_in;
     const uint16_t n_out = layer->n_out;
     const int32_t mult = layer->mult;
-    const uint8_t shift = layer->shift, relu = layer->relu;
-    const int64_t round = round_term(shift);
+    const uint32_t sh = layer->shift - 32u;
+    const int64_t round = round_term(layer->shift);
+    const int32_t floor = layer->relu ? 0 : INT16_MIN;
     const int16_t *const x_end = x + n_in;
     const int16_t *const x_end8 = x + (n_in & ~7u);
     const int16_t *w0 = layer->weights;
-    /* rows are n_in (even) int16 apart, so every row shares the first row's word alignment */
-    const bool aligned = (((uintptr_t)w0 | (uintptr_t)x) & 3u) == 0u;
+    const int32_t *bias = layer->bias;
+    int16_t *const y_end2 = y + (n_out & ~1u);
     uint32_t n_sat = 0;
-    uint16_t o = 0;
 
-    for (; (uint16_t)(o + 1u) < n_out; o = (uint16_t)(o + 2u)) {
+    for (; y < y_end2; y += 2, bias += 2) {
+        /* rows are n_in (even) int16 apart, so every row is word aligned like the first */
         const int16_t *w1 = w0 + n_in;
         const int16_t *xp = x;
-        int32_t acc0 = layer->bias[o];
-        int32_t acc1 = layer->bias[o + 1u];
-        if (aligned) {
-            while (xp < x_end8) {
-                int32_t xa, xb, wa, wb, va, vb;
-                next_quad(&xp, &xa, &xb);
-                next_quad(&w0, &wa, &wb);
-                next_quad(&w1, &va, &vb);
-                acc0 = __smlad(wa, xa, acc0);
-                acc1 = __smlad(va, xa, acc1);
-                acc0 = __smlad(wb, xb, acc0);
-                acc1 = __smlad(vb, xb, acc1);
-                next_quad(&xp, &xa, &xb);
-                next_quad(&w0, &wa, &wb);
-                next_quad(&w1, &va, &vb);
-                acc0 = __smlad(wa, xa, acc0);
-                acc1 = __smlad(va, xa, acc1);
-                acc0 = __smlad(wb, xb, acc0);
-                acc1 = __smlad(vb, xb, acc1);
-            }
-        } else {
-            while (xp < x_end8) {
-                int32_t xv = next_pair(&xp);
-                acc0 = __smlad(next_pair(&w0), xv, acc0);
-                acc1 = __smlad(next_pair(&w1), xv, acc1);
-                xv = next_pair(&xp);
-                acc0 = __smlad(next_pair(&w0), xv, acc0);
-                acc1 = __smlad(next_pair(&w1), xv, acc1);
-                xv = next_pair(&xp);
-                acc0 = __smlad(next_pair(&w0), xv, acc0);
-                acc1 = __smlad(next_pair(&w1), xv, acc1);
-                xv = next_pair(&xp);
-                acc0 = __smlad(next_pair(&w0), xv, acc0);
-                acc1 = __smlad(next_pair(&w1), xv, acc1);
-            }
+        int32_t acc0 = bias[0];
+        int32_t acc1 = bias[1];
+        while (xp < x_end8) {
+            int32_t xa, xb, wa, wb, va, vb;
+            next_quad(&xp, &xa, &xb);
+            next_quad(&w0, &wa, &wb);
+            next_quad(&w1, &va, &vb);
+            acc0 = __smlad(wa, xa, acc0);
+            acc1 = __smlad(va, xa, acc1);
+            acc0 = __smlad(wb, xb, acc0);
+            acc1 = __smlad(vb, xb, acc1);
+            next_quad(&xp, &xa, &xb);
+            next_quad(&w0, &wa, &wb);
+            next_quad(&w1, &va, &vb);
+            acc0 = __smlad(wa, xa, acc0);
+            acc1 = __smlad(va, xa, acc1);
+            acc0 = __smlad(wb, xb, acc0);
+            acc1 = __smlad(vb, xb, acc1);
         }
         while (xp < x_end) {
             const int32_t xv = next_pair(&xp);
             acc0 = __smlad(next_pair(&w0), xv, acc0);
             acc1 = __smlad(next_pair(&w1), xv, acc1);
         }
-        y[o] = requantize(acc0, mult, shift, round, relu, &n_sat);
-        y[o + 1u] = requantize(acc1, mult, shift, round, relu, &n_sat);
+        y[0] = requantize_hi(acc0, mult, round, sh, floor, &n_sat);
+        y[1] = requantize_hi(acc1, mult, round, sh, floor, &n_sat);
         w0 = w1; /* w1 ended at the start of the next row pair */
     }
-    if (o < n_out) { /* odd last row */
-        int32_t acc = layer->bias[o];
+    if ((n_out & 1u) != 0u) { /* odd last row */
+        int32_t acc = bias[0];
         for (const int16_t *xp = x; xp < x_end;) {
             acc = __smlad(next_pair(&w0), next_pair(&xp), acc);
         }
-        y[o] = requantize(acc, mult, shift, round, relu, &n_sat);
+        y[0] = requantize_hi(acc, mult, round, sh, floor, &n_sat);
     }
     return n_sat;
 }
