@@ -60,7 +60,7 @@ class StrideRecord:
     t_lo_us: int
     failure: int = 0
     response: dict[str, Received] = field(default_factory=dict)
-    lo_sent_wall: float = math.nan  # time.time() just after the liftoff edge went out
+    lo_sent_wall: float = math.nan  # time.time() just before the liftoff edge went out
 
     def est(self, name: str, signal: str) -> float:
         r = self.response.get(name)
@@ -82,6 +82,7 @@ class SilRun:
     node_lost: str | None  # why, when the node was lost
     stride_offset: int | None  # node Stride - robot stride index (mod 256)
     wall_s: float
+    physics_s: float  # of wall_s, the time spent in the SLIP stride map and the controller
 
 
 def _us(t_s: float) -> int:
@@ -128,6 +129,7 @@ class SilRobot:
         self._t0 = time.monotonic()
         self.missing = 0
         self.stale = 0
+        self.physics_s = 0.0
         self.offset: int | None = None
         self.lockstep = scenario.clock_mode == "lockstep"
         self._wall0 = 0.0
@@ -258,12 +260,14 @@ class SilRobot:
                     src, cx, cy = "warmup", xdot, y
                 else:
                     src, (cx, cy) = "prediction", pred
+                t_phys = time.perf_counter()
                 phi, zeta = (float(np.asarray(v).reshape(-1)[0])
                              for v in self.controller(i, np.array([cx]), np.array([cy])))
+                s = stride_batch(self.params, xdot, y, phi, zeta, h=ground[i])
+                self.physics_s += time.perf_counter() - t_phys
                 cmd = self._send("LEG_COMMAND", {"PhiTd": phi, "LegLengthTd": zeta * self.L,
                                                  "Stride": i % STRIDE_MODULO})
                 raw = protocol.message("LEG_COMMAND").decode(cmd, scaling=False)
-                s = stride_batch(self.params, xdot, y, phi, zeta, h=ground[i])
                 fail = int(s.failure[0])
                 t_td = t_apex + float(s.t_fall[0]) * self.t_unit
                 t_lo = t_td + float(s.t_stance[0]) * self.t_unit
@@ -286,8 +290,8 @@ class SilRobot:
                     self._ticks_until(lo_s, td_s)
                 else:
                     self._wait_wall(lo_s)
+                rec.lo_sent_wall = time.time()  # before the send: a cause precedes its effect
                 self._edge(rec.t_lo_us, False)
-                rec.lo_sent_wall = time.time()
                 if i >= 1:  # stride 0 has no flight before it: the node cannot estimate it
                     rec.response = self._response(i)
                 p = rec.response.get("APEX_PREDICTION")
@@ -307,7 +311,8 @@ class SilRobot:
         except NodeLost as exc:
             lost = str(exc)
         return SilRun(scn, self.bus_name, records, self.watch, self.injector, dict(self.sent),
-                      self.missing, self.stale, lost, self.offset, time.monotonic() - self._t0)
+                      self.missing, self.stale, lost, self.offset, time.monotonic() - self._t0,
+                      self.physics_s)
 
     def _truth(self, rec: StrideRecord, i: int) -> None:
         off = self.offset or 0

@@ -62,7 +62,7 @@ class Sensor:
 @dataclass(frozen=True)
 class Clock:
     start_s: float = 1.0  # sim time of the first apex; 32-bit microsecond times wrap at 4294.97 s
-    tick_s: float = 0.05  # lockstep SIM_CLOCK period (drives the node's 10 Hz heartbeat)
+    tick_s: float = 0.1  # lockstep SIM_CLOCK period (drives the node's 10 Hz heartbeat)
 
 
 @dataclass(frozen=True)
@@ -188,7 +188,7 @@ def _clock(path: Path, raw: dict[str, Any]) -> Clock:
     t = _table(path, raw, "clock", Clock)
     return Clock(
         start_s=_number(path, "clock.start_s", t.get("start_s", 1.0), lo=0.0, hi=4294.0),
-        tick_s=_number(path, "clock.tick_s", t.get("tick_s", 0.05), lo=0.001, hi=1.0),
+        tick_s=_number(path, "clock.tick_s", t.get("tick_s", 0.1), lo=0.001, hi=1.0),
     )
 
 
