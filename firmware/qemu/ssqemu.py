@@ -63,8 +63,9 @@ def run_golden_host(records: str) -> str:
 
 
 def run_golden_arm(records: str, elf: Path = GOLDEN_ELF, plugin_args: list[str] | None = None,
-                   timeout: float = 120.0) -> str:
-    """Run the golden image on records (the golden.h format); returns its output text."""
+                   timeout: float = 120.0, check: bool = True) -> str:
+    """Run the golden image on records (the golden.h format); returns its output text. With
+    check=False a failing exit status is returned as is (the output says why)."""
     need(elf, "firmware")
     with tempfile.TemporaryDirectory(prefix="ss_qemu_") as tmp:
         src, dst = Path(tmp) / "in.txt", Path(tmp) / "out.txt"
@@ -75,7 +76,7 @@ def run_golden_arm(records: str, elf: Path = GOLDEN_ELF, plugin_args: list[str] 
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False,
                              stdin=subprocess.DEVNULL)
         out = dst.read_text() if dst.exists() else ""
-        if res.returncode != 0:
+        if res.returncode != 0 and check:
             raise RuntimeError(f"QEMU golden run failed ({res.returncode}): {res.stderr[-800:]}"
                                f" output tail: {out[-300:]}")
         return out

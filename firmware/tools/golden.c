@@ -355,6 +355,15 @@ int ss_golden_run(const ss_golden_io_t *io)
             out_i64(&r, ss_mlp_macs(&ss_model_default));
             flush_line(&r);
             break;
+        case 'K':
+            if ((p = parse_int(p, 1, 2, &a, &err)) == NULL) {
+                return fail(&r, "kind", err);
+            }
+            if (io->crash == NULL) {
+                return fail(&r, "K", "crash records run on the target only");
+            }
+            io->crash(io->ctx, (int)a);
+            return fail(&r, "K", "the crash did not happen");
         case 'S':
         case 'X':
         case 'T':
@@ -364,7 +373,7 @@ int ss_golden_run(const ss_golden_io_t *io)
             }
             break;
         default:
-            return fail(&r, "record", "unknown kind (want M, C, E, P, I, S, X, T or R)");
+            return fail(&r, "record", "unknown kind (want M, C, E, P, I, S, X, T, R or K)");
         }
     }
     out_str(&r, "END records");

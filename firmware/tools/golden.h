@@ -10,6 +10,9 @@
  *   X t_us closed              ss_app_on_edge
  *   T now_us                   ss_app_poll
  *   R id len b0 .. b7          ss_app_on_can_rx (len data bytes given, 0..8, decimal)
+ *   K kind                     target only: crash on purpose (1 undefined instruction, 2 read
+ *                              of an unmapped address); the fault handler records it and resets,
+ *                              and the restarted image appends the "fault: ..." line and exits
  * Output, one line per input record:
  *   M o0 o1 o2 o3 status       (rc -1 from ss_mlp_infer prints "M error")
  *   C debounce_us stuck_us
@@ -35,6 +38,8 @@ typedef struct {
     bool (*read_line)(void *ctx, char *buf, uint32_t cap, bool *too_long);
     /* Write a NUL-terminated string. */
     void (*write)(void *ctx, const char *s);
+    /* Crash on purpose (K records); NULL where that is not supported (the host). */
+    void (*crash)(void *ctx, int kind);
     void *ctx;
 } ss_golden_io_t;
 

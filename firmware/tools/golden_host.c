@@ -50,7 +50,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "slipsense_golden: error: cannot write %s\n", argv[2]);
         return 2;
     }
-    ss_golden_io_t io = {host_read_line, host_write, &h};
+    ss_golden_io_t io = {host_read_line, host_write, NULL, &h};
     int rc = ss_golden_run(&io);
     if (fclose(h.out) != 0) {
         rc = 2;

@@ -35,6 +35,18 @@ uint32_t ss_sh_cmdline(char *buf, uint32_t len)
     return ss_semihost(SS_SH_GET_CMDLINE, args) == 0u ? args[1] : 0u;
 }
 
+int32_t ss_sh_flen(int32_t fh)
+{
+    uint32_t args[1] = {(uint32_t)fh};
+    return (int32_t)ss_semihost(SS_SH_FLEN, args);
+}
+
+int32_t ss_sh_seek(int32_t fh, uint32_t pos)
+{
+    uint32_t args[2] = {(uint32_t)fh, pos};
+    return (int32_t)ss_semihost(SS_SH_SEEK, args);
+}
+
 void ss_sh_exit(int ok)
 {
     (void)ss_semihost(SS_SH_EXIT, (const void *)(ok ? SS_SH_EXIT_OK : SS_SH_EXIT_ERROR));

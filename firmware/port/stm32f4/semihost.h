@@ -12,6 +12,8 @@ enum {
     SS_SH_WRITE0 = 0x04,
     SS_SH_WRITE = 0x05,
     SS_SH_READ = 0x06,
+    SS_SH_SEEK = 0x0A,
+    SS_SH_FLEN = 0x0C,
     SS_SH_GET_CMDLINE = 0x15,
     SS_SH_EXIT = 0x18
 };
@@ -36,6 +38,8 @@ void ss_sh_close(int32_t fh);
 uint32_t ss_sh_read(int32_t fh, void *buf, uint32_t len);     /* bytes read (0 at end) */
 uint32_t ss_sh_write(int32_t fh, const void *buf, uint32_t len); /* bytes written */
 uint32_t ss_sh_cmdline(char *buf, uint32_t len);              /* length, 0 on failure */
+int32_t ss_sh_flen(int32_t fh);                               /* file length, or -1 */
+int32_t ss_sh_seek(int32_t fh, uint32_t pos);                 /* 0, or negative */
 __attribute__((noreturn)) void ss_sh_exit(int ok);
 
 #endif /* SS_PORT_SEMIHOST_H */
