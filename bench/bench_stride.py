@@ -49,10 +49,10 @@ def main(argv: list[str] | None = None) -> None:
     stride_batch(params, xd[:100], y[:100], ph[:100], z[:100])  # warm-up
     t_batch = min(_timed(lambda: stride_batch(params, xd, y, ph, z)) for _ in range(args.repeats))
     n = args.n_ref
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     ref = [reference.stride(params, ApexState(xd[i], y[i]), TouchdownCommand(ph[i], z[i]))
            for i in range(n)]
-    t_ref = time.perf_counter() - t0
+    t_ref = time.process_time() - t0
 
     b = stride_batch(params, xd[:n], y[:n], ph[:n], z[:n])
     ok = np.array([r.ok for r in ref])
@@ -74,9 +74,9 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _timed(fn) -> float:
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     fn()
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 if __name__ == "__main__":

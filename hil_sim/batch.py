@@ -11,6 +11,7 @@ Newton iteration on the length of a fresh RK step from the step's start locates 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -19,13 +20,17 @@ from scipy.integrate._ivp import dop853_coefficients as _dop
 from hil_sim import dynamics as dyn
 from hil_sim.model import T_STANCE_MAX, Failure, SlipParams, command_in_limits
 
-STEP = 0.02  # divides T_STANCE_MAX exactly
+STEP = 1.0 / 32  # divides T_STANCE_MAX exactly; error ~3e-11, the reference's own level
 _NS = _dop.N_STAGES
 # The tableau's nonzero entries: (stage j, coefficient) lists, one per stage, and for the update.
 _A_NZ = [[(int(j), float(_dop.A[i, j])) for j in np.flatnonzero(_dop.A[i, :i])] for i in range(_NS)]
 _B_NZ = [(int(j), float(_dop.B[j])) for j in np.flatnonzero(_dop.B)]
 _NEWTON_MAX_IT = 40
-_NEWTON_TOL = 1e-14
+# Threads for large batches: the project's machines have 2 cores. Below 2*_MIN_CHUNK strides
+# one thread is faster.
+WORKERS = min(2, os.cpu_count() or 1)
+_MIN_CHUNK = 2048
+_NEWTON_TOL = 1e-13
 
 
 @dataclass(frozen=True)
@@ -90,26 +95,59 @@ def _combine(terms, k) -> np.ndarray:
     return acc
 
 
-def _locate(params: SlipParams, s0: np.ndarray, dt: float, g, g_rate, g0, g1):
-    """Time tau in (0, dt] and state where g crosses from g0 > 0 to g1 <= 0 (bracketed Newton)."""
+def _hermite_guess(dt: float, g0, g1, r0, r1):
+    """Root in [0, dt] of the cubic Hermite interpolant of g (values g0, g1; slopes r0, r1).
+
+    A guess good to about (dt*omega)^4 of the step, so the RK Newton below needs one or two
+    iterations instead of five.
+    """
+    tau = dt * g0 / (g0 - g1)
+    for _ in range(4):
+        x = tau / dt
+        h00, h10 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x
+        h01, h11 = -2 * x**3 + 3 * x**2, x**3 - x**2
+        val = h00 * g0 + h10 * dt * r0 + h01 * g1 + h11 * dt * r1
+        d = ((6 * x**2 - 6 * x) * (g0 - g1) + (3 * x**2 - 4 * x + 1) * dt * r0
+             + (3 * x**2 - 2 * x) * dt * r1) / dt
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tau = np.clip(tau - val / d, 0.0, dt)
+        tau = np.where(np.isfinite(tau), tau, dt * g0 / (g0 - g1))
+    return tau
+
+
+def _locate(params: SlipParams, s0: np.ndarray, s1: np.ndarray, dt: float, g, g_rate, g0, g1):
+    """Time tau in (0, dt] and state where g crosses from g0 > 0 (at s0) to g1 <= 0 (at s1).
+
+    Bracketed Newton on the length of one RK step from s0, from a Hermite-interpolated guess.
+    """
     a = np.zeros_like(g0)
     b = np.full_like(g0, dt)
-    tau = dt * g0 / (g0 - g1)
+    rate0 = g_rate(s0, dyn.stance_rhs_cartesian(params, s0))
+    rate1 = g_rate(s1, dyn.stance_rhs_cartesian(params, s1))
+    tau = _hermite_guess(dt, g0, g1, rate0, rate1)
+    state = np.empty_like(s0)
+    todo = np.arange(g0.size)
     for _ in range(_NEWTON_MAX_IT):
-        st = _rk_step(params, s0, tau)
+        st = _rk_step(params, s0[:, todo], tau[todo])
         gv = g(st)
         pos = gv > 0
-        a = np.where(pos, tau, a)
-        b = np.where(pos, b, tau)
+        a[todo] = np.where(pos, tau[todo], a[todo])
+        b[todo] = np.where(pos, b[todo], tau[todo])
         with np.errstate(divide="ignore", invalid="ignore"):
-            cand = tau - gv / g_rate(st, dyn.stance_rhs_cartesian(params, st))
-        inside = (cand >= a) & (cand <= b)
-        new = np.where(inside, cand, 0.5 * (a + b))
-        done = np.abs(new - tau) < _NEWTON_TOL
-        tau = new
-        if done.all():
+            cand = tau[todo] - gv / g_rate(st, dyn.stance_rhs_cartesian(params, st))
+        inside = (cand >= a[todo]) & (cand <= b[todo])
+        new = np.where(inside, cand, 0.5 * (a[todo] + b[todo]))
+        # A converged stride keeps its state (within _NEWTON_TOL of the event) and leaves the
+        # iteration, so its result does not depend on the other strides in the batch.
+        conv = np.abs(new - tau[todo]) < _NEWTON_TOL
+        state[:, todo[conv]] = st[:, conv]
+        tau[todo[~conv]] = new[~conv]
+        todo = todo[~conv]
+        if todo.size == 0:
             break
-    return tau, _rk_step(params, s0, tau)
+    if todo.size:
+        state[:, todo] = _rk_step(params, s0[:, todo], tau[todo])
+    return tau, state
 
 
 def _stance_batch(params: SlipParams, s0: np.ndarray):
@@ -129,6 +167,7 @@ def _stance_batch(params: SlipParams, s0: np.ndarray):
     # Per bracketed stride: step start time, state at step start, event values at both ends.
     t_br = np.full(n, np.nan)
     s_br = np.full((4, n), np.nan)
+    s_br1 = np.full((4, n), np.nan)
     g_br = np.full((4, n), np.nan)  # f0, f1, h0, h1
     n_steps = int(round(T_STANCE_MAX / STEP))
     for k in range(n_steps):
@@ -144,6 +183,7 @@ def _stance_batch(params: SlipParams, s0: np.ndarray):
             where = idx[hit]
             t_br[where] = k * STEP
             s_br[:, where] = s[:, hit]
+            s_br1[:, where] = s_new[:, hit]
             g_br[:, where] = np.stack((f_prev[hit], f_new[hit], h_prev[hit], h_new[hit]))
             keep = ~hit
             idx, s, f_prev, h_prev = idx[keep], s_new[:, keep], f_new[keep], h_new[keep]
@@ -157,7 +197,7 @@ def _stance_batch(params: SlipParams, s0: np.ndarray):
     lo = np.flatnonzero(g_br[1] <= 0)
     if lo.size:
         tau_lo[lo], s_ev[:, lo] = _locate(
-            params, s_br[:, lo], STEP,
+            params, s_br[:, lo], s_br1[:, lo], STEP,
             lambda st: dyn.leg_force_cartesian(params, st),
             lambda st, ds: dyn.leg_force_rate_cartesian(params, st, ds),
             g_br[0, lo], g_br[1, lo],
@@ -165,7 +205,8 @@ def _stance_batch(params: SlipParams, s0: np.ndarray):
     body = np.flatnonzero(np.isfinite(g_br[3]) & (g_br[3] <= 0))
     if body.size:
         tau_body[body], _ = _locate(
-            params, s_br[:, body], STEP, dyn.body_height_cartesian, dyn.body_height_rate_cartesian,
+            params, s_br[:, body], s_br1[:, body], STEP,
+            dyn.body_height_cartesian, dyn.body_height_rate_cartesian,
             g_br[2, body], g_br[3, body],
         )
     tau_body[g_br[3] == -np.inf] = 0.0
@@ -186,13 +227,27 @@ def _as_batch(**arrays) -> dict[str, np.ndarray]:
     return dict(zip(arrays, out, strict=True))
 
 
+def _stance_threads(params: SlipParams, s0: np.ndarray, workers: int):
+    """_stance_batch on `workers` column chunks at once: numpy releases the GIL in its loops."""
+    n = s0.shape[1]
+    if workers <= 1 or n < 2 * _MIN_CHUNK:
+        return _stance_batch(params, s0)
+    from concurrent.futures import ThreadPoolExecutor
+
+    chunks = np.array_split(np.arange(n), min(workers, n // _MIN_CHUNK))
+    with ThreadPoolExecutor(len(chunks)) as pool:
+        parts = list(pool.map(lambda c: _stance_batch(params, s0[:, c]), chunks))
+    return tuple(np.concatenate([p[i] for p in parts], axis=-1) for i in range(3))
+
+
 def stride_batch(
-    params: SlipParams, xdot, y, phi_td, zeta_td, h=0.0
+    params: SlipParams, xdot, y, phi_td, zeta_td, h=0.0, workers: int = WORKERS
 ) -> BatchStrides:
     """Strides from apex states (xdot, y) under commands (phi_td, zeta_td) onto ground heights h.
 
     All arguments broadcast to shape (N,). Non-finite inputs give Failure.INVALID_INPUT, commands
     outside the limits (angles outside (0, pi) included) Failure.COMMAND_OUT_OF_LIMITS.
+    workers: threads for large batches (results do not depend on it).
     """
     a = _as_batch(xdot=xdot, y=y, phi_td=phi_td, zeta_td=zeta_td, h=h)
     xdot, y, phi, zeta, hh = a["xdot"], a["y"], a["phi_td"], a["zeta_td"], a["h"]
@@ -222,7 +277,7 @@ def stride_batch(
 
     gi = np.flatnonzero(go)
     s0 = dyn.polar_state_to_cartesian(dyn.touchdown_polar(xdot[gi], ydot_td[gi], phi[gi], zeta[gi]))
-    t_st, u_lo, f_st = _stance_batch(params, s0)
+    t_st, u_lo, f_st = _stance_threads(params, s0, workers)
     failure[gi] = f_st
     lifted = gi[f_st == Failure.NONE]
     u_lo = u_lo[:, f_st == Failure.NONE]

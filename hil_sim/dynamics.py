@@ -21,7 +21,7 @@ def stance_rhs(params: SlipParams, s: np.ndarray) -> np.ndarray:
     zeta, phi, zd, pd = s[0], s[1], s[2], s[3]
     zdd = -params.beta * (zeta - 1.0) - np.sin(phi) + zeta * pd * pd - params.c_zeta * zd
     pdd = (-2.0 * zd * pd - np.cos(phi)) / zeta - params.c_phi * pd
-    return np.stack((zd, pd, zdd, pdd))
+    return np.array((zd, pd, zdd, pdd))  # np.stack costs more than the physics for one stride
 
 
 def leg_force(params: SlipParams, s: np.ndarray) -> np.ndarray:

@@ -154,3 +154,19 @@ def test_broadcasting_and_shape_errors():
 def test_reference_rejects_non_finite_ground():
     with pytest.raises(ValueError, match="^h: must be finite"):
         reference.stride(SlipParams(), ApexState(1.6, 1.3), TouchdownCommand(1.9, 0.9), math.nan)
+
+
+def test_threads_do_not_change_results():
+    rng = np.random.default_rng(9)
+    n = 5000  # above the threading threshold
+    args = (rng.uniform(*XDOT_RANGE, n), rng.uniform(*Y_RANGE, n),
+            rng.uniform(PHI_TD_MIN, PHI_TD_MAX, n), rng.uniform(ZETA_TD_MIN, ZETA_TD_MAX, n))
+    one = stride_batch(SlipParams(), *args, workers=1)
+    two = stride_batch(SlipParams(), *args, workers=2)
+    for name in ("t_stance", "xdot_next", "y_next", "zeta_lo", "failure"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
+    # And a stride's result does not depend on which other strides share its batch.
+    some = np.flatnonzero(one.ok)[:40]
+    alone = stride_batch(SlipParams(), *(a[some] for a in args), workers=1)
+    np.testing.assert_array_equal(alone.t_stance, one.t_stance[some])
+    np.testing.assert_array_equal(alone.y_next, one.y_next[some])
