@@ -94,8 +94,10 @@ class FrameChecker:
                 frame = self.db.get_message_by_frame_id(fid)
             except KeyError:
                 pass
+        if msg.is_remote_frame:
+            return [Problem("unknown_id", f"remote frame 0x{fid:X}: the DBC has data frames only")]
         if frame is None:
-            kind = "extended " if msg.is_extended_id else "remote " if msg.is_remote_frame else ""
+            kind = "extended " if msg.is_extended_id else ""
             return [Problem("unknown_id", f"{kind}identifier 0x{fid:X} is not in the DBC")]
         if len(msg.data) != frame.length:
             return [Problem("wrong_length",

@@ -87,7 +87,7 @@ def _short(value: float | int) -> str:
 class LiveScreen:
     """Redraws a LiveView on a terminal at most every REFRESH_PERIOD."""
 
-    def __init__(self, view: LiveView, stream: TextIO = sys.stdout) -> None:
+    def __init__(self, view: LiveView, stream: TextIO | None = None) -> None:
         self.view = view
         self.stream = stream
         self.last = 0.0
@@ -96,5 +96,6 @@ class LiveScreen:
         now = time.monotonic()
         if now - self.last >= REFRESH_PERIOD:
             self.last = now
-            self.stream.write(_CLEAR + self.view.render(now) + "\n")
-            self.stream.flush()
+            stream = self.stream or sys.stdout  # looked up late: stdout may be redirected
+            stream.write(_CLEAR + self.view.render(now) + "\n")
+            stream.flush()

@@ -9,8 +9,12 @@ import argparse
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from host.cli import CliError
+
+if TYPE_CHECKING:
+    import can
 
 LOG_FORMATS = ".blf (Vector BLF), .asc (Vector ASCII), .log (candump -L), .csv (python-can), " \
               ".mf4 (needs asammdf)"
@@ -90,7 +94,10 @@ def _log(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(f"--bus: {exc}") from None
     except Exception as exc:  # python-can's own errors: interface missing, no permission
-        raise CliError(f"--bus {args.bus or bus.default_bus_spec()}: {exc}") from None
+        spec = args.bus or bus.default_bus_spec()
+        hint = " (multicast needs an interface with a route for the group; try " \
+            "udp_multicast:239.74.163.2)" if spec.startswith("udp_multicast") else ""
+        raise CliError(f"--bus {spec}: cannot open it: {exc}{hint}") from None
 
     stop = {"flag": False}
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
@@ -98,21 +105,17 @@ def _log(args: argparse.Namespace) -> int:
     screen = LiveScreen(view) if view else None
     bar = tqdm(unit=" frames", desc="log", disable=bool(args.live) or None)
 
-    def on_message(msg):
+    def on_message(msg: can.Message) -> None:
         bar.update()
         if view is not None:
             view.update(msg)
 
     try:
-        with can_bus:
-            if args.out is None:  # watch only
-                stats = _watch(can_bus, args, on_message, screen, lambda: stop["flag"])
-            else:
-                stats = recorder.record(
-                    can_bus, args.out, duration=args.duration, frames=args.frames,
-                    max_bytes=args.max_bytes, on_message=on_message,
-                    should_stop=lambda: stop["flag"],
-                    on_tick=screen.tick if screen else None)
+        with can_bus:  # out None: watch only
+            stats = recorder.record(
+                can_bus, args.out, duration=args.duration, frames=args.frames,
+                max_bytes=args.max_bytes, on_message=on_message,
+                should_stop=lambda: stop["flag"], on_tick=screen.tick if screen else None)
     finally:
         signal.signal(signal.SIGTERM, previous)
         bar.close()
@@ -120,34 +123,6 @@ def _log(args: argparse.Namespace) -> int:
     print(f"slipsense log: {stats.frames} frames in {stats.seconds:.1f} s "
           f"(stopped by {stats.stopped_by}) -> {files}", file=sys.stderr)
     return 0
-
-
-def _watch(can_bus, args, on_message, screen, should_stop):
-    import time
-
-    from host.recorder import RECV_TIMEOUT, RecordStats
-
-    stats = RecordStats()
-    start = time.monotonic()
-    try:
-        while not should_stop():
-            if args.duration is not None and time.monotonic() - start >= args.duration:
-                stats.stopped_by = "duration"
-                break
-            if args.frames is not None and stats.frames >= args.frames:
-                stats.stopped_by = "frames"
-                break
-            msg = can_bus.recv(RECV_TIMEOUT)
-            if msg is not None:
-                stats.frames += 1
-                on_message(msg)
-            screen.tick()
-        else:
-            stats.stopped_by = "stop"
-    except KeyboardInterrupt:
-        stats.stopped_by = "interrupt"
-    stats.seconds = time.monotonic() - start
-    return stats
 
 
 def _decode(args: argparse.Namespace) -> int:

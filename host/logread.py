@@ -151,4 +151,9 @@ def _parse_line(suffix: str, header: str, line: str, where: str,
         yield LogDamage("garbled_line", where,
                         f"line {number}: not a readable frame: {line.strip()[:60]!r}")
     for msg in msgs:
+        if not msg.is_remote_frame and not msg.is_error_frame and msg.dlc != len(msg.data):
+            # e.g. an odd number of hex digits in a candump line: the line itself is damaged
+            yield LogDamage("garbled_line", where, f"line {number}: length {msg.dlc} but "
+                            f"{len(msg.data)} data bytes: {line.strip()[:60]!r}")
+            continue
         yield LogFrame(msg, where)

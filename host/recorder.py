@@ -77,7 +77,7 @@ def flush_writer(listener: can.Listener) -> None:
 
 def record(
     bus: can.BusABC,
-    out: Path,
+    out: Path | None,
     *,
     duration: float | None = None,
     frames: int | None = None,
@@ -87,9 +87,13 @@ def record(
     on_tick: Callable[[], None] | None = None,
 ) -> RecordStats:
     """Record until duration/frames is reached, should_stop() says so or Ctrl-C; the file is
-    always closed cleanly (BLF header written) unless the process is killed."""
-    check_out_path(out)
-    listener, names = _open_writer(out, max_bytes)
+    always closed cleanly (BLF header written) unless the process is killed. With out=None
+    nothing is written (the live view's watch-only mode)."""
+    listener: can.Listener | None = None
+    names = None
+    if out is not None:
+        check_out_path(out)
+        listener, names = _open_writer(out, max_bytes)
     stats = RecordStats()
     start = last_flush = time.monotonic()
     dirty = False
@@ -107,12 +111,13 @@ def record(
                 break
             msg = bus.recv(RECV_TIMEOUT)
             if msg is not None:
-                listener.on_message_received(msg)
+                if listener is not None:
+                    listener.on_message_received(msg)
+                    dirty = True
                 stats.frames += 1
-                dirty = True
                 if on_message is not None:
                     on_message(msg)
-            if dirty and time.monotonic() - last_flush >= FLUSH_INTERVAL:
+            if dirty and listener is not None and time.monotonic() - last_flush >= FLUSH_INTERVAL:
                 flush_writer(listener)
                 last_flush, dirty = time.monotonic(), False
             if on_tick is not None:
@@ -120,8 +125,9 @@ def record(
     except KeyboardInterrupt:
         stats.stopped_by = "interrupt"
     finally:
-        listener.stop()
+        if listener is not None:
+            listener.stop()
         stats.seconds = time.monotonic() - start
     parts = tuple(names.parts) if names else ()
-    stats.files = parts + ((out,) if out.exists() else ())
+    stats.files = parts + ((out,) if out is not None and out.exists() else ())
     return stats

@@ -76,6 +76,30 @@ def test_handwritten_candump_line_decodes(tmp_path):
     assert rows[0]["timestamp"] == "1800000001.250000" and rows[0]["frame_id"] == "0x180"
 
 
+def test_odd_hex_digits_and_remote_frames(tmp_path):
+    data = protocol.encode("APEX_ESTIMATE", {"Xdot": 1.0, "Y": 1.0, "Stride": 1, "Status": 0},
+                           counter=0).hex()
+    log = tmp_path / "odd.log"
+    log.write_text(f"(1.000000) vcan0 180#{data[:-1]}\n(1.100000) vcan0 180#R\n"
+                   f"(1.200000) vcan0 180#{data}\n")
+    result = decode_files([log], progress=False)
+    assert [(r["kind"], r["where"]) for r in result.rejects] == [
+        ("garbled_line", "odd.log:1"), ("unknown_id", "odd.log:2")]
+    assert "remote frame 0x180" in result.rejects[1]["reason"]
+    assert len(result.rows) == 1
+
+
+def test_parquet_needs_pyarrow(tmp_path, capsys):
+    try:
+        import pyarrow  # noqa: F401
+        pytest.skip("pyarrow is installed; .parquet works")
+    except ImportError:
+        pass
+    log = write_log(synthetic_run(2), tmp_path / "r.log")
+    assert main(["decode", str(log), "--out", str(tmp_path / "r.parquet")]) == 2
+    assert "writing .parquet needs pyarrow" in capsys.readouterr().err
+
+
 def _frame(name: str, data: bytes, t: float) -> can.Message:
     return can.Message(timestamp=t, arbitration_id=protocol.message(name).frame_id, data=data,
                        is_extended_id=False)

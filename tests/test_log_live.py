@@ -56,3 +56,36 @@ def test_screen_refresh_is_rate_limited():
         screen.tick()
     assert out.getvalue().count("\x1b[2J") == 1
     assert "node: no NODE_STATUS heard yet" in out.getvalue()
+
+
+def test_cli_live_watch_only_draws_the_screen(capsys):
+    import threading
+    import time
+    import uuid
+
+    from host import bus
+    from host.cli import main
+
+    spec = f"virtual:{uuid.uuid4()}"
+    msgs = synthetic_run(3)
+    stop = threading.Event()
+
+    def send() -> None:  # repeats the run until the watcher is done (it may join late)
+        with bus.open_bus(spec) as tx:
+            while not stop.is_set():
+                for m in msgs:
+                    tx.send(m)
+                time.sleep(0.01)
+
+    t = threading.Thread(target=send)
+    t.start()
+    try:
+        assert main(["log", "--bus", spec, "--live", "--duration", "0.8"]) == 0
+    finally:
+        stop.set()
+        t.join()
+    captured = capsys.readouterr()
+    screens = captured.out.split("\x1b[H\x1b[2J")[1:]
+    assert 2 <= len(screens) <= 5  # 4 Hz for 0.8 s
+    assert f"model id 0x{MODEL_ID:04X}" in screens[-1] and "\nAPEX_ESTIMATE " in screens[-1]
+    assert "stopped by duration" in captured.err
