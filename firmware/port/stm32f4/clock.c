@@ -21,13 +21,14 @@ bool ss_clock_pll_factors(uint32_t hse_hz, uint32_t sysclk_hz, ss_pll_factors_t 
     }
     /* Smallest M first: VCO input as close to 2 MHz as allowed. Only exact VCO inputs (M divides
      * the crystal), which keeps the arithmetic in 32 bits (no 64-bit division pulled in). */
-    for (uint32_t m = (hse_hz + 1999999u) / 2000000u; m <= 63u; m++) {
-        uint32_t vco_in = hse_hz / m;
-        if (m < 2u || vco_in < 1000000u || hse_hz % m != 0u) {
+    const uint32_t m_first = (hse_hz + 1999999u) / 2000000u;   /* 2..13 for 4..26 MHz */
+    for (uint32_t m = 2u; m <= 63u; m++) {
+        if (m < m_first || hse_hz % m != 0u || hse_hz / m < 1000000u) {
             continue;
         }
         for (uint32_t p = 2u; p <= 8u; p += 2u) {
             uint32_t vco = sysclk_hz * p;   /* <= 1344 MHz: fits */
+            const uint32_t vco_in = hse_hz / m;
             if (vco % vco_in != 0u || vco < 100000000u || vco > 432000000u) {
                 continue;
             }

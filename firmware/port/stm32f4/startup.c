@@ -75,12 +75,13 @@ void SystemInit(void)
 __attribute__((noreturn)) void Reset_Handler(void)
 {
     SystemInit();
-    uint32_t *src = &_sidata;
-    for (uint32_t *dst = &_sdata; dst < &_edata;) {
-        *dst++ = *src++;
+    /* Linker symbols: compare addresses, not pointers to (formally) different objects. */
+    const uint32_t *src = &_sidata;
+    for (uintptr_t a = (uintptr_t)&_sdata; a < (uintptr_t)&_edata; a += 4u) {
+        *(uint32_t *)a = *src++;
     }
-    for (uint32_t *dst = &_sbss; dst < &_ebss;) {
-        *dst++ = 0u;
+    for (uintptr_t a = (uintptr_t)&_sbss; a < (uintptr_t)&_ebss; a += 4u) {
+        *(uint32_t *)a = 0u;
     }
     __asm volatile("" ::: "memory");
     (void)main();

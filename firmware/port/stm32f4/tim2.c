@@ -50,6 +50,12 @@ bool ss_tim2_take_tick(ss_tim_t *tim, uint32_t tick_us)
         return false;
     }
     tim->SR = ~SS_TIM_SR_CC2IF;
-    tim->CCR2 += tick_us;   /* modular: stays exact across the 32-bit wrap */
+    uint32_t next = tim->CCR2 + tick_us;   /* modular: stays exact across the 32-bit wrap */
+    if ((int32_t)(next - tim->CNT) <= 0) {
+        /* Served late (a debugger halt, a long higher-priority handler): a compare in the past
+         * would only match again after a full 71-minute wrap, so restart from now. */
+        next = tim->CNT + tick_us;
+    }
+    tim->CCR2 = next;
     return true;
 }

@@ -26,7 +26,7 @@ static inline uint32_t ss_tim2_now(const ss_tim_t *tim) { return tim->CNT; }
 
 /* ISR helpers. take_capture: true when CH1 captured; *t_us is the latched timestamp and
  * *overcapture says an edge was lost in between (CC1OF). take_tick: true when the CH2 compare fired;
- * re-arms it tick_us later. */
+ * re-arms it tick_us later (tick_us after now when it was served too late for that). */
 bool ss_tim2_take_capture(ss_tim_t *tim, uint32_t *t_us, bool *overcapture);
 bool ss_tim2_take_tick(ss_tim_t *tim, uint32_t tick_us);
 

@@ -319,8 +319,14 @@ static void test_tim2(void **state)
 
     tim.SR = SS_TIM_SR_CC2IF;
     tim.CCR2 = 0xFFFFFF00u;
+    tim.CNT = 0xFFFFFF10u;
     assert_true(ss_tim2_take_tick(&tim, 1000u));
     assert_int_equal(tim.CCR2, 0x2E8u);   /* 0xFFFFFF00 + 1000 mod 2^32 */
+    tim.SR = SS_TIM_SR_CC2IF;
+    tim.CCR2 = 1000u;
+    tim.CNT = 5000u;   /* served 4 ms late: the next compare would be in the past */
+    assert_true(ss_tim2_take_tick(&tim, 1000u));
+    assert_int_equal(tim.CCR2, 6000u);
     tim.SR = 0u;
     assert_false(ss_tim2_take_tick(&tim, 1000u));
 }
