@@ -83,11 +83,16 @@ static const ss_can_frame_t *last_id(uint32_t id)
     return NULL;
 }
 
-/* Bytes from host.protocol.encode("LEG_COMMAND", {...}, counter=...): independent of this code. */
+/* Frames encoded by host.protocol.encode (Python, cantools + its CRC), independent of this code;
+ * tests/test_c_frames_python.py re-encodes each "py:" line and fails if the bytes drifted. */
+/* py: LEG_COMMAND {"PhiTd": 1.9, "LegLengthTd": 0.95, "Stride": 3} counter=1 */
 static const uint8_t k_cmd_py_1[8] = {0x38, 0x4A, 0x1C, 0x25, 0x03, 0x00, 0x01, 0xD5};
-/* PhiTd 1.9, LegLengthTd 0.95, Stride 3, counter 1 */
+/* py: LEG_COMMAND {"PhiTd": 2.0, "LegLengthTd": 0.9, "Stride": 4} counter=2 */
 static const uint8_t k_cmd_py_2[8] = {0x20, 0x4E, 0x28, 0x23, 0x04, 0x00, 0x02, 0xE5};
-/* PhiTd 2.0, LegLengthTd 0.9, Stride 4, counter 2 */
+/* py: LEG_COMMAND {"PhiTd": 1.9, "LegLengthTd": 0.95, "Stride": 0} counter=1 */
+static const uint8_t k_cmd_py_0[8] = {0x38, 0x4A, 0x1C, 0x25, 0x00, 0x00, 0x01, 0x59};
+/* py: APEX_ESTIMATE {"Xdot": 1.573, "Y": 1.1983, "Stride": 1, "Status": 0} counter=0 */
+static const uint8_t k_est_py[8] = {0x25, 0x06, 0xCF, 0x2E, 0x01, 0x00, 0x00, 0xF1};
 
 static ss_can_frame_t frame(uint32_t id, const uint8_t *data, uint8_t len)
 {
@@ -127,6 +132,20 @@ static void test_python_encoded_commands_accepted(void **state)
     assert_int_equal(app.active.phi_raw, 20000);
     assert_int_equal(app.active.leg_length_raw, 9000);
     assert_int_equal(app.counters.cmd_rejected, 0);
+}
+
+static void test_c_packs_checked_frames_like_python(void **state)
+{
+    (void)state;
+    /* the way ss_app sends a checked frame: generated pack with Crc 0, then the check value */
+    struct slipsense_apex_estimate_t m = {.xdot = 1573, .y = 11983, .stride = 1, .status = 0,
+                                          .counter = 0, .crc = 0};
+    uint8_t d[8];
+    assert_int_equal(slipsense_apex_estimate_pack(d, &m, sizeof d), 8);
+    d[7] = ss_frame_check_value(SLIPSENSE_APEX_ESTIMATE_FRAME_ID, d);
+    assert_memory_equal(d, k_est_py, 8);
+    const ss_can_frame_t f = leg_cmd(19000, 9500, 1); /* Stride 0 */
+    assert_memory_equal(f.data, k_cmd_py_0, 8);
 }
 
 static void test_bad_crc_rejected(void **state)
@@ -527,6 +546,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test_setup(test_python_encoded_commands_accepted, setup),
+        cmocka_unit_test_setup(test_c_packs_checked_frames_like_python, setup),
         cmocka_unit_test_setup(test_bad_crc_rejected, setup),
         cmocka_unit_test_setup(test_wrong_length_rejected, setup),
         cmocka_unit_test_setup(test_stale_counter_rejected, setup),
