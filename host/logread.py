@@ -88,7 +88,7 @@ def _read_binary(path: Path) -> Iterator[LogFrame | LogDamage]:
         for msg in reader:
             yield LogFrame(msg, f"{path.name}#{n}")
             n += 1
-    except ImportError as exc:
+    except (ImportError, NotImplementedError) as exc:  # python-can's mf4 without asammdf
         raise ValueError(f"{path}: reading {path.suffix} needs an extra package: {exc}") from None
     except Exception as exc:  # every other way a damaged file fails: struct, zlib, parse errors
         yield LogDamage("truncated_file", f"{path.name}#{n}",
