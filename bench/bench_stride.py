@@ -46,37 +46,46 @@ def main(argv: list[str] | None = None) -> None:
     rng = np.random.default_rng(1)
     xd, y, ph, z = _sample(rng, args.n_batch)
 
-    stride_batch(params, xd[:100], y[:100], ph[:100], z[:100])  # warm-up
-    t_batch = min(_timed(lambda: stride_batch(params, xd, y, ph, z)) for _ in range(args.repeats))
-    n = args.n_ref
-    t0 = time.process_time()
-    ref = [reference.stride(params, ApexState(xd[i], y[i]), TouchdownCommand(ph[i], z[i]))
-           for i in range(n)]
-    t_ref = time.process_time() - t0
+    def batch(workers: int):
+        return lambda: stride_batch(params, xd, y, ph, z, workers=workers)
 
-    b = stride_batch(params, xd[:n], y[:n], ph[:n], z[:n])
-    ok = np.array([r.ok for r in ref])
-    err = max(np.max(np.abs(b.xdot_next[ok] - [r.next_apex.xdot for r in np.array(ref)[ok]])),
-              np.max(np.abs(b.y_next[ok] - [r.next_apex.y for r in np.array(ref)[ok]])))
-    rate_b, rate_r = args.n_batch / t_batch, n / t_ref
-    print(f"reference (solve_ivp DOP853, rtol=atol=1e-12): {rate_r:10.1f} strides/s ({n} strides)")
-    print(f"batch (N={args.n_batch}):                         {rate_b:10.1f} strides/s")
-    print(f"ratio batch/reference: {rate_b / rate_r:.0f}x   (max |apex diff| on the {ok.sum()} "
-          f"successful reference strides: {err:.1e})")
+    stride_batch(params, xd[:100], y[:100], ph[:100], z[:100])  # warm-up
+    b1 = min((_timed(batch(1)) for _ in range(args.repeats)), key=lambda t: t[0])
+    b2 = min((_timed(batch(2)) for _ in range(args.repeats)), key=lambda t: t[0])
+    n = args.n_ref
+    ref = []
+    r = _timed(lambda: ref.extend(
+        reference.stride(params, ApexState(xd[i], y[i]), TouchdownCommand(ph[i], z[i]))
+        for i in range(n)))
+
+    bb = stride_batch(params, xd[:n], y[:n], ph[:n], z[:n])
+    ok = np.flatnonzero([s.ok for s in ref])
+    err = max(max(abs(bb.xdot_next[i] - ref[i].next_apex.xdot) for i in ok),
+              max(abs(bb.y_next[i] - ref[i].next_apex.y) for i in ok))
+    nb = args.n_batch
+    print(f"{'path':44} {'wall strides/s':>15} {'cpu strides/s':>14}")
+    print(f"{'reference (solve_ivp DOP853, rtol=atol=1e-12)':44} {n / r[0]:15.0f} {n / r[1]:14.0f}")
+    print(f"{f'batch, 1 thread (N={nb})':44} {nb / b1[0]:15.0f} {nb / b1[1]:14.0f}")
+    print(f"{f'batch, 2 threads (N={nb})':44} {nb / b2[0]:15.0f} {'':>14}")
+    print(f"ratio batch/reference: {r[1] / n * nb / b1[1]:.0f}x cpu time (1 thread), "
+          f"{r[0] / n * nb / b2[0]:.0f}x wall clock on 2 threads")
+    print(f"max |next apex, batch - reference| over the {ok.size} successful of {n} reference "
+          f"strides: {err:.1e}")
 
     if args.runners:
         ctrl = ApexController(params, 1.8, 1.2)
         m = args.runners
         x0, y0 = rng.uniform(*XDOT_RANGE, m), rng.uniform(*Y_RANGE, m)
         t = _timed(lambda: rollout(params, x0, y0, ctrl, 5))
-        print(f"rollout {m} runners x 5 strides under the test controller: {t:.2f} s "
-              f"({5 * m / t:.0f} strides/s)")
+        print(f"rollout {m} runners x 5 strides under the test controller: {t[0]:.2f} s wall "
+              f"({5 * m / t[0]:.0f} strides/s)")
 
 
-def _timed(fn) -> float:
-    t0 = time.process_time()
+def _timed(fn) -> tuple[float, float]:
+    """(wall seconds, this process's cpu seconds) of one call."""
+    w, c = time.perf_counter(), time.process_time()
     fn()
-    return time.process_time() - t0
+    return time.perf_counter() - w, time.process_time() - c
 
 
 if __name__ == "__main__":
