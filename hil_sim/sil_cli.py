@@ -84,6 +84,8 @@ def _scenario(args: argparse.Namespace):
 def _sil(args: argparse.Namespace) -> int:
     from contextlib import ExitStack
 
+    import can
+
     from hil_sim.sil import SilRobot
     from hil_sim.sil_node import NodeProcess, NodeStartError
     from hil_sim.sil_recorder import BusRecorder
@@ -117,7 +119,7 @@ def _sil(args: argparse.Namespace) -> int:
             run = robot.run(progress=not args.quiet)
     except (NodeStartError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, can.CanError) as exc:
         raise CliError(f"--bus {spec}: {exc}") from None
     summary = summarize(run)
     print(summary.text())
