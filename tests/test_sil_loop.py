@@ -8,6 +8,7 @@ port, so concurrent runs do not hear each other.
 from __future__ import annotations
 
 import dataclasses
+import math
 import random
 import subprocess
 import time
@@ -16,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil_sim.controller import ApexController
+from hil_sim.model import SlipParams
 from hil_sim.sil import SilRobot, SilRun
 from hil_sim.sil_node import NODE_BINARY, NodeProcess
 from hil_sim.sil_report import summarize
@@ -122,6 +125,28 @@ def test_lockstep_runs_repeat_exactly():
               for r in b.records]
     assert frames[0] == frames[1]
     assert sum(len(r.response) for r in a.records) >= 3 * 13
+
+
+def test_estimate_mode_commands_come_from_the_nodes_predictions():
+    """The wiring of the estimator-in-the-loop, whatever the model: command i is the controller's
+    answer to the APEX_PREDICTION the node sent at liftoff i-1, converted from SI."""
+    scn = scenario(strides=12)
+    run = run_loop(scn)
+    recs = run.records
+    ctl = ApexController(SlipParams(), scn.setpoint.xdot, scn.setpoint.y)
+    v, L = math.sqrt(scn.robot.gravity * scn.robot.leg_length_m), scn.robot.leg_length_m
+    used = 0
+    for prev, r in zip(recs, recs[1:], strict=False):
+        pred = prev.response.get("APEX_PREDICTION")
+        if pred is None:
+            assert r.control_source == "warmup"
+            continue
+        phi, zeta = ctl(r.index, np.array([pred.phys["XdotNext"] / v]),
+                        np.array([pred.phys["YNext"] / L]))
+        assert r.control_source == "prediction"
+        assert (r.phi_td, r.zeta_td) == pytest.approx((phi[0], zeta[0]), abs=1e-12)
+        used += 1
+    assert recs[0].control_source == "warmup" and used >= 5
 
 
 def _linked_model_id() -> int | None:
