@@ -11,7 +11,7 @@ from __future__ import annotations
 import io
 import itertools
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +27,7 @@ CSV_LOG_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
 # What python-can's ASCReader reads as header (date, base, events, comments) and a triggerblock.
 _ASC_HEADER = re.compile(r"^\s*(date\s|base\s|(no\s+)?internal\s+events|//|begin\s+triggerblock)",
                          re.IGNORECASE)
+_ASC_DATED = re.compile(r"^\s*(date\s|begin\s+triggerblock)", re.IGNORECASE)
 _ASC_EVENT = re.compile(r"^\s*\d+\.\d+")  # a timestamped line: a frame or another event
 _ASC_NOT_FRAMES = re.compile(r"^\s*(end\s+triggerblock|\d+\.\d+\s+start of measurement)",
                              re.IGNORECASE)
@@ -121,6 +122,7 @@ def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
                     pending.append((number, line))
                     break
                 header += line
+        parse = _line_parser(suffix, header)
         for number, line in itertools.chain(pending, lines):
             where = f"{path.name}:{number}"
             if not line.endswith("\n"):
@@ -130,19 +132,35 @@ def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
                 return
             if not line.strip():
                 continue
-            yield from _parse_line(suffix, header, line, where, number)
+            yield from _parse_line(parse, suffix, line, where, number)
 
 
-def _parse_line(suffix: str, header: str, line: str, where: str,
+def _line_parser(suffix: str, header: str) -> Callable[[str], list[can.Message]]:
+    """python-can's reader for one line, given the file's header."""
+    if suffix == ".log":
+        return lambda line: list(CanutilsLogReader(io.StringIO(line)))
+    if suffix == ".csv":
+        return lambda line: list(CSVReader(io.StringIO(header + line)))
+    # ASC: the start time comes from the header's date/triggerblock lines, read once (parsing
+    # the date tries many formats); each line is then read relative to it.
+    start_reader = ASCReader(io.StringIO(header), relative_timestamp=False)
+    list(start_reader)
+    start = start_reader.start_time
+    base = "".join(ln for ln in header.splitlines(keepends=True) if not _ASC_DATED.match(ln))
+
+    def parse_asc(line: str) -> list[can.Message]:
+        msgs = list(ASCReader(io.StringIO(base + line), relative_timestamp=True))
+        for m in msgs:
+            m.timestamp = m.timestamp + start
+        return msgs
+
+    return parse_asc
+
+
+def _parse_line(parse: Callable[[str], list[can.Message]], suffix: str, line: str, where: str,
                 number: int) -> Iterator[LogFrame | LogDamage]:
-    text = io.StringIO(header + line)
     try:
-        if suffix == ".log":
-            msgs = list(CanutilsLogReader(text))
-        elif suffix == ".csv":
-            msgs = list(CSVReader(text))
-        else:
-            msgs = list(ASCReader(text, relative_timestamp=False))
+        msgs = parse(line)
     except Exception as exc:
         yield LogDamage("garbled_line", where,
                         f"line {number}: {type(exc).__name__}: {exc}: {line.strip()[:60]!r}")

@@ -248,7 +248,7 @@ def test_truncated_blf_decodes_up_to_the_damage(run, tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("log2asc") is None, reason="can-utils not installed")
-def test_can_utils_log2asc_output_decodes(run, tmp_path):
+def test_can_utils_log2asc_and_asc2log_output_decodes(run, tmp_path):
     log = write_log(run, tmp_path / "run.log")
     asc = tmp_path / "run.asc"
     subprocess.run(["log2asc", "-I", str(log), "-O", str(asc), "vcan0"], check=True)
@@ -256,6 +256,13 @@ def test_can_utils_log2asc_output_decodes(run, tmp_path):
     theirs = _table(_decode_to_csv(asc, tmp_path / "b.csv"))
     # log2asc keeps whole seconds in its date line, so compare everything but absolute time.
     assert [{k: v for k, v in r.items() if k != "timestamp"} for r in theirs] == \
+        [{k: v for k, v in r.items() if k != "timestamp"} for r in ours]
+    # And back: a candump -L log written by can-utils' asc2log decodes to the same.
+    back = tmp_path / "back.log"
+    subprocess.run(["asc2log", "-I", str(asc), "-O", str(back)], check=True, capture_output=True)
+    assert back.read_text().startswith("(") and " can" in back.read_text().splitlines()[0]
+    again = _table(_decode_to_csv(back, tmp_path / "c.csv"))
+    assert [{k: v for k, v in r.items() if k != "timestamp"} for r in again] == \
         [{k: v for k, v in r.items() if k != "timestamp"} for r in ours]
 
 
