@@ -120,8 +120,9 @@ def _log(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
         bar.close()
     files = ", ".join(str(f) for f in stats.files) or "no file"
+    skipped = f", {stats.bus_errors} unreadable bus messages skipped" if stats.bus_errors else ""
     print(f"slipsense log: {stats.frames} frames in {stats.seconds:.1f} s "
-          f"(stopped by {stats.stopped_by}) -> {files}", file=sys.stderr)
+          f"(stopped by {stats.stopped_by}){skipped} -> {files}", file=sys.stderr)
     return 0
 
 

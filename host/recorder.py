@@ -23,6 +23,7 @@ class RecordStats:
     frames: int = 0
     seconds: float = 0.0
     stopped_by: str = ""  # duration, frames, stop (signal or caller), interrupt
+    bus_errors: int = 0  # receive errors skipped, e.g. a datagram that is not a CAN frame
     files: tuple[Path, ...] = ()
 
 
@@ -109,7 +110,11 @@ def record(
             if should_stop():
                 stats.stopped_by = "stop"
                 break
-            msg = bus.recv(RECV_TIMEOUT)
+            try:
+                msg = bus.recv(RECV_TIMEOUT)
+            except can.CanOperationError:  # one bad datagram must not end the recording
+                stats.bus_errors += 1
+                continue
             if msg is not None:
                 if listener is not None:
                     listener.on_message_received(msg)

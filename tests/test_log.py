@@ -181,6 +181,28 @@ def test_sigkill_loses_at_most_the_last_100_ms(tmp_path, suffix):
     assert missing == [], f"{len(missing)} of {len(must)} frames older than 100 ms were lost"
 
 
+def test_garbage_datagram_does_not_stop_the_recording(tmp_path):
+    import socket
+
+    spec, out = _udp_spec(), tmp_path / "g.log"
+    parsed = bus.parse_bus_spec(spec)
+    proc = _start_recorder(spec, out)
+    with bus.open_bus(spec) as tx:
+        tx.send(_seq_msg(0))
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+        raw.sendto(b"\x8b\xa9not a frame", (parsed.channel, parsed.port))
+        raw.close()
+        time.sleep(0.05)
+        tx.send(_seq_msg(1))
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert "1 unreadable bus messages skipped" in err
+    assert _seqs([out]) == [0, 1]
+
+
 def test_sigterm_ends_cleanly_with_every_frame(tmp_path):
     spec, out = _udp_spec(), tmp_path / "term.blf"
     proc = _start_recorder(spec, out)
