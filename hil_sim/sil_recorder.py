@@ -1,7 +1,8 @@
 """Record the bus during a SIL run: host.recorder (what `slipsense log` runs) in its own process.
 
 A separate process, like `slipsense log` in another terminal, so recording costs the robot no
-time; it reports when its bus is open, so no frame of the run is missed.
+time; it reports when its bus is open, so no frame of the run is missed. Forked (not spawned):
+the child has the modules already imported, which matters in the emulated VM of tests/vm.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ class BusRecorder:
 
     def __init__(self, spec: str, out: Path, start_timeout_s: float = 60.0) -> None:
         self.spec, self.out, self.timeout = spec, Path(out), start_timeout_s
-        ctx = mp.get_context("spawn")
+        ctx = mp.get_context("fork")
         self._ready, self._result = ctx.Queue(), ctx.Queue()
         self._stop = ctx.Event()
         self._proc = ctx.Process(target=_record, daemon=True,
