@@ -52,7 +52,8 @@ class StrideRecord:
     xdot: float  # true apex i, non-dimensional
     y: float
     h: float  # ground under touchdown i
-    control_source: str  # "prediction", "truth" (truth mode) or "warmup" (no prediction yet)
+    control_source: str  # "prediction", "truth" (truth mode), "warmup" (no prediction yet) or
+    # "fallback" (a prediction the controller could not use: the set-point's dead-beat command)
     phi_td: float  # the controller's command (non-dimensional)
     zeta_td: float
     cmd_raw: tuple[int, int]  # LEG_COMMAND PhiTd, LegLengthTd raw as sent
@@ -263,6 +264,9 @@ class SilRobot:
                 t_phys = time.perf_counter()
                 phi, zeta = (float(np.asarray(v).reshape(-1)[0])
                              for v in self.controller(i, np.array([cx]), np.array([cy])))
+                if not (math.isfinite(phi) and math.isfinite(zeta)):
+                    # a prediction the controller cannot use (x' <= 0): the set-point's command
+                    src, phi, zeta = "fallback", self.controller.phi_d, self.controller.zeta_d
                 s = stride_batch(self.params, xdot, y, phi, zeta, h=ground[i])
                 self.physics_s += time.perf_counter() - t_phys
                 cmd = self._send("LEG_COMMAND", {"PhiTd": phi, "LegLengthTd": zeta * self.L,
