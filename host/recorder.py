@@ -6,12 +6,14 @@ its file every FLUSH_INTERVAL: a recording killed with SIGKILL loses at most tha
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import can
+from can.util import channel2int
 
 WRITABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".mf4")
 FLUSH_INTERVAL = 0.05  # s; the SIGKILL loss bound is this plus one receive wait
@@ -76,6 +78,16 @@ def flush_writer(listener: can.Listener) -> None:
         file.flush()
 
 
+def _writable(msg: can.Message) -> can.Message:
+    """BLF stores the channel number (python-can's channel2int of the name, + 1) in 16 bits: a
+    name ending in a large number (a virtual bus's UUID) would abort the writer, so drop it."""
+    number = channel2int(msg.channel)
+    if number is not None and not 0 <= number < 0xFFFF:
+        msg = copy.copy(msg)
+        msg.channel = None
+    return msg
+
+
 def record(
     bus: can.BusABC,
     out: Path | None,
@@ -117,7 +129,7 @@ def record(
                 continue
             if msg is not None:
                 if listener is not None:
-                    listener.on_message_received(msg)
+                    listener.on_message_received(_writable(msg))
                     dirty = True
                 stats.frames += 1
                 if on_message is not None:

@@ -67,6 +67,16 @@ def test_frames_limit_records_exactly_n_in_order(tmp_path, suffix):
     assert seqs == list(range(seqs[0], seqs[0] + 300))
 
 
+def test_blf_records_frames_whose_channel_name_ends_in_a_big_number(tmp_path):
+    # The virtual bus names received frames' channel after itself; BLF keeps numbers in 16 bits.
+    spec = f"virtual:t-{uuid.uuid4().hex}-1234567"
+    with bus.open_bus(spec) as rx, bus.open_bus(spec) as tx:
+        for i in range(3):
+            tx.send(_seq_msg(i))
+        stats = recorder.record(rx, tmp_path / "ch.blf", frames=3, duration=5)
+    assert stats.frames == 3 and _seqs([tmp_path / "ch.blf"]) == [0, 1, 2]
+
+
 def test_rotation_parts_hold_the_whole_recording_in_order(tmp_path):
     spec = f"virtual:{uuid.uuid4()}"
     out = tmp_path / "rot.log"
