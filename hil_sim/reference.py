@@ -119,3 +119,22 @@ def trajectory(
         parts_y.append(lo.y + lo.ydot * tr - 0.5 * tr * tr)
     stance = np.concatenate([np.full(len(p), i == 1) for i, p in enumerate(parts_t)])
     return np.concatenate(parts_t), np.concatenate(parts_x), np.concatenate(parts_y), stance
+
+
+def stride_arrays(
+    params: SlipParams, xdot, y, phi_td, zeta_td, h=0.0
+) -> dict[str, np.ndarray]:
+    """The reference over arrays (broadcast to (N,)), one stride at a time: the batch path's
+    columns t_fall, t_stance, t_rise, xdot_next, y_next and failure, for comparisons."""
+    args = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float))
+                                 for v in (xdot, y, phi_td, zeta_td, h)))
+    n = args[0].size
+    out = {k: np.full(n, np.nan) for k in ("t_fall", "t_stance", "t_rise", "xdot_next", "y_next")}
+    out["failure"] = np.zeros(n, dtype=np.int8)
+    for i, (xd, yy, ph, ze, hh) in enumerate(zip(*args, strict=True)):
+        r = stride(params, ApexState(xd, yy), TouchdownCommand(ph, ze), hh)
+        out["failure"][i] = r.failure
+        out["t_fall"][i], out["t_stance"][i], out["t_rise"][i] = r.t_fall, r.t_stance, r.t_rise
+        if r.next_apex is not None:
+            out["xdot_next"][i], out["y_next"][i] = r.next_apex.xdot, r.next_apex.y
+    return out

@@ -1,6 +1,8 @@
 """The batch stride map against the scipy reference, and its failure rules."""
 
 import math
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -24,16 +26,18 @@ N_RANDOM = 10_000
 H_RANGE = (-0.1, 0.1)
 
 
-def _ref_columns(params, xd, y, ph, z, h):
-    cols = {k: np.full(len(xd), np.nan) for k in ("t_fall", "t_stance", "xdot_next", "y_next")}
-    fail = np.zeros(len(xd), dtype=int)
-    for i in range(len(xd)):
-        r = reference.stride(params, ApexState(xd[i], y[i]), TouchdownCommand(ph[i], z[i]), h[i])
-        fail[i] = r.failure
-        cols["t_fall"][i], cols["t_stance"][i] = r.t_fall, r.t_stance
-        if r.next_apex is not None:
-            cols["xdot_next"][i], cols["y_next"][i] = r.next_apex.xdot, r.next_apex.y
-    return cols, fail
+def _ref_columns(params, xd, y, ph, z, h, processes=1):
+    """Reference results; split over processes (the reference is slow: ~3 ms a stride)."""
+    if processes == 1:
+        ref = reference.stride_arrays(params, xd, y, ph, z, h)
+    else:
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process that has threads
+        chunks = np.array_split(np.arange(len(xd)), processes)
+        with ProcessPoolExecutor(processes, mp_context=ctx) as pool:
+            parts = list(pool.map(reference.stride_arrays, [params] * processes,
+                                  *([a[c] for c in chunks] for a in (xd, y, ph, z, h))))
+        ref = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    return ref, ref.pop("failure")
 
 
 @pytest.mark.slow
@@ -46,7 +50,7 @@ def test_batch_agrees_with_reference_on_random_strides():
     z = rng.uniform(ZETA_TD_MIN, ZETA_TD_MAX, N_RANDOM)
     h = rng.uniform(*H_RANGE, N_RANDOM)
     b = stride_batch(params, xd, y, ph, z, h)
-    ref, ref_fail = _ref_columns(params, xd, y, ph, z, h)
+    ref, ref_fail = _ref_columns(params, xd, y, ph, z, h, processes=2)
 
     np.testing.assert_array_equal(b.failure, ref_fail)
     # The sample must exercise the verdicts, not only clean strides.
