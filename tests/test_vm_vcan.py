@@ -38,10 +38,12 @@ class GuestRun:
     proc: subprocess.CompletedProcess[str]
 
 
-# After the checks the guest command prints its arguments and working directory and exits 7, so the
-# same boot also shows that run.sh passes arguments, stdout, stderr and the exit status through.
+# After the checks the guest command prints an --env variable, its arguments and working directory
+# and exits 7, so the same boot shows that run.sh passes environment, arguments, stdout, stderr and
+# the exit status through.
 PLUMBING = (
-    'tests/vm/guest_checks.sh "$1"; shift; printf "%s|" "$@"; pwd; echo to-stderr >&2; exit 7'
+    'tests/vm/guest_checks.sh "$1"; shift; '
+    'printf "%s|" "$GREETING" "$@"; pwd; echo to-stderr >&2; exit 7'
 )
 PLUMBING_ARGS = ("a b", "it's", "$HOME", "")
 
@@ -50,9 +52,8 @@ PLUMBING_ARGS = ("a b", "it's", "$HOME", "")
 def guest(tmp_path_factory: pytest.TempPathFactory) -> GuestRun:
     """One boot running guest_checks.sh; its results land in a folder shared read-write."""
     out = tmp_path_factory.mktemp("vm-guest")
-    proc = run_vm(
-        "--timeout", "240", "--rw", str(out), "bash", "-c", PLUMBING, "_", str(out), *PLUMBING_ARGS
-    )
+    opts = ("--timeout", "240", "--env", "GREETING=it's a $test", "--rw", str(out))
+    proc = run_vm(*opts, "bash", "-c", PLUMBING, "_", str(out), *PLUMBING_ARGS)
     assert proc.returncode != 124, f"the VM timed out:\n{proc.stderr}"
     assert proc.returncode != 125, f"the VM failed:\n{proc.stderr}"
     return GuestRun(out, proc)
@@ -97,7 +98,7 @@ def test_checkout_is_read_only_inside(guest: GuestRun) -> None:
 
 def test_run_sh_passes_arguments_output_and_exit_status(guest: GuestRun) -> None:
     assert guest.proc.returncode == 7, guest.proc.stderr
-    assert guest.proc.stdout == f"a b|it's|$HOME||{REPO}\n"
+    assert guest.proc.stdout == f"it's a $test|a b|it's|$HOME||{REPO}\n"
     assert guest.proc.stderr.splitlines()[-1] == "to-stderr"
 
 
@@ -120,6 +121,7 @@ def test_run_sh_reports_a_vm_failure() -> None:
         (["--timeout", "soon", "true"], "--timeout must be a positive whole number"),
         (["--smp", "0", "true"], "--smp must be a positive whole number"),
         (["--vcan", "bad name", "true"], "--vcan: 'bad name' is not a valid interface name"),
+        (["--env", "1X=2", "true"], "--env: '1X=2' is not NAME=VALUE"),
         (["--bogus", "true"], "unknown option '--bogus'"),
         ([], "no command given"),
     ],

@@ -5,6 +5,7 @@
 #   -t, --timeout SECONDS  kill the VM after SECONDS of wall time (default 300; exit status 124)
 #   -w, --rw DIR           share host DIR read-write at the same path (repeatable; created if missing)
 #   -c, --vcan NAME        create and set up vcan interface NAME (repeatable; default: vcan0 only)
+#   -e, --env NAME=VALUE   set an environment variable for CMD (repeatable)
 #   -m, --mem MIB          guest memory in MiB (default 1024)
 #   -s, --smp N            guest CPUs (default 1: under TCG on a busy 2-core host, 2 is slower)
 #   -v, --console          also copy the VM's serial console (kernel and init messages) to stderr
@@ -21,17 +22,18 @@ set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd -P)
 repo=$(cd "$here/../.." && pwd -P)
-usage() { sed -n '2,20s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; }
+usage() { sed -n '2,21s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; }
 die() { echo "run.sh: $*" >&2; exit 125; }
 
 timeout_s=300 mem=1024 smp=1 console=0
-rw=() vcan=()
+rw=() vcan=() envs=()
 need_value() { [ $# -ge 2 ] || die "option $1 needs a value (see --help)"; }
 while [ $# -gt 0 ]; do
   case "$1" in
     -t|--timeout) need_value "$@"; timeout_s=$2; shift 2 ;;
     -w|--rw) need_value "$@"; rw+=("$2"); shift 2 ;;
     -c|--vcan) need_value "$@"; vcan+=("$2"); shift 2 ;;
+    -e|--env) need_value "$@"; envs+=("$2"); shift 2 ;;
     -m|--mem) need_value "$@"; mem=$2; shift 2 ;;
     -s|--smp) need_value "$@"; smp=$2; shift 2 ;;
     -v|--console) console=1; shift ;;
@@ -48,6 +50,9 @@ done
 [ ${#vcan[@]} -gt 0 ] || vcan=(vcan0)
 for ifc in "${vcan[@]}"; do
   [[ $ifc =~ ^[A-Za-z][A-Za-z0-9_.-]{0,14}$ ]] || die "--vcan: '$ifc' is not a valid interface name"
+done
+for kv in "${envs[@]}"; do
+  [[ $kv =~ ^[A-Za-z_][A-Za-z0-9_]*= ]] || die "--env: '$kv' is not NAME=VALUE"
 done
 command -v qemu-system-x86_64 >/dev/null ||
   die "qemu-system-x86_64 not found: install qemu-system-x86 (scripts/setup.sh does)"
@@ -107,7 +112,8 @@ for s in "${shared[@]}"; do
   case "$here_now/" in "$s"/*) cwd=$here_now ;; esac
 done
 echo "$cwd" > "$ctl/cwd"
-printf '%q ' "$@" > "$ctl/cmd.sh"
+for kv in "${envs[@]}"; do printf 'export %s=%q\n' "${kv%%=*}" "${kv#*=}"; done > "$ctl/cmd.sh"
+printf '%q ' "$@" >> "$ctl/cmd.sh"
 echo >> "$ctl/cmd.sh"
 
 case "${SLIPSENSE_VM_ACCEL:-tcg}" in
