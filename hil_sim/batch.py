@@ -75,23 +75,30 @@ class BatchStrides:
 
 def _rk_step(params: SlipParams, s: np.ndarray, dt) -> np.ndarray:
     """One 8th-order RK step of length dt (scalar or per-stride array) for states s (4, n)."""
-    k = [dyn.stance_rhs_cartesian(params, s)]
-    for terms in _A_NZ[1:]:
-        k.append(dyn.stance_rhs_cartesian(params, s + dt * _combine(terms, k)))
-    return s + dt * _combine(_B_NZ, k)
+    k = np.empty((_NS,) + s.shape)
+    dyn.stance_rhs_cartesian(params, s, out=k[0])
+    for i, terms in enumerate(_A_NZ[1:], start=1):
+        dyn.stance_rhs_cartesian(params, _combine(terms, k, dt, s), out=k[i])
+    return _combine(_B_NZ, k, dt, s)
 
 
-def _combine(terms, k) -> np.ndarray:
-    """sum_j a_j k_j over the tableau's nonzero entries, accumulated in place.
+def _combine(terms, k, dt, s) -> np.ndarray:
+    """s + dt * sum_j a_j k_j over the tableau's nonzero entries, accumulated in place.
 
     Plain numpy on purpose: BLAS axpy threads on large vectors and loses badly on a busy machine.
+    With a scalar dt it is folded into the coefficients.
     """
+    scalar = np.ndim(dt) == 0
+    c = dt if scalar else 1.0
     (j0, a0), rest = terms[0], terms[1:]
-    acc = k[j0] * a0
+    acc = k[j0] * (a0 * c)
     tmp = np.empty_like(acc)
     for j, a in rest:
-        np.multiply(k[j], a, out=tmp)
+        np.multiply(k[j], a * c, out=tmp)
         acc += tmp
+    if not scalar:
+        acc *= dt
+    acc += s
     return acc
 
 

@@ -96,12 +96,26 @@ def _radial(params: SlipParams, u: np.ndarray):
     return inv, zd, force, (x * yd - y * xd) * inv
 
 
-def stance_rhs_cartesian(params: SlipParams, u: np.ndarray) -> np.ndarray:
-    """du/dt: a = F e_r - c_phi*(zeta*phi') e_t - (0, 1), e_r = (X, Y)/zeta, e_t = (-Y, X)/zeta."""
+def stance_rhs_cartesian(params: SlipParams, u: np.ndarray, out: np.ndarray | None = None):
+    """du/dt: a = F e_r - c_phi*(zeta*phi') e_t - (0, 1), e_r = (X, Y)/zeta, e_t = (-Y, X)/zeta.
+
+    u has shape (4, N); the result goes to `out` (same shape) when given: the batch integrator
+    writes its stage derivatives in place.
+    """
     x, y = u[0], u[1]
     inv, _, force, vt = _radial(params, u)
-    damp = params.c_phi * vt
-    return np.stack((u[2], u[3], (force * x + damp * y) * inv, (force * y - damp * x) * inv - 1.0))
+    if out is None:
+        out = np.empty_like(u)
+    out[0] = u[2]
+    out[1] = u[3]
+    force *= inv  # F/zeta
+    vt *= params.c_phi * inv  # c_phi*phi'
+    np.multiply(force, x, out=out[2])
+    out[2] += vt * y
+    np.multiply(force, y, out=out[3])
+    out[3] -= vt * x
+    out[3] -= 1.0
+    return out
 
 
 def leg_force_cartesian(params: SlipParams, u: np.ndarray) -> np.ndarray:
