@@ -1,0 +1,122 @@
+"""(d) Basin of attraction of the test controller, full state vs the estimator in the loop.
+
+Rule (written into docs/results.md): start states on a regular grid over the estimator's state
+range; each starts as a steady dead-beat gait (loop.WARMUP strides), then N_STRIDES strides under
+hil_sim.controller.ApexController towards the set-point TEST_POINT. A start state is in the basin
+(converged) when no stride failed (any hil_sim Failure) and the apex after the N_STRIDES-th
+controlled stride lies within TOL of the set-point in both x' and y. States without a dead-beat gait
+are not start states and count as outside for both. Basin area = converged fraction x range area.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from model_export.report.common import (
+    TEST_POINT,
+    Context,
+    Row,
+    Section,
+    fmt,
+    new_figure,
+    save_figure,
+)
+from model_export.report.loop import run_loop
+
+N_STRIDES = 20
+TOL = 0.05
+GRIDS = {False: ((25, 13), (49, 25)), True: ((7, 5), (11, 7))}  # (n_xdot, n_y) per resolution
+
+
+def _smaller(d: float) -> str:
+    return f"{d:.1f}% smaller" if d >= 0 else f"{-d:.1f}% larger"
+
+
+def grid(state_range: dict, n_xdot: int, n_y: int) -> tuple[np.ndarray, np.ndarray]:
+    xs = np.linspace(*state_range["xdot"], n_xdot)
+    ys = np.linspace(*state_range["y"], n_y)
+    return np.meshgrid(xs, ys, indexing="ij")
+
+
+def converged(run, xdot_d: float, y_d: float, tol: float = TOL) -> np.ndarray:
+    """(M,) the runner completed every stride and ended within tol of the set-point."""
+    ro = run.rollout
+    end_x, end_y = ro.xdot_next[:, -1], ro.y_next[:, -1]
+    with np.errstate(invalid="ignore"):
+        near = (np.abs(end_x - xdot_d) <= tol) & (np.abs(end_y - y_d) <= tol)
+    return ro.ok & run.start_ok & near
+
+
+def basin_map(
+    params, controller, X, Y, estimator=None, sensor=None, n_strides=N_STRIDES, start=None
+):
+    """Converged mask of shape X.shape for start states (X, Y); start: their dead-beat gaits."""
+    run = run_loop(params, controller, X.ravel(), Y.ravel(), n_strides, estimator, sensor,
+                   start=start)
+    return converged(run, controller.xdot_d, controller.y_d).reshape(X.shape)
+
+
+def evaluate(ctx: Context, progress=None) -> Section:
+    from hil_sim.controller import ApexController
+    from hil_sim.deadbeat import deadbeat
+
+    ctrl = ApexController(ctx.params, *TEST_POINT)
+    sr = ctx.state_range
+    area = (sr["xdot"][1] - sr["xdot"][0]) * (sr["y"][1] - sr["y"][0])
+    variants = [("full state", None, None)] + [
+        (ctx.model_names[k], ctx.models[k], None) for k in ("history", "four_input")
+    ]
+    sec = Section("basin", "(d) Basin of attraction")
+    results: dict[str, dict[str, float]] = {}
+    maps = {}
+    for res_i, (nx, ny) in enumerate(GRIDS[ctx.quick]):
+        X, Y = grid(sr, nx, ny)
+        start = deadbeat(ctx.params, X.ravel(), Y.ravel())
+        for label, est, sensor in variants:
+            conv = basin_map(ctx.params, ctrl, X, Y, est, sensor, start=start)
+            results.setdefault(label, {})[f"{nx}x{ny}"] = float(conv.mean()) * area
+            maps[(label, res_i)] = (X, Y, conv)
+            if progress:
+                progress()
+    res_keys = [f"{nx}x{ny}" for nx, ny in GRIDS[ctx.quick]]
+    full = results["full state"]
+    diff = {
+        label: {k: 100.0 * (full[k] - v) / full[k] if full[k] > 0 else np.nan
+                for k, v in r.items()}
+        for label, r in results.items()
+    }
+    fig, axes = new_figure(1, len(variants), figsize=(4.2 * len(variants), 3.6), squeeze=False)
+    for ax, (label, _, _) in zip(axes[0], variants, strict=True):
+        X, Y, conv = maps[(label, 1)]
+        ax.pcolormesh(X, Y, conv.astype(float), shading="nearest", cmap="Greens", vmin=0, vmax=1.2)
+        ax.plot(*TEST_POINT, "r*", ms=12, label="set-point")
+        ax.set_title(f"{label}: area {results[label][res_keys[1]]:.3f}")
+        ax.set_xlabel("start x'")
+        ax.set_ylabel("start y")
+    axes[0][0].legend(loc="lower right")
+    sec.figures.append(save_figure(fig, ctx.figure_path("basin")))
+    for label in results:
+        if label == "full state":
+            ours = ", ".join(f"{k}: area {full[k]:.3f}" for k in res_keys)
+            sec.rows.append(Row("(d) basin", "full-state basin area", ours, "(reference)",
+                                "basin.png"))
+            continue
+        ours = ", ".join(
+            f"{k}: area {fmt(results[label][k], 3)}, {_smaller(diff[label][k])}" for k in res_keys
+        )
+        sec.rows.append(Row("(d) basin", f"basin with {label} vs full state", ours,
+                            "9.4% smaller", "basin.png"))
+    sec.text = (
+        f"Basin rule: start states on an n_x' x n_y grid over x' {sr['xdot']}, y {sr['y']} (the "
+        f"estimator's state range), each a steady dead-beat gait for 2 strides (so the estimator "
+        f"has a steady gait's switch measurements), then {N_STRIDES} strides of "
+        f"hil_sim.controller.ApexController towards the set-point x' = {TEST_POINT[0]}, "
+        f"y = {TEST_POINT[1]}. Converged: no hil_sim failure in any stride and the final apex "
+        f"within {TOL} of the set-point in x' and in y; any failure, or no dead-beat gait at the "
+        f"start state, counts as outside. Area = converged fraction x {area:.2f} (range area). "
+        f"Difference = (full - estimator) / full. The estimator commands touchdown i from its "
+        f"prediction of apex i made at liftoff i-1 (noise-free switch)."
+    )
+    sec.data = {"area": results, "diff_percent": diff, "resolutions": res_keys,
+                "maps": {f"{k[0]}@{k[1]}": v[2] for k, v in maps.items()}}
+    return sec

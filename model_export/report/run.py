@@ -1,0 +1,73 @@
+"""Run every evaluation and write the figures and the docs/results.md section."""
+
+from __future__ import annotations
+
+import platform
+import time
+from pathlib import Path
+
+from model_export.report import (
+    ablations,
+    basin,
+    beta,
+    results,
+    state_space,
+    terrain,
+    timing_bias,
+    trajectory,
+)
+from model_export.report.common import Context, Section
+
+EVALUATIONS = (state_space, beta, timing_bias, basin, trajectory, terrain, ablations)
+# Progress ticks per evaluation (basin: one per variant and resolution; terrain: per step size).
+BASIN_TICKS = 6
+
+
+def _ticks(quick: bool) -> int:
+    return 4 + BASIN_TICKS + len(terrain.STEPS[quick]) + 1
+
+
+def make_context(history, four_input, out: Path, quick: bool, seed: int = 0) -> Context:
+    """Context for two models (card paths, committed names, or objects with inputs/predict)."""
+    from hil_sim.model import SlipParams
+    from hil_sim.sensor import SensorModel
+    from model_export.card import load_model
+    from model_export.dataset import RANGES, TYPICAL_SENSOR
+
+    models, names = {}, {}
+    for key, m in (("history", history), ("four_input", four_input)):
+        models[key] = load_model(m) if isinstance(m, str | Path) else m
+        names[key] = getattr(models[key], "name", key)
+    card = getattr(models["history"], "card", {})
+    params = SlipParams(**card["params"]) if card.get("params") else SlipParams()
+    state = card.get("ranges", RANGES)["state"]
+    t = TYPICAL_SENSOR
+    typical = SensorModel(t.noise_std, t.bias_td, t.bias_lo, t.quantum, seed=seed)
+    return Context(params, models, names, state, typical, Path(out) / "figures", quick, seed)
+
+
+def run_report(ctx: Context, results_md: Path | None, command: str,
+               progress: bool = True) -> list[Section]:
+    """Every evaluation in order; writes figures, and the results section if results_md."""
+    from tqdm import tqdm
+
+    from model_export.card import code_version
+
+    t0 = time.perf_counter()
+    bar = tqdm(total=_ticks(ctx.quick), desc="report", unit="step", disable=not progress)
+    sections = []
+    for mod in EVALUATIONS:
+        bar.set_postfix_str(mod.__name__.rsplit(".", 1)[1])
+        sections.append(mod.evaluate(ctx, progress=lambda: bar.update(1)))
+    bar.close()
+    if results_md is not None:
+        meta = {
+            "command": command,
+            "machine": f"a 2-core {platform.machine()} dev VM (shared)",
+            "seconds": f"{time.perf_counter() - t0:.0f} s",
+            "code_version": code_version(),
+            "models": ", ".join(f"{k}: `{v}`" for k, v in ctx.model_names.items()),
+        }
+        rel = Path("figures")
+        results.splice(results_md, results.render(sections, meta, rel.as_posix()))
+    return sections
