@@ -357,3 +357,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _robot_args(p)
     p.set_defaults(func=cmd_estimate)
     _register_export(subparsers)
+    from model_export.report.cli import register as _register_report  # helper E3
+
+    _register_report(subparsers)
