@@ -20,11 +20,11 @@ def _add_params(p: argparse.ArgumentParser) -> None:
 
     d = SlipParams()
     g = p.add_argument_group("robot (non-dimensional SLIP parameters)")
-    g.add_argument("--beta", type=float, default=d.beta,
+    g.add_argument("--beta", type=float, default=d.beta, metavar="B",
                    help=f"leg stiffness k*L/(m*g), > 0 (default {d.beta})")
-    g.add_argument("--c-zeta", type=float, default=d.c_zeta,
+    g.add_argument("--c-zeta", type=float, default=d.c_zeta, metavar="C",
                    help=f"radial (leg) damping, >= 0 (default {d.c_zeta})")
-    g.add_argument("--c-phi", type=float, default=d.c_phi,
+    g.add_argument("--c-phi", type=float, default=d.c_phi, metavar="D",
                    help=f"angular damping, >= 0 (default {d.c_phi})")
 
 
@@ -57,14 +57,15 @@ def register(subparsers) -> None:
     )
     sim.add_argument("--strides", type=int, default=20, metavar="N",
                      help="number of strides, >= 1 (default 20)")
-    sim.add_argument("--xdot", type=float, default=DEFAULT_START[0],
+    sim.add_argument("--xdot", type=float, default=DEFAULT_START[0], metavar="X",
                      help=f"initial apex horizontal speed x' (default {DEFAULT_START[0]})")
     sim.add_argument("--y", type=float, default=DEFAULT_START[1],
                      help=f"initial apex height y, ground datum 0 (default {DEFAULT_START[1]})")
     sim.add_argument("--setpoint", type=float, nargs=2, metavar=("XD", "YD"),
                      default=DEFAULT_SETPOINT,
-                     help="the controller's apex set-point x'_d y_d (default %(default)s)")
-    sim.add_argument("--rate", type=float, default=0.3,
+                     help="the controller's apex set-point x'_d y_d "
+                          f"(default {DEFAULT_SETPOINT[0]} {DEFAULT_SETPOINT[1]})")
+    sim.add_argument("--rate", type=float, default=0.3, metavar="R",
                      help="controller: linearized error decay per stride, in [0, 1) (default 0.3)")
     sim.add_argument("--fixed-command", type=float, nargs=2, metavar=("PHI", "ZETA"),
                      help=f"use this touchdown command every stride instead of the controller: "
