@@ -157,7 +157,7 @@ def _locate(params: SlipParams, s0: np.ndarray, s1: np.ndarray, dt: float, g, g_
     return tau, state
 
 
-def _stance_batch(params: SlipParams, s0: np.ndarray):
+def _stance_batch(params: SlipParams, s0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Integrate stances from Cartesian states s0 (4, n) about the foot to their first event.
 
     Returns (t, Cartesian state (4, n), failure); NaN where the stance did not lift off.
@@ -234,7 +234,9 @@ def _as_batch(**arrays) -> dict[str, np.ndarray]:
     return dict(zip(arrays, out, strict=True))
 
 
-def _stance_threads(params: SlipParams, s0: np.ndarray, workers: int):
+def _stance_threads(
+    params: SlipParams, s0: np.ndarray, workers: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """_stance_batch on `workers` column chunks at once: numpy releases the GIL in its loops."""
     n = s0.shape[1]
     if workers <= 1 or n < 2 * _MIN_CHUNK:

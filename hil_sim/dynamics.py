@@ -43,7 +43,9 @@ def body_height_rate(s: np.ndarray, ds: np.ndarray) -> np.ndarray:
     return ds[0] * np.sin(s[1]) + s[0] * np.cos(s[1]) * ds[1]
 
 
-def fall(y_apex: np.ndarray, h: np.ndarray, phi_td: np.ndarray, zeta_td: np.ndarray):
+def fall(
+    y_apex: np.ndarray, h: np.ndarray, phi_td: np.ndarray, zeta_td: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closed-form flight from apex to touchdown (x'' = 0, y'' = -1).
 
     Returns (drop, t_fall, ydot_td) where drop = apex height above the touchdown height; t_fall
@@ -65,7 +67,7 @@ def touchdown_polar(
     return np.stack(np.broadcast_arrays(zeta_td, phi_td, zd, pd)).astype(float)
 
 
-def polar_to_cartesian(s: np.ndarray):
+def polar_to_cartesian(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(x, y, x', y') of the body relative to the foot from the stance state."""
     zeta, phi, zd, pd = s[0], s[1], s[2], s[3]
     c, sn = np.cos(phi), np.sin(phi)
@@ -87,7 +89,7 @@ def cartesian_to_polar(u: np.ndarray) -> np.ndarray:
     return np.stack((zeta, np.arctan2(y, x), (x * xd + y * yd) / zeta, (x * yd - y * xd) / zeta**2))
 
 
-def _radial(params: SlipParams, u: np.ndarray):
+def _radial(params: SlipParams, u: np.ndarray) -> tuple[np.ndarray, ...]:
     """(1/zeta, zeta', leg force F, tangential speed zeta*phi')."""
     x, y, xd, yd = u[0], u[1], u[2], u[3]
     inv = 1.0 / np.sqrt(x * x + y * y)
@@ -96,7 +98,9 @@ def _radial(params: SlipParams, u: np.ndarray):
     return inv, zd, force, (x * yd - y * xd) * inv
 
 
-def stance_rhs_cartesian(params: SlipParams, u: np.ndarray, out: np.ndarray | None = None):
+def stance_rhs_cartesian(
+    params: SlipParams, u: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
     """du/dt: a = F e_r - c_phi*(zeta*phi') e_t - (0, 1), e_r = (X, Y)/zeta, e_t = (-Y, X)/zeta.
 
     u has shape (4, N); the result goes to `out` (same shape) when given: the batch integrator

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import OptimizeResult  # base class of what solve_ivp returns
 
 from hil_sim import dynamics as dyn
 from hil_sim.model import (
@@ -33,7 +34,7 @@ def _failed(failure: Failure, t_fall: float = math.nan, td: BodyState | None = N
     return StrideResult(t_fall if td else nan, nan, nan, td, None, None, failure, x_foot)
 
 
-def solve_stance(params: SlipParams, s0: np.ndarray, dense: bool = False):
+def solve_stance(params: SlipParams, s0: np.ndarray, dense: bool = False) -> OptimizeResult:
     """Integrate stance until liftoff, body contact or T_STANCE_MAX; the solve_ivp result."""
 
     def liftoff(_t, s):

@@ -85,7 +85,9 @@ def write_results(path: Path, results: dict[str, np.ndarray]) -> None:
         raise
 
 
-def run_strides(params: SlipParams, rows: dict[str, np.ndarray], progress: bool = True):
+def run_strides(
+    params: SlipParams, rows: dict[str, np.ndarray], progress: bool = True
+) -> dict[str, np.ndarray]:
     """The batch path over all rows, in chunks, with a progress bar for large files."""
     from tqdm import tqdm
 

@@ -40,22 +40,22 @@ class Units:
         """m/s per non-dimensional speed unit, sqrt(g*L)."""
         return math.sqrt(self.g * self.leg_length)
 
-    def time_to_si(self, t):
+    def time_to_si(self, t) -> np.ndarray:
         return np.asarray(t, dtype=float) * self.time_scale
 
-    def time_from_si(self, t_s):
+    def time_from_si(self, t_s) -> np.ndarray:
         return np.asarray(t_s, dtype=float) / self.time_scale
 
-    def speed_to_si(self, v):
+    def speed_to_si(self, v) -> np.ndarray:
         return np.asarray(v, dtype=float) * self.speed_scale
 
-    def speed_from_si(self, v_si):
+    def speed_from_si(self, v_si) -> np.ndarray:
         return np.asarray(v_si, dtype=float) / self.speed_scale
 
-    def length_to_si(self, x):
+    def length_to_si(self, x) -> np.ndarray:
         return np.asarray(x, dtype=float) * self.leg_length
 
-    def length_from_si(self, x_m):
+    def length_from_si(self, x_m) -> np.ndarray:
         return np.asarray(x_m, dtype=float) / self.leg_length
 
     def stiffness_to_si(self, beta: float, mass: float) -> float:
