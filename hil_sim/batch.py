@@ -4,9 +4,10 @@ Flight is closed form. Stance uses a fixed-step 8th-order Runge-Kutta (the Dorma
 tableau that scipy's DOP853 uses, without step control) on all strides still in stance, on the
 stance equations in their Cartesian form about the foot (hil_sim.dynamics: the same physics with
 no sin/cos in the inner loop). At the step in which an event function changes sign, a bracketed
-Newton iteration on the length of a fresh RK step from the step's start locates the event to
-~1e-14 in time. The integration error at STEP is about 1e-11 over the documented ranges
-(tests/test_model_batch.py compares with the polar reference).
+Newton iteration on the length of a fresh RK step from the step's start, begun at a cubic Hermite
+guess, locates the event to ~1e-13 in time. The integration error at STEP is about 3e-11 over the
+documented ranges (tests/test_model_batch.py compares with the polar reference). Events are solved
+after the stepping loop, in one vectorized call per event kind.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import os
 from dataclasses import dataclass, fields
 
 import numpy as np
+
+# scipy's own DOP853 tableau (a private module, pinned scipy): not a hand-copied coefficient table.
 from scipy.integrate._ivp import dop853_coefficients as _dop
 
 from hil_sim import dynamics as dyn
