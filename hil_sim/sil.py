@@ -164,8 +164,8 @@ class SilRobot:
         k = math.floor(t_from_s / tick) + 1
         while k * tick < t_end_s:
             self._send("SIM_CLOCK", {"SimTime": _us(k * tick)}, raw=True)
-            self.pump(0.0)  # take what the node said (heartbeats) without waiting
             k += 1
+        self.pump(0.0)  # take what the node said (heartbeats) without waiting
 
     # ---- receiving --------------------------------------------------------------------------
 
