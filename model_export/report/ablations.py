@@ -15,8 +15,8 @@ from model_export.report.common import Context, Row, Section, fmt, new_figure, s
 
 SAMPLES = {False: 40_000, True: 3_000}
 HIDDEN = {False: [32, 32], True: [8]}
-MAX_SECONDS = {False: 45.0, True: 4.0}
-MAX_EPOCHS = {False: 200, True: 8}
+MAX_SECONDS = {False: 45.0, True: 2.0}
+MAX_EPOCHS = {False: 200, True: 5}
 
 
 def _tf_ablation(ctx: Context) -> dict[str, np.ndarray]:

@@ -24,7 +24,7 @@ from model_export.report.common import (
     steady_rollout,
 )
 
-BETAS = {False: (10.0, 20.0, 30.0, 40.0, 50.0), True: (20.0, 30.0)}
+BETAS = {False: (10.0, 20.0, 30.0, 40.0, 50.0), True: (20.0, 40.0)}
 DBETAS = {False: np.arange(0.0, 6.01, 1.0), True: np.array([0.0, 3.0, 6.0])}
 
 
