@@ -65,7 +65,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
     area = (sr["xdot"][1] - sr["xdot"][0]) * (sr["y"][1] - sr["y"][0])
     variants = [("full state", None, None)] + [
         (ctx.model_names[k], ctx.models[k], None) for k in ("history", "four_input")
-    ]
+    ] + [(f"{ctx.model_names['history']}, typical sensor", ctx.models["history"], ctx.typical)]
     sec = Section("basin", "(d) Basin of attraction")
     results: dict[str, dict[str, float]] = {}
     maps = {}
@@ -85,12 +85,12 @@ def evaluate(ctx: Context, progress=None) -> Section:
                 for k, v in r.items()}
         for label, r in results.items()
     }
-    fig, axes = new_figure(1, len(variants), figsize=(4.2 * len(variants), 3.6), squeeze=False)
+    fig, axes = new_figure(1, len(variants), figsize=(4.0 * len(variants), 3.6), squeeze=False)
     for ax, (label, _, _) in zip(axes[0], variants, strict=True):
         X, Y, conv = maps[(label, 1)]
         ax.pcolormesh(X, Y, conv.astype(float), shading="nearest", cmap="Greens", vmin=0, vmax=1.2)
         ax.plot(*TEST_POINT, "r*", ms=12, label="set-point")
-        ax.set_title(f"{label}: area {results[label][res_keys[1]]:.3f}")
+        ax.set_title(f"{label}: area {results[label][res_keys[1]]:.3f}", fontsize=9)
         ax.set_xlabel("start x'")
         ax.set_ylabel("start y")
     axes[0][0].legend(loc="lower right")
@@ -115,7 +115,8 @@ def evaluate(ctx: Context, progress=None) -> Section:
         f"within {TOL} of the set-point in x' and in y; any failure, or no dead-beat gait at the "
         f"start state, counts as outside. Area = converged fraction x {area:.2f} (range area). "
         f"Difference = (full - estimator) / full. The estimator commands touchdown i from its "
-        f"prediction of apex i made at liftoff i-1 (noise-free switch)."
+        f"prediction of apex i made at liftoff i-1, from an ideal switch or, where named, the "
+        f"typical sensor errors (model_export.dataset.TYPICAL_SENSOR)."
     )
     sec.data = {"area": results, "diff_percent": diff, "resolutions": res_keys,
                 "maps": {f"{k[0]}@{k[1]}": v[2] for k, v in maps.items()}}

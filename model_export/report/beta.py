@@ -89,7 +89,8 @@ def evaluate(ctx: Context, progress=None) -> Section:
         f"damping as the default) runs its own dead-beat gait; stride 2 is measured by an ideal "
         f"switch. Lines: the steady-gait inversion of the beta model (exact on this gait: the "
         f"four-input estimator's ideal), and the trained networks (made for beta = "
-        f"{ctx.params.beta:g})."
+        f"{ctx.params.beta:g}). An error near 1 or more means the least-squares inversion settled "
+        f"on a far-away apex."
     )
     sec.data = {"inversion": err, "nn": nn, "dbetas": dbetas}
     return sec

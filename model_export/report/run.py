@@ -20,7 +20,7 @@ from model_export.report.common import Context, Section
 
 EVALUATIONS = (state_space, beta, timing_bias, basin, trajectory, terrain, ablations)
 # Progress ticks per evaluation (basin: one per variant and resolution; terrain: per step size).
-BASIN_TICKS = 6
+BASIN_TICKS = 8
 
 
 def _ticks(quick: bool) -> int:

@@ -12,7 +12,7 @@ import numpy as np
 from model_export.report.common import TEST_POINT, Context, Row, Section, new_figure, save_figure
 from model_export.report.loop import WARMUP, run_loop
 
-STEPS = {False: (0.0, 0.02, 0.05, 0.1, 0.15, 0.2), True: (0.0, 0.1)}
+STEPS = {False: (0.0, 0.1, 0.2, 0.25, 0.3, 0.35, 0.4, 0.5), True: (0.0, 0.3)}
 RUNNERS = {False: 300, True: 40}
 N_STRIDES = 30
 

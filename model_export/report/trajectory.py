@@ -45,8 +45,8 @@ def evaluate(ctx: Context, progress=None) -> Section:
                 axes[0][c].plot(k[WARMUP:n], est[:, c], "x", label="estimate used at touchdown")
     for c, (name, d) in enumerate((("x'", TEST_POINT[0]), ("y", TEST_POINT[1]))):
         axes[0][c].axhline(d, color="gray", lw=0.8)
-        axes[0][c].axvline(WARMUP - 0.5, color="gray", ls=":", lw=0.8)
-        axes[0][c].set_xlabel("apex index (control starts after the dotted line)")
+        axes[0][c].axvline(WARMUP, color="gray", ls=":", lw=0.8)
+        axes[0][c].set_xlabel("apex index (the controller commands from the dotted line on)")
         axes[0][c].set_ylabel(f"apex {name}")
         axes[0][c].grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
