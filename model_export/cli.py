@@ -281,8 +281,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--hidden",
         type=_hidden,
-        default=[32, 32, 32],
-        help="hidden widths, comma separated, at most 3 layers of at most 32 (default 32,32,32)",
+        default=[32, 32],
+        help="hidden widths, comma separated, at most 3 layers of at most 32 (default 32,32)",
     )
     p.add_argument(
         "--out-dir",
@@ -290,12 +290,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=Path("model_export/models"),
         help="where NAME.json and NAME.pt go (default model_export/models)",
     )
-    p.add_argument("--epochs", type=int, default=300, help="maximum epochs (default 300)")
+    p.add_argument("--epochs", type=int, default=400, help="maximum epochs (default 400)")
     p.add_argument(
         "--patience",
         type=int,
-        default=25,
-        help="stop after this many epochs without validation improvement (default 25)",
+        default=30,
+        help="stop after this many epochs without validation improvement (default 30)",
     )
     p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate (default 3e-3)")
     p.add_argument("--batch-size", type=int, default=512, help="minibatch size (default 512)")

@@ -8,10 +8,10 @@ noisy evaluation and the ablations.
 
 Sampling: runners start at apex states uniform over RANGES["state"]; before each touchdown the
 command is the dead-beat command of the runner's current apex (interpolated from a grid solved
-once with hil_sim.deadbeat) plus Gaussian perturbations of RANGES["command_noise"], clipped to
-the command limits. The perturbations move the state between strides, so the samples cover the
-state space and commands around the dead-beat manifold. Samples whose apex i lies outside
-RANGES["state"] are dropped, as are failed strides.
+once with hil_sim.deadbeat, linearly extrapolated outside it) plus Gaussian perturbations of
+RANGES["command_noise"], clipped to the command limits. The perturbations move the state between
+strides, so the samples cover the state space and commands around the dead-beat manifold.
+Samples whose apex i lies outside RANGES["state"] are dropped, as are failed strides.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from model_export.features import window_features
 RANGES: dict[str, Any] = {
     "state": {"xdot": [1.0, 2.5], "y": [1.0, 1.6]},
     "command_noise": {"phi_td_std": 0.04, "zeta_td_std": 0.015},
-    "deadbeat_grid": {"n_xdot": 31, "n_y": 25, "margin": 0.15},
+    "deadbeat_grid": {"n_xdot": 16, "n_y": 13, "margin": 0.0},
     "n_strides": 6,
 }
 

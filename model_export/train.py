@@ -36,11 +36,11 @@ MAX_HIDDEN_LAYERS = 3
 
 @dataclass
 class TrainConfig:
-    hidden: list[int] = field(default_factory=lambda: [32, 32, 32])
+    hidden: list[int] = field(default_factory=lambda: [32, 32])
     lr: float = 3e-3
     batch_size: int = 512
-    max_epochs: int = 300
-    patience: int = 25  # epochs without validation improvement before stopping
+    max_epochs: int = 400
+    patience: int = 30  # epochs without validation improvement before stopping
     lr_patience: int = 8  # epochs without improvement before halving the learning rate
     min_lr: float = 1e-5
     seed: int = 0
