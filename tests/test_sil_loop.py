@@ -149,25 +149,9 @@ def test_estimate_mode_commands_come_from_the_nodes_predictions():
     assert recs[0].control_source == "warmup" and used >= 5
 
 
-def _linked_model_id() -> int | None:
-    try:
-        info = subprocess.run([str(SS_INFER), "--info"], capture_output=True, text=True,
-                              timeout=10).stdout
-    except OSError:
-        return None
-    return int(info.split("model_id=")[1].split()[0], 16) if "model_id=" in info else None
-
-
-# firmware/models/model_default.c's stand-in until the trained model is exported: its weights are
-# random, so its estimates cannot close the loop (it must fail, strictly, while it is linked).
-TEST_NETWORK_ID = 0x7E57
-
-
-@pytest.mark.xfail(_linked_model_id() == TEST_NETWORK_ID, strict=True,
-                   reason="the linked ss_model_default is the random TEST network, not trained")
 def test_closed_loop_converges_with_the_estimator_in_the_loop():
     """The issue's must-show: 100 strides from (1.6, 1.3) to the set-point on the node's
-    predictions (needs the trained model exported as ss_model_default)."""
+    predictions (the trained model exported as ss_model_default)."""
     s = summarize(run_loop(scenario()))
     assert s.controlled_on.get("prediction", 0) >= 95, s.text()
     assert s.converged and s.strides_run == 100 and not s.failure, s.text()

@@ -30,8 +30,8 @@
 
 /* The robot's free leg length L: the longest leg command accepted. The exporter writes it into
  * the model header; without it (the test network) the application's default is kept. */
-#ifdef MODEL_DEFAULT_LEG_LENGTH_M
-#define SS_NODE_LEG_LENGTH_M (MODEL_DEFAULT_LEG_LENGTH_M)
+#ifdef SS_MODEL_DEFAULT_LEG_LENGTH_M
+#define SS_NODE_LEG_LENGTH_M (SS_MODEL_DEFAULT_LEG_LENGTH_M)
 #else
 #define SS_NODE_LEG_LENGTH_M (-1.0)
 #endif
