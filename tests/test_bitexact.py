@@ -52,11 +52,13 @@ def _coverage(status: np.ndarray) -> None:
     assert ((status & STATUS_SATURATED) != 0).sum() > 1000
 
 
-def test_committed_default_model_is_bitexact_with_the_firmware(tmp_path):
-    """The firmware's own model_default.c (as committed) against qref of the committed model."""
-    m = load_model("default")
+@pytest.mark.parametrize("name", ["default", "four_input"])
+def test_committed_models_are_bitexact_with_the_firmware(tmp_path, name):
+    """The firmware's own model_<name>.c (as committed) against qref of the committed model."""
+    m = load_model(name)
     q = quantize_loaded(m, Robot())
-    exe = build_ss_infer(REPO / "firmware" / "models" / "model_default.c", tmp_path)
+    exe = build_ss_infer(REPO / "firmware" / "models" / f"model_{name}.c", tmp_path,
+                         f"ss_model_{name}")
     assert ss_infer_model_id(exe) == q.model_id
     raw = np.vstack([golden_inputs(q, N_VECTORS, seed=1),
                      FirmwareBackend(m, Robot(), exe).to_raw(region_samples(m.card, 2000))])

@@ -58,13 +58,16 @@ def region_samples(card: dict, n: int, seed: int = 0) -> np.ndarray:
     return lo + (hi - lo) * np.random.default_rng(seed).random((n, lo.size))
 
 
-def build_ss_infer(model_c: Path, out_dir: Path) -> Path:
-    """Compile firmware/core's ss_infer + ss_mlp.c around model_c (which must define
-    ss_model_default, with its model_default.h beside it), sanitizers on."""
+def build_ss_infer(model_c: Path, out_dir: Path, symbol: str = "ss_model_default") -> Path:
+    """Compile firmware/core's ss_infer + ss_mlp.c around model_c, sanitizers on. model_c
+    defines ``symbol``, renamed to the ss_model_default that ss_infer links (its
+    model_default.h must be on the include path: beside model_c or in firmware/models)."""
     cc = shutil.which("gcc") or shutil.which("cc")
     assert cc, "no C compiler (gcc) found: `make setup` installs build tools"
     exe = Path(out_dir) / "ss_infer"
-    cmd = [cc, *C_FLAGS, f"-I{model_c.parent}", f"-I{CORE / 'include'}",
+    rename = [f"-D{symbol}=ss_model_default"] if symbol != "ss_model_default" else []
+    cmd = [cc, *C_FLAGS, *rename, f"-I{model_c.parent}", f"-I{REPO / 'firmware' / 'models'}",
+           f"-I{CORE / 'include'}",
            str(CORE / "host_tools" / "ss_infer.c"), str(CORE / "src" / "ss_mlp.c"), str(model_c),
            "-o", str(exe)]
     res = subprocess.run(cmd, capture_output=True, text=True)
