@@ -16,13 +16,14 @@
 # CMD's stdout and stderr are printed here, on stdout and stderr, after the VM has powered off, and
 # run.sh exits with CMD's exit status; 124 if the timeout killed the VM, 125 if the VM itself failed
 # (its console log is printed on stderr).
-# Environment: SLIPSENSE_VM_ACCEL (tcg, the default, or kvm), SLIPSENSE_VM_CACHE (see build.sh),
+# Environment: SLIPSENSE_VM_ACCEL (tcg, the default, or kvm; KVM hangs on this project's machines),
+# SLIPSENSE_VM_CPU (TCG CPU model, default max,la57=off), SLIPSENSE_VM_CACHE (see build.sh),
 # SLIPSENSE_VM_TIMES=1 (print the boot-to-power-off time on stderr).
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd -P)
 repo=$(cd "$here/../.." && pwd -P)
-usage() { sed -n '2,21s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; }
+usage() { sed -n '2,22s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; }
 die() { echo "run.sh: $*" >&2; exit 125; }
 
 timeout_s=300 mem=1024 smp=1 console=0
@@ -117,7 +118,7 @@ printf '%q ' "$@" >> "$ctl/cmd.sh"
 echo >> "$ctl/cmd.sh"
 
 case "${SLIPSENSE_VM_ACCEL:-tcg}" in
-  tcg) accel=(-accel tcg,thread=multi -cpu max) ;;
+  tcg) accel=(-accel tcg,thread=multi -cpu "${SLIPSENSE_VM_CPU:-max,la57=off}") ;;
   kvm) accel=(-accel kvm -cpu host) ;;
   *) die "SLIPSENSE_VM_ACCEL must be tcg or kvm, got '$SLIPSENSE_VM_ACCEL'" ;;
 esac
