@@ -21,6 +21,7 @@ from hil_sim.controller import ApexController
 from hil_sim.model import SlipParams
 from hil_sim.sil import SilRobot
 from hil_sim.sil_node import NodeProcess
+from hil_sim.sil_report import summarize
 from hil_sim.sil_scenario import DEFAULT_SCENARIO, load_scenario
 from host import bus as host_bus
 
@@ -45,7 +46,8 @@ def physics_only(n: int) -> float:
 
 
 def lockstep(n: int):
-    scn = dataclasses.replace(load_scenario(DEFAULT_SCENARIO), strides=n, mode="truth")
+    """The default scenario (estimator in the loop), n strides."""
+    scn = dataclasses.replace(load_scenario(DEFAULT_SCENARIO), strides=n)
     spec = _spec()
     with NodeProcess(spec, lockstep=True), host_bus.open_bus(spec) as bus:
         return SilRobot(scn, bus, spec).run(progress=False)
@@ -88,7 +90,9 @@ def main() -> None:
     run = lockstep(200)
     sil_rate = len(run.records) / run.wall_s
     bus_part = run.wall_s - run.physics_s
-    print(f"lockstep udp_multicast, 200 strides: {sil_rate:.0f} strides/s closed loop "
+    print(f"lockstep udp_multicast, default scenario, 200 strides (estimator in the loop, "
+          f"{'converged' if summarize(run).converged else 'NOT converged'}): "
+          f"{sil_rate:.0f} strides/s closed loop "
           f"(goal >= 200); stride map + controller alone: {base:.0f} strides/s; "
           f"ratio {sil_rate / base:.2f}")
     print(f"  of {run.wall_s:.2f} s: physics {run.physics_s:.2f} s, bus + node + robot "
