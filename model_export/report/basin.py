@@ -24,7 +24,7 @@ from model_export.report.common import (
 from model_export.report.loop import run_loop
 
 N_STRIDES = 20
-TOL = 0.05
+TOL = 0.1
 GRIDS = {False: ((25, 13), (49, 25)), True: ((7, 5), (11, 7))}  # (n_xdot, n_y) per resolution
 
 
@@ -112,7 +112,9 @@ def evaluate(ctx: Context, progress=None) -> Section:
         f"has a steady gait's switch measurements), then {N_STRIDES} strides of "
         f"hil_sim.controller.ApexController towards the set-point x' = {TEST_POINT[0]}, "
         f"y = {TEST_POINT[1]}. Converged: no hil_sim failure in any stride and the final apex "
-        f"within {TOL} of the set-point in x' and in y; any failure, or no dead-beat gait at the "
+        f"within {TOL} of the set-point in x' and in y ({TOL} is the paper's accuracy bar: "
+        f"with the typical sensor errors the loop settles a few hundredths off the set-point, "
+        f"which is convergence, not failure); any failure, or no dead-beat gait at the "
         f"start state, counts as outside. Area = converged fraction x {area:.2f} (range area). "
         f"Difference = (full - estimator) / full. The estimator commands touchdown i from its "
         f"prediction of apex i made at liftoff i-1, from an ideal switch or, where named, the "

@@ -20,6 +20,7 @@ from model_export.report.common import (
 GRID = {False: (31, 25), True: (7, 5)}
 STRIDE = 2  # measured stride: its window (strides 1, 2) lies wholly in the steady rollout
 PAPER_BOUND = 0.1  # the paper: errors below 0.1 over most of the state space
+NAMES = {"xdot": "x'", "y": "y"}
 
 
 def errors(ctx: Context, X: np.ndarray, Y: np.ndarray, sensor=None) -> dict[str, np.ndarray]:
@@ -51,8 +52,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
             ax = axes[r][c]
             im = ax.pcolormesh(X, Y, clean[f"{key}_{out}"], shading="nearest", cmap="viridis",
                                vmin=0, vmax=vmax)
-            ax.set_title(f"{ctx.model_names[key]}: |error| of {out}" + ("'" if out == "xdot"
-                                                                      else ""))
+            ax.set_title(f"{ctx.model_names[key]}: |error| of {NAMES[out]}")
             ax.set_xlabel("apex x'")
             ax.set_ylabel("apex y")
             fig.colorbar(im, ax=ax)
@@ -67,8 +67,8 @@ def evaluate(ctx: Context, progress=None) -> Section:
                 f"{100 * np.mean(e < PAPER_BOUND):.0f}% of states < {PAPER_BOUND}; typical noise "
                 f"mean {fmt(en.mean())}, max {fmt(en.max())}"
             )
-            name = "x'" if out == "xdot" else "y"
-            sec.rows.append(Row("(a) state space", f"{ctx.model_names[key]}: |error| of {name}",
+            sec.rows.append(Row("(a) state space",
+                                f"{ctx.model_names[key]}: |error| of {NAMES[out]}",
                                 ours, "< 0.1 over most of the state space",
                                 "state_space_error.png"))
     sec.text = (
