@@ -127,3 +127,19 @@ def test_firmware_backend_refuses_a_binary_with_another_model(tmp_path, capsys):
     assert not (tmp_path / "o.csv").exists()
     with pytest.raises(BackendError, match="not built"):
         FirmwareBackend(a, Robot(), tmp_path / "missing")
+
+
+def test_host_build_runs_the_exported_default_model(tmp_path):
+    """build/host/ss_infer (`make firmware-host`, which `make test` runs first) links the committed
+    export, and `slipsense estimate --backend firmware` through it equals the reference."""
+    from model_export.backends import SS_INFER
+
+    assert SS_INFER.is_file(), f"{SS_INFER} missing: run `make firmware-host` first"
+    m = load_model("default")
+    assert ss_infer_model_id(SS_INFER) == quantize_loaded(m, Robot()).model_id, (
+        "build/host is stale: rebuild with `make firmware-host`")
+    X = region_samples(m.card, 500, seed=9)
+    fw = FirmwareBackend(m, Robot())
+    ref = ReferenceBackend(m, Robot())
+    got, want = fw.estimate(X), ref.estimate(X)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
