@@ -185,7 +185,7 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
             f"requantization {int(layer.mult)} / 2^{int(layer.shift)} */"
         )
         # Word-aligned weights take the M4 kernel's LDRD path (ss_mlp.h).
-        body.append(_c_array("int16_t", wname, layer.weights, min(layer.n_in, 16), "_Alignas(4) "))
+        body.append(_c_array("int16_t", wname, layer.weights, min(layer.n_in, 8), "_Alignas(4) "))
         body.append(_c_array("int32_t", bname, layer.bias, 8))
         layer_inits.append(
             f"    {{{layer.n_in}u, {layer.n_out}u, {wname}, {bname}, {int(layer.mult)}, "
@@ -196,8 +196,9 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
     body.append("};\n")
     inputs_doc = ", ".join(FEATURES[:n])
     body += [
-        f"/* Raw inputs {inputs_doc} (us, 1e-4 rad, 1e-4 m); L = {robot.leg_length!r} m,",
-        f" * g = {robot.gravity!r} m/s^2 folded into in_mult/in_shift. */",
+        f"/* Raw inputs {inputs_doc}",
+        f" * (us, 1e-4 rad, 1e-4 m); L = {robot.leg_length!r} m, g = {robot.gravity!r} m/s^2 "
+        "folded into in_mult/in_shift. */",
         f"const ss_model_t {sym} = {{",
         f"    .model_id = 0x{q.model_id:04X}u,",
         f"    .n_inputs = {n}u,",
