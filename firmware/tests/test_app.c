@@ -298,19 +298,20 @@ static void test_estimate_frames_at_liftoff(void **state)
     assert_true(ss_app_on_edge(&app, 1000, false));
     poll(1000);
     rx(leg_cmd(19000, 9500, 1));
-    run_stride(401000, 601000); /* stride 0: no history yet for the 7-input model */
+    /* stride 0: no history yet for the 7-input model; T_s 180000 us lies inside the trained region */
+    run_stride(401000, 581000);
     assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 0);
     assert_int_equal(count_id(SLIPSENSE_PHASE_TIMING_FRAME_ID), 1);
     const ss_can_frame_t *f = last_id(SLIPSENSE_PHASE_TIMING_FRAME_ID);
     struct slipsense_phase_timing_t pt;
     assert_int_equal(slipsense_phase_timing_unpack(&pt, f->data, f->len), 0);
     assert_int_equal(pt.t_flight, 400000);
-    assert_int_equal(pt.t_stance, 200000);
+    assert_int_equal(pt.t_stance, 180000);
     assert_int_equal(pt.stride, 0);
     assert_int_equal(pt.flags, 0);
 
     rx(leg_cmd(18000, 9000, 2));
-    run_stride(1001000, 1151000); /* stride 1: T_f 400000, T_s 150000 */
+    run_stride(1001000, 1151000); /* stride 1: T_f 420000, T_s 150000 */
     assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 1);
     unsigned before = 0;
     while (bus.frames[before].id != SLIPSENSE_APEX_ESTIMATE_FRAME_ID) {
@@ -322,7 +323,7 @@ static void test_estimate_frames_at_liftoff(void **state)
     assert_int_equal(bus.frames[before + 2].id, SLIPSENSE_PHASE_TIMING_FRAME_ID);
     assert_int_equal(bus.t_us[before], 1151000); /* sent in the poll that saw the liftoff */
 
-    const int32_t raw[7] = {400000, 150000, 18000, 9000, 200000, 19000, 9500};
+    const int32_t raw[7] = {420000, 150000, 18000, 9000, 180000, 19000, 9500};
     int32_t out[4];
     uint8_t mst;
     ss_mlp_infer(&ss_model_default, raw, out, &mst);
