@@ -18,7 +18,7 @@ any estimator amplifies sensor noise.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -249,9 +249,14 @@ def compare(dataset: Path, models: list[str], n: int) -> str:
             inv = inv_fn(params, feature_matrix(feats, cols))
             dt = (time.perf_counter() - t0) / len(te) * 1e3
             cells.append(_mae_p95(inv.estimate, sub.targets))
-            if view == "noise-free" and cols is HISTORY_INPUTS:
-                sens = inv.sensitivity
-        rows.append(f"| {label} | {len(cols)} | {cells[0]} | {cells[1]} | {dt:.2f} ms |")
+            if view == "noise-free":
+                t_clean = dt  # noisy durations never fit exactly: LM runs to its limit
+                if cols is HISTORY_INPUTS:
+                    sens = inv.sensitivity
+        rows.append(
+            f"| {label} | {len(cols)} | {cells[0]} | {cells[1]} | {t_clean:.2f} ms "
+            f"(noisy {dt:.2f} ms) |"
+        )
     for m in loaded:
         cells = []
         for feats in views.values():
@@ -261,20 +266,31 @@ def compare(dataset: Path, models: list[str], n: int) -> str:
             cells.append(_mae_p95(est, sub.targets))
         rows.append(
             f"| MLP `{m.name}` {m.card['hidden']} | {len(m.inputs)} | {cells[0]} | "
-            f"{cells[1]} | {dt:.4f} ms |"
+            f"{cells[1]} | {dt * 1e3:.2f} us |"
         )
     head = (
         "| estimator | inputs | noise-free x' MAE / p95 | noise-free y MAE / p95 | typical x' "
         "MAE / p95 | typical y MAE / p95 | time per sample |\n|---|---|---|---|---|---|---|"
     )
     out = [head, *rows]
+    # Which part of the typical sensor error costs what: jitter (+ timer) alone, bias alone.
+    parts = {
+        "jitter only": replace(TYPICAL_SENSOR, bias_td=0.0, bias_lo=0.0),
+        "bias only": replace(TYPICAL_SENSOR, noise_std=0.0, quantum=0.0),
+    }
+    out += ["", "| model | sensor | x' MAE / p95 | y MAE / p95 |", "|---|---|---|---|"]
+    for m in loaded:
+        for label, spec in parts.items():
+            feats = sub.features(spec, seed=seed + 2)
+            cells = _mae_p95(m.predict(feature_matrix(feats, m.inputs)), sub.targets)
+            out.append(f"| `{m.name}` | {label} | {cells} |")
     if sens is not None and loaded:
         hard = sens >= np.nanpercentile(sens, 90)
         out += [
             "",
             f"Hard region: the 10% of test samples with the largest timing sensitivity "
             f"|d apex / d durations| >= {np.nanpercentile(sens, 90):.1f} (median "
-            f"{np.nanmedian(sens):.1f}); typical-noise MAE x' / y there vs elsewhere:",
+            f"{np.nanmedian(sens):.1f}); MAE x' / y there vs elsewhere:",
             "",
         ]
         for m in loaded:
@@ -315,6 +331,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     p.add_argument("--n", type=int, default=1000, help="test samples to use (default 1000)")
     args = p.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)  # as in training: 2 threads are slower on a shared 2-core VM
     print(compare(args.dataset, args.models, args.n))
 
 

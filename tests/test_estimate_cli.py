@@ -38,7 +38,7 @@ def model_card(tmp_path_factory: pytest.TempPathFactory) -> Path:
         truth(X[:3000]),
         X[3000:],
         truth(X[3000:]),
-        TrainConfig(hidden=[8], max_epochs=60, patience=60, lr=1e-2, batch_size=128),
+        TrainConfig(hidden=[8], max_epochs=40, patience=40, lr=1e-2, batch_size=256),
         progress=False,
     )
     card = network_card(res, "lin", FOUR_INPUTS, [8], X[:3000])
