@@ -8,7 +8,7 @@ DEB_PACKAGES=(
   gcc-arm-none-eabi libnewlib-arm-none-eabi binutils-arm-none-eabi
   qemu-system-arm can-utils libcmocka-dev cmake pkg-config
   clang llvm cppcheck
-  qemu-system-x86 busybox-static  # tests/vm: the micro-VM with a real vcan0
+  qemu-system-x86 busybox-static xz-utils  # tests/vm: the micro-VM with a real vcan0
 )
 missing=()
 for p in "${DEB_PACKAGES[@]}"; do

@@ -122,6 +122,7 @@ def test_run_sh_reports_a_vm_failure() -> None:
         (["--smp", "0", "true"], "--smp must be a positive whole number"),
         (["--vcan", "bad name", "true"], "--vcan: 'bad name' is not a valid interface name"),
         (["--env", "1X=2", "true"], "--env: '1X=2' is not NAME=VALUE"),
+        (["--rw", "/tmp/a,b", "true"], "cannot share '/tmp/a,b': a shared path may not"),
         (["--bogus", "true"], "unknown option '--bogus'"),
         ([], "no command given"),
     ],

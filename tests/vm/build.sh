@@ -3,7 +3,8 @@
 # initramfs (static busybox, tests/vm/init, and only the kernel modules the VM needs). The kernel is
 # fetched with `apt-get download` and unpacked into the cache, never installed into the host's /boot.
 #
-# Usage: tests/vm/build.sh [--force]   prints the cache directory holding vmlinuz and initramfs.img
+# Usage: tests/vm/build.sh [--force]   prints the cache directory holding vmlinuz (and vmlinux, the
+# same kernel uncompressed for QEMU's PVH boot, where the kernel has it) and initramfs.img
 # Environment:
 #   SLIPSENSE_VM_CACHE       cache root (default ${XDG_CACHE_HOME:-~/.cache}/slipsense/vm)
 #   SLIPSENSE_VM_KERNEL_PKG  kernel package to use (default: what linux-image-amd64 depends on)
@@ -13,7 +14,7 @@ here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 force=0
 case "${1:-}" in
   --force) force=1 ;;
-  -h|--help) sed -n '2,10s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; exit 0 ;;
+  -h|--help) sed -n '2,11s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"; exit 0 ;;
   "") ;;
   *) echo "build.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
 esac
@@ -22,6 +23,17 @@ esac
 MODULES=(virtio_pci 9pnet_virtio 9p can can-raw can-dev vcan)
 
 die() { echo "build.sh: $*" >&2; exit 1; }
+extract_vmlinux() {  # BZIMAGE OUT: the ELF kernel inside a bzImage's xz payload
+  local off
+  off=$(LC_ALL=C grep -abo $'\xfd7zXZ' "$1" | head -1 | cut -d: -f1 || true)
+  [ -n "$off" ] || return 1
+  tail -c +"$((off + 1))" "$1" | xz -dcq --single-stream > "$2.new" || true
+  if [ "$(head -c 4 "$2.new" | od -An -tx1 | tr -d ' ')" != 7f454c46 ]; then
+    rm -f "$2.new"
+    return 1
+  fi
+  mv "$2.new" "$2"
+}
 for tool in apt-get apt-cache dpkg-deb flock; do
   command -v "$tool" >/dev/null || die "'$tool' not found (this builder needs a Debian host)"
 done
@@ -43,8 +55,9 @@ fi
 if [ -z "$pkg" ]; then
   # No apt lists (offline): use the one kernel already cached, if there is exactly one.
   cached=("$cache_root"/*/vmlinuz)
-  [ ${#cached[@]} -eq 1 ] && [ -f "${cached[0]}" ] ||
+  if [ ${#cached[@]} -ne 1 ] || [ ! -f "${cached[0]}" ]; then
     die "cannot find the kernel package: run 'apt-get update' or set SLIPSENSE_VM_KERNEL_PKG"
+  fi
   pkg=linux-image-$(basename "$(dirname "${cached[0]}")")
 fi
 kver=${pkg#linux-image-}
@@ -71,9 +84,15 @@ if [ $force -eq 1 ] || [ ! -f "$out/vmlinuz" ] || { [ $need_initramfs -eq 1 ] &&
     die "apt-get download $pkg failed: $(tail -1 "$tmp/apt.err")"
   dpkg-deb -x "$tmp"/*.deb "$tmp/root"
   [ -f "$tmp/root/boot/vmlinuz-$kver" ] || die "$pkg has no /boot/vmlinuz-$kver"
-  rm -rf "$out/modules"
+  rm -rf "$out/modules" "$out/vmlinux"
   mv "$tmp/root/lib/modules/$kver" "$out/modules"
   mv "$tmp/root/boot/vmlinuz-$kver" "$out/vmlinuz"
+  # With a PVH entry QEMU boots the uncompressed ELF directly: that skips the real-mode set-up and
+  # the xz decompression, which take most of the time before the kernel runs under TCG.
+  if grep -q '^CONFIG_PVH=y' "$tmp/root/boot/config-$kver" && command -v xz >/dev/null; then
+    extract_vmlinux "$out/vmlinuz" "$out/vmlinux" ||
+      echo "build.sh: could not extract vmlinux; booting the compressed kernel" >&2
+  fi
   rm -rf "$tmp"
   trap - EXIT
 fi

@@ -52,6 +52,10 @@ done
 for ifc in "${vcan[@]}"; do
   [[ $ifc =~ ^[A-Za-z][A-Za-z0-9_.-]{0,14}$ ]] || die "--vcan: '$ifc' is not a valid interface name"
 done
+# The mounts file is split on blanks and QEMU's -fsdev options on commas.
+for d in "$repo" "${rw[@]}"; do
+  case "$d" in *[[:space:],]*) die "cannot share '$d': a shared path may not contain blanks or commas" ;; esac
+done
 for kv in "${envs[@]}"; do
   [[ $kv =~ ^[A-Za-z_][A-Za-z0-9_]*= ]] || die "--env: '$kv' is not NAME=VALUE"
 done
@@ -62,8 +66,9 @@ vmdir=$("$here/build.sh") || die "building the VM failed (see above)"
 
 ctl=$(mktemp -d "${TMPDIR:-/tmp}/slipsense-vm.XXXXXX")
 qemu_pid=
+# shellcheck disable=SC2317  # called by the trap
 cleanup() {
-  [ -n "$qemu_pid" ] && kill "$qemu_pid" 2>/dev/null
+  if [ -n "$qemu_pid" ]; then kill "$qemu_pid" 2>/dev/null || true; fi
   rm -rf "$ctl"
 }
 trap cleanup EXIT
@@ -117,6 +122,7 @@ for kv in "${envs[@]}"; do printf 'export %s=%q\n' "${kv%%=*}" "${kv#*=}"; done 
 printf '%q ' "$@" >> "$ctl/cmd.sh"
 echo >> "$ctl/cmd.sh"
 
+# shellcheck disable=SC2054  # the commas are QEMU's
 case "${SLIPSENSE_VM_ACCEL:-tcg}" in
   tcg) accel=(-accel tcg,thread=multi -cpu "${SLIPSENSE_VM_CPU:-max,la57=off}") ;;
   kvm) accel=(-accel kvm -cpu host) ;;
@@ -127,6 +133,8 @@ if [ $console -eq 1 ]; then
 else
   chardev=(-chardev "file,id=con,path=$ctl/console.log")
 fi
+kernel=$vmdir/vmlinuz
+[ -f "$vmdir/vmlinux" ] && kernel=$vmdir/vmlinux   # PVH boot, see build.sh
 # panic=-1 with -no-reboot: a kernel panic ends QEMU at once instead of waiting for the timeout.
 append="console=ttyS0 quiet loglevel=3 panic=-1 rdinit=/init"
 fsargs+=(-fsdev "local,id=fsctl,path=$ctl,security_model=none"
@@ -137,7 +145,7 @@ set +e
 timeout -k 5 "$timeout_s" qemu-system-x86_64 -M pc "${accel[@]}" -m "$mem" -smp "$smp" \
   -nodefaults -no-user-config -display none -no-reboot \
   "${chardev[@]}" -serial chardev:con \
-  -kernel "$vmdir/vmlinuz" -initrd "$vmdir/initramfs.img" -append "$append" \
+  -kernel "$kernel" -initrd "$vmdir/initramfs.img" -append "$append" \
   "${fsargs[@]}" </dev/null >&2 &
 qemu_pid=$!
 wait $qemu_pid
