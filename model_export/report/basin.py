@@ -22,9 +22,11 @@ from model_export.report.common import (
     save_figure,
 )
 from model_export.report.loop import run_loop
+from model_export.report.wide import WIDE_STATE
 
 N_STRIDES = 20
 TOL = 0.1
+WIDE_LABEL = "history trained over the closed loop's range (report.wide)"
 GRIDS = {False: ((25, 13), (49, 25)), True: ((7, 5), (11, 7))}  # (n_xdot, n_y) per resolution
 
 
@@ -65,7 +67,8 @@ def evaluate(ctx: Context, progress=None) -> Section:
     area = (sr["xdot"][1] - sr["xdot"][0]) * (sr["y"][1] - sr["y"][0])
     variants = [("full state", None, None)] + [
         (ctx.model_names[k], ctx.models[k], None) for k in ("history", "four_input")
-    ] + [(f"{ctx.model_names['history']}, typical sensor", ctx.models["history"], ctx.typical)]
+    ] + [(f"{ctx.model_names['history']}, typical sensor", ctx.models["history"], ctx.typical),
+         (WIDE_LABEL, ctx.wide, None)]
     sec = Section("basin", "(d) Basin of attraction")
     results: dict[str, dict[str, float]] = {}
     maps = {}
@@ -85,7 +88,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
                 for k, v in r.items()}
         for label, r in results.items()
     }
-    fig, axes = new_figure(1, len(variants), figsize=(4.0 * len(variants), 3.6), squeeze=False)
+    fig, axes = new_figure(1, len(variants), figsize=(3.6 * len(variants), 3.5), squeeze=False)
     for ax, (label, _, _) in zip(axes[0], variants, strict=True):
         X, Y, conv = maps[(label, 1)]
         ax.pcolormesh(X, Y, conv.astype(float), shading="nearest", cmap="Greens", vmin=0, vmax=1.2)
@@ -104,7 +107,8 @@ def evaluate(ctx: Context, progress=None) -> Section:
         ours = ", ".join(
             f"{k}: area {fmt(results[label][k], 3)}, {_smaller(diff[label][k])}" for k in res_keys
         )
-        sec.rows.append(Row("(d) basin", f"basin with {label} vs full state", ours,
+        what = "ablation: training range" if label == WIDE_LABEL else "(d) basin"
+        sec.rows.append(Row(what, f"basin with {label} vs full state", ours,
                             "9.4% smaller", "basin.png"))
     sec.text = (
         f"Basin rule: start states on an n_x' x n_y grid over x' {sr['xdot']}, y {sr['y']} (the "
@@ -118,7 +122,12 @@ def evaluate(ctx: Context, progress=None) -> Section:
         f"start state, counts as outside. Area = converged fraction x {area:.2f} (range area). "
         f"Difference = (full - estimator) / full. The estimator commands touchdown i from its "
         f"prediction of apex i made at liftoff i-1, from an ideal switch or, where named, the "
-        f"typical sensor errors (model_export.dataset.TYPICAL_SENSOR)."
+        f"typical sensor errors (model_export.dataset.TYPICAL_SENSOR). Training-range "
+        f"ablation: the committed models were trained over the start states' range only, but "
+        f"from the basin's edge the controller's first strides throw the runner up to y ~ 3 "
+        f"and down to x' ~ 0.5, where a network extrapolates; the last panel is the same "
+        f"history network trained over x' {WIDE_STATE['xdot']}, y {WIDE_STATE['y']} "
+        f"(model_export/report/wide.py)."
     )
     sec.data = {"area": results, "diff_percent": diff, "resolutions": res_keys,
                 "maps": {f"{k[0]}@{k[1]}": v[2] for k, v in maps.items()}}

@@ -15,7 +15,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from model_export.report.run import make_context, run_report
 
     try:
-        ctx = make_context(args.model, args.four_model, args.out, args.quick, args.seed)
+        ctx = make_context(args.model, args.four_model, args.out, args.quick, args.seed,
+                           args.wide_model)
     except ModelError as exc:
         raise CliError(str(exc)) from None
     md = None if args.no_results else args.out / "results.md"
@@ -46,6 +47,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--four-model", default="four_input",
                    help="four-input model: card path, weights path or committed name "
                    "(default 'four_input')")
+    p.add_argument("--wide-model", type=Path, default=None,
+                   help="the training-range ablation's history model, trained over the closed "
+                   "loop's range (default model_export/report/models/wide_history.json, made by "
+                   "`python -m model_export.report.wide`)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the sensor noise, terrain and ablation dataset (default 0)")
     p.add_argument("--no-results", action="store_true",

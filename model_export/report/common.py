@@ -64,6 +64,7 @@ class Context:
     figures_dir: Path
     quick: bool = False
     seed: int = 0
+    wide: Estimator | None = None  # the training-range ablation's model (report.wide)
 
     def figure_path(self, name: str) -> Path:
         self.figures_dir.mkdir(parents=True, exist_ok=True)

@@ -20,19 +20,25 @@ from model_export.report.common import Context, Section
 
 EVALUATIONS = (state_space, beta, timing_bias, basin, trajectory, terrain, ablations)
 # Progress ticks per evaluation (basin: one per variant and resolution; terrain: per step size).
-BASIN_TICKS = 8
+BASIN_TICKS = 10
 
 
 def _ticks(quick: bool) -> int:
     return 4 + BASIN_TICKS + len(terrain.STEPS[quick]) + 1
 
 
-def make_context(history, four_input, out: Path, quick: bool, seed: int = 0) -> Context:
-    """Context for two models (card paths, committed names, or objects with inputs/predict)."""
+def make_context(
+    history, four_input, out: Path, quick: bool, seed: int = 0, wide_model=None
+) -> Context:
+    """Context for two models (card paths, committed names, or objects with inputs/predict);
+    wide_model: the training-range ablation's model (default: report.wide's committed card)."""
     from hil_sim.model import SlipParams
     from hil_sim.sensor import SensorModel
-    from model_export.card import load_model
+    from model_export.card import ModelError, load_model
     from model_export.dataset import RANGES, TYPICAL_SENSOR
+    from model_export.report import wide
+
+    wide_model = wide.card_path() if wide_model is None else wide_model
 
     models, names = {}, {}
     for key, m in (("history", history), ("four_input", four_input)):
@@ -43,7 +49,13 @@ def make_context(history, four_input, out: Path, quick: bool, seed: int = 0) -> 
     state = card.get("ranges", RANGES)["state"]
     t = TYPICAL_SENSOR
     typical = SensorModel(t.noise_std, t.bias_td, t.bias_lo, t.quantum, seed=seed)
-    return Context(params, models, names, state, typical, Path(out) / "figures", quick, seed)
+    if isinstance(wide_model, str | Path):
+        if not Path(wide_model).is_file():
+            raise ModelError(f"{wide_model}: model card not found (make it with "
+                             "`python -m model_export.report.wide`)")
+        wide_model = load_model(wide_model)
+    return Context(params, models, names, state, typical, Path(out) / "figures", quick, seed,
+                   wide_model)
 
 
 def run_report(ctx: Context, results_md: Path | None, command: str,
