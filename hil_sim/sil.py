@@ -52,8 +52,10 @@ class StrideRecord:
     xdot: float  # true apex i, non-dimensional
     y: float
     h: float  # ground under touchdown i
-    control_source: str  # "prediction", "truth" (truth mode), "warmup" (no prediction yet) or
-    # "fallback" (a prediction the controller could not use: the set-point's dead-beat command)
+    # "prediction", "truth" (truth mode), "warmup" (no prediction yet: the true state),
+    # "no_prediction" (the answer to the last liftoff was lost: the true state) or "fallback" (a
+    # prediction the controller could not use: the set-point's dead-beat command)
+    control_source: str
     phi_td: float  # the controller's command (non-dimensional)
     zeta_td: float
     cmd_raw: tuple[int, int]  # LEG_COMMAND PhiTd, LegLengthTd raw as sent
@@ -250,6 +252,7 @@ class SilRobot:
         t_lo_prev = t_apex
         records: list[StrideRecord] = []
         pred: tuple[float, float] | None = None
+        had_pred = False
         lost: str | None = None
         self._t0 = self._wall0 = time.monotonic()
         self.pump(0.0)
@@ -257,8 +260,8 @@ class SilRobot:
             for i in tqdm(range(scn.strides), desc="sil", unit="stride", disable=not progress):
                 if scn.mode == "truth":
                     src, cx, cy = "truth", xdot, y
-                elif pred is None:
-                    src, cx, cy = "warmup", xdot, y
+                elif pred is None:  # none yet, or the answer to the last liftoff was lost
+                    src, cx, cy = ("no_prediction" if had_pred else "warmup"), xdot, y
                 else:
                     src, (cx, cy) = "prediction", pred
                 t_phys = time.perf_counter()
@@ -301,6 +304,7 @@ class SilRobot:
                 p = rec.response.get("APEX_PREDICTION")
                 pred = None if p is None else (p.phys["XdotNext"] / self.v_unit,
                                                p.phys["YNext"] / self.L)
+                had_pred = had_pred or pred is not None
                 self._truth(rec, i)
                 records.append(rec)
                 if self.on_stride is not None:
