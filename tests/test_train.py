@@ -71,3 +71,21 @@ def test_training_is_deterministic_and_split_by_runner(small_ds):
 def test_mcu_size_limits(hidden):
     with pytest.raises(ValueError, match="hidden"):
         TrainConfig(hidden=hidden)
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    from host.cli import main as slipsense
+
+    assert slipsense(["train", "--dataset", str(tmp_path / "absent.npz")]) == 2
+    assert "absent.npz: dataset file not found" in capsys.readouterr().err
+    (tmp_path / "bad.npz").write_text("not an npz")
+    assert slipsense(["train", "--dataset", str(tmp_path / "bad.npz")]) == 2
+    assert "not a slipsense dataset" in capsys.readouterr().err
+    assert slipsense(["dataset", "--samples", "0", "--out", str(tmp_path / "d.npz")]) == 2
+    assert "--samples must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        slipsense(["train", "--inputs", "t_flight,nope"])
+    assert "unknown input feature" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        slipsense(["train", "--hidden", "32,x"])
+    assert "--hidden" in capsys.readouterr().err
