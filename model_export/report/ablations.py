@@ -67,7 +67,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
         sec.rows.append(Row("ablation: T_f", labels[key],
                             f"MAE x' {fmt(e[:, 0].mean())}, y {fmt(e[:, 1].mean())}; p95 x' "
                             f"{fmt(p95[0])}, y {fmt(p95[1])}",
-                            "the paper trains on the fall time", "ablation_flight_time.png"))
+                            "(not in the paper)", "ablation_flight_time.png"))
     for key in ("history", "four_input"):
         m = getattr(ctx.models[key], "card", {}).get("metrics", {})
         if not m:

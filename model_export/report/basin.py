@@ -26,7 +26,7 @@ from model_export.report.wide import WIDE_STATE
 
 N_STRIDES = 20
 TOL = 0.1
-WIDE_LABEL = "history trained over the closed loop's range (report.wide)"
+WIDE_LABEL = "history, wide training range"
 GRIDS = {False: ((25, 13), (49, 25)), True: ((7, 5), (11, 7))}  # (n_xdot, n_y) per resolution
 
 
