@@ -3,6 +3,7 @@
 #   make test      every test: C unit tests (ctest) and pytest
 #   make firmware  the flash-ready STM32F405 image in build/firmware/
 SHELL := /bin/bash
+MAKEFLAGS += --no-print-directory
 VENV  := .venv
 PY    := $(VENV)/bin/python
 SLIPSENSE := $(VENV)/bin/slipsense
