@@ -12,6 +12,7 @@ after the stepping loop, in one vectorized call per event kind.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, fields
 
@@ -33,6 +34,10 @@ _NEWTON_MAX_IT = 40
 # one thread is faster.
 WORKERS = min(2, os.cpu_count() or 1)
 _MIN_CHUNK = 2048
+# Up to this many stances go one by one on Python floats (~1 ms each): numpy's per-call overhead
+# makes a vectorized step cost about the same for 1 stride as for 50.
+SMALL_N = 16
+_N_STEPS = int(round(T_STANCE_MAX / STEP))
 _NEWTON_TOL = 1e-13
 
 
@@ -76,53 +81,106 @@ class BatchStrides:
         return BatchStrides(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
 
-def _rk_step(params: SlipParams, s: np.ndarray, dt) -> np.ndarray:
-    """One 8th-order RK step of length dt (scalar or per-stride array) for states s (4, n)."""
-    k = np.empty((_NS,) + s.shape)
-    dyn.stance_rhs_cartesian(params, s, out=k[0])
-    for i, terms in enumerate(_A_NZ[1:], start=1):
-        dyn.stance_rhs_cartesian(params, _combine(terms, k, dt, s), out=k[i])
-    return _combine(_B_NZ, k, dt, s)
+def _rk_step(params: SlipParams, s, dt):
+    """One 8th-order RK step of length dt for the state s.
 
-
-def _combine(terms, k, dt, s) -> np.ndarray:
-    """s + dt * sum_j a_j k_j over the tableau's nonzero entries, accumulated in place.
-
-    Plain numpy on purpose: BLAS axpy threads on large vectors and loses badly on a busy machine.
-    With a scalar dt it is folded into the coefficients.
+    s: a tuple of 4 Python floats (one stride; dt a float), or an array (4, n) (dt a float or a
+    per-stride array); the result has the same kind. One code for both: the same arithmetic in
+    the same order, so the same bits.
     """
-    scalar = np.ndim(dt) == 0
-    c = dt if scalar else 1.0
-    (j0, a0), rest = terms[0], terms[1:]
-    acc = k[j0] * (a0 * c)
-    tmp = np.empty_like(acc)
-    for j, a in rest:
-        np.multiply(k[j], a * c, out=tmp)
-        acc += tmp
-    if not scalar:
-        acc *= dt
-    acc += s
-    return acc
+    stages, update = _STEP_TABLEAU if dt is STEP else _scaled_tableau(dt)
+    block = isinstance(s, np.ndarray)
+    k = [_stage(params, s, block)]
+    for terms in stages:
+        k.append(_stage(params, _combine(terms, k, s), block))
+    return _combine(update, k, s)
+
+
+def _stage(params: SlipParams, u, block: bool):
+    du = dyn.stance_rhs_cartesian(params, u)
+    return np.stack(du) if block else du
+
+
+def _scaled_tableau(dt) -> tuple[list, list]:
+    """The tableau's nonzero entries times dt: (stage lists for stages 1.., the update list)."""
+    return [[(j, a * dt) for j, a in t] for t in _A_NZ[1:]], [(j, a * dt) for j, a in _B_NZ]
+
+
+def _combine(terms, k, s):
+    """s + sum_j c_j k_j over (j, c_j = a_j dt) pairs, in the pairs' order.
+
+    Arrays (4, n): one in-place numpy call per term on the whole block (plain numpy on purpose:
+    BLAS axpy threads on large vectors and loses badly on a busy machine). Floats: the same sums
+    component by component, unrolled, so one stride pays no numpy call at all.
+    """
+    (j0, c), rest = terms[0], terms[1:]
+    if isinstance(s, np.ndarray):
+        acc = k[j0] * c
+        for j, c in rest:
+            acc += k[j] * c
+        acc += s
+        return acc
+    k0, k1, k2, k3 = k[j0]
+    acc0, acc1, acc2, acc3 = k0 * c, k1 * c, k2 * c, k3 * c
+    for j, c in rest:
+        k0, k1, k2, k3 = k[j]
+        acc0 += k0 * c
+        acc1 += k1 * c
+        acc2 += k2 * c
+        acc3 += k3 * c
+    return acc0 + s[0], acc1 + s[1], acc2 + s[2], acc3 + s[3]
+
+
+_STEP_TABLEAU = _scaled_tableau(STEP)  # the stepping loop's, computed once
+
+
+def _pick(cond, x, y):
+    """np.where on arrays, a plain branch on one stride's floats."""
+    return np.where(cond, x, y) if isinstance(cond, np.ndarray) else (x if cond else y)
+
+
+def _clip(v, lo: float, hi: float):
+    """np.clip on arrays; on a float the same result, NaN kept."""
+    if isinstance(v, np.ndarray):
+        return np.clip(v, lo, hi)
+    return lo if v < lo else hi if v > hi else v
+
+
+def _isfinite(v):
+    return np.isfinite(v) if isinstance(v, np.ndarray) else math.isfinite(v)
 
 
 def _hermite_guess(dt: float, g0, g1, r0, r1):
     """Root in [0, dt] of the cubic Hermite interpolant of g (values g0, g1; slopes r0, r1).
 
     A guess good to about (dt*omega)^4 of the step, so the RK Newton below needs one or two
-    iterations instead of five.
+    iterations instead of five. Floats or arrays (arrays under np.errstate(divide, invalid)).
     """
-    tau = dt * g0 / (g0 - g1)
+    tau0 = dt * g0 / (g0 - g1)
+    tau = tau0
     for _ in range(4):
         x = tau / dt
-        h00, h10 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x
-        h01, h11 = -2 * x**3 + 3 * x**2, x**3 - x**2
+        x2 = x * x
+        x3 = x2 * x
+        h00, h10 = 2 * x3 - 3 * x2 + 1, x3 - 2 * x2 + x
+        h01, h11 = -2 * x3 + 3 * x2, x3 - x2
         val = h00 * g0 + h10 * dt * r0 + h01 * g1 + h11 * dt * r1
-        d = ((6 * x**2 - 6 * x) * (g0 - g1) + (3 * x**2 - 4 * x + 1) * dt * r0
-             + (3 * x**2 - 2 * x) * dt * r1) / dt
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tau = np.clip(tau - val / d, 0.0, dt)
-        tau = np.where(np.isfinite(tau), tau, dt * g0 / (g0 - g1))
+        d = ((6 * x2 - 6 * x) * (g0 - g1) + (3 * x2 - 4 * x + 1) * dt * r0
+             + (3 * x2 - 2 * x) * dt * r1) / dt
+        tau = _clip(tau - val / d, 0.0, dt)
+        tau = _pick(_isfinite(tau), tau, tau0)
     return tau
+
+
+def _newton(params: SlipParams, s0, tau, a, b, g, g_rate):
+    """One bracketed Newton iteration on the length tau of one RK step from s0, for the event
+    function g (g > 0 before the event) with bracket [a, b]: (state at tau, a, b, next tau)."""
+    st = _rk_step(params, s0, tau)
+    gv = g(st)
+    pos = gv > 0
+    a, b = _pick(pos, tau, a), _pick(pos, b, tau)
+    cand = tau - gv / g_rate(st, dyn.stance_rhs_cartesian(params, st))
+    return st, a, b, _pick((cand >= a) & (cand <= b), cand, 0.5 * (a + b))
 
 
 def _locate(params: SlipParams, s0: np.ndarray, s1: np.ndarray, dt: float, g, g_rate, g0, g1):
@@ -130,34 +188,49 @@ def _locate(params: SlipParams, s0: np.ndarray, s1: np.ndarray, dt: float, g, g_
 
     Bracketed Newton on the length of one RK step from s0, from a Hermite-interpolated guess.
     """
-    a = np.zeros_like(g0)
-    b = np.full_like(g0, dt)
-    rate0 = g_rate(s0, dyn.stance_rhs_cartesian(params, s0))
-    rate1 = g_rate(s1, dyn.stance_rhs_cartesian(params, s1))
-    tau = _hermite_guess(dt, g0, g1, rate0, rate1)
-    state = np.empty_like(s0)
-    todo = np.arange(g0.size)
-    for _ in range(_NEWTON_MAX_IT):
-        st = _rk_step(params, s0[:, todo], tau[todo])
-        gv = g(st)
-        pos = gv > 0
-        a[todo] = np.where(pos, tau[todo], a[todo])
-        b[todo] = np.where(pos, b[todo], tau[todo])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cand = tau[todo] - gv / g_rate(st, dyn.stance_rhs_cartesian(params, st))
-        inside = (cand >= a[todo]) & (cand <= b[todo])
-        new = np.where(inside, cand, 0.5 * (a[todo] + b[todo]))
-        # A converged stride keeps its state (within _NEWTON_TOL of the event) and leaves the
-        # iteration, so its result does not depend on the other strides in the batch.
-        conv = np.abs(new - tau[todo]) < _NEWTON_TOL
-        state[:, todo[conv]] = st[:, conv]
-        tau[todo[~conv]] = new[~conv]
-        todo = todo[~conv]
-        if todo.size == 0:
-            break
-    if todo.size:
-        state[:, todo] = _rk_step(params, s0[:, todo], tau[todo])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rate0 = g_rate(s0, dyn.stance_rhs_cartesian(params, s0))
+        rate1 = g_rate(s1, dyn.stance_rhs_cartesian(params, s1))
+        tau = _hermite_guess(dt, g0, g1, rate0, rate1)
+        a = np.zeros_like(g0)
+        b = np.full_like(g0, dt)
+        state = np.empty_like(s0)
+        todo = np.arange(g0.size)
+        for _ in range(_NEWTON_MAX_IT):
+            st, a[todo], b[todo], new = _newton(params, s0[:, todo], tau[todo], a[todo], b[todo],
+                                                g, g_rate)
+            # A converged stride keeps its state (within _NEWTON_TOL of the event) and leaves
+            # the iteration, so its result does not depend on the other strides in the batch.
+            conv = np.abs(new - tau[todo]) < _NEWTON_TOL
+            state[:, todo[conv]] = st[:, conv]
+            tau[todo[~conv]] = new[~conv]
+            todo = todo[~conv]
+            if todo.size == 0:
+                break
+        if todo.size:
+            state[:, todo] = _rk_step(params, s0[:, todo], tau[todo])
     return tau, state
+
+
+def _locate_one(params: SlipParams, s0: tuple, s1: tuple, dt: float, g, g_rate, g0, g1):
+    """_locate for one stride's floats: the same guess and iteration, stopping at convergence."""
+    tau = _hermite_guess(dt, g0, g1, g_rate(s0, dyn.stance_rhs_cartesian(params, s0)),
+                         g_rate(s1, dyn.stance_rhs_cartesian(params, s1)))
+    a, b = 0.0, dt
+    for _ in range(_NEWTON_MAX_IT):
+        st, a, b, new = _newton(params, s0, tau, a, b, g, g_rate)
+        if abs(new - tau) < _NEWTON_TOL:
+            return tau, st
+        tau = new
+    return tau, _rk_step(params, s0, tau)
+
+
+def _force(params: SlipParams):
+    return (lambda st: dyn.leg_force_cartesian(params, st),
+            lambda st, ds: dyn.leg_force_rate_cartesian(params, st, ds))
+
+
+_HEIGHT = (dyn.body_height_cartesian, dyn.body_height_rate_cartesian)
 
 
 def _stance_batch(params: SlipParams, s0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -173,19 +246,18 @@ def _stance_batch(params: SlipParams, s0: np.ndarray) -> tuple[np.ndarray, np.nd
     idx = np.arange(n)
     s = s0.copy()
     f_prev = dyn.leg_force_cartesian(params, s)
-    h_prev = dyn.body_height_cartesian(s)
+    h_prev = dyn.body_height_cartesian(s).copy()
     # Per bracketed stride: step start time, state at step start, event values at both ends.
     t_br = np.full(n, np.nan)
     s_br = np.full((4, n), np.nan)
     s_br1 = np.full((4, n), np.nan)
     g_br = np.full((4, n), np.nan)  # f0, f1, h0, h1
-    n_steps = int(round(T_STANCE_MAX / STEP))
-    for k in range(n_steps):
+    for k in range(_N_STEPS):
         if idx.size == 0:
             break
         s_new = _rk_step(params, s, STEP)
         f_new = dyn.leg_force_cartesian(params, s_new)
-        h_new = dyn.body_height_cartesian(s_new)
+        h_new = dyn.body_height_cartesian(s_new).copy()
         # A non-finite state only if zeta collapsed to 0 within one step: the body hit the ground.
         h_new[~np.isfinite(s_new).all(axis=0)] = -np.inf
         hit = (f_new <= 0) | (h_new <= 0)
@@ -206,19 +278,12 @@ def _stance_batch(params: SlipParams, s0: np.ndarray) -> tuple[np.ndarray, np.nd
     tau_body = np.full(n, np.inf)
     lo = np.flatnonzero(g_br[1] <= 0)
     if lo.size:
-        tau_lo[lo], s_ev[:, lo] = _locate(
-            params, s_br[:, lo], s_br1[:, lo], STEP,
-            lambda st: dyn.leg_force_cartesian(params, st),
-            lambda st, ds: dyn.leg_force_rate_cartesian(params, st, ds),
-            g_br[0, lo], g_br[1, lo],
-        )
+        tau_lo[lo], s_ev[:, lo] = _locate(params, s_br[:, lo], s_br1[:, lo], STEP,
+                                          *_force(params), g_br[0, lo], g_br[1, lo])
     body = np.flatnonzero(np.isfinite(g_br[3]) & (g_br[3] <= 0))
     if body.size:
-        tau_body[body], _ = _locate(
-            params, s_br[:, body], s_br1[:, body], STEP,
-            dyn.body_height_cartesian, dyn.body_height_rate_cartesian,
-            g_br[2, body], g_br[3, body],
-        )
+        tau_body[body], _ = _locate(params, s_br[:, body], s_br1[:, body], STEP, *_HEIGHT,
+                                    g_br[2, body], g_br[3, body])
     tau_body[g_br[3] == -np.inf] = 0.0
     hit = np.isfinite(t_br)
     body_first = hit & (tau_body <= tau_lo)
@@ -230,6 +295,36 @@ def _stance_batch(params: SlipParams, s0: np.ndarray) -> tuple[np.ndarray, np.nd
     return t_ev, s_ev, fail
 
 
+def _stance_one(params: SlipParams, s: tuple) -> tuple[float, tuple | None, int]:
+    """_stance_batch for one stride on Python floats (no numpy call overhead): the same RK step,
+    event functions, Hermite guess and Newton iteration, so the same bits. Returns (t, Cartesian
+    state or None, failure). Raises ZeroDivisionError where zeta or an event rate is exactly 0
+    (numpy gives inf there; the caller then runs the stride through _stance_batch)."""
+    f_prev, h_prev = dyn.leg_force_cartesian(params, s), dyn.body_height_cartesian(s)
+    for k in range(_N_STEPS):
+        s_new = _rk_step(params, s, STEP)
+        f_new, h_new = dyn.leg_force_cartesian(params, s_new), dyn.body_height_cartesian(s_new)
+        if not all(map(math.isfinite, s_new)):
+            h_new = -math.inf
+        if f_new <= 0 or h_new <= 0:
+            t_step = k * STEP
+            break
+        s, f_prev, h_prev = s_new, f_new, h_new
+    else:
+        return math.nan, None, Failure.NO_LIFTOFF
+    tau_lo = tau_body = math.inf
+    s_ev = None
+    if f_new <= 0:
+        tau_lo, s_ev = _locate_one(params, s, s_new, STEP, *_force(params), f_prev, f_new)
+    if h_new == -math.inf:
+        tau_body = 0.0
+    elif h_new <= 0:
+        tau_body = _locate_one(params, s, s_new, STEP, *_HEIGHT, h_prev, h_new)[0]
+    if tau_body <= tau_lo:
+        return math.nan, None, Failure.BODY_TOUCHES_GROUND
+    return t_step + tau_lo, s_ev, Failure.NONE
+
+
 def _as_batch(**arrays) -> dict[str, np.ndarray]:
     out = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in arrays.values()))
     if out[0].ndim != 1:
@@ -237,11 +332,31 @@ def _as_batch(**arrays) -> dict[str, np.ndarray]:
     return dict(zip(arrays, out, strict=True))
 
 
-def _stance_threads(
+def _stance_small(params: SlipParams, s0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """_stance_batch's result, stride by stride through _stance_one."""
+    n = s0.shape[1]
+    t, s_ev, fail = np.full(n, np.nan), np.full((4, n), np.nan), np.empty(n, dtype=np.int8)
+    for i, col in enumerate(s0.T.tolist()):
+        try:
+            ti, si, fi = _stance_one(params, tuple(col))
+        except ZeroDivisionError:
+            tb, sb, fb = _stance_batch(params, s0[:, i:i + 1])
+            ti, si, fi = tb[0], sb[:, 0], fb[0]
+        t[i], fail[i] = ti, fi
+        if si is not None:
+            s_ev[:, i] = si
+    return t, s_ev, fail
+
+
+def _stance(
     params: SlipParams, s0: np.ndarray, workers: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """_stance_batch on `workers` column chunks at once: numpy releases the GIL in its loops."""
+    """_stance_batch's result: stride by stride on floats for a few strides, where numpy's per-call
+    overhead would dominate; else vectorized, on `workers` column chunks at once for large
+    batches (numpy releases the GIL in its loops)."""
     n = s0.shape[1]
+    if n <= SMALL_N:
+        return _stance_small(params, s0)
     if workers <= 1 or n < 2 * _MIN_CHUNK:
         return _stance_batch(params, s0)
     from concurrent.futures import ThreadPoolExecutor
@@ -289,7 +404,7 @@ def stride_batch(
 
     gi = np.flatnonzero(go)
     s0 = dyn.polar_state_to_cartesian(dyn.touchdown_polar(xdot[gi], ydot_td[gi], phi[gi], zeta[gi]))
-    t_st, u_lo, f_st = _stance_threads(params, s0, workers)
+    t_st, u_lo, f_st = _stance(params, s0, workers)
     failure[gi] = f_st
     lifted = gi[f_st == Failure.NONE]
     u_lo = u_lo[:, f_st == Failure.NONE]

@@ -6,10 +6,13 @@ about the foot, u = (X, Y, X', Y') = body - foot: per unit mass the leg force
 F = beta*(1 - zeta) - c_zeta*zeta' along the leg, the angular damping -c_phi*zeta*phi' across it,
 and gravity. That form needs no sin/cos, which are most of the cost of a numpy step;
 tests/test_model_energy.py checks that both are Newton's law with these forces. Every function
-works on scalars or on arrays with a leading state axis of 4.
+works on scalars or on arrays with a leading state axis of 4; the Cartesian ones also on a tuple
+of 4 Python floats, through the same arithmetic (the batch integrator's one-stride path).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -89,53 +92,55 @@ def cartesian_to_polar(u: np.ndarray) -> np.ndarray:
     return np.stack((zeta, np.arctan2(y, x), (x * xd + y * yd) / zeta, (x * yd - y * xd) / zeta**2))
 
 
-def _radial(params: SlipParams, u: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(1/zeta, zeta', leg force F, tangential speed zeta*phi')."""
+def _radial(params: SlipParams, u) -> tuple:
+    """(1/zeta, zeta', leg force F, tangential speed zeta*phi').
+
+    Plain arithmetic: u's components may be floats (one stride, no numpy call overhead) or
+    arrays (a batch); the operations and their order, hence the rounding, are the same.
+    """
     x, y, xd, yd = u[0], u[1], u[2], u[3]
-    inv = 1.0 / np.sqrt(x * x + y * y)
+    r2 = x * x + y * y
+    # Both square roots are correctly rounded: the float and the array path give the same bits.
+    inv = 1.0 / (math.sqrt(r2) if isinstance(r2, float) else np.sqrt(r2))
     zd = (x * xd + y * yd) * inv
     force = params.beta * (1.0 - 1.0 / inv) - params.c_zeta * zd
     return inv, zd, force, (x * yd - y * xd) * inv
 
 
-def stance_rhs_cartesian(
-    params: SlipParams, u: np.ndarray, out: np.ndarray | None = None
-) -> np.ndarray:
+def stance_rhs_cartesian(params: SlipParams, u) -> tuple:
     """du/dt: a = F e_r - c_phi*(zeta*phi') e_t - (0, 1), e_r = (X, Y)/zeta, e_t = (-Y, X)/zeta.
 
-    u has shape (4, N); the result goes to `out` (same shape) when given: the batch integrator
-    writes its stage derivatives in place.
+    u: 4 components, floats or arrays of shape (N,) (a (4, N) array works too); returns the
+    4 derivative components as a tuple of the same kind. A float u with zeta = 0 raises
+    ZeroDivisionError where arrays give inf.
     """
     x, y = u[0], u[1]
     inv, _, force, vt = _radial(params, u)
-    if out is None:
-        out = np.empty_like(u)
-    out[0] = u[2]
-    out[1] = u[3]
+    # In place where the left side is a fresh array (on floats these just rebind).
     force *= inv  # F/zeta
     vt *= params.c_phi * inv  # c_phi*phi'
-    np.multiply(force, x, out=out[2])
-    out[2] += vt * y
-    np.multiply(force, y, out=out[3])
-    out[3] -= vt * x
-    out[3] -= 1.0
-    return out
+    ax = force * x
+    ax += vt * y
+    ay = force * y
+    ay -= vt * x
+    ay -= 1.0
+    return u[2], u[3], ax, ay
 
 
-def leg_force_cartesian(params: SlipParams, u: np.ndarray) -> np.ndarray:
+def leg_force_cartesian(params: SlipParams, u):
     return _radial(params, u)[2]
 
 
-def leg_force_rate_cartesian(params: SlipParams, u: np.ndarray, du: np.ndarray) -> np.ndarray:
+def leg_force_rate_cartesian(params: SlipParams, u, du):
     """dF/dt = -beta*zeta' - c_zeta*zeta'', zeta'' = a.e_r + (zeta*phi')^2/zeta."""
     inv, zd, _, vt = _radial(params, u)
     zdd = (u[0] * du[2] + u[1] * du[3]) * inv + vt * vt * inv
     return -params.beta * zd - params.c_zeta * zdd
 
 
-def body_height_cartesian(u: np.ndarray) -> np.ndarray:
+def body_height_cartesian(u):
     return u[1]
 
 
-def body_height_rate_cartesian(u: np.ndarray, du: np.ndarray) -> np.ndarray:
+def body_height_rate_cartesian(u, du):
     return du[1]
