@@ -89,15 +89,12 @@ def test_odd_hex_digits_and_remote_frames(tmp_path):
     assert len(result.rows) == 1
 
 
-def test_mf4_without_asammdf_is_a_clear_error(tmp_path, capsys):
-    try:
-        import asammdf  # noqa: F401
-        pytest.skip("asammdf is installed; .mf4 works")
-    except ImportError:
-        pass
-    (tmp_path / "r.mf4").write_bytes(b"MDF     4.10    ")
-    assert main(["decode", str(tmp_path / "r.mf4"), "--out", str(tmp_path / "r.csv")]) == 2
-    assert "reading .mf4 needs an extra package" in capsys.readouterr().err
+def test_mf4_decodes_like_blf(run, tmp_path):
+    # .mf4 goes through python-can's asammdf-based reader (requirements.txt pins asammdf)
+    blf = _decode_to_csv(write_log(run, tmp_path / "run.blf"), tmp_path / "blf.csv")
+    mf4 = _decode_to_csv(write_log(run, tmp_path / "run.mf4"), tmp_path / "mf4.csv")
+    assert mf4.read_bytes() == blf.read_bytes()
+    assert len(_table(mf4)) == len(run)
 
 
 def test_parquet_needs_pyarrow(tmp_path, capsys):
