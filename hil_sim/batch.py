@@ -8,6 +8,12 @@ Newton iteration on the length of a fresh RK step from the step's start, begun a
 guess, locates the event to ~1e-13 in time. The integration error at STEP is about 3e-11 over the
 documented ranges (tests/test_model_batch.py compares with the polar reference). Events are solved
 after the stepping loop, in one vectorized call per event kind.
+
+Up to SMALL_N strides (the SIL's one stride per closed-loop step) go one by one on Python floats:
+numpy's per-call overhead would cost ~30 ms a stride. The RK step, the right-hand side, the event
+functions, the Hermite guess and the Newton update are the same code on floats and on arrays, the
+same operations in the same order, so both paths give the same bits
+(tests/test_model_batch_small.py).
 """
 
 from __future__ import annotations
