@@ -95,31 +95,36 @@ def _rk_step(params: SlipParams, s, dt):
     the same order, so the same bits.
     """
     stages, update = _STEP_TABLEAU if dt is STEP else _scaled_tableau(dt)
-    block = isinstance(s, np.ndarray)
-    k = [_stage(params, s, block)]
-    for terms in stages:
-        k.append(_stage(params, _combine(terms, k, s), block))
+    rhs = dyn.stance_rhs_cartesian
+    if isinstance(s, np.ndarray):  # stage derivatives as (4, n) blocks for _combine
+        k = [np.stack(rhs(params, s))]
+        for terms in stages:
+            k.append(np.stack(rhs(params, _combine(terms, k, s))))
+    else:
+        k = [rhs(params, s)]
+        for terms in stages:
+            k.append(rhs(params, _combine(terms, k, s)))
     return _combine(update, k, s)
 
 
-def _stage(params: SlipParams, u, block: bool):
-    du = dyn.stance_rhs_cartesian(params, u)
-    return np.stack(du) if block else du
-
-
 def _scaled_tableau(dt) -> tuple[list, list]:
-    """The tableau's nonzero entries times dt: (stage lists for stages 1.., the update list)."""
-    return [[(j, a * dt) for j, a in t] for t in _A_NZ[1:]], [(j, a * dt) for j, a in _B_NZ]
+    """The tableau's nonzero entries times dt, as (first (j, c), the other (j, c) pairs): one
+    such for each stage 1.., and one for the update."""
+    def split(pairs):
+        return pairs[0], pairs[1:]
+
+    return ([split([(j, a * dt) for j, a in t]) for t in _A_NZ[1:]],
+            split([(j, a * dt) for j, a in _B_NZ]))
 
 
 def _combine(terms, k, s):
-    """s + sum_j c_j k_j over (j, c_j = a_j dt) pairs, in the pairs' order.
+    """s + sum_j c_j k_j over the (j, c_j = a_j dt) pairs of terms = (first, rest), in order.
 
     Arrays (4, n): one in-place numpy call per term on the whole block (plain numpy on purpose:
     BLAS axpy threads on large vectors and loses badly on a busy machine). Floats: the same sums
     component by component, unrolled, so one stride pays no numpy call at all.
     """
-    (j0, c), rest = terms[0], terms[1:]
+    (j0, c), rest = terms
     if isinstance(s, np.ndarray):
         acc = k[j0] * c
         for j, c in rest:
