@@ -38,6 +38,9 @@ from host import protocol
 TIMER_MODULO = 1 << 32  # the node's microsecond timer
 STRIDE_MODULO = 256  # Stride signals are 8 bits
 RESPONSE = ("APEX_ESTIMATE", "APEX_PREDICTION", "PHASE_TIMING")
+# APEX Status bits that say the node estimated with another command than the robot applied (no
+# fresh LEG_COMMAND since the last touchdown, or none since boot): such a prediction is wrong
+STALE_COMMAND_BITS = 8 | 16
 
 
 class NodeLost(RuntimeError):
@@ -53,8 +56,9 @@ class StrideRecord:
     y: float
     h: float  # ground under touchdown i
     # "prediction", "truth" (truth mode), "warmup" (no prediction yet: the true state),
-    # "no_prediction" (the answer to the last liftoff was lost: the true state) or "fallback" (a
-    # prediction the controller could not use: the set-point's dead-beat command)
+    # "no_prediction" (the answer to the last liftoff was lost: the true state), "stale_command"
+    # (the prediction carries STALE_COMMAND_BITS: the true state) or "fallback" (a prediction the
+    # controller could not use: the set-point's dead-beat command)
     control_source: str
     phi_td: float  # the controller's command (non-dimensional)
     zeta_td: float
@@ -86,6 +90,7 @@ class SilRun:
     stride_offset: int | None  # node Stride - robot stride index (mod 256)
     wall_s: float
     physics_s: float  # of wall_s, the time spent in the SLIP stride map and the controller
+    resyncs: int = 0  # node Stride offset changes taken (restart, missed touchdowns)
 
 
 def _us(t_s: float) -> int:
@@ -134,6 +139,7 @@ class SilRobot:
         self.stale = 0
         self.physics_s = 0.0
         self.offset: int | None = None
+        self.resyncs = 0  # times the node's Stride offset changed (restart, missed touchdowns)
         self.lockstep = scenario.clock_mode == "lockstep"
         self._wall0 = 0.0
         self._sim0 = scenario.clock.start_s
@@ -199,23 +205,31 @@ class SilRobot:
                 return
             wait = 0.0
 
-    def _response(self, index: int) -> dict[str, Received]:
+    def _response(self, index: int,
+                  expect: tuple[int, int] | None = None) -> dict[str, Received]:
         """Wait for what the node sends at liftoff `index`: APEX_ESTIMATE and APEX_PREDICTION
-        (unless the node has no estimate for this stride) and, last, PHASE_TIMING."""
+        (unless the node has no estimate for this stride) and, last, PHASE_TIMING.
+
+        `expect` is (T_f, T_s) in microseconds as the robot sent the edges. A PHASE_TIMING with
+        exactly these times but another Stride offset means the node's stride count moved (it
+        restarted, or missed touchdowns): the robot takes the new offset, so the loop recovers.
+        """
         got: dict[str, Received] = {}
+        seen: list[Received] = []
         deadline = time.monotonic() + self.scn.link.response_timeout_s
         while True:
             for name in RESPONSE:
-                for rec in self._pending[name]:
-                    rel = (rec.raw["Stride"] - index) % STRIDE_MODULO
-                    if self.offset is None:
-                        self.offset = rel
-                    if rel != self.offset:
-                        self.stale += 1  # late (reordered, or held up) frame of another stride
-                    elif name not in got:
-                        got[name] = rec
-                    # a second copy for this stride: FrameChecker counted the duplicate
+                seen.extend(self._pending[name])
                 self._pending[name].clear()
+            self._resync(index, seen, expect)
+            got = {}
+            for rec in seen:
+                rel = (rec.raw["Stride"] - index) % STRIDE_MODULO
+                if self.offset is None:
+                    self.offset = rel
+                if rel == self.offset and rec.name not in got:
+                    got[rec.name] = rec
+                # a second copy for this stride: FrameChecker counted the duplicate
             # PHASE_TIMING goes out after the estimate frames: once it is here, so are they, or
             # they were lost, or the node had no estimate (a 7-input model's first stride).
             if "PHASE_TIMING" in got and (len(got) == len(RESPONSE) or not self._waiting_more()):
@@ -223,9 +237,22 @@ class SilRobot:
             if time.monotonic() >= deadline:
                 break
             self.pump(min(0.02, max(0.0, deadline - time.monotonic())))
+        # late (reordered, or held up) frames of another stride
+        self.stale += sum((r.raw["Stride"] - index) % STRIDE_MODULO != self.offset for r in seen)
         if "PHASE_TIMING" not in got or ("APEX_ESTIMATE" in got) != ("APEX_PREDICTION" in got):
             self.missing += 1
         return got
+
+    def _resync(self, index: int, seen: list[Received], expect: tuple[int, int] | None) -> None:
+        if expect is None or self.offset is None:
+            return
+        if any((r.raw["Stride"] - index) % STRIDE_MODULO == self.offset for r in seen):
+            return
+        for r in seen:
+            if r.name == "PHASE_TIMING" and (r.raw["TFlight"], r.raw["TStance"]) == expect:
+                self.offset = (r.raw["Stride"] - index) % STRIDE_MODULO
+                self.resyncs += 1
+                return
 
     def _waiting_more(self) -> bool:
         """Give a frame that came out of order a moment (one bus round trip) to arrive."""
@@ -253,6 +280,7 @@ class SilRobot:
         records: list[StrideRecord] = []
         pred: tuple[float, float] | None = None
         had_pred = False
+        flagged = False
         lost: str | None = None
         self._t0 = self._wall0 = time.monotonic()
         self.pump(0.0)
@@ -260,8 +288,10 @@ class SilRobot:
             for i in tqdm(range(scn.strides), desc="sil", unit="stride", disable=not progress):
                 if scn.mode == "truth":
                     src, cx, cy = "truth", xdot, y
-                elif pred is None:  # none yet, or the answer to the last liftoff was lost
-                    src, cx, cy = ("no_prediction" if had_pred else "warmup"), xdot, y
+                elif pred is None:  # none yet, lost, or made with a stale command
+                    src = "stale_command" if flagged else (
+                        "no_prediction" if had_pred else "warmup")
+                    cx, cy = xdot, y
                 else:
                     src, (cx, cy) = "prediction", pred
                 t_phys = time.perf_counter()
@@ -300,8 +330,11 @@ class SilRobot:
                 rec.lo_sent_wall = time.time()  # before the send: a cause precedes its effect
                 self._edge(rec.t_lo_us, False)
                 if i >= 1:  # stride 0 has no flight before it: the node cannot estimate it
-                    rec.response = self._response(i)
+                    rec.response = self._response(i, self._expect(rec, records[-1]))
                 p = rec.response.get("APEX_PREDICTION")
+                flagged = p is not None and bool(p.raw["Status"] & STALE_COMMAND_BITS)
+                if flagged:
+                    p = None
                 pred = None if p is None else (p.phys["XdotNext"] / self.v_unit,
                                                p.phys["YNext"] / self.L)
                 had_pred = had_pred or pred is not None
@@ -320,7 +353,13 @@ class SilRobot:
             lost = str(exc)
         return SilRun(scn, self.bus_name, records, self.watch, self.injector, dict(self.sent),
                       self.missing, self.stale, lost, self.offset, time.monotonic() - self._t0,
-                      self.physics_s)
+                      self.physics_s, self.resyncs)
+
+    @staticmethod
+    def _expect(rec: StrideRecord, prev: StrideRecord) -> tuple[int, int]:
+        """(T_f, T_s) of stride rec in microseconds as its edges were sent (24-bit fields)."""
+        t_f = (rec.t_td_us - prev.t_lo_us) % TIMER_MODULO
+        return t_f & 0xFFFFFF, ((rec.t_lo_us - rec.t_td_us) % TIMER_MODULO) & 0xFFFFFF
 
     def _truth(self, rec: StrideRecord, i: int) -> None:
         off = self.offset or 0
