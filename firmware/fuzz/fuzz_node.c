@@ -1,0 +1,172 @@
+/* The checked node of fuzz_node.h. */
+#include "fuzz_node.h"
+
+#include <string.h>
+
+#include "fuzz_util.h"
+#include "model_default.h"
+
+#define STATUS_DOCUMENTED 0x7Fu /* APEX Status bits 1..64 (host/slipsense.dbc) */
+#define FUZZ_BOOT_ID 0xA5u
+
+enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS };
+
+static void check_alive(ss_fuzz_node_t *n, unsigned which, uint8_t counter)
+{
+    SS_FUZZ_CHECK(counter <= 15u, "counter %u", counter);
+    if (n->have_counter[which]) {
+        const uint8_t want = (uint8_t)((n->last_counter[which] + 1u) & 0x0Fu);
+        SS_FUZZ_CHECK(counter == want, "frame %u: alive counter %u after %u", which, counter,
+                      n->last_counter[which]);
+    } else {
+        SS_FUZZ_CHECK(counter == 0u, "frame %u: first alive counter %u", which, counter);
+    }
+    n->have_counter[which] = true;
+    n->last_counter[which] = counter;
+}
+
+static void check_apex(ss_fuzz_node_t *n, const ss_can_frame_t *f)
+{
+    SS_FUZZ_CHECK(f->data[7] == ss_fuzz_check_value(f->id, f->data), "bad check value on 0x%x",
+                  (unsigned)f->id);
+    if (f->id == SLIPSENSE_APEX_ESTIMATE_FRAME_ID) {
+        struct slipsense_apex_estimate_t m;
+        SS_FUZZ_CHECK(slipsense_apex_estimate_unpack(&m, f->data, f->len) == 0, "unpack");
+        SS_FUZZ_CHECK(!n->have_estimate && !n->expect_timing_stride, "estimate out of order");
+        SS_FUZZ_CHECK((m.status & ~STATUS_DOCUMENTED) == 0u, "status 0x%x", m.status);
+        if (!n->app.have_cmd) {
+            SS_FUZZ_CHECK((m.status & (SS_STATUS_NO_CMD | SS_STATUS_STALE_CMD)) ==
+                              SS_STATUS_NO_CMD,
+                          "no command since boot but status 0x%x", m.status);
+        }
+        check_alive(n, TX_ESTIMATE, m.counter);
+        n->estimate = m;
+        n->have_estimate = true;
+        return;
+    }
+    struct slipsense_apex_prediction_t m;
+    SS_FUZZ_CHECK(slipsense_apex_prediction_unpack(&m, f->data, f->len) == 0, "unpack");
+    SS_FUZZ_CHECK(n->have_estimate, "prediction without estimate");
+    SS_FUZZ_CHECK(m.stride == n->estimate.stride && m.status == n->estimate.status,
+                  "prediction stride/status %u/0x%x vs estimate %u/0x%x", m.stride, m.status,
+                  n->estimate.stride, n->estimate.status);
+    check_alive(n, TX_PREDICTION, m.counter);
+    n->have_estimate = false;
+    n->expect_timing_stride = true;
+    n->timing_stride = m.stride;
+}
+
+static void check_timing(ss_fuzz_node_t *n, const ss_can_frame_t *f)
+{
+    struct slipsense_phase_timing_t m;
+    SS_FUZZ_CHECK(slipsense_phase_timing_unpack(&m, f->data, f->len) == 0, "unpack");
+    SS_FUZZ_CHECK(!n->have_estimate, "estimate without prediction");
+    if (n->expect_timing_stride) {
+        SS_FUZZ_CHECK(m.stride == n->timing_stride, "timing stride %u after estimate of %u",
+                      m.stride, n->timing_stride);
+    }
+    n->expect_timing_stride = false;
+    check_alive(n, TX_TIMING, m.counter);
+}
+
+static void check_status(ss_fuzz_node_t *n, const ss_can_frame_t *f)
+{
+    struct slipsense_node_status_t m;
+    SS_FUZZ_CHECK(slipsense_node_status_unpack(&m, f->data, f->len) == 0, "unpack");
+    SS_FUZZ_CHECK(m.state <= SS_STATE_FAULT, "state %u", m.state);
+    SS_FUZZ_CHECK(m.model_id == ss_model_default.model_id, "model id 0x%x", m.model_id);
+    SS_FUZZ_CHECK(m.boot_id == FUZZ_BOOT_ID, "boot id %u", m.boot_id);
+    if (n->have_uptime) {
+        SS_FUZZ_CHECK((uint32_t)(m.uptime - n->last_uptime) < 0x80000000u,
+                      "uptime went back %u -> %u", (unsigned)n->last_uptime, (unsigned)m.uptime);
+    }
+    n->have_uptime = true;
+    n->last_uptime = m.uptime;
+    SS_FUZZ_CHECK(++n->heartbeats_this_poll == 1u, "a burst of heartbeats in one poll");
+    check_alive(n, TX_STATUS, m.counter);
+}
+
+static void check_counters(ss_fuzz_node_t *n, const ss_can_frame_t *f)
+{
+    struct slipsense_node_counters_t m;
+    SS_FUZZ_CHECK(slipsense_node_counters_unpack(&m, f->data, f->len) == 0, "unpack");
+    SS_FUZZ_CHECK(n->last_id == SLIPSENSE_NODE_STATUS_FRAME_ID, "counters not after status");
+    SS_FUZZ_CHECK(m.cmd_rejected == (n->cmd_rejected & 0xFFu), "CmdRejected %u, tally %u",
+                  m.cmd_rejected, (unsigned)n->cmd_rejected);
+    SS_FUZZ_CHECK(m.rx_unknown == (n->rx_unknown & 0xFFu), "RxUnknown %u, tally %u",
+                  m.rx_unknown, (unsigned)n->rx_unknown);
+    SS_FUZZ_CHECK(m.tx_dropped == (n->n_refused & 0xFFu), "TxDropped %u, refused %u",
+                  m.tx_dropped, (unsigned)n->n_refused);
+    check_alive(n, TX_COUNTERS, m.counter);
+}
+
+static bool checked_send(void *ctx, const ss_can_frame_t *f)
+{
+    ss_fuzz_node_t *n = ctx;
+    SS_FUZZ_CHECK(n->in_poll, "frame 0x%x sent outside ss_app_poll", (unsigned)f->id);
+    SS_FUZZ_CHECK(f->len == 8u, "frame 0x%x of length %u", (unsigned)f->id, f->len);
+    switch (f->id) {
+    case SLIPSENSE_APEX_ESTIMATE_FRAME_ID:
+    case SLIPSENSE_APEX_PREDICTION_FRAME_ID: check_apex(n, f); break;
+    case SLIPSENSE_PHASE_TIMING_FRAME_ID: check_timing(n, f); break;
+    case SLIPSENSE_NODE_STATUS_FRAME_ID: check_status(n, f); break;
+    case SLIPSENSE_NODE_COUNTERS_FRAME_ID: check_counters(n, f); break;
+    default: SS_FUZZ_CHECK(false, "the node sent identifier 0x%x", (unsigned)f->id);
+    }
+    if (n->hook != NULL) {
+        n->hook(n, f);
+    }
+    n->last_id = f->id;
+    const bool refuse = ((n->refuse_mask >> (n->n_sent & 31u)) & 1u) != 0u;
+    n->n_sent++;
+    if (refuse) {
+        n->n_refused++;
+    }
+    return !refuse;
+}
+
+void ss_fuzz_node_init(ss_fuzz_node_t *node, uint32_t cfg_bits, ss_fuzz_frame_hook hook,
+                       void *hook_ctx)
+{
+    memset(node, 0, sizeof *node);
+    node->hook = hook;
+    node->hook_ctx = hook_ctx;
+    ss_app_config_t cfg;
+    ss_app_config_defaults(&cfg);
+    cfg.send = checked_send;
+    cfg.send_ctx = node;
+    cfg.boot_id = FUZZ_BOOT_ID;
+    /* small scales so that a few fuzz bytes cross every threshold */
+    cfg.debounce_us = (cfg_bits & 0x0Fu) * 1000u;
+    cfg.stuck_timeout_us = (cfg_bits & 0x80u) ? 0x7FFFFFFFu : (((cfg_bits >> 4) & 7u) + 1u) * 100000u;
+    cfg.heartbeat_period_us = (((cfg_bits >> 8) & 0x7Fu) + 1u) * 1000u;
+    if (cfg_bits & 0x8000u) {
+        cfg.leg_length_max_raw = 0xFFFFu;
+    }
+    SS_FUZZ_CHECK(ss_app_init(&node->app, &ss_model_default, &cfg), "init %d",
+                  node->app.init_status);
+}
+
+void ss_fuzz_node_poll(ss_fuzz_node_t *node, uint32_t now_us)
+{
+    node->in_poll = true;
+    node->heartbeats_this_poll = 0;
+    ss_app_poll(&node->app, now_us);
+    node->in_poll = false;
+    SS_FUZZ_CHECK(!node->have_estimate && !node->expect_timing_stride,
+                  "estimate frames left incomplete at the end of a poll");
+    SS_FUZZ_CHECK(node->app.state <= SS_STATE_FAULT, "state %u", node->app.state);
+}
+
+ss_rx_result_t ss_fuzz_node_rx(ss_fuzz_node_t *node, const ss_can_frame_t *frame)
+{
+    const ss_rx_result_t r = ss_app_on_can_rx(&node->app, frame);
+    switch (r) {
+    case SS_RX_ACCEPTED:
+    case SS_RX_IGNORED: break;
+    case SS_RX_REJECTED: node->cmd_rejected++; break;
+    case SS_RX_UNKNOWN: node->rx_unknown++; break;
+    default: SS_FUZZ_CHECK(false, "rx result %d", (int)r);
+    }
+    return r;
+}

@@ -1,0 +1,57 @@
+/* A whole node (ss_app on the committed default model) under fuzzing, with a send function that
+ * checks every frame the node puts on the bus against the DBC and docs/firmware.md:
+ * - only the node's five frames, 8 bytes, sent from ss_app_poll only;
+ * - each frame's alive counter steps by exactly 1 modulo 16 per frame attempted;
+ * - APEX_* carry a valid check value, Status only from the documented bits (0x7F), the same
+ *   Stride and Status in ESTIMATE and PREDICTION, then PHASE_TIMING of that stride;
+ * - NODE_STATUS: State 0..3, the model's id, the configured BootId, Uptime never going back;
+ *   NODE_COUNTERS right after it, at most one heartbeat pair per poll, and CmdRejected,
+ *   RxUnknown and TxDropped equal to the harness's own tallies modulo 256.
+ * The harness may refuse sends (a full mailbox) to exercise TxDropped. */
+#ifndef SS_FUZZ_NODE_H
+#define SS_FUZZ_NODE_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "slipsense.h"
+#include "ss_app.h"
+
+typedef struct ss_fuzz_node ss_fuzz_node_t;
+
+/* Extra per-frame check of a harness, called after the generic ones (may be NULL). */
+typedef void (*ss_fuzz_frame_hook)(ss_fuzz_node_t *node, const ss_can_frame_t *frame);
+
+struct ss_fuzz_node {
+    ss_app_t app;
+    ss_fuzz_frame_hook hook;
+    void *hook_ctx;
+    uint32_t refuse_mask; /* send k (mod 32) is refused when bit k is set */
+    uint32_t n_sent;      /* sends attempted */
+    uint32_t n_refused;
+    uint32_t cmd_rejected, rx_unknown; /* the harness's tallies from ss_app_on_can_rx results */
+    bool in_poll;
+    unsigned heartbeats_this_poll;
+    bool have_counter[SS_APP_N_TX];
+    uint8_t last_counter[SS_APP_N_TX];
+    bool have_uptime;
+    uint32_t last_uptime;
+    uint32_t last_id;   /* identifier of the previous frame sent */
+    bool have_estimate; /* an APEX_ESTIMATE whose PREDICTION / TIMING is expected next */
+    struct slipsense_apex_estimate_t estimate;
+    bool expect_timing_stride;
+    uint8_t timing_stride;
+};
+
+/* Config from two fuzz bytes (debounce, stuck timeout and heartbeat period scaled small so the
+ * fuzzer reaches their edges), then ss_app_init on ss_model_default; checks that it succeeds. */
+void ss_fuzz_node_init(ss_fuzz_node_t *node, uint32_t cfg_bits, ss_fuzz_frame_hook hook,
+                       void *hook_ctx);
+
+/* ss_app_poll with the frame checks armed. */
+void ss_fuzz_node_poll(ss_fuzz_node_t *node, uint32_t now_us);
+
+/* ss_app_on_can_rx, tallying the result; checks the result's class and that nothing is sent. */
+ss_rx_result_t ss_fuzz_node_rx(ss_fuzz_node_t *node, const ss_can_frame_t *frame);
+
+#endif /* SS_FUZZ_NODE_H */
