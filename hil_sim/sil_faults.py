@@ -165,10 +165,13 @@ class FaultyRobot(SilRobot):
             quantum=1e-6 / self.t_unit, seed=switch.seed)
         self.rng = np.random.default_rng(switch.seed)
         self.withheld = 0
+        self.states: list[int] = []  # NODE_STATUS.State at the start of each stride (-1: none)
         self.chatter = 0
         self._stride = 0
 
     def _set_stride(self, i: int) -> None:
+        # the node's State as last heard, when stride i begins
+        self.states.append(int(self.watch.last_status.get("State", -1)))
         self._stride = self.faulty_bus.stride = i
         if isinstance(self.injector, WindowedInjector):
             self.injector.stride = i

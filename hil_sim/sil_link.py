@@ -127,6 +127,8 @@ class NodeWatch:
             return None  # the robot's own frames (looped back on some buses) and strangers
         now = time.monotonic()
         self.last_heard = now
+        if name == "NODE_STATUS" and self.boot_ids and self._new_boot(msg):
+            self.checker.forget_counters()  # a restarted node: its counters start over
         result = self.checker.check(msg)
         if result.signals is None:
             return None  # rejected: FrameChecker counted why
@@ -139,6 +141,13 @@ class NodeWatch:
         elif name == "NODE_COUNTERS":
             self.last_counters = dict(rec.raw)
         return rec
+
+    def _new_boot(self, msg: can.Message) -> bool:
+        frame = protocol.message("NODE_STATUS")
+        if len(msg.data) != frame.length:
+            return False  # the checker rejects and counts it
+        raw = frame.decode(bytes(msg.data), decode_choices=False, scaling=False)
+        return int(raw["BootId"]) not in self.boot_ids
 
     def _status(self, rec: Received) -> None:
         boot = rec.raw["BootId"]

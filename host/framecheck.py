@@ -84,6 +84,11 @@ class FrameChecker:
             self.counts[p.kind] += 1
         return CheckResult(frame, signals, problems)
 
+    def forget_counters(self) -> None:
+        """The sender restarted: its alive counters start over, so no step to the old ones is a
+        gap."""
+        self._last_counter.clear()
+
     def _reject_reasons(self, msg: can.Message) -> list[Problem]:
         if msg.is_error_frame:
             return [Problem("error_frame", "CAN error frame")]
