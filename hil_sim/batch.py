@@ -97,9 +97,10 @@ def _rk_step(params: SlipParams, s, dt):
     stages, update = _STEP_TABLEAU if dt is STEP else _scaled_tableau(dt)
     rhs = dyn.stance_rhs_cartesian
     if isinstance(s, np.ndarray):  # stage derivatives as (4, n) blocks for _combine
-        k = [np.stack(rhs(params, s))]
-        for terms in stages:
-            k.append(np.stack(rhs(params, _combine(terms, k, s))))
+        k = np.empty((_NS,) + s.shape)
+        np.stack(rhs(params, s), out=k[0])
+        for i, terms in enumerate(stages, start=1):
+            np.stack(rhs(params, _combine(terms, k, s)), out=k[i])
     else:
         k = [rhs(params, s)]
         for terms in stages:
@@ -127,8 +128,10 @@ def _combine(terms, k, s):
     (j0, c), rest = terms
     if isinstance(s, np.ndarray):
         acc = k[j0] * c
+        tmp = np.empty_like(acc)
         for j, c in rest:
-            acc += k[j] * c
+            np.multiply(k[j], c, out=tmp)
+            acc += tmp
         acc += s
         return acc
     k0, k1, k2, k3 = k[j0]

@@ -101,9 +101,10 @@ def _radial(params: SlipParams, u) -> tuple:
     x, y, xd, yd = u[0], u[1], u[2], u[3]
     r2 = x * x + y * y
     # Both square roots are correctly rounded: the float and the array path give the same bits.
-    inv = 1.0 / (math.sqrt(r2) if isinstance(r2, float) else np.sqrt(r2))
+    zeta = math.sqrt(r2) if isinstance(r2, float) else np.sqrt(r2)
+    inv = 1.0 / zeta
     zd = (x * xd + y * yd) * inv
-    force = params.beta * (1.0 - 1.0 / inv) - params.c_zeta * zd
+    force = params.beta * (1.0 - zeta) - params.c_zeta * zd
     return inv, zd, force, (x * yd - y * xd) * inv
 
 
