@@ -2,6 +2,7 @@
 #   make demo      the SIL demo on the default virtual bus with the committed model
 #   make test      every test: C unit tests (ctest) and pytest
 #   make firmware  the flash-ready STM32F405 image in build/firmware/
+#   make fuzz      each libFuzzer harness for FUZZ_SECONDS (default 60) seconds
 SHELL := /bin/bash
 MAKEFLAGS += --no-print-directory
 VENV  := .venv
@@ -53,6 +54,11 @@ demo: setup firmware-host
 
 bench: setup firmware-host firmware
 	@$(PY) -m bench
+
+# libFuzzer harnesses (firmware/fuzz/, clang + ASan/UBSan): each runs FUZZ_SECONDS, one process.
+FUZZ_SECONDS ?= 60
+fuzz: setup
+	@FUZZ_SECONDS=$(FUZZ_SECONDS) firmware/fuzz/run.sh
 
 lint: setup
 	@$(VENV)/bin/ruff check hil_sim model_export host tests bench
