@@ -88,8 +88,8 @@ def test_every_stride_has_outputs_or_a_named_failure(params, rows):
         lifted = code in _LIFTED
         for f in ("t_stance", "x_lo", "y_lo", "xdot_lo", "ydot_lo", "zeta_lo", "phi_lo"):
             assert math.isfinite(values[f]) == lifted, (rows[i], code, f, values[f])
-        if lifted:
-            assert values["t_stance"] > 0
+        if lifted:  # 0 only where the leg force is 0 at touchdown (zeta_td = 1, no damping)
+            assert values["t_stance"] >= 0
 
 
 def test_float_overflow_still_ends_in_a_failure_code():
