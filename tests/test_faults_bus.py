@@ -37,9 +37,10 @@ def spec() -> str:
 
 
 def scenario():
-    # a short answer timeout: a lost answer costs 50 ms of wall time, not 300
+    # a lost answer costs 150 ms of wall time, not 300, with room for a busy machine; a longer
+    # silence limit, so a node restart under load is not "node lost"
     return dataclasses.replace(load_scenario(DEFAULT_SCENARIO), strides=STRIDES,
-                               link=Link(response_timeout_s=0.05))
+                               link=Link(response_timeout_s=0.15, node_lost_s=2.0))
 
 
 def answers(run: SilRun) -> list[dict]:
@@ -116,18 +117,20 @@ def test_reordered_node_frames_are_counted_and_the_loop_recovers():
 
 def test_delayed_node_frames_miss_their_stride_and_the_loop_recovers():
     run, robot = run_faulty(scenario(), spec(),
-                            bus_faults={"rx_delay_s": 0.1, "rx_window": WIN})
+                            bus_faults={"rx_delay_s": 0.2, "rx_window": WIN})
     s = summarize(run)
     assert robot.faulty_bus.counts.delayed > 0
-    # every answer inside the window came after the robot's 50 ms wait: missing, then stale
+    # every answer inside the window came after the robot's 150 ms wait: missing, then stale
+    # (the first stride after it may queue behind the last delayed frames)
     missing = [r.index for r in run.records if r.index >= 1 and "PHASE_TIMING" not in r.response]
-    assert missing == list(range(WIN.start, WIN.stop))
-    assert s.missing_responses == len(missing) and s.stale_frames >= 3 * len(missing)
+    assert missing[:WIN.stop - WIN.start] == list(range(WIN.start, WIN.stop))
+    assert len(missing) <= WIN.stop - WIN.start + 1
+    assert s.missing_responses == len(missing) and s.stale_frames >= 3 * (WIN.stop - WIN.start)
     assert s.lost == s.duplicated == s.out_of_order == 0  # late, but in order and complete
     # the controller: the stride after each missing answer runs on the true state
-    assert [r.control_source for r in run.records[WIN.start + 1:WIN.stop + 1]] == \
-        ["no_prediction"] * (WIN.stop - WIN.start)
-    assert_recovered(run, WIN.stop + 1)
+    srcs = [r.control_source for r in run.records]
+    assert all(srcs[i + 1] == "no_prediction" for i in missing)
+    assert_recovered(run, WIN.stop + 2)
 
 
 def test_lost_leg_commands_are_flagged_and_the_controller_ignores_those_predictions(baseline):

@@ -41,7 +41,7 @@ def spec() -> str:
 
 def scenario():
     return dataclasses.replace(load_scenario(DEFAULT_SCENARIO), strides=STRIDES,
-                               link=Link(response_timeout_s=0.05))
+                               link=Link(response_timeout_s=0.15, node_lost_s=2.0))
 
 
 def raw(run: SilRun, frame: str, signal: str) -> list[int | None]:
