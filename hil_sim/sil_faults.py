@@ -118,7 +118,8 @@ class FaultyBus:
 
 
 class WindowedInjector(FaultInjector):
-    """sil_link.FaultInjector that injects only while `stride` is inside `window`."""
+    """sil_link.FaultInjector that injects only while `stride` is inside `window`; `passed`
+    keeps every frame it let through, in order (what a logger behind the fault would record)."""
 
     def __init__(self, window: Window, drop: float = 0.0, duplicate: float = 0.0,
                  reorder: float = 0.0, seed: int = 0) -> None:
@@ -126,10 +127,18 @@ class WindowedInjector(FaultInjector):
         self.window = window
         self.stride = 0
         self._p_on = self.p
+        self.passed: list[can.Message] = []
 
     def __call__(self, msg: can.Message) -> Iterator[can.Message]:
         self.p = self._p_on if self.stride in self.window else (0.0, 0.0, 0.0)
-        yield from super().__call__(msg)
+        for m in super().__call__(msg):
+            self.passed.append(m)
+            yield m
+
+    def flush(self) -> Iterator[can.Message]:
+        for m in super().flush():
+            self.passed.append(m)
+            yield m
 
 
 @dataclass(frozen=True)

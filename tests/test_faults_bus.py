@@ -11,14 +11,17 @@ from __future__ import annotations
 import dataclasses
 import random
 
+import can
 import numpy as np
 import pytest
 
 from hil_sim.sil import SilRun
 from hil_sim.sil_faults import Window, WindowedInjector, run_faulty
+from hil_sim.sil_link import NODE_FRAMES
 from hil_sim.sil_node import NODE_BINARY
 from hil_sim.sil_report import summarize
 from hil_sim.sil_scenario import DEFAULT_SCENARIO, Link, load_scenario
+from host.decoder import decode_files
 
 GROUP = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
 STRIDES = 30
@@ -91,6 +94,24 @@ def test_lost_node_frames_are_all_accounted_and_the_loop_recovers():
         assert r.control_source == want, r.index
     assert any(r.control_source == "no_prediction" for r in recs[WIN.start:WIN.stop + 1])
     assert_recovered(run, WIN.stop + 1)
+
+
+def test_a_log_behind_the_lossy_link_decodes_to_the_same_counts(tmp_path):
+    """Nothing lost in the logger: the frames that passed the fault, written as a candump log and
+    read back by host decode, plus its counter-gap count of lost frames, are what the node sent."""
+    inj = WindowedInjector(WIN, drop=0.2, seed=3)
+    run, robot = run_faulty(scenario(), spec(), injector=inj)
+    log = tmp_path / "behind_the_fault.log"
+    with can.Logger(str(log)) as writer:
+        for m in inj.passed:
+            writer.on_message_received(m)
+    dec = decode_files([log], progress=False)
+    node_rows = sum(r["frame"] in NODE_FRAMES for r in dec.rows)
+    sent = sum(robot.faulty_bus.counts.node_on_wire.values())
+    assert inj.counts.dropped >= 8
+    assert dec.rejects and {r["kind"] for r in dec.rejects} == {"counter_gap"}  # each gap listed
+    assert sent == node_rows + dec.gaps.lost + inj.undetectable_drops()
+    assert dec.gaps.lost == summarize(run).lost and dec.gaps.duplicated == 0
 
 
 def test_duplicated_node_frames_are_counted_and_change_nothing(baseline):
