@@ -18,14 +18,14 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import can
 import numpy as np
 
 from hil_sim import sensor as sensor_mod
-from hil_sim.sil import SilRobot, SilRun
+from hil_sim.sil import SilRobot, SilRun, StrideRecord
 from hil_sim.sil_link import NODE_IDS, FaultInjector
 from hil_sim.sil_node import NodeProcess
 from hil_sim.sil_scenario import Scenario
@@ -163,7 +163,8 @@ class FaultyRobot(SilRobot):
 
     def __init__(self, scenario: Scenario, bus: FaultyBus, bus_name: str = "",
                  switch: SwitchFaults = SwitchFaults(),
-                 injector: WindowedInjector | None = None, on_stride=None) -> None:
+                 injector: WindowedInjector | None = None,
+                 on_stride: Callable[[StrideRecord], None] | None = None) -> None:
         super().__init__(scenario, bus, bus_name, on_stride=on_stride)  # type: ignore[arg-type]
         self.faulty_bus = bus
         self.switch = switch
@@ -216,7 +217,8 @@ class FaultyRobot(SilRobot):
 
 def run_faulty(scn: Scenario, spec: str, *, bus_faults: dict | None = None,
                switch: SwitchFaults = SwitchFaults(), injector: WindowedInjector | None = None,
-               on_stride=None, boot_id: int | None = 17,
+               on_stride: Callable[[StrideRecord], None] | None = None,
+               boot_id: int | None = 17,
                start_node: bool = True) -> tuple[SilRun, FaultyRobot]:
     """One lockstep run against a fresh node on `spec` (or one already there: start_node False)."""
     from host import bus as host_bus
