@@ -101,6 +101,11 @@ def _read_binary(path: Path) -> Iterator[LogFrame | LogDamage]:
     if watch is not None and watch.short:
         yield LogDamage("truncated_file", f"{path.name}#{n}",
                         f"file ends inside a BLF object after frame {n}")
+    elif watch is not None and reader.file_size > path.stat().st_size:
+        # Cut at an object boundary: no short read, but a stopped writer's header has the size.
+        yield LogDamage("truncated_file", f"{path.name}#{n}",
+                        f"file is {path.stat().st_size} bytes, its header says "
+                        f"{reader.file_size}: cut after frame {n}")
 
 
 def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
@@ -122,7 +127,15 @@ def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
                     pending.append((number, line))
                     break
                 header += line
-        parse = _line_parser(suffix, header)
+        try:
+            parse = _line_parser(suffix, header)
+        except ValueError as exc:  # python-can cannot read the ASC date (a damaged header line)
+            line = next((n for n, ln in enumerate(header.splitlines(), 1) if _ASC_DATED.match(ln)),
+                        1)
+            yield LogDamage("garbled_line", f"{path.name}:{line}",
+                            f"line {line}: unreadable ASC header date ({exc}); times are "
+                            "relative to the measurement start")
+            parse = _line_parser(suffix, _undated(header))
         for number, line in itertools.chain(pending, lines):
             where = f"{path.name}:{number}"
             if not line.endswith("\n"):
@@ -133,6 +146,11 @@ def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
             if not line.strip():
                 continue
             yield from _parse_line(parse, suffix, line, where, number)
+
+
+def _undated(header: str) -> str:
+    """An ASC header without its date and triggerblock lines (times relative to the start)."""
+    return "".join(ln for ln in header.splitlines(keepends=True) if not _ASC_DATED.match(ln))
 
 
 def _line_parser(suffix: str, header: str) -> Callable[[str], list[can.Message]]:
@@ -146,7 +164,7 @@ def _line_parser(suffix: str, header: str) -> Callable[[str], list[can.Message]]
     start_reader = ASCReader(io.StringIO(header), relative_timestamp=False)
     list(start_reader)
     start = start_reader.start_time
-    base = "".join(ln for ln in header.splitlines(keepends=True) if not _ASC_DATED.match(ln))
+    base = _undated(header)
 
     def parse_asc(line: str) -> list[can.Message]:
         msgs = list(ASCReader(io.StringIO(base + line), relative_timestamp=True))
