@@ -125,8 +125,10 @@ class SensorModel:
         span = np.minimum(self.bounce_duration, 0.5 * gap)
         bounce = (self.rng.random((m, 2 * n)) < self.bounce_prob) & np.isfinite(true_t) & (span > 0)
         u = np.sort(self.rng.random((2, m, 2 * n)), axis=0)
-        b1 = self._quantize(true_t + u[0] * span)
-        b2 = self._quantize(true_t + u[1] * span)
+        # Not before the true edge: re-flooring an already quantized time can lose a tick
+        # (floor(k*q / q) = k - 1 in float64), which would put the chatter first.
+        b1 = np.maximum(self._quantize(true_t + u[0] * span), true_t)
+        b2 = np.maximum(self._quantize(true_t + u[1] * span), true_t)
         times = [true_t[np.isfinite(true_t)], b1[bounce], b2[bounce]]
         closed = [true_closed[np.isfinite(true_t)], ~true_closed[bounce], true_closed[bounce]]
         runners = [runner[np.isfinite(true_t)], runner[bounce], runner[bounce]]

@@ -130,3 +130,15 @@ def test_bad_parameters_are_refused_naming_the_field(name, value):
     else:
         with pytest.raises(ValueError, match=f"^{name}: "):
             SensorModel(**{name: value})
+
+
+def test_regression_quantized_bounce_never_lands_before_its_true_edge():
+    # Found by the bounce property: re-flooring an already quantized edge time lost a tick, so
+    # the chatter sorted before the true edge and the levels no longer alternated.
+    s = SensorModel(bounce_prob=1.0, bounce_duration=1e-270, quantum=1e-4, seed=0)
+    t_td, t_lo = s.edge_times(np.array([[1.015625, 1.046875]]), np.array([[1.03125, 1.0625]]))
+    out = s.bouncing_edges(t_td, t_lo)
+    assert out.time.size == 12  # every edge bounced once: 4 true + 8 chatter
+    assert out.closed[0] and (out.closed[1:] != out.closed[:-1]).all()
+    true_t = np.stack((t_td, t_lo), axis=-1).ravel()
+    assert (out.time[0::3] == true_t).all()  # each true edge, then its two chatter edges
