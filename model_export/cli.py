@@ -282,7 +282,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--hidden",
         type=_hidden,
         default=[32, 32],
-        help="hidden widths, comma separated, at most 3 layers of at most 32 (default 32,32)",
+        help="hidden widths, comma separated, at most 3 layers of at most 64 (default 32,32)",
     )
     p.add_argument(
         "--out-dir",

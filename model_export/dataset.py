@@ -29,7 +29,7 @@ from model_export.features import window_features
 
 # Documented sampling ranges (non-dimensional; docs/estimator.md).
 RANGES: dict[str, Any] = {
-    "state": {"xdot": [1.0, 2.5], "y": [1.0, 1.6]},
+    "state": {"xdot": [0.5, 2.6], "y": [1.0, 3.0]},
     "command_noise": {"phi_td_std": 0.04, "zeta_td_std": 0.015},
     "deadbeat_grid": {"n_xdot": 16, "n_y": 13, "margin": 0.0},
     "n_strides": 6,

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from model_export.dataset import Dataset, SensorSpec
 
 # MCU budget agreed with the exporter and firmware.
-MAX_HIDDEN_WIDTH = 32
+MAX_HIDDEN_WIDTH = 64  # firmware SS_MLP_MAX_WIDTH (firmware/core/include/ss_mlp.h)
 MAX_HIDDEN_LAYERS = 3
 
 

@@ -67,10 +67,15 @@ def test_training_is_deterministic_and_split_by_runner(small_ds):
         assert ka == kb and torch.equal(va_, vb)
 
 
-@pytest.mark.parametrize("hidden", [[], [33], [8, 8, 8, 8]])
+@pytest.mark.parametrize("hidden", [[], [65], [8, 8, 8, 8]])
 def test_mcu_size_limits(hidden):
     with pytest.raises(ValueError, match="hidden"):
         TrainConfig(hidden=hidden)
+
+
+def test_firmware_max_width_accepted():
+    # firmware/core/include/ss_mlp.h: SS_MLP_MAX_WIDTH 64, at most 3 hidden layers.
+    assert TrainConfig(hidden=[64, 64, 64]).hidden == [64, 64, 64]
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):
