@@ -11,7 +11,9 @@
  *                   previous level (a missing edge) instead of toggling it.
  * Besides the node's frame checks (fuzz_node.h), each received frame must follow
  * docs/firmware.md's rules exactly: a LEG_COMMAND is accepted iff length 8, check value right,
- * counter 1..8 ahead of the last accepted one, PhiTd in 1..31415 and LegLengthTd in
+ * counter 1..8 ahead of the last accepted one (or, further off, exactly one ahead of the previous
+ * checked command's counter that was also outside that window: a resynchronisation), PhiTd in
+ * 1..31415 and LegLengthTd in
  * 1..leg_length_max_raw; then it is the active command, else the active command is unchanged;
  * other DBC frames are ignored, other identifiers are unknown. */
 #include <string.h>
@@ -41,10 +43,12 @@ static bool in_dbc(uint32_t id)
 typedef struct {
     bool have_counter;
     uint8_t last_counter;
+    bool have_outside;
+    uint8_t outside_counter;
 } cmd_model_t;
 
 /* The acceptance rule of docs/firmware.md, from the DBC-generated unpack. */
-static bool should_accept(const ss_fuzz_node_t *n, const cmd_model_t *cm,
+static bool should_accept(const ss_fuzz_node_t *n, cmd_model_t *cm,
                           const ss_can_frame_t *f, struct slipsense_leg_command_t *m)
 {
     if (f->id != SLIPSENSE_LEG_COMMAND_FRAME_ID || f->len != 8u) {
@@ -58,8 +62,17 @@ static bool should_accept(const ss_fuzz_node_t *n, const cmd_model_t *cm,
     }
     if (cm->have_counter) {
         const unsigned adv = (unsigned)(m->counter - cm->last_counter) & 0x0Fu;
-        if (adv < 1u || adv > 8u) {
+        if (adv < 1u) {
             return false;
+        }
+        if (adv > 8u) {
+            const bool follows =
+                cm->have_outside && m->counter == ((cm->outside_counter + 1u) & 0x0Fu);
+            cm->have_outside = true;
+            cm->outside_counter = m->counter;
+            if (!follows) {
+                return false;
+            }
         }
     }
     return m->phi_td >= 1u && m->phi_td <= 31415u && m->leg_length_td >= 1u &&
@@ -106,6 +119,7 @@ static void rx_op(ss_fuzz_node_t *n, cmd_model_t *cm, ss_fuzz_in_t *in)
         SS_FUZZ_CHECK(n->app.counters.cmd_accepted == cnt.cmd_accepted + 1u, "CmdAccepted");
         cm->have_counter = true;
         cm->last_counter = m.counter;
+        cm->have_outside = false;
         return;
     }
     SS_FUZZ_CHECK(memcmp(&before, &n->app.active, sizeof before) == 0,
@@ -133,7 +147,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     ss_fuzz_in_t in = {data, size, 0};
     ss_fuzz_node_init(&node, ss_fuzz_take(&in, 2), NULL, NULL);
     node.refuse_mask = ss_fuzz_take(&in, 4);
-    cmd_model_t cm = {false, 0};
+    cmd_model_t cm = {false, 0, false, 0};
     uint32_t now = ss_fuzz_take(&in, 4); /* any start, so the 32-bit wrap is reachable */
     bool closed = false;
     while (ss_fuzz_more(&in)) {

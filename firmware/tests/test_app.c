@@ -190,6 +190,29 @@ static void test_stale_counter_rejected(void **state)
     assert_int_equal(app.counters.cmd_rejected, 3);
 }
 
+static void test_counter_resyncs_after_a_long_loss(void **state)
+{
+    (void)state;
+    assert_int_equal(rx(leg_cmd(19000, 9500, 1)), SS_RX_ACCEPTED);
+    /* 9 commands lost: counter 11 is 10 ahead, outside the window */
+    assert_int_equal(rx(leg_cmd(18000, 9500, 11)), SS_RX_REJECTED);
+    assert_int_equal(app.active.phi_raw, 19000);
+    /* the next one follows it: the sender went on without us, take it */
+    assert_int_equal(rx(leg_cmd(17000, 9500, 12)), SS_RX_ACCEPTED);
+    assert_int_equal(app.active.phi_raw, 17000);
+    assert_int_equal(rx(leg_cmd(17500, 9500, 13)), SS_RX_ACCEPTED);
+    /* one old frame replayed (3 behind), then a repeat of it: neither is taken */
+    assert_int_equal(rx(leg_cmd(15000, 9500, 10)), SS_RX_REJECTED);
+    assert_int_equal(rx(leg_cmd(15000, 9500, 10)), SS_RX_REJECTED);
+    /* two old frames that do not follow each other: not taken either */
+    assert_int_equal(rx(leg_cmd(15000, 9500, 7)), SS_RX_REJECTED);
+    assert_int_equal(app.active.phi_raw, 17500);
+    assert_int_equal(app.counters.cmd_rejected, 4);
+    /* and the window still works from the resynchronised counter */
+    assert_int_equal(rx(leg_cmd(16000, 9500, 14)), SS_RX_ACCEPTED);
+    assert_int_equal(app.active.phi_raw, 16000);
+}
+
 static void test_out_of_range_rejected(void **state)
 {
     (void)state;
@@ -551,6 +574,7 @@ int main(void)
         cmocka_unit_test_setup(test_bad_crc_rejected, setup),
         cmocka_unit_test_setup(test_wrong_length_rejected, setup),
         cmocka_unit_test_setup(test_stale_counter_rejected, setup),
+        cmocka_unit_test_setup(test_counter_resyncs_after_a_long_loss, setup),
         cmocka_unit_test_setup(test_out_of_range_rejected, setup),
         cmocka_unit_test_setup(test_unknown_and_foreign_frames, setup),
         cmocka_unit_test_setup(test_heartbeat_period, setup),

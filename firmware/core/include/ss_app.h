@@ -99,6 +99,8 @@ typedef struct {
     bool cmd_fresh;          /* accepted since the last touchdown */
     bool have_counter;
     uint8_t last_counter;
+    bool have_outside;       /* the last checked command had a counter outside the window */
+    uint8_t outside_counter; /* its counter: the next one after it re-synchronises */
     ss_leg_cmd_t td_cmd;     /* the command active at the current stance's touchdown */
     uint8_t td_cmd_status;   /* SS_STATUS_STALE_CMD / SS_STATUS_NO_CMD for it */
 

@@ -97,8 +97,21 @@ static ss_rx_result_t rx_leg_command(ss_app_t *app, const ss_can_frame_t *frame)
     }
     if (app->have_counter) {
         const uint32_t advance = (uint32_t)(m.counter - app->last_counter) & COUNTER_MASK;
-        if (advance == 0u || advance > COUNTER_MAX_ADVANCE) {
-            return reject(app); /* repeated or older frame */
+        if (advance == 0u) {
+            return reject(app); /* repeated frame */
+        }
+        if (advance > COUNTER_MAX_ADVANCE) {
+            /* Older, or more than 8 frames lost. Two checked frames in a row whose counters
+             * follow each other mean the sender went on (or restarted) without us: take the
+             * second one, as AUTOSAR E2E's resynchronisation does, so a long loss does not lock
+             * out every good command after it. A single replayed old frame never passes. */
+            const bool follows = app->have_outside &&
+                                 m.counter == ((app->outside_counter + 1u) & COUNTER_MASK);
+            app->have_outside = true;
+            app->outside_counter = m.counter;
+            if (!follows) {
+                return reject(app);
+            }
         }
     }
     if (!slipsense_leg_command_phi_td_is_in_range(m.phi_td) ||
@@ -108,6 +121,7 @@ static ss_rx_result_t rx_leg_command(ss_app_t *app, const ss_can_frame_t *frame)
     }
     app->have_counter = true;
     app->last_counter = m.counter;
+    app->have_outside = false;
     app->active.phi_raw = m.phi_td;
     app->active.leg_length_raw = m.leg_length_td;
     app->have_cmd = true;
