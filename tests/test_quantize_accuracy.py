@@ -13,14 +13,11 @@ from model_export.dataset import generate
 from model_export.quantize import Robot
 
 
-@pytest.fixture(scope="module")
-def fresh_dataset():
-    return generate(20000, seed=90210, progress=False)
-
-
 @pytest.mark.parametrize("name", ["default", "four_input"])
-def test_quantized_mae_within_allowance(fresh_dataset, name):
+def test_quantized_mae_within_allowance(name):
     model = load_model(name)
+    # Over the model's own state range (four_input keeps the older, narrower one).
+    fresh_dataset = generate(20000, seed=90210, ranges=model.card["ranges"], progress=False)
     r = compare_on_test_set(model, fresh_dataset, Robot(), test_only=False)
     excess = r["quantized_mae"] - r["float_mae"]
     assert np.all(excess <= r["allowance"]), (

@@ -7,7 +7,7 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_DEFAULT_ID 0x8BC3u
+#define SS_MODEL_DEFAULT_ID 0xE242u
 #define SS_MODEL_DEFAULT_N_INPUTS 7u
 #define SS_MODEL_DEFAULT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_DEFAULT_GRAVITY_MPS2 9.81
@@ -16,21 +16,21 @@
 #define SS_MODEL_DEFAULT_C_ZETA 0.2 /* SLIP params.c_zeta */
 
 /* Inputs (card order):
- *   t_flight in [0.6336177811197046, 2.6237326232913425]: T_f,i = t_td,i - t_lo,i-1: measured
+ *   t_flight in [0.4323317334546122, 4.282571025137575]: T_f,i = t_td,i - t_lo,i-1: measured
  *       flight that holds apex i (ascent after stance i-1 plus descent), non-dimensional time
  *       (t * sqrt(g/L))
- *   t_stance in [0.32668035703901843, 0.6156266167185578]: T_s,i = t_lo,i - t_td,i: measured
+ *   t_stance in [0.32577960666559314, 0.7982954861315965]: T_s,i = t_lo,i - t_td,i: measured
  *       stance i, non-dimensional time
- *   phi_td in [1.6687686578582772, 2.238382281754244]: phi_i: commanded leg angle at touchdown
+ *   phi_td in [1.5707963267948966, 2.2784813190690607]: phi_i: commanded leg angle at touchdown
  *       i, rad, from the ground's +x axis, CCW
- *   zeta_td in [0.803430781271375, 0.9941778206355797]: zeta_i: commanded (preloaded) leg
- *       length at touchdown i, leg length / L
- *   t_stance_prev in [0.29135354373909195, 0.6071553243486179]: T_s,i-1 = t_lo,i-1 - t_td,i-1:
+ *   zeta_td in [0.7482083787733635, 1.0]: zeta_i: commanded (preloaded) leg length at touchdown
+ *       i, leg length / L
+ *   t_stance_prev in [0.3212533811639755, 0.7747513296987294]: T_s,i-1 = t_lo,i-1 - t_td,i-1:
  *       measured stance i-1, non-dimensional time
- *   phi_td_prev in [1.5811380754932656, 2.170130231056268]: phi_i-1: commanded leg angle at
+ *   phi_td_prev in [1.5707963267948966, 2.3045121705389033]: phi_i-1: commanded leg angle at
  *       touchdown i-1, rad
- *   zeta_td_prev in [0.7913926442457095, 0.9941778206355797]: zeta_i-1: commanded leg length at
- *       touchdown i-1, leg length / L
+ *   zeta_td_prev in [0.7526069760461525, 1.0]: zeta_i-1: commanded leg length at touchdown i-1,
+ *       leg length / L
  * Outputs (CAN raw: Xdot 0.001 m/s, Y 0.0001 m):
  *   xdot: x'_i: horizontal speed at apex i (before touchdown i), speed / sqrt(g*L)
  *   y: y_i: height of apex i above the ground datum, length / L
@@ -40,7 +40,7 @@
  *   command_noise = {"phi_td_std": 0.04, "zeta_td_std": 0.015}
  *   deadbeat_grid = {"margin": 0.0, "n_xdot": 16, "n_y": 13}
  *   n_strides = 6
- *   state = {"xdot": [1.0, 2.5], "y": [1.0, 1.6]}
+ *   state = {"xdot": [0.5, 2.6], "y": [1.0, 3.0]}
  */
 
 extern const ss_model_t ss_model_default;

@@ -422,7 +422,7 @@ static void test_status_strings(void **state)
 static void test_macs(void **state)
 {
     (void)state;
-    assert_int_equal(ss_mlp_macs(&ss_model_default), 8 * 32 + 32 * 32 + 32 * 4);
+    assert_int_equal(ss_mlp_macs(&ss_model_default), 8 * 64 + 64 * 64 + 64 * 4); /* 7-64-64-4, padded */
 }
 
 int main(void)
