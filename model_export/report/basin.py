@@ -1,7 +1,9 @@
 """(d) Basin of attraction of the test controller, full state vs the estimator in the loop.
 
-Rule (written into docs/results.md): start states on a regular grid over the estimator's state
-range; each starts as a steady dead-beat gait (loop.WARMUP strides), then N_STRIDES strides under
+Rule (written into docs/results.md): start states on a regular grid over START_STATE, the
+controller's test region around TEST_POINT (fixed, not the estimator's training range: loops
+started at the training range's edge leave it in their first strides); each starts as
+a steady dead-beat gait (loop.WARMUP strides), then N_STRIDES strides under
 hil_sim.controller.ApexController towards the set-point TEST_POINT. A start state is in the basin
 (converged) when no stride failed (any hil_sim Failure) and the apex after the N_STRIDES-th
 controlled stride lies within TOL of the set-point in both x' and y. States without a dead-beat gait
@@ -27,6 +29,9 @@ from model_export.report.wide import WIDE_STATE
 N_STRIDES = 20
 TOL = 0.1
 WIDE_LABEL = "history, wide training range"
+# The paper's test region (the range the committed models were trained over before the default
+# moved to model_export.dataset.RANGES, which also holds the states these loops visit).
+START_STATE = {"xdot": [1.0, 2.5], "y": [1.0, 1.6]}
 GRIDS = {False: ((25, 13), (49, 25)), True: ((7, 5), (11, 7))}  # (n_xdot, n_y) per resolution
 
 
@@ -63,7 +68,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
     from hil_sim.deadbeat import deadbeat
 
     ctrl = ApexController(ctx.params, *TEST_POINT)
-    sr = ctx.state_range
+    sr = START_STATE
     area = (sr["xdot"][1] - sr["xdot"][0]) * (sr["y"][1] - sr["y"][0])
     variants = [("full state", None, None)] + [
         (ctx.model_names[k], ctx.models[k], None) for k in ("history", "four_input")
@@ -112,8 +117,9 @@ def evaluate(ctx: Context, progress=None) -> Section:
                             "9.4% smaller", "basin.png"))
     sec.text = (
         f"Basin rule: start states on an n_x' x n_y grid over x' {sr['xdot']}, y {sr['y']} (the "
-        f"estimator's state range), each a steady dead-beat gait for 2 strides (so the estimator "
-        f"has a steady gait's switch measurements), then {N_STRIDES} strides of "
+        f"controller's test region, model_export.report.basin.START_STATE), each a steady "
+        f"dead-beat gait for 2 strides (so the estimator has a steady gait's switch "
+        f"measurements), then {N_STRIDES} strides of "
         f"hil_sim.controller.ApexController towards the set-point x' = {TEST_POINT[0]}, "
         f"y = {TEST_POINT[1]}. Converged: no hil_sim failure in any stride and the final apex "
         f"within {TOL} of the set-point in x' and in y ({TOL} is the paper's accuracy bar: "
@@ -123,11 +129,11 @@ def evaluate(ctx: Context, progress=None) -> Section:
         f"Difference = (full - estimator) / full. The estimator commands touchdown i from its "
         f"prediction of apex i made at liftoff i-1, from an ideal switch or, where named, the "
         f"typical sensor errors (model_export.dataset.TYPICAL_SENSOR). Training-range "
-        f"ablation: the committed models were trained over the start states' range only, but "
-        f"from the basin's edge the controller's first strides throw the runner up to y ~ 3 "
-        f"and down to x' ~ 0.5, where a network extrapolates; the last panel is the same "
-        f"history network trained over x' {WIDE_STATE['xdot']}, y {WIDE_STATE['y']} "
-        f"(model_export/report/wide.py)."
+        f"ablation: from the basin's edge the controller's first strides throw the runner up "
+        f"to y ~ 3 and down to x' ~ 0.5, outside the start region; the estimator's training "
+        f"range is x' {ctx.state_range['xdot']}, y {ctx.state_range['y']} (the history "
+        f"model's card); the last panel is a 32-32 history network trained over "
+        f"x' {WIDE_STATE['xdot']}, y {WIDE_STATE['y']} (model_export/report/wide.py)."
     )
     sec.data = {"area": results, "diff_percent": diff, "resolutions": res_keys,
                 "maps": {f"{k[0]}@{k[1]}": v[2] for k, v in maps.items()}}
