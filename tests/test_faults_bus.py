@@ -171,15 +171,16 @@ def test_lost_leg_commands_are_flagged_and_the_controller_ignores_those_predicti
     assert_recovered(run, short.stop + 1)
 
 
-def test_eight_lost_leg_commands_make_the_node_reject_the_next_eight():
-    """The known limit of a 4-bit alive counter: after 8 lost commands the next counter is 9
-    ahead, which reads as an old frame; commands are refused until the step wraps into 1..8."""
+def test_eight_lost_leg_commands_cost_one_more_then_the_counter_resyncs():
+    """After 8 lost commands the next counter is 9 ahead, which reads as an old frame and is
+    refused; the one after it follows it, so the node resynchronises (docs/firmware.md) instead of
+    refusing good commands until the 4-bit step wraps back into 1..8."""
     run, _ = run_faulty(scenario(), spec(), bus_faults={"cmd_drop": True, "tx_window": WIN})
     lost = WIN.stop - WIN.start
     assert lost == 8
-    assert summarize(run).node_counters["CmdRejected"] == 8
-    assert flagged(status(run)) == list(range(WIN.start, WIN.stop + 8))
-    assert_recovered(run, WIN.stop + 8 + 1)
+    assert summarize(run).node_counters["CmdRejected"] == 1
+    assert flagged(status(run)) == list(range(WIN.start, WIN.stop + 1))
+    assert_recovered(run, WIN.stop + 1 + 1)
 
 
 def test_duplicated_leg_commands_are_rejected_and_change_nothing(baseline):
