@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from host.cli import main as slipsense
-from model_export.report import basin, results
+from model_export.report import basin, results, state_space
 from model_export.report.common import TEST_POINT
 from model_export.report.loop import WARMUP, run_loop
 from model_export.report.run import EVALUATIONS, make_context, run_report
@@ -65,13 +65,20 @@ def test_every_figure_and_the_results_section(report, ctx):
     assert "9.4% smaller" in text  # the paper's number sits beside ours
 
 
-def test_state_space_errors_are_small_and_grow_with_noise(report):
+def test_state_space_errors_are_small_and_grow_with_noise(report, ctx):
     d = report[0]["state_space"].data
     gait = d["gait"]
     assert gait.mean() > 0.5  # most of the range has a dead-beat gait
+    # Each model over its own card's state range (four_input keeps the older, narrower one).
+    sr, (nx, ny) = ctx.state_range, state_space.GRID[True]
+    X, Y = np.meshgrid(np.linspace(*sr["xdot"], nx), np.linspace(*sr["y"], ny), indexing="ij")
     for key, bound in (("history", 0.01), ("four_input", 0.03)):
+        own = ctx.models[key].card["ranges"]["state"]
+        inside = gait & (X >= own["xdot"][0]) & (X <= own["xdot"][1])
+        inside &= (Y >= own["y"][0]) & (Y <= own["y"][1])
+        assert inside.sum() >= 4
         for out in ("xdot", "y"):
-            e = d["clean"][f"{key}_{out}"][gait]
+            e = d["clean"][f"{key}_{out}"][inside]
             assert np.isfinite(e).all() and e.mean() < bound, (key, out, e.mean())
     # The typical sensor bias makes x' worse for both models.
     for key in ("history", "four_input"):
