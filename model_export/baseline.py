@@ -126,7 +126,7 @@ def _initial_guess(params, X: np.ndarray, n_grid: int = 13) -> np.ndarray:
 
 
 # Restart grid (apex states) for rows whose first solve does not converge.
-_RETRY_GRID = (np.linspace(0.8, 2.8, 6), np.linspace(1.0, 1.8, 5))
+_RETRY_GRID = (np.linspace(0.5, 2.8, 6), np.linspace(1.0, 3.0, 5))  # holds dataset.RANGES
 
 
 def _solve(
