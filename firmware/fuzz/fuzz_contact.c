@@ -11,7 +11,8 @@
  *
  * Mirror checks (ss_contact.h): a stride ends at the liftoff just fed; T_s = t_lo - t_td and
  * T_f = t_td - t_lo,i-1 modulo 2^32; the stride index grows; while the clock only went forward
- * (steps below 2^31) both durations lie in [debounce_us, stuck_timeout_us]; WRAPPED is set
+ * and often enough for the stuck check to see a gap (every step below 2^31 - stuck_timeout_us)
+ * both durations lie in [debounce_us, stuck_timeout_us]; WRAPPED is set
  * exactly when the timer wrapped inside the stride; each of DEBOUNCE, MISSING, STUCK is set
  * exactly when its counter moved since the previous stride; counters never go back.
  * Node checks: those of fuzz_node.h; ss_app_on_edge refuses an edge only with 32 queued; until
@@ -36,7 +37,7 @@ typedef struct {
     uint8_t owed; /* stride status bits of strides sent without an estimate */
     bool diverged; /* the node's ring overflowed: it resynchronised, the mirror did not */
     unsigned queued;
-    bool forward; /* every time step so far was below 2^31 */
+    bool forward; /* every time step so far was below 2^31 - stuck timeout: gaps are seen */
     bool have_stride;
     uint32_t last_index;
     uint32_t debounce_seen, missing_seen, stuck_seen;
@@ -206,7 +207,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         case 2: step = ss_fuzz_take(&in, 4); break;
         default: step = ss_fuzz_take(&in, 2) * 64u; break;
         }
-        h.forward = h.forward && step < 0x80000000u;
+        h.forward = h.forward && step < 0x80000000u - node.app.cfg.stuck_timeout_us;
         now += step;
         if ((op & 3u) == 3u) {
             poll(&h, &node, now);

@@ -138,7 +138,13 @@ void ss_fuzz_node_init(ss_fuzz_node_t *node, uint32_t cfg_bits, ss_fuzz_frame_ho
     cfg.boot_id = FUZZ_BOOT_ID;
     /* small scales so that a few fuzz bytes cross every threshold */
     cfg.debounce_us = (cfg_bits & 0x0Fu) * 1000u;
-    cfg.stuck_timeout_us = (cfg_bits & 0x80u) ? 0x7FFFFFFFu : (((cfg_bits >> 4) & 7u) + 1u) * 100000u;
+    if (cfg_bits & 0x80u) { /* the longest stuck timeout; one more is refused */
+        cfg.stuck_timeout_us = SS_APP_MAX_STUCK_TIMEOUT_US + 1u;
+        SS_FUZZ_CHECK(!ss_app_init(&node->app, &ss_model_default, &cfg), "timeout 2^30 + 1 taken");
+        cfg.stuck_timeout_us = SS_APP_MAX_STUCK_TIMEOUT_US;
+    } else {
+        cfg.stuck_timeout_us = (((cfg_bits >> 4) & 7u) + 1u) * 100000u;
+    }
     cfg.heartbeat_period_us = (((cfg_bits >> 8) & 0x7Fu) + 1u) * 1000u;
     if (cfg_bits & 0x8000u) {
         cfg.leg_length_max_raw = 0xFFFFu;

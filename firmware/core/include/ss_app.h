@@ -47,13 +47,17 @@ typedef bool (*ss_can_send_fn)(void *ctx, const ss_can_frame_t *frame);
 
 #define SS_APP_DEFAULT_HEARTBEAT_US 100000u /* 10 Hz */
 #define SS_APP_ERR_CONFIG (-100)
+/* Longest stuck timeout: the 32-bit clock tells "later" from "earlier" only within 2^31 us, so
+ * the timeout must leave a window (timeout, 2^31) for a poll to see the gap; at 2^31 - 1 there
+ * was none and the stuck switch was never detected (found by firmware/fuzz/fuzz_contact). */
+#define SS_APP_MAX_STUCK_TIMEOUT_US 0x40000000u
 #define SS_APP_N_TX 5u /* frames the node sends, each with its own alive counter */
 
 typedef struct {
     ss_can_send_fn send;
     void *send_ctx;
     uint32_t debounce_us;         /* minimum phase duration, e.g. 5000 */
-    uint32_t stuck_timeout_us;    /* longest flight or stance, e.g. 2000000; <= 2^31 - 1 */
+    uint32_t stuck_timeout_us;    /* longest flight or stance, e.g. 2000000; <= 2^30 */
     uint32_t heartbeat_period_us; /* SS_APP_DEFAULT_HEARTBEAT_US */
     uint8_t boot_id;              /* drawn at each boot (NODE_STATUS.BootId) */
     uint16_t default_phi_raw;     /* command used until the first LEG_COMMAND, 1e-4 rad */
@@ -128,7 +132,7 @@ typedef struct {
  * phi 1.9 rad / leg length 1.0 m, L = 1.0 m; send must still be set. */
 void ss_app_config_defaults(ss_app_config_t *cfg);
 
-/* true: ready. false: the config is bad (NULL send, zero heartbeat period, stuck timeout >= 2^31;
+/* true: ready. false: the config is bad (NULL send, zero heartbeat period, stuck timeout > 2^30;
  * the node stays silent) or the model fails ss_model_check (the node runs in FAULT state:
  * heartbeats only, no estimates); app->init_status says which. */
 bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *cfg);

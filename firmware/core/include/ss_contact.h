@@ -65,7 +65,8 @@ typedef struct {
     uint32_t debounce_rejects, missing_edges, stuck_events;
 } ss_contact_t;
 
-/* debounce_us: minimum phase duration; stuck_timeout_us: longest phase, at most 2^31 - 1. */
+/* debounce_us: minimum phase duration; stuck_timeout_us: longest phase, at most 2^30 (a
+ * poll must come within 2^31 - stuck_timeout_us of the timeout to see it). */
 void ss_contact_init(ss_contact_t *c, uint32_t debounce_us, uint32_t stuck_timeout_us);
 
 /* Feed one edge, in capture order. SS_CONTACT_STRIDE fills *stride (else untouched). */

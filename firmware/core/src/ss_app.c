@@ -33,7 +33,7 @@ bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *
 {
     memset(app, 0, sizeof *app);
     if (cfg == NULL || cfg->send == NULL || cfg->heartbeat_period_us == 0u ||
-        cfg->stuck_timeout_us >= 0x80000000u) {
+        cfg->stuck_timeout_us > SS_APP_MAX_STUCK_TIMEOUT_US) {
         app->state = SS_STATE_FAULT;
         app->init_status = SS_APP_ERR_CONFIG;
         return false;

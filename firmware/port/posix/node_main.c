@@ -127,7 +127,7 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
             ok = parse_long(optarg, 0, 10000000, &o->debounce_us);
             break;
         case 's':
-            ok = parse_long(optarg, 1, 2147483647, &o->stuck_timeout_us);
+            ok = parse_long(optarg, 1, SS_APP_MAX_STUCK_TIMEOUT_US, &o->stuck_timeout_us);
             break;
         case 'H':
             ok = parse_long(optarg, 1000, 10000000, &o->heartbeat_us);
@@ -153,7 +153,7 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
                     c == 'e' ? "edge-time (arrival or frame)"
                     : c == 'i' ? "boot-id (0..255)"
                     : c == 'd' ? "debounce-us (0..10000000)"
-                    : c == 's' ? "stuck-timeout-us (1..2147483647)"
+                    : c == 's' ? "stuck-timeout-us (1..1073741824)"
                     : c == 'L' ? "leg-length-m (0 < L <= 6.5535)"
                                : "heartbeat-us (1000..10000000)");
             return 2;
