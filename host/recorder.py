@@ -119,14 +119,17 @@ def record(
             if frames is not None and stats.frames >= frames:
                 stats.stopped_by = "frames"
                 break
-            if should_stop():
-                stats.stopped_by = "stop"
-                break
+            stopping = should_stop()
             try:
-                msg = bus.recv(RECV_TIMEOUT)
+                # On a stop request, take what the bus already holds (recv without waiting)
+                # before closing: a recorder that lags a busy run must not drop its tail.
+                msg = bus.recv(0.0 if stopping else RECV_TIMEOUT)
             except can.CanOperationError:  # one bad datagram must not end the recording
                 stats.bus_errors += 1
                 continue
+            if msg is None and stopping:
+                stats.stopped_by = "stop"
+                break
             if msg is not None:
                 if listener is not None:
                     listener.on_message_received(_writable(msg))

@@ -121,7 +121,6 @@ def test_cli_duration_ends_cleanly(tmp_path, capsys):
     [
         (["log", "--bus", "virtual:x"], "--out FILE is required"),
         (["log", "--bus", "virtual:x", "--out", "r.txt"], "unknown log format '.txt'"),
-        (["log", "--bus", "virtual:x", "--out", "r.mf4"], "needs python-can's mf4 extra"),
         (["log", "--bus", "virtual:x", "--out", "r.log", "--frames", "0"], "--frames must be"),
         (["log", "--bus", "can:0", "--out", "r.log"], "unknown interface 'can'"),
         (["log", "--bus", "virtual:x", "--out", "nodir/r.log"], "does not exist"),
@@ -129,16 +128,24 @@ def test_cli_duration_ends_cleanly(tmp_path, capsys):
 )
 def test_cli_errors_are_one_line(argv, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    if "mf4" in message:
-        pytest.importorskip("can.io.mf4")
-        try:
-            import asammdf  # noqa: F401
-            pytest.skip("asammdf is installed, .mf4 works")
-        except ImportError:
-            pass
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
+
+
+def test_records_mf4_that_decodes_to_every_frame(tmp_path):
+    # .mf4 through python-can's asammdf writer (asammdf is pinned in requirements.txt)
+    run = synthetic_run(5, seed=1)
+    with can.Bus(interface="virtual", channel="mf4", preserve_timestamps=True) as tx, \
+            bus.open_bus("virtual:mf4") as rx:
+        sender = threading.Timer(0.2, lambda: [tx.send(m) for m in run])
+        sender.start()
+        stats = recorder.record(rx, tmp_path / "r.mf4", frames=len(run), duration=30)
+        sender.join()
+    assert stats.stopped_by == "frames" and stats.frames == len(run)
+    got = [(f.msg.arbitration_id, bytes(f.msg.data)) for f in read_log(tmp_path / "r.mf4")
+           if isinstance(f, LogFrame)]
+    assert got == [(m.arbitration_id, bytes(m.data)) for m in run]
 
 
 def _udp_spec() -> str:
