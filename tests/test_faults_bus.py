@@ -8,42 +8,19 @@ either received or counted lost by the robot's alive-counter checks.
 
 from __future__ import annotations
 
-import dataclasses
-import random
-
 import can
 import numpy as np
 import pytest
+from sil_fault_support import STRIDES, node_built, scenario, spec  # noqa: F401
 
 from hil_sim.sil import SilRun
 from hil_sim.sil_faults import Window, WindowedInjector, run_faulty
 from hil_sim.sil_link import NODE_FRAMES
-from hil_sim.sil_node import NODE_BINARY
 from hil_sim.sil_report import summarize
-from hil_sim.sil_scenario import DEFAULT_SCENARIO, Link, load_scenario
 from host.decoder import decode_files
 
-GROUP = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
-STRIDES = 30
 WIN = Window(8, 16)
 STALE_CMD = 8  # APEX_ESTIMATE.Status: no LEG_COMMAND since the previous touchdown
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _built() -> None:
-    if not NODE_BINARY.is_file():
-        pytest.fail(f"{NODE_BINARY} is missing: run `make firmware-host` first")
-
-
-def spec() -> str:
-    return f"udp_multicast:[{GROUP}]:{random.randint(20000, 60000)}"
-
-
-def scenario():
-    # a lost answer costs 150 ms of wall time, not 300, with room for a busy machine; a longer
-    # silence limit, so a node restart under load is not "node lost"
-    return dataclasses.replace(load_scenario(DEFAULT_SCENARIO), strides=STRIDES,
-                               link=Link(response_timeout_s=0.15, node_lost_s=2.0))
 
 
 def answers(run: SilRun) -> list[dict]:

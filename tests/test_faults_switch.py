@@ -8,40 +8,21 @@ converged after the fault.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import random
 
 import numpy as np
 import pytest
+from sil_fault_support import STRIDES, node_built, scenario, spec  # noqa: F401
 
 from hil_sim.sil import SilRun
 from hil_sim.sil_faults import SwitchFaults, Window, run_faulty
-from hil_sim.sil_node import NODE_BINARY, NodeProcess
+from hil_sim.sil_node import NodeProcess
 from hil_sim.sil_report import summarize
-from hil_sim.sil_scenario import DEFAULT_SCENARIO, Link, load_scenario
 
-GROUP = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
-STRIDES = 30
 WIN = Window(8, 14)
 BOUNCE, STUCK = 2, 64  # APEX_ESTIMATE.Status bits (docs/firmware.md, contact timing)
 FLAG_BOUNCE, FLAG_STUCK = 1, 4  # PHASE_TIMING.Flags
 STATE_FAULT = 3  # NODE_STATUS.State
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _built() -> None:
-    if not NODE_BINARY.is_file():
-        pytest.fail(f"{NODE_BINARY} is missing: run `make firmware-host` first")
-
-
-def spec() -> str:
-    return f"udp_multicast:[{GROUP}]:{random.randint(20000, 60000)}"
-
-
-def scenario():
-    return dataclasses.replace(load_scenario(DEFAULT_SCENARIO), strides=STRIDES,
-                               link=Link(response_timeout_s=0.15, node_lost_s=2.0))
 
 
 def raw(run: SilRun, frame: str, signal: str) -> list[int | None]:
