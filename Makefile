@@ -44,7 +44,7 @@ test-c: firmware-host
 test-py: setup firmware-host firmware
 	@$(VENV)/bin/pytest -q
 
-test: test-c test-py
+test: lint test-c test-py
 
 # The SIL node + the SLIP robot + a recorder on the default bus (vcan0, else udp_multicast):
 # 100 strides from x' = 1.6, y = 1.3; summary on stdout, bus log and figure in build/demo/.
@@ -61,7 +61,7 @@ fuzz: setup
 	@FUZZ_SECONDS=$(FUZZ_SECONDS) firmware/fuzz/run.sh
 
 lint: setup
-	@$(VENV)/bin/ruff check hil_sim model_export host tests bench
+	@$(VENV)/bin/ruff check .
 
 clean:
 	rm -rf build

@@ -11,11 +11,11 @@ import numpy as np
 def main() -> None:
     import torch
 
-    from hil_sim.model import SlipParams
-    from model_export.baseline import invert_history
-    from model_export.card import load_model
-    from model_export.dataset import _deadbeat_grid, generate
-    from model_export.features import HISTORY_INPUTS, feature_matrix
+    from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.model_export.estimator.baseline import invert_history
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.estimator.dataset import _deadbeat_grid, generate
+    from slipsense.model_export.estimator.features import HISTORY_INPUTS, feature_matrix
 
     torch.set_num_threads(1)  # as in training: faster than 2 on the shared 2-core VM
     generate(10, seed=1, chunk_runners=10, progress=False)  # solve the cached dead-beat grid once

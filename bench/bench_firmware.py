@@ -20,9 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "firmware" / "qemu"))
-
-import ssqemu  # noqa: E402
+from slipsense import qemu
 
 VARIANTS = (   # (label, image); the first two are the headline pair, both with ss_mlp.c at -O2
     ("DSP kernel (shipped)", "slipsense_golden"),
@@ -48,18 +46,18 @@ def vectors(n: int) -> str:
 
 
 def measure(elf: Path, records: str, n: int) -> Cost:
-    tree = ssqemu.call_tree(elf, "ss_mlp_infer")
-    counts = ssqemu.count_instructions(records, elf, ssqemu.symbol_ranges(elf, tree),
+    tree = qemu.call_tree(elf, "ss_mlp_infer")
+    counts = qemu.count_instructions(records, elf, qemu.symbol_ranges(elf, tree),
                                        profile=True)
     calls = counts.ranges["ss_mlp_infer"].calls
     if calls != n:
         raise RuntimeError(f"{elf.name}: ss_mlp_infer ran {calls} times, expected {n}")
     macs: dict[int, int] = {}
     for f in tree:
-        macs.update(ssqemu.mac_instructions(elf, f))
+        macs.update(qemu.mac_instructions(elf, f))
     kernel = sum(c.insns for name, c in counts.ranges.items() if name != "ss_mlp_infer")
     return Cost(sum(c.insns for c in counts.ranges.values()) / n, kernel / n,
-                ssqemu.inner_loop(counts.profile, macs).per_mac)
+                qemu.inner_loop(counts.profile, macs).per_mac)
 
 
 def stride_records(n: int) -> str:
@@ -78,13 +76,13 @@ def stride_path(elf: Path, n: int) -> tuple[float, float, float]:
     """Instructions per ss_app_on_edge (the ISR's core call), per liftoff ss_app_poll, and of
     that poll the share in ss_mlp_infer; the first two strides (no history yet) excluded by
     differencing two runs."""
-    names = ssqemu.call_tree(elf, "ss_app_poll") + ssqemu.call_tree(elf, "ss_app_on_edge")
-    ranges = ssqemu.symbol_ranges(elf, list(dict.fromkeys(names)))
-    infer = set(ssqemu.call_tree(elf, "ss_mlp_infer"))
-    runs = [ssqemu.count_instructions(stride_records(k), elf, ranges) for k in (2, 2 + n)]
-    def part(c: ssqemu.Counts, sel: set[str]) -> int:
+    names = qemu.call_tree(elf, "ss_app_poll") + qemu.call_tree(elf, "ss_app_on_edge")
+    ranges = qemu.symbol_ranges(elf, list(dict.fromkeys(names)))
+    infer = set(qemu.call_tree(elf, "ss_mlp_infer"))
+    runs = [qemu.count_instructions(stride_records(k), elf, ranges) for k in (2, 2 + n)]
+    def part(c: qemu.Counts, sel: set[str]) -> int:
         return sum(v.insns for name, v in c.ranges.items() if name in sel)
-    edge = set(ssqemu.call_tree(elf, "ss_app_on_edge"))
+    edge = set(qemu.call_tree(elf, "ss_app_on_edge"))
     poll = set(ranges) - edge
     d_edge = part(runs[1], edge) - part(runs[0], edge)
     d_poll = part(runs[1], poll) - part(runs[0], poll)
@@ -94,7 +92,7 @@ def stride_path(elf: Path, n: int) -> tuple[float, float, float]:
 
 def image_size(elf: Path) -> tuple[int, int]:
     """(flash, static RAM) bytes, the same split as the build's size report."""
-    out = subprocess.run([ssqemu.tool("arm-none-eabi-size"), "-A", "-d", str(elf)],
+    out = subprocess.run([qemu.tool("arm-none-eabi-size"), "-A", "-d", str(elf)],
                          capture_output=True, text=True, check=True).stdout
     sec = {p[0]: int(p[1]) for p in (ln.split() for ln in out.splitlines())
            if len(p) >= 3 and p[0].startswith(".") and p[1].isdigit()}
@@ -111,7 +109,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     if args.vectors < 1:
         ap.error("--vectors must be at least 1")
-    info = ssqemu.run_golden_host("I\n").split()
+    info = qemu.run_golden_host("I\n").split()
     model_id, n_layers, macs = int(info[1]), int(info[3]), int(info[4])
     records = vectors(args.vectors)
     print(f"model {model_id}: {n_layers} layers, {macs} MACs per inference; "
@@ -120,7 +118,7 @@ def main(argv: list[str] | None = None) -> None:
           f"{'inner loop/MAC':>15s}")
     costs: dict[str, Cost] = {}
     for label, image in VARIANTS:
-        c = measure(ssqemu.need(ssqemu.BUILD_FW / f"{image}.elf", "firmware"), records,
+        c = measure(qemu.need(qemu.BUILD_FW / f"{image}.elf", "firmware"), records,
                     args.vectors)
         costs[image] = c
         kern = f"{c.kernel / macs:11.2f}" if c.kernel else f"{'inlined':>11s}"
@@ -129,11 +127,11 @@ def main(argv: list[str] | None = None) -> None:
     dsp, ref = costs["slipsense_golden"], costs["slipsense_golden_portable_o2"]
     print(f"ratio portable / DSP: {ref.per_inference / dsp.per_inference:.2f}x per "
           f"inference, {ref.inner_per_mac / dsp.inner_per_mac:.2f}x in the inner loop")
-    edge, poll, inf = stride_path(ssqemu.GOLDEN_ELF, 20)
+    edge, poll, inf = stride_path(qemu.GOLDEN_ELF, 20)
     print(f"stride path (shipped core): ss_app_on_edge {edge:.0f} instr per edge; ss_app_poll at a "
           f"liftoff {poll:.0f} instr (of which ss_mlp_infer {inf:.0f}); at 168 MHz and 1 cycle "
           f"per instruction that poll is {poll / 168:.0f} us")
-    flash, ram = image_size(ssqemu.need(ssqemu.FLASH_ELF, "firmware"))
+    flash, ram = image_size(qemu.need(qemu.FLASH_ELF, "firmware"))
     print(f"flash image slipsense.elf: flash {flash} B (budget 32768, goal 16384), "
           f"static RAM {ram} B incl. stack (budget 8192, goal 4096)")
 

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import can
 
-from host import bus
-from host.decoder import decode_files
-from host.logread import LogFrame, read_log
-from host.synthetic import synthetic_run, write_log
+from slipsense.host.logger.decoder import decode_files
+from slipsense.host.logger.logread import LogFrame, read_log
+from slipsense.host.logger.synthetic import synthetic_run, write_log
+from slipsense.host.protocol import bus
 
 ROOT = Path(__file__).resolve().parents[1]
 STRIDES = 1500  # about 28 000 frames
@@ -51,7 +51,7 @@ def kill_window(tmp: Path, runs: int = 3) -> None:
         for r in range(runs):
             spec = f"udp_multicast:239.74.163.2:{40000 + uuid.uuid4().int % 20000}"
             out = tmp / f"kill{r}{suffix}"
-            proc = subprocess.Popen([sys.executable, "-m", "host.cli", "log", "--bus", spec,
+            proc = subprocess.Popen([sys.executable, "-m", "slipsense", "log", "--bus", spec,
                                      "--out", str(out)], cwd=ROOT, stderr=subprocess.DEVNULL)
             while not out.exists():
                 time.sleep(0.02)

@@ -2,7 +2,7 @@
 real-time delay from a liftoff edge to its frames on the bus, and how fast a killed node is
 reported lost. Needs build/host/slipsense_node (`make firmware-host`).
 
-Baseline in the same run: the SLIP stride map alone (hil_sim.batch.stride_batch, N = 1, plus the
+Baseline in the same run: the SLIP stride map alone (slip.batch.stride_batch, N = 1, plus the
 controller), which every closed-loop stride has to run once; the ratio says what the bus, the
 node and the robot's bookkeeping add on top of it.
 """
@@ -16,14 +16,14 @@ import time
 
 import numpy as np
 
-from hil_sim.batch import stride_batch
-from hil_sim.controller import ApexController
-from hil_sim.model import SlipParams
-from hil_sim.sil import SilRobot
-from hil_sim.sil_node import NodeProcess
-from hil_sim.sil_report import summarize
-from hil_sim.sil_scenario import DEFAULT_SCENARIO, load_scenario
-from host import bus as host_bus
+from slipsense.hil_sim.sil.node import NodeProcess
+from slipsense.hil_sim.sil.report import summarize
+from slipsense.hil_sim.sil.robot import SilRobot
+from slipsense.hil_sim.sil.scenario import DEFAULT_SCENARIO, load_scenario
+from slipsense.hil_sim.slip.batch import stride_batch
+from slipsense.hil_sim.slip.controller import ApexController
+from slipsense.hil_sim.slip.model import SlipParams
+from slipsense.host.protocol import bus as host_bus
 
 GROUP = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
 

@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 
-from hil_sim import reference
-from hil_sim.batch import stride_batch
-from hil_sim.controller import ApexController
-from hil_sim.model import (
+from slipsense.hil_sim.slip import reference
+from slipsense.hil_sim.slip.batch import stride_batch
+from slipsense.hil_sim.slip.controller import ApexController
+from slipsense.hil_sim.slip.model import (
     PHI_TD_MAX,
     PHI_TD_MIN,
     XDOT_RANGE,
@@ -27,7 +27,7 @@ from hil_sim.model import (
     SlipParams,
     TouchdownCommand,
 )
-from hil_sim.rollout import rollout
+from slipsense.hil_sim.slip.rollout import rollout
 
 
 def _sample(rng, n):

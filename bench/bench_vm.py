@@ -1,7 +1,7 @@
 """The vcan micro-VM's costs: boot to power-off, and a Python import inside it against the host.
 
 Each figure is the median wall time of --repeat runs of tests/vm/run.sh (which includes its cache
-check and QEMU's start); the in-VM Python cost is the run with `import host.bus` minus the empty
+check and QEMU's start); the in-VM Python cost is the run with `import protocol.bus` minus the empty
 run, against the same import on the host, in the same session. The load average is printed
 because under TCG every figure scales with the CPU the VM gets.
 Run: .venv/bin/python -m bench.bench_vm
@@ -22,7 +22,7 @@ from tqdm import tqdm
 REPO = Path(__file__).resolve().parents[1]
 RUN = REPO / "tests" / "vm" / "run.sh"
 PY = REPO / ".venv" / "bin" / "python"
-IMPORT = [str(PY), "-c", "import host.bus"]
+IMPORT = [str(PY), "-c", "import slipsense.host.protocol.bus"]
 
 
 def wall(cmd: list[str]) -> float:
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> None:
     med = {name: statistics.median(t) for name, t in times.items()}
     vm_import = med["vm import"] - med["vm empty"]
     print(f"load average (1 min) before/after: {load0:.2f} / {os.getloadavg()[0]:.2f}")
-    print(f"host: python -c 'import host.bus'         {med['host import']:7.2f} s")
+    print(f"host: python -c 'import host.protocol.bus'         {med['host import']:7.2f} s")
     print(f"VM (smp {args.smp}): run.sh true, boot to power-off {med['vm empty']:7.2f} s")
     print(f"VM: the same import, boot subtracted        {vm_import:7.2f} s")
     print(f"VM / host import time ratio                 {vm_import / med['host import']:7.1f} x")

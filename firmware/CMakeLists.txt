@@ -30,7 +30,7 @@ function(ss_sanitize target)
 endfunction()
 
 # The core: contact timing, fixed-point MLP, CRC-8, the application, and the CAN codec generated
-# from host/slipsense.dbc (committed in gen/; tests/test_codec_current.py keeps it current).
+# from host/protocol/slipsense.dbc (committed in gen/; tests/protocol/test_codec_current.py keeps it current).
 file(GLOB SS_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/core/src/*.c)
 add_library(ss_core STATIC ${SS_CORE_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/gen/slipsense.c)
 target_include_directories(ss_core PUBLIC
@@ -82,7 +82,6 @@ else()
 
   enable_testing()
   add_subdirectory(tests)
-  add_subdirectory(core/host_tools)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/port/posix/CMakeLists.txt)
     add_subdirectory(port/posix)
   endif()

@@ -1,2 +1,2 @@
-"""slipsense hil_sim: the damped SLIP model, the contact sensor, the dead-beat solver, the test
-controller and the SIL robot process."""
+"""slipsense.hil_sim: the SLIP physics (``slip``) and the SIL harness that plays it on the bus
+(``sil``)."""

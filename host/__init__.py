@@ -1,1 +1,2 @@
-"""slipsense host side: the CAN protocol (the DBC), the logger and the command-line tool."""
+"""slipsense.host: the CAN protocol (``protocol``: the DBC, the bus spec, frame checks), the
+logger (``logger``) and the ``slipsense`` command line."""

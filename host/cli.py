@@ -9,14 +9,35 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
+from slipsense import __version__, binaries
+
 # Modules that contribute subcommands, in the order they appear in --help.
-COMMAND_MODULES = ("hil_sim.cli", "model_export.cli", "host.log_cli", "hil_sim.sil_cli")
+COMMAND_MODULES = (
+    "slipsense.hil_sim.slip.cli",
+    "slipsense.model_export.cli",
+    "slipsense.host.logger.cli",
+    "slipsense.hil_sim.sil.cli",
+)
 
 
 class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2, no traceback."""
+
+
+def version_text() -> str:
+    """The package version, the checkout's `git describe` and the committed default's model id."""
+    from slipsense.model_export.estimator.card import code_version
+
+    model_id = "unknown"
+    root = binaries.checkout_root()
+    header = root / "firmware" / "models" / "model_default.h" if root else None
+    if header is not None and header.is_file():
+        m = re.search(r"#define SS_MODEL_DEFAULT_ID (0x[0-9A-Fa-f]+)u", header.read_text())
+        model_id = m.group(1) if m else model_id
+    return f"slipsense {__version__} (git {code_version()}, default model id {model_id})"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
             "says otherwise."
         ),
     )
+    parser.add_argument("--version", action="version", version=version_text())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:

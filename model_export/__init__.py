@@ -1,1 +1,2 @@
-"""slipsense model_export: dataset, training, quantization, integer reference and C exporter."""
+"""slipsense.model_export: the estimator (``estimator``), its fixed-point export to the firmware
+(``fixedpoint``) and the paper's evaluations (``report``)."""

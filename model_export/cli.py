@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from host.cli import CliError
+from slipsense.host.cli import CliError
 
 DEFAULT_DATASET = Path("build/dataset/dataset.npz")
 
@@ -25,7 +25,7 @@ def _hidden(text: str) -> list[int]:
 
 
 def _inputs(text: str) -> tuple[str, ...]:
-    from model_export.features import FOUR_INPUTS, HISTORY_INPUTS, check_inputs
+    from slipsense.model_export.estimator.features import FOUR_INPUTS, HISTORY_INPUTS, check_inputs
 
     presets = {"four": FOUR_INPUTS, "history": HISTORY_INPUTS}
     if text in presets:
@@ -41,7 +41,7 @@ def _params_args(p: argparse.ArgumentParser) -> None:
         "--beta",
         type=float,
         default=None,
-        help="leg stiffness k*L/(m*g) (default: hil_sim.model.SlipParams default)",
+        help="leg stiffness k*L/(m*g) (default: slipsense.hil_sim.slip.model.SlipParams default)",
     )
     p.add_argument(
         "--c-zeta", type=float, default=None, help="radial leg damping (default: SlipParams)"
@@ -52,7 +52,7 @@ def _params_args(p: argparse.ArgumentParser) -> None:
 
 
 def _params(args: argparse.Namespace):
-    from hil_sim.model import SlipParams
+    from slipsense.hil_sim.slip.model import SlipParams
 
     kw = {
         k: v
@@ -72,7 +72,7 @@ def _created_with() -> str:
 def cmd_dataset(args: argparse.Namespace) -> int:
     import time
 
-    from model_export.dataset import generate
+    from slipsense.model_export.estimator.dataset import generate
 
     if args.samples < 1:
         raise CliError(f"--samples must be >= 1, got {args.samples}")
@@ -89,8 +89,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from model_export.dataset import TYPICAL_SENSOR, load_dataset
-    from model_export.train import TrainConfig, train_on_dataset
+    from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR, load_dataset
+    from slipsense.model_export.estimator.train import TrainConfig, train_on_dataset
 
     try:
         ds = load_dataset(args.dataset)
@@ -123,8 +123,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
-    from model_export.card import ModelError
-    from model_export.estimate import CsvError, estimate_csv
+    from slipsense.model_export.estimator.card import ModelError
+    from slipsense.model_export.estimator.estimate import CsvError, estimate_csv
 
     try:
         if args.backend == "float":
@@ -147,9 +147,9 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
-# --- export and the integer estimate backends (helper E2: model_export/export.py, backends.py)
+# --- export and the integer estimate backends (fixedpoint.exporter, fixedpoint.backends)
 def _robot(args: argparse.Namespace):
-    from model_export.quantize import QuantizeError, Robot
+    from slipsense.model_export.fixedpoint.quantize import QuantizeError, Robot
 
     kw = {"leg_length": args.leg_length}
     if args.gravity is not None:
@@ -161,7 +161,7 @@ def _robot(args: argparse.Namespace):
 
 
 def _estimate_integer(args: argparse.Namespace) -> tuple[int, int]:
-    from model_export.backends import BackendError, estimate_csv
+    from slipsense.model_export.fixedpoint.backends import BackendError, estimate_csv
 
     try:
         return estimate_csv(
@@ -182,13 +182,13 @@ def _robot_args(p: argparse.ArgumentParser) -> None:
         "--gravity",
         type=float,
         default=None,
-        help="gravity g in m/s^2 (default hil_sim.units.G_STANDARD, 9.81)",
+        help="gravity g in m/s^2 (default slipsense.hil_sim.slip.units.G_STANDARD, 9.81)",
     )
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from model_export.card import ModelError, load_model
-    from model_export.export import ExportError, export_model
+    from slipsense.model_export.estimator.card import ModelError, load_model
+    from slipsense.model_export.fixedpoint.exporter import ExportError, export_model
 
     robot = _robot(args)
     try:
@@ -357,6 +357,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _robot_args(p)
     p.set_defaults(func=cmd_estimate)
     _register_export(subparsers)
-    from model_export.report.cli import register as _register_report  # helper E3
+    from slipsense.model_export.report.cli import register as _register_report
 
     _register_report(subparsers)

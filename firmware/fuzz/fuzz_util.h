@@ -1,6 +1,6 @@
 /* Shared helpers of the libFuzzer harnesses: a byte-stream reader over the fuzz input, the
  * invariant check that aborts (libFuzzer then saves the input as a crash), and an independent
- * bitwise CRC-8/SAE-J1850 (host/slipsense.dbc's check value) to judge the firmware's table one. */
+ * bitwise CRC-8/SAE-J1850 (host/protocol/slipsense.dbc's check value) to judge the firmware's table one. */
 #ifndef SS_FUZZ_UTIL_H
 #define SS_FUZZ_UTIL_H
 

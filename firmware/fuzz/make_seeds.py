@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 from can.interfaces.udp_multicast.utils import pack_message
 
-from host.protocol import encode
+from slipsense.host.protocol import encode
 
 CORPUS = Path(__file__).resolve().parent / "corpus"
 LEG_COMMAND = 0x100

@@ -3,7 +3,7 @@
  * n_in a multiple of 8 or not (the pair tail), odd n_out (the single-row tail), word-aligned
  * weights (LDRD) and weights at an odd halfword (LDR). The golden vectors only cover the default
  * model's shapes and alignment. Prints "kernel selftest: N layers, M mismatches" and exits 0
- * when M is 0. Run by tests/test_mlp_kernels_arm.py. */
+ * when M is 0. Run by tests/firmware/test_mlp_kernels_arm.py. */
 #include <stddef.h>
 #include <stdint.h>
 #include <string.h>

@@ -84,7 +84,7 @@ static const ss_can_frame_t *last_id(uint32_t id)
 }
 
 /* Frames encoded by host.protocol.encode (Python, cantools + its CRC), independent of this code;
- * tests/test_c_frames_python.py re-encodes each "py:" line and fails if the bytes drifted. */
+ * tests/protocol/test_c_frames_python.py re-encodes each "py:" line and fails if the bytes drifted. */
 /* py: LEG_COMMAND {"PhiTd": 1.9, "LegLengthTd": 0.95, "Stride": 3} counter=1 */
 static const uint8_t k_cmd_py_1[8] = {0x38, 0x4A, 0x1C, 0x25, 0x03, 0x00, 0x01, 0xD5};
 /* py: LEG_COMMAND {"PhiTd": 2.0, "LegLengthTd": 0.9, "Stride": 4} counter=2 */

@@ -1,5 +1,6 @@
-# Golden-vector runner (one source, host and ARM), host tests of the STM32 driver logic against
-# fake register blocks, and the QEMU instruction-count plugin (host build).
+# Firmware tools: the golden-vector runner (one source, host and ARM), ss_infer (the core's
+# inference as a CSV filter), host tests of the STM32 driver logic against fake register blocks,
+# and the QEMU instruction-count plugin (host build).
 set(SS_PORT_STM32_DIR ${PROJECT_SOURCE_DIR}/port/stm32f4)
 
 if(CMAKE_CROSSCOMPILING)
@@ -63,5 +64,15 @@ else()
   add_test(NAME test_stm32_drivers COMMAND test_stm32_drivers)
   set_tests_properties(test_stm32_drivers PROPERTIES TIMEOUT 60)
 
-  add_subdirectory(${PROJECT_SOURCE_DIR}/qemu ${CMAKE_BINARY_DIR}/qemu)
+  # ss_infer: the firmware's inference on raw CSV vectors (build/host/ss_infer), the firmware
+  # backend of `slipsense estimate` and the bit-exact tests' reference. Linked against the
+  # instrumented copy of the core (which includes models/model_default.c), so the bit-exact runs
+  # also run under ASan + UBSan when SLIPSENSE_SANITIZE is on.
+  add_executable(ss_infer ss_infer.c)
+  target_link_libraries(ss_infer PRIVATE ss_core_test)
+  target_compile_options(ss_infer PRIVATE ${SS_WARNINGS})
+  ss_sanitize(ss_infer)
+  set_target_properties(ss_infer PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+
+  add_subdirectory(qemu_plugin ${CMAKE_BINARY_DIR}/qemu)
 endif()

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from model_export.report.common import Context, Row, Section, fmt, new_figure, save_figure
+from slipsense.model_export.report.common import Context, Row, Section, fmt, new_figure, save_figure
 
 SAMPLES = {False: 40_000, True: 3_000}
 HIDDEN = {False: [32, 32], True: [8]}
@@ -20,8 +20,8 @@ MAX_EPOCHS = {False: 200, True: 5}
 
 
 def _tf_ablation(ctx: Context) -> dict[str, np.ndarray]:
-    from model_export.dataset import generate
-    from model_export.train import TrainConfig, fit, split_runners
+    from slipsense.model_export.estimator.dataset import generate
+    from slipsense.model_export.estimator.train import TrainConfig, fit, split_runners
 
     ds = generate(SAMPLES[ctx.quick], params=ctx.params, seed=ctx.seed + 11, progress=False)
     tr, va, te = split_runners(ds.runner, ctx.seed)
@@ -80,7 +80,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
             f"{fmt(tn['xdot']['mae'])}, {fmt(tn['y']['mae'])} typical noise",
             "four inputs only", ""))
     sec.text = (
-        f"T_f ablation: one dataset of {SAMPLES[ctx.quick]} strides (model_export.dataset."
+        f"T_f ablation: one dataset of {SAMPLES[ctx.quick]} strides (estimator.dataset."
         f"generate, seed {ctx.seed + 11}), split by runner, two {HIDDEN[ctx.quick]} networks "
         f"trained alike (at most {MAX_SECONDS[ctx.quick]:g} s each), noise-free test set. The "
         "history rows are the committed models' card metrics (basin and state-space rows above "

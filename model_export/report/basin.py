@@ -4,7 +4,7 @@ Rule (written into docs/results.md): start states on a regular grid over START_S
 controller's test region around TEST_POINT (fixed, not the estimator's training range: loops
 started at the training range's edge leave it in their first strides); each starts as
 a steady dead-beat gait (loop.WARMUP strides), then N_STRIDES strides under
-hil_sim.controller.ApexController towards the set-point TEST_POINT. A start state is in the basin
+slip.controller.ApexController towards the set-point TEST_POINT. A start state is in the basin
 (converged) when no stride failed (any hil_sim Failure) and the apex after the N_STRIDES-th
 controlled stride lies within TOL of the set-point in both x' and y. States without a dead-beat gait
 are not start states and count as outside for both. Basin area = converged fraction x range area.
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from model_export.report.common import (
+from slipsense.model_export.report.common import (
     TEST_POINT,
     Context,
     Row,
@@ -23,14 +23,14 @@ from model_export.report.common import (
     new_figure,
     save_figure,
 )
-from model_export.report.loop import run_loop
-from model_export.report.wide import WIDE_STATE
+from slipsense.model_export.report.loop import run_loop
+from slipsense.model_export.report.wide import WIDE_STATE
 
 N_STRIDES = 20
 TOL = 0.1
 WIDE_LABEL = "history, wide training range"
 # The paper's test region (the range the committed models were trained over before the default
-# moved to model_export.dataset.RANGES, which also holds the states these loops visit).
+# moved to model_export.estimator.dataset.RANGES, which also holds the states these loops visit).
 START_STATE = {"xdot": [1.0, 2.5], "y": [1.0, 1.6]}
 GRIDS = {False: ((25, 13), (49, 25)), True: ((7, 5), (11, 7))}  # (n_xdot, n_y) per resolution
 
@@ -64,8 +64,8 @@ def basin_map(
 
 
 def evaluate(ctx: Context, progress=None) -> Section:
-    from hil_sim.controller import ApexController
-    from hil_sim.deadbeat import deadbeat
+    from slipsense.hil_sim.slip.controller import ApexController
+    from slipsense.hil_sim.slip.deadbeat import deadbeat
 
     ctrl = ApexController(ctx.params, *TEST_POINT)
     sr = START_STATE
@@ -120,7 +120,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
         f"controller's test region, model_export.report.basin.START_STATE), each a steady "
         f"dead-beat gait for 2 strides (so the estimator has a steady gait's switch "
         f"measurements), then {N_STRIDES} strides of "
-        f"hil_sim.controller.ApexController towards the set-point x' = {TEST_POINT[0]}, "
+        f"hil_sim.slip.controller.ApexController towards the set-point x' = {TEST_POINT[0]}, "
         f"y = {TEST_POINT[1]}. Converged: no hil_sim failure in any stride and the final apex "
         f"within {TOL} of the set-point in x' and in y ({TOL} is the paper's accuracy bar: "
         f"with the typical sensor errors the loop settles a few hundredths off the set-point, "
@@ -128,7 +128,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
         f"start state, counts as outside. Area = converged fraction x {area:.2f} (range area). "
         f"Difference = (full - estimator) / full. The estimator commands touchdown i from its "
         f"prediction of apex i made at liftoff i-1, from an ideal switch or, where named, the "
-        f"typical sensor errors (model_export.dataset.TYPICAL_SENSOR). Training-range "
+        f"typical sensor errors (model_export.estimator.dataset.TYPICAL_SENSOR). Training-range "
         f"ablation: from the basin's edge the controller's first strides throw the runner up "
         f"to y ~ 3 and down to x' ~ 0.5, outside the start region; the estimator's training "
         f"range is x' {ctx.state_range['xdot']}, y {ctx.state_range['y']} (the history "

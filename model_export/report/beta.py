@@ -1,6 +1,6 @@
 """(b) Sensitivity to a model error: the true plant has beta + delta_beta, the estimator was
 made for beta. At the test point the plant runs its own dead-beat gait; the estimate is the
-inversion of the beta model under the steady-gait assumption (model_export.baseline.invert_steady,
+inversion of the beta model under the steady-gait assumption (estimator.baseline.invert_steady,
 exact on a steady gait: the best a four-input estimator made for beta can do there), and the
 trained networks, made for the project's beta."""
 
@@ -10,8 +10,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from model_export.features import FOUR_INPUTS, feature_matrix
-from model_export.report.common import (
+from slipsense.model_export.estimator.features import FOUR_INPUTS, feature_matrix
+from slipsense.model_export.report.common import (
     TEST_POINT,
     Context,
     Row,
@@ -38,7 +38,7 @@ def _measure(params, dbetas):
 
 
 def evaluate(ctx: Context, progress=None) -> Section:
-    from model_export.baseline import invert_steady
+    from slipsense.model_export.estimator.baseline import invert_steady
 
     betas, dbetas = BETAS[ctx.quick], DBETAS[ctx.quick]
     truth = np.array(TEST_POINT)

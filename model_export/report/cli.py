@@ -7,12 +7,12 @@ import shlex
 import sys
 from pathlib import Path
 
-from host.cli import CliError
+from slipsense.host.cli import CliError
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from model_export.card import ModelError
-    from model_export.report.run import make_context, run_report
+    from slipsense.model_export.estimator.card import ModelError
+    from slipsense.model_export.report.run import make_context, run_report
 
     try:
         ctx = make_context(args.model, args.four_model, args.out, args.quick, args.seed,
@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--wide-model", type=Path, default=None,
                    help="the training-range ablation's history model, trained over the closed "
                    "loop's range (default model_export/report/models/wide_history.json, made by "
-                   "`python -m model_export.report.wide`)")
+                   "`python -m slipsense.model_export.report.wide`)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the sensor noise, terrain and ablation dataset (default 0)")
     p.add_argument("--no-results", action="store_true",

@@ -9,12 +9,12 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from model_export.features import feature_matrix, window_features
+from slipsense.model_export.estimator.features import feature_matrix, window_features
 
 if TYPE_CHECKING:
-    from hil_sim.model import SlipParams
-    from hil_sim.rollout import Rollout
-    from hil_sim.sensor import SensorModel
+    from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.hil_sim.slip.rollout import Rollout
+    from slipsense.hil_sim.slip.sensor import SensorModel
 
 # The paper's test point and the controller's set-point.
 TEST_POINT = (1.6, 1.3)
@@ -105,10 +105,10 @@ class SteadyPolicy:
 def steady_rollout(params: SlipParams, xdot, y, n_strides: int = 3):
     """Dead-beat gaits at the states (xdot, y): (rollout, gait found mask).
 
-    States without a gait (hil_sim.deadbeat NO_GAIT) get NaN commands: their runners fail at once.
+    States without a gait (slip.deadbeat NO_GAIT) get NaN commands: their runners fail at once.
     """
-    from hil_sim.deadbeat import deadbeat
-    from hil_sim.rollout import rollout
+    from slipsense.hil_sim.slip.deadbeat import deadbeat
+    from slipsense.hil_sim.slip.rollout import rollout
 
     db = deadbeat(params, xdot, y)
     phi = np.where(db.ok, db.phi_td, np.nan)

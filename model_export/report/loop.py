@@ -1,11 +1,11 @@
 """The controller in closed loop with the true state or with the estimator.
 
-ClosedLoopPolicy is a hil_sim.rollout policy. Strides 0 .. warmup-1 run each runner's start
+ClosedLoopPolicy is a hil_sim.slip.rollout policy. Strides 0 .. warmup-1 run each runner's start
 command (its dead-beat gait, so the estimator has the measurements of a steady gait at the start
 state); from then on the test controller commands touchdown i from the true apex i, or from the
 estimator's prediction of apex i made at liftoff i-1 from the switch edges of strides i-2 and i-1
-(DESIGN.md section 2: what the firmware has at that moment). The policy only sees apex states, so
-it reruns the stride just done with hil_sim.batch.stride_batch to learn its event times (the same
+(docs/design.md: what the firmware has at that moment). The policy only sees apex states, so
+it reruns the stride just done with slip.batch.stride_batch to learn its event times (the same
 deterministic stride map rollout used; checked against the apex rollout hands over).
 """
 
@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model_export.features import window_features
-from model_export.report.common import Estimator, predict
+from slipsense.model_export.estimator.features import window_features
+from slipsense.model_export.report.common import Estimator, predict
 
 WARMUP = 2  # T_f,1 = t_td,1 - t_lo,0 and T_s,0 are the first complete history inputs
 
@@ -25,9 +25,9 @@ WARMUP = 2  # T_f,1 = t_td,1 - t_lo,0 and T_s,0 are the first complete history i
 class ClosedLoopPolicy:
     """policy(i, xdot, y) for M runners; estimator None means full state feedback.
 
-    controller: policy-like callable (i, xdot, y) -> (phi, zeta) (hil_sim.controller.ApexController)
+    controller: policy-like callable (i, xdot, y) -> (phi, zeta) (slip.controller.ApexController)
     start_phi, start_zeta: (M,) commands of the warm-up strides; ground: (M, n) heights or None;
-    sensor: hil_sim.sensor.SensorModel for the switch edges (None: ideal).
+    sensor: slipsense.hil_sim.slip.sensor.SensorModel for the switch edges (None: ideal).
     """
 
     def __init__(
@@ -56,7 +56,7 @@ class ClosedLoopPolicy:
         self.estimates: list[np.ndarray] = []  # (M, 2) estimate of apex i used at touchdown i
 
     def _record_last_stride(self, i: int, xdot: np.ndarray, y: np.ndarray) -> None:
-        from hil_sim.batch import stride_batch
+        from slipsense.hil_sim.slip.batch import stride_batch
 
         px, py, pphi, pzeta = self.prev
         h = 0.0 if self.ground is None else self.ground[:, i - 1]
@@ -101,7 +101,7 @@ class ClosedLoopPolicy:
 class LoopRun:
     """A closed-loop rollout and what the policy saw."""
 
-    rollout: object  # hil_sim.rollout.Rollout
+    rollout: object  # slipsense.hil_sim.slip.rollout.Rollout
     estimates: np.ndarray  # (M, n) x 2: estimate of apex i used at touchdown i
     start_ok: np.ndarray  # (M,) the start state has a dead-beat gait
 
@@ -120,10 +120,10 @@ def run_loop(
     """Closed loop from steady gaits at (xdot0, y0): WARMUP dead-beat strides, then control.
 
     Start states without a dead-beat gait are not run (they fail at stride 0, INVALID_INPUT).
-    start: a hil_sim.deadbeat.DeadbeatResult for (xdot0, y0) already solved (else solved here).
+    start: a hil_sim.slip.deadbeat.DeadbeatResult for (xdot0, y0) already solved (else solved here).
     """
-    from hil_sim.deadbeat import deadbeat
-    from hil_sim.rollout import rollout
+    from slipsense.hil_sim.slip.deadbeat import deadbeat
+    from slipsense.hil_sim.slip.rollout import rollout
 
     xdot0 = np.atleast_1d(np.asarray(xdot0, float))
     y0 = np.atleast_1d(np.asarray(y0, float))

@@ -6,7 +6,7 @@ import platform
 import time
 from pathlib import Path
 
-from model_export.report import (
+from slipsense.model_export.report import (
     ablations,
     basin,
     beta,
@@ -16,7 +16,7 @@ from model_export.report import (
     timing_bias,
     trajectory,
 )
-from model_export.report.common import Context, Section
+from slipsense.model_export.report.common import Context, Section
 
 EVALUATIONS = (state_space, beta, timing_bias, basin, trajectory, terrain, ablations)
 # Progress ticks per evaluation (basin: one per variant and resolution; terrain: per step size).
@@ -32,11 +32,11 @@ def make_context(
 ) -> Context:
     """Context for two models (card paths, committed names, or objects with inputs/predict);
     wide_model: the training-range ablation's model (default: report.wide's committed card)."""
-    from hil_sim.model import SlipParams
-    from hil_sim.sensor import SensorModel
-    from model_export.card import ModelError, load_model
-    from model_export.dataset import RANGES, TYPICAL_SENSOR
-    from model_export.report import wide
+    from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.hil_sim.slip.sensor import SensorModel
+    from slipsense.model_export.estimator.card import ModelError, load_model
+    from slipsense.model_export.estimator.dataset import RANGES, TYPICAL_SENSOR
+    from slipsense.model_export.report import wide
 
     wide_model = wide.card_path() if wide_model is None else wide_model
 
@@ -52,7 +52,7 @@ def make_context(
     if isinstance(wide_model, str | Path):
         if not Path(wide_model).is_file():
             raise ModelError(f"{wide_model}: model card not found (make it with "
-                             "`python -m model_export.report.wide`)")
+                             "`python -m slipsense.model_export.report.wide`)")
         wide_model = load_model(wide_model)
     return Context(params, models, names, state, typical, Path(out) / "figures", quick, seed,
                    wide_model)
@@ -63,7 +63,7 @@ def run_report(ctx: Context, results_md: Path | None, command: str,
     """Every evaluation in order; writes figures, and the results section if results_md."""
     from tqdm import tqdm
 
-    from model_export.card import code_version
+    from slipsense.model_export.estimator.card import code_version
 
     t0 = time.perf_counter()
     bar = tqdm(total=_ticks(ctx.quick), desc="report", unit="step", disable=not progress)

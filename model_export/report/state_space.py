@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from model_export.report.common import (
+from slipsense.model_export.report.common import (
     Context,
     Row,
     Section,
@@ -74,8 +74,8 @@ def evaluate(ctx: Context, progress=None) -> Section:
     sec.text = (
         f"{nx} x {ny} apex states over x' {sr['xdot']}, y {sr['y']}; {int(gait.sum())} have a "
         f"dead-beat gait (the others are blank). Each runs 3 strides under its dead-beat command "
-        f"(hil_sim.deadbeat); stride {STRIDE} is measured through the switch (noise-free, and with "
-        f"the typical sensor errors of model_export.dataset.TYPICAL_SENSOR) and estimated."
+        f"(slip.deadbeat); stride {STRIDE} is measured through the switch (noise-free, and with "
+        f"the typical sensor errors of estimator.dataset.TYPICAL_SENSOR) and estimated."
     )
     sec.data = {"clean": clean, "noisy": noisy, "gait": gait}
     return sec

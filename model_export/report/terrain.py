@@ -9,8 +9,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from model_export.report.common import TEST_POINT, Context, Row, Section, new_figure, save_figure
-from model_export.report.loop import WARMUP, run_loop
+from slipsense.model_export.report.common import (
+    TEST_POINT,
+    Context,
+    Row,
+    Section,
+    new_figure,
+    save_figure,
+)
+from slipsense.model_export.report.loop import WARMUP, run_loop
 
 STEPS = {False: (0.0, 0.1, 0.2, 0.25, 0.3, 0.35, 0.4, 0.5), True: (0.0, 0.3)}
 RUNNERS = {False: 300, True: 40}
@@ -18,8 +25,8 @@ N_STRIDES = 30
 
 
 def evaluate(ctx: Context, progress=None) -> Section:
-    from hil_sim.controller import ApexController
-    from hil_sim.deadbeat import deadbeat
+    from slipsense.hil_sim.slip.controller import ApexController
+    from slipsense.hil_sim.slip.deadbeat import deadbeat
 
     ctrl = ApexController(ctx.params, *TEST_POINT)
     steps, m = STEPS[ctx.quick], RUNNERS[ctx.quick]

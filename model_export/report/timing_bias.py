@@ -1,12 +1,12 @@
 """(c) Sensitivity to a timing bias on the switch edges: a force-threshold switch that closes b
-late and opens b early (hil_sim.sensor bias_td = +b, bias_lo = -b: stance 2b short, flight 2b
+late and opens b early (hil_sim.slip.sensor bias_td = +b, bias_lo = -b: stance 2b short, flight 2b
 long), and a switch whose touchdown edge alone is b late."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from model_export.report.common import (
+from slipsense.model_export.report.common import (
     TEST_POINT,
     Context,
     Row,
@@ -24,7 +24,7 @@ KINDS = {"threshold (td +b, lo -b)": (1.0, -1.0), "touchdown late (td +b)": (1.0
 
 
 def evaluate(ctx: Context, progress=None) -> Section:
-    from hil_sim.sensor import SensorModel
+    from slipsense.hil_sim.slip.sensor import SensorModel
 
     biases = BIASES[ctx.quick]
     ro, ok = steady_rollout(ctx.params, *TEST_POINT, 3)

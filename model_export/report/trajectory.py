@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from model_export.report.common import (
+from slipsense.model_export.report.common import (
     TEST_POINT,
     Context,
     Row,
@@ -13,14 +13,14 @@ from model_export.report.common import (
     new_figure,
     save_figure,
 )
-from model_export.report.loop import WARMUP, run_loop
+from slipsense.model_export.report.loop import WARMUP, run_loop
 
 START = (2.0, 1.2)
 N_STRIDES = 15
 
 
 def evaluate(ctx: Context, progress=None) -> Section:
-    from hil_sim.controller import ApexController
+    from slipsense.hil_sim.slip.controller import ApexController
 
     ctrl = ApexController(ctx.params, *TEST_POINT)
     runs = {"full state": run_loop(ctx.params, ctrl, *START, N_STRIDES)}

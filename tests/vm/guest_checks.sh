@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs inside the micro-VM (tests/test_vm_vcan.py boots it): records what the host-side test checks,
+# Runs inside the micro-VM (tests/vm/test_vm_vcan.py boots it): records what the host-side test checks,
 # one file per check in OUT ($1), so that one check failing does not hide the others.
 #   link.txt     vcan0's sysfs type, flags and MTU
 #   candump.txt  what candump printed for the frame cansend sent

@@ -1,6 +1,6 @@
-"""Runs inside the micro-VM: a python-can SocketCAN round trip on vcan0 through host.bus.open_bus.
+"""Runs inside the micro-VM: a python-can SocketCAN round trip on vcan0 through protocol.bus.
 
-Prints a JSON report on stdout; tests/test_vm_vcan.py asserts on it on the host side.
+Prints a JSON report on stdout; tests/vm/test_vm_vcan.py asserts on it on the host side.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import json
 
 import can
 
-from host.bus import default_bus_spec, open_bus
+from slipsense.host.protocol.bus import default_bus_spec, open_bus
 
 # (arbitration id, extended, data): a standard and an extended frame, full and empty payloads.
 FRAMES = [(0x180, False, bytes(range(8))), (0x1ABCDE0, True, b"\x5a\xa5"), (0x300, False, b"")]

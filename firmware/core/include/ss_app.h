@@ -8,7 +8,7 @@
  *                     PHASE_TIMING), sends NODE_STATUS + NODE_COUNTERS every heartbeat period and
  *                     checks for a stuck switch.
  * All times are microseconds of one 32-bit wrapping clock. Frames are packed with the codec
- * generated from host/slipsense.dbc (firmware/gen/slipsense.h). */
+ * generated from host/protocol/slipsense.dbc (firmware/gen/slipsense.h). */
 #ifndef SS_APP_H
 #define SS_APP_H
 

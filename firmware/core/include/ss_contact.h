@@ -1,11 +1,11 @@
-/* Stride timing from foot-switch edges (DESIGN.md section 2).
+/* Stride timing from foot-switch edges (docs/design.md).
  *
  * Edges in, strides out: at liftoff i the stride {T_f,i = t_td,i - t_lo,i-1,
  * T_s,i = t_lo,i - t_td,i} is complete. Times are a 32-bit wrapping microsecond timer; every
  * duration is an unsigned modular difference, so a wrap inside a stride is harmless (and flagged).
  *
  * Anomalies, each counted and flagged on the next stride that is emitted (flags accumulate
- * until then; the bits are PHASE_TIMING.Flags in host/slipsense.dbc):
+ * until then; the bits are PHASE_TIMING.Flags in host/protocol/slipsense.dbc):
  * - debounce: an edge that would end a phase shorter than debounce_us is a bounce: it and its
  *   partner (the edge back, within debounce_us) are dropped; one count per pair.
  * - missing edge: an edge that repeats the current state (two closes in a row, ...). The edge is

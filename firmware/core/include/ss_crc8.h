@@ -1,4 +1,4 @@
-/* CRC-8/SAE-J1850 and the slipsense frame check value (host/slipsense.dbc, top comment). */
+/* CRC-8/SAE-J1850 and the slipsense frame check value (host/protocol/slipsense.dbc, top comment). */
 #ifndef SS_CRC8_H
 #define SS_CRC8_H
 

@@ -1,5 +1,5 @@
 /* Fixed-point MLP engine. The arithmetic is docs/fixedpoint.md, to the bit; the Python integer
- * reference (model_export/qref.py) reproduces it. */
+ * reference (model_export/fixedpoint/qref.py) reproduces it. */
 #ifndef SS_MLP_H
 #define SS_MLP_H
 
@@ -19,7 +19,7 @@ extern "C" {
 #define SS_MLP_MAX_INPUTS 7u
 #define SS_MLP_N_OUTPUTS 4u
 
-/* Status bits, the same values as APEX_ESTIMATE.Status in host/slipsense.dbc. */
+/* Status bits, the same values as APEX_ESTIMATE.Status in host/protocol/slipsense.dbc. */
 #define SS_MLP_STATUS_OUT_OF_REGION 0x01u /* a raw input outside [in_min, in_max] */
 #define SS_MLP_STATUS_SATURATED 0x20u     /* a sat16 changed a value, or an output was clamped */
 

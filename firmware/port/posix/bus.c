@@ -24,7 +24,7 @@ bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len) {
             return ss_bus_open_udp(bus, SS_UDP_DEFAULT_GROUP, SS_UDP_DEFAULT_PORT, err, err_len);
         }
         if (*rest == ':' && rest[1] != '\0') {
-            /* GROUP, or IPv4 GROUP:PORT, or [IPv6]:PORT, the forms host/bus.py accepts */
+            /* GROUP, or IPv4 GROUP:PORT, or [IPv6]:PORT, the forms host/protocol/bus.py accepts */
             char group[64];
             unsigned long port = SS_UDP_DEFAULT_PORT;
             const char *g = rest + 1, *port_text = NULL;

@@ -1,0 +1,142 @@
+"""`slipsense sil`: run a SIL scenario: the firmware node, the robot and a recorder on one bus."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from slipsense.host.cli import CliError
+
+EXIT_CHECK = 1  # the run finished but did not show what it should (see the summary's last line)
+EXIT_NODE_LOST = 3
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sil",
+        help="software in the loop: the firmware node and the SLIP robot on a CAN bus",
+        description=(
+            "Runs a scenario in the loop: starts the SIL firmware node (build/host/slipsense_node, "
+            "`make firmware-host` builds it), plays the SLIP robot against it on the bus (contact "
+            "edges out, estimates in, the test controller on the estimate or the true state, leg "
+            "commands out, the true apex in SIM_TRUTH_APEX frames), optionally records the bus, "
+            "and prints a summary: estimate error, convergence, frame counts, lost frames, node "
+            "health. Exit status 0 when the run shows what it must (converged, every estimate "
+            f"answered, one node), {EXIT_CHECK} when it does not, {EXIT_NODE_LOST} when the node "
+            "was lost, 2 on bad input."
+        ),
+    )
+    p.add_argument("--bus", default=None, metavar="SPEC",
+                   help="socketcan:IFACE, udp_multicast, udp_multicast:GROUP (see `slipsense log "
+                   "--help`); default: socketcan:vcan0 when it exists, else udp_multicast")
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
+                   help="scenario TOML (default: hil_sim/sil/scenarios/default.toml, the paper's "
+                   "test point x' = 1.6, y = 1.3, 100 strides); docs/sil.md lists every key")
+    p.add_argument("--strides", type=int, default=None, metavar="N",
+                   help="override the scenario's stride count")
+    p.add_argument("--mode", choices=("estimate", "truth"), default=None,
+                   help="override what the controller acts on: the node's estimates or the true "
+                   "state")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default=None,
+                   help="override the clock: lockstep (simulated time in the frames, "
+                   "deterministic) or realtime (edges paced on the wall clock)")
+    p.add_argument("--node", type=Path, default=None, metavar="PATH",
+                   help="the node binary to start (default: slipsense_node in "
+                   "$SLIPSENSE_BUILD_DIR, else in the checkout's build/host)")
+    p.add_argument("--no-node", action="store_true",
+                   help="start no node: use one already on the bus (started by hand, or a board)")
+    p.add_argument("--boot-id", type=int, default=None, metavar="N",
+                   help="BootId for the node started here (default: drawn by the node)")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE",
+                   help="record the bus to FILE (.log, .asc, .blf, .csv: as `slipsense log`)")
+    p.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="write the run's figure (estimate vs truth, phase times, status flags; "
+                   "`slipsense plot` of the recording); needs --record")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE",
+                   help="write the summary as JSON")
+    p.add_argument("--strides-csv", type=Path, default=None, metavar="FILE",
+                   help="write one CSV row per stride: truth, command, edge times, the node's "
+                   "estimate, prediction and phase times, and their raw frame bytes")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_sil)
+
+
+def _scenario(args: argparse.Namespace):
+    from dataclasses import replace
+
+    from slipsense.hil_sim.sil.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+
+    try:
+        scn = load_scenario(args.scenario or DEFAULT_SCENARIO)
+    except ScenarioError as exc:
+        raise CliError(str(exc)) from None
+    if args.strides is not None:
+        if args.strides < 2:
+            raise CliError(f"--strides must be >= 2, got {args.strides}")
+        scn = replace(scn, strides=args.strides)
+    if args.mode is not None:
+        scn = replace(scn, mode=args.mode)
+    if args.clock is not None:
+        scn = replace(scn, clock_mode=args.clock)
+    return scn
+
+
+def _sil(args: argparse.Namespace) -> int:
+    from contextlib import ExitStack
+
+    import can
+
+    from slipsense.hil_sim.sil.node import NodeProcess, NodeStartError
+    from slipsense.hil_sim.sil.recorder import BusRecorder
+    from slipsense.hil_sim.sil.report import summarize, write_strides_csv
+    from slipsense.hil_sim.sil.robot import SilRobot
+    from slipsense.host.logger import decoder, runplot
+    from slipsense.host.protocol import bus as host_bus
+
+    scn = _scenario(args)
+    if args.plot is not None and args.record is None:
+        raise CliError("--plot needs --record FILE (the figure is drawn from the recording)")
+    if args.boot_id is not None and not 0 <= args.boot_id <= 255:
+        raise CliError(f"--boot-id must be 0..255, got {args.boot_id}")
+    spec = args.bus or host_bus.default_bus_spec()
+    try:
+        host_bus.parse_bus_spec(spec)
+    except ValueError as exc:
+        raise CliError(f"--bus: {exc}") from None
+    try:
+        with ExitStack() as stack:
+            if args.record is not None:
+                stack.enter_context(BusRecorder(spec, args.record))
+            if not args.no_node:
+                node = NodeProcess(spec, lockstep=scn.clock_mode == "lockstep",
+                                   binary=args.node, boot_id=args.boot_id)
+                stack.enter_context(node)
+            can_bus = stack.enter_context(host_bus.open_bus(spec))
+            try:
+                robot = SilRobot(scn, can_bus, bus_name=spec)
+            except ValueError as exc:  # e.g. no dead-beat gait at the set-point
+                raise CliError(f"scenario {scn.name}: {exc}") from None
+            run = robot.run(progress=not args.quiet)
+    except (NodeStartError, RuntimeError) as exc:
+        raise CliError(str(exc)) from None
+    except (OSError, ValueError, can.CanError) as exc:
+        raise CliError(f"--bus {spec}: {exc}") from None
+    summary = summarize(run)
+    print(summary.text())
+    if args.json is not None:
+        summary.to_json(args.json)
+    if args.strides_csv is not None:
+        write_strides_csv(run, args.strides_csv)
+    if args.plot is not None:
+        result = decoder.decode_files([args.record], progress=False)
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        plot = runplot.plot_run(result.rows, args.plot, title=f"slipsense sil: {scn.name}",
+                                rejects=len(result.rejects))
+        print(f"plot: {plot.text()} -> {args.plot}")
+    if args.record is not None:
+        print(f"recording: {args.record}")
+    sys.stdout.flush()
+    if run.node_lost is not None:
+        return EXIT_NODE_LOST
+    return 0 if summary.ok else EXIT_CHECK

@@ -1,0 +1,208 @@
+"""Summary of a SIL run: estimate error, convergence, frame counts, lost frames, node health."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from slipsense.hil_sim.sil.robot import SilRun
+from slipsense.hil_sim.slip.model import Failure
+
+
+def _rms(v: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(v**2))) if v.size else math.nan
+
+
+def _max(v: np.ndarray) -> float:
+    return float(np.max(np.abs(v))) if v.size else math.nan
+
+
+@dataclass
+class SilSummary:
+    scenario: str
+    bus: str
+    clock: str
+    mode: str
+    strides_planned: int
+    strides_run: int
+    wall_s: float
+    strides_per_s: float
+    failure: str  # the simulator's failure word, "" if none
+    # estimate of apex i vs the true apex i (SI units: m/s, m)
+    estimates: int
+    est_xdot_rms: float
+    est_xdot_max: float
+    est_y_rms: float
+    est_y_max: float
+    # prediction of apex i+1 vs the true apex i+1
+    pred_xdot_rms: float
+    pred_y_rms: float
+    # convergence of the true apex to the set-point (non-dimensional)
+    final_xdot: float
+    final_y: float
+    final_distance: float
+    converged: bool
+    converged_at: int | None  # first stride from which the apex stays within tolerance
+    controlled_on: dict[str, int]
+    # frames and link
+    frames_sent: dict[str, int]
+    frames_received: dict[str, int]
+    lost: int
+    duplicated: int
+    out_of_order: int
+    rejected: dict[str, int]
+    missing_responses: int
+    stale_frames: int
+    injected: dict[str, int]
+    # node
+    boot_ids: list[int]
+    model_ids: list[int]
+    second_node: bool
+    node_lost: str | None
+    node_counters: dict[str, int]
+    flagged_estimates: int
+    extra: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """A run that shows what the SIL must show: converged, all answers, one node, alive."""
+        return (self.converged and not self.failure and self.node_lost is None
+                and not self.second_node and self.missing_responses == 0)
+
+    def to_json(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(asdict(self), indent=2, sort_keys=True) + "\n")
+
+    def text(self) -> str:
+        sent = ", ".join(f"{k} {v}" for k, v in sorted(self.frames_sent.items()))
+        recv = ", ".join(f"{k} {v}" for k, v in sorted(self.frames_received.items()))
+        rej = ", ".join(f"{k} {v}" for k, v in sorted(self.rejected.items()) if v) or "none"
+        conv = (f"converged at stride {self.converged_at}" if self.converged
+                else "NOT converged")
+        lines = [
+            f"scenario {self.scenario} on {self.bus} ({self.clock}, controller on {self.mode}): "
+            f"{self.strides_run}/{self.strides_planned} strides in {self.wall_s:.2f} s "
+            f"({self.strides_per_s:.0f} strides/s)",
+            f"estimate error over {self.estimates} strides: x' RMS {self.est_xdot_rms:.4f} m/s "
+            f"(max {self.est_xdot_max:.4f}), y RMS {self.est_y_rms:.4f} m (max "
+            f"{self.est_y_max:.4f}); prediction RMS x' {self.pred_xdot_rms:.4f} m/s, "
+            f"y {self.pred_y_rms:.4f} m",
+            f"convergence: final apex x' = {self.final_xdot:.4f}, y = {self.final_y:.4f} "
+            f"(distance {self.final_distance:.4f} to the set-point), {conv}; commands from "
+            + ", ".join(f"{k} {v}" for k, v in sorted(self.controlled_on.items())),
+            f"frames sent: {sent}",
+            f"frames received: {recv}",
+            f"lost frames {self.lost}, duplicated {self.duplicated}, out of order "
+            f"{self.out_of_order}, rejected: {rej}; missing responses {self.missing_responses}, "
+            f"stale {self.stale_frames}"
+            + (f"; injected {self.injected}" if any(self.injected.values()) else ""),
+            f"node: boot id(s) {self.boot_ids}, model id(s) "
+            f"{[f'0x{m:04x}' for m in self.model_ids]}, {self.flagged_estimates} estimates "
+            f"with status flags, counters {self.node_counters or 'none heard'}",
+        ]
+        if self.second_node:
+            lines.append(f"SECOND NODE on the bus: BootIds {self.boot_ids}")
+        if self.node_lost:
+            lines.append(f"NODE LOST: {self.node_lost}")
+        if self.failure:
+            lines.append(f"SIMULATOR FAILURE: {self.failure}")
+        lines.append("result: " + ("OK" if self.ok else "CHECK"))
+        return "\n".join(lines)
+
+
+def summarize(run: SilRun) -> SilSummary:
+    scn = run.scenario
+    recs = run.records
+    L = scn.robot.leg_length_m
+    v = math.sqrt(scn.robot.gravity * L)
+    xd = np.array([r.xdot for r in recs]) * v
+    yd = np.array([r.y for r in recs]) * L
+    est_x = np.array([r.est("APEX_ESTIMATE", "Xdot") for r in recs])
+    est_y = np.array([r.est("APEX_ESTIMATE", "Y") for r in recs])
+    have = np.isfinite(est_x)
+    pr_x = np.array([r.est("APEX_PREDICTION", "XdotNext") for r in recs])[:-1]
+    pr_y = np.array([r.est("APEX_PREDICTION", "YNext") for r in recs])[:-1]
+    have_p = np.isfinite(pr_x)
+    dx_p = (pr_x - xd[1:])[have_p]
+    dy_p = (pr_y - yd[1:])[have_p]
+    fail = next((Failure(r.failure).word for r in recs if r.failure), "")
+    ok_recs = [r for r in recs if not r.failure]
+    dist = np.array([math.hypot(r.xdot - scn.setpoint.xdot, r.y - scn.setpoint.y)
+                     for r in ok_recs])
+    inside = dist <= scn.tolerance
+    converged_at = None
+    if inside.size and inside[-1]:
+        outside = np.flatnonzero(~inside)
+        converged_at = int(outside[-1] + 1) if outside.size else 0
+    finished = len(ok_recs) == scn.strides and run.node_lost is None
+    final = ok_recs[-1] if ok_recs else None
+    sources: dict[str, int] = {}
+    for r in recs:
+        sources[r.control_source] = sources.get(r.control_source, 0) + 1
+    w = run.watch
+    status = [r.response["APEX_ESTIMATE"].raw["Status"] for r in recs
+              if "APEX_ESTIMATE" in r.response]
+    return SilSummary(
+        scenario=scn.name, bus=run.bus, clock=scn.clock_mode, mode=scn.mode,
+        strides_planned=scn.strides, strides_run=len(recs), wall_s=run.wall_s,
+        strides_per_s=len(recs) / run.wall_s if run.wall_s > 0 else math.nan,
+        failure=fail,
+        estimates=int(have.sum()),
+        est_xdot_rms=_rms((est_x - xd)[have]), est_xdot_max=_max((est_x - xd)[have]),
+        est_y_rms=_rms((est_y - yd)[have]), est_y_max=_max((est_y - yd)[have]),
+        pred_xdot_rms=_rms(dx_p), pred_y_rms=_rms(dy_p),
+        final_xdot=final.xdot if final else math.nan, final_y=final.y if final else math.nan,
+        final_distance=float(dist[-1]) if dist.size else math.nan,
+        converged=bool(finished and converged_at is not None), converged_at=converged_at,
+        controlled_on=sources,
+        frames_sent=dict(run.sent), frames_received=dict(w.received),
+        lost=w.checker.gaps.lost, duplicated=w.checker.gaps.duplicated,
+        out_of_order=w.checker.gaps.out_of_order,
+        rejected={**{k: v for k, v in w.checker.counts.items() if k != "counter_gap"},
+                  **({"malformed_datagram": w.malformed} if w.malformed else {})},
+        missing_responses=run.missing_responses, stale_frames=run.stale_frames,
+        injected=asdict(run.injector.counts),
+        boot_ids=list(w.boot_ids), model_ids=sorted(w.model_ids), second_node=w.second_node,
+        node_lost=run.node_lost, node_counters=dict(w.last_counters),
+        flagged_estimates=sum(1 for s in status if s),
+    )
+
+
+STRIDE_COLUMNS = (
+    "stride", "xdot", "y", "h", "control_source", "phi_td", "zeta_td", "phi_raw", "leg_raw",
+    "t_td_us", "t_lo_us", "failure", "est_xdot", "est_y", "pred_xdot_next", "pred_y_next",
+    "status", "t_flight", "t_stance", "estimate_hex", "prediction_hex", "timing_hex",
+)
+
+
+def write_strides_csv(run: SilRun, path: Path) -> None:
+    """One row per stride: the truth (non-dimensional), the command, the edges sent, and the
+    node's answer in SI units and as the raw frame bytes (comparable across buses)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(STRIDE_COLUMNS)
+        for r in run.records:
+            resp = r.response
+
+            def hexdata(name: str, resp=resp) -> str:
+                return resp[name].data.hex() if name in resp else ""
+
+            status = resp["APEX_ESTIMATE"].raw["Status"] if "APEX_ESTIMATE" in resp else ""
+            w.writerow([
+                r.index, f"{r.xdot:.12g}", f"{r.y:.12g}", f"{r.h:.12g}", r.control_source,
+                f"{r.phi_td:.12g}", f"{r.zeta_td:.12g}", r.cmd_raw[0], r.cmd_raw[1], r.t_td_us,
+                r.t_lo_us, Failure(r.failure).word,
+                *(f"{v:.6g}" if math.isfinite(v) else "" for v in (
+                    r.est("APEX_ESTIMATE", "Xdot"), r.est("APEX_ESTIMATE", "Y"),
+                    r.est("APEX_PREDICTION", "XdotNext"), r.est("APEX_PREDICTION", "YNext"))),
+                status,
+                *(f"{v:.6f}" if math.isfinite(v) else "" for v in (
+                    r.est("PHASE_TIMING", "TFlight"), r.est("PHASE_TIMING", "TStance"))),
+                hexdata("APEX_ESTIMATE"), hexdata("APEX_PREDICTION"), hexdata("PHASE_TIMING"),
+            ])

@@ -1,0 +1,111 @@
+"""CSV in/out for `slipsense stride`: one stride per row through the batch path.
+
+Input columns xdot, y, phi_td, zeta_td and optionally h (ground height of that touchdown), in any
+order; output columns t_fall, t_stance, t_rise, xdot_next, y_next, failure (empty or a Failure
+word; undefined numbers of a failed stride are "nan"). Bad input raises ValueError naming the file,
+line and field, and nothing is written.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from slipsense.hil_sim.slip.batch import stride_batch
+from slipsense.hil_sim.slip.model import (
+    ApexState,
+    Failure,
+    SlipParams,
+    TouchdownCommand,
+    check_finite,
+)
+
+IN_REQUIRED = ("xdot", "y", "phi_td", "zeta_td")
+IN_OPTIONAL = ("h",)
+OUT_COLUMNS = ("t_fall", "t_stance", "t_rise", "xdot_next", "y_next", "failure")
+CHUNK = 20_000  # rows per batch call (and per progress-bar tick)
+
+
+def read_strides(path: Path) -> dict[str, np.ndarray]:
+    """Parse and validate the input CSV; arrays keyed by column (h filled with 0 when absent)."""
+    try:
+        f = open(path, newline="")
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read: {exc.strerror}") from None
+    with f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            raise ValueError(f"{path}: empty file, expected a header {','.join(IN_REQUIRED)}[,h]")
+        header = [c.strip() for c in header]
+        missing = [c for c in IN_REQUIRED if c not in header]
+        unknown = [c for c in header if c not in IN_REQUIRED + IN_OPTIONAL]
+        if missing:
+            raise ValueError(f"{path} line 1: missing column(s) {', '.join(missing)}")
+        if unknown:
+            raise ValueError(f"{path} line 1: unknown column(s) {', '.join(unknown)}")
+        if len(set(header)) != len(header):
+            raise ValueError(f"{path} line 1: a column appears twice")
+        cols: dict[str, list[float]] = {c: [] for c in IN_REQUIRED + IN_OPTIONAL}
+        for row in reader:
+            where = f"{path} line {reader.line_num}"
+            if not row or all(not c.strip() for c in row):
+                continue  # blank line
+            if len(row) != len(header):
+                raise ValueError(f"{where}: expected {len(header)} fields, got {len(row)}")
+            raw = dict(zip(header, row, strict=True))
+            try:
+                vals = {c: check_finite(c, raw[c].strip()) for c in header}
+                ApexState(vals["xdot"], vals["y"])
+                TouchdownCommand(vals["phi_td"], vals["zeta_td"])
+            except ValueError as exc:
+                raise ValueError(f"{where}, field {exc}") from None
+            for c in cols:
+                cols[c].append(vals.get(c, 0.0))
+    return {c: np.asarray(v, dtype=float) for c, v in cols.items()}
+
+
+def _fmt(v: float) -> str:
+    return repr(float(v)) if np.isfinite(v) else "nan"
+
+
+def write_results(path: Path, results: dict[str, np.ndarray]) -> None:
+    """Write atomically: a temporary file in the target folder, renamed when complete."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(OUT_COLUMNS)
+            n = len(results["failure"])
+            for i in range(n):
+                nums = [_fmt(results[c][i]) for c in OUT_COLUMNS[:-1]]
+                w.writerow(nums + [Failure(int(results["failure"][i])).word])
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def run_strides(
+    params: SlipParams, rows: dict[str, np.ndarray], progress: bool = True
+) -> dict[str, np.ndarray]:
+    """The batch path over all rows, in chunks, with a progress bar for large files."""
+    from tqdm import tqdm
+
+    n = len(rows["xdot"])
+    out = {c: np.empty(n) for c in OUT_COLUMNS[:-1]}
+    out["failure"] = np.zeros(n, dtype=np.int8)
+    with tqdm(total=n, unit="stride", disable=not progress or n <= CHUNK) as bar:
+        for s in range(0, n, CHUNK):
+            sl = slice(s, s + CHUNK)
+            b = stride_batch(params, rows["xdot"][sl], rows["y"][sl], rows["phi_td"][sl],
+                             rows["zeta_td"][sl], rows["h"][sl])
+            for c in out:
+                out[c][sl] = getattr(b, c)
+            bar.update(len(b))
+    return out

@@ -1,0 +1,259 @@
+"""Model files: a JSON model card plus a torch state_dict, and the loader everyone uses.
+
+A model named NAME is two files side by side: NAME.json (the card) and NAME.pt (the weights of an
+``nn.Sequential`` of Linear and ReLU layers, last layer Linear). The network maps normalized
+inputs to normalized outputs:
+
+    out = net((x - input_mean) / input_std) * output_std + output_mean
+
+torch is imported inside the functions that need it, so importing this module stays cheap.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from slipsense.model_export.estimator.features import OUTPUTS, check_inputs
+
+if TYPE_CHECKING:
+    import torch
+
+CARD_VERSION = 1
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # the committed models
+DEFAULT_MODEL = "default"
+
+# Keys every card must have, and the vector keys whose length must match inputs / outputs.
+REQUIRED_KEYS = (
+    "name",
+    "version",
+    "code_version",
+    "created_with",
+    "inputs",
+    "outputs",
+    "hidden",
+    "activation",
+    "input_mean",
+    "input_std",
+    "output_mean",
+    "output_std",
+    "input_min",
+    "input_max",
+    "params",
+    "weights_file",
+    "weights_sha256",
+)
+INPUT_VECTORS = ("input_mean", "input_std", "input_min", "input_max")
+OUTPUT_VECTORS = ("output_mean", "output_std")
+
+# The firmware's status bit for "input outside the trained region" (host/protocol/slipsense.dbc,
+# APEX_ESTIMATE.Status comment); the host estimator sets the same bit.
+STATUS_OUT_OF_REGION = 1
+
+
+class ModelError(ValueError):
+    """A file that is not a valid slipsense model, with a message naming the file and field."""
+
+
+def code_version() -> str:
+    """`git describe` of the checkout, or "unknown" outside a git checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--tags"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def build_mlp(n_in: int, hidden: list[int], n_out: int) -> torch.nn.Sequential:
+    """The estimator's network: Linear/ReLU pairs for each hidden width, then a Linear."""
+    import torch
+
+    layers: list[torch.nn.Module] = []
+    width = n_in
+    for h in hidden:
+        layers += [torch.nn.Linear(width, h), torch.nn.ReLU()]
+        width = h
+    layers.append(torch.nn.Linear(width, n_out))
+    return torch.nn.Sequential(*layers)
+
+
+@dataclass
+class LoadedModel:
+    """A model card with its network; ``predict`` works in physical non-dimensional units."""
+
+    card: dict[str, Any]
+    net: torch.nn.Sequential
+    card_path: Path
+
+    @property
+    def name(self) -> str:
+        return str(self.card["name"])
+
+    @property
+    def inputs(self) -> tuple[str, ...]:
+        return tuple(self.card["inputs"])
+
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        return tuple(self.card["outputs"])
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """(N, n_inputs) features in card order -> (N, 4) outputs (xdot, y, xdot_next, y_next)."""
+        import torch
+
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != len(self.inputs):
+            raise ValueError(
+                f"model {self.name!r} takes {len(self.inputs)} inputs {list(self.inputs)}, "
+                f"got an array of shape {X.shape}"
+            )
+        c = self.card
+        xn = (X - np.asarray(c["input_mean"])) / np.asarray(c["input_std"])
+        with torch.no_grad():
+            yn = self.net(torch.from_numpy(xn.astype(np.float32))).numpy().astype(np.float64)
+        return yn * np.asarray(c["output_std"]) + np.asarray(c["output_mean"])
+
+    def status(self, X: np.ndarray) -> np.ndarray:
+        """uint8 status per row: STATUS_OUT_OF_REGION where any input lies outside the trained
+        region [input_min, input_max] (or is not finite), else 0."""
+        X = np.asarray(X, dtype=np.float64)
+        lo, hi = np.asarray(self.card["input_min"]), np.asarray(self.card["input_max"])
+        inside = np.all((X >= lo) & (X <= hi), axis=1)
+        return np.where(inside, 0, STATUS_OUT_OF_REGION).astype(np.uint8)
+
+
+def resolve_card_path(model: str | Path) -> Path:
+    """A model given as a card path, a weights path, or a bare name in model_export/models/."""
+    p = Path(model)
+    if p.suffix == ".pt":
+        p = p.with_suffix(".json")
+    elif p.suffix != ".json":
+        if p.parent == Path(".") and not p.exists():
+            p = MODELS_DIR / f"{p.name}.json"
+        else:
+            p = p.with_suffix(".json")
+    return p
+
+
+def _check_card(card: Any, path: Path) -> dict[str, Any]:
+    if not isinstance(card, dict):
+        raise ModelError(f"{path}: not a model card (top level is not a JSON object)")
+    missing = [k for k in REQUIRED_KEYS if k not in card]
+    if missing:
+        raise ModelError(f"{path}: not a model card: missing key(s) {missing}")
+    try:
+        check_inputs(card["inputs"])
+    except (ValueError, TypeError) as exc:
+        raise ModelError(f"{path}: field 'inputs': {exc}") from None
+    if list(card["outputs"]) != list(OUTPUTS):
+        raise ModelError(f"{path}: field 'outputs' must be {list(OUTPUTS)}, got {card['outputs']}")
+    if card["activation"] != "relu":
+        raise ModelError(f"{path}: field 'activation': only 'relu' is supported")
+    if not (
+        isinstance(card["hidden"], list)
+        and all(isinstance(h, int) and h > 0 for h in card["hidden"])
+    ):
+        raise ModelError(f"{path}: field 'hidden' must be a list of positive integers")
+    for keys, n, what in (
+        (INPUT_VECTORS, len(card["inputs"]), "inputs"),
+        (OUTPUT_VECTORS, len(OUTPUTS), "outputs"),
+    ):
+        for k in keys:
+            v = card[k]
+            if not (
+                isinstance(v, list) and len(v) == n and all(isinstance(e, int | float) for e in v)
+            ):
+                raise ModelError(
+                    f"{path}: field {k!r} must be a list of {n} numbers (one per {what})"
+                )
+            if not np.all(np.isfinite(v)):
+                raise ModelError(f"{path}: field {k!r} has a non-finite entry")
+    for k in ("input_std", "output_std"):
+        if min(card[k]) <= 0:
+            raise ModelError(f"{path}: field {k!r} must be positive")
+    return card
+
+
+def load_model(model: str | Path) -> LoadedModel:
+    """Load a model from its card path (NAME.json), weights path (NAME.pt) or a committed name.
+
+    Raises ModelError with the file and field for anything that is not a valid model.
+    """
+    import torch
+
+    path = resolve_card_path(model)
+    if not path.is_file():
+        raise ModelError(f"{path}: model card not found")
+    try:
+        card = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ModelError(f"{path}: not a model card (not UTF-8 text)") from None
+    except json.JSONDecodeError as exc:
+        raise ModelError(
+            f"{path}: not a model card (invalid JSON at line {exc.lineno}: {exc.msg})"
+        ) from None
+    card = _check_card(card, path)
+    weights = path.parent / str(card["weights_file"])
+    if not weights.is_file():
+        raise ModelError(f"{path}: weights file {weights} not found (field 'weights_file')")
+    if file_sha256(weights) != card["weights_sha256"]:
+        raise ModelError(f"{weights}: sha256 does not match the card's 'weights_sha256'")
+    try:
+        state = torch.load(weights, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a corrupt file
+        raise ModelError(
+            f"{weights}: not a torch state_dict ({type(exc).__name__}: {exc})"
+        ) from None
+    if not isinstance(state, dict):
+        raise ModelError(f"{weights}: not a torch state_dict")
+    net = build_mlp(len(card["inputs"]), list(card["hidden"]), len(OUTPUTS))
+    try:
+        net.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()
+        detail = " ".join(line.strip() for line in first[:4])
+        raise ModelError(
+            f"{weights}: weights do not match the card (inputs {len(card['inputs'])}, hidden "
+            f"{card['hidden']}, outputs {len(OUTPUTS)}): {detail}"
+        ) from None
+    net.eval()
+    return LoadedModel(card=card, net=net, card_path=path)
+
+
+def save_model(net: torch.nn.Sequential, card: dict[str, Any], directory: Path) -> Path:
+    """Write NAME.pt and NAME.json into directory (card gets weights_file/sha256); return the
+    card path."""
+    import torch
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    name = str(card["name"])
+    weights = directory / f"{name}.pt"
+    state = {k: v.detach().clone().contiguous() for k, v in net.state_dict().items()}
+    torch.save(state, weights)
+    card = dict(
+        card,
+        version=card.get("version", CARD_VERSION),
+        weights_file=weights.name,
+        weights_sha256=file_sha256(weights),
+    )
+    path = directory / f"{name}.json"
+    _check_card(card, path)
+    path.write_text(json.dumps(card, indent=2) + "\n", encoding="utf-8")
+    return path

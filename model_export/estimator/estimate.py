@@ -1,0 +1,94 @@
+"""`slipsense estimate`: apex estimates for a CSV of switch measurements and commands.
+
+Input: a header line naming at least the model's inputs (estimator.features; extra columns
+are ignored), then one row per stride. Output: xdot,y,xdot_next,y_next,status, one row per input
+row, in order. status is a bit field shared with the firmware (APEX_ESTIMATE.Status in
+host/protocol/slipsense.dbc); the host sets bit 1 (OUT_OF_REGION) when any input lies outside
+the region the model was trained on, and still reports the estimate.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from slipsense.model_export.estimator.features import OUTPUTS
+
+
+class CsvError(ValueError):
+    """Bad input CSV; the message names the file, line and column."""
+
+
+def read_columns(path: Path, columns: Sequence[str]) -> np.ndarray:
+    """Read the named numeric columns of a CSV file into an (N, len(columns)) float64 array.
+
+    Line numbers in errors count the header as line 1.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise CsvError(f"{path}: file not found") from None
+    except UnicodeDecodeError:
+        raise CsvError(f"{path}: not a text CSV file (not UTF-8)") from None
+    rows = csv.reader(text.splitlines())
+    header = next(rows, None)
+    if header is None or not any(h.strip() for h in header):
+        raise CsvError(
+            f"{path}: line 1: empty file, expected a header with columns {list(columns)}"
+        )
+    names = [h.strip() for h in header]
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise CsvError(
+            f"{path}: line 1: missing column(s) {missing} (header has {names}; "
+            f"the model needs {list(columns)})"
+        )
+    idx = [names.index(c) for c in columns]
+    out: list[list[float]] = []
+    for line, row in enumerate(rows, start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue  # blank lines carry no data
+        if len(row) != len(names):
+            raise CsvError(f"{path}: line {line}: {len(row)} fields, header has {len(names)}")
+        values = []
+        for c, k in zip(columns, idx, strict=True):
+            cell = row[k].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise CsvError(
+                    f"{path}: line {line}: column {c!r}: {cell!r} is not a number"
+                ) from None
+            if not math.isfinite(v):
+                raise CsvError(f"{path}: line {line}: column {c!r}: {cell!r} is not finite")
+            values.append(v)
+        out.append(values)
+    if not out:
+        raise CsvError(f"{path}: no data rows after the header")
+    return np.array(out, dtype=np.float64)
+
+
+def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow([*OUTPUTS, "status"])
+        for row, s in zip(estimates, status, strict=True):
+            w.writerow([f"{v:.6f}" for v in row] + [int(s)])
+
+
+def estimate_csv(model: str | Path, in_path: Path, out_path: Path) -> tuple[int, int]:
+    """Estimate every row of in_path with a model; returns (rows, rows with nonzero status)."""
+    from slipsense.model_export.estimator.card import load_model
+
+    m = load_model(model)
+    X = read_columns(in_path, m.inputs)
+    est, status = m.predict(X), m.status(X)
+    write_estimates(out_path, est, status)
+    return len(X), int(np.count_nonzero(status))

@@ -1,0 +1,292 @@
+"""Training the estimator MLP: normalization, split, Adam with early stopping, metrics, the card.
+
+Deterministic: fixed seeds, torch deterministic algorithms, a fixed thread count, and the split
+done by runner so that strides of one rollout never sit on both sides of the test boundary.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from slipsense.model_export.estimator import card as card_mod
+from slipsense.model_export.estimator.features import (
+    FEATURE_DEFINITIONS,
+    FEATURES,
+    OUTPUT_DEFINITIONS,
+    OUTPUTS,
+    check_inputs,
+    feature_matrix,
+)
+
+if TYPE_CHECKING:
+    import torch
+
+    from slipsense.model_export.estimator.dataset import Dataset, SensorSpec
+
+# MCU budget agreed with the exporter and firmware.
+MAX_HIDDEN_WIDTH = 64  # firmware SS_MLP_MAX_WIDTH (firmware/core/include/ss_mlp.h)
+MAX_HIDDEN_LAYERS = 3
+
+
+@dataclass
+class TrainConfig:
+    hidden: list[int] = field(default_factory=lambda: [32, 32])
+    lr: float = 3e-3
+    batch_size: int = 512
+    max_epochs: int = 400
+    patience: int = 30  # epochs without validation improvement before stopping
+    lr_patience: int = 8  # epochs without improvement before halving the learning rate
+    min_lr: float = 1e-5
+    seed: int = 0
+    threads: int = 1  # 2 threads were 13x slower per step on the shared 2-core VM (docs)
+    max_seconds: float | None = None  # wall-clock cap on the epoch loop
+
+    def __post_init__(self) -> None:
+        if not self.hidden or len(self.hidden) > MAX_HIDDEN_LAYERS:
+            raise ValueError(f"hidden: 1 to {MAX_HIDDEN_LAYERS} layers, got {self.hidden}")
+        if any(h < 1 or h > MAX_HIDDEN_WIDTH for h in self.hidden):
+            raise ValueError(f"hidden: widths 1 to {MAX_HIDDEN_WIDTH}, got {self.hidden}")
+        for name in ("lr", "batch_size", "max_epochs", "patience", "threads"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+
+@dataclass
+class FitResult:
+    net: torch.nn.Sequential
+    input_mean: np.ndarray
+    input_std: np.ndarray
+    output_mean: np.ndarray
+    output_std: np.ndarray
+    epochs: int
+    best_val_loss: float
+    seconds: float
+    history: list[float]
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        import torch
+
+        xn = (np.asarray(X, dtype=np.float64) - self.input_mean) / self.input_std
+        with torch.no_grad():
+            yn = self.net(torch.from_numpy(xn.astype(np.float32))).numpy().astype(np.float64)
+        return yn * self.output_std + self.output_mean
+
+
+def _std(a: np.ndarray) -> np.ndarray:
+    s = a.std(axis=0)
+    return np.where(s > 1e-12, s, 1.0)  # a constant column would divide by zero
+
+
+def fit(
+    X_train: np.ndarray,
+    Y_train: np.ndarray,
+    X_val: np.ndarray,
+    Y_val: np.ndarray,
+    config: TrainConfig,
+    progress: bool = True,
+) -> FitResult:
+    """Train an MLP on (X_train, Y_train), early-stopped on (X_val, Y_val); best epoch kept."""
+    import torch
+    from tqdm import tqdm
+
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    torch.use_deterministic_algorithms(True)
+    start = time.perf_counter()
+
+    in_mean, in_std = X_train.mean(axis=0), _std(X_train)
+    out_mean, out_std = Y_train.mean(axis=0), _std(Y_train)
+
+    def tensor(a: np.ndarray, m: np.ndarray, s: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(((a - m) / s).astype(np.float32))
+
+    xt, yt = tensor(X_train, in_mean, in_std), tensor(Y_train, out_mean, out_std)
+    xv, yv = tensor(X_val, in_mean, in_std), tensor(Y_val, out_mean, out_std)
+    net = card_mod.build_mlp(X_train.shape[1], list(config.hidden), Y_train.shape[1])
+    opt = torch.optim.Adam(net.parameters(), lr=config.lr)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        opt, factor=0.5, patience=config.lr_patience, min_lr=config.min_lr
+    )
+    gen = torch.Generator().manual_seed(config.seed)
+    loss_fn = torch.nn.MSELoss()
+    best, best_state, since_best, history = float("inf"), None, 0, []
+    bar = tqdm(range(config.max_epochs), desc="train", unit="epoch", disable=not progress)
+    epoch = 0
+    for epoch in bar:  # noqa: B007 (epoch is reported after the loop)
+        net.train()
+        perm = torch.randperm(len(xt), generator=gen)
+        for i in range(0, len(xt), config.batch_size):
+            idx = perm[i : i + config.batch_size]
+            opt.zero_grad()
+            loss = loss_fn(net(xt[idx]), yt[idx])
+            loss.backward()
+            opt.step()
+        net.eval()
+        with torch.no_grad():
+            val = float(loss_fn(net(xv), yv))
+        history.append(val)
+        sched.step(val)
+        if val < best * (1 - 1e-4):
+            best, since_best = val, 0
+            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        else:
+            since_best += 1
+        bar.set_postfix(val=f"{val:.2e}", best=f"{best:.2e}", lr=f"{opt.param_groups[0]['lr']:.1e}")
+        if since_best >= config.patience:
+            break
+        if config.max_seconds is not None and time.perf_counter() - start > config.max_seconds:
+            break
+    bar.close()
+    if best_state is not None:
+        net.load_state_dict(best_state)
+    net.eval()
+    return FitResult(
+        net,
+        in_mean,
+        in_std,
+        out_mean,
+        out_std,
+        epoch + 1,
+        best,
+        time.perf_counter() - start,
+        history,
+    )
+
+
+def error_metrics(pred: np.ndarray, truth: np.ndarray) -> dict[str, dict[str, float]]:
+    """Mean absolute error and 95th percentile of the absolute error, per output."""
+    err = np.abs(np.asarray(pred) - np.asarray(truth))
+    return {
+        name: {
+            "mae": float(np.mean(err[:, k])),
+            "p95": float(np.percentile(err[:, k], 95)),
+            "max": float(np.max(err[:, k])),
+        }
+        for k, name in enumerate(OUTPUTS)
+    }
+
+
+def split_runners(
+    runner: np.ndarray, seed: int, fractions: Sequence[float] = (0.8, 0.1, 0.1)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boolean masks (train, val, test) assigning whole runners to one part each."""
+    ids = np.unique(runner)
+    rng = np.random.default_rng(seed)
+    rng.shuffle(ids)
+    n_train = int(round(fractions[0] * len(ids)))
+    n_val = int(round(fractions[1] * len(ids)))
+    part = np.empty(ids.max() + 1, dtype=np.int8)
+    part[ids[:n_train]], part[ids[n_train : n_train + n_val]], part[ids[n_train + n_val :]] = (
+        0,
+        1,
+        2,
+    )
+    p = part[runner]
+    return p == 0, p == 1, p == 2
+
+
+def network_card(
+    res: FitResult, name: str, inputs: Sequence[str], hidden: Sequence[int], region: np.ndarray
+) -> dict[str, Any]:
+    """The card keys that describe the network itself; `region` rows span the trained region."""
+    return {
+        "name": name,
+        "version": card_mod.CARD_VERSION,
+        "code_version": card_mod.code_version(),
+        "created_with": "",
+        "inputs": list(check_inputs(inputs)),
+        "outputs": list(OUTPUTS),
+        "hidden": list(hidden),
+        "activation": "relu",
+        "input_mean": res.input_mean.tolist(),
+        "input_std": res.input_std.tolist(),
+        "output_mean": res.output_mean.tolist(),
+        "output_std": res.output_std.tolist(),
+        "input_min": region.min(axis=0).tolist(),
+        "input_max": region.max(axis=0).tolist(),
+        "params": {},
+    }
+
+
+def train_on_dataset(
+    ds: Dataset,
+    name: str,
+    inputs: Sequence[str],
+    config: TrainConfig,
+    out_dir: Path,
+    typical: SensorSpec,
+    train_sensor: SensorSpec | None = None,
+    created_with: str = "",
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> Path:
+    """Train one model on a dataset, evaluate it noise-free and with `typical` sensor errors on
+    the held-out test runners, and write NAME.json + NAME.pt into out_dir. Returns the card path.
+
+    train_sensor, if given, is applied to the training and validation measurements (augmentation);
+    the test set is always measured noise-free and with `typical`.
+    """
+    inputs = check_inputs(inputs)
+    tr, va, te = split_runners(ds.runner, config.seed)
+    clean = ds.features()
+    meas = ds.features(train_sensor, seed=config.seed + 1) if train_sensor else clean
+    X, Y = feature_matrix(meas, inputs), ds.targets
+    log(
+        f"train: {name}: inputs {list(inputs)}, hidden {config.hidden}, "
+        f"{tr.sum()} train / {va.sum()} val / {te.sum()} test samples"
+    )
+    res = fit(X[tr], Y[tr], X[va], Y[va], config, progress=progress)
+    Xc = feature_matrix(clean, inputs)
+    noisy = feature_matrix(ds.features(typical, seed=config.seed + 2), inputs)
+    metrics = {
+        "test_samples": int(te.sum()),
+        "noise_free": error_metrics(res.predict(Xc[te]), Y[te]),
+        "typical_noise": error_metrics(res.predict(noisy[te]), Y[te]),
+        "predict_mean": error_metrics(np.broadcast_to(Y[tr].mean(axis=0), Y[te].shape), Y[te]),
+    }
+    # The trained region: the span of the training inputs (noise-free and, if used, noisy).
+    region = np.concatenate([Xc[tr], X[tr]])
+    card = network_card(res, name, inputs, config.hidden, region)
+    card.update(
+        {
+            "created_with": created_with,
+            "params": ds.meta["params"],
+            "ranges": ds.meta["ranges"],
+            "sensor": {
+                "train": asdict(train_sensor) if train_sensor else None,
+                "typical": asdict(typical),
+            },
+            "seed": config.seed,
+            "training": dict(
+                asdict(config),
+                epochs=res.epochs,
+                seconds=round(res.seconds, 1),
+                best_val_loss=res.best_val_loss,
+            ),
+            "dataset": {
+                "size": int(len(Y)),
+                "file": ds.meta.get("file"),
+                "sha256": ds.meta.get("sha256"),
+                "seed": ds.meta.get("seed"),
+            },
+            "metrics": metrics,
+            "feature_definitions": {k: FEATURE_DEFINITIONS[k] for k in inputs},
+            "target_definitions": dict(OUTPUT_DEFINITIONS),
+            "all_features": list(FEATURES),
+        }
+    )
+    path = card_mod.save_model(res.net, card, out_dir)
+    nf, tn = metrics["noise_free"], metrics["typical_noise"]
+    log(
+        f"train: {name}: {res.epochs} epochs in {res.seconds:.0f} s; test MAE/p95 noise-free "
+        f"xdot {nf['xdot']['mae']:.4f}/{nf['xdot']['p95']:.4f} y {nf['y']['mae']:.4f}/"
+        f"{nf['y']['p95']:.4f}; typical noise xdot {tn['xdot']['mae']:.4f}/{tn['xdot']['p95']:.4f}"
+        f" y {tn['y']['mae']:.4f}/{tn['y']['p95']:.4f} -> {path}"
+    )
+    return path

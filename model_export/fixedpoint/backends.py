@@ -1,0 +1,256 @@
+"""One model, three ways to run it: the float network (torch), the Python integer reference
+(qref) and the host-built firmware core (build/host/ss_infer), behind one interface.
+
+Every backend takes physical non-dimensional features in the model card's input order and returns
+non-dimensional (xdot, y, xdot_next, y_next) plus the APEX_ESTIMATE.Status bits it can set. The
+integer backends also take raw firmware inputs directly (``estimate_raw``), which is how they are
+compared bit for bit.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from slipsense.binaries import ss_infer_binary
+from slipsense.model_export.fixedpoint.qref import MAX_RAW_INPUTS, QModel, infer
+from slipsense.model_export.fixedpoint.quantize import (
+    QuantizeError,
+    Robot,
+    features_to_raw,
+    quantize_loaded,
+    raw_to_outputs,
+)
+
+SS_INFER = ss_infer_binary()
+BACKENDS = ("float", "reference", "firmware")
+SS_INFER_INPUTS = 7  # ss_infer reads 7 fields per line whatever the model uses
+
+
+class BackendError(RuntimeError):
+    """A backend that cannot run (missing binary, wrong model); one line for the user."""
+
+
+class Backend(Protocol):
+    name: str
+
+    def estimate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, n_inputs) features, card order -> ((N, 4) float64 outputs, (N,) uint8 status)."""
+        ...
+
+
+class FloatBackend:
+    """The trained network in float (torch), status bit 1 from the card's region."""
+
+    name = "float"
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+
+    def estimate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.model.predict(X), self.model.status(X)
+
+
+class ReferenceBackend:
+    """The quantized model in the bit-exact integer reference."""
+
+    name = "reference"
+
+    def __init__(self, model: Any, robot: Robot, qmodel: QModel | None = None) -> None:
+        self.model, self.robot = model, robot
+        try:
+            self.q = qmodel if qmodel is not None else quantize_loaded(model, robot)
+        except QuantizeError as exc:
+            raise BackendError(str(exc)) from None
+
+    def to_raw(self, X: np.ndarray) -> np.ndarray:
+        try:
+            return features_to_raw(X, self.model.inputs, self.robot)
+        except ValueError as exc:
+            raise BackendError(str(exc)) from None
+
+    def estimate_raw(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return infer(self.q, raw)
+
+    def estimate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out, status = self.estimate_raw(self.to_raw(X))
+        return raw_to_outputs(out, self.robot), status
+
+
+def ss_infer_model_id(binary: Path) -> int:
+    """The model id compiled into an ss_infer binary (its --info line)."""
+    try:
+        res = subprocess.run([str(binary), "--info"], capture_output=True, text=True, timeout=30)
+    except OSError as exc:
+        raise BackendError(f"{binary}: cannot run ({exc.strerror}); build it with "
+                           "`make firmware-host`") from None
+    m = re.search(r"model_id=0x([0-9a-fA-F]+)", res.stdout)
+    if res.returncode != 0 or not m:
+        raise BackendError(f"{binary} --info: no model id (exit {res.returncode}: "
+                           f"{res.stderr.strip() or res.stdout.strip()})")
+    return int(m.group(1), 16)
+
+
+def run_ss_infer(binary: Path, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Feed raw vectors (N, <= 7) to ss_infer on stdin; parse out0..out3,status per line."""
+    raw = np.asarray(raw, dtype=np.int64)
+    if raw.ndim != 2 or raw.shape[1] > SS_INFER_INPUTS:
+        raise ValueError(f"raw inputs must be (N, <= {SS_INFER_INPUTS}), got {raw.shape}")
+    padded = np.zeros((raw.shape[0], SS_INFER_INPUTS), dtype=np.int64)
+    padded[:, : raw.shape[1]] = raw
+    text = "\n".join(",".join(map(str, row)) for row in padded.tolist()) + "\n"
+    try:
+        res = subprocess.run([str(binary)], input=text, capture_output=True, text=True,
+                             timeout=600)
+    except OSError as exc:
+        raise BackendError(f"{binary}: cannot run ({exc.strerror}); build it with "
+                           "`make firmware-host`") from None
+    if res.returncode != 0:
+        raise BackendError(f"{binary} failed (exit {res.returncode}): {res.stderr.strip()}")
+    lines = res.stdout.split()
+    if len(lines) != raw.shape[0]:
+        raise BackendError(f"{binary}: {len(lines)} output lines for {raw.shape[0]} inputs")
+    arr = np.array([line.split(",") for line in lines], dtype=np.int64)
+    return arr[:, :4], arr[:, 4].astype(np.uint8)
+
+
+class FirmwareBackend(ReferenceBackend):
+    """The host-built firmware core: build/host/ss_infer, which links ss_model_default.
+
+    The binary holds one compiled-in model; it must be the export of this model (same model id),
+    else the comparison would be meaningless.
+    """
+
+    name = "firmware"
+
+    def __init__(self, model: Any, robot: Robot, binary: Path | None = None,
+                 qmodel: QModel | None = None, check_id: bool = True) -> None:
+        super().__init__(model, robot, qmodel)
+        self.binary = Path(binary) if binary is not None else SS_INFER
+        if not self.binary.is_file():
+            raise BackendError(f"{self.binary}: not built; run `make firmware-host`")
+        if check_id:
+            built = ss_infer_model_id(self.binary)
+            if built != self.q.model_id:
+                raise BackendError(
+                    f"{self.binary} runs model id 0x{built:04X}, but this model quantizes to "
+                    f"0x{self.q.model_id:04X} (L = {robot.leg_length}, g = {robot.gravity}); "
+                    "export it into firmware/models and rebuild (`make firmware-host`)"
+                )
+
+    def estimate_raw(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if np.shape(raw)[-1] > MAX_RAW_INPUTS:
+            raise ValueError("too many raw inputs")
+        return run_ss_infer(self.binary, raw)
+
+
+def make_backend(kind: str, model: Any, robot: Robot | None = None,
+                 binary: Path | None = None) -> Backend:
+    """The backend named ``kind`` (one of BACKENDS) for a LoadedModel."""
+    robot = robot or Robot()
+    if kind == "float":
+        return FloatBackend(model)
+    if kind == "reference":
+        return ReferenceBackend(model, robot)
+    if kind == "firmware":
+        return FirmwareBackend(model, robot, binary)
+    raise BackendError(f"unknown backend {kind!r}; choose one of {', '.join(BACKENDS)}")
+
+
+def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
+                 robot: Robot | None = None, binary: Path | None = None) -> tuple[int, int]:
+    """`slipsense estimate --backend KIND`: rows and rows with a nonzero status."""
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.estimator.estimate import read_columns, write_estimates
+
+    model = load_model(model_arg)
+    backend = make_backend(kind, model, robot, binary)
+    X = read_columns(in_path, model.inputs)
+    est, status = backend.estimate(X)
+    write_estimates(out_path, est, status)
+    return len(X), int(np.count_nonzero(status))
+
+
+def accuracy_allowance(float_mae: np.ndarray) -> np.ndarray:
+    """How much the quantized model's MAE may exceed the float model's, per output (issue 5):
+    10% of the float MAE or 0.0002, whichever is larger."""
+    return np.maximum(0.1 * np.asarray(float_mae), 2e-4)
+
+
+def compare_on_test_set(model: Any, ds: Any, robot: Robot | None = None, sensor: Any = None,
+                        test_only: bool = True, per_channel: bool = False,
+                        weight_bits: int = 16) -> dict[str, Any]:
+    """MAE per output of the float and the quantized (reference) model against the dataset's
+    true apexes, on the held-out test runners of the model's own split (E1's split_runners with
+    the card's seed), or on every sample when ``test_only`` is False (a fresh dataset)."""
+    from slipsense.model_export.estimator.features import OUTPUTS, feature_matrix
+    from slipsense.model_export.estimator.train import split_runners
+
+    robot = robot or Robot()
+    mask = (split_runners(ds.runner, int(model.card.get("seed", 0)))[2] if test_only
+            else np.ones(len(ds), dtype=bool))
+    X = feature_matrix(ds.features(sensor, seed=1), model.inputs)[mask]
+    Y = ds.targets[mask]
+    q = quantize_loaded(model, robot, per_channel=per_channel, weight_bits=weight_bits)
+    ref = ReferenceBackend(model, robot, q)
+    q_est, status = ref.estimate(X)
+    f_est = model.predict(X)
+    f_mae = np.abs(f_est - Y).mean(axis=0)
+    q_mae = np.abs(q_est - Y).mean(axis=0)
+    return {
+        "samples": int(mask.sum()),
+        "outputs": list(OUTPUTS),
+        "float_mae": f_mae,
+        "quantized_mae": q_mae,
+        "allowance": accuracy_allowance(f_mae),
+        "q_vs_float_mae": np.abs(q_est - f_est).mean(axis=0),
+        "q_vs_float_max": np.abs(q_est - f_est).max(axis=0),
+        "status_nonzero": int(np.count_nonzero(status)),
+        "model_id": ref.q.model_id,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print float vs quantized MAE on a dataset's test split as a markdown table."""
+    import argparse
+
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR, load_dataset
+
+    p = argparse.ArgumentParser(
+        prog="python -m slipsense.model_export.fixedpoint.backends",
+        description="Float vs quantized (integer reference) MAE per output on the test runners "
+        "of a dataset from `slipsense dataset`, noise-free and with the typical sensor errors.")
+    p.add_argument("--model", default="default", help="model name or card path (default default)")
+    p.add_argument("--dataset", type=Path, default=Path("build/dataset/dataset.npz"),
+                   help="dataset .npz the model was trained on (default build/dataset/dataset.npz)")
+    p.add_argument("--per-channel", action="store_true",
+                   help="quantize weights per output row (reference only; the C has one scale)")
+    p.add_argument("--weight-bits", type=int, default=16,
+                   help="bits kept per weight, 8..16 (8: what int8 weights would cost; default 16)")
+    p.add_argument("--leg-length", type=float, default=1.0, help="L in m (default 1.0)")
+    args = p.parse_args(argv)
+    model = load_model(args.model)
+    ds = load_dataset(args.dataset)
+    robot = Robot(leg_length=args.leg_length)
+    variant = (f"int{args.weight_bits}" + (" per-channel" if args.per_channel else " per-layer"))
+    print("| model | weights | sensor | test samples | output | float MAE | quantized MAE | excess "
+          "| allowed | mean / max abs(quantized - float) | status != 0 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for label, sensor in (("noise-free", None), ("typical", TYPICAL_SENSOR)):
+        r = compare_on_test_set(model, ds, robot, sensor, per_channel=args.per_channel,
+                                weight_bits=args.weight_bits)
+        for k, name in enumerate(r["outputs"]):
+            f, q, a = r["float_mae"][k], r["quantized_mae"][k], r["allowance"][k]
+            print(f"| {model.name} | {variant} | {label} | {r['samples']} | {name} | {f:.6f} | "
+                  f"{q:.6f} | {q - f:+.6f} | {a:.6f} | {r['q_vs_float_mae'][k]:.6f} / "
+                  f"{r['q_vs_float_max'][k]:.6f} | {r['status_nonzero']} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,241 @@
+"""The integer reference: the firmware's fixed-point MLP (docs/fixedpoint.md) in numpy int64.
+
+It reproduces ``ss_mlp_infer`` bit for bit, rounding, saturation and status bits included, and is
+vectorized over rows. The quantized model (``QModel``) mirrors the C descriptor ``ss_model_t``;
+``fixedpoint.quantize`` produces it and ``fixedpoint.exporter`` writes it out as C.
+"""
+
+from __future__ import annotations
+
+import binascii
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+INT16_MIN, INT16_MAX = -32768, 32767
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+MAX_RAW_INPUTS = 8  # ss_model_t's in_* arrays
+N_OUTPUTS = 4
+SHIFT_MIN, SHIFT_MAX = 1, 62
+
+# APEX_ESTIMATE.Status bits this arithmetic sets (host/protocol/slipsense.dbc, Status comment).
+STATUS_OUT_OF_REGION = 1
+STATUS_SATURATED = 32
+
+# CAN signals each output lands in, in output order (their raw ranges come from the DBC).
+OUTPUT_SIGNALS = (
+    ("APEX_ESTIMATE", "Xdot"),
+    ("APEX_ESTIMATE", "Y"),
+    ("APEX_PREDICTION", "XdotNext"),
+    ("APEX_PREDICTION", "YNext"),
+)
+
+
+@cache
+def output_raw_ranges() -> tuple[tuple[int, int], ...]:
+    """[lo, hi] raw range of each output's CAN signal, from the signal's length and sign."""
+    from slipsense.host.protocol import message
+
+    ranges = []
+    for frame, signal in OUTPUT_SIGNALS:
+        sig = message(frame).get_signal_by_name(signal)
+        n = sig.length
+        ranges.append((-(2 ** (n - 1)), 2 ** (n - 1) - 1) if sig.is_signed else (0, 2**n - 1))
+    return tuple(ranges)
+
+
+@dataclass(frozen=True)
+class QDense:
+    """One dense layer, as ``ss_dense_t``:
+    y = [relu](sat16(rshift_round((b + W x) * mult, shift)))."""
+
+    weights: np.ndarray  # int16, (n_out, n_in), row-major
+    bias: np.ndarray  # int32, (n_out,)
+    mult: int  # 1 .. 2^31-1 (an (n_out,) array for a per-channel model the C cannot hold)
+    shift: int  # 1 .. 62 (likewise)
+    relu: bool
+
+    @property
+    def per_channel(self) -> bool:
+        return np.ndim(self.mult) > 0
+
+    @property
+    def n_in(self) -> int:
+        return int(self.weights.shape[1])
+
+    @property
+    def n_out(self) -> int:
+        return int(self.weights.shape[0])
+
+
+@dataclass(frozen=True)
+class QModel:
+    """A quantized model, field for field the C ``ss_model_t`` (8 input slots, 4 outputs)."""
+
+    n_inputs: int
+    layers: tuple[QDense, ...]
+    in_offset: np.ndarray  # int32 (8,)
+    in_mult: np.ndarray  # int32 (8,)
+    in_shift: np.ndarray  # uint8 (8,)
+    in_min: np.ndarray  # int32 (8,)
+    in_max: np.ndarray  # int32 (8,)
+    out_offset: np.ndarray  # int32 (4,)
+    out_mult: np.ndarray  # int32 (4,)
+    out_shift: np.ndarray  # uint8 (4,)
+
+    def descriptor_bytes(self) -> bytes:
+        """Every integer of the descriptor, little-endian, in declaration order: what model_id
+        is computed from, so a change to any weight or scale gives another id."""
+        parts = [np.uint8(self.n_inputs).tobytes(), np.uint8(len(self.layers)).tobytes()]
+        for layer in self.layers:
+            parts += [
+                np.array([layer.n_in, layer.n_out], dtype="<u2").tobytes(),
+                np.ascontiguousarray(layer.weights, dtype="<i2").tobytes(),
+                np.ascontiguousarray(layer.bias, dtype="<i4").tobytes(),
+                np.asarray(layer.mult, dtype="<i4").ravel().tobytes(),
+                np.asarray(layer.shift, dtype=np.uint8).ravel().tobytes(),
+                np.uint8(layer.relu).tobytes(),
+            ]
+        for arr, dt in ((self.in_offset, "<i4"), (self.in_mult, "<i4"), (self.in_shift, "u1"),
+                        (self.in_min, "<i4"), (self.in_max, "<i4"), (self.out_offset, "<i4"),
+                        (self.out_mult, "<i4"), (self.out_shift, "u1")):
+            parts.append(np.ascontiguousarray(arr, dtype=dt).tobytes())
+        return b"".join(parts)
+
+    @property
+    def model_id(self) -> int:
+        """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) of ``descriptor_bytes()``."""
+        return binascii.crc_hqx(self.descriptor_bytes(), 0xFFFF)
+
+
+def check_model(q: QModel, max_width: int | None = None) -> None:
+    """Raise ValueError naming the field if the firmware could not run ``q`` exactly.
+
+    The same conditions as ``ss_model_check()`` (sizes, even n_in, widths, the no-overflow bound),
+    plus the ranges this reference relies on to stay inside int64.
+    """
+    if q.n_inputs not in (4, 7):
+        raise ValueError(f"n_inputs must be 4 or 7 raw inputs, got {q.n_inputs}")
+    if not q.layers:
+        raise ValueError("a model needs at least one layer")
+    for name, arr, n in (("in_offset", q.in_offset, 8), ("in_mult", q.in_mult, 8),
+                         ("in_shift", q.in_shift, 8), ("in_min", q.in_min, 8),
+                         ("in_max", q.in_max, 8), ("out_offset", q.out_offset, 4),
+                         ("out_mult", q.out_mult, 4), ("out_shift", q.out_shift, 4)):
+        if np.shape(arr) != (n,):
+            raise ValueError(f"{name} must have {n} entries, got shape {np.shape(arr)}")
+    first = q.layers[0]
+    if first.n_in < q.n_inputs or first.n_in > MAX_RAW_INPUTS:
+        raise ValueError(f"layer 0 takes {first.n_in} inputs, not {q.n_inputs}..{MAX_RAW_INPUTS}")
+    width = first.n_in
+    for i, layer in enumerate(q.layers):
+        where = f"layer {i}"
+        if layer.n_in != width:
+            raise ValueError(f"{where}: n_in {layer.n_in} does not match the width {width} before")
+        if layer.n_in % 2:
+            raise ValueError(f"{where}: n_in {layer.n_in} is odd (the format pads to even)")
+        for n, what in ((layer.n_in, "n_in"), (layer.n_out, "n_out")):
+            if max_width is not None and n > max_width:
+                raise ValueError(f"{where}: {what} {n} exceeds SS_MLP_MAX_WIDTH {max_width}")
+        w = np.asarray(layer.weights, dtype=np.int64)
+        b = np.asarray(layer.bias, dtype=np.int64)
+        if w.min(initial=0) < INT16_MIN or w.max(initial=0) > INT16_MAX:
+            raise ValueError(f"{where}: a weight lies outside int16")
+        if b.shape != (layer.n_out,):
+            raise ValueError(f"{where}: bias has shape {b.shape}, expected ({layer.n_out},)")
+        bound = np.abs(b) + 32768 * np.abs(w).sum(axis=1)
+        if bound.max() > INT32_MAX:
+            row = int(bound.argmax())
+            raise ValueError(
+                f"{where}: row {row} can overflow the int32 accumulator "
+                f"(|b| + 32768*sum|W| = {int(bound[row])} > 2^31-1)"
+            )
+        mult, shift = np.asarray(layer.mult, np.int64), np.asarray(layer.shift, np.int64)
+        if mult.shape not in ((), (layer.n_out,)) or shift.shape != mult.shape:
+            raise ValueError(f"{where}: mult/shift must be scalars (or one per output row)")
+        if np.any((mult < 1) | (mult > INT32_MAX)):
+            raise ValueError(f"{where}: mult {mult.tolist()} outside 1..2^31-1")
+        if np.any((shift < SHIFT_MIN) | (shift > SHIFT_MAX)):
+            raise ValueError(f"{where}: shift {shift.tolist()} outside 1..62")
+        is_last = i == len(q.layers) - 1
+        if layer.relu == is_last:
+            what = "the last layer has no" if is_last else "hidden layers need"
+            raise ValueError(f"{where}: {what} ReLU")
+        width = layer.n_out
+    if width != N_OUTPUTS:
+        raise ValueError(f"the last layer has {width} outputs, the format has {N_OUTPUTS}")
+    k = np.arange(MAX_RAW_INPUTS) < q.n_inputs
+    for name, arr in (("in_offset", q.in_offset), ("in_mult", q.in_mult), ("in_min", q.in_min),
+                      ("in_max", q.in_max), ("out_offset", q.out_offset), ("out_mult", q.out_mult)):
+        a = np.asarray(arr, dtype=np.int64)
+        if a.min() < INT32_MIN or a.max() > INT32_MAX:
+            raise ValueError(f"{name} must fit int32, got {a.tolist()}")
+    for name, s in (("in_shift", q.in_shift[k]), ("out_shift", q.out_shift)):
+        if np.any((s < SHIFT_MIN) | (s > SHIFT_MAX)):
+            raise ValueError(f"{name} outside {SHIFT_MIN}..{SHIFT_MAX}: {np.asarray(s).tolist()}")
+    if np.any(q.in_min[k] > q.in_max[k]):
+        raise ValueError("in_min > in_max for some input")
+
+
+def rshift_round(v: np.ndarray, s: np.ndarray | int) -> np.ndarray:
+    """(v + 2^(s-1)) >> s with an arithmetic shift: round half up of v / 2^s (int64)."""
+    s = np.asarray(s, dtype=np.int64)
+    return (v + (np.int64(1) << (s - 1))) >> s
+
+
+def rshift_round_wide(v: np.ndarray, s: np.ndarray | int) -> np.ndarray:
+    """The same value as rshift_round for every int64 v, with no rounding add to overflow:
+    floor(v / 2^s) plus the bit just below the cut (the firmware's input conversion)."""
+    s = np.asarray(s, dtype=np.int64)
+    return (v >> s) + ((v >> (s - 1)) & 1)
+
+
+def _sat16(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Saturate to int16; also say which entries were clipped."""
+    clipped = (v < INT16_MIN) | (v > INT16_MAX)
+    return np.clip(v, INT16_MIN, INT16_MAX), clipped
+
+
+def infer(q: QModel, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Run the integer model on raw inputs: (N, n_inputs) int -> ((N, 4) int64 raw CAN outputs,
+    (N,) uint8 status).
+
+    Raw inputs are in the firmware's units and order (docs/fixedpoint.md): microseconds, 1e-4 rad,
+    1e-4 m. Values must fit int32, as they do on the bus.
+    """
+    raw = np.asarray(raw)
+    if raw.ndim != 2 or raw.shape[1] != q.n_inputs:
+        raise ValueError(f"raw inputs must have shape (N, {q.n_inputs}), got {raw.shape}")
+    if raw.dtype.kind not in "iu":
+        raise ValueError(f"raw inputs must be integers, got dtype {raw.dtype}")
+    raw = raw.astype(np.int64)
+    if raw.size and (raw.min() < INT32_MIN or raw.max() > INT32_MAX):
+        raise ValueError("raw inputs must fit int32")
+    n = q.n_inputs
+    off = q.in_offset[:n].astype(np.int64)
+    lo, hi = q.in_min[:n].astype(np.int64), q.in_max[:n].astype(np.int64)
+    status = np.where(np.any((raw < lo) | (raw > hi), axis=1), STATUS_OUT_OF_REGION, 0)
+    status = status.astype(np.uint8)
+    saturated = np.zeros(raw.shape[0], dtype=bool)
+
+    v = (raw - off) * q.in_mult[:n].astype(np.int64)
+    xq, clipped = _sat16(rshift_round_wide(v, q.in_shift[:n].astype(np.int64)))
+    saturated |= clipped.any(axis=1)
+    x = np.zeros((raw.shape[0], q.layers[0].n_in), dtype=np.int64)
+    x[:, :n] = xq
+    for layer in q.layers:
+        acc = x @ layer.weights.astype(np.int64).T + layer.bias.astype(np.int64)
+        mult = np.asarray(layer.mult, dtype=np.int64)
+        x, clipped = _sat16(rshift_round(acc * mult, np.asarray(layer.shift, dtype=np.int64)))
+        if layer.relu:  # after the saturation, which counts even where the ReLU zeroes it
+            x = np.maximum(x, 0)
+        saturated |= clipped.any(axis=1)
+
+    out = rshift_round(x * q.out_mult.astype(np.int64), q.out_shift.astype(np.int64))
+    out = out + q.out_offset.astype(np.int64)
+    ranges = np.array(output_raw_ranges(), dtype=np.int64)
+    clamped = np.clip(out, ranges[:, 0], ranges[:, 1])
+    saturated |= np.any(clamped != out, axis=1)
+    status |= np.where(saturated, STATUS_SATURATED, 0).astype(np.uint8)
+    return clamped, status

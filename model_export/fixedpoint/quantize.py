@@ -1,0 +1,407 @@
+"""Post-training quantization of the estimator's float MLP into the firmware's integer format.
+
+The scheme (docs/fixedpoint.md): int16 weights with one scale per layer, int32 biases in the
+accumulator's scale, int16 activations whose scales are calibrated on inputs that cover the
+trained region, multiplier-and-shift requantization, and the accumulator's no-overflow bound
+|b| + 32768*sum|W| <= 2^31-1 guaranteed by choosing the weight scale. The affine maps at both ends
+fold everything physical into integers: raw bus units (the DBC signal scales) -> SI -> the
+non-dimensional features (hil_sim.slip.units, with the robot's leg length L and g) -> the network's
+input normalization, and back again for the outputs.
+
+Floats are float64 throughout; only the final integers are the model.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from slipsense.hil_sim.slip.units import G_STANDARD
+from slipsense.model_export.estimator.features import FEATURES, OUTPUTS
+from slipsense.model_export.fixedpoint.qref import (
+    INT16_MAX,
+    INT32_MAX,
+    INT32_MIN,
+    MAX_RAW_INPUTS,
+    N_OUTPUTS,
+    OUTPUT_SIGNALS,
+    SHIFT_MAX,
+    QDense,
+    QModel,
+    check_model,
+)
+
+if TYPE_CHECKING:
+    import torch
+
+# The bus signal that carries each raw input, and what kind of quantity it is.
+INPUT_SIGNALS: dict[str, tuple[str, str, str]] = {
+    "t_flight": ("PHASE_TIMING", "TFlight", "time"),
+    "t_stance": ("PHASE_TIMING", "TStance", "time"),
+    "phi_td": ("LEG_COMMAND", "PhiTd", "angle"),
+    "zeta_td": ("LEG_COMMAND", "LegLengthTd", "length"),
+    "t_stance_prev": ("PHASE_TIMING", "TStance", "time"),
+    "phi_td_prev": ("LEG_COMMAND", "PhiTd", "angle"),
+    "zeta_td_prev": ("LEG_COMMAND", "LegLengthTd", "length"),
+}
+OUTPUT_KINDS = ("speed", "length", "speed", "length")
+
+# Calibration: activations seen on these inputs, times HEADROOM, map to the int16 limit.
+HEADROOM = 1.25
+CALIB_SAMPLES = 20000
+CALIB_SEED = 0
+# Fewer significant bits than this in a layer's largest weight means the format cannot hold it.
+MIN_WEIGHT_BITS = 8
+
+
+class QuantizeError(ValueError):
+    """A model the integer format cannot represent; the message names the layer or field."""
+
+
+@dataclass(frozen=True)
+class Robot:
+    """The robot the firmware runs on: free leg length L [m] and gravity g [m/s^2]."""
+
+    leg_length: float = 1.0
+    gravity: float = G_STANDARD
+
+    def __post_init__(self) -> None:
+        for name in ("leg_length", "gravity"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise QuantizeError(f"{name} must be a positive finite number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class FloatLayer:
+    weight: np.ndarray  # (n_out, n_in) float64
+    bias: np.ndarray  # (n_out,)
+    relu: bool
+
+
+def _signal(frame: str, name: str) -> tuple[float, float]:
+    from slipsense.host.protocol import message
+
+    sig = message(frame).get_signal_by_name(name)
+    return float(sig.scale), float(sig.offset)
+
+
+def _nondim_per_si(kind: str, robot: Robot) -> float:
+    """Non-dimensional value of one SI unit of this kind of quantity (hil_sim.slip.units)."""
+    from slipsense.hil_sim.slip.units import Units
+
+    u = Units(leg_length=robot.leg_length, g=robot.gravity)
+    if kind == "time":
+        return float(u.time_from_si(1.0))
+    if kind == "speed":
+        return float(u.speed_from_si(1.0))
+    if kind == "length":
+        return float(u.length_from_si(1.0))
+    if kind == "angle":
+        return 1.0
+    raise AssertionError(kind)
+
+
+def input_units(robot: Robot, n_inputs: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per raw input (firmware order): (non-dim feature per raw unit, raw signal offset)."""
+    scale, offset = [], []
+    for name in FEATURES[:n_inputs]:
+        frame, sig, kind = INPUT_SIGNALS[name]
+        s, o = _signal(frame, sig)
+        scale.append(s * _nondim_per_si(kind, robot))
+        offset.append(o * _nondim_per_si(kind, robot))
+    return np.array(scale), np.array(offset)
+
+
+def output_units(robot: Robot) -> np.ndarray:
+    """Per output: raw CAN units per non-dimensional unit (the DBC output offsets are 0)."""
+    units = []
+    for (frame, sig), kind in zip(OUTPUT_SIGNALS, OUTPUT_KINDS, strict=True):
+        s, o = _signal(frame, sig)
+        if o != 0.0:
+            raise QuantizeError(f"{frame}.{sig} has offset {o}; the output map assumes 0")
+        units.append(1.0 / (s * _nondim_per_si(kind, robot)))
+    return np.array(units)
+
+
+def features_to_raw(X: np.ndarray, inputs: Sequence[str], robot: Robot) -> np.ndarray:
+    """Physical non-dim features (columns in ``inputs`` order) -> int64 raw inputs in the
+    firmware's order, rounded to the nearest raw unit as the bus carries them."""
+    n = firmware_input_count(inputs)
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim != 2 or X.shape[1] != len(inputs):
+        raise ValueError(f"expected (N, {len(inputs)}) features {list(inputs)}, got {X.shape}")
+    perm = [list(inputs).index(name) for name in FEATURES[:n]]
+    scale, offset = input_units(robot, n)
+    raw = np.rint((X[:, perm] - offset) / scale)
+    bad = ~np.isfinite(raw) | (raw < INT32_MIN) | (raw > INT32_MAX)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise ValueError(f"row {row}: {FEATURES[col]} = {X[row, perm[col]]} has no int32 raw value")
+    return raw.astype(np.int64)
+
+
+def raw_to_outputs(out_raw: np.ndarray, robot: Robot) -> np.ndarray:
+    """Raw CAN outputs (N, 4) -> non-dimensional (xdot, y, xdot_next, y_next)."""
+    return np.asarray(out_raw, dtype=np.float64) / output_units(robot)
+
+
+def firmware_input_count(inputs: Sequence[str]) -> int:
+    """4 or 7: how many raw inputs a model with these features takes (any order of the first
+    four features or of all seven); anything else is a model the firmware cannot run."""
+    names = set(inputs)
+    for n in (4, 7):
+        if names == set(FEATURES[:n]) and len(inputs) == n:
+            return n
+    raise QuantizeError(
+        f"inputs {list(inputs)}: the firmware takes either {list(FEATURES[:4])} or all of "
+        f"{list(FEATURES)}"
+    )
+
+
+def float_layers(net: torch.nn.Module) -> list[FloatLayer]:
+    """The Linear/ReLU stack of an nn.Sequential as float64 arrays; refuses any other layer."""
+    import torch
+
+    if not isinstance(net, torch.nn.Sequential):
+        raise QuantizeError(f"the network must be an nn.Sequential, got {type(net).__name__}")
+    mods = list(net)
+    out: list[FloatLayer] = []
+    i = 0
+    while i < len(mods):
+        m = mods[i]
+        if not isinstance(m, torch.nn.Linear):
+            raise QuantizeError(
+                f"layer {i} is {type(m).__name__}; the firmware runs only Linear layers, each "
+                "followed by ReLU except the last"
+            )
+        relu = i + 1 < len(mods) and isinstance(mods[i + 1], torch.nn.ReLU)
+        w = m.weight.detach().double().numpy().copy()
+        b = (m.bias.detach().double().numpy().copy() if m.bias is not None
+             else np.zeros(w.shape[0]))
+        out.append(FloatLayer(w, b, relu))
+        i += 2 if relu else 1
+    if not out:
+        raise QuantizeError("the network has no layers")
+    for j, layer in enumerate(out):
+        if layer.relu == (j == len(out) - 1):
+            raise QuantizeError(
+                f"Linear layer {j}: hidden layers must be followed by ReLU and the last must not"
+            )
+    return out
+
+
+def to_mult_shift(r: float, bits: int, what: str) -> tuple[int, int]:
+    """mult, shift with mult / 2^shift ~= r > 0, mult in [2^(bits-1), 2^bits) where the shift
+    range allows, for the most precision."""
+    if not (math.isfinite(r) and r > 0):
+        raise QuantizeError(f"{what}: scale {r!r} is not a positive finite number")
+    m, e = math.frexp(r)  # r = m * 2^e, 0.5 <= m < 1
+    shift = bits - e
+    if shift > SHIFT_MAX:
+        shift = SHIFT_MAX
+    if shift < 1:
+        raise QuantizeError(f"{what}: scale {r:.6g} is too large for the format (weights overflow)")
+    mult = round(r * 2.0**shift)
+    if mult >= 2**bits:  # m rounded up to 1.0
+        mult, shift = (mult + 1) >> 1, shift - 1
+    if mult < 2 ** (bits - 1 - 16):  # under 15 significant bits left
+        raise QuantizeError(f"{what}: scale {r:.6g} is too small for the format")
+    return int(mult), int(shift)
+
+
+def _calibration_inputs(lo: np.ndarray, hi: np.ndarray, samples: int, seed: int) -> np.ndarray:
+    """Uniform samples of the trained region's box plus its corners (features, card order)."""
+    rng = np.random.default_rng(seed)
+    X = lo + (hi - lo) * rng.random((samples, lo.size))
+    corners = np.array(np.meshgrid(*[[0.0, 1.0]] * lo.size, indexing="ij")).reshape(lo.size, -1).T
+    return np.vstack([X, lo + (hi - lo) * corners])
+
+
+def _preactivations(layers: Sequence[FloatLayer], z: np.ndarray) -> list[np.ndarray]:
+    """Each layer's output before its ReLU (where the firmware saturates)."""
+    pre = []
+    for layer in layers:
+        a = z @ layer.weight.T + layer.bias
+        pre.append(a)
+        z = np.maximum(a, 0.0) if layer.relu else a
+    return pre
+
+
+def _vector(card: Mapping[str, Any], key: str, perm: Sequence[int] | None = None) -> np.ndarray:
+    v = np.asarray(card[key], dtype=np.float64)
+    return v[list(perm)] if perm is not None else v
+
+
+def quantize(
+    card: Mapping[str, Any],
+    layers: Sequence[FloatLayer],
+    robot: Robot,
+    *,
+    per_channel: bool = False,
+    calib: np.ndarray | None = None,
+    weight_bits: int = 16,
+) -> QModel:
+    """Quantize a float network with its card's normalization into a ``QModel``.
+
+    ``calib``: extra calibration features (card order), e.g. the training set; the trained
+    region's box is always used. ``per_channel`` gives each output row its own weight scale and
+    multiplier: the reference can run it, the C descriptor cannot (one mult per layer).
+    ``weight_bits`` < 16 keeps only that many bits per weight (int16 storage), to measure what
+    int8 weights would cost.
+    """
+    if not 8 <= weight_bits <= 16:
+        raise QuantizeError(f"weight_bits must be 8..16, got {weight_bits}")
+    inputs = list(card["inputs"])
+    n = firmware_input_count(inputs)
+    if list(card["outputs"]) != list(OUTPUTS):
+        raise QuantizeError(f"outputs {card['outputs']}: the firmware sends {list(OUTPUTS)}")
+    layers = [FloatLayer(ly.weight.copy(), ly.bias.copy(), ly.relu) for ly in layers]
+    _check_shapes(card, layers)
+    for i, ly in enumerate(layers):
+        if not (np.all(np.isfinite(ly.weight)) and np.all(np.isfinite(ly.bias))):
+            raise QuantizeError(f"layer {i}: weights or biases are not finite")
+
+    perm = [inputs.index(name) for name in FEATURES[:n]]  # firmware slot k <- card column perm[k]
+    mean, std = _vector(card, "input_mean", perm), _vector(card, "input_std", perm)
+    fmin, fmax = _vector(card, "input_min", perm), _vector(card, "input_max", perm)
+    omean, ostd = _vector(card, "output_mean"), _vector(card, "output_std")
+    layers[0] = FloatLayer(layers[0].weight[:, perm], layers[0].bias, layers[0].relu)
+
+    # Input map: raw -> z = (feature - mean) / std, with an integer offset in raw units; the
+    # rounding of that offset is folded into the first layer's bias.
+    scale, sig_offset = input_units(robot, n)
+    offset_real = (mean - sig_offset) / scale
+    in_offset = np.rint(offset_real)
+    if np.any(np.abs(in_offset) > INT32_MAX):
+        raise QuantizeError(f"input_mean {mean.tolist()}: raw offsets do not fit int32")
+    dz = (offset_real - in_offset) * scale / std  # z = (raw - in_offset) * scale/std - dz
+    layers[0] = FloatLayer(layers[0].weight, layers[0].bias - layers[0].weight @ dz, layers[0].relu)
+
+    # Output map: raw = (o * ostd + omean) * U, integer offset, rounding folded into the last bias.
+    U = output_units(robot)
+    out_offset = np.rint(omean * U)
+    last = layers[-1]
+    layers[-1] = FloatLayer(last.weight, last.bias + (omean * U - out_offset) / (ostd * U), False)
+
+    # Calibration: activation ranges on the region box (and the caller's data).
+    X = _calibration_inputs(fmin, fmax, CALIB_SAMPLES, CALIB_SEED)
+    if calib is not None:
+        X = np.vstack([X, np.asarray(calib, dtype=np.float64)[:, perm]])
+    z = (X - mean) / std
+    acts = _preactivations(layers, z)
+    s_prev = INT16_MAX / (max(np.abs(z).max(), 1e-12) * HEADROOM)
+    in_mult = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
+    in_shift = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
+    for k in range(n):
+        in_mult[k], in_shift[k] = to_mult_shift(scale[k] * s_prev / std[k], 31,
+                                                f"input {FEATURES[k]}")
+
+    qlayers = []
+    n_in_padded = n + (n % 2)
+    for i, (ly, a) in enumerate(zip(layers, acts, strict=True)):
+        w, b = ly.weight, ly.bias
+        if i == 0 and n_in_padded != n:
+            w = np.hstack([w, np.zeros((w.shape[0], n_in_padded - n))])
+        # Both signs even under a ReLU: the firmware flags any sat16 clip as SATURATED.
+        amax = float(np.abs(a).max())
+        s_out = INT16_MAX / (max(amax, 1e-12) * HEADROOM)
+        q = _quantize_dense(w, b, s_prev, s_out, ly.relu, per_channel, f"layer {i}",
+                            2 ** (weight_bits - 1) - 1)
+        qlayers.append(q)
+        s_prev = s_out
+
+    out_mult = np.zeros(N_OUTPUTS, dtype=np.int64)
+    out_shift = np.zeros(N_OUTPUTS, dtype=np.int64)
+    for k in range(N_OUTPUTS):
+        out_mult[k], out_shift[k] = to_mult_shift(ostd[k] * U[k] / s_prev, 31,
+                                                  f"output {OUTPUTS[k]}")
+
+    in_min = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
+    in_max = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
+    in_min[:n] = np.clip(np.floor((fmin - sig_offset) / scale), INT32_MIN, INT32_MAX)
+    in_max[:n] = np.clip(np.ceil((fmax - sig_offset) / scale), INT32_MIN, INT32_MAX)
+    off8 = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
+    off8[:n] = in_offset
+    qm = QModel(
+        n_inputs=n,
+        layers=tuple(qlayers),
+        in_offset=off8.astype(np.int32),
+        in_mult=in_mult.astype(np.int32),
+        in_shift=in_shift.astype(np.uint8),
+        in_min=in_min.astype(np.int32),
+        in_max=in_max.astype(np.int32),
+        out_offset=out_offset.astype(np.int32),
+        out_mult=out_mult.astype(np.int32),
+        out_shift=out_shift.astype(np.uint8),
+    )
+    check_model(qm)
+    return qm
+
+
+def _check_shapes(card: Mapping[str, Any], layers: Sequence[FloatLayer]) -> None:
+    widths = [len(card["inputs"]), *[int(h) for h in card["hidden"]], len(OUTPUTS)]
+    if len(layers) != len(widths) - 1:
+        raise QuantizeError(
+            f"the network has {len(layers)} Linear layers, the card (hidden {card['hidden']}) "
+            f"says {len(widths) - 1}"
+        )
+    for i, ly in enumerate(layers):
+        want = (widths[i + 1], widths[i])
+        if ly.weight.shape != want or ly.bias.shape != (want[0],):
+            raise QuantizeError(
+                f"layer {i}: weight {ly.weight.shape} / bias {ly.bias.shape}, the card needs "
+                f"weight {want} / bias ({want[0]},)"
+            )
+
+
+def _quantize_dense(
+    w: np.ndarray, b: np.ndarray, s_in: float, s_out: float, relu: bool, per_channel: bool,
+    what: str, w_limit: int = INT16_MAX,
+) -> QDense:
+    """One layer: weight scale as large as int16 and the accumulator bound allow."""
+    n_out, n_in = w.shape
+    # Rounding can add 0.5 to each |W| and to |b|: keep that slack below the bound.
+    limit = INT32_MAX - 16384 * n_in - 1
+    need = np.abs(b) * s_in + 32768 * np.abs(w).sum(axis=1)  # per row, per unit weight scale
+    wmax = np.abs(w).max(axis=1) if per_channel else np.full(n_out, np.abs(w).max())
+    with np.errstate(divide="ignore"):
+        s_w = np.minimum(np.where(wmax > 0, w_limit / wmax, np.inf),
+                         np.where(need > 0, limit / need, np.inf))
+    if not per_channel:
+        s_w = np.full(n_out, s_w.min())
+    s_w = np.where(np.isfinite(s_w), s_w, 1.0)
+    wq = np.rint(w * s_w[:, None])
+    bq = np.rint(b * s_w * s_in)
+    if np.any(np.abs(bq) > INT32_MAX):
+        raise QuantizeError(f"{what}: biases overflow int32 (weights overflow the format)")
+    # The largest weight of the layer (of each row, per channel) must keep its bits: only the
+    # accumulator bound, i.e. a bias too large for its weights, can squeeze it.
+    big = np.abs(wq).max(axis=1) if per_channel else np.full(n_out, np.abs(wq).max())
+    thin = (wmax > 0) & (big < min(2 ** (MIN_WEIGHT_BITS - 1), (w_limit + 1) // 2))
+    if thin.any():
+        row = int(np.argmax(thin))
+        raise QuantizeError(
+            f"{what}: the largest weight keeps only {int(big[row]).bit_length()} bits under the "
+            "no-overflow bound (a bias too large for the weights: weights overflow the format)"
+        )
+    mults = [to_mult_shift(s_out / (s_w[o] * s_in), 31, f"{what} requantization")
+             for o in (range(n_out) if per_channel else [0])]
+    mult: Any
+    if per_channel:
+        mult = np.array([m for m, _ in mults], dtype=np.int64)
+        shifts = np.array([s for _, s in mults], dtype=np.int64)
+        shift: Any = shifts
+    else:
+        mult, shift = mults[0]
+    return QDense(weights=wq.astype(np.int16), bias=bq.astype(np.int32), mult=mult, shift=shift,
+                  relu=relu)
+
+
+def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
+    """Quantize a ``slipsense.model_export.estimator.card.LoadedModel``."""
+    return quantize(model.card, float_layers(model.net), robot, **kwargs)

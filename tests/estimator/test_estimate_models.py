@@ -1,0 +1,87 @@
+"""The committed models meet the issue's accuracy targets on a fresh dataset (a seed the models
+were not trained on), fit the MCU budget, and flag inputs outside their trained region."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from slipsense.host.cli import main as slipsense
+from slipsense.model_export.estimator.card import MODELS_DIR, REQUIRED_KEYS, load_model
+from slipsense.model_export.estimator.dataset import generate
+from slipsense.model_export.estimator.features import FOUR_INPUTS, HISTORY_INPUTS, feature_matrix
+from slipsense.model_export.estimator.train import MAX_HIDDEN_LAYERS, MAX_HIDDEN_WIDTH
+
+# Issue 4 targets (noise-free, sensor-realistic T_f), for x' and y.
+TARGETS = {"default": (0.002, 0.005), "four_input": (0.01, 0.03)}
+
+
+def _fresh(name: str):
+    # Each model over its own card's state range: four_input keeps the older, narrower one.
+    ranges = json.loads((MODELS_DIR / f"{name}.json").read_text())["ranges"]
+    return generate(4000, seed=2024, ranges=ranges, chunk_runners=2000, progress=False)
+
+
+@pytest.fixture(scope="module")
+def fresh():
+    return _fresh("default")
+
+
+@pytest.fixture(scope="module")
+def fresh_four():
+    return _fresh("four_input")
+
+
+@pytest.mark.parametrize(
+    ("name", "inputs"), [("default", HISTORY_INPUTS), ("four_input", FOUR_INPUTS)]
+)
+def test_committed_model_accuracy_and_budget(fresh, fresh_four, name, inputs):
+    data = fresh if name == "default" else fresh_four
+    m = load_model(name)
+    assert m.inputs == inputs
+    card = json.loads((MODELS_DIR / f"{name}.json").read_text())
+    assert all(
+        k in card for k in (*REQUIRED_KEYS, "ranges", "sensor", "seed", "dataset", "metrics")
+    )
+    assert len(card["hidden"]) <= MAX_HIDDEN_LAYERS and max(card["hidden"]) <= MAX_HIDDEN_WIDTH
+    assert (MODELS_DIR / card["weights_file"]).stat().st_size < 32_000
+    assert card["dataset"]["seed"] != 2024
+
+    X = feature_matrix(data.features(), m.inputs)
+    err = np.abs(m.predict(X) - data.targets)
+    mae_max, p95_max = TARGETS[name]
+    for k, out in enumerate(("xdot", "y")):
+        assert err[:, k].mean() <= mae_max, (out, err[:, k].mean())
+        assert np.percentile(err[:, k], 95) <= p95_max, (out, np.percentile(err[:, k], 95))
+    assert np.mean(m.status(X) == 0) > 0.98
+
+
+def test_default_beats_four_input(fresh_four):
+    # On the four-input model's own range, which the default's range contains.
+    h, f = load_model("default"), load_model("four_input")
+    cols, truth = fresh_four.features(), fresh_four.targets
+    e_h = np.abs(h.predict(feature_matrix(cols, h.inputs)) - truth)[:, :2]
+    e_f = np.abs(f.predict(feature_matrix(cols, f.inputs)) - truth)[:, :2]
+    assert np.all(e_h.mean(axis=0) < e_f.mean(axis=0))
+
+
+def test_estimate_cli_end_to_end_with_default(fresh, tmp_path, capsys):
+    X = feature_matrix(fresh.features(), HISTORY_INPUTS)[:50]
+    X[-1, 0] = 5.0  # a flight far longer than any in training
+    inp = tmp_path / "in.csv"
+    inp.write_text(
+        ",".join(HISTORY_INPUTS)
+        + "\n"
+        + "".join(",".join(f"{v:.9f}" for v in row) + "\n" for row in X)
+    )
+    out = tmp_path / "out.csv"
+    assert slipsense(["estimate", "--in", str(inp), "--out", str(out)]) == 0
+    assert "1 outside the trained region" in capsys.readouterr().out
+    got = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert got.shape == (50, 5)
+    np.testing.assert_allclose(got[:-1, :2], fresh.targets[:49, :2], atol=0.02)
+    # Apex i+1 is looser over the wide range: near x' 0.5 a stride can nearly stop the runner.
+    np.testing.assert_allclose(got[:-1, 2:4], fresh.targets[:49, 2:4], atol=0.05)
+    assert got[:-1, 4].tolist() == [0] * 49 and got[-1, 4] == 1

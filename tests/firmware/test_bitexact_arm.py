@@ -1,0 +1,44 @@
+"""The ARM build under QEMU against the Python integer reference, on >= 10,000 vectors.
+
+test_bitexact.py checks the host-built C against fixedpoint.qref on the committed models, and
+test_qemu_golden.py the host build against the ARM build; this closes the triangle directly: the
+flash-ready core (SMLAD kernel, arm-none-eabi-gcc) running the committed default model on an
+emulated STM32F405 gives exactly qref's outputs and status bits, saturation cases included.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slipsense import qemu
+from slipsense.model_export.estimator.card import load_model
+from slipsense.model_export.fixedpoint.exporter import golden_inputs
+from slipsense.model_export.fixedpoint.qref import STATUS_OUT_OF_REGION, STATUS_SATURATED, infer
+from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
+
+N_VECTORS = 12_000
+
+
+def test_arm_build_matches_qref_on_the_committed_default_model() -> None:
+    q = quantize_loaded(load_model("default"), Robot())
+    raw = golden_inputs(q, N_VECTORS, seed=7)
+    assert raw.shape == (N_VECTORS, 7)
+    records = "I\n" + "".join("M " + " ".join(str(int(v)) for v in row) + "\n" for row in raw)
+    out = qemu.run_golden_arm(records, timeout=600).splitlines()
+
+    info = [ln.split() for ln in out if ln.startswith("I ")]
+    assert info and int(info[0][1], 0) == q.model_id, f"ARM image links another model: {info}"
+    rows = [ln.split()[1:] for ln in out if ln.startswith("M ")]
+    assert len(rows) == N_VECTORS, f"{len(rows)} results for {N_VECTORS} vectors"
+    got = np.array(rows, dtype=np.int64)
+
+    want_out, want_status = infer(q, raw)
+    bad = np.flatnonzero(np.any(got[:, :4] != want_out, axis=1) | (got[:, 4] != want_status))
+    assert bad.size == 0, (
+        f"{bad.size} of {N_VECTORS} differ; first raw {raw[bad[0]].tolist()}: "
+        f"ARM {got[bad[0]].tolist()} qref {want_out[bad[0]].tolist()}/{want_status[bad[0]]}"
+    )
+    # every path exercised: clean, out of the trained region, saturated
+    assert (want_status == 0).sum() > 1000
+    assert ((want_status & STATUS_OUT_OF_REGION) != 0).sum() > 1000
+    assert ((want_status & STATUS_SATURATED) != 0).sum() > 1000

@@ -1,0 +1,235 @@
+"""The SIL closed loop over udp_multicast: the node on the bus answers the robot, the answers equal
+the same firmware evaluated offline, lockstep runs repeat exactly, and faults are reported.
+
+Every test starts the real node (build/host/slipsense_node, `make firmware-host`) on its own UDP
+port, so concurrent runs do not hear each other.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from slipsense.binaries import source_root, ss_infer_binary
+from slipsense.hil_sim.sil.node import NODE_BINARY, NodeProcess
+from slipsense.hil_sim.sil.report import summarize
+from slipsense.hil_sim.sil.robot import SilRobot, SilRun
+from slipsense.hil_sim.sil.scenario import DEFAULT_SCENARIO, Link, load_scenario
+from slipsense.hil_sim.slip.controller import ApexController
+from slipsense.hil_sim.slip.model import SlipParams
+from slipsense.host.protocol import bus as host_bus
+
+REPO = source_root()
+SS_INFER = ss_infer_binary()
+GROUP = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
+MLP_STATUS_BITS = 1 | 32  # the network's own Status bits (docs/fixedpoint.md)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _built() -> None:
+    for exe in (NODE_BINARY, SS_INFER):
+        if not exe.is_file():
+            pytest.fail(f"{exe} is missing: run `make firmware-host` first")
+
+
+def udp_spec() -> str:
+    return f"udp_multicast:[{GROUP}]:{random.randint(20000, 60000)}"
+
+
+def scenario(**changes):
+    base = load_scenario(DEFAULT_SCENARIO)
+    link = changes.pop("link", None)
+    clock = changes.pop("clock", None)
+    scn = dataclasses.replace(base, **changes)
+    if link is not None:
+        scn = dataclasses.replace(scn, link=link)
+    if clock is not None:
+        scn = dataclasses.replace(scn, clock=clock)
+    return scn
+
+
+def run_loop(scn, spec: str | None = None, boot_id: int = 17, on_stride=None) -> SilRun:
+    spec = spec or udp_spec()
+    with NodeProcess(spec, lockstep=scn.clock_mode == "lockstep", boot_id=boot_id), \
+            host_bus.open_bus(spec) as bus:
+        return SilRobot(scn, bus, spec, on_stride=on_stride).run(progress=False)
+
+
+def offline_firmware(run: SilRun) -> tuple[list[int], np.ndarray]:
+    """ss_infer on the raw inputs the robot put on the bus, for every stride the node answered."""
+    recs = run.records
+    rows, idx = [], []
+    for i in range(1, len(recs)):
+        r, p = recs[i], recs[i - 1]
+        if "APEX_ESTIMATE" not in r.response:
+            continue
+        t_f = (r.t_td_us - p.t_lo_us) % 2**32
+        t_s = (r.t_lo_us - r.t_td_us) % 2**32
+        t_s_prev = (p.t_lo_us - p.t_td_us) % 2**32
+        rows.append(f"{t_f},{t_s},{r.cmd_raw[0]},{r.cmd_raw[1]},{t_s_prev},"
+                    f"{p.cmd_raw[0]},{p.cmd_raw[1]}")
+        idx.append(i)
+    out = subprocess.run([str(SS_INFER)], input="\n".join(rows) + "\n", capture_output=True,
+                         text=True, check=True).stdout
+    return idx, np.array([[int(v) for v in line.split(",")] for line in out.split()])
+
+
+def bus_outputs(run: SilRun, idx: list[int]) -> np.ndarray:
+    out = []
+    for i in idx:
+        e = run.records[i].response["APEX_ESTIMATE"].raw
+        p = run.records[i].response["APEX_PREDICTION"].raw
+        out.append([e["Xdot"], e["Y"], p["XdotNext"], p["YNext"], e["Status"]])
+    return np.array(out)
+
+
+def test_truth_mode_converges_and_every_liftoff_is_answered():
+    s = summarize(run_loop(scenario(strides=40, mode="truth")))
+    assert s.strides_run == 40 and s.converged, s.text()
+    assert s.missing_responses == 0 and s.lost == 0 and s.node_lost is None
+    assert s.boot_ids == [17] and not s.second_node
+    # the node answers every stride with a flight before it: PHASE_TIMING for strides 1..39
+    assert s.frames_received["PHASE_TIMING"] == 39
+    assert s.frames_sent["LEG_COMMAND"] == 40 and s.frames_sent["SIM_CONTACT_EDGE"] == 80
+
+
+def test_bus_estimates_equal_offline_firmware_across_a_timer_wrap():
+    # start 2 s before the 32-bit microsecond timer wraps: strides straddle the wrap
+    scn = scenario(strides=25, mode="truth",
+                   clock=dataclasses.replace(load_scenario(DEFAULT_SCENARIO).clock,
+                                             start_s=4292.9))
+    run = run_loop(scn)
+    assert any(r.t_lo_us < r.t_td_us for r in run.records) or any(
+        b.t_td_us < a.t_lo_us for a, b in zip(run.records, run.records[1:], strict=False)), \
+        "the run did not cross the timer wrap"
+    idx, want = offline_firmware(run)
+    got = bus_outputs(run, idx)
+    assert len(idx) >= 20
+    np.testing.assert_array_equal(got[:, :4], want[:, :4])
+    np.testing.assert_array_equal(got[:, 4] & MLP_STATUS_BITS, want[:, 4])
+    assert not np.any(got[:, 4] & (8 | 16)), "a stride ran on a stale or default command"
+
+
+def test_lockstep_runs_repeat_exactly():
+    scn = scenario(strides=15, mode="truth")
+    a, b = run_loop(scn), run_loop(scn, boot_id=99)
+    frames = [[(n, tuple(sorted(r.response[n].raw.items()))) for n in sorted(r.response)]
+              for r in a.records], \
+             [[(n, tuple(sorted(r.response[n].raw.items()))) for n in sorted(r.response)]
+              for r in b.records]
+    assert frames[0] == frames[1]
+    assert sum(len(r.response) for r in a.records) >= 3 * 13
+
+
+def test_estimate_mode_commands_come_from_the_nodes_predictions():
+    """The wiring of the estimator-in-the-loop, whatever the model: command i is the controller's
+    answer to the APEX_PREDICTION the node sent at liftoff i-1, converted from SI."""
+    scn = scenario(strides=12)
+    run = run_loop(scn)
+    recs = run.records
+    ctl = ApexController(SlipParams(), scn.setpoint.xdot, scn.setpoint.y)
+    v, L = math.sqrt(scn.robot.gravity * scn.robot.leg_length_m), scn.robot.leg_length_m
+    used = 0
+    for prev, r in zip(recs, recs[1:], strict=False):
+        pred = prev.response.get("APEX_PREDICTION")
+        if pred is None:
+            assert r.control_source == "warmup"
+            continue
+        phi, zeta = ctl(r.index, np.array([pred.phys["XdotNext"] / v]),
+                        np.array([pred.phys["YNext"] / L]))
+        assert r.control_source == "prediction"
+        assert (r.phi_td, r.zeta_td) == pytest.approx((phi[0], zeta[0]), abs=1e-12)
+        used += 1
+    assert recs[0].control_source == "warmup" and used >= 5
+
+
+def test_closed_loop_converges_with_the_estimator_in_the_loop():
+    """The issue's must-show: 100 strides from (1.6, 1.3) to the set-point on the node's
+    predictions (the trained model exported as ss_model_default)."""
+    s = summarize(run_loop(scenario()))
+    assert s.controlled_on.get("prediction", 0) >= 95, s.text()
+    assert s.converged and s.strides_run == 100 and not s.failure, s.text()
+
+
+def test_killed_node_is_reported_lost_within_a_second():
+    spec = udp_spec()
+    scn = scenario(strides=200, mode="truth")
+    node = NodeProcess(spec, lockstep=True, boot_id=3).start()
+    killed: dict[str, float] = {}
+
+    def kill_at_10(rec) -> None:
+        if rec.index == 10:
+            node.kill()
+            killed["t"] = time.monotonic()
+
+    try:
+        with host_bus.open_bus(spec) as bus:
+            run = SilRobot(scn, bus, spec, on_stride=kill_at_10).run(progress=False)
+            noticed = time.monotonic()
+    finally:
+        node.stop()
+    assert run.node_lost is not None and "no frame from the node" in run.node_lost
+    assert 10 < len(run.records) < 200
+    # the report comes from the silence limit (0.6 s in the default scenario, under the 1 s the
+    # issue asks for), not from a hang; the measured latency is in bench/bench_sil.py
+    assert scn.link.node_lost_s < 1.0
+    assert noticed - killed["t"] < 5.0
+
+
+def test_no_node_at_all_is_reported_lost():
+    spec = udp_spec()
+    with host_bus.open_bus(spec) as bus:
+        run = SilRobot(scenario(strides=20, mode="truth"), bus, spec).run(progress=False)
+    assert run.node_lost is not None and "never heard" in run.node_lost
+
+
+def test_dropped_and_duplicated_frames_are_counted():
+    link = Link(response_timeout_s=0.05, drop=0.04, duplicate=0.04, seed=5)
+    run = run_loop(scenario(strides=40, mode="truth", link=link))
+    s = summarize(run)
+    inj = run.injector.counts
+    assert inj.dropped >= 5 and inj.duplicated >= 5  # the seed gives enough of each
+    assert s.duplicated == inj.duplicated
+    assert s.lost == inj.dropped - run.injector.undetectable_drops()
+    assert s.out_of_order == 0
+
+
+def test_reordered_frames_are_counted():
+    link = Link(response_timeout_s=0.05, reorder=0.05, seed=11)
+    run = run_loop(scenario(strides=40, mode="truth", link=link))
+    s = summarize(run)
+    assert run.injector.counts.reordered >= 5
+    assert s.out_of_order == run.injector.counts.reordered
+    assert s.duplicated == 0
+
+
+def test_second_node_on_the_bus_is_detected():
+    spec = udp_spec()
+    scn = scenario(strides=10, mode="truth")
+    with NodeProcess(spec, lockstep=True, boot_id=1), NodeProcess(spec, lockstep=True, boot_id=2), \
+            host_bus.open_bus(spec) as bus:
+        run = SilRobot(scn, bus, spec).run(progress=False)
+    s = summarize(run)
+    assert s.second_node and sorted(s.boot_ids) == [1, 2]
+    assert "SECOND NODE" in s.text() and not s.ok
+    assert s.duplicated > 0  # two senders of one frame: their alive counters collide
+
+
+def test_realtime_mode_answers_each_liftoff():
+    # a 0.1 m leg: strides of about 0.25 s, so a few take a second of wall time
+    base = load_scenario(DEFAULT_SCENARIO)
+    scn = dataclasses.replace(base, strides=5, mode="truth", clock_mode="realtime",
+                              robot=dataclasses.replace(base.robot, leg_length_m=0.1))
+    run = run_loop(scn)
+    answered = [r for r in run.records[1:] if "PHASE_TIMING" in r.response]
+    assert len(answered) == 4 and run.node_lost is None
+    # the frame came after its liftoff edge went out (bus time and wall time share time.time())
+    assert all(r.response["PHASE_TIMING"].t_bus > r.lo_sent_wall for r in answered)
+    # the node timed the phases on its own clock: stance durations are positive and flagged clean
+    assert all(r.response["PHASE_TIMING"].raw["TStance"] > 0 for r in answered)

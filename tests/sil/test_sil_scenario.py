@@ -1,0 +1,70 @@
+"""Scenario files: the shipped ones load, and every kind of bad input names its file and key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from slipsense.hil_sim.sil.scenario import (
+    DEFAULT_SCENARIO,
+    SCENARIO_DIR,
+    ScenarioError,
+    load_scenario,
+)
+
+
+def test_default_is_the_papers_test_point():
+    s = load_scenario(DEFAULT_SCENARIO)
+    assert (s.start.xdot, s.start.y) == (1.6, 1.3)
+    assert s.strides == 100 and s.mode == "estimate" and s.clock_mode == "lockstep"
+    assert s.robot.leg_length_m == 1.0
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIO_DIR.glob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_scenario_loads(path):
+    assert load_scenario(path).strides >= 2
+
+
+GOOD = """
+strides = 10
+[start]
+xdot = 1.6
+y = 1.3
+[setpoint]
+xdot = 1.8
+y = 1.4
+"""
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("stride = 3\n" + GOOD, "stride: unknown key"),
+    (GOOD + "[robot]\nbeta = 2\nwings = 2\n", "robot.wings: unknown key"),
+    (GOOD.replace("strides = 10", "strides = 1"), "strides: must be an integer in 2.."),
+    (GOOD.replace("strides = 10", 'strides = "10"'), "strides: must be an integer"),
+    (GOOD.replace("strides = 10", ""), "strides: missing"),
+    (GOOD.replace("y = 1.3", ""), "start.y: missing"),
+    (GOOD.replace("xdot = 1.8", "xdot = -1.8"), "setpoint.xdot: must be finite, > 0"),
+    (GOOD + '[robot]\nleg_length = 1.0\n', "robot.leg_length: unknown key"),
+    (GOOD + '[robot]\nleg_length_m = 0\n', "robot.leg_length_m: must be finite, > 0"),
+    (GOOD + '[robot]\nbeta = nan\n', "robot.beta: must be finite"),
+    ('mode = "estimated"\n' + GOOD, "mode: must be one of estimate, truth"),
+    (GOOD + '[terrain]\nkind = "steps"\n', "terrain.heights: kind = 'steps' needs"),
+    (GOOD + '[terrain]\nkind = "steps"\nheights = [0.0, "x"]\n', "terrain.heights[1]"),
+    (GOOD + '[sensor]\nnoise_std_s = -1e-3\n', "sensor.noise_std_s: must be finite, >= 0"),
+    (GOOD + '[link]\ndrop = 0.9\n', "link.drop: must be finite, >= 0 and <= 0.2"),
+    ("sensor = 3\n" + GOOD, "sensor: must be a table"),
+    (GOOD + "[terrain\n", "(at line 9, column 9)"),  # TOML syntax: tomllib's position kept
+])
+def test_bad_scenarios_name_the_file_and_key(tmp_path: Path, text, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(p)
+    assert str(err.value).startswith(f"{p}: ")
+    assert message in str(err.value)
+
+
+def test_missing_file_is_a_scenario_error(tmp_path: Path):
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario(tmp_path / "none.toml")
