@@ -14,7 +14,8 @@ def main() -> None:
     from slipsense.hil_sim.slip.model import SlipParams
     from slipsense.model_export.estimator.baseline import invert_history
     from slipsense.model_export.estimator.card import load_model
-    from slipsense.model_export.estimator.dataset import _deadbeat_grid, generate
+    from slipsense.model_export.estimator.dataset import generate
+    from slipsense.model_export.estimator.families import deadbeat_grid
     from slipsense.model_export.estimator.features import HISTORY_INPUTS, feature_matrix
 
     torch.set_num_threads(1)  # as in training: faster than 2 on the shared 2-core VM
@@ -24,7 +25,7 @@ def main() -> None:
     t_gen = time.perf_counter() - t0
     print(
         f"dataset: {len(ds)} samples in {t_gen:.1f} s = {len(ds) / t_gen:.0f} samples/s "
-        f"(dead-beat grid cached: {_deadbeat_grid.cache_info().hits} hits)"
+        f"(dead-beat grid cached: {deadbeat_grid.cache_info().hits} hits)"
     )
 
     X = feature_matrix(ds.features(), HISTORY_INPUTS)[:300]

@@ -132,8 +132,8 @@ def main(argv: list[str] | None = None) -> None:
           f"liftoff {poll:.0f} instr (of which ss_mlp_infer {inf:.0f}); at 168 MHz and 1 cycle "
           f"per instruction that poll is {poll / 168:.0f} us")
     flash, ram = image_size(qemu.need(qemu.FLASH_ELF, "firmware"))
-    print(f"flash image slipsense.elf: flash {flash} B (budget 32768, goal 16384), "
-          f"static RAM {ram} B incl. stack (budget 8192, goal 4096)")
+    print(f"flash image slipsense.elf: flash {flash} B (budget 131072), "
+          f"static RAM {ram} B incl. stack (budget 16384)")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import re
 import sys
 
 from slipsense import __version__, binaries
+from slipsense.outputs import OutputError
 
 # Modules that contribute subcommands, in the order they appear in --help.
 COMMAND_MODULES = (
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except CliError as exc:
+    except (CliError, OutputError) as exc:
         print(f"slipsense {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -100,6 +100,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             batch_size=args.batch_size,
             max_epochs=args.epochs,
             patience=args.patience,
+            min_lr=args.min_lr,
+            schedule=args.schedule,
             seed=args.seed,
             threads=args.threads,
             max_seconds=None if args.max_minutes is None else args.max_minutes * 60,
@@ -107,7 +109,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(str(exc)) from None
     if args.limit is not None:
-        ds = ds.subset(slice(0, args.limit))
+        ds = ds.spread(args.limit)
     train_on_dataset(
         ds,
         args.name,
@@ -122,6 +124,59 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train_check(args: argparse.Namespace) -> int:
+    from slipsense.model_export.estimator.card import ModelError, resolve_card_path
+    from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR, load_dataset
+    from slipsense.model_export.estimator.train import CheckConfig, TrainConfig, train_check
+
+    card = resolve_card_path(args.model)
+    if not card.is_file():
+        raise CliError(f"{card}: model card not found")
+    try:
+        ds = load_dataset(args.dataset)
+        check = CheckConfig(target=args.target, hidden=tuple(args.hidden),
+                            perturbation=args.perturbation, limit=args.limit_value,
+                            limit_quantile=args.limit_quantile)
+        config = TrainConfig(hidden=args.hidden, max_epochs=args.epochs, batch_size=2048,
+                             schedule="cosine", seed=args.seed)
+        train_check(card, ds, check, config, TYPICAL_SENSOR, progress=not args.quiet)
+    except (ValueError, ModelError) as exc:
+        raise CliError(str(exc)) from None
+    return 0
+
+
+def _register_train_check(subparsers: argparse._SubParsersAction) -> None:
+    from slipsense.model_export.estimator.features import CHECK_TARGETS
+
+    p = subparsers.add_parser(
+        "train-check",
+        help="train a model's consistency check and add it to the model card",
+        description="The history inputs over-determine apex i, so one input follows from the "
+        "other six. This trains a small network that gives the residual of --target (measured "
+        "minus implied) and adds it to the card (NAME_check.pt, the card's 'consistency' "
+        "entry): estimates whose |residual| exceeds the limit get status bit 128.",
+    )
+    p.add_argument("--model", required=True, help="card path (NAME.json) or committed name")
+    p.add_argument("--dataset", type=Path, default=DEFAULT_DATASET,
+                   help=f"dataset .npz, the model's own (default {DEFAULT_DATASET})")
+    p.add_argument("--target", choices=CHECK_TARGETS, default="t_stance_prev",
+                   help="the input the check reconstructs (default t_stance_prev)")
+    p.add_argument("--hidden", type=_hidden, default=[32, 32],
+                   help="hidden widths of the check network (default 32,32)")
+    p.add_argument("--perturbation", type=float, default=0.03,
+                   help="training moves the target by up to this much, non-dimensional time "
+                   "(default 0.03)")
+    p.add_argument("--limit", dest="limit_value", type=float, default=None,
+                   help="flag above this |residual| (non-dimensional time; default: the "
+                   "--limit-quantile of |residual| with the typical sensor)")
+    p.add_argument("--limit-quantile", type=float, default=0.99,
+                   help="quantile that sets the limit (default 0.99)")
+    p.add_argument("--epochs", type=int, default=60, help="epochs, cosine schedule (default 60)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split and init (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train_check)
+
+
 def cmd_estimate(args: argparse.Namespace) -> int:
     from slipsense.model_export.estimator.card import ModelError
     from slipsense.model_export.estimator.estimate import CsvError, estimate_csv
@@ -133,17 +188,11 @@ def cmd_estimate(args: argparse.Namespace) -> int:
             n, flagged = _estimate_integer(args)
     except (ModelError, CsvError) as exc:
         raise CliError(str(exc)) from None
-    print(
-        f"estimate: {n} rows -> {args.out_path}"
-        + (f" ({flagged} outside the trained region: status bit 1)" if flagged else "")
-        if args.backend == "float"
-        else f"estimate ({args.backend}): {n} rows -> {args.out_path}"
-        + (
-            f" ({flagged} with a nonzero status: bit 1 out of region, 32 saturated)"
-            if flagged
-            else ""
-        )
-    )
+    bits = "1 out of region, 128 inconsistent" + (", 32 saturated" if args.backend != "float"
+                                                  else "")
+    label = "estimate" if args.backend == "float" else f"estimate ({args.backend})"
+    print(f"{label}: {n} rows -> {args.out_path}"
+          + (f" ({flagged} with a nonzero status: bit {bits})" if flagged else ""))
     return 0
 
 
@@ -242,11 +291,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "dataset",
         help="simulate the estimator's training set (.npz)",
-        description="Run multi-stride SLIP rollouts (dead-beat commands plus noise, "
-        "docs/estimator.md) and save true switch edges, commands and apex targets as .npz.",
+        description="Run multi-stride SLIP rollouts under six controller families (dead-beat "
+        "plus noise, E/R, Raibert, fixed, uniform, random walk; docs/estimator.md) and save true "
+        "switch edges, commands, apex targets and each stride's family as .npz.",
     )
     p.add_argument(
-        "--samples", type=int, default=240_000, help="number of strides to keep (default 240000)"
+        "--samples", type=int, default=700_000, help="number of strides to keep (default 700000)"
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument(
@@ -281,8 +331,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--hidden",
         type=_hidden,
-        default=[32, 32],
-        help="hidden widths, comma separated, at most 3 layers of at most 64 (default 32,32)",
+        default=[128, 128],
+        help="hidden widths, comma separated, at most 3 layers of at most 128 (default 128,128, "
+        "the committed default's)",
     )
     p.add_argument(
         "--out-dir",
@@ -292,13 +343,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--epochs", type=int, default=400, help="maximum epochs (default 400)")
     p.add_argument(
+        "--schedule",
+        choices=("cosine", "plateau"),
+        default="cosine",
+        help="learning rate: 'cosine' falls from --lr to --min-lr over --epochs (no early stop); "
+        "'plateau' halves it when validation stalls and stops after --patience (default cosine)",
+    )
+    p.add_argument(
+        "--min-lr", type=float, default=1e-5, help="smallest learning rate (default 1e-5)"
+    )
+    p.add_argument(
         "--patience",
         type=int,
         default=30,
         help="stop after this many epochs without validation improvement (default 30)",
     )
     p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate (default 3e-3)")
-    p.add_argument("--batch-size", type=int, default=512, help="minibatch size (default 512)")
+    p.add_argument("--batch-size", type=int, default=2048, help="minibatch size (default 2048)")
     p.add_argument(
         "--max-minutes", type=float, default=None, help="wall-clock cap on training (default none)"
     )
@@ -321,14 +382,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
+    _register_train_check(subparsers)
 
     p = subparsers.add_parser(
         "estimate",
         help="apex estimates for a CSV of measured durations and commands",
         description="Read IN.csv (columns t_flight,t_stance,phi_td,zeta_td, plus t_stance_prev,"
         "phi_td_prev,zeta_td_prev for a history model; non-dimensional time, rad, leg length/L) "
-        "and write OUT.csv with xdot,y,xdot_next,y_next,status. status: 0 inside the trained "
-        "region, bit 1 (value 1) set when an input lies outside it (the estimate is still given).",
+        "and write OUT.csv with xdot,y,xdot_next,y_next,status. status: 0 when the estimate can "
+        "be trusted; bit 1 (value 1) when an input lies outside the trained region, bit 8 "
+        "(value 128) when the model's consistency check finds the inputs inconsistent with a "
+        "flat-ground SLIP stride (the estimate is still given).",
     )
     p.add_argument(
         "--model",

@@ -6,7 +6,7 @@
 #include "fuzz_util.h"
 #include "model_default.h"
 
-#define STATUS_DOCUMENTED 0x7Fu /* APEX Status bits 1..64 (host/protocol/slipsense.dbc) */
+#define STATUS_DOCUMENTED 0xFFu /* APEX Status bits 1..128 (host/protocol/slipsense.dbc) */
 #define FUZZ_BOOT_ID 0xA5u
 
 enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS };

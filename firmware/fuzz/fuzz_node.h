@@ -2,7 +2,7 @@
  * checks every frame the node puts on the bus against the DBC and docs/firmware.md:
  * - only the node's five frames, 8 bytes, sent from ss_app_poll only;
  * - each frame's alive counter steps by exactly 1 modulo 16 per frame attempted;
- * - APEX_* carry a valid check value, Status only from the documented bits (0x7F), the same
+ * - APEX_* carry a valid check value, Status only from the documented bits (0xFF), the same
  *   Stride and Status in ESTIMATE and PREDICTION, then PHASE_TIMING of that stride;
  * - NODE_STATUS: State 0..3, the model's id, the configured BootId, Uptime never going back;
  *   NODE_COUNTERS right after it, at most one heartbeat pair per poll, and CmdRejected,

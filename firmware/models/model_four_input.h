@@ -7,7 +7,7 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_FOUR_INPUT_ID 0x1C08u
+#define SS_MODEL_FOUR_INPUT_ID 0x4D74u
 #define SS_MODEL_FOUR_INPUT_N_INPUTS 4u
 #define SS_MODEL_FOUR_INPUT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_FOUR_INPUT_GRAVITY_MPS2 9.81
@@ -16,25 +16,28 @@
 #define SS_MODEL_FOUR_INPUT_C_ZETA 0.2 /* SLIP params.c_zeta */
 
 /* Inputs (card order):
- *   t_flight in [0.6336177811197046, 2.6237326232913425]: T_f,i = t_td,i - t_lo,i-1: measured
+ *   t_flight in [0.466213881364149, 4.313362390116588]: T_f,i = t_td,i - t_lo,i-1: measured
  *       flight that holds apex i (ascent after stance i-1 plus descent), non-dimensional time
  *       (t * sqrt(g/L))
- *   t_stance in [0.32668035703901843, 0.6156266167185578]: T_s,i = t_lo,i - t_td,i: measured
+ *   t_stance in [0.2465645597149262, 0.7962098952308894]: T_s,i = t_lo,i - t_td,i: measured
  *       stance i, non-dimensional time
- *   phi_td in [1.6687686578582772, 2.238382281754244]: phi_i: commanded leg angle at touchdown
- *       i, rad, from the ground's +x axis, CCW
- *   zeta_td in [0.803430781271375, 0.9941778206355797]: zeta_i: commanded (preloaded) leg
- *       length at touchdown i, leg length / L
+ *   phi_td in [1.5707963267948966, 2.3]: phi_i: commanded leg angle at touchdown i, rad, from
+ *       the ground's +x axis, CCW
+ *   zeta_td in [0.7, 1.0]: zeta_i: commanded (preloaded) leg length at touchdown i, leg length
+ *       / L
  * Outputs (CAN raw: Xdot 0.001 m/s, Y 0.0001 m):
  *   xdot: x'_i: horizontal speed at apex i (before touchdown i), speed / sqrt(g*L)
  *   y: y_i: height of apex i above the ground datum, length / L
  *   xdot_next: x'_i+1: horizontal speed at apex i+1 (after liftoff i), speed / sqrt(g*L)
  *   y_next: y_i+1: height of apex i+1, length / L
  * Training ranges:
+ *   command_box = {"phi_td": [1.5707963267948966, 2.3], "zeta_td": [0.7, 1.0]}
  *   command_noise = {"phi_td_std": 0.04, "zeta_td_std": 0.015}
  *   deadbeat_grid = {"margin": 0.0, "n_xdot": 16, "n_y": 13}
- *   n_strides = 6
- *   state = {"xdot": [1.0, 2.5], "y": [1.0, 1.6]}
+ *   families = {"deadbeat_noise": 1.0, "er": 1.0, "fixed": 1.0, "raibert": 1.0, "random_walk":
+ *       1.0, "uniform": 2.0}
+ *   n_strides = 8
+ *   state = {"xdot": [0.5, 2.6], "y": [1.0, 3.0]}
  */
 
 extern const ss_model_t ss_model_four_input;

@@ -350,7 +350,8 @@ static void test_estimate_frames_at_liftoff(void **state)
     int32_t out[4];
     uint8_t mst;
     ss_mlp_infer(&ss_model_default, raw, out, &mst);
-    assert_int_equal(mst, 0); /* the vector is inside the trained region */
+    /* inside the trained region; whatever the consistency check says travels unchanged */
+    assert_int_equal(mst & (uint8_t)~SS_MLP_STATUS_INCONSISTENT, 0);
 
     struct slipsense_apex_estimate_t est;
     f = &bus.frames[before];
@@ -359,7 +360,7 @@ static void test_estimate_frames_at_liftoff(void **state)
     assert_int_equal(est.xdot, out[0]);
     assert_int_equal(est.y, out[1]);
     assert_int_equal(est.stride, 1);
-    assert_int_equal(est.status, 0);
+    assert_int_equal(est.status, mst);
     assert_int_equal(est.counter, 0);
     struct slipsense_apex_prediction_t pred;
     f = &bus.frames[before + 1];
@@ -368,7 +369,7 @@ static void test_estimate_frames_at_liftoff(void **state)
     assert_int_equal(pred.xdot_next, out[2]);
     assert_int_equal(pred.y_next, out[3]);
     assert_int_equal(pred.stride, 1);
-    assert_int_equal(pred.status, 0);
+    assert_int_equal(pred.status, mst);
 
     /* stride 2 without a new command: the last one is used and flagged */
     run_stride(1551000, 1751000);

@@ -58,12 +58,20 @@ static void ref_infer(const ss_model_t *m, const int32_t *raw, int32_t out[4], u
         }
         memcpy(a, b, sizeof a);
     }
-    for (unsigned k = 0; k < 4; k++) {
+    for (unsigned k = 0; k < m->layers[m->n_layers - 1].n_out; k++) {
         i128 v = ref_rshift_round((i128)a[k] * m->out_mult[k], m->out_shift[k]) + m->out_offset[k];
         v = (k % 2u == 0u) ? ref_sat(v, -32768, 32767, &sat) : ref_sat(v, 0, 65535, &sat);
         out[k] = (int32_t)v;
     }
     *status = (uint8_t)(st | (sat ? 32u : 0u));
+    if (m->check != NULL) { /* the consistency check: one output, its status bits dropped */
+        int32_t r[4];
+        uint8_t ignored;
+        ref_infer(m->check, raw, r, &ignored);
+        if (r[0] > m->check_limit_us || r[0] < -m->check_limit_us) {
+            *status |= 0x80u;
+        }
+    }
 }
 
 static uint32_t lcg_state = 1u;
@@ -422,7 +430,19 @@ static void test_status_strings(void **state)
 static void test_macs(void **state)
 {
     (void)state;
-    assert_int_equal(ss_mlp_macs(&ss_model_default), 8 * 64 + 64 * 64 + 64 * 4); /* 7-64-64-4, padded */
+    /* the sum over every layer of the model and of its consistency check, padding included */
+    uint32_t want = 0;
+    for (const ss_model_t *m = &ss_model_default; m != NULL; m = m->check) {
+        for (uint8_t l = 0; l < m->n_layers; l++) {
+            want += (uint32_t)m->layers[l].n_in * m->layers[l].n_out;
+        }
+    }
+    assert_int_equal(ss_mlp_macs(&ss_model_default), want);
+    if (ss_model_default.check != NULL) {
+        ss_model_t plain = ss_model_default;
+        plain.check = NULL;
+        assert_int_equal(ss_mlp_macs(&plain) + ss_mlp_macs(ss_model_default.check), want);
+    }
 }
 
 int main(void)

@@ -75,8 +75,10 @@ class SilSummary:
                 and not self.second_node and self.missing_responses == 0)
 
     def to_json(self, path: Path) -> None:
+        from slipsense.outputs import write_text
+
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(asdict(self), indent=2, sort_keys=True) + "\n")
+        write_text(path, json.dumps(asdict(self), indent=2, sort_keys=True) + "\n")
 
     def text(self) -> str:
         sent = ", ".join(f"{k} {v}" for k, v in sorted(self.frames_sent.items()))
@@ -183,8 +185,10 @@ STRIDE_COLUMNS = (
 def write_strides_csv(run: SilRun, path: Path) -> None:
     """One row per stride: the truth (non-dimensional), the command, the edges sent, and the
     node's answer in SI units and as the raw frame bytes (comparable across buses)."""
+    from slipsense.outputs import output_file
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
+    with output_file(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(STRIDE_COLUMNS)
         for r in run.records:

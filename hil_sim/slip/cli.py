@@ -170,17 +170,19 @@ def _simulate(args) -> int:
 
 def _stride(args) -> int:
     from slipsense.hil_sim.slip.stride_csv import read_strides, run_strides, write_results
+    from slipsense.outputs import check_output
 
     params = _params(args)
     try:
+        check_output(args.out, [args.inp])
         rows = read_strides(args.inp)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     results = run_strides(params, rows)
     try:
-        write_results(args.out, results)
-    except OSError as exc:
-        raise CliError(f"{args.out}: cannot write: {exc.strerror}") from None
+        write_results(args.out, results, (Path(args.inp),))
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     n_fail = int((results["failure"] != 0).sum())
     print(f"{len(results['failure'])} strides, {n_fail} failed -> {args.out}")
     return 0

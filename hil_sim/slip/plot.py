@@ -50,6 +50,9 @@ def plot_rollout(params: SlipParams, ro: Rollout, path: Path, runner: int = 0,
     ax_apex.legend(loc="best")
     ax_apex.grid(alpha=0.3)
     fig.tight_layout()
+    from slipsense.outputs import output_file
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    with output_file(path, "wb") as f:
+        fig.savefig(f, dpi=110, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)

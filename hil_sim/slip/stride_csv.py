@@ -9,8 +9,6 @@ line and field, and nothing is written.
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -73,22 +71,19 @@ def _fmt(v: float) -> str:
     return repr(float(v)) if np.isfinite(v) else "nan"
 
 
-def write_results(path: Path, results: dict[str, np.ndarray]) -> None:
-    """Write atomically: a temporary file in the target folder, renamed when complete."""
+def write_results(path: Path, results: dict[str, np.ndarray],
+                  inputs: tuple[Path, ...] = ()) -> None:
+    """Complete or not written at all (slipsense.outputs), never over one of the inputs."""
+    from slipsense.outputs import output_file
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            w = csv.writer(f, lineterminator="\n")
-            w.writerow(OUT_COLUMNS)
-            n = len(results["failure"])
-            for i in range(n):
-                nums = [_fmt(results[c][i]) for c in OUT_COLUMNS[:-1]]
-                w.writerow(nums + [Failure(int(results["failure"][i])).word])
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    with output_file(path, "w", inputs, newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(OUT_COLUMNS)
+        n = len(results["failure"])
+        for i in range(n):
+            nums = [_fmt(results[c][i]) for c in OUT_COLUMNS[:-1]]
+            w.writerow(nums + [Failure(int(results["failure"][i])).word])
 
 
 def run_strides(

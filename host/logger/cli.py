@@ -134,10 +134,15 @@ def _decode(args: argparse.Namespace) -> int:
     suffix = args.out.suffix.lower()
     if suffix not in (".csv", ".parquet"):
         raise CliError(f"--out {args.out}: write .csv or .parquet, not {suffix!r}")
+    from slipsense.outputs import check_output
+
+    inputs = tuple(Path(f) for f in args.files)
     try:
+        check_output(args.out, inputs)
+        check_output(decoder.rejects_path(args.out), inputs)
         result = decoder.decode_files(args.files)
         write = decoder.write_parquet if suffix == ".parquet" else decoder.write_csv
-        rejects = write(result, args.out)
+        rejects = write(result, args.out, inputs)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     print(f"slipsense decode: {result.summary()}", file=sys.stderr)

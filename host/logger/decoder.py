@@ -103,26 +103,31 @@ def rejects_path(out: Path) -> Path:
     return out.with_name(out.stem + ".rejects.csv")
 
 
-def write_csv(result: DecodeResult, out: Path) -> Path:
-    """Write the decoded table to ``out`` and the rejects next to it; returns the rejects path."""
+def write_csv(result: DecodeResult, out: Path, inputs: tuple[Path, ...] = ()) -> Path:
+    """Write the decoded table to ``out`` and the rejects next to it; returns the rejects path.
+    Each file is complete or not written (slipsense.outputs); an input is never overwritten."""
+    from slipsense.outputs import output_file
+
     columns = list(BASE_COLUMNS) + signal_columns()
-    with open(out, "w", newline="") as f:
+    with output_file(out, "w", inputs, newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, lineterminator="\n")
         w.writeheader()
         w.writerows(result.rows)
-    return _write_rejects(result, out)
+    return _write_rejects(result, out, inputs)
 
 
-def _write_rejects(result: DecodeResult, out: Path) -> Path:
+def _write_rejects(result: DecodeResult, out: Path, inputs: tuple[Path, ...] = ()) -> Path:
+    from slipsense.outputs import output_file
+
     rej = rejects_path(out)
-    with open(rej, "w", newline="") as f:
+    with output_file(rej, "w", inputs, newline="") as f:
         w = csv.DictWriter(f, fieldnames=REJECT_COLUMNS, lineterminator="\n")
         w.writeheader()
         w.writerows(result.rejects)
     return rej
 
 
-def write_parquet(result: DecodeResult, out: Path) -> Path:
+def write_parquet(result: DecodeResult, out: Path, inputs: tuple[Path, ...] = ()) -> Path:
     """The same table as Parquet (needs pyarrow); rejects still go to a CSV next to it."""
     try:
         import pyarrow as pa
@@ -132,5 +137,8 @@ def write_parquet(result: DecodeResult, out: Path) -> Path:
                          "(pip install pyarrow), or write .csv") from None
     columns = list(BASE_COLUMNS) + signal_columns()
     table = pa.table({c: [r.get(c) for r in result.rows] for c in columns})
-    pq.write_table(table, out)
-    return _write_rejects(result, out)
+    from slipsense.outputs import output_file
+
+    with output_file(out, "wb", inputs) as f:
+        pq.write_table(table, f)
+    return _write_rejects(result, out, inputs)

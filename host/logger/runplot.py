@@ -17,7 +17,7 @@ import numpy as np
 from slipsense.host.logger.decoder import BASE_COLUMNS
 
 STRIDE_PERIOD = 256  # Stride signals are 8 bits
-STATUS_BITS = 7  # APEX_ESTIMATE.Status bits the DBC comment defines
+STATUS_BITS = 8  # APEX_ESTIMATE.Status bits the DBC comment defines
 
 
 def is_decoded_csv(path: Path) -> bool:
@@ -116,6 +116,9 @@ def plot_run(rows: list[Mapping[str, object]], out: Path, title: str, rejects: i
     fig.suptitle(f"{title}\n{summary.text()}", fontsize=10,
                  color="darkgreen" if summary.good() else "darkred")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    from slipsense.outputs import output_file
+
+    with output_file(out, "wb") as f:
+        fig.savefig(f, dpi=110, format=Path(out).suffix.lstrip(".") or "png")
     plt.close(fig)
     return summary

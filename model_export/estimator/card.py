@@ -6,6 +6,11 @@ inputs to normalized outputs:
 
     out = net((x - input_mean) / input_std) * output_std + output_mean
 
+A card may carry a consistency check under "consistency": a second, small network (its weights
+in NAME_check.pt) whose one output is the residual of the over-determined history inputs (the
+measured value of the input named by "target" minus what the other six say it must be); where
+|residual| exceeds "limit" the estimate is flagged STATUS_INCONSISTENT.
+
 torch is imported inside the functions that need it, so importing this module stays cheap.
 """
 
@@ -20,7 +25,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from slipsense.model_export.estimator.features import OUTPUTS, check_inputs
+from slipsense.model_export.estimator.features import (
+    CHECK_OUTPUTS,
+    CHECK_TARGETS,
+    HISTORY_INPUTS,
+    OUTPUTS,
+    check_inputs,
+)
 
 if TYPE_CHECKING:
     import torch
@@ -55,6 +66,12 @@ OUTPUT_VECTORS = ("output_mean", "output_std")
 # The firmware's status bit for "input outside the trained region" (host/protocol/slipsense.dbc,
 # APEX_ESTIMATE.Status comment); the host estimator sets the same bit.
 STATUS_OUT_OF_REGION = 1
+# The consistency check's bit (APEX_ESTIMATE.Status, 128): |residual| above the card's limit.
+STATUS_INCONSISTENT = 128
+# Keys of a card's "consistency" entry besides the network's own.
+CHECK_KEYS = ("target", "limit", "inputs", "outputs", "hidden", "input_mean", "input_std",
+              "output_mean", "output_std", "input_min", "input_max", "weights_file",
+              "weights_sha256")
 
 
 class ModelError(ValueError):
@@ -100,6 +117,7 @@ class LoadedModel:
     card: dict[str, Any]
     net: torch.nn.Sequential
     card_path: Path
+    check: LoadedModel | None = None  # the consistency check (its card: the "consistency" entry)
 
     @property
     def name(self) -> str:
@@ -114,7 +132,8 @@ class LoadedModel:
         return tuple(self.card["outputs"])
 
     def predict(self, X: np.ndarray) -> np.ndarray:
-        """(N, n_inputs) features in card order -> (N, 4) outputs (xdot, y, xdot_next, y_next)."""
+        """(N, n_inputs) features in card order -> (N, 4) outputs (xdot, y, xdot_next, y_next);
+        for a consistency check (N, 1) residuals."""
         import torch
 
         X = np.asarray(X, dtype=np.float64)
@@ -135,7 +154,18 @@ class LoadedModel:
         X = np.asarray(X, dtype=np.float64)
         lo, hi = np.asarray(self.card["input_min"]), np.asarray(self.card["input_max"])
         inside = np.all((X >= lo) & (X <= hi), axis=1)
-        return np.where(inside, 0, STATUS_OUT_OF_REGION).astype(np.uint8)
+        status = np.where(inside, 0, STATUS_OUT_OF_REGION).astype(np.uint8)
+        if self.check is not None:
+            flagged = ~(np.abs(self.residual(X)) <= self.check.card["limit"])  # NaN flags too
+            status |= np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
+        return status
+
+    def residual(self, X: np.ndarray) -> np.ndarray:
+        """(N,) consistency residuals (non-dimensional time) of features in card order."""
+        if self.check is None:
+            raise ModelError(f"model {self.name!r} has no consistency check")
+        cols = [list(self.inputs).index(n) for n in self.check.inputs]
+        return self.check.predict(np.asarray(X, dtype=np.float64)[:, cols])[:, 0]
 
 
 def resolve_card_path(model: str | Path) -> Path:
@@ -170,9 +200,37 @@ def _check_card(card: Any, path: Path) -> dict[str, Any]:
         and all(isinstance(h, int) and h > 0 for h in card["hidden"])
     ):
         raise ModelError(f"{path}: field 'hidden' must be a list of positive integers")
+    _check_vectors(card, path, len(OUTPUTS))
+    if "consistency" in card:
+        _check_consistency(card["consistency"], path)
+    return card
+
+
+def _check_consistency(c: Any, path: Path) -> None:
+    where = f"{path}: field 'consistency'"
+    if not isinstance(c, dict):
+        raise ModelError(f"{where} must be an object")
+    missing = [k for k in CHECK_KEYS if k not in c]
+    if missing:
+        raise ModelError(f"{where}: missing key(s) {missing}")
+    if list(c["inputs"]) != list(HISTORY_INPUTS) or list(c["outputs"]) != list(CHECK_OUTPUTS):
+        raise ModelError(f"{where}: inputs must be {list(HISTORY_INPUTS)}, outputs "
+                         f"{list(CHECK_OUTPUTS)}")
+    if c["target"] not in CHECK_TARGETS:
+        raise ModelError(f"{where}: target must be one of {list(CHECK_TARGETS)}")
+    lim = c["limit"]
+    if not (isinstance(lim, int | float) and np.isfinite(lim) and lim > 0):
+        raise ModelError(f"{where}: limit must be a positive number, got {lim!r}")
+    if not (isinstance(c["hidden"], list) and all(isinstance(h, int) and h > 0
+                                                   for h in c["hidden"])):
+        raise ModelError(f"{where}: hidden must be a list of positive integers")
+    _check_vectors(c, path, len(CHECK_OUTPUTS))
+
+
+def _check_vectors(card: dict[str, Any], path: Path, n_outputs: int) -> None:
     for keys, n, what in (
         (INPUT_VECTORS, len(card["inputs"]), "inputs"),
-        (OUTPUT_VECTORS, len(OUTPUTS), "outputs"),
+        (OUTPUT_VECTORS, n_outputs, "outputs"),
     ):
         for k in keys:
             v = card[k]
@@ -187,7 +245,6 @@ def _check_card(card: Any, path: Path) -> dict[str, Any]:
     for k in ("input_std", "output_std"):
         if min(card[k]) <= 0:
             raise ModelError(f"{path}: field {k!r} must be positive")
-    return card
 
 
 def load_model(model: str | Path) -> LoadedModel:
@@ -195,8 +252,6 @@ def load_model(model: str | Path) -> LoadedModel:
 
     Raises ModelError with the file and field for anything that is not a valid model.
     """
-    import torch
-
     path = resolve_card_path(model)
     if not path.is_file():
         raise ModelError(f"{path}: model card not found")
@@ -209,6 +264,19 @@ def load_model(model: str | Path) -> LoadedModel:
             f"{path}: not a model card (invalid JSON at line {exc.lineno}: {exc.msg})"
         ) from None
     card = _check_card(card, path)
+    net = _load_net(path, card, len(OUTPUTS))
+    check = None
+    if "consistency" in card:
+        c = card["consistency"]
+        check = LoadedModel(card=dict(c, name=f"{card['name']}_check"),
+                            net=_load_net(path, c, len(CHECK_OUTPUTS)), card_path=path)
+    return LoadedModel(card=card, net=net, card_path=path, check=check)
+
+
+def _load_net(path: Path, card: dict[str, Any], n_outputs: int) -> torch.nn.Sequential:
+    """The network a card (or its consistency entry) names, checked against its sha256."""
+    import torch
+
     weights = path.parent / str(card["weights_file"])
     if not weights.is_file():
         raise ModelError(f"{path}: weights file {weights} not found (field 'weights_file')")
@@ -222,7 +290,7 @@ def load_model(model: str | Path) -> LoadedModel:
         ) from None
     if not isinstance(state, dict):
         raise ModelError(f"{weights}: not a torch state_dict")
-    net = build_mlp(len(card["inputs"]), list(card["hidden"]), len(OUTPUTS))
+    net = build_mlp(len(card["inputs"]), list(card["hidden"]), n_outputs)
     try:
         net.load_state_dict(state, strict=True)
     except RuntimeError as exc:
@@ -230,30 +298,59 @@ def load_model(model: str | Path) -> LoadedModel:
         detail = " ".join(line.strip() for line in first[:4])
         raise ModelError(
             f"{weights}: weights do not match the card (inputs {len(card['inputs'])}, hidden "
-            f"{card['hidden']}, outputs {len(OUTPUTS)}): {detail}"
+            f"{card['hidden']}, outputs {n_outputs}): {detail}"
         ) from None
     net.eval()
-    return LoadedModel(card=card, net=net, card_path=path)
+    return net
 
 
 def save_model(net: torch.nn.Sequential, card: dict[str, Any], directory: Path) -> Path:
     """Write NAME.pt and NAME.json into directory (card gets weights_file/sha256); return the
     card path."""
+    import io
+
     import torch
+
+    from slipsense.outputs import output_set
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     name = str(card["name"])
     weights = directory / f"{name}.pt"
     state = {k: v.detach().clone().contiguous() for k, v in net.state_dict().items()}
-    torch.save(state, weights)
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    data = buf.getvalue()
     card = dict(
         card,
         version=card.get("version", CARD_VERSION),
         weights_file=weights.name,
-        weights_sha256=file_sha256(weights),
+        weights_sha256=hashlib.sha256(data).hexdigest(),
     )
     path = directory / f"{name}.json"
-    _check_card(card, path)
-    path.write_text(json.dumps(card, indent=2) + "\n", encoding="utf-8")
+    _check_card(card, path)  # a card that would not load is refused before anything is written
+    output_set({weights: data, path: (json.dumps(card, indent=2) + "\n").encode()})
     return path
+
+
+def attach_check(card_path: Path, net: torch.nn.Sequential, entry: dict[str, Any]) -> Path:
+    """Write the consistency check's weights beside a card (NAME_check.pt) and add its
+    "consistency" entry to the card; the card is replaced atomically. Returns the card path."""
+    import io
+
+    import torch
+
+    from slipsense.outputs import output_set
+
+    card_path = Path(card_path)
+    card = json.loads(card_path.read_text(encoding="utf-8"))
+    weights = card_path.with_name(f"{card['name']}_check.pt")
+    state = {k: v.detach().clone().contiguous() for k, v in net.state_dict().items()}
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    data = buf.getvalue()
+    card["consistency"] = dict(entry, weights_file=weights.name,
+                               weights_sha256=hashlib.sha256(data).hexdigest())
+    _check_card(card, card_path)  # refused before anything is written
+    output_set({weights: data, card_path: (json.dumps(card, indent=2) + "\n").encode()})
+    return card_path

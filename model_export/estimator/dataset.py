@@ -1,42 +1,46 @@
 """The estimator's dataset: multi-stride SLIP rollouts seen through the contact switch.
 
 Each sample is one stride i >= 1 of a rollout: the switch edges and commands of strides i-1 and i
-(so T_f,i holds the real ascent after stance i-1, docs/design.md) and the true apex i and
-apex i+1. The dataset keeps the true edge times, not features: any sensor model (noise, bias,
-quantization) is applied afterwards with slip.sensor, so one file serves noise-free training,
-noisy evaluation and the ablations.
+(so T_f,i holds the real ascent after stance i-1, docs/design.md) and the true apex i and apex i+1.
+The dataset keeps the true edge times, not features: any sensor model (noise, bias, quantization)
+is applied afterwards with hil_sim.slip.sensor, so one file serves noise-free training, noisy
+evaluation and the ablations.
 
-Sampling: runners start at apex states uniform over RANGES["state"]; before each touchdown the
-command is the dead-beat command of the runner's current apex (interpolated from a grid solved
-once with hil_sim.slip.deadbeat, linearly extrapolated outside it) plus Gaussian perturbations of
-RANGES["command_noise"], clipped to the command limits. The perturbations move the state between
-strides, so the samples cover the state space and commands around the dead-beat manifold.
-Samples whose apex i lies outside RANGES["state"] are dropped, as are failed strides.
+Sampling: runners start at apex states uniform over RANGES["state"] and run RANGES["n_strides"]
+strides under one controller family each (estimator.families: dead-beat plus noise, E/R, Raibert,
+fixed, uniform, random walk), in the proportions of RANGES["families"], with commands inside
+RANGES["command_box"]. Samples whose apex i lies outside RANGES["state"] are dropped, as are
+failed strides. `family` holds each sample's family (an index into meta["family_names"]).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from slipsense.model_export.estimator.families import FAMILIES
 from slipsense.model_export.estimator.features import window_features
 
 # Documented sampling ranges (non-dimensional; docs/estimator.md).
 RANGES: dict[str, Any] = {
     "state": {"xdot": [0.5, 2.6], "y": [1.0, 3.0]},
+    "command_box": {"phi_td": [math.pi / 2, 2.3], "zeta_td": [0.7, 1.0]},
     "command_noise": {"phi_td_std": 0.04, "zeta_td_std": 0.015},
     "deadbeat_grid": {"n_xdot": 16, "n_y": 13, "margin": 0.0},
-    "n_strides": 6,
+    # uniform commands span the most of the input space: twice the share of the others
+    "families": {name: 2.0 if name == "uniform" else 1.0 for name in FAMILIES},
+    "n_strides": 8,
 }
 
-DATASET_VERSION = 1
-_ARRAYS = ("t_td", "t_lo", "phi_td", "zeta_td", "t_fall", "targets", "runner")
+DATASET_VERSION = 2
+_ARRAYS = ("t_td", "t_lo", "phi_td", "zeta_td", "t_fall", "targets", "runner", "family")
+CHUNK_RUNNERS = 4000
 
 
 @dataclass(frozen=True)
@@ -121,6 +125,7 @@ class Dataset:
     t_fall: np.ndarray  # (N,) apex i to touchdown i (the idealized fall time, for ablations)
     targets: np.ndarray  # (N, 4) xdot_i, y_i, xdot_i+1, y_i+1
     runner: np.ndarray  # (N,) runner id (split by runner)
+    family: np.ndarray  # (N,) controller family, index into meta["family_names"]
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -135,6 +140,13 @@ class Dataset:
 
     def subset(self, mask: np.ndarray) -> Dataset:
         return Dataset(*(getattr(self, a)[mask] for a in _ARRAYS), meta=dict(self.meta))
+
+    def spread(self, n: int) -> Dataset:
+        """n samples spread evenly over the file (the file is ordered by family, so a plain
+        head would hold the first families only)."""
+        if n >= len(self):
+            return self
+        return self.subset(np.unique(np.linspace(0, len(self) - 1, n).astype(np.int64)))
 
     def save(self, path: Path) -> Path:
         path = Path(path)
@@ -154,7 +166,8 @@ def load_dataset(path: Path) -> Dataset:
     try:
         with np.load(path, allow_pickle=False) as z:
             files = set(z.files)
-            missing = [a for a in (*_ARRAYS, "meta") if a not in files]
+            # "family" is optional: a version-1 dataset is all dead-beat plus noise
+            missing = [a for a in (*_ARRAYS, "meta") if a not in files and a != "family"]
             arrays = {a: z[a] for a in _ARRAYS if a in files}
             meta_text = str(z["meta"]) if "meta" in files else "{}"
     except (OSError, EOFError, ValueError) as exc:  # np.load: not an npz, truncated, pickled
@@ -163,70 +176,58 @@ def load_dataset(path: Path) -> Dataset:
         raise ValueError(f"{path}: not a slipsense dataset: missing array(s) {missing}")
     meta = json.loads(meta_text)
     n = len(arrays["targets"])
+    if "family" not in arrays:
+        arrays["family"] = np.zeros(n, dtype=np.int8)
+        meta.setdefault("family_names", ["deadbeat_noise"])
     for a, v in arrays.items():
         if len(v) != n:
             raise ValueError(f"{path}: array {a!r} has {len(v)} rows, targets {n}")
+    for a in ("t_td", "t_lo", "phi_td", "zeta_td", "targets"):
+        bad = ~np.isfinite(np.asarray(arrays[a], dtype=np.float64)).reshape(n, -1).all(axis=1)
+        if bad.any():
+            raise ValueError(f"{path}: array {a!r} has a non-finite value in row "
+                             f"{int(np.argmax(bad))} ({int(bad.sum())} rows)")
     meta["file"] = str(path)
     meta["sha256"] = hashlib.sha256(raw).hexdigest()
     return Dataset(**arrays, meta=meta)
 
 
-@lru_cache(maxsize=8)
-def _deadbeat_grid(params, state_json: str, grid_json: str):
-    """Dead-beat commands on a grid over the state range (cached: the solve takes seconds).
-
-    Grid points without a gait are filled from their nearest neighbours so the grid is complete.
-    Returns (xs, ys, phi (nx, ny), zeta (nx, ny), fraction of points with a gait)."""
-    from scipy.interpolate import NearestNDInterpolator
-
-    from slipsense.hil_sim.slip.deadbeat import deadbeat
-
-    state, g = json.loads(state_json), json.loads(grid_json)
-    (x0, x1), (y0, y1), m = state["xdot"], state["y"], g["margin"]
-    xs = np.linspace(x0 - m, x1 + m, g["n_xdot"])
-    ys = np.linspace(y0 - m, y1 + m, g["n_y"])
-    X, Y = np.meshgrid(xs, ys, indexing="ij")
-    db = deadbeat(params, X.ravel(), Y.ravel())
-    ok = np.asarray(db.ok)
-    if ok.sum() < 3:
-        raise RuntimeError("no dead-beat gait over the sampling range: check the parameters")
-    pts = np.column_stack([X.ravel(), Y.ravel()])
-    tables = [
-        np.where(ok, v, NearestNDInterpolator(pts[ok], v[ok])(pts)).reshape(X.shape)
-        for v in (np.asarray(db.phi_td), np.asarray(db.zeta_td))
-    ]
-    return xs, ys, tables[0], tables[1], float(ok.mean())
+def _family_counts(n_samples: int, weights: dict[str, float]) -> dict[str, int]:
+    """Samples per family in proportion to the weights, summing to n_samples."""
+    unknown = [f for f in weights if f not in FAMILIES]
+    if unknown or not weights or any(w < 0 for w in weights.values()) or sum(weights.values()) <= 0:
+        raise ValueError(f"families: positive weights over {list(FAMILIES)}, got {weights}")
+    total = sum(weights.values())
+    names = [f for f, w in weights.items() if w > 0]
+    counts = {f: int(n_samples * weights[f] / total) for f in names}
+    counts[names[0]] += n_samples - sum(counts.values())
+    return counts
 
 
-def deadbeat_policy(params, ranges: dict[str, Any], rng: np.random.Generator):
-    """A rollout policy: dead-beat command of the current apex (grid + linear interpolation)
-    plus Gaussian command noise, clipped to the command limits. Returns (policy, coverage)."""
-    from scipy.interpolate import RegularGridInterpolator
-
-    from slipsense.hil_sim.slip import model
-
-    xs, ys, phi_g, zeta_g, coverage = _deadbeat_grid(
-        params,
-        json.dumps(ranges["state"], sort_keys=True),
-        json.dumps(ranges["deadbeat_grid"], sort_keys=True),
-    )
-    tables = [
-        RegularGridInterpolator((xs, ys), t, bounds_error=False, fill_value=None)
-        for t in (phi_g, zeta_g)
-    ]
-    cn = ranges["command_noise"]
-    x0, y0 = ranges["state"]["xdot"][0], ranges["state"]["y"][0]
-
-    def policy(stride_index: int, xdot: np.ndarray, y: np.ndarray):
-        q = np.column_stack([np.nan_to_num(xdot, nan=x0), np.nan_to_num(y, nan=y0)])
-        phi = tables[0](q) + rng.normal(0.0, cn["phi_td_std"], len(q))
-        zeta = tables[1](q) + rng.normal(0.0, cn["zeta_td_std"], len(q))
-        return (
-            np.clip(phi, model.PHI_TD_MIN, model.PHI_TD_MAX),
-            np.clip(zeta, model.ZETA_TD_MIN, model.ZETA_TD_MAX),
+def _windows(ro, runner0: int, ranges: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The kept two-stride windows (i-1, i) of one rollout chunk, stride by stride."""
+    (x0, x1), (y0, y1) = ranges["state"]["xdot"], ranges["state"]["y"]
+    parts = []
+    for i in range(1, ro.shape[1]):
+        xd, yy = ro.xdot[:, i], ro.y[:, i]
+        keep = (
+            (np.asarray(ro.failure[:, i]) == 0)
+            & np.isfinite(ro.xdot_next[:, i])
+            & np.isfinite(ro.y_next[:, i])
+            & (xd >= x0) & (xd <= x1) & (yy >= y0) & (yy <= y1)
         )
-
-    return policy, coverage
+        w = slice(i - 1, i + 1)
+        parts.append({
+            "t_td": ro.t_td[keep, w],
+            "t_lo": ro.t_lo[keep, w],
+            "phi_td": ro.phi_td[keep, w],
+            "zeta_td": ro.zeta_td[keep, w],
+            "t_fall": ro.t_fall[keep, i],
+            "targets": np.column_stack(
+                [xd[keep], yy[keep], ro.xdot_next[keep, i], ro.y_next[keep, i]]),
+            "runner": runner0 + np.flatnonzero(keep),
+        })
+    return {a: np.concatenate([p[a] for p in parts]) for a in parts[0]}
 
 
 def generate(
@@ -234,62 +235,52 @@ def generate(
     params=None,
     seed: int = 0,
     ranges: dict[str, Any] | None = None,
-    chunk_runners: int = 20_000,
+    chunk_runners: int = CHUNK_RUNNERS,
     progress: bool = True,
 ) -> Dataset:
-    """Run rollouts until n_samples strides are collected; deterministic for a seed."""
+    """Run rollouts of every family until each has its share of n_samples strides;
+    deterministic for a seed."""
     from tqdm import tqdm
 
     from slipsense.hil_sim.slip.model import SlipParams
     from slipsense.hil_sim.slip.rollout import rollout
     from slipsense.model_export.estimator.card import code_version
+    from slipsense.model_export.estimator.families import deadbeat_map
 
     params = params or SlipParams()
-    ranges = ranges or RANGES
+    ranges = {**RANGES, **(ranges or {})}  # keys a card predating them lacks take the defaults
     if n_samples < 1:
         raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+    counts = _family_counts(n_samples, ranges["families"])
+    names = list(FAMILIES)
     rng = np.random.default_rng(seed)
-    policy, gait_fraction = deadbeat_policy(params, ranges, rng)
+    _, gait_fraction = deadbeat_map(params, ranges)
     (x0, x1), (y0, y1) = ranges["state"]["xdot"], ranges["state"]["y"]
     n = int(ranges["n_strides"])
     parts: list[dict[str, np.ndarray]] = []
-    have, runners, strides_run = 0, 0, 0
+    runners, strides_run = 0, 0
     bar = tqdm(total=n_samples, desc="dataset", unit="sample", disable=not progress)
-    while have < n_samples:
-        m = chunk_runners
-        ro = rollout(params, rng.uniform(x0, x1, m), rng.uniform(y0, y1, m), policy, n)
-        strides_run += m * n
-        for i in range(1, n):
-            xd, yy = ro.xdot[:, i], ro.y[:, i]
-            keep = (
-                (np.asarray(ro.failure[:, i]) == 0)
-                & np.isfinite(ro.xdot_next[:, i])
-                & np.isfinite(ro.y_next[:, i])
-                & (xd >= x0)
-                & (xd <= x1)
-                & (yy >= y0)
-                & (yy <= y1)
-            )
-            w = slice(i - 1, i + 1)
-            parts.append(
-                {
-                    "t_td": ro.t_td[keep, w],
-                    "t_lo": ro.t_lo[keep, w],
-                    "phi_td": ro.phi_td[keep, w],
-                    "zeta_td": ro.zeta_td[keep, w],
-                    "t_fall": ro.t_fall[keep, i],
-                    "targets": np.column_stack(
-                        [xd[keep], yy[keep], ro.xdot_next[keep, i], ro.y_next[keep, i]]
-                    ),
-                    "runner": runners + np.flatnonzero(keep),
-                }
-            )
-            kept = int(keep.sum())
-            bar.update(min(kept, max(n_samples - have, 0)))
-            have += kept
-        runners += m
+    for fam, want in counts.items():
+        have = 0
+        for _ in range(10_000):
+            if have >= want:
+                break
+            m = chunk_runners
+            policy = FAMILIES[fam](params, ranges, rng)
+            ro = rollout(params, rng.uniform(x0, x1, m), rng.uniform(y0, y1, m), policy, n)
+            strides_run += m * n
+            w = _windows(ro, runners, ranges)
+            take = min(len(w["runner"]), want - have)
+            w = {a: v[:take] for a, v in w.items()}
+            w["family"] = np.full(take, names.index(fam), dtype=np.int8)
+            parts.append(w)
+            have += take
+            runners += m
+            bar.update(take)
+        if have < want:
+            raise RuntimeError(f"family {fam}: its runners keep too few strides in the state range")
     bar.close()
-    arrays = {a: np.concatenate([p[a] for p in parts])[:n_samples] for a in _ARRAYS}
+    arrays = {a: np.concatenate([p[a] for p in parts]) for a in _ARRAYS}
     meta = {
         "version": DATASET_VERSION,
         "code_version": code_version(),
@@ -299,6 +290,8 @@ def generate(
         "runners": runners,
         "strides_simulated": strides_run,
         "deadbeat_grid_coverage": gait_fraction,
+        "family_names": names,
+        "family_counts": counts,
         "layout": "column 0 = stride i-1, column 1 = stride i; targets apex i, apex i+1",
     }
     return Dataset(**arrays, meta=meta)

@@ -73,10 +73,14 @@ def read_columns(path: Path, columns: Sequence[str]) -> np.ndarray:
     return np.array(out, dtype=np.float64)
 
 
-def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray) -> None:
+def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
+                    inputs: tuple[Path, ...] = ()) -> None:
+    """The estimate table; complete or not written (slipsense.outputs), never over an input."""
+    from slipsense.outputs import output_file
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as f:
+    with output_file(path, "w", inputs, newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow([*OUTPUTS, "status"])
         for row, s in zip(estimates, status, strict=True):
@@ -86,9 +90,11 @@ def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray) -> No
 def estimate_csv(model: str | Path, in_path: Path, out_path: Path) -> tuple[int, int]:
     """Estimate every row of in_path with a model; returns (rows, rows with nonzero status)."""
     from slipsense.model_export.estimator.card import load_model
+    from slipsense.outputs import check_output
 
+    check_output(out_path, [in_path])
     m = load_model(model)
     X = read_columns(in_path, m.inputs)
     est, status = m.predict(X), m.status(X)
-    write_estimates(out_path, est, status)
+    write_estimates(out_path, est, status, (Path(in_path),))
     return len(X), int(np.count_nonzero(status))

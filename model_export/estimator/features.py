@@ -44,6 +44,17 @@ OUTPUT_DEFINITIONS: dict[str, str] = {
 }
 
 
+# The consistency check: the history inputs over-determine apex i (three durations for two
+# unknowns), so one input is predictable from the other six. The check's one output is the
+# measured value of its target input minus that prediction (non-dimensional time).
+CHECK_TARGETS: tuple[str, ...] = ("t_stance_prev", "t_flight", "t_stance")
+CHECK_OUTPUTS: tuple[str, ...] = ("residual",)
+CHECK_OUTPUT_DEFINITION = (
+    "residual: the check target's measured value minus the value the other six history inputs "
+    "imply on a flat-ground damped SLIP, non-dimensional time"
+)
+
+
 def check_inputs(names: Sequence[str]) -> tuple[str, ...]:
     """Validate an ordered input list: known feature names, no repeats."""
     names = tuple(names)

@@ -6,6 +6,7 @@ done by runner so that strides of one rollout never sit on both sides of the tes
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -16,6 +17,8 @@ import numpy as np
 
 from slipsense.model_export.estimator import card as card_mod
 from slipsense.model_export.estimator.features import (
+    CHECK_OUTPUTS,
+    CHECK_TARGETS,
     FEATURE_DEFINITIONS,
     FEATURES,
     OUTPUT_DEFINITIONS,
@@ -30,7 +33,7 @@ if TYPE_CHECKING:
     from slipsense.model_export.estimator.dataset import Dataset, SensorSpec
 
 # MCU budget agreed with the exporter and firmware.
-MAX_HIDDEN_WIDTH = 64  # firmware SS_MLP_MAX_WIDTH (firmware/core/include/ss_mlp.h)
+MAX_HIDDEN_WIDTH = 128  # firmware SS_MLP_MAX_WIDTH (firmware/core/include/ss_mlp.h)
 MAX_HIDDEN_LAYERS = 3
 
 
@@ -46,12 +49,17 @@ class TrainConfig:
     seed: int = 0
     threads: int = 1  # 2 threads were 13x slower per step on the shared 2-core VM (docs)
     max_seconds: float | None = None  # wall-clock cap on the epoch loop
+    # "plateau": halve the rate after lr_patience epochs without improvement, stop after patience;
+    # "cosine": the rate falls from lr to min_lr along a half cosine over max_epochs (no early stop)
+    schedule: str = "plateau"
 
     def __post_init__(self) -> None:
         if not self.hidden or len(self.hidden) > MAX_HIDDEN_LAYERS:
             raise ValueError(f"hidden: 1 to {MAX_HIDDEN_LAYERS} layers, got {self.hidden}")
         if any(h < 1 or h > MAX_HIDDEN_WIDTH for h in self.hidden):
             raise ValueError(f"hidden: widths 1 to {MAX_HIDDEN_WIDTH}, got {self.hidden}")
+        if self.schedule not in ("plateau", "cosine"):
+            raise ValueError(f"schedule: 'plateau' or 'cosine', got {self.schedule!r}")
         for name in ("lr", "batch_size", "max_epochs", "patience", "threads"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -117,11 +125,17 @@ def fit(
     loss_fn = torch.nn.MSELoss()
     best, best_state, since_best, history = float("inf"), None, 0, []
     bar = tqdm(range(config.max_epochs), desc="train", unit="epoch", disable=not progress)
-    epoch = 0
+    epoch, step = 0, 0
+    total_steps = config.max_epochs * -(-len(xt) // config.batch_size)
     for epoch in bar:  # noqa: B007 (epoch is reported after the loop)
         net.train()
         perm = torch.randperm(len(xt), generator=gen)
         for i in range(0, len(xt), config.batch_size):
+            if config.schedule == "cosine":
+                c = 0.5 * (1.0 + math.cos(math.pi * step / total_steps))
+                for group in opt.param_groups:
+                    group["lr"] = config.min_lr + (config.lr - config.min_lr) * c
+            step += 1
             idx = perm[i : i + config.batch_size]
             opt.zero_grad()
             loss = loss_fn(net(xt[idx]), yt[idx])
@@ -131,14 +145,15 @@ def fit(
         with torch.no_grad():
             val = float(loss_fn(net(xv), yv))
         history.append(val)
-        sched.step(val)
+        if config.schedule == "plateau":
+            sched.step(val)
         if val < best * (1 - 1e-4):
             best, since_best = val, 0
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
         else:
             since_best += 1
         bar.set_postfix(val=f"{val:.2e}", best=f"{best:.2e}", lr=f"{opt.param_groups[0]['lr']:.1e}")
-        if since_best >= config.patience:
+        if config.schedule == "plateau" and since_best >= config.patience:
             break
         if config.max_seconds is not None and time.perf_counter() - start > config.max_seconds:
             break
@@ -289,4 +304,100 @@ def train_on_dataset(
         f"{nf['y']['p95']:.4f}; typical noise xdot {tn['xdot']['mae']:.4f}/{tn['xdot']['p95']:.4f}"
         f" y {tn['y']['mae']:.4f}/{tn['y']['p95']:.4f} -> {path}"
     )
+    return path
+
+
+@dataclass(frozen=True)
+class CheckConfig:
+    """The consistency check: a small network trained on inputs whose `target` column is moved
+    by a known amount (uniform in +-perturbation, non-dimensional time); it learns that amount,
+    the residual. `limit` None: the `limit_quantile` of |residual| on validation strides
+    measured with the typical sensor."""
+
+    target: str = "t_stance_prev"
+    hidden: tuple[int, ...] = (32, 32)
+    perturbation: float = 0.03
+    limit: float | None = None
+    limit_quantile: float = 0.99
+
+    def __post_init__(self) -> None:
+        if self.target not in CHECK_TARGETS:
+            raise ValueError(f"target must be one of {list(CHECK_TARGETS)}, got {self.target!r}")
+        if not (self.perturbation > 0 and math.isfinite(self.perturbation)):
+            raise ValueError(f"perturbation must be positive, got {self.perturbation}")
+        if self.limit is not None and not (self.limit > 0 and math.isfinite(self.limit)):
+            raise ValueError(f"limit must be positive, got {self.limit}")
+        if not 0.5 <= self.limit_quantile < 1:
+            raise ValueError(f"limit_quantile must be in [0.5, 1), got {self.limit_quantile}")
+
+
+def _perturbed(X: np.ndarray, col: int, d: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """X with column col moved by delta ~ U(-d, d) per row, and delta as the (N, 1) target."""
+    delta = np.random.default_rng(seed).uniform(-d, d, len(X))
+    Xp = X.copy()
+    Xp[:, col] += delta
+    return Xp, delta[:, None]
+
+
+def train_check(
+    card_path: Path,
+    ds: Dataset,
+    check: CheckConfig,
+    config: TrainConfig,
+    typical: SensorSpec,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> Path:
+    """Train the consistency check for the model at card_path on ds (its runner split) and attach
+    it to the card (NAME_check.pt, the card's "consistency" entry). Returns the card path."""
+    from slipsense.model_export.estimator.features import CHECK_OUTPUT_DEFINITION, HISTORY_INPUTS
+
+    tr, va, te = split_runners(ds.runner, config.seed)
+    X = feature_matrix(ds.features(), HISTORY_INPUTS)
+    col = HISTORY_INPUTS.index(check.target)
+    Xtr, Ytr = _perturbed(X[tr], col, check.perturbation, config.seed + 11)
+    Xva, Yva = _perturbed(X[va], col, check.perturbation, config.seed + 12)
+    log(f"train-check: target {check.target}, hidden {list(check.hidden)}, "
+        f"{tr.sum()} train / {va.sum()} val strides")
+    cfg = TrainConfig(**{**asdict(config), "hidden": list(check.hidden)})
+    res = fit(Xtr, Ytr, Xva, Yva, cfg, progress=progress)
+    typ = feature_matrix(ds.features(typical, seed=config.seed + 13), HISTORY_INPUTS)
+
+    def resid(A: np.ndarray) -> np.ndarray:
+        return res.predict(A)[:, 0]
+
+    limit = check.limit
+    if limit is None:
+        limit = float(np.quantile(np.abs(resid(typ[va])), check.limit_quantile))
+    fit_err = np.abs(resid(Xva) - Yva[:, 0])
+    metrics = {
+        "limit_rule": "given" if check.limit is not None
+        else f"quantile {check.limit_quantile} of |residual|, typical sensor, validation strides",
+        "fit_error_p99": float(np.quantile(fit_err, 0.99)),
+        "flagged_noise_free_test": float(np.mean(np.abs(resid(X[te])) > limit)),
+        "flagged_typical_test": float(np.mean(np.abs(resid(typ[te])) > limit)),
+    }
+    region = np.concatenate([Xtr, X[tr]])
+    entry = {
+        "target": check.target,
+        "limit": limit,
+        "inputs": list(HISTORY_INPUTS),
+        "outputs": list(CHECK_OUTPUTS),
+        "output_definition": CHECK_OUTPUT_DEFINITION,
+        "hidden": list(check.hidden),
+        "activation": "relu",
+        "input_mean": res.input_mean.tolist(),
+        "input_std": res.input_std.tolist(),
+        "output_mean": res.output_mean.tolist(),
+        "output_std": res.output_std.tolist(),
+        "input_min": region.min(axis=0).tolist(),
+        "input_max": region.max(axis=0).tolist(),
+        "perturbation": check.perturbation,
+        "training": dict(asdict(cfg), epochs=res.epochs, seconds=round(res.seconds, 1)),
+        "metrics": metrics,
+    }
+    path = card_mod.attach_check(card_path, res.net, entry)
+    log(f"train-check: limit {limit:.5f}, fit error p99 {metrics['fit_error_p99']:.5f}; "
+        f"flagged on test strides: {100 * metrics['flagged_noise_free_test']:.2f}% noise-free, "
+        f"{100 * metrics['flagged_typical_test']:.2f}% typical sensor -> {path}")
     return path

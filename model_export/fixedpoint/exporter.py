@@ -10,9 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import re
-import tempfile
 import textwrap
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -55,22 +53,13 @@ class ExportFiles:
     files: dict[str, bytes]
 
     def write(self, out_dir: Path) -> list[Path]:
-        """Write every file (each through a temporary file and a rename) and return the paths."""
+        """Write the files as one set (slipsense.outputs.output_set: every file complete on
+        disk before any replaces the old one) and return the paths."""
+        from slipsense.outputs import output_set
+
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-        written = []
-        for name, data in self.files.items():
-            fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{name}.")
-            try:
-                os.fchmod(fd, 0o644)  # mkstemp makes 0600; these are ordinary source files
-                with os.fdopen(fd, "wb") as f:
-                    f.write(data)
-                os.replace(tmp, out_dir / name)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
-            written.append(out_dir / name)
-        return written
+        return output_set({out_dir / name: data for name, data in self.files.items()})
 
 
 def header_limits(header: Path = MLP_HEADER) -> dict[str, int]:
@@ -169,19 +158,9 @@ def _init(values: np.ndarray) -> str:
     return "{" + ", ".join(str(int(v)) for v in values) + "}"
 
 
-def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, command: str) -> str:
-    sym = f"ss_model_{name}"
-    n = q.n_inputs
-    head = [
-        f"/* model_{name}.c: the fixed-point network \"{_comment_safe(card['name'])}\" for the",
-        " * slipsense firmware (docs/fixedpoint.md). Generated, do not edit; regenerate with",
-        f" *   {command}",
-        f" * Card version {_comment_safe(card.get('version', '?'))}, code "
-        f"{_comment_safe(card.get('code_version', '?'))}, weights sha256",
-        f" * {card.get('weights_sha256', '?')}. */",
-        f'#include "model_{name}.h"',
-        "",
-    ]
+def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
+               check: tuple[str, int] | None = None) -> list[str]:
+    """The arrays and the ss_model_t of one network; `check`: (symbol, limit_us) of its check."""
     body = []
     layer_inits = []
     for i, layer in enumerate(q.layers):
@@ -200,12 +179,12 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
     body.append(f"static const ss_dense_t {sym}_layers[{len(q.layers)}] = {{")
     body += layer_inits
     body.append("};\n")
-    inputs_doc = ", ".join(FEATURES[:n])
+    n = q.n_inputs
     body += [
-        f"/* Raw inputs {inputs_doc}",
+        f"/* Raw inputs {', '.join(FEATURES[:n])}",
         f" * (us, 1e-4 rad, 1e-4 m); L = {robot.leg_length!r} m, g = {robot.gravity!r} m/s^2 "
         "folded into in_mult/in_shift. */",
-        f"const ss_model_t {sym} = {{",
+        f"{'static ' if static else ''}const ss_model_t {sym} = {{",
         f"    .model_id = 0x{q.model_id:04X}u,",
         f"    .n_inputs = {n}u,",
         f"    .n_layers = {len(q.layers)}u,",
@@ -218,8 +197,35 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
         f"    .out_offset = {_init(q.out_offset)},",
         f"    .out_mult = {_init(q.out_mult)},",
         f"    .out_shift = {_init(q.out_shift)},",
-        "};",
     ]
+    if check is not None:
+        body += [f"    .check = &{check[0]},", f"    .check_limit_us = {check[1]},"]
+    body.append("};")
+    return body
+
+
+def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, command: str) -> str:
+    sym = f"ss_model_{name}"
+    head = [
+        f"/* model_{name}.c: the fixed-point network \"{_comment_safe(card['name'])}\" for the",
+        " * slipsense firmware (docs/fixedpoint.md). Generated, do not edit; regenerate with",
+        f" *   {command}",
+        f" * Card version {_comment_safe(card.get('version', '?'))}, code "
+        f"{_comment_safe(card.get('code_version', '?'))}, weights sha256",
+        f" * {card.get('weights_sha256', '?')}. */",
+        f'#include "model_{name}.h"',
+        "",
+    ]
+    body: list[str] = []
+    check = None
+    if q.check is not None:
+        target = _comment_safe(card.get("consistency", {}).get("target", "?"))
+        body.append(f"/* The consistency check: the residual of {target} in microseconds; "
+                    f"|residual| > {q.check_limit_us} us sets INCONSISTENT. */")
+        body += _network_c(q.check, f"{sym}_check", robot, static=True)
+        body.append("")
+        check = (f"{sym}_check", q.check_limit_us)
+    body += _network_c(q, sym, robot, static=False, check=check)
     return "\n".join(head + body) + "\n"
 
 
@@ -242,6 +248,10 @@ def render_h(q: QModel, name: str, card: Mapping[str, Any], robot: Robot) -> str
         f"#define {up}_LEG_LENGTH_M {float(robot.leg_length)!r} /* robot leg length L */",
         f"#define {up}_GRAVITY_MPS2 {float(robot.gravity)!r}",
     ]
+    if q.check is not None:
+        target = card.get("consistency", {}).get("target", "?")
+        lines.append(f"#define {up}_CHECK_LIMIT_US {q.check_limit_us} /* consistency check on "
+                     f"{_comment_safe(target)} */")
     for key in sorted(params):
         value = params[key]
         if isinstance(value, int | float) and not isinstance(value, bool):

@@ -22,6 +22,7 @@ SHIFT_MIN, SHIFT_MAX = 1, 62
 # APEX_ESTIMATE.Status bits this arithmetic sets (host/protocol/slipsense.dbc, Status comment).
 STATUS_OUT_OF_REGION = 1
 STATUS_SATURATED = 32
+STATUS_INCONSISTENT = 128
 
 # CAN signals each output lands in, in output order (their raw ranges come from the DBC).
 OUTPUT_SIGNALS = (
@@ -71,7 +72,8 @@ class QDense:
 
 @dataclass(frozen=True)
 class QModel:
-    """A quantized model, field for field the C ``ss_model_t`` (8 input slots, 4 outputs)."""
+    """A quantized model, field for field the C ``ss_model_t`` (8 input slots, 4 outputs; a
+    consistency check: 7 inputs, 1 output, the residual in microseconds)."""
 
     n_inputs: int
     layers: tuple[QDense, ...]
@@ -83,6 +85,12 @@ class QModel:
     out_offset: np.ndarray  # int32 (4,)
     out_mult: np.ndarray  # int32 (4,)
     out_shift: np.ndarray  # uint8 (4,)
+    check: QModel | None = None  # the consistency check, run after the estimate
+    check_limit_us: int = 0  # |residual| above this sets STATUS_INCONSISTENT
+
+    @property
+    def n_outputs(self) -> int:
+        return self.layers[-1].n_out
 
     def descriptor_bytes(self) -> bytes:
         """Every integer of the descriptor, little-endian, in declaration order: what model_id
@@ -101,6 +109,8 @@ class QModel:
                         (self.in_min, "<i4"), (self.in_max, "<i4"), (self.out_offset, "<i4"),
                         (self.out_mult, "<i4"), (self.out_shift, "u1")):
             parts.append(np.ascontiguousarray(arr, dtype=dt).tobytes())
+        if self.check is not None:  # a model without a check keeps the bytes it always had
+            parts += [self.check.descriptor_bytes(), np.int32(self.check_limit_us).tobytes()]
         return b"".join(parts)
 
     @property
@@ -109,12 +119,21 @@ class QModel:
         return binascii.crc_hqx(self.descriptor_bytes(), 0xFFFF)
 
 
-def check_model(q: QModel, max_width: int | None = None) -> None:
+def check_model(q: QModel, max_width: int | None = None, n_outputs: int = N_OUTPUTS) -> None:
     """Raise ValueError naming the field if the firmware could not run ``q`` exactly.
 
-    The same conditions as ``ss_model_check()`` (sizes, even n_in, widths, the no-overflow bound),
-    plus the ranges this reference relies on to stay inside int64.
+    The same conditions as ``ss_model_check()`` (sizes, even n_in, widths, the no-overflow bound,
+    the check's shape), plus the ranges this reference relies on to stay inside int64.
     """
+    if q.check is not None:
+        if q.check.n_inputs != 7 or q.check.check is not None:
+            raise ValueError("the consistency check must take the 7 history inputs, unnested")
+        if not 0 <= q.check_limit_us <= INT32_MAX:
+            raise ValueError(f"check_limit_us must be in 0..2^31-1, got {q.check_limit_us}")
+        try:
+            check_model(q.check, max_width, n_outputs=1)
+        except ValueError as exc:
+            raise ValueError(f"consistency check: {exc}") from None
     if q.n_inputs not in (4, 7):
         raise ValueError(f"n_inputs must be 4 or 7 raw inputs, got {q.n_inputs}")
     if not q.layers:
@@ -163,15 +182,15 @@ def check_model(q: QModel, max_width: int | None = None) -> None:
             what = "the last layer has no" if is_last else "hidden layers need"
             raise ValueError(f"{where}: {what} ReLU")
         width = layer.n_out
-    if width != N_OUTPUTS:
-        raise ValueError(f"the last layer has {width} outputs, the format has {N_OUTPUTS}")
+    if width != n_outputs:
+        raise ValueError(f"the last layer has {width} outputs, the format has {n_outputs}")
     k = np.arange(MAX_RAW_INPUTS) < q.n_inputs
     for name, arr in (("in_offset", q.in_offset), ("in_mult", q.in_mult), ("in_min", q.in_min),
                       ("in_max", q.in_max), ("out_offset", q.out_offset), ("out_mult", q.out_mult)):
         a = np.asarray(arr, dtype=np.int64)
         if a.min() < INT32_MIN or a.max() > INT32_MAX:
             raise ValueError(f"{name} must fit int32, got {a.tolist()}")
-    for name, s in (("in_shift", q.in_shift[k]), ("out_shift", q.out_shift)):
+    for name, s in (("in_shift", q.in_shift[k]), ("out_shift", q.out_shift[:n_outputs])):
         if np.any((s < SHIFT_MIN) | (s > SHIFT_MAX)):
             raise ValueError(f"{name} outside {SHIFT_MIN}..{SHIFT_MAX}: {np.asarray(s).tolist()}")
     if np.any(q.in_min[k] > q.in_max[k]):
@@ -199,11 +218,28 @@ def _sat16(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def infer(q: QModel, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Run the integer model on raw inputs: (N, n_inputs) int -> ((N, 4) int64 raw CAN outputs,
-    (N,) uint8 status).
+    (N,) uint8 status). A model with a consistency check runs it too (STATUS_INCONSISTENT).
 
     Raw inputs are in the firmware's units and order (docs/fixedpoint.md): microseconds, 1e-4 rad,
     1e-4 m. Values must fit int32, as they do on the bus.
     """
+    out, status = infer_network(q, raw)
+    if q.check is not None:
+        residual, _ = infer_network(q.check, raw)
+        flagged = np.abs(residual[:, 0]) > q.check_limit_us
+        status = status | np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
+    return out, status
+
+
+def check_residual(q: QModel, raw: np.ndarray) -> np.ndarray:
+    """(N,) int64 residuals of q's consistency check in microseconds (ValueError without one)."""
+    if q.check is None:
+        raise ValueError("the model has no consistency check")
+    return infer_network(q.check, raw)[0][:, 0]
+
+
+def infer_network(q: QModel, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One network without its check: ((N, n_outputs) int64 raw outputs, (N,) uint8 status)."""
     raw = np.asarray(raw)
     if raw.ndim != 2 or raw.shape[1] != q.n_inputs:
         raise ValueError(f"raw inputs must have shape (N, {q.n_inputs}), got {raw.shape}")
@@ -232,9 +268,10 @@ def infer(q: QModel, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             x = np.maximum(x, 0)
         saturated |= clipped.any(axis=1)
 
-    out = rshift_round(x * q.out_mult.astype(np.int64), q.out_shift.astype(np.int64))
-    out = out + q.out_offset.astype(np.int64)
-    ranges = np.array(output_raw_ranges(), dtype=np.int64)
+    m = q.n_outputs
+    out = rshift_round(x * q.out_mult[:m].astype(np.int64), q.out_shift[:m].astype(np.int64))
+    out = out + q.out_offset[:m].astype(np.int64)
+    ranges = np.array(output_raw_ranges(), dtype=np.int64)[: q.n_outputs]
     clamped = np.clip(out, ranges[:, 0], ranges[:, 1])
     saturated |= np.any(clamped != out, axis=1)
     status |= np.where(saturated, STATUS_SATURATED, 0).astype(np.uint8)

@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from slipsense.hil_sim.slip.units import G_STANDARD
-from slipsense.model_export.estimator.features import FEATURES, OUTPUTS
+from slipsense.model_export.estimator.features import CHECK_OUTPUTS, FEATURES, OUTPUTS
 from slipsense.model_export.fixedpoint.qref import (
     INT16_MAX,
     INT32_MAX,
@@ -49,6 +49,8 @@ INPUT_SIGNALS: dict[str, tuple[str, str, str]] = {
     "zeta_td_prev": ("LEG_COMMAND", "LegLengthTd", "length"),
 }
 OUTPUT_KINDS = ("speed", "length", "speed", "length")
+# A consistency check's one output: its residual in the raw unit of a duration (microseconds).
+CHECK_OUTPUT_SIGNAL = (("PHASE_TIMING", "TStance"), "time")
 
 # Calibration: activations seen on these inputs, times HEADROOM, map to the int16 limit.
 HEADROOM = 1.25
@@ -117,10 +119,12 @@ def input_units(robot: Robot, n_inputs: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(scale), np.array(offset)
 
 
-def output_units(robot: Robot) -> np.ndarray:
-    """Per output: raw CAN units per non-dimensional unit (the DBC output offsets are 0)."""
+def output_units(robot: Robot, outputs: Sequence[str] = OUTPUTS) -> np.ndarray:
+    """Per output: raw units per non-dimensional unit (the DBC output offsets are 0)."""
     units = []
-    for (frame, sig), kind in zip(OUTPUT_SIGNALS, OUTPUT_KINDS, strict=True):
+    specs = (zip(OUTPUT_SIGNALS, OUTPUT_KINDS, strict=True) if list(outputs) == list(OUTPUTS)
+             else [CHECK_OUTPUT_SIGNAL])
+    for (frame, sig), kind in specs:
         s, o = _signal(frame, sig)
         if o != 0.0:
             raise QuantizeError(f"{frame}.{sig} has offset {o}; the output map assumes 0")
@@ -258,7 +262,8 @@ def quantize(
         raise QuantizeError(f"weight_bits must be 8..16, got {weight_bits}")
     inputs = list(card["inputs"])
     n = firmware_input_count(inputs)
-    if list(card["outputs"]) != list(OUTPUTS):
+    outputs = list(card["outputs"])
+    if outputs not in (list(OUTPUTS), list(CHECK_OUTPUTS)):
         raise QuantizeError(f"outputs {card['outputs']}: the firmware sends {list(OUTPUTS)}")
     layers = [FloatLayer(ly.weight.copy(), ly.bias.copy(), ly.relu) for ly in layers]
     _check_shapes(card, layers)
@@ -283,7 +288,7 @@ def quantize(
     layers[0] = FloatLayer(layers[0].weight, layers[0].bias - layers[0].weight @ dz, layers[0].relu)
 
     # Output map: raw = (o * ostd + omean) * U, integer offset, rounding folded into the last bias.
-    U = output_units(robot)
+    U = output_units(robot, outputs)
     out_offset = np.rint(omean * U)
     last = layers[-1]
     layers[-1] = FloatLayer(last.weight, last.bias + (omean * U - out_offset) / (ostd * U), False)
@@ -317,9 +322,8 @@ def quantize(
 
     out_mult = np.zeros(N_OUTPUTS, dtype=np.int64)
     out_shift = np.zeros(N_OUTPUTS, dtype=np.int64)
-    for k in range(N_OUTPUTS):
-        out_mult[k], out_shift[k] = to_mult_shift(ostd[k] * U[k] / s_prev, 31,
-                                                  f"output {OUTPUTS[k]}")
+    for k, name in enumerate(outputs):
+        out_mult[k], out_shift[k] = to_mult_shift(ostd[k] * U[k] / s_prev, 31, f"output {name}")
 
     in_min = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
     in_max = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
@@ -335,16 +339,16 @@ def quantize(
         in_shift=in_shift.astype(np.uint8),
         in_min=in_min.astype(np.int32),
         in_max=in_max.astype(np.int32),
-        out_offset=out_offset.astype(np.int32),
+        out_offset=np.pad(out_offset, (0, N_OUTPUTS - len(outputs))).astype(np.int32),
         out_mult=out_mult.astype(np.int32),
         out_shift=out_shift.astype(np.uint8),
     )
-    check_model(qm)
+    check_model(qm, n_outputs=len(outputs))
     return qm
 
 
 def _check_shapes(card: Mapping[str, Any], layers: Sequence[FloatLayer]) -> None:
-    widths = [len(card["inputs"]), *[int(h) for h in card["hidden"]], len(OUTPUTS)]
+    widths = [len(card["inputs"]), *[int(h) for h in card["hidden"]], len(card["outputs"])]
     if len(layers) != len(widths) - 1:
         raise QuantizeError(
             f"the network has {len(layers)} Linear layers, the card (hidden {card['hidden']}) "
@@ -403,5 +407,18 @@ def _quantize_dense(
 
 
 def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
-    """Quantize a ``slipsense.model_export.estimator.card.LoadedModel``."""
-    return quantize(model.card, float_layers(model.net), robot, **kwargs)
+    """Quantize a ``slipsense.model_export.estimator.card.LoadedModel``, with its consistency
+    check when it has one (the limit in microseconds, rounded down: never looser)."""
+    q = quantize(model.card, float_layers(model.net), robot, **kwargs)
+    check = getattr(model, "check", None)
+    if check is None:
+        return q
+    kwargs.pop("calib", None)  # the main model's calibration inputs are not the check's
+    qc = quantize(check.card, float_layers(check.net), robot, **kwargs)
+    per_us = input_units(robot, 2)[0][1]  # non-dimensional time per raw microsecond
+    limit_us = int(math.floor(float(check.card["limit"]) / per_us))
+    if not 0 <= limit_us <= INT32_MAX:
+        raise QuantizeError(f"consistency limit {check.card['limit']} does not fit the format")
+    qm = replace(q, check=qc, check_limit_us=limit_us)
+    check_model(qm)
+    return qm

@@ -6,25 +6,30 @@ import platform
 import time
 from pathlib import Path
 
+from slipsense.model_export.estimator.families import FAMILIES
 from slipsense.model_export.report import (
     ablations,
     basin,
     beta,
+    families,
     results,
     state_space,
+    status,
     terrain,
     timing_bias,
     trajectory,
 )
 from slipsense.model_export.report.common import Context, Section
 
-EVALUATIONS = (state_space, beta, timing_bias, basin, trajectory, terrain, ablations)
+EVALUATIONS = (
+    state_space, families, status, beta, timing_bias, basin, trajectory, terrain, ablations,
+)
 # Progress ticks per evaluation (basin: one per variant and resolution; terrain: per step size).
 BASIN_TICKS = 10
 
 
 def _ticks(quick: bool) -> int:
-    return 4 + BASIN_TICKS + len(terrain.STEPS[quick]) + 1
+    return 4 + BASIN_TICKS + len(terrain.STEPS[quick]) + 1 + 2 * len(FAMILIES) + 1
 
 
 def make_context(

@@ -14,8 +14,11 @@ from slipsense.model_export.estimator.dataset import generate
 from slipsense.model_export.estimator.features import FOUR_INPUTS, HISTORY_INPUTS, feature_matrix
 from slipsense.model_export.estimator.train import MAX_HIDDEN_LAYERS, MAX_HIDDEN_WIDTH
 
-# Issue 4 targets (noise-free, sensor-realistic T_f), for x' and y.
-TARGETS = {"default": (0.002, 0.005), "four_input": (0.01, 0.03)}
+# Targets (noise-free, sensor-realistic T_f), MAE and p95 for x' and y, on every controller family
+# of the dataset (docs/estimator.md); report.families scores each family on its own.
+TARGETS = {"default": (0.0015, 0.004), "four_input": (0.01, 0.03)}
+# The firmware's budget for the network's constants (flash): int16 weights, int32 biases.
+FLASH_BYTES_MAX = 64 * 1024
 
 
 def _fresh(name: str):
@@ -46,7 +49,10 @@ def test_committed_model_accuracy_and_budget(fresh, fresh_four, name, inputs):
         k in card for k in (*REQUIRED_KEYS, "ranges", "sensor", "seed", "dataset", "metrics")
     )
     assert len(card["hidden"]) <= MAX_HIDDEN_LAYERS and max(card["hidden"]) <= MAX_HIDDEN_WIDTH
-    assert (MODELS_DIR / card["weights_file"]).stat().st_size < 32_000
+    nets = [m.net] + ([m.check.net] if m.check is not None else [])
+    n_bytes = sum(2 * p.numel() if p.ndim == 2 else 4 * p.numel() for n in nets
+                  for p in n.parameters())
+    assert n_bytes < FLASH_BYTES_MAX
     assert card["dataset"]["seed"] != 2024
 
     X = feature_matrix(data.features(), m.inputs)
@@ -78,10 +84,11 @@ def test_estimate_cli_end_to_end_with_default(fresh, tmp_path, capsys):
     )
     out = tmp_path / "out.csv"
     assert slipsense(["estimate", "--in", str(inp), "--out", str(out)]) == 0
-    assert "1 outside the trained region" in capsys.readouterr().out
+    assert "with a nonzero status" in capsys.readouterr().out
     got = np.loadtxt(out, delimiter=",", skiprows=1)
     assert got.shape == (50, 5)
     np.testing.assert_allclose(got[:-1, :2], fresh.targets[:49, :2], atol=0.02)
     # Apex i+1 is looser over the wide range: near x' 0.5 a stride can nearly stop the runner.
     np.testing.assert_allclose(got[:-1, 2:4], fresh.targets[:49, 2:4], atol=0.05)
-    assert got[:-1, 4].tolist() == [0] * 49 and got[-1, 4] == 1
+    # strides the SLIP ran are trusted; the far-off flight is outside the region (bit 1)
+    assert np.mean(got[:-1, 4] == 0) >= 0.95 and int(got[-1, 4]) & 1

@@ -17,7 +17,13 @@ from slipsense.model_export.estimator.features import (
     HISTORY_INPUTS,
     feature_matrix,
 )
-from slipsense.model_export.estimator.train import TrainConfig, fit, split_runners, train_on_dataset
+from slipsense.model_export.estimator.train import (
+    MAX_HIDDEN_WIDTH,
+    TrainConfig,
+    fit,
+    split_runners,
+    train_on_dataset,
+)
 
 
 @pytest.fixture(scope="module")
@@ -72,15 +78,21 @@ def test_training_is_deterministic_and_split_by_runner(small_ds):
         assert ka == kb and torch.equal(va_, vb)
 
 
-@pytest.mark.parametrize("hidden", [[], [65], [8, 8, 8, 8]])
+@pytest.mark.parametrize("hidden", [[], [129], [8, 8, 8, 8]])
 def test_mcu_size_limits(hidden):
     with pytest.raises(ValueError, match="hidden"):
         TrainConfig(hidden=hidden)
 
 
 def test_firmware_max_width_accepted():
-    # firmware/core/include/ss_mlp.h: SS_MLP_MAX_WIDTH 64, at most 3 hidden layers.
-    assert TrainConfig(hidden=[64, 64, 64]).hidden == [64, 64, 64]
+    # the engine's limit is read from its header, not copied
+    from slipsense.model_export.fixedpoint.exporter import header_limits
+
+    width = header_limits()["SS_MLP_MAX_WIDTH"]
+    assert MAX_HIDDEN_WIDTH == width == 128
+    assert TrainConfig(hidden=[width] * 3).hidden == [width] * 3
+    with pytest.raises(ValueError, match="widths"):
+        TrainConfig(hidden=[width + 1])
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):

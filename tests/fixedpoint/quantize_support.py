@@ -75,3 +75,19 @@ def build_ss_infer(model_c: Path, out_dir: Path, symbol: str = "ss_model_default
     res = subprocess.run(cmd, capture_output=True, text=True)
     assert res.returncode == 0, f"compiling ss_infer failed:\n{' '.join(cmd)}\n{res.stderr}"
     return exe
+
+
+def attach_random_check(card_path: Path, seed: int = 0, limit: float = 0.01) -> Path:
+    """Attach a randomly initialized consistency check (7-16-16-1) to a 7-input card."""
+    import torch
+
+    from slipsense.model_export.estimator.card import attach_check
+    from slipsense.model_export.estimator.features import CHECK_OUTPUTS, HISTORY_INPUTS
+
+    torch.manual_seed(seed)
+    net = build_mlp(7, [16, 16], 1)
+    entry = {"target": "t_stance_prev", "limit": limit, "inputs": list(HISTORY_INPUTS),
+             "outputs": list(CHECK_OUTPUTS), "hidden": [16, 16], "input_mean": MEAN,
+             "input_std": STD, "input_min": LO, "input_max": HI, "output_mean": [0.0],
+             "output_std": [0.02]}
+    return attach_check(card_path, net, entry)

@@ -8,10 +8,19 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from quantize_support import REPO, build_ss_infer, random_model, region_samples
+from quantize_support import (
+    REPO,
+    attach_random_check,
+    build_ss_infer,
+    random_model,
+    region_samples,
+)
 
+from slipsense.hil_sim.slip.model import SlipParams
 from slipsense.host.cli import main
 from slipsense.model_export.estimator.card import load_model
+from slipsense.model_export.estimator.dataset import generate
+from slipsense.model_export.estimator.features import feature_matrix
 from slipsense.model_export.fixedpoint.backends import (
     BackendError,
     FirmwareBackend,
@@ -21,9 +30,11 @@ from slipsense.model_export.fixedpoint.backends import (
 )
 from slipsense.model_export.fixedpoint.exporter import golden_inputs, render
 from slipsense.model_export.fixedpoint.qref import (
+    STATUS_INCONSISTENT,
     STATUS_OUT_OF_REGION,
     STATUS_SATURATED,
     QModel,
+    check_residual,
     infer,
 )
 from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
@@ -65,9 +76,17 @@ def test_committed_models_are_bitexact_with_the_firmware(tmp_path, name):
     exe = build_ss_infer(REPO / "firmware" / "models" / f"model_{name}.c", tmp_path,
                          f"ss_model_{name}")
     assert ss_infer_model_id(exe) == q.model_id
+    # strides a SLIP can run (unflagged by the consistency check) besides the box and int32 edges
+    strides = generate(2000, SlipParams(**m.card["params"]), seed=31, progress=False)
+    real = feature_matrix(strides.features(), m.inputs)
+    backend = FirmwareBackend(m, Robot(), exe)
     raw = np.vstack([golden_inputs(q, N_VECTORS, seed=1),
-                     FirmwareBackend(m, Robot(), exe).to_raw(region_samples(m.card, 2000))])
-    _coverage(_assert_bitexact(q, exe, raw))
+                     backend.to_raw(region_samples(m.card, 2000)), backend.to_raw(real)])
+    status = _assert_bitexact(q, exe, raw)
+    _coverage(status)
+    if q.check is not None:  # both sides of the check's limit are exercised
+        assert ((status & STATUS_INCONSISTENT) != 0).sum() > 1000
+        assert (status[-len(real):] == 0).mean() > 0.9
 
 
 @pytest.mark.parametrize("n_inputs,hidden,seed", [(7, (32, 32), 11), (4, (24, 16, 8), 12)])
@@ -76,6 +95,24 @@ def test_exported_random_models_are_bitexact(tmp_path, n_inputs, hidden, seed):
     q = quantize_loaded(m, Robot(leg_length=0.7, gravity=9.79))
     exe = _compile(q, m.card, tmp_path)
     _coverage(_assert_bitexact(q, exe, golden_inputs(q, N_VECTORS, seed=seed)))
+
+
+def test_model_with_a_consistency_check_is_bitexact(tmp_path):
+    """The check runs after the estimate on the same inputs; its flag is bit-exact too, and the
+    vectors hold flagged and unflagged rows (the limit is the median |residual| of the region)."""
+    card = random_model(tmp_path / "m", 7, (32, 32), seed=21)
+    m = load_model(attach_random_check(card, seed=22))
+    q0 = quantize_loaded(m, Robot())
+    assert q0.check is not None and q0.model_id != quantize_loaded(
+        replace(m, check=None), Robot()).model_id  # the check is part of the model's id
+    raw = np.vstack([golden_inputs(q0, N_VECTORS, seed=4),
+                     ReferenceBackend(m, Robot(), q0).to_raw(region_samples(m.card, 4000, seed=6))])
+    limit = int(np.median(np.abs(check_residual(q0, raw[-4000:]))))
+    q = replace(q0, check_limit_us=limit)
+    exe = _compile(q, m.card, tmp_path)
+    status = _assert_bitexact(q, exe, raw)
+    flagged = (status & STATUS_INCONSISTENT) != 0
+    assert 1000 < flagged[-4000:].sum() < 3000 and (~flagged).sum() > 1000
 
 
 def test_saturating_model_is_bitexact(tmp_path):

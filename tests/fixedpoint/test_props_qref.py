@@ -28,7 +28,7 @@ PROPS = settings(max_examples=150, derandomize=True, database=None, deadline=Non
 I64 = st.integers(-(2**63), 2**63 - 1)
 I32 = st.integers(-(2**31), 2**31 - 1)
 SHIFT = st.integers(qref.SHIFT_MIN, qref.SHIFT_MAX)
-STATUS_BITS = qref.STATUS_OUT_OF_REGION | qref.STATUS_SATURATED
+STATUS_BITS = qref.STATUS_OUT_OF_REGION | qref.STATUS_SATURATED | qref.STATUS_INCONSISTENT
 
 
 def rr(v: int, s: int) -> int:
@@ -59,12 +59,16 @@ def big_int_infer(q: QModel, raw: list[int]) -> tuple[list[int], int]:
             y.append(max(sat(v), 0) if layer.relu else sat(v))
         x = y
     out = []
-    for k, (lo, hi) in enumerate(output_raw_ranges()):
+    for k, (lo, hi) in enumerate(output_raw_ranges()[: q.layers[-1].n_out]):
         v = rr(x[k] * int(q.out_mult[k]), int(q.out_shift[k])) + int(q.out_offset[k])
         saturated |= not lo <= v <= hi
         out.append(min(max(v, lo), hi))
-    return out, (qref.STATUS_OUT_OF_REGION if region else 0) | \
+    status = (qref.STATUS_OUT_OF_REGION if region else 0) | \
         (qref.STATUS_SATURATED if saturated else 0)
+    if q.check is not None:  # the check's residual against its limit; its own bits dropped
+        (residual,), _ = big_int_infer(q.check, raw)
+        status |= qref.STATUS_INCONSISTENT if abs(residual) > q.check_limit_us else 0
+    return out, status
 
 
 @PROPS

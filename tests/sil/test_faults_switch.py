@@ -21,6 +21,7 @@ from slipsense.hil_sim.sil.robot import SilRun
 
 WIN = Window(8, 14)
 BOUNCE, STUCK = 2, 64  # APEX_ESTIMATE.Status bits (docs/firmware.md, contact timing)
+INCONSISTENT = 128  # APEX_ESTIMATE.Status: the model's consistency check
 FLAG_BOUNCE, FLAG_STUCK = 1, 4  # PHASE_TIMING.Flags
 STATE_FAULT = 3  # NODE_STATUS.State
 
@@ -104,8 +105,12 @@ def test_edge_time_jitter_shows_in_the_estimates_not_in_the_status_and_the_loop_
     win = slice(WIN.start, WIN.stop)
     # 3 ms on each edge is a large error in T_f and T_s: the estimates are off by far more
     assert np.nanmax(err[win]) > 10 * np.nanmax(err0[2:])
-    # the node cannot tell jitter from motion: no status bit, no flag, no counter
-    assert all(v in (None, 0) for v in raw(run, "APEX_ESTIMATE", "Status"))
+    # the edge checks cannot tell jitter from motion (no flag, no counter), but 3 ms per edge
+    # breaks the consistency of the durations: only INCONSISTENT, only while it lasts
+    status = raw(run, "APEX_ESTIMATE", "Status")
+    assert all(v in (None, 0, INCONSISTENT) for v in status)
+    assert INCONSISTENT in status[WIN.start:WIN.stop + 1]
+    assert all(v in (None, 0) for v in status[WIN.stop + 2:])
     assert all(v in (None, 0) for v in raw(run, "PHASE_TIMING", "Flags"))
     c = summarize(run).node_counters
     assert c["DebounceRejects"] == c["MissingEdges"] == c["StuckSwitch"] == 0

@@ -11,17 +11,18 @@ extern "C" {
 #endif
 
 /* Widest layer (n_in or n_out) the engine runs; sizes the two static activation buffers. */
-#define SS_MLP_MAX_WIDTH 64u
+#define SS_MLP_MAX_WIDTH 128u
 /* Most layers a model may have. */
 #define SS_MLP_MAX_LAYERS 8u
 /* Raw inputs a model may use: the first 4 (t_flight, t_stance, phi_td, leg_length_td) or all 7
  * (plus t_stance_prev, phi_td_prev, leg_length_td_prev); see docs/fixedpoint.md. */
 #define SS_MLP_MAX_INPUTS 7u
-#define SS_MLP_N_OUTPUTS 4u
+#define SS_MLP_N_OUTPUTS 4u /* an estimator's outputs; a consistency check has 1 */
 
 /* Status bits, the same values as APEX_ESTIMATE.Status in host/protocol/slipsense.dbc. */
 #define SS_MLP_STATUS_OUT_OF_REGION 0x01u /* a raw input outside [in_min, in_max] */
 #define SS_MLP_STATUS_SATURATED 0x20u     /* a sat16 changed a value, or an output was clamped */
+#define SS_MLP_STATUS_INCONSISTENT 0x80u  /* the consistency check's |residual| > its limit */
 
 /* Raw output ranges: the DBC signals Xdot/XdotNext (int16) and Y/YNext (uint16). */
 #define SS_MLP_XDOT_RAW_MIN (-32768)
@@ -38,7 +39,7 @@ typedef struct {
     uint8_t relu; /* 1: ReLU after saturation */
 } ss_dense_t;
 
-typedef struct {
+typedef struct ss_model_s {
     uint16_t model_id; /* from the weights; NODE_STATUS.ModelId */
     uint8_t n_inputs;  /* 4 or 7 raw inputs */
     uint8_t n_layers;
@@ -48,6 +49,12 @@ typedef struct {
     int32_t in_min[8], in_max[8];
     int32_t out_offset[4], out_mult[4];
     uint8_t out_shift[4];
+    /* Optional consistency check (NULL: none): a 7-input, 1-output model whose output is the
+     * residual of the over-determined history inputs in microseconds of t_stance_prev (0 on
+     * every input the SLIP can produce). |residual| > check_limit_us sets
+     * SS_MLP_STATUS_INCONSISTENT; the check's own status bits are not reported. */
+    const struct ss_model_s *check;
+    int32_t check_limit_us;
 } ss_model_t;
 
 /* Result of ss_model_check(): 0 when the model can run, else the first problem found. */
@@ -59,12 +66,13 @@ typedef enum {
     SS_MODEL_ERR_WIDTH = -4,        /* n_in or n_out 0 or above SS_MLP_MAX_WIDTH */
     SS_MODEL_ERR_ODD_N_IN = -5,     /* n_in not even */
     SS_MODEL_ERR_CHAIN = -6,        /* n_in of a layer differs from n_out of the one before */
-    SS_MODEL_ERR_N_OUTPUTS = -7,    /* last layer does not have 4 outputs */
+    SS_MODEL_ERR_N_OUTPUTS = -7,    /* last layer: not 4 outputs (a check: not 1) */
     SS_MODEL_ERR_REQUANT = -8,      /* a layer's mult <= 0, shift outside 1..62, relu not 0/1 */
     SS_MODEL_ERR_LAST_RELU = -9,    /* the last layer has a ReLU */
     SS_MODEL_ERR_OVERFLOW = -10,    /* a row breaks |b| + 32768 * sum|W| <= 2^31 - 1 */
     SS_MODEL_ERR_IN_SCALING = -11,  /* an input shift outside 1..62, or in_min > in_max */
     SS_MODEL_ERR_OUT_SCALING = -12, /* an output shift outside 1..62 */
+    SS_MODEL_ERR_CHECK = -13,       /* check: not 7 inputs, nested, or check_limit_us < 0 */
 } ss_model_status_t;
 
 /* Validate a descriptor once at start-up (the firmware refuses to run a model that fails). */
@@ -109,15 +117,19 @@ uint32_t ss_dense_q15_portable(const ss_dense_t *layer, const int16_t *x, int16_
  *                     1e-4 m); any int32 value is safe.
  * @param[out] out_raw int32 [4]: xdot_i, y_i (apex i), xdot_next, y_next, in CAN raw units
  *                     (0.001 m/s, 0.0001 m), clamped to the DBC signal ranges.
- * @param[out] status  SS_MLP_STATUS_* bits (OUT_OF_REGION, SATURATED); 0 when clean.
+ * @param[out] status  SS_MLP_STATUS_* bits (OUT_OF_REGION, SATURATED, and INCONSISTENT when the
+ *                     model has a check that fires); 0 when clean.
  * @return 0, or -1 when a pointer is NULL (nothing written).
  *
+ * A model with a check runs it after the estimate, on the same raw inputs. A check model run on
+ * its own writes one output, the residual in microseconds clamped to the int16 range.
  * Uses two static activation buffers: call from one context only (the main loop).
  */
 int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[4],
                  uint8_t *status);
 
-/* Multiply-accumulates per inference (sum of n_in * n_out), for benchmarks. */
+/* Multiply-accumulates per inference (sum of n_in * n_out, the check's included), for
+ * benchmarks. */
 uint32_t ss_mlp_macs(const ss_model_t *model);
 
 #ifdef __cplusplus

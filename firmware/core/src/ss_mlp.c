@@ -213,12 +213,10 @@ uint32_t ss_dense_q15(const ss_dense_t *layer, const int16_t *x, int16_t *y)
 /* Activations between layers; word aligned for the pair loads. One context only. */
 static _Alignas(4) int16_t s_act[2][SS_MLP_MAX_WIDTH];
 
-int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[4],
-                 uint8_t *status)
+/* One network: raw inputs -> its last layer's outputs (4, or 1 for a check), status bits. */
+static void infer_network(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[],
+                          uint8_t *status)
 {
-    if (model == NULL || raw_in == NULL || out_raw == NULL || status == NULL) {
-        return -1;
-    }
     uint8_t st = 0;
     uint32_t n_sat = 0;
     int16_t *cur = s_act[0];
@@ -245,7 +243,8 @@ int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_ra
         nxt = t;
     }
 
-    for (unsigned k = 0; k < SS_MLP_N_OUTPUTS; k++) {
+    const uint16_t n_out = model->layers[model->n_layers - 1u].n_out;
+    for (unsigned k = 0; k < n_out; k++) {
         const int64_t lo = (k % 2u == 0u) ? SS_MLP_XDOT_RAW_MIN : SS_MLP_Y_RAW_MIN;
         const int64_t hi = (k % 2u == 0u) ? SS_MLP_XDOT_RAW_MAX : SS_MLP_Y_RAW_MAX;
         int64_t v = rshift_round((int64_t)cur[k] * model->out_mult[k], model->out_shift[k]) +
@@ -260,6 +259,23 @@ int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_ra
         st |= SS_MLP_STATUS_SATURATED;
     }
     *status = st;
+}
+
+int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[4],
+                 uint8_t *status)
+{
+    if (model == NULL || raw_in == NULL || out_raw == NULL || status == NULL) {
+        return -1;
+    }
+    infer_network(model, raw_in, out_raw, status);
+    if (model->check != NULL) {
+        int32_t residual = 0;
+        uint8_t check_status = 0;
+        infer_network(model->check, raw_in, &residual, &check_status);
+        if (residual > model->check_limit_us || residual < -model->check_limit_us) {
+            *status |= SS_MLP_STATUS_INCONSISTENT;
+        }
+    }
     return 0;
 }
 
@@ -298,9 +314,28 @@ static ss_model_status_t check_layer(const ss_dense_t *layer)
     return SS_MODEL_OK;
 }
 
+static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outputs);
+
 ss_model_status_t ss_model_check(const ss_model_t *model)
 {
-    if (model == NULL || model->layers == NULL) {
+    if (model == NULL) {
+        return SS_MODEL_ERR_NULL;
+    }
+    const ss_model_status_t st = check_network(model, SS_MLP_N_OUTPUTS);
+    if (st != SS_MODEL_OK || model->check == NULL) {
+        return st;
+    }
+    const ss_model_t *c = model->check;
+    if (c->n_inputs != SS_MLP_MAX_INPUTS || c->check != NULL || model->check_limit_us < 0) {
+        return SS_MODEL_ERR_CHECK;
+    }
+    return check_network(c, 1u);
+}
+
+/* Everything but the check: sizes, scalings, the chain, n_outputs outputs. */
+static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outputs)
+{
+    if (model->layers == NULL) {
         return SS_MODEL_ERR_NULL;
     }
     if (model->n_layers == 0u || model->n_layers > SS_MLP_MAX_LAYERS) {
@@ -314,7 +349,7 @@ ss_model_status_t ss_model_check(const ss_model_t *model)
             return SS_MODEL_ERR_IN_SCALING;
         }
     }
-    for (unsigned k = 0; k < SS_MLP_N_OUTPUTS; k++) {
+    for (unsigned k = 0; k < n_outputs; k++) {
         if (!shift_ok(model->out_shift[k])) {
             return SS_MODEL_ERR_OUT_SCALING;
         }
@@ -333,7 +368,7 @@ ss_model_status_t ss_model_check(const ss_model_t *model)
         }
     }
     const ss_dense_t *last = &model->layers[model->n_layers - 1u];
-    if (last->n_out != SS_MLP_N_OUTPUTS) {
+    if (last->n_out != n_outputs) {
         return SS_MODEL_ERR_N_OUTPUTS;
     }
     if (last->relu != 0u) {
@@ -352,12 +387,13 @@ const char *ss_model_status_str(ss_model_status_t status)
     case SS_MODEL_ERR_WIDTH: return "layer n_in/n_out 0 or above SS_MLP_MAX_WIDTH";
     case SS_MODEL_ERR_ODD_N_IN: return "layer n_in not even";
     case SS_MODEL_ERR_CHAIN: return "layer n_in differs from the previous layer's n_out";
-    case SS_MODEL_ERR_N_OUTPUTS: return "last layer does not have 4 outputs";
+    case SS_MODEL_ERR_N_OUTPUTS: return "last layer does not have 4 outputs (a check: 1)";
     case SS_MODEL_ERR_REQUANT: return "layer mult <= 0, shift outside 1..62 or relu not 0/1";
     case SS_MODEL_ERR_LAST_RELU: return "last layer has a ReLU";
     case SS_MODEL_ERR_OVERFLOW: return "a row can overflow the int32 accumulator";
     case SS_MODEL_ERR_IN_SCALING: return "input shift outside 1..62 or in_min > in_max";
     case SS_MODEL_ERR_OUT_SCALING: return "output shift outside 1..62";
+    case SS_MODEL_ERR_CHECK: return "check model not 7 inputs, nested, or negative limit";
     }
     return "unknown model status";
 }
@@ -368,5 +404,5 @@ uint32_t ss_mlp_macs(const ss_model_t *model)
     for (uint8_t l = 0; l < model->n_layers; l++) {
         macs += (uint32_t)model->layers[l].n_in * model->layers[l].n_out;
     }
-    return macs;
+    return (model->check != NULL) ? macs + ss_mlp_macs(model->check) : macs;
 }

@@ -1,0 +1,70 @@
+"""Leave one controller family out: for each family F, train the default's network on the dataset
+without F's strides and score it on held-out rollouts of F (a controller it never saw) and of the
+others (report.families).
+
+    python -m slipsense.model_export.report.leave_one_out --dataset build/dataset/families.npz \
+        --epochs 150 --limit 350000
+
+Prints one markdown row per left-out family; the models go to --out-dir (default build/lofo).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR, load_dataset
+    from slipsense.model_export.estimator.families import FAMILIES
+    from slipsense.model_export.estimator.features import HISTORY_INPUTS
+    from slipsense.model_export.estimator.train import TrainConfig, train_on_dataset
+    from slipsense.model_export.report import families
+    from slipsense.model_export.report.run import make_context
+
+    ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.report.leave_one_out",
+                                 description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", type=Path, required=True, help="dataset .npz")
+    ap.add_argument("--hidden", default="128,128", help="hidden widths (default 128,128)")
+    ap.add_argument("--epochs", type=int, default=150, help="epochs per model (cosine)")
+    ap.add_argument("--limit", type=int, default=None, help="use N samples, spread over the file")
+    ap.add_argument("--samples", type=int, default=3000, help="held-out windows per family")
+    ap.add_argument("--out-dir", type=Path, default=Path("build/lofo"))
+    args = ap.parse_args(argv)
+
+    hidden = [int(h) for h in args.hidden.split(",")]
+    full = load_dataset(args.dataset)
+    names = full.meta["family_names"]
+    rows = ["| left out | epochs | on the left-out family: x' MAE / p95 | y MAE / p95 "
+            "| worst other family: x' MAE / p95 |", "|---|---|---|---|---|"]
+    families.SAMPLES[True] = args.samples
+    for fam in FAMILIES:
+        ds = full.subset(full.family != names.index(fam))
+        if args.limit is not None:
+            ds = ds.spread(args.limit)
+        cfg = TrainConfig(hidden=hidden, batch_size=2048, max_epochs=args.epochs,
+                          schedule="cosine")
+        card = train_on_dataset(ds, f"lofo_{fam}", HISTORY_INPUTS, cfg, args.out_dir,
+                                TYPICAL_SENSOR, progress=False,
+                                created_with=f"report.leave_one_out --epochs {args.epochs}")
+        model = load_model(card)
+        ctx = make_context(model, model, args.out_dir, quick=True)
+        ctx.models.pop("four_input")
+        ctx.model_names.pop("four_input")
+        per = families.evaluate(ctx).data[model.name]
+        e = per[fam]["float"]["ideal"]
+        others = [(per[f]["float"]["ideal"]["xdot"]["mae"],
+                   per[f]["float"]["ideal"]["xdot"]["p95"], f) for f in per if f != fam]
+        worst = max(others)
+        rows.append(f"| {fam} | {args.epochs} | {e['xdot']['mae']:.4f} / {e['xdot']['p95']:.4f} | "
+                    f"{e['y']['mae']:.4f} / {e['y']['p95']:.4f} | "
+                    f"{worst[0]:.4f} / {worst[1]:.4f} ({worst[2]}) |")
+        print(rows[-1], flush=True)
+    print("\n".join(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,142 @@
+"""(h) Honest status: how often the history model flags its estimate, what the unflagged
+estimates are worth, and whether it flags the strides it cannot know (a terrain step, a missed
+pair of switch edges).
+
+Flagged = any APEX_ESTIMATE.Status bit of the model: 1 (an input outside the trained region) or
+128 (the consistency check: the history inputs do not fit one flat-ground SLIP stride).
+- Held-out rollouts of every controller family (report.families), ideal switch and typical sensor.
+- Terrain: each touchdown meets ground STEP above or below the one before (a random walk), so
+  stride i lands at h_i = h_i-1 +- STEP; apex i is measured from the ground under touchdown i-1.
+- Missed edges: (a) the liftoff of stride i-1 and the touchdown of stride i are never seen, so
+  the node reports one stance from touchdown i-1 to liftoff i; (b) a whole stance is never seen,
+  so the node reports one flight from liftoff i-2 to touchdown i. The commands are those the node
+  latched at the touchdowns it saw.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slipsense.model_export.report.common import Context, Row, Section
+
+STEP = 0.05
+SAMPLES = {False: 4000, True: 500}
+SEED = 910_001
+N_STRIDES = 8
+
+
+def _flags(model, X: np.ndarray) -> np.ndarray:
+    bad = ~np.isfinite(X).all(axis=1)
+    st = np.ones(len(X), dtype=bool)
+    st[~bad] = model.status(X[~bad]) != 0
+    return st
+
+
+def _rollouts(ctx: Context, m: int, seed: int, ground_step: float):
+    from slipsense.hil_sim.slip.rollout import rollout
+    from slipsense.model_export.estimator.dataset import RANGES
+    from slipsense.model_export.estimator.families import FAMILIES
+
+    rng = np.random.default_rng(seed)
+    s = ctx.state_range
+    for family in FAMILIES:
+        ground = None
+        if ground_step:
+            ground = np.cumsum(rng.choice([-ground_step, ground_step], (m, N_STRIDES)), axis=1)
+            ground -= ground[:, :1]
+        policy = FAMILIES[family](ctx.params, {**RANGES, "state": s}, rng)
+        yield family, rollout(ctx.params, rng.uniform(*s["xdot"], m), rng.uniform(*s["y"], m),
+                              policy, N_STRIDES, ground=ground)
+
+
+def _rows(ro, i: int) -> np.ndarray:
+    """Runners that completed strides i-2..i with apex i-1 and i inside nothing in particular."""
+    return np.flatnonzero((ro.failure[:, i] == 0) & np.isfinite(ro.t_lo[:, i]))
+
+
+def terrain_inputs(ctx: Context, model, m: int, seed: int) -> np.ndarray:
+    """History inputs of strides i >= 1 landing STEP above or below the touchdown before."""
+    from slipsense.model_export.estimator.features import feature_matrix, window_features
+
+    out = []
+    for _, ro in _rollouts(ctx, m, seed, STEP):
+        for i in range(2, N_STRIDES):
+            k = _rows(ro, i)
+            w = slice(i - 1, i + 1)
+            cols = window_features(ro.t_td[k, w], ro.t_lo[k, w], ro.phi_td[k, w],
+                                   ro.zeta_td[k, w])
+            out.append(feature_matrix(cols, model.inputs))
+    return np.concatenate(out)
+
+
+def missed_edge_inputs(ctx: Context, model, m: int, seed: int) -> dict[str, np.ndarray]:
+    """History inputs the node forms when a pair of edges is missed, (a) and (b) above."""
+    from slipsense.model_export.estimator.features import FEATURES
+
+    a, b = [], []
+    for _, ro in _rollouts(ctx, m, seed, 0.0):
+        td, lo, phi, zeta = ro.t_td, ro.t_lo, ro.phi_td, ro.zeta_td
+        for i in range(2, N_STRIDES):
+            k = _rows(ro, i)
+            # (a) lo_i-1 and td_i missed: stance td_i-1 .. lo_i after the flight lo_i-2 .. td_i-1
+            a.append(np.column_stack([td[k, i - 1] - lo[k, i - 2], lo[k, i] - td[k, i - 1],
+                                      phi[k, i - 1], zeta[k, i - 1], lo[k, i - 2] - td[k, i - 2],
+                                      phi[k, i - 2], zeta[k, i - 2]]))
+            # (b) td_i-1 and lo_i-1 missed: flight lo_i-2 .. td_i, then stance i
+            b.append(np.column_stack([td[k, i] - lo[k, i - 2], lo[k, i] - td[k, i], phi[k, i],
+                                      zeta[k, i], lo[k, i - 2] - td[k, i - 2], phi[k, i - 2],
+                                      zeta[k, i - 2]]))
+    cols = [FEATURES.index(n) for n in model.inputs]
+    return {"a": np.concatenate(a)[:, cols], "b": np.concatenate(b)[:, cols]}
+
+
+def evaluate(ctx: Context, progress=None) -> Section:
+    from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR
+    from slipsense.model_export.estimator.families import FAMILIES
+    from slipsense.model_export.estimator.features import feature_matrix
+    from slipsense.model_export.report.families import held_out
+
+    model, name = ctx.models["history"], ctx.model_names["history"]
+    n = SAMPLES[ctx.quick]
+    lines = ["| strides | sensor | flagged | unflagged x' p99 | unflagged y p99 |",
+             "|---|---|---|---|---|"]
+    data: dict[str, dict[str, float]] = {}
+    for k, family in enumerate(FAMILIES):
+        ds = held_out(ctx, family, n, SEED + k)
+        for sensor_name, sensor in (("ideal", None), ("typical", TYPICAL_SENSOR)):
+            X = feature_matrix(ds.features(sensor, seed=ctx.seed), model.inputs)
+            flagged = _flags(model, X)
+            err = np.abs(model.predict(X[~flagged])[:, :2] - ds.targets[~flagged, :2])
+            p99 = np.percentile(err, 99, axis=0) if len(err) else np.full(2, np.nan)
+            data[f"{family}/{sensor_name}"] = {"flagged": float(flagged.mean()),
+                                               "p99_xdot": float(p99[0]), "p99_y": float(p99[1])}
+            lines.append(f"| {family} | {sensor_name} | {100 * flagged.mean():.1f}% | "
+                         f"{p99[0]:.4f} | {p99[1]:.4f} |")
+        if progress:
+            progress()
+    m = max(n // 20, 50)
+    cases = {"terrain": terrain_inputs(ctx, model, m, SEED + 100),
+             **{f"missed_{k}": v for k, v in
+                missed_edge_inputs(ctx, model, m, SEED + 200).items()}}
+    labels = {"terrain": f"terrain step +-{STEP} L per touchdown",
+              "missed_a": "missed edges (a): liftoff i-1 + touchdown i",
+              "missed_b": "missed edges (b): a whole stance"}
+    for key, X in cases.items():
+        flagged = _flags(model, X)
+        data[key] = {"flagged": float(flagged.mean()), "rows": len(X)}
+        lines.append(f"| {labels[key]} | ideal | {100 * flagged.mean():.1f}% | | |")
+    if progress:
+        progress()
+    sec = Section("status", f"(h) Status: what {name} flags")
+    worst = max(v["flagged"] for key, v in data.items() if key.endswith("/ideal"))
+    sec.rows.append(Row("(h) status", f"flagged on held-out families (worst), {name}",
+                        f"{100 * worst:.1f}%", "(not in the paper)"))
+    for key in cases:
+        sec.rows.append(Row("(h) status", f"flagged: {labels[key]}",
+                            f"{100 * data[key]['flagged']:.1f}%", "(not in the paper)"))
+    sec.text = (f"{n} windows per family (seed {SEED} + family index), {m} runners x "
+                f"{N_STRIDES} strides per family for the terrain and missed-edge cases. Flagged "
+                "= status bit 1 (outside the trained region) or 128 (inconsistent).\n\n"
+                + "\n".join(lines))
+    sec.data = data
+    return sec

@@ -1,0 +1,142 @@
+"""Every file a slipsense command writes goes through here, so that none is ever lost.
+
+- An output that is one of the command's inputs (the same file, by inode), or a folder, is
+  refused before anything is written.
+- A regular file (or a new one) is written beside its target and renamed over it only after the
+  write completed and reached the disk (fsync); on any failure the temporary file is removed and
+  the old file is untouched. A symlink is followed: its target is replaced, the link stays.
+- A fifo, a character device or a socket is written through in place (`--out /dev/stdout`).
+- `output_set` writes several files as one set: each goes to a temporary name, and they are
+  renamed into place only once every one of them is complete.
+
+Errors are `OutputError` (a ValueError) with one line naming the file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import stat
+import tempfile
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import IO, Any
+
+
+class OutputError(ValueError):
+    """An output that cannot be written safely; the message names the file."""
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_output(path: Path | str, inputs: Iterable[Path | str] = ()) -> Path:
+    """Refuse an output that is a folder or one of the inputs; return it as a Path."""
+    path = Path(path)
+    if str(path) == "":
+        raise OutputError("output path is empty")
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder, not a file")
+    for src in inputs:
+        if _same_file(path, Path(src)):
+            raise OutputError(f"{path}: is also an input ({src}); choose another output")
+    parent = path.resolve().parent
+    if not parent.is_dir():
+        raise OutputError(f"{path}: folder {parent} does not exist")
+    return path
+
+
+def _in_place(path: Path) -> bool:
+    """True for outputs that are written through, not replaced: fifos, devices, sockets."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return stat.S_ISFIFO(mode) or stat.S_ISCHR(mode) or stat.S_ISBLK(mode) or stat.S_ISSOCK(mode)
+
+
+def _temp_beside(target: Path) -> tuple[int, Path]:
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    return fd, Path(tmp)
+
+
+def _commit(tmp: Path, target: Path) -> None:
+    with contextlib.suppress(OSError):  # keep the permissions of the file it replaces
+        os.chmod(tmp, stat.S_IMODE(os.stat(target).st_mode))
+    os.replace(tmp, target)
+    with contextlib.suppress(OSError):  # the rename itself reaches the disk
+        dfd = os.open(target.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+
+
+@contextlib.contextmanager
+def output_file(path: Path | str, mode: str = "w", inputs: Iterable[Path | str] = (),
+                **open_kwargs: Any) -> Iterator[IO[Any]]:
+    """Open an output for writing ("w" text or "wb" binary) with the rules of this module."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
+    path = check_output(path, inputs)
+    if _in_place(path):
+        with open(path, mode, **open_kwargs) as f:
+            yield f
+        return
+    target = path.resolve()  # through symlinks: replace the file, keep the link
+    try:
+        fd, tmp = _temp_beside(target)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write there ({exc.strerror})") from None
+    try:
+        with os.fdopen(fd, mode, **open_kwargs) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        _commit(tmp, target)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"{path}: not written ({exc.strerror}); the old file is unchanged") \
+            from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_bytes(path: Path | str, data: bytes, inputs: Iterable[Path | str] = ()) -> Path:
+    with output_file(path, "wb", inputs) as f:
+        f.write(data)
+    return Path(path)
+
+
+def write_text(path: Path | str, text: str, inputs: Iterable[Path | str] = ()) -> Path:
+    with output_file(path, "w", inputs, encoding="utf-8", newline="") as f:
+        f.write(text)
+    return Path(path)
+
+
+def output_set(files: dict[Path, bytes], inputs: Iterable[Path | str] = ()) -> list[Path]:
+    """Write several files as one set: all complete on disk before any replaces its target."""
+    paths = [check_output(p, inputs) for p in files]
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for path, data in zip(paths, files.values(), strict=True):
+            target = path.resolve()
+            fd, tmp = _temp_beside(target)
+            staged.append((tmp, target))
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+    except OSError as exc:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise OutputError(f"{paths[len(staged) - 1] if staged else paths[0]}: not written "
+                          f"({exc.strerror}); the old files are unchanged") from None
+    for tmp, target in staged:
+        _commit(tmp, target)
+    return paths

@@ -1,0 +1,141 @@
+"""Outputs never destroy a file: an output that is an input or a folder is refused, a failed write
+leaves the old file as it was, symlinks and fifos keep being what they are, and a model or an
+export is replaced as a whole set or not at all."""
+
+from __future__ import annotations
+
+import errno
+import os
+import stat
+import threading
+
+import numpy as np
+import pytest
+
+from slipsense import outputs
+from slipsense.host.cli import main
+from slipsense.host.logger.synthetic import synthetic_run, write_log
+from slipsense.model_export.estimator.dataset import generate
+from slipsense.model_export.estimator.features import HISTORY_INPUTS, feature_matrix
+
+STRIDE_CSV = "xdot,y,phi_td,zeta_td\n1.6,1.3,1.95,0.95\n1.8,1.4,2.0,0.97\n"
+
+
+@pytest.fixture(scope="module")
+def estimate_in(tmp_path_factory: pytest.TempPathFactory) -> str:
+    ds = generate(40, seed=3, progress=False)
+    X = feature_matrix(ds.features(), HISTORY_INPUTS)
+    rows = "".join(",".join(f"{v:.9f}" for v in r) + "\n" for r in X)
+    return ",".join(HISTORY_INPUTS) + "\n" + rows
+
+
+def _one_line_error(capsys, needle: str) -> None:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "error:" in err[0] and needle in err[0], err
+
+
+@pytest.mark.parametrize("command", ["estimate", "stride"])
+def test_output_equal_to_input_is_refused_and_the_input_kept(command, tmp_path, capsys,
+                                                            estimate_in):
+    src = tmp_path / "in.csv"
+    text = estimate_in if command == "estimate" else STRIDE_CSV
+    src.write_text(text)
+    alias = tmp_path / "alias.csv"
+    alias.symlink_to(src)
+    for out in (src, alias):
+        assert main([command, "--in", str(src), "--out", str(out)]) == 2
+        _one_line_error(capsys, "is also an input")
+        assert src.read_text() == text
+
+
+def test_decode_onto_its_own_log_is_refused(tmp_path, capsys):
+    log = tmp_path / "run.log"
+    write_log(synthetic_run(strides=5), log)
+    before = log.read_bytes()
+    assert main(["decode", str(log), "-o", str(log.with_suffix(".csv"))]) == 0
+    assert main(["decode", str(log), "-o", str(tmp_path / "run.log")]) == 2
+    capsys.readouterr()
+    assert log.read_bytes() == before
+
+
+def test_folder_as_output_is_one_line_error(tmp_path, capsys, estimate_in):
+    src = tmp_path / "in.csv"
+    src.write_text(estimate_in)
+    assert main(["estimate", "--in", str(src), "--out", str(tmp_path)]) == 2
+    _one_line_error(capsys, "is a folder")
+
+
+def test_a_failed_write_leaves_the_old_output_untouched(tmp_path, capsys, monkeypatch,
+                                                        estimate_in):
+    src, out = tmp_path / "in.csv", tmp_path / "out.csv"
+    src.write_text(estimate_in)
+    out.write_text("the good earlier result\n")
+
+    def full_disk(fd: int) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(outputs.os, "fsync", full_disk)
+    assert main(["estimate", "--in", str(src), "--out", str(out)]) == 2
+    _one_line_error(capsys, "No space left on device")
+    assert out.read_text() == "the good earlier result\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv", "out.csv"]  # no leftovers
+
+
+def test_symlink_output_replaces_its_target_and_stays_a_link(tmp_path, estimate_in):
+    src, target, link = tmp_path / "in.csv", tmp_path / "real.csv", tmp_path / "link.csv"
+    src.write_text(estimate_in)
+    target.write_text("old\n")
+    target.chmod(0o640)
+    link.symlink_to(target)
+    assert main(["estimate", "--in", str(src), "--out", str(link)]) == 0
+    assert link.is_symlink() and target.read_text().startswith("xdot,y,")
+    assert stat.S_IMODE(target.stat().st_mode) == 0o640  # the file's permissions are kept
+
+
+def test_fifo_output_is_written_through_and_stays_a_fifo(tmp_path, estimate_in):
+    src, fifo = tmp_path / "in.csv", tmp_path / "pipe"
+    src.write_text(estimate_in)
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    assert main(["estimate", "--in", str(src), "--out", str(fifo)]) == 0
+    reader.join(timeout=30)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert got and got[0].startswith(b"xdot,y,") and got[0].count(b"\n") == 41
+
+
+def test_train_on_a_dataset_with_a_nan_changes_no_model_file(tmp_path, capsys):
+    ds = generate(300, seed=4, progress=False)
+    ds.targets[7, 1] = np.nan
+    path = ds.save(tmp_path / "nan.npz")
+    out = tmp_path / "models"
+    out.mkdir()
+    (out / "m.json").write_text("{}\n")
+    (out / "m.pt").write_bytes(b"old weights")
+    assert main(["train", "--dataset", str(path), "--name", "m", "--out-dir", str(out),
+                 "--epochs", "1", "--quiet"]) == 2
+    _one_line_error(capsys, "non-finite value in row 7")
+    assert (out / "m.json").read_text() == "{}\n" and (out / "m.pt").read_bytes() == b"old weights"
+
+
+def test_export_set_is_swapped_in_whole_or_not_at_all(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "fw"
+    assert main(["export", "--model", "four_input", "--out", str(out), "--name", "x",
+                 "--golden", "20"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    calls = {"n": 0}
+    real = outputs.os.fsync
+
+    def fail_on_third(fd: int) -> None:
+        calls["n"] += 1
+        if calls["n"] == 3:  # the last file of the set: the first two are staged already
+            raise OSError(errno.EIO, os.strerror(errno.EIO))
+        real(fd)
+
+    monkeypatch.setattr(outputs.os, "fsync", fail_on_third)
+    assert main(["export", "--model", "four_input", "--out", str(out), "--name", "x",
+                 "--golden", "30"]) == 2
+    capsys.readouterr()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
