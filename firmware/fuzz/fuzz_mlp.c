@@ -34,7 +34,7 @@ __attribute__((no_sanitize("coverage"), noinline)) static i128 sat16(i128 v, uns
 
 /* No coverage instrumentation in the oracle: its comparisons are not the code under test, and
  * tracing them cost two thirds of the run time. */
-__attribute__((no_sanitize("coverage"), noinline)) static void oracle(const ss_model_t *m, const int32_t raw[7], int64_t out[4], uint8_t *status)
+__attribute__((no_sanitize("coverage"), noinline)) static void oracle_net(const ss_model_t *m, const int32_t raw[7], int64_t out[4], uint8_t *status)
 {
     unsigned n_sat = 0;
     uint8_t st = 0;
@@ -64,7 +64,7 @@ __attribute__((no_sanitize("coverage"), noinline)) static void oracle(const ss_m
         }
         memcpy(a, b, sizeof a);
     }
-    for (unsigned k = 0; k < 4u; k++) {
+    for (unsigned k = 0; k < m->layers[m->n_layers - 1u].n_out; k++) {
         const i128 lo = (k % 2u == 0u) ? -32768 : 0;
         const i128 hi = (k % 2u == 0u) ? 32767 : 65535;
         i128 v = rshift_round((i128)a[k] * m->out_mult[k], m->out_shift[k]) + m->out_offset[k];
@@ -75,6 +75,20 @@ __attribute__((no_sanitize("coverage"), noinline)) static void oracle(const ss_m
         out[k] = (int64_t)v;
     }
     *status = (uint8_t)(st | (n_sat ? SS_MLP_STATUS_SATURATED : 0u));
+}
+
+/* The network, then its consistency check against the limit (docs/fixedpoint.md). */
+static void oracle(const ss_model_t *m, const int32_t raw[7], int64_t out[4], uint8_t *status)
+{
+    oracle_net(m, raw, out, status);
+    if (m->check != NULL) {
+        int64_t r[4];
+        uint8_t ignored;
+        oracle_net(m->check, raw, r, &ignored);
+        if (r[0] > m->check_limit_us || r[0] < -(int64_t)m->check_limit_us) {
+            *status |= SS_MLP_STATUS_INCONSISTENT;
+        }
+    }
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
@@ -95,7 +109,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     int64_t want[4];
     uint8_t want_st;
     oracle(m, raw, want, &want_st);
-    SS_FUZZ_CHECK((st & ~(SS_MLP_STATUS_OUT_OF_REGION | SS_MLP_STATUS_SATURATED)) == 0u,
+    SS_FUZZ_CHECK((st & ~(SS_MLP_STATUS_OUT_OF_REGION | SS_MLP_STATUS_SATURATED |
+                          SS_MLP_STATUS_INCONSISTENT)) == 0u,
                   "status 0x%x", st);
     SS_FUZZ_CHECK(st == want_st, "status 0x%x, docs/fixedpoint.md gives 0x%x", st, want_st);
     for (unsigned k = 0; k < 4u; k++) {

@@ -353,6 +353,7 @@ int ss_golden_run(const ss_golden_io_t *io)
             out_i64(&r, ss_model_default.n_inputs);
             out_i64(&r, ss_model_default.n_layers);
             out_i64(&r, ss_mlp_macs(&ss_model_default));
+            out_i64(&r, ss_model_default.check != NULL ? ss_model_default.check->n_layers : 0);
             flush_line(&r);
             break;
         case 'K':

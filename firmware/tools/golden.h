@@ -18,7 +18,8 @@
  *   C debounce_us stuck_us
  *   E event [t_flight t_stance t_td t_lo index flags]   (stride fields only for event 3)
  *   P stuck stuck_events debounce_rejects missing_edges
- *   I model_id n_inputs n_layers macs      (macs: multiply-accumulates per inference)
+ *   I model_id n_inputs n_layers macs check_layers  (macs: multiply-accumulates per inference,
+ *                                                   the check's included; check_layers 0: none)
  *   S ok                       (ok: 1 when ss_app_init accepted config and model)
  *   X pushed
  *   F id len b0 .. b(len-1)    one per frame the application sent during the record, then

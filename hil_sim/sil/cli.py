@@ -97,6 +97,14 @@ def _sil(args: argparse.Namespace) -> int:
     scn = _scenario(args)
     if args.plot is not None and args.record is None:
         raise CliError("--plot needs --record FILE (the figure is drawn from the recording)")
+    outs = [(n, Path(v).resolve()) for n, v in (("--record", args.record), ("--plot", args.plot),
+            ("--json", args.json), ("--strides-csv", args.strides_csv)) if v is not None]
+    for i, (name, path) in enumerate(outs):
+        for other, path2 in outs[:i]:
+            if path == path2:
+                raise CliError(f"{name} and {other} are the same file {path}")
+        if path.is_dir():
+            raise CliError(f"{name} {path}: is a folder, not a file")
     if args.boot_id is not None and not 0 <= args.boot_id <= 255:
         raise CliError(f"--boot-id must be 0..255, got {args.boot_id}")
     spec = args.bus or host_bus.default_bus_spec()

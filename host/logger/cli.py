@@ -6,6 +6,7 @@ Handlers import their modules late so `slipsense --help` stays fast.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 from pathlib import Path
@@ -40,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-bytes", type=int, default=0, metavar="B",
                    help="rotate the log when it reaches B bytes: FILE keeps the newest part, "
                         "older parts are FILE-stem.000.suffix, .001, ... (default 0: no rotation)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing recording at --out (and its rotated parts); "
+                        "without it an existing file is refused")
     p.add_argument("--live", action="store_true",
                    help="show a terminal view refreshed at 4 Hz: latest decoded signals per frame, "
                         "frame rates, error and counter-gap counts, the node's status")
@@ -82,8 +86,8 @@ def _log(args: argparse.Namespace) -> int:
     if args.out is None and not args.live:
         raise CliError("--out FILE is required (or --live to only watch)")
     for name, value in (("--duration", args.duration), ("--frames", args.frames)):
-        if value is not None and value <= 0:
-            raise CliError(f"{name} must be positive, got {value}")
+        if value is not None and not (value > 0 and math.isfinite(value)):
+            raise CliError(f"{name} must be a positive finite number, got {value}")
     if args.max_bytes < 0:
         raise CliError(f"--max-bytes must be >= 0, got {args.max_bytes}")
     if args.out is not None:
@@ -91,6 +95,13 @@ def _log(args: argparse.Namespace) -> int:
             recorder.check_out_path(args.out)
         except ValueError as exc:
             raise CliError(str(exc)) from None
+        existing = recorder.existing_parts(args.out)
+        if existing and not args.force:
+            raise CliError(f"--out {args.out}: {existing[0]} exists (a recording is never "
+                           "overwritten silently); choose another name or add --force")
+        if args.force:
+            for part in existing:
+                part.unlink()
     try:
         can_bus = bus.open_bus(args.bus)
     except ValueError as exc:

@@ -7,6 +7,7 @@ its file every FLUSH_INTERVAL: a recording killed with SIGKILL loses at most tha
 from __future__ import annotations
 
 import copy
+import glob
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -43,6 +44,14 @@ def check_out_path(out: Path) -> None:
                              "installed; use .blf for a binary log") from None
     if not out.parent.is_dir():
         raise ValueError(f"--out {out}: folder {out.parent} does not exist")
+
+
+def existing_parts(out: Path) -> list[Path]:
+    """The files a recording to ``out`` would write over: out itself and its rotated parts."""
+    out = Path(out)
+    parts = sorted(out.parent.glob(f"{glob.escape(out.stem)}.[0-9][0-9][0-9]*{out.suffix}"))
+    return ([out] if out.exists() else []) + [p for p in parts if p.stem[len(out.stem) + 1:]
+                                              .isdigit()]
 
 
 class _RotatingNames:

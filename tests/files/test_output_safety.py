@@ -139,3 +139,24 @@ def test_export_set_is_swapped_in_whole_or_not_at_all(tmp_path, monkeypatch, cap
     capsys.readouterr()
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
+
+
+def test_log_never_overwrites_a_recording_without_force(tmp_path, capsys):
+    old = tmp_path / "run.log"
+    old.write_text("(0.0) vcan0 080#00\n")
+    part = tmp_path / "run.000.log"
+    part.write_text("(0.0) vcan0 080#01\n")
+    spec = "virtual:never-overwrite"
+    assert main(["log", "--bus", spec, "--out", str(old), "--frames", "1"]) == 2
+    _one_line_error(capsys, "exists")
+    assert old.read_text() == "(0.0) vcan0 080#00\n" and part.exists()
+    assert main(["log", "--bus", spec, "--out", str(old), "--duration", "nan"]) == 2
+    _one_line_error(capsys, "--duration must be a positive finite number")
+    assert main(["log", "--bus", spec, "--out", str(old), "--duration", "0.2", "--force"]) == 0
+    assert not part.exists()  # the older recording's parts go with it
+
+
+def test_sil_refuses_one_file_for_two_outputs(tmp_path, capsys):
+    same = tmp_path / "x.log"
+    assert main(["sil", "--record", str(same), "--json", str(same), "--no-node"]) == 2
+    _one_line_error(capsys, "are the same file")

@@ -11,17 +11,29 @@ from __future__ import annotations
 import numpy as np
 
 from slipsense import qemu
+from slipsense.hil_sim.slip.model import SlipParams
 from slipsense.model_export.estimator.card import load_model
+from slipsense.model_export.estimator.dataset import generate
+from slipsense.model_export.estimator.features import feature_matrix
 from slipsense.model_export.fixedpoint.exporter import golden_inputs
-from slipsense.model_export.fixedpoint.qref import STATUS_OUT_OF_REGION, STATUS_SATURATED, infer
-from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
+from slipsense.model_export.fixedpoint.qref import (
+    STATUS_INCONSISTENT,
+    STATUS_OUT_OF_REGION,
+    STATUS_SATURATED,
+    infer,
+)
+from slipsense.model_export.fixedpoint.quantize import Robot, features_to_raw, quantize_loaded
 
 N_VECTORS = 12_000
 
 
 def test_arm_build_matches_qref_on_the_committed_default_model() -> None:
-    q = quantize_loaded(load_model("default"), Robot())
-    raw = golden_inputs(q, N_VECTORS, seed=7)
+    m = load_model("default")
+    q = quantize_loaded(m, Robot())
+    # int32 edges and the box, plus strides a SLIP runs (the consistency check's clean side)
+    strides = generate(2000, SlipParams(**m.card["params"]), seed=32, progress=False)
+    real = features_to_raw(feature_matrix(strides.features(), m.inputs), m.inputs, Robot())
+    raw = np.vstack([golden_inputs(q, N_VECTORS - len(real), seed=7), real])
     assert raw.shape == (N_VECTORS, 7)
     records = "I\n" + "".join("M " + " ".join(str(int(v)) for v in row) + "\n" for row in raw)
     out = qemu.run_golden_arm(records, timeout=600).splitlines()
@@ -42,3 +54,4 @@ def test_arm_build_matches_qref_on_the_committed_default_model() -> None:
     assert (want_status == 0).sum() > 1000
     assert ((want_status & STATUS_OUT_OF_REGION) != 0).sum() > 1000
     assert ((want_status & STATUS_SATURATED) != 0).sum() > 1000
+    assert ((want_status & STATUS_INCONSISTENT) != 0).sum() > 1000

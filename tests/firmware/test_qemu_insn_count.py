@@ -20,8 +20,9 @@ def tree() -> dict[str, tuple[int, int]]:
 
 
 def n_layers() -> int:
+    """Dense layers per inference: the model's and its consistency check's."""
     info = qemu.run_golden_host("I\n").splitlines()[0].split()
-    return int(info[3])
+    return int(info[3]) + int(info[5])
 
 
 def test_calls_match_the_inferences_run(tree: dict[str, tuple[int, int]]) -> None:
