@@ -1,6 +1,6 @@
 """The SIL robot: plays the SLIP runner on a CAN bus against the firmware node.
 
-Per stride i (docs/design.md: apex i, touchdown i with command i, stance i, liftoff i):
+Per stride i (docs/architecture.md: apex i, touchdown i with command i, stance i, liftoff i):
 
 1. the test controller picks touchdown command i from the node's prediction of apex i (sent at
    liftoff i-1), or from the true apex in "truth" mode and for the first stride, which has no

@@ -1,4 +1,4 @@
-"""The SLIP equations of docs/design.md, written once for both integrators.
+"""The SLIP equations of docs/architecture.md, written once for both integrators.
 
 Stance state s = (zeta, phi, zeta', phi') about the foot: the contract's polar equations, used by
 the reference. The batch integrator steps the same equations written in Cartesian coordinates

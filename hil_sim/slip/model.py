@@ -1,6 +1,6 @@
 """The damped SLIP's parameters, states, commands, stride results and named failures.
 
-Everything is non-dimensional (docs/design.md): lengths / L, time * sqrt(g/L), speeds /
+Everything is non-dimensional (docs/architecture.md): lengths / L, time * sqrt(g/L), speeds /
 sqrt(g*L). Heights are absolute: y = 0 is the ground datum, and h is the height of the ground under
 a touchdown (so a runner on flat ground has h = 0 everywhere).
 """

@@ -11,7 +11,7 @@ All times non-dimensional (t * sqrt(g/L); convert with hil_sim.slip.units). Per 
 
 Optional bounce: after a true edge, with probability bounce_prob, the contact chatters once (an
 extra pair of opposite edges) inside bounce_duration; `bouncing_edges` returns the full edge list
-the firmware's debounce sees. phase_durations uses docs/design.md's definitions exactly.
+the firmware's debounce sees. phase_durations uses docs/architecture.md's definitions exactly.
 """
 
 from __future__ import annotations

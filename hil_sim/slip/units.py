@@ -1,6 +1,6 @@
 """Non-dimensional <-> SI conversions for a leg of free length L [m] under gravity g [m/s^2].
 
-docs/design.md: lengths / L, time * sqrt(g/L), speeds / sqrt(g*L). The one place these
+docs/architecture.md: lengths / L, time * sqrt(g/L), speeds / sqrt(g*L). The one place these
 factors live; the SIL and the model exporter convert through here.
 """
 

@@ -1,10 +1,10 @@
 """The estimator's dataset: multi-stride SLIP rollouts seen through the contact switch.
 
 Each sample is one stride i >= 1 of a rollout: the switch edges and commands of strides i-1 and i
-(so T_f,i holds the real ascent after stance i-1, docs/design.md) and the true apex i and apex i+1.
-The dataset keeps the true edge times, not features: any sensor model (noise, bias, quantization)
-is applied afterwards with hil_sim.slip.sensor, so one file serves noise-free training, noisy
-evaluation and the ablations.
+(so T_f,i holds the real ascent after stance i-1, docs/architecture.md) and the true apex i and
+apex i+1. The dataset keeps the true edge times, not features: any sensor model (noise, bias,
+quantization) is applied afterwards with hil_sim.slip.sensor, so one file serves noise-free
+training, noisy evaluation and the ablations.
 
 Sampling: runners start at apex states uniform over RANGES["state"] and run RANGES["n_strides"]
 strides under one controller family each (estimator.families: dead-beat plus noise, E/R, Raibert,

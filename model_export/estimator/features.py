@@ -78,7 +78,7 @@ def window_features(
 
     Each argument has shape (N, 2): column 0 is stride i-1, column 1 stride i. Edge times are
     the switch's touchdown/liftoff times (already passed through the sensor model); the
-    durations come from slipsense.hil_sim.slip.sensor.phase_durations (docs/design.md).
+    durations come from slipsense.hil_sim.slip.sensor.phase_durations (docs/architecture.md).
     """
     t_td, t_lo, phi_td, zeta_td = (
         np.asarray(a, dtype=np.float64) for a in (t_td, t_lo, phi_td, zeta_td)

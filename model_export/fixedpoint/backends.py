@@ -176,7 +176,7 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
 
 
 def accuracy_allowance(float_mae: np.ndarray) -> np.ndarray:
-    """How much the quantized model's MAE may exceed the float model's, per output (issue 5):
+    """How much the quantized model's MAE may exceed the float model's, per output:
     10% of the float MAE or 0.0002, whichever is larger."""
     return np.maximum(0.1 * np.asarray(float_mae), 2e-4)
 

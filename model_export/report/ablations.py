@@ -85,7 +85,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
         f"trained alike (at most {MAX_SECONDS[ctx.quick]:g} s each), noise-free test set. The "
         "history rows are the committed models' card metrics (basin and state-space rows above "
         "compare them in closed loop). Network size: see the table in docs/estimator.md, "
-        "section \"Network size\" (helper E1's sweep; not redone here)."
+        "section \"Network size\" (the project's sweep; not redone here)."
     )
     sec.data = {"tf": {k: v.mean(axis=0) for k, v in tf.items()}}
     return sec

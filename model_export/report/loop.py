@@ -4,7 +4,7 @@ ClosedLoopPolicy is a hil_sim.slip.rollout policy. Strides 0 .. warmup-1 run eac
 command (its dead-beat gait, so the estimator has the measurements of a steady gait at the start
 state); from then on the test controller commands touchdown i from the true apex i, or from the
 estimator's prediction of apex i made at liftoff i-1 from the switch edges of strides i-2 and i-1
-(docs/design.md: what the firmware has at that moment). The policy only sees apex states, so
+(docs/architecture.md: what the firmware has at that moment). The policy only sees apex states, so
 it reruns the stride just done with slip.batch.stride_batch to learn its event times (the same
 deterministic stride map rollout used; checked against the apex rollout hands over).
 """

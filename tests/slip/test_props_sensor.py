@@ -1,8 +1,8 @@
 """Property tests of the contact-switch model (hil_sim.slip.sensor) on arbitrary edge times.
 
 Bias moves one phase by exactly the bias difference and the other by its negative; quantization
-floors onto the tick grid; T_f and T_s follow docs/design.md's definitions; bounce keeps the true
-edge sequence; bad parameters are refused naming the field. Derandomized, no example database.
+floors onto the tick grid; T_f and T_s follow docs/architecture.md's definitions; bounce keeps the
+true edge sequence; bad parameters are refused naming the field. Derandomized, no example database.
 """
 
 from __future__ import annotations

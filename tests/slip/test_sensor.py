@@ -1,4 +1,4 @@
-"""Contact-switch model: docs/design.md's T_f and T_s, bias, jitter, quantization, bounce."""
+"""Contact-switch model: docs/architecture.md's T_f and T_s, bias, jitter, quantization, bounce."""
 
 import numpy as np
 import pytest

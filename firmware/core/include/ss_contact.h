@@ -1,4 +1,4 @@
-/* Stride timing from foot-switch edges (docs/design.md).
+/* Stride timing from foot-switch edges (docs/architecture.md).
  *
  * Edges in, strides out: at liftoff i the stride {T_f,i = t_td,i - t_lo,i-1,
  * T_s,i = t_lo,i - t_td,i} is complete. Times are a 32-bit wrapping microsecond timer; every
