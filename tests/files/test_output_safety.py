@@ -8,6 +8,7 @@ import errno
 import os
 import stat
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -160,3 +161,44 @@ def test_sil_refuses_one_file_for_two_outputs(tmp_path, capsys):
     same = tmp_path / "x.log"
     assert main(["sil", "--record", str(same), "--json", str(same), "--no-node"]) == 2
     _one_line_error(capsys, "are the same file")
+
+
+def _node_pids(port: str) -> list[int]:
+    pids = []
+    for proc in Path("/proc").iterdir():
+        try:
+            cmd = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if cmd and cmd[0].endswith(b"slipsense_node") and any(port.encode() in c for c in cmd):
+            pids.append(int(proc.name))
+    return pids
+
+
+def test_sigterm_ends_sil_with_its_node_and_a_complete_recording(tmp_path, node_binary):
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    port = str(random.randint(20000, 60000))
+    rec = tmp_path / "run.log"
+    proc = subprocess.Popen([sys.executable, "-m", "slipsense", "sil", "--bus",
+                             f"udp_multicast:[ff15::5:1]:{port}", "--strides", "100000",
+                             "--record", str(rec), "--node", str(node_binary)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (_node_pids(port) and rec.exists() and rec.stat().st_size > 2000):
+        assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "interrupted" in err, err
+    time.sleep(0.5)
+    assert _node_pids(port) == []  # the node went with it
+    size = rec.stat().st_size
+    time.sleep(0.5)
+    assert rec.stat().st_size == size  # nothing still appending
+    lines = rec.read_text().splitlines()
+    assert lines and all(line.startswith("(") and "#" in line for line in lines)
