@@ -92,6 +92,7 @@ def estimate_csv(model: str | Path, in_path: Path, out_path: Path) -> tuple[int,
     from slipsense.model_export.estimator.card import load_model
     from slipsense.outputs import check_output
 
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     check_output(out_path, [in_path])
     m = load_model(model)
     X = read_columns(in_path, m.inputs)
