@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -23,10 +24,17 @@ class CsvError(ValueError):
     """Bad input CSV; the message names the file, line and column."""
 
 
-def read_columns(path: Path, columns: Sequence[str]) -> np.ndarray:
+# A plain decimal number: what a CSV of measurements holds (Python's float() also takes "1_0",
+# "infinity" and surrounding junk, none of which is a measurement).
+PLAIN_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def read_columns(path: Path, columns: Sequence[str],
+                 line_numbers: list[int] | None = None) -> np.ndarray:
     """Read the named numeric columns of a CSV file into an (N, len(columns)) float64 array.
 
-    Line numbers in errors count the header as line 1.
+    Line numbers in errors count the header as line 1; ``line_numbers``, if given, receives the
+    line of every row returned.
     """
     path = Path(path)
     try:
@@ -42,6 +50,9 @@ def read_columns(path: Path, columns: Sequence[str]) -> np.ndarray:
             f"{path}: line 1: empty file, expected a header with columns {list(columns)}"
         )
     names = [h.strip() for h in header]
+    twice = sorted({c for c in columns if names.count(c) > 1})
+    if twice:
+        raise CsvError(f"{path}: line 1: column(s) {twice} appear more than once")
     missing = [c for c in columns if c not in names]
     if missing:
         raise CsvError(
@@ -58,16 +69,17 @@ def read_columns(path: Path, columns: Sequence[str]) -> np.ndarray:
         values = []
         for c, k in zip(columns, idx, strict=True):
             cell = row[k].strip()
-            try:
-                v = float(cell)
-            except ValueError:
+            if not PLAIN_NUMBER.fullmatch(cell) and cell.lower() not in ("nan", "inf", "-inf"):
                 raise CsvError(
-                    f"{path}: line {line}: column {c!r}: {cell!r} is not a number"
-                ) from None
+                    f"{path}: line {line}: column {c!r}: {cell[:40]!r} is not a number"
+                )
+            v = float(cell)
             if not math.isfinite(v):
                 raise CsvError(f"{path}: line {line}: column {c!r}: {cell!r} is not finite")
             values.append(v)
         out.append(values)
+        if line_numbers is not None:
+            line_numbers.append(line)
     if not out:
         raise CsvError(f"{path}: no data rows after the header")
     return np.array(out, dtype=np.float64)
@@ -94,8 +106,15 @@ def estimate_csv(model: str | Path, in_path: Path, out_path: Path) -> tuple[int,
 
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     check_output(out_path, [in_path])
+    from slipsense.model_export.fixedpoint.quantize import RawRangeError, Robot, features_to_raw
+
     m = load_model(model)
-    X = read_columns(in_path, m.inputs)
+    lines: list[int] = []
+    X = read_columns(in_path, m.inputs, lines)
+    try:  # the same rule as the integer backends: a value the bus can carry (an int32 raw value)
+        features_to_raw(X, m.inputs, Robot())
+    except RawRangeError as exc:
+        raise CsvError(f"{in_path}: line {lines[exc.row]}: {exc.what}") from None
     est, status = m.predict(X), m.status(X)
     write_estimates(out_path, est, status, (Path(in_path),))
     return len(X), int(np.count_nonzero(status))

@@ -60,6 +60,14 @@ CALIB_SEED = 0
 MIN_WEIGHT_BITS = 8
 
 
+class RawRangeError(ValueError):
+    """A feature value the bus cannot carry; ``row`` is its 0-based row."""
+
+    def __init__(self, row: int, what: str) -> None:
+        super().__init__(f"row {row}: {what}")
+        self.row, self.what = row, what
+
+
 class QuantizeError(ValueError):
     """A model the integer format cannot represent; the message names the layer or field."""
 
@@ -145,7 +153,8 @@ def features_to_raw(X: np.ndarray, inputs: Sequence[str], robot: Robot) -> np.nd
     bad = ~np.isfinite(raw) | (raw < INT32_MIN) | (raw > INT32_MAX)
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        raise ValueError(f"row {row}: {FEATURES[col]} = {X[row, perm[col]]} has no int32 raw value")
+        raise RawRangeError(int(row), f"{FEATURES[col]} = {X[row, perm[col]]} has no int32 raw "
+                            "value (the bus cannot carry it)")
     return raw.astype(np.int64)
 
 

@@ -88,6 +88,15 @@ def test_estimate_matches_known_map_and_flags_out_of_region(model_card, tmp_path
         ),
         ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0\n", "line 2: 3 fields, header has 4"),
         ("t_flight,t_stance,phi_td,zeta_td\n", "no data rows"),
+        # a measurement is a plain number: no digit separators, nothing past it
+        ("t_flight,t_stance,phi_td,zeta_td\n1_0,0.3,2.0,0.9\n", "'1_0' is not a number"),
+        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9x\n", "'0.9x' is not a number"),
+        # one column twice: which one would the model read?
+        ("t_flight,t_flight,t_stance,phi_td,zeta_td\n1,1,0.3,2.0,0.9\n",
+         "['t_flight'] appear more than once"),
+        # a value no bus can carry is refused as the integer backends refuse it, not a NaN
+        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n1e38,0.3,2.0,0.9\n",
+         "line 3: t_flight = 1e+38 has no int32 raw value"),
     ],
 )
 def test_bad_csv_is_a_one_line_error_with_line_number(model_card, tmp_path, capsys, text, needle):
