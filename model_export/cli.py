@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import shlex
 import sys
 from pathlib import Path
@@ -88,12 +89,28 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+# Fewest samples / runners a training split can make sense of (80/10/10 by runner).
+MIN_TRAIN_SAMPLES = 100
+MIN_TRAIN_RUNNERS = 20
+# Most golden vectors an export writes (1,000,000 rows are about 60 MB of CSV).
+MAX_GOLDEN = 1_000_000
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR, load_dataset
     from slipsense.model_export.estimator.train import TrainConfig, train_on_dataset
 
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", args.name):
+        raise CliError(f"--name {args.name!r}: use letters, digits, '_', '.', '-' (a file stem)")
+    if args.limit is not None and args.limit < MIN_TRAIN_SAMPLES:
+        raise CliError(f"--limit {args.limit}: at least {MIN_TRAIN_SAMPLES} samples")
     try:
         ds = load_dataset(args.dataset)
+        if len(ds) < MIN_TRAIN_SAMPLES or len(set(ds.runner.tolist())) < MIN_TRAIN_RUNNERS:
+            raise ValueError(f"{args.dataset}: {len(ds)} samples from "
+                             f"{len(set(ds.runner.tolist()))} runners; training needs at least "
+                             f"{MIN_TRAIN_SAMPLES} samples from {MIN_TRAIN_RUNNERS} runners "
+                             "(split by runner into train, validation and test)")
         config = TrainConfig(
             hidden=args.hidden,
             lr=args.lr,
@@ -240,6 +257,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     from slipsense.model_export.fixedpoint.exporter import ExportError, export_model
 
     robot = _robot(args)
+    if not 1 <= args.golden <= MAX_GOLDEN:
+        raise CliError(f"--golden {args.golden}: 1 to {MAX_GOLDEN} vectors")
     try:
         model = load_model(args.model)
         paths = export_model(model, args.out, args.name, robot, golden_count=args.golden)

@@ -174,6 +174,8 @@ def _plot(args: argparse.Namespace) -> int:
         else:
             result = decoder.decode_files([args.file])
             rows, rejects = result.rows, len(result.rejects)
+        if not rows:
+            raise ValueError("no slipsense frame in it: nothing to plot (is it a bus log?)")
         summary = runplot.plot_run(rows, args.out, title=str(args.file), rejects=rejects)
     except (ValueError, KeyError) as exc:
         raise CliError(f"{args.file}: {exc}") from None

@@ -202,3 +202,33 @@ def test_sigterm_ends_sil_with_its_node_and_a_complete_recording(tmp_path, node_
     assert rec.stat().st_size == size  # nothing still appending
     lines = rec.read_text().splitlines()
     assert lines and all(line.startswith("(") and "#" in line for line in lines)
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["train", "--dataset", "x.npz", "--name", ""], "--name ''"),
+    (["train", "--dataset", "x.npz", "--limit", "-5"], "--limit -5"),
+    (["export", "--model", "four_input", "--out", "fw", "--golden", "100000000"], "--golden"),
+    (["export", "--model", "four_input", "--out", "fw", "--golden", "0"], "--golden"),
+])
+def test_option_ranges_are_checked_before_anything_runs(argv, needle, tmp_path, capsys,
+                                                        monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    _one_line_error(capsys, needle)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_train_on_too_few_runners_is_a_one_line_error(tmp_path, capsys):
+    ds = generate(30, seed=6, chunk_runners=10, progress=False)
+    path = ds.save(tmp_path / "small.npz")
+    assert main(["train", "--dataset", str(path), "--out-dir", str(tmp_path / "m"),
+                 "--quiet"]) == 2
+    _one_line_error(capsys, "training needs at least")
+
+
+def test_plot_of_a_file_without_frames_is_an_error(tmp_path, capsys):
+    junk = tmp_path / "junk.log"
+    junk.write_text("this is not a bus log\n")
+    assert main(["plot", str(junk), "-o", str(tmp_path / "out.png")]) == 2
+    _one_line_error(capsys, "nothing to plot")
+    assert not (tmp_path / "out.png").exists()
