@@ -197,7 +197,7 @@ def _check_card(card: Any, path: Path) -> dict[str, Any]:
         raise ModelError(f"{path}: field 'activation': only 'relu' is supported")
     if not (
         isinstance(card["hidden"], list)
-        and all(isinstance(h, int) and h > 0 for h in card["hidden"])
+        and all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in card["hidden"])
     ):
         raise ModelError(f"{path}: field 'hidden' must be a list of positive integers")
     _check_vectors(card, path, len(OUTPUTS))
@@ -221,8 +221,8 @@ def _check_consistency(c: Any, path: Path) -> None:
     lim = c["limit"]
     if not (isinstance(lim, int | float) and np.isfinite(lim) and lim > 0):
         raise ModelError(f"{where}: limit must be a positive number, got {lim!r}")
-    if not (isinstance(c["hidden"], list) and all(isinstance(h, int) and h > 0
-                                                   for h in c["hidden"])):
+    if not (isinstance(c["hidden"], list) and all(isinstance(h, int) and not isinstance(h, bool)
+                                                   and h > 0 for h in c["hidden"])):
         raise ModelError(f"{where}: hidden must be a list of positive integers")
     _check_vectors(c, path, len(CHECK_OUTPUTS))
 
@@ -235,7 +235,8 @@ def _check_vectors(card: dict[str, Any], path: Path, n_outputs: int) -> None:
         for k in keys:
             v = card[k]
             if not (
-                isinstance(v, list) and len(v) == n and all(isinstance(e, int | float) for e in v)
+                isinstance(v, list) and len(v) == n
+                and all(isinstance(e, int | float) and not isinstance(e, bool) for e in v)
             ):
                 raise ModelError(
                     f"{path}: field {k!r} must be a list of {n} numbers (one per {what})"
@@ -245,6 +246,8 @@ def _check_vectors(card: dict[str, Any], path: Path, n_outputs: int) -> None:
     for k in ("input_std", "output_std"):
         if min(card[k]) <= 0:
             raise ModelError(f"{path}: field {k!r} must be positive")
+    if any(lo > hi for lo, hi in zip(card["input_min"], card["input_max"], strict=True)):
+        raise ModelError(f"{path}: field 'input_min' exceeds 'input_max' for some input")
 
 
 def load_model(model: str | Path) -> LoadedModel:

@@ -7,6 +7,7 @@ outputs come from that map, not from the code under test.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -162,6 +163,20 @@ def test_model_file_errors(model_card, tmp_path):
     card["input_std"] = card["input_std"][:3]
     d.write_text(json.dumps(card))
     with pytest.raises(card_mod.ModelError, match="field 'input_std' must be a list of 4 numbers"):
+        card_mod.load_model(d)
+
+
+@pytest.mark.parametrize(("edit", "needle"), [
+    (lambda c: c.update(hidden=[True]), "field 'hidden' must be a list of positive integers"),
+    (lambda c: c.update(input_mean=[True, 0.0, 0.0, 0.0]), "field 'input_mean' must be a list"),
+    (lambda c: c.update(input_min=[5.0] * 4), "'input_min' exceeds 'input_max'"),
+])
+def test_hostile_card_fields_are_named(model_card, tmp_path, edit, needle):
+    d = _copy_model(model_card, tmp_path / "bad")
+    card = json.loads(d.read_text())
+    edit(card)
+    d.write_text(json.dumps(card))
+    with pytest.raises(card_mod.ModelError, match=re.escape(needle)):
         card_mod.load_model(d)
 
 
