@@ -136,7 +136,9 @@ def golden_csv(q: QModel, raw: np.ndarray) -> bytes:
 
 
 def _comment_safe(text: str) -> str:
-    return str(text).replace("*/", "* /").replace("\n", " ")
+    """Text that cannot end (or nest) a C comment, on one line: what a card says goes into the
+    generated C only through here."""
+    return " ".join(str(text).replace("*/", "* /").replace("/*", "/ *").split())
 
 
 def _wrap(text: str) -> list[str]:
@@ -209,7 +211,7 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
     head = [
         f"/* model_{name}.c: the fixed-point network \"{_comment_safe(card['name'])}\" for the",
         " * slipsense firmware (docs/fixedpoint.md). Generated, do not edit; regenerate with",
-        f" *   {command}",
+        f" *   {_comment_safe(command)}",
         f" * Card version {_comment_safe(card.get('version', '?'))}, code "
         f"{_comment_safe(card.get('code_version', '?'))}, weights sha256",
         f" * {card.get('weights_sha256', '?')}. */",
@@ -256,7 +258,8 @@ def render_h(q: QModel, name: str, card: Mapping[str, Any], robot: Robot) -> str
         value = params[key]
         if isinstance(value, int | float) and not isinstance(value, bool):
             macro = re.sub(r"[^A-Z0-9_]", "_", str(key).upper())
-            lines.append(f"#define {up}_{macro} {float(value)!r} /* SLIP params.{key} */")
+            lines.append(f"#define {up}_{macro} {float(value)!r} /* SLIP params."
+                         f"{_comment_safe(key)} */")
     lines.append("")
     lines.append("/* Inputs (card order):")
     for k, feat in enumerate(card["inputs"]):

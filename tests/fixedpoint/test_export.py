@@ -154,3 +154,27 @@ def test_golden_vectors_cover_region_edges_and_saturation(tmp_path):
     assert (status == 0).sum() > 100  # inside the region and clean
     assert ((status & 1) != 0).sum() > 100 and ((status & 32) != 0).sum() > 100
     assert rows[:, :7].min() == -(2**31) and rows[:, :7].max() == 2**31 - 1
+
+
+def test_card_text_cannot_inject_c(tmp_path):
+    """Whatever a card's name, code version or parameter names say, the export compiles to the
+    model's symbols only: comment terminators are broken up, nothing reaches the C code."""
+    import json
+    import shutil
+    import subprocess
+
+    src = REPO / "model_export" / "models"
+    card = json.loads((src / "four_input.json").read_text())
+    shutil.copy(src / "four_input.pt", tmp_path / "evil.pt")
+    card.update(name="evil */ int injected_by_card = 1; /*", weights_file="evil.pt",
+                code_version="x */ int injected_cv = 2; /*")
+    card["params"]["beta */ int injected_p = 3; /*"] = 25.0
+    (tmp_path / "evil.json").write_text(json.dumps(card))
+    assert _export(["--model", str(tmp_path / "evil.json"), "--out", str(tmp_path / "fw"),
+                    "--name", "evil", "--golden", "5"]) == 0
+    obj = tmp_path / "evil.o"
+    subprocess.run(["gcc", "-std=c11", "-Wall", "-Wextra", "-Werror", "-c",
+                    f"-I{REPO / 'firmware' / 'core' / 'include'}", f"-I{tmp_path / 'fw'}",
+                    str(tmp_path / "fw" / "model_evil.c"), "-o", str(obj)], check=True)
+    symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
+    assert "injected" not in symbols and "ss_model_evil" in symbols
