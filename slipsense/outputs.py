@@ -44,9 +44,6 @@ def check_output(path: Path | str, inputs: Iterable[Path | str] = ()) -> Path:
     for src in inputs:
         if _same_file(path, Path(src)):
             raise OutputError(f"{path}: is also an input ({src}); choose another output")
-    parent = path.resolve().parent
-    if not parent.is_dir():
-        raise OutputError(f"{path}: folder {parent} does not exist")
     return path
 
 
@@ -90,7 +87,7 @@ def output_file(path: Path | str, mode: str = "w", inputs: Iterable[Path | str] 
     target = path.resolve()  # through symlinks: replace the file, keep the link
     try:
         fd, tmp = _temp_beside(target)
-    except OSError as exc:
+    except OSError as exc:  # a missing folder, no permission
         raise OutputError(f"{path}: cannot write there ({exc.strerror})") from None
     try:
         with os.fdopen(fd, mode, **open_kwargs) as f:
@@ -123,8 +120,10 @@ def output_set(files: dict[Path, bytes], inputs: Iterable[Path | str] = ()) -> l
     """Write several files as one set: all complete on disk before any replaces its target."""
     paths = [check_output(p, inputs) for p in files]
     staged: list[tuple[Path, Path]] = []
+    current = paths[0]
     try:
         for path, data in zip(paths, files.values(), strict=True):
+            current = path
             target = path.resolve()
             fd, tmp = _temp_beside(target)
             staged.append((tmp, target))
@@ -135,8 +134,8 @@ def output_set(files: dict[Path, bytes], inputs: Iterable[Path | str] = ()) -> l
     except OSError as exc:
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
-        raise OutputError(f"{paths[len(staged) - 1] if staged else paths[0]}: not written "
-                          f"({exc.strerror}); the old files are unchanged") from None
+        raise OutputError(f"{current}: not written ({exc.strerror}); the old files are "
+                          "unchanged") from None
     for tmp, target in staged:
         _commit(tmp, target)
     return paths
