@@ -59,7 +59,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "gaps and damaged log lines go to OUT-stem.rejects.csv with their reason. "
                     f"Reads {LOG_FORMATS}.")
     d.add_argument("files", nargs="+", type=Path, metavar="FILE",
-                   help="log file(s); rotated parts in recording order (oldest first)")
+                   help="log file(s), in recording order; a recording made with --max-bytes is "
+                        "named by its FILE alone: its rotated parts FILE-stem.NNN.suffix are "
+                        "found and read first, oldest first")
     d.add_argument("--out", "-o", type=Path, required=True, metavar="OUT",
                    help="decoded table: .csv, or .parquet when pyarrow is installed")
     d.set_defaults(func=_decode)
@@ -145,9 +147,16 @@ def _decode(args: argparse.Namespace) -> int:
     suffix = args.out.suffix.lower()
     if suffix not in (".csv", ".parquet"):
         raise CliError(f"--out {args.out}: write .csv or .parquet, not {suffix!r}")
+    from slipsense.host.logger.recorder import recording_files
     from slipsense.outputs import check_output
 
-    inputs = tuple(Path(f) for f in args.files)
+    files: list[Path] = []
+    for f in args.files:  # a recording's name brings its rotated parts, each file once
+        for part in recording_files(f) or [Path(f)]:
+            if part not in files:
+                files.append(part)
+    args.files = files
+    inputs = tuple(files)
     try:
         check_output(args.out, inputs)
         check_output(decoder.rejects_path(args.out), inputs)

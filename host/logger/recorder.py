@@ -46,6 +46,15 @@ def check_out_path(out: Path) -> None:
         raise ValueError(f"--out {out}: folder {out.parent} does not exist")
 
 
+def recording_files(out: Path) -> list[Path]:
+    """The files of one recording to ``out`` in recording order: its rotated parts by number
+    (oldest first), then ``out`` itself (the newest part)."""
+    out = Path(out)
+    rest = existing_parts(out)
+    parts = sorted((p for p in rest if p != out), key=lambda p: int(p.stem[len(out.stem) + 1:]))
+    return parts + ([out] if out.exists() else [])
+
+
 def existing_parts(out: Path) -> list[Path]:
     """The files a recording to ``out`` would write over: out itself and its rotated parts."""
     out = Path(out)

@@ -232,3 +232,19 @@ def test_plot_of_a_file_without_frames_is_an_error(tmp_path, capsys):
     assert main(["plot", str(junk), "-o", str(tmp_path / "out.png")]) == 2
     _one_line_error(capsys, "nothing to plot")
     assert not (tmp_path / "out.png").exists()
+
+
+def test_decode_finds_every_rotated_part_in_recording_order(tmp_path, capsys):
+    frames = synthetic_run(strides=30)
+    parts = [frames[i::4] for i in range(4)]  # four interleaved slices
+    names = [tmp_path / f"run.{k:03d}.log" for k in (0, 1, 100)] + [tmp_path / "run.log"]
+    for name, chunk in zip(names, parts, strict=True):
+        write_log(chunk, name)
+    assert main(["decode", str(tmp_path / "run.log"), "-o", str(tmp_path / "all.csv")]) == 0
+    capsys.readouterr()
+    assert main(["decode", *map(str, names), "-o", str(tmp_path / "each.csv")]) == 0
+    capsys.readouterr()
+    assert (tmp_path / "all.csv").read_text() == (tmp_path / "each.csv").read_text()
+    n_rows = len((tmp_path / "all.csv").read_text().splitlines()) - 1
+    n_rej = len((tmp_path / "all.rejects.csv").read_text().splitlines()) - 1
+    assert n_rows + n_rej >= len(frames)  # part 100 was not dropped by a 0* glob
