@@ -9,6 +9,7 @@ line and field, and nothing is written.
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 
 import numpy as np
@@ -30,11 +31,14 @@ CHUNK = 20_000  # rows per batch call (and per progress-bar tick)
 
 def read_strides(path: Path) -> dict[str, np.ndarray]:
     """Parse and validate the input CSV; arrays keyed by column (h filled with 0 when absent)."""
-    try:
-        f = open(path, newline="")
+    try:  # utf-8-sig: a spreadsheet's byte-order mark is not part of the first column's name
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = Path(path).read_bytes()[: exc.start].count(b"\n") + 1
+        raise ValueError(f"{path} line {line}: not UTF-8 text") from None
     except OSError as exc:
         raise ValueError(f"{path}: cannot read: {exc.strerror}") from None
-    with f:
+    with io.StringIO(text, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
         if header is None:

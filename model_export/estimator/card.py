@@ -173,6 +173,8 @@ def resolve_card_path(model: str | Path) -> Path:
     p = Path(model)
     if p.suffix == ".pt":
         p = p.with_suffix(".json")
+    elif p.suffix != ".json" and p.is_file():
+        raise ModelError(f"{p}: not a model card (give NAME.json, NAME.pt or a committed name)")
     elif p.suffix != ".json":
         if p.parent == Path(".") and not p.exists():
             p = MODELS_DIR / f"{p.name}.json"

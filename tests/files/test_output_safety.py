@@ -248,3 +248,19 @@ def test_decode_finds_every_rotated_part_in_recording_order(tmp_path, capsys):
     n_rows = len((tmp_path / "all.csv").read_text().splitlines()) - 1
     n_rej = len((tmp_path / "all.rejects.csv").read_text().splitlines()) - 1
     assert n_rows + n_rej >= len(frames)  # part 100 was not dropped by a 0* glob
+
+
+def test_input_encoding_and_model_path_errors_name_the_file(tmp_path, capsys):
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + STRIDE_CSV.encode())
+    assert main(["stride", "--in", str(bom), "--out", str(tmp_path / "o.csv")]) == 0
+    capsys.readouterr()
+    latin = tmp_path / "latin.csv"
+    latin.write_bytes(STRIDE_CSV.encode() + b"1.6,1.3,1.95,\xe9\n")
+    assert main(["stride", "--in", str(latin), "--out", str(tmp_path / "o2.csv")]) == 2
+    _one_line_error(capsys, f"{latin} line 4: not UTF-8")
+    other = tmp_path / "x.bin"
+    other.write_bytes(b"\0")
+    assert main(["estimate", "--model", str(other), "--in", str(bom),
+                 "--out", str(tmp_path / "o3.csv")]) == 2
+    _one_line_error(capsys, "x.bin: not a model card")
