@@ -99,6 +99,12 @@ def _fail(path: Path, key: str, why: str) -> ScenarioError:
     return ScenarioError(f"{path}: {key}: {why}")
 
 
+# Documented bounds (docs/sil.md): what the bus can carry and the SLIP model can mean.
+MAX_LEG_LENGTH_M = 6.5
+GRAVITY_RANGE = (0.1, 100.0)  # m/s^2: from a small asteroid's pull to ten times the Earth's
+APEX_MAX = (10.0, 20.0)  # non-dimensional x', y: far beyond any gait
+
+
 def _number(path: Path, key: str, value: Any, *, lo: float = -math.inf, hi: float = math.inf,
             lo_open: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -138,9 +144,11 @@ def _robot(path: Path, raw: dict[str, Any]) -> Robot:
     t = _table(path, raw, "robot", Robot)
     d = Robot()
     return Robot(
+        # LEG_COMMAND.LegLengthTd carries up to 6.5535 m; keep clear of its last raw step
         leg_length_m=_number(path, "robot.leg_length_m", t.get("leg_length_m", d.leg_length_m),
-                             lo=0.0, hi=6.5535, lo_open=True),
-        gravity=_number(path, "robot.gravity", t.get("gravity", d.gravity), lo=0.0, lo_open=True),
+                             lo=0.0, hi=MAX_LEG_LENGTH_M, lo_open=True),
+        gravity=_number(path, "robot.gravity", t.get("gravity", d.gravity), lo=GRAVITY_RANGE[0],
+                        hi=GRAVITY_RANGE[1]),
         beta=_number(path, "robot.beta", t.get("beta", d.beta), lo=0.0, lo_open=True),
         c_zeta=_number(path, "robot.c_zeta", t.get("c_zeta", d.c_zeta), lo=0.0),
         c_phi=_number(path, "robot.c_phi", t.get("c_phi", d.c_phi), lo=0.0),
@@ -154,8 +162,8 @@ def _apex(path: Path, raw: dict[str, Any], name: str) -> Apex:
     for key in ("xdot", "y"):
         if key not in t:
             raise _fail(path, f"{name}.{key}", "missing")
-    return Apex(_number(path, f"{name}.xdot", t["xdot"], lo=0.0, lo_open=True),
-                _number(path, f"{name}.y", t["y"], lo=0.0, lo_open=True))
+    return Apex(_number(path, f"{name}.xdot", t["xdot"], lo=0.0, hi=APEX_MAX[0], lo_open=True),
+                _number(path, f"{name}.y", t["y"], lo=0.0, hi=APEX_MAX[1], lo_open=True))
 
 
 def _terrain(path: Path, raw: dict[str, Any]) -> Terrain:
@@ -246,10 +254,15 @@ def load_scenario(path: Path | str) -> Scenario:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        line = p.read_bytes()[: exc.start].count(b"\n") + 1
+        raise ScenarioError(f"{p}: line {line}: not UTF-8 text") from None
     except OSError as exc:
         raise ScenarioError(f"{p}: cannot read: {exc.strerror or exc}") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{p}: arrays or tables nest too deep to be a scenario") from None
     return parse_scenario(raw, p)

@@ -55,6 +55,11 @@ y = 1.4
     (GOOD + '[link]\ndrop = 0.9\n', "link.drop: must be finite, >= 0 and <= 0.2"),
     ("sensor = 3\n" + GOOD, "sensor: must be a table"),
     (GOOD + "[terrain\n", "(at line 9, column 9)"),  # TOML syntax: tomllib's position kept
+    (GOOD.replace("xdot = 1.6", "xdot = 1e300"), "start.xdot: must be finite, > 0 and <= 10"),
+    (GOOD + '[robot]\nleg_length_m = 6.5535\n',
+     "robot.leg_length_m: must be finite, > 0 and <= 6.5"),
+    (GOOD + '[robot]\ngravity = 1e-300\n', "robot.gravity: must be finite, >= 0.1"),
+    ("x = " + "[" * 100_000 + "]" * 100_000 + "\n" + GOOD, "nest too deep"),
 ])
 def test_bad_scenarios_name_the_file_and_key(tmp_path: Path, text, message):
     p = tmp_path / "bad.toml"
@@ -63,6 +68,13 @@ def test_bad_scenarios_name_the_file_and_key(tmp_path: Path, text, message):
         load_scenario(p)
     assert str(err.value).startswith(f"{p}: ")
     assert message in str(err.value)
+
+
+def test_scenario_that_is_not_utf8_names_the_line(tmp_path: Path):
+    p = tmp_path / "latin.toml"
+    p.write_bytes(b'name = "caf\xe9"\n' + GOOD.encode())
+    with pytest.raises(ScenarioError, match=r"line 1: not UTF-8"):
+        load_scenario(p)
 
 
 def test_missing_file_is_a_scenario_error(tmp_path: Path):
