@@ -9,6 +9,7 @@ second table with their kind and reason (host.protocol.framecheck.KINDS); nothin
 from __future__ import annotations
 
 import csv
+import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -54,12 +55,53 @@ def _fmt(value: float | int) -> str:
     return str(value) if isinstance(value, int) else f"{value:.10g}"
 
 
+# A timestamp that leaves its neighbours by more than this and comes back is a damaged byte in
+# that line, not a gap in the recording (a real gap stays: the frames after it agree with it).
+TIMESTAMP_JUMP_S = 3600.0
+
+
+def _damaged_timestamps(frames: list[LogFrame]) -> set[int]:
+    """Indices of frames whose timestamp is not finite, or jumps away from its neighbours (the
+    last good one before and the next one after; at the start, the next two) while they agree."""
+    ts = [f.msg.timestamp for f in frames]
+    bad: set[int] = set()
+    prev: float | None = None
+    for i, t in enumerate(ts):
+        if not math.isfinite(t):
+            bad.add(i)
+            continue
+        ahead = [x for x in ts[i + 1:i + 3] if math.isfinite(x)]
+        if prev is None:
+            pair = (ahead[0], ahead[1]) if len(ahead) == 2 else None
+        else:
+            pair = (prev, ahead[0]) if ahead else None
+        if pair is not None and abs(pair[0] - pair[1]) <= TIMESTAMP_JUMP_S \
+                and abs(t - pair[0]) > TIMESTAMP_JUMP_S:
+            bad.add(i)
+            continue
+        prev = t
+    return bad
+
+
 def decode_frames(items: Iterable[LogFrame | LogDamage]) -> DecodeResult:
-    """Decode a stream of frames (and damage reports) as read_log yields them."""
+    """Decode a stream of frames (and damage reports) as read_log yields them. A frame whose
+    timestamp is damaged (not finite, or a jump its neighbours do not share) is rejected as a
+    garbled line, so one bad byte costs that frame only."""
     checker = FrameChecker()
     result = DecodeResult(counts=checker.counts, gaps=checker.gaps)
+    items = list(items)
+    frames = [it for it in items if isinstance(it, LogFrame)]
+    damaged = {id(frames[i]) for i in _damaged_timestamps(frames)}
     t0: float | None = None
     for item in items:
+        if isinstance(item, LogFrame) and id(item) in damaged:
+            result.frames_read += 1
+            checker.counts["garbled_line"] += 1
+            result.rejects.append({"where": item.where, "kind": "garbled_line",
+                                   "timestamp": f"{item.msg.timestamp:.6f}",
+                                   "reason": f"damaged timestamp {item.msg.timestamp!r}: not "
+                                             "finite, or far from the frames around it"})
+            continue
         if isinstance(item, LogDamage):
             checker.counts[item.kind] += 1
             result.rejects.append({"where": item.where, "kind": item.kind,

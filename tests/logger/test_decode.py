@@ -272,3 +272,30 @@ def test_bad_arguments_are_one_line_errors(tmp_path, capsys):
     log = write_log(synthetic_run(2), tmp_path / "r.log")
     assert main(["decode", str(log), "--out", str(tmp_path / "o.json")]) == 2
     assert "write .csv or .parquet" in capsys.readouterr().err
+
+
+def test_a_damaged_timestamp_costs_its_frame_only(tmp_path):
+    """One corrupted digit in the first timestamp, or an unreadable one in the middle, rejects
+    that frame; every other frame keeps its time since the first good frame."""
+    frames = synthetic_run(strides=8)
+    clean = tmp_path / "clean.log"
+    write_log(frames, clean)
+    lines = clean.read_text().splitlines(keepends=True)
+    first_t = lines[0][1:lines[0].index(")")]
+    damaged = [lines[0].replace(first_t, str(float(first_t) + 1e9), 1), *lines[1:]]
+    mid = len(damaged) // 2
+    mid_t = damaged[mid][1:damaged[mid].index(")")]
+    damaged[mid] = damaged[mid].replace(mid_t, "1e999", 1)
+    bad = tmp_path / "bad.log"
+    bad.write_text("".join(damaged))
+    good_rows = decode_files([clean], progress=False).rows
+    result = decode_files([bad], progress=False)
+    by_ts = {r["timestamp"]: r["t"] for r in result.rows}
+    t_first_good = float(good_rows[1]["timestamp"])
+    for r in good_rows[1:]:
+        if r["timestamp"] in by_ts:  # the same frame: its time counts from the first good one
+            assert abs(float(by_ts[r["timestamp"]]) - (float(r["timestamp"]) - t_first_good)) \
+                < 1e-6
+    assert len(result.rows) >= len(good_rows) - 2
+    reasons = [r["reason"] for r in result.rejects if r["kind"] == "garbled_line"]
+    assert sum("damaged timestamp" in x for x in reasons) == 2
