@@ -149,10 +149,12 @@ class Dataset:
         return self.subset(np.unique(np.linspace(0, len(self) - 1, n).astype(np.int64)))
 
     def save(self, path: Path) -> Path:
+        from slipsense.outputs import output_file
+
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = json.dumps(self.meta, sort_keys=True)
-        with path.open("wb") as f:
+        with output_file(path, "wb") as f:
             np.savez_compressed(f, meta=np.array(meta), **{a: getattr(self, a) for a in _ARRAYS})
         return path
 

@@ -41,6 +41,8 @@ def read_columns(path: Path, columns: Sequence[str],
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise CsvError(f"{path}: file not found") from None
+    except OSError as exc:  # a folder, no permission
+        raise CsvError(f"{path}: cannot read: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise CsvError(f"{path}: not a text CSV file (not UTF-8)") from None
     rows = csv.reader(text.splitlines())

@@ -264,3 +264,19 @@ def test_input_encoding_and_model_path_errors_name_the_file(tmp_path, capsys):
     assert main(["estimate", "--model", str(other), "--in", str(bom),
                  "--out", str(tmp_path / "o3.csv")]) == 2
     _one_line_error(capsys, "x.bin: not a model card")
+
+
+@pytest.mark.parametrize("argv", [
+    ["estimate", "--in", "{dir}", "--out", "{tmp}/o.csv"],
+    ["stride", "--in", "{dir}", "--out", "{tmp}/o.csv"],
+    ["sil", "--scenario", "{dir}", "--no-node"],
+    ["dataset", "--samples", "10", "--out", "{dir}", "--quiet"],
+    ["decode", "{dir}", "-o", "{tmp}/o.csv"],
+])
+def test_a_folder_in_place_of_a_file_is_one_line_error(argv, tmp_path, capsys):
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    args = [a.format(dir=folder, tmp=tmp_path) for a in argv]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(folder) in err[0] and "Traceback" not in err[0]
