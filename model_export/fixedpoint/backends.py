@@ -165,13 +165,22 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
                  robot: Robot | None = None, binary: Path | None = None) -> tuple[int, int]:
     """`slipsense estimate --backend KIND`: rows and rows with a nonzero status."""
     from slipsense.model_export.estimator.card import load_model
-    from slipsense.model_export.estimator.estimate import read_columns, write_estimates
+    from slipsense.model_export.estimator.estimate import CsvError, read_columns, write_estimates
+    from slipsense.model_export.fixedpoint.quantize import RawRangeError
+    from slipsense.outputs import check_output
 
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+    check_output(out_path, [in_path])
     model = load_model(model_arg)
     backend = make_backend(kind, model, robot, binary)
-    X = read_columns(in_path, model.inputs)
+    lines: list[int] = []
+    X = read_columns(in_path, model.inputs, lines)
+    try:
+        features_to_raw(X, model.inputs, robot or Robot())
+    except RawRangeError as exc:  # the file's own line, as the float backend names it
+        raise CsvError(f"{in_path}: line {lines[exc.row]}: {exc.what}") from None
     est, status = backend.estimate(X)
-    write_estimates(out_path, est, status)
+    write_estimates(out_path, est, status, (Path(in_path),))
     return len(X), int(np.count_nonzero(status))
 
 

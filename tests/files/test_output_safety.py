@@ -280,3 +280,16 @@ def test_a_folder_in_place_of_a_file_is_one_line_error(argv, tmp_path, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(folder) in err[0] and "Traceback" not in err[0]
+
+
+@pytest.mark.parametrize("backend", ["float", "reference"])
+def test_every_backend_names_file_and_line_and_never_writes_over_its_input(backend, tmp_path,
+                                                                           capsys):
+    src = tmp_path / "in.csv"
+    src.write_text("t_flight,t_stance,phi_td,zeta_td\n1.0,0.5,2.0,0.9\n\n1e38,0.5,2.0,0.9\n")
+    out = tmp_path / "out.csv"
+    argv = ["estimate", "--model", "four_input", "--backend", backend, "--in", str(src)]
+    assert main([*argv, "--out", str(out)]) == 2
+    _one_line_error(capsys, f"{src}: line 4: t_flight = 1e+38")
+    assert main([*argv, "--out", str(src)]) == 2
+    _one_line_error(capsys, "is also an input")
