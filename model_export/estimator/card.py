@@ -189,11 +189,16 @@ def _check_card(card: Any, path: Path) -> dict[str, Any]:
     missing = [k for k in REQUIRED_KEYS if k not in card]
     if missing:
         raise ModelError(f"{path}: not a model card: missing key(s) {missing}")
+    if not (isinstance(card["inputs"], list) and all(isinstance(n, str) for n in card["inputs"])):
+        raise ModelError(f"{path}: field 'inputs' must be a list of feature names")
     try:
         check_inputs(card["inputs"])
     except (ValueError, TypeError) as exc:
         raise ModelError(f"{path}: field 'inputs': {exc}") from None
-    if list(card["outputs"]) != list(OUTPUTS):
+    for key in ("name", "weights_file", "weights_sha256"):
+        if not isinstance(card[key], str) or not card[key]:
+            raise ModelError(f"{path}: field {key!r} must be a non-empty string")
+    if card["outputs"] != list(OUTPUTS):
         raise ModelError(f"{path}: field 'outputs' must be {list(OUTPUTS)}, got {card['outputs']}")
     if card["activation"] != "relu":
         raise ModelError(f"{path}: field 'activation': only 'relu' is supported")
@@ -215,7 +220,7 @@ def _check_consistency(c: Any, path: Path) -> None:
     missing = [k for k in CHECK_KEYS if k not in c]
     if missing:
         raise ModelError(f"{where}: missing key(s) {missing}")
-    if list(c["inputs"]) != list(HISTORY_INPUTS) or list(c["outputs"]) != list(CHECK_OUTPUTS):
+    if c["inputs"] != list(HISTORY_INPUTS) or c["outputs"] != list(CHECK_OUTPUTS):
         raise ModelError(f"{where}: inputs must be {list(HISTORY_INPUTS)}, outputs "
                          f"{list(CHECK_OUTPUTS)}")
     if c["target"] not in CHECK_TARGETS:
