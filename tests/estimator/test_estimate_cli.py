@@ -170,7 +170,7 @@ def test_model_file_errors(model_card, tmp_path):
     (lambda c: c.update(hidden=[True]), "field 'hidden' must be a list of positive integers"),
     (lambda c: c.update(input_mean=[True, 0.0, 0.0, 0.0]), "field 'input_mean' must be a list"),
     (lambda c: c.update(input_min=[5.0] * 4), "'input_min' exceeds 'input_max'"),
-    (lambda c: c.update(outputs=None), "field 'outputs' must be"),  # found by test_props_cli
+    (lambda c: c.update(outputs=None), "field 'outputs' must be"),
     (lambda c: c.update(inputs=None), "field 'inputs' must be a list of feature names"),
     (lambda c: c.update(name=7), "field 'name' must be a non-empty string"),
 ])
