@@ -26,6 +26,13 @@ COMMAND_MODULES = (
 )
 
 
+# Packages only some commands need, and how to get them.
+OPTIONAL_MODULES = {
+    "torch": "the estimator's networks: `make setup`, or pip install 'slipsense[train]'",
+    "pyarrow": "writing .parquet: pip install pyarrow",
+}
+
+
 class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2, no traceback."""
 
@@ -84,6 +91,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (CliError, OutputError) as exc:
         print(f"slipsense {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name not in OPTIONAL_MODULES:
+            raise
+        print(f"slipsense {args.command}: error: needs {exc.name} ({OPTIONAL_MODULES[exc.name]}),"
+              " which is not installed", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"slipsense {args.command}: interrupted", file=sys.stderr)

@@ -357,8 +357,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out-dir",
         type=Path,
-        default=Path("model_export/models"),
-        help="where NAME.json and NAME.pt go (default model_export/models)",
+        default=Path("build/models"),
+        help="where NAME.json and NAME.pt go (default build/models; the committed models in "
+        "model_export/models change only by copying a model there)",
     )
     p.add_argument("--epochs", type=int, default=400, help="maximum epochs (default 400)")
     p.add_argument(

@@ -87,3 +87,17 @@ def test_installed_package_runs_the_sil_given_the_node(installed: Path, tmp_path
     res = _run(installed, "-m", "slipsense", "sil", "--bus", spec, "--strides", "8", "--quiet",
                cwd=tmp_path)
     assert res.returncode == 2 and "SLIPSENSE_BUILD_DIR" in res.stderr, res.stdout + res.stderr
+
+
+def test_a_command_without_torch_says_what_it_needs(installed: Path, tmp_path: Path) -> None:
+    blocker = tmp_path / "no_torch"
+    blocker.mkdir()
+    (blocker / "torch.py").write_text("raise ModuleNotFoundError(\"No module named 'torch'\", "
+                                      "name='torch')\n")
+    csv = tmp_path / "in.csv"
+    csv.write_text("t_flight,t_stance,phi_td,zeta_td\n1.0,0.5,2.0,0.9\n")
+    res = _run(installed, "-m", "slipsense", "estimate", "--model", "four_input", "--in",
+               str(csv), "--out", str(tmp_path / "o.csv"), cwd=tmp_path,
+               env={"PYTHONPATH": f"{blocker}{os.pathsep}{installed}"})
+    assert res.returncode == 2, res.stderr
+    assert "needs torch" in res.stderr and "Traceback" not in res.stderr

@@ -151,6 +151,11 @@ int main(void)
     cfg.send = ss_bxcan_send;
     cfg.send_ctx = &g_can;
     cfg.boot_id = draw_boot_id();
+    /* the robot the linked model was exported for: its leg is the longest command accepted */
+    cfg.leg_length_max_raw = (uint16_t)(SS_MODEL_DEFAULT_LEG_LENGTH_M * 1e4 + 0.5);
+    if (cfg.default_leg_length_raw > cfg.leg_length_max_raw) {
+        cfg.default_leg_length_raw = cfg.leg_length_max_raw;
+    }
     bool app_ok = ss_app_init(&g_app, &ss_model_default, &cfg);
 
     uint32_t can_status = ss_bxcan_init(&g_can, SS_CAN1, clk.pclk1_hz, SS_BOARD_CAN_BITRATE,
