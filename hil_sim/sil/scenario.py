@@ -13,6 +13,10 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from slipsense.hil_sim.slip.controller import SETPOINT, TEST_POINT
+from slipsense.hil_sim.slip.model import SlipParams
+from slipsense.hil_sim.slip.units import G_STANDARD
+
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 DEFAULT_SCENARIO = SCENARIO_DIR / "default.toml"
 
@@ -25,13 +29,18 @@ class ScenarioError(ValueError):
     """A scenario file that cannot be used; the message names the file and the key."""
 
 
+_SLIP = SlipParams()
+
+
 @dataclass(frozen=True)
 class Robot:
+    """The simulated robot; defaults: hil_sim.slip.model.SlipParams() and a 1 m leg."""
+
     leg_length_m: float = 1.0
-    gravity: float = 9.81
-    beta: float = 25.0
-    c_zeta: float = 0.2
-    c_phi: float = 0.02
+    gravity: float = G_STANDARD
+    beta: float = _SLIP.beta
+    c_zeta: float = _SLIP.c_zeta
+    c_phi: float = _SLIP.c_phi
 
 
 @dataclass(frozen=True)
@@ -156,8 +165,9 @@ def _robot(path: Path, raw: dict[str, Any]) -> Robot:
 
 
 def _apex(path: Path, raw: dict[str, Any], name: str) -> Apex:
-    if name not in raw:
-        raise _fail(path, name, "missing table (xdot, y)")
+    if name not in raw:  # the paper's test point and the examples' set-point
+        xd, yd = TEST_POINT if name == "start" else SETPOINT
+        return Apex(xd, yd)
     t = _table(path, raw, name, Apex)
     for key in ("xdot", "y"):
         if key not in t:
@@ -250,8 +260,45 @@ def parse_scenario(raw: dict[str, Any], path: Path) -> Scenario:
 
 
 def load_scenario(path: Path | str) -> Scenario:
-    """Read and validate a scenario file (TOML syntax errors keep tomllib's line and column)."""
+    """Read and validate a scenario file (TOML syntax errors keep tomllib's line and column).
+
+    A file with ``based_on = "NAME"`` (a shipped scenario) or ``based_on = "other.toml"`` (beside
+    it) holds only what differs from that scenario: its tables are merged key by key over the
+    base's ([terrain] replaces the base's whole)."""
     p = Path(path)
+    return parse_scenario(_load_raw(p, depth=0), p)
+
+
+MAX_BASE_DEPTH = 4
+_REPLACED_TABLES = ("terrain",)  # one terrain is one thing: no key-by-key merge
+
+
+def _load_raw(p: Path, depth: int) -> dict[str, Any]:
+    raw = _read_toml(p)
+    base_name = raw.pop("based_on", None)
+    if base_name is None:
+        return raw
+    if not isinstance(base_name, str) or not base_name:
+        raise _fail(p, "based_on", f"must be a scenario name or file, got {base_name!r}")
+    if depth >= MAX_BASE_DEPTH:
+        raise _fail(p, "based_on", f"more than {MAX_BASE_DEPTH} levels (a loop?)")
+    shipped = SCENARIO_DIR / f"{base_name}.toml"
+    base_path = shipped if shipped.is_file() and "/" not in base_name else p.parent / base_name
+    if not base_path.is_file():
+        raise _fail(p, "based_on", f"no scenario {base_name!r} (shipped: "
+                    f"{', '.join(sorted(q.stem for q in SCENARIO_DIR.glob('*.toml')))})")
+    merged = _load_raw(base_path, depth + 1)
+    merged.pop("name", None)  # a scenario's name is its own
+    for key, value in raw.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict) \
+                and key not in _REPLACED_TABLES:
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    return merged
+
+
+def _read_toml(p: Path) -> dict[str, Any]:
     try:
         text = p.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
@@ -265,4 +312,4 @@ def load_scenario(path: Path | str) -> Scenario:
         raise ScenarioError(f"{p}: {exc}") from None
     except RecursionError:
         raise ScenarioError(f"{p}: arrays or tables nest too deep to be a scenario") from None
-    return parse_scenario(raw, p)
+    return raw

@@ -9,10 +9,11 @@ import argparse
 import math
 from pathlib import Path
 
+from slipsense.hil_sim.slip.controller import SETPOINT
 from slipsense.host.cli import CliError
 
 DEFAULT_START = (1.6, 1.3)
-DEFAULT_SETPOINT = (1.8, 1.2)
+DEFAULT_SETPOINT = SETPOINT
 
 
 def _add_params(p: argparse.ArgumentParser) -> None:

@@ -26,6 +26,11 @@ from slipsense.hil_sim.slip.model import (
 
 _FD = 1e-5
 
+# The paper's test point (the start of its closed-loop runs, the basin's set-point) and the
+# set-point the SIL and `slipsense simulate` steer to by default: (x', y), non-dimensional.
+TEST_POINT = (1.6, 1.3)
+SETPOINT = (1.8, 1.4)
+
 
 def energy_ratio(xdot, y) -> tuple[np.ndarray, np.ndarray]:
     """(E, R) = (x'^2/2 + y, y/x') of apex states."""

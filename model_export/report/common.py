@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from slipsense.hil_sim.slip.controller import TEST_POINT  # noqa: F401 (the report's set-point)
 from slipsense.model_export.estimator.features import feature_matrix, window_features
 
 if TYPE_CHECKING:
@@ -17,7 +18,6 @@ if TYPE_CHECKING:
     from slipsense.hil_sim.slip.sensor import SensorModel
 
 # The paper's test point and the controller's set-point.
-TEST_POINT = (1.6, 1.3)
 
 
 class Estimator(Protocol):

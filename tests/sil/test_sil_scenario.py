@@ -80,3 +80,34 @@ def test_scenario_that_is_not_utf8_names_the_line(tmp_path: Path):
 def test_missing_file_is_a_scenario_error(tmp_path: Path):
     with pytest.raises(ScenarioError, match="cannot read"):
         load_scenario(tmp_path / "none.toml")
+
+
+def test_a_scenario_based_on_another_holds_only_what_differs(tmp_path: Path):
+    base = load_scenario(DEFAULT_SCENARIO)
+    p = tmp_path / "mine.toml"
+    p.write_text('based_on = "default"\n[sensor]\nbias_td_s = 9e-4\n[robot]\nbeta = 18.0\n')
+    mine = load_scenario(p)
+    assert mine.name == "mine" and mine.strides == base.strides and mine.start == base.start
+    assert mine.sensor.bias_td_s == 9e-4 and mine.sensor.quantum_s == base.sensor.quantum_s
+    assert mine.robot.beta == 18.0 and mine.robot.c_zeta == base.robot.c_zeta
+    # a file beside it as the base, and the errors a base can cause
+    (tmp_path / "child.toml").write_text('based_on = "mine.toml"\nstrides = 7\n')
+    assert load_scenario(tmp_path / "child.toml").robot.beta == 18.0
+    (tmp_path / "loop.toml").write_text('based_on = "loop.toml"\n')
+    with pytest.raises(ScenarioError, match="based_on: more than"):
+        load_scenario(tmp_path / "loop.toml")
+    (tmp_path / "nobase.toml").write_text('based_on = "nope"\n')
+    with pytest.raises(ScenarioError, match="based_on: no scenario 'nope'"):
+        load_scenario(tmp_path / "nobase.toml")
+
+
+def test_defaults_live_in_the_code_not_in_the_default_file():
+    from slipsense.hil_sim.slip.controller import SETPOINT, TEST_POINT
+    from slipsense.hil_sim.slip.model import SlipParams
+
+    s = load_scenario(DEFAULT_SCENARIO)
+    assert (s.start.xdot, s.start.y) == TEST_POINT and (s.setpoint.xdot, s.setpoint.y) == SETPOINT
+    p = SlipParams()
+    assert (s.robot.beta, s.robot.c_zeta, s.robot.c_phi) == (p.beta, p.c_zeta, p.c_phi)
+    text = DEFAULT_SCENARIO.read_text()
+    assert "[robot]\n" not in text and "[start]\n" not in text and "[setpoint]\n" not in text

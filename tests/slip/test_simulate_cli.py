@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from slipsense.hil_sim.slip.controller import ApexController
+from slipsense.hil_sim.slip.controller import SETPOINT, ApexController
 from slipsense.hil_sim.slip.model import SlipParams
 from slipsense.hil_sim.slip.rollout import rollout
 from slipsense.host.cli import build_parser, main
@@ -21,8 +21,10 @@ def test_default_run_regulates_towards_the_setpoint(capsys):
     rows = _rows(out)
     assert len(rows) == 12
     assert rows[0][2:4] == ["1.60000", "1.30000"]  # starts at the paper's test point
-    ro = rollout(SlipParams(), 1.6, 1.3, ApexController(SlipParams(), 1.8, 1.2), 12)
+    # towards the one default set-point, the SIL's too (hil_sim.slip.controller.SETPOINT)
+    ro = rollout(SlipParams(), 1.6, 1.3, ApexController(SlipParams(), *SETPOINT), 12)
     assert float(rows[-1][2]) == pytest.approx(ro.xdot[0, -1], abs=1e-5)
+    assert float(rows[-1][3]) == pytest.approx(ro.y[0, -1], abs=1e-5)
     assert "final apex" in out
 
 
