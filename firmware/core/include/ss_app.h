@@ -15,6 +15,7 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "ss_can.h"
 #include "ss_contact.h"
 #include "ss_mlp.h"
 #include "ss_ring.h"
@@ -23,14 +24,6 @@
 extern "C" {
 #endif
 
-typedef struct {
-    uint32_t id; /* 11-bit standard identifier */
-    uint8_t len;
-    uint8_t data[8];
-} ss_can_frame_t;
-
-/* Non-blocking send: false when no mailbox is free (the frame is dropped, counted in TxDropped). */
-typedef bool (*ss_can_send_fn)(void *ctx, const ss_can_frame_t *frame);
 
 /* APEX_ESTIMATE.Status bits besides the model's (SS_MLP_STATUS_OUT_OF_REGION 1, SATURATED 32). */
 #define SS_STATUS_DEBOUNCE 0x02u   /* an edge was rejected by the debounce in this stride */

@@ -13,7 +13,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "ss_app.h" /* ss_can_frame_t */
+#include "ss_can.h"
 
 /* Largest datagram ss_mp_pack_frame() writes (11 keys, 8 data bytes) is 162 bytes; with margin. */
 #define SS_MP_MAX_PACKED 256u

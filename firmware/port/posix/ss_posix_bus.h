@@ -12,7 +12,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "ss_app.h" /* ss_can_frame_t */
+#include "ss_can.h"
 
 #define SS_UDP_DEFAULT_GROUP "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
 #define SS_UDP_DEFAULT_PORT 43113u

@@ -16,7 +16,7 @@
 #include <stdbool.h>
 #include <stdint.h>
 
-#include "ss_app.h"
+#include "ss_can.h"
 #include "stm32f405_regs.h"
 
 #define SS_BXCAN_RX_RING 8u        /* power of two */
