@@ -29,6 +29,18 @@ OUT_COLUMNS = ("t_fall", "t_stance", "t_rise", "xdot_next", "y_next", "failure")
 CHUNK = 20_000  # rows per batch call (and per progress-bar tick)
 
 
+def _rows(reader, path: Path):
+    """The reader's rows; a line the csv module cannot parse is a ValueError naming it."""
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            raise ValueError(f"{path} line {reader.line_num}: {exc}") from None
+        yield row
+
+
 def read_strides(path: Path) -> dict[str, np.ndarray]:
     """Parse and validate the input CSV; arrays keyed by column (h filled with 0 when absent)."""
     try:  # utf-8-sig: a spreadsheet's byte-order mark is not part of the first column's name
@@ -40,7 +52,8 @@ def read_strides(path: Path) -> dict[str, np.ndarray]:
         raise ValueError(f"{path}: cannot read: {exc.strerror}") from None
     with io.StringIO(text, newline="") as f:
         reader = csv.reader(f)
-        header = next(reader, None)
+        rows = _rows(reader, path)
+        header = next(rows, None)
         if header is None:
             raise ValueError(f"{path}: empty file, expected a header {','.join(IN_REQUIRED)}[,h]")
         header = [c.strip() for c in header]
@@ -53,7 +66,7 @@ def read_strides(path: Path) -> dict[str, np.ndarray]:
         if len(set(header)) != len(header):
             raise ValueError(f"{path} line 1: a column appears twice")
         cols: dict[str, list[float]] = {c: [] for c in IN_REQUIRED + IN_OPTIONAL}
-        for row in reader:
+        for row in rows:
             where = f"{path} line {reader.line_num}"
             if not row or all(not c.strip() for c in row):
                 continue  # blank line

@@ -12,8 +12,9 @@ from __future__ import annotations
 import csv
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,6 +28,19 @@ class CsvError(ValueError):
 # A plain decimal number: what a CSV of measurements holds (Python's float() also takes "1_0",
 # "infinity" and surrounding junk, none of which is a measurement).
 PLAIN_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def csv_rows(reader: Any, path: Path) -> Iterator[list[str]]:
+    """The reader's rows; a malformed line (a field over the csv module's limit, a stray quote
+    at the end) is a CsvError naming the file and line."""
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            raise CsvError(f"{path}: line {reader.line_num}: {exc}") from None
+        yield row
 
 
 def read_columns(path: Path, columns: Sequence[str],
@@ -45,7 +59,7 @@ def read_columns(path: Path, columns: Sequence[str],
         raise CsvError(f"{path}: cannot read: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise CsvError(f"{path}: not a text CSV file (not UTF-8)") from None
-    rows = csv.reader(text.splitlines())
+    rows = csv_rows(csv.reader(text.splitlines()), path)
     header = next(rows, None)
     if header is None or not any(h.strip() for h in header):
         raise CsvError(

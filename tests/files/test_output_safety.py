@@ -293,3 +293,15 @@ def test_every_backend_names_file_and_line_and_never_writes_over_its_input(backe
     _one_line_error(capsys, f"{src}: line 4: t_flight = 1e+38")
     assert main([*argv, "--out", str(src)]) == 2
     _one_line_error(capsys, "is also an input")
+
+
+@pytest.mark.parametrize("command", ["estimate", "stride"])
+def test_a_field_over_the_csv_limit_is_one_line_error(command, tmp_path, capsys):
+    header = "t_flight,t_stance,phi_td,zeta_td" if command == "estimate" else STRIDE_CSV[:21]
+    src = tmp_path / "big.csv"
+    src.write_text(f'{header}\n"{"1" * 140_000}",0.5,2.0,0.9\n')
+    argv = [command, "--in", str(src), "--out", str(tmp_path / "o.csv")]
+    if command == "estimate":
+        argv[1:1] = ["--model", "four_input"]
+    assert main(argv) == 2
+    _one_line_error(capsys, "line 2: field larger than field limit")
