@@ -61,6 +61,9 @@ REQUIRED_KEYS = (
     "weights_sha256",
 )
 INPUT_VECTORS = ("input_mean", "input_std", "input_min", "input_max")
+# What a card may describe at all (the firmware takes far less: see train.MAX_HIDDEN_WIDTH).
+MAX_CARD_WIDTH = 4096
+MAX_CARD_LAYERS = 16
 OUTPUT_VECTORS = ("output_mean", "output_std")
 
 # The firmware's status bit for "input outside the trained region" (host/protocol/slipsense.dbc,
@@ -202,15 +205,21 @@ def _check_card(card: Any, path: Path) -> dict[str, Any]:
         raise ModelError(f"{path}: field 'outputs' must be {list(OUTPUTS)}, got {card['outputs']}")
     if card["activation"] != "relu":
         raise ModelError(f"{path}: field 'activation': only 'relu' is supported")
-    if not (
-        isinstance(card["hidden"], list)
-        and all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in card["hidden"])
-    ):
-        raise ModelError(f"{path}: field 'hidden' must be a list of positive integers")
+    _check_hidden(card["hidden"], f"{path}: field 'hidden'")
     _check_vectors(card, path, len(OUTPUTS))
     if "consistency" in card:
         _check_consistency(card["consistency"], path)
     return card
+
+
+def _check_hidden(hidden: Any, where: str) -> None:
+    """Hidden widths: positive integers, and few and small enough to build (a card is checked
+    before its network is allocated: a width of 10^9 would take all the memory there is)."""
+    if not (isinstance(hidden, list) and 1 <= len(hidden) <= MAX_CARD_LAYERS
+            and all(isinstance(h, int) and not isinstance(h, bool) and 0 < h <= MAX_CARD_WIDTH
+                    for h in hidden)):
+        raise ModelError(f"{where} must be a list of 1 to {MAX_CARD_LAYERS} positive integers "
+                         f"of at most {MAX_CARD_WIDTH}")
 
 
 def _check_consistency(c: Any, path: Path) -> None:
@@ -228,9 +237,7 @@ def _check_consistency(c: Any, path: Path) -> None:
     lim = c["limit"]
     if not (isinstance(lim, int | float) and np.isfinite(lim) and lim > 0):
         raise ModelError(f"{where}: limit must be a positive number, got {lim!r}")
-    if not (isinstance(c["hidden"], list) and all(isinstance(h, int) and not isinstance(h, bool)
-                                                   and h > 0 for h in c["hidden"])):
-        raise ModelError(f"{where}: hidden must be a list of positive integers")
+    _check_hidden(c["hidden"], f"{where}: hidden")
     _check_vectors(c, path, len(CHECK_OUTPUTS))
 
 

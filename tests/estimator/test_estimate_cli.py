@@ -167,7 +167,9 @@ def test_model_file_errors(model_card, tmp_path):
 
 
 @pytest.mark.parametrize(("edit", "needle"), [
-    (lambda c: c.update(hidden=[True]), "field 'hidden' must be a list of positive integers"),
+    (lambda c: c.update(hidden=[True]), "field 'hidden' must be a list of 1 to 16 positive"),
+    # a width no machine can allocate is refused before the network is built
+    (lambda c: c.update(hidden=[10**9]), "positive integers of at most 4096"),
     (lambda c: c.update(input_mean=[True, 0.0, 0.0, 0.0]), "field 'input_mean' must be a list"),
     (lambda c: c.update(input_min=[5.0] * 4), "'input_min' exceeds 'input_max'"),
     (lambda c: c.update(outputs=None), "field 'outputs' must be"),
