@@ -27,6 +27,7 @@ CSV_LOG_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
 # What python-can's ASCReader reads as header (date, base, events, comments) and a triggerblock.
 _ASC_HEADER = re.compile(r"^\s*(date\s|base\s|(no\s+)?internal\s+events|//|begin\s+triggerblock)",
                          re.IGNORECASE)
+_ASC_EVENTS_LINE = re.compile(r"^\s*(no\s+)?internal\s+events\s+logged", re.IGNORECASE | re.M)
 _ASC_DATED = re.compile(r"^\s*(date\s|begin\s+triggerblock)", re.IGNORECASE)
 _ASC_EVENT = re.compile(r"^\s*\d+\.\d+")  # a timestamped line: a frame or another event
 _ASC_NOT_FRAMES = re.compile(r"^\s*(end\s+triggerblock|\d+\.\d+\s+start of measurement)",
@@ -121,12 +122,17 @@ def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
                                  f"{CSV_LOG_HEADER!r})")
             header = first[1]
         pending: list[tuple[int, str]] = []
-        if suffix == ".asc":  # header lines until the first other line, which is the body's
+        if suffix == ".asc":  # the header: every line before the first timestamped one
             for number, line in lines:
-                if not _ASC_HEADER.match(line):
+                if _ASC_HEADER.match(line) or not line.strip():
+                    header += line
+                elif _ASC_EVENT.match(line) or not line.endswith("\n"):
                     pending.append((number, line))
                     break
-                header += line
+                else:  # a damaged header line costs itself only: python-can's defaults apply
+                    yield LogDamage("garbled_line", f"{path.name}:{number}",
+                                    f"line {number}: unreadable ASC header line, ignored: "
+                                    f"{line.strip()[:60]!r}")
         try:
             parse = _line_parser(suffix, header)
         except ValueError as exc:  # python-can cannot read the ASC date (a damaged header line)
@@ -165,6 +171,8 @@ def _line_parser(suffix: str, header: str) -> Callable[[str], list[can.Message]]
     list(start_reader)
     start = start_reader.start_time
     base = _undated(header)
+    if not _ASC_EVENTS_LINE.search(base):  # python-can's header ends at this line: without it
+        base += "internal events logged\n"  # (damaged), the first frame would be taken as header
 
     def parse_asc(line: str) -> list[can.Message]:
         msgs = list(ASCReader(io.StringIO(base + line), relative_timestamp=True))

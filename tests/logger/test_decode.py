@@ -299,3 +299,21 @@ def test_a_damaged_timestamp_costs_its_frame_only(tmp_path):
     assert len(result.rows) >= len(good_rows) - 2
     reasons = [r["reason"] for r in result.rejects if r["kind"] == "garbled_line"]
     assert sum("damaged timestamp" in x for x in reasons) == 2
+
+
+def test_a_corrupted_asc_header_byte_costs_no_frame(tmp_path):
+    """Any byte of the date, base and events lines replaced: every frame still decodes with the
+    same time since the first frame (a damaged line is ignored and reported, python-can's
+    defaults stand in for it)."""
+    log = tmp_path / "run.asc"
+    write_log(synthetic_run(strides=6), log)
+    raw = log.read_bytes()
+    good = [(r["frame"], r["t"]) for r in decode_files([log], progress=False).rows]
+    header = len(b"\n".join(raw.split(b"\n")[:3]))
+    for i in range(header):
+        damaged = bytearray(raw)
+        damaged[i] = ord("x") if damaged[i] != ord("x") else ord("y")
+        bad = tmp_path / "bad.asc"
+        bad.write_bytes(bytes(damaged))
+        rows = [(r["frame"], r["t"]) for r in decode_files([bad], progress=False).rows]
+        assert rows == good, f"byte {i} ({chr(raw[i])!r}) cost frames"
