@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
@@ -235,10 +236,19 @@ def _check_consistency(c: Any, path: Path) -> None:
     if c["target"] not in CHECK_TARGETS:
         raise ModelError(f"{where}: target must be one of {list(CHECK_TARGETS)}")
     lim = c["limit"]
-    if not (isinstance(lim, int | float) and np.isfinite(lim) and lim > 0):
+    if not (isinstance(lim, int | float) and not isinstance(lim, bool) and _finite(lim)
+            and lim > 0):
         raise ModelError(f"{where}: limit must be a positive number, got {lim!r}")
     _check_hidden(c["hidden"], f"{where}: hidden")
     _check_vectors(c, path, len(CHECK_OUTPUTS))
+
+
+def _finite(x: float) -> bool:
+    """A JSON number a float64 can hold: an integer past 1e308 or beyond int64 included."""
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:
+        return False
 
 
 def _check_vectors(card: dict[str, Any], path: Path, n_outputs: int) -> None:
@@ -255,7 +265,7 @@ def _check_vectors(card: dict[str, Any], path: Path, n_outputs: int) -> None:
                 raise ModelError(
                     f"{path}: field {k!r} must be a list of {n} numbers (one per {what})"
                 )
-            if not np.all(np.isfinite(v)):
+            if not all(_finite(e) for e in v):
                 raise ModelError(f"{path}: field {k!r} has a non-finite entry")
     for k in ("input_std", "output_std"):
         if min(card[k]) <= 0:

@@ -175,6 +175,8 @@ def test_model_file_errors(model_card, tmp_path):
     (lambda c: c.update(outputs=None), "field 'outputs' must be"),
     (lambda c: c.update(inputs=None), "field 'inputs' must be a list of feature names"),
     (lambda c: c.update(name=7), "field 'name' must be a non-empty string"),
+    (lambda c: c.update(input_std=[0, 0, 0, -(2**63) - 1]), "field 'input_std' must be positive"),
+    (lambda c: c.update(input_mean=[10**400, 0, 0, 0]), "'input_mean' has a non-finite entry"),
 ])
 def test_hostile_card_fields_are_named(model_card, tmp_path, edit, needle):
     d = _copy_model(model_card, tmp_path / "bad")
