@@ -32,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--limit", type=int, default=None, help="use N samples, spread over the file")
     ap.add_argument("--samples", type=int, default=3000, help="held-out windows per family")
     ap.add_argument("--out-dir", type=Path, default=Path("build/lofo"))
+    ap.add_argument("--families", default=None,
+                    help="comma-separated families to leave out, one model each (default all)")
     args = ap.parse_args(argv)
 
     hidden = [int(h) for h in args.hidden.split(",")]
@@ -40,7 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = ["| left out | epochs | on the left-out family: x' MAE / p95 | y MAE / p95 "
             "| worst other family: x' MAE / p95 |", "|---|---|---|---|---|"]
     families.SAMPLES[True] = args.samples
-    for fam in FAMILIES:
+    chosen = list(FAMILIES) if args.families is None else args.families.split(",")
+    unknown = [f for f in chosen if f not in FAMILIES]
+    if unknown:
+        ap.error(f"--families: unknown {unknown}; known: {list(FAMILIES)}")
+    for fam in chosen:
         ds = full.subset(full.family != names.index(fam))
         if args.limit is not None:
             ds = ds.spread(args.limit)
