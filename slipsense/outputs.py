@@ -61,9 +61,20 @@ def _temp_beside(target: Path) -> tuple[int, Path]:
     return fd, Path(tmp)
 
 
+def _new_file_mode() -> int:
+    """What open() would give a new file: 0666 less the umask (mkstemp's own is 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _commit(tmp: Path, target: Path) -> None:
-    with contextlib.suppress(OSError):  # keep the permissions of the file it replaces
-        os.chmod(tmp, stat.S_IMODE(os.stat(target).st_mode))
+    try:  # keep the permissions of the file it replaces, or those of a new file
+        mode = stat.S_IMODE(os.stat(target).st_mode)
+    except OSError:
+        mode = _new_file_mode()
+    with contextlib.suppress(OSError):
+        os.chmod(tmp, mode)
     os.replace(tmp, target)
     with contextlib.suppress(OSError):  # the rename itself reaches the disk
         dfd = os.open(target.parent, os.O_RDONLY)

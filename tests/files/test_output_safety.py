@@ -305,3 +305,14 @@ def test_a_field_over_the_csv_limit_is_one_line_error(command, tmp_path, capsys)
         argv[1:1] = ["--model", "four_input"]
     assert main(argv) == 2
     _one_line_error(capsys, "line 2: field larger than field limit")
+
+
+def test_a_new_output_gets_the_usual_permissions(tmp_path, estimate_in):
+    src, out = tmp_path / "in.csv", tmp_path / "new.csv"
+    src.write_text(estimate_in)
+    mask = os.umask(0o022)
+    try:
+        assert main(["estimate", "--in", str(src), "--out", str(out)]) == 0
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o644  # as open() makes it, not mkstemp's 0600
