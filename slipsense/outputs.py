@@ -62,9 +62,15 @@ def _temp_beside(target: Path) -> tuple[int, Path]:
 
 
 def _new_file_mode() -> int:
-    """What open() would give a new file: 0666 less the umask (mkstemp's own is 0600)."""
-    mask = os.umask(0)
-    os.umask(mask)
+    """What open() would give a new file: 0666 less the umask (mkstemp's own is 0600). The umask
+    is read from /proc where there is one: setting it to read it is not thread safe."""
+    try:
+        status = Path("/proc/self/status").read_text()
+        mask = int(next(ln.split()[1] for ln in status.splitlines() if ln.startswith("Umask:")),
+                   8)
+    except (OSError, StopIteration, ValueError, IndexError):
+        mask = os.umask(0)
+        os.umask(mask)
     return 0o666 & ~mask
 
 
@@ -115,13 +121,8 @@ def output_file(path: Path | str, mode: str = "w", inputs: Iterable[Path | str] 
         raise
 
 
-def write_bytes(path: Path | str, data: bytes, inputs: Iterable[Path | str] = ()) -> Path:
-    with output_file(path, "wb", inputs) as f:
-        f.write(data)
-    return Path(path)
-
-
 def write_text(path: Path | str, text: str, inputs: Iterable[Path | str] = ()) -> Path:
+    """A whole text file (UTF-8) through output_file."""
     with output_file(path, "w", inputs, encoding="utf-8", newline="") as f:
         f.write(text)
     return Path(path)
