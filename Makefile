@@ -62,6 +62,7 @@ fuzz: setup
 
 lint: setup
 	@$(VENV)/bin/ruff check .
+	@$(VENV)/bin/mypy
 
 clean:
 	rm -rf build
