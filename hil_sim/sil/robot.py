@@ -40,7 +40,7 @@ STRIDE_MODULO = 256  # Stride signals are 8 bits
 RESPONSE = ("APEX_ESTIMATE", "APEX_PREDICTION", "PHASE_TIMING")
 # APEX Status bits that say the node estimated with another command than the robot applied (no
 # fresh LEG_COMMAND since the last touchdown, or none since boot): such a prediction is wrong
-STALE_COMMAND_BITS = 8 | 16
+STALE_COMMAND_BITS = protocol.status_bit("stale_command") | protocol.status_bit("no_command")
 
 
 class NodeLost(RuntimeError):

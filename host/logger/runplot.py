@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from slipsense.host import protocol
 from slipsense.host.logger.decoder import BASE_COLUMNS
 
 STRIDE_PERIOD = 256  # Stride signals are 8 bits
-STATUS_BITS = 8  # APEX_ESTIMATE.Status bits the DBC comment defines
+STATUS_BITS = len(protocol.choices("APEX_ESTIMATE", "Status"))  # the bits the DBC names
 
 
 def is_decoded_csv(path: Path) -> bool:

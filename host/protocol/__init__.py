@@ -85,3 +85,17 @@ def check_ok(frame_id: int, data: bytes) -> bool:
     if msg.name not in CHECKED_FRAMES:
         return True
     return len(data) == 8 and data[7] == frame_check_value(frame_id, data)
+
+
+def choices(frame: str, signal: str) -> dict[str, int]:
+    """A signal's VAL_ table as name -> value: what each state or status bit means is written
+    once, in the DBC, and read from here (the firmware uses the names cantools generates)."""
+    table = message(frame).get_signal_by_name(signal).choices
+    if not table:
+        raise KeyError(f"{frame}.{signal} has no VAL_ table in {DBC_PATH.name}")
+    return {str(name): int(value) for value, name in table.items()}
+
+
+def status_bit(name: str) -> int:
+    """One bit of APEX_ESTIMATE.Status (and APEX_PREDICTION.Status), by its DBC name."""
+    return choices("APEX_ESTIMATE", "Status")[name]

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from slipsense.host.protocol import status_bit
 from slipsense.model_export.estimator.features import (
     CHECK_OUTPUTS,
     CHECK_TARGETS,
@@ -69,9 +70,9 @@ OUTPUT_VECTORS = ("output_mean", "output_std")
 
 # The firmware's status bit for "input outside the trained region" (host/protocol/slipsense.dbc,
 # APEX_ESTIMATE.Status comment); the host estimator sets the same bit.
-STATUS_OUT_OF_REGION = 1
-# The consistency check's bit (APEX_ESTIMATE.Status, 128): |residual| above the card's limit.
-STATUS_INCONSISTENT = 128
+STATUS_OUT_OF_REGION = status_bit("out_of_region")
+# The consistency check's bit (APEX_ESTIMATE.Status): |residual| above the card's limit.
+STATUS_INCONSISTENT = status_bit("inconsistent")
 # Keys of a card's "consistency" entry besides the network's own.
 CHECK_KEYS = ("target", "limit", "inputs", "outputs", "hidden", "input_mean", "input_std",
               "output_mean", "output_std", "input_min", "input_max", "weights_file",

@@ -13,6 +13,8 @@ from functools import cache
 
 import numpy as np
 
+from slipsense.host.protocol import status_bit
+
 INT16_MIN, INT16_MAX = -32768, 32767
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 MAX_RAW_INPUTS = 8  # ss_model_t's in_* arrays
@@ -20,9 +22,9 @@ N_OUTPUTS = 4
 SHIFT_MIN, SHIFT_MAX = 1, 62
 
 # APEX_ESTIMATE.Status bits this arithmetic sets (host/protocol/slipsense.dbc, Status comment).
-STATUS_OUT_OF_REGION = 1
-STATUS_SATURATED = 32
-STATUS_INCONSISTENT = 128
+STATUS_OUT_OF_REGION = status_bit("out_of_region")
+STATUS_SATURATED = status_bit("saturated")
+STATUS_INCONSISTENT = status_bit("inconsistent")
 
 # CAN signals each output lands in, in output order (their raw ranges come from the DBC).
 OUTPUT_SIGNALS = (

@@ -68,7 +68,7 @@ def build_ss_infer(model_c: Path, out_dir: Path, symbol: str = "ss_model_default
     exe = Path(out_dir) / "ss_infer"
     rename = [f"-D{symbol}=ss_model_default"] if symbol != "ss_model_default" else []
     cmd = [cc, *C_FLAGS, *rename, f"-I{model_c.parent}", f"-I{REPO / 'firmware' / 'models'}",
-           f"-I{CORE / 'include'}",
+           f"-I{CORE / 'include'}", f"-I{REPO / 'firmware' / 'gen'}",
            str(REPO / "firmware" / "tools" / "ss_infer.c"), str(CORE / "src" / "ss_mlp.c"),
            str(model_c),
            "-o", str(exe)]

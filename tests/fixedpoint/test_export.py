@@ -174,7 +174,8 @@ def test_card_text_cannot_inject_c(tmp_path):
                     "--name", "evil", "--golden", "5"]) == 0
     obj = tmp_path / "evil.o"
     subprocess.run(["gcc", "-std=c11", "-Wall", "-Wextra", "-Werror", "-c",
-                    f"-I{REPO / 'firmware' / 'core' / 'include'}", f"-I{tmp_path / 'fw'}",
+                    f"-I{REPO / 'firmware' / 'core' / 'include'}", f"-I{REPO / 'firmware' / 'gen'}",
+                    f"-I{tmp_path / 'fw'}",
                     str(tmp_path / "fw" / "model_evil.c"), "-o", str(obj)], check=True)
     symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
     assert "injected" not in symbols and "ss_model_evil" in symbols

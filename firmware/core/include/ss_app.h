@@ -26,17 +26,18 @@ extern "C" {
 
 
 /* APEX_ESTIMATE.Status bits besides the model's (SS_MLP_STATUS_OUT_OF_REGION 1, SATURATED 32). */
-#define SS_STATUS_DEBOUNCE 0x02u   /* an edge was rejected by the debounce in this stride */
-#define SS_STATUS_MISSING 0x04u    /* an edge was missing (resynchronised) */
-#define SS_STATUS_STALE_CMD 0x08u  /* no fresh leg command for this stride (last one used) */
-#define SS_STATUS_NO_CMD 0x10u     /* no leg command since boot (default used) */
-#define SS_STATUS_STUCK 0x40u      /* the stuck-switch timeout fired before this stride */
+/* (the values of the DBC's VAL_ table, generated in slipsense.h) */
+#define SS_STATUS_DEBOUNCE SLIPSENSE_APEX_ESTIMATE_STATUS_DEBOUNCE_CHOICE       /* edge rejected */
+#define SS_STATUS_MISSING SLIPSENSE_APEX_ESTIMATE_STATUS_MISSING_EDGE_CHOICE    /* resynchronised */
+#define SS_STATUS_STALE_CMD SLIPSENSE_APEX_ESTIMATE_STATUS_STALE_COMMAND_CHOICE /* last command */
+#define SS_STATUS_NO_CMD SLIPSENSE_APEX_ESTIMATE_STATUS_NO_COMMAND_CHOICE       /* default command */
+#define SS_STATUS_STUCK SLIPSENSE_APEX_ESTIMATE_STATUS_STUCK_SWITCH_CHOICE      /* timeout fired */
 
 /* NODE_STATUS.State */
-#define SS_STATE_BOOTING 0u
-#define SS_STATE_WAITING 1u /* no stride yet */
-#define SS_STATE_RUNNING 2u
-#define SS_STATE_FAULT 3u /* model rejected by ss_model_check, or the switch is stuck */
+#define SS_STATE_BOOTING SLIPSENSE_NODE_STATUS_STATE_BOOTING_CHOICE
+#define SS_STATE_WAITING SLIPSENSE_NODE_STATUS_STATE_WAITING_CHOICE /* no stride yet */
+#define SS_STATE_RUNNING SLIPSENSE_NODE_STATUS_STATE_RUNNING_CHOICE
+#define SS_STATE_FAULT SLIPSENSE_NODE_STATUS_STATE_FAULT_CHOICE /* model rejected, or stuck switch */
 
 #define SS_APP_DEFAULT_HEARTBEAT_US 100000u /* 10 Hz */
 #define SS_APP_ERR_CONFIG (-100)

@@ -21,15 +21,17 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "slipsense.h" /* the codec generated from the DBC: its VAL_ tables */
+
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-/* Stride flags = PHASE_TIMING.Flags bits. */
-#define SS_STRIDE_DEBOUNCE 0x01u /* debounce rejected an edge */
-#define SS_STRIDE_MISSING 0x02u  /* an edge was missing, resynchronised */
-#define SS_STRIDE_STUCK 0x04u    /* the stuck-switch timeout fired */
-#define SS_STRIDE_WRAPPED 0x08u  /* the timer wrapped inside the stride (handled) */
+/* PHASE_TIMING.Flags, the values of the DBC's VAL_ table (generated in slipsense.h) */
+#define SS_STRIDE_DEBOUNCE SLIPSENSE_PHASE_TIMING_FLAGS_DEBOUNCE_CHOICE    /* edge rejected */
+#define SS_STRIDE_MISSING SLIPSENSE_PHASE_TIMING_FLAGS_MISSING_EDGE_CHOICE /* resynchronised */
+#define SS_STRIDE_STUCK SLIPSENSE_PHASE_TIMING_FLAGS_STUCK_SWITCH_CHOICE   /* timeout fired */
+#define SS_STRIDE_WRAPPED SLIPSENSE_PHASE_TIMING_FLAGS_TIMER_WRAP_CHOICE   /* timer wrapped */
 
 typedef enum { SS_PHASE_UNKNOWN = 0, SS_PHASE_FLIGHT, SS_PHASE_STANCE } ss_phase_t;
 

@@ -6,6 +6,8 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "slipsense.h" /* the codec generated from the DBC: its VAL_ tables */
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -20,9 +22,10 @@ extern "C" {
 #define SS_MLP_N_OUTPUTS 4u /* an estimator's outputs; a consistency check has 1 */
 
 /* Status bits, the same values as APEX_ESTIMATE.Status in host/protocol/slipsense.dbc. */
-#define SS_MLP_STATUS_OUT_OF_REGION 0x01u /* a raw input outside [in_min, in_max] */
-#define SS_MLP_STATUS_SATURATED 0x20u     /* a sat16 changed a value, or an output was clamped */
-#define SS_MLP_STATUS_INCONSISTENT 0x80u  /* the consistency check's |residual| > its limit */
+/* (the values of the DBC's VAL_ table, generated in slipsense.h) */
+#define SS_MLP_STATUS_OUT_OF_REGION SLIPSENSE_APEX_ESTIMATE_STATUS_OUT_OF_REGION_CHOICE
+#define SS_MLP_STATUS_SATURATED SLIPSENSE_APEX_ESTIMATE_STATUS_SATURATED_CHOICE
+#define SS_MLP_STATUS_INCONSISTENT SLIPSENSE_APEX_ESTIMATE_STATUS_INCONSISTENT_CHOICE
 
 /* Raw output ranges: the DBC signals Xdot/XdotNext (int16) and Y/YNext (uint16). */
 #define SS_MLP_XDOT_RAW_MIN (-32768)
