@@ -50,6 +50,15 @@ def version_text() -> str:
     return f"slipsense {__version__} (git {code_version()}, default model id {model_id})"
 
 
+class _VersionAction(argparse.Action):
+    """--version, computed only when asked (it runs git and reads the model header)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        print(version_text())
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="slipsense",
@@ -60,7 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
             "says otherwise."
         ),
     )
-    parser.add_argument("--version", action="version", version=version_text())
+    parser.add_argument("--version", action=_VersionAction, nargs=0,
+                        help="show the version, the checkout's git describe and the default "
+                        "model id, and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:
