@@ -85,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def one_line(text: str) -> str:
+    """A message as one printable line: control characters (a file name or card field may hold
+    any) are written as escapes, so an error stays one line on every terminal."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
+
+
 def _stop_on_signal(signum: int, _frame: object) -> None:
     """SIGTERM and SIGHUP end a command like Ctrl-C: context managers close files and stop the
     processes they started (the SIL node, the recorder) instead of leaving them behind."""
@@ -101,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (CliError, OutputError) as exc:
-        print(f"slipsense {args.command}: error: {exc}", file=sys.stderr)
+        print(f"slipsense {args.command}: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:
         if exc.name not in OPTIONAL_MODULES:

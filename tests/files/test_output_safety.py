@@ -316,3 +316,10 @@ def test_a_new_output_gets_the_usual_permissions(tmp_path, estimate_in):
     finally:
         os.umask(mask)
     assert stat.S_IMODE(out.stat().st_mode) == 0o644  # as open() makes it, not mkstemp's 0600
+
+
+def test_an_error_naming_a_hostile_file_name_stays_one_line(tmp_path, capsys):
+    src = tmp_path / "in\x1e\x85\nx.csv"
+    assert main(["estimate", "--in", str(src), "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "\\x1e" in err and "\\n" in err
