@@ -149,7 +149,8 @@ def features_to_raw(X: np.ndarray, inputs: Sequence[str], robot: Robot) -> np.nd
         raise ValueError(f"expected (N, {len(inputs)}) features {list(inputs)}, got {X.shape}")
     perm = [list(inputs).index(name) for name in FEATURES[:n]]
     scale, offset = input_units(robot, n)
-    raw = np.rint((X[:, perm] - offset) / scale)
+    with np.errstate(over="ignore", invalid="ignore"):  # a huge value: refused just below
+        raw = np.rint((X[:, perm] - offset) / scale)
     bad = ~np.isfinite(raw) | (raw < INT32_MIN) | (raw > INT32_MAX)
     if bad.any():
         row, col = np.argwhere(bad)[0]
