@@ -29,15 +29,16 @@ OUT_COLUMNS = ("t_fall", "t_stance", "t_rise", "xdot_next", "y_next", "failure")
 CHUNK = 20_000  # rows per batch call (and per progress-bar tick)
 
 
-def _rows(reader, path: Path):
-    """The reader's rows; a line the csv module cannot parse is a ValueError naming it."""
+def csv_rows(reader, where, error: type[Exception] = ValueError):
+    """The reader's rows; a line the csv module cannot parse (a field over its limit) raises
+    ``error(f"{where(line)}: {reason}")``, naming the file and line."""
     while True:
         try:
             row = next(reader)
         except StopIteration:
             return
         except csv.Error as exc:
-            raise ValueError(f"{path} line {reader.line_num}: {exc}") from None
+            raise error(f"{where(reader.line_num)}: {exc}") from None
         yield row
 
 
@@ -52,7 +53,7 @@ def read_strides(path: Path) -> dict[str, np.ndarray]:
         raise ValueError(f"{path}: cannot read: {exc.strerror}") from None
     with io.StringIO(text, newline="") as f:
         reader = csv.reader(f)
-        rows = _rows(reader, path)
+        rows = csv_rows(reader, lambda n: f"{path} line {n}")
         header = next(rows, None)
         if header is None:
             raise ValueError(f"{path}: empty file, expected a header {','.join(IN_REQUIRED)}[,h]")

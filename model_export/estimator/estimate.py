@@ -12,12 +12,12 @@ from __future__ import annotations
 import csv
 import math
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from slipsense.hil_sim.slip.stride_csv import csv_rows
 from slipsense.model_export.estimator.features import OUTPUTS
 
 
@@ -28,19 +28,6 @@ class CsvError(ValueError):
 # A plain decimal number: what a CSV of measurements holds (Python's float() also takes "1_0",
 # "infinity" and surrounding junk, none of which is a measurement).
 PLAIN_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
-
-
-def csv_rows(reader: Any, path: Path) -> Iterator[list[str]]:
-    """The reader's rows; a malformed line (a field over the csv module's limit, a stray quote
-    at the end) is a CsvError naming the file and line."""
-    while True:
-        try:
-            row = next(reader)
-        except StopIteration:
-            return
-        except csv.Error as exc:
-            raise CsvError(f"{path}: line {reader.line_num}: {exc}") from None
-        yield row
 
 
 def read_columns(path: Path, columns: Sequence[str],
@@ -59,7 +46,7 @@ def read_columns(path: Path, columns: Sequence[str],
         raise CsvError(f"{path}: cannot read: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise CsvError(f"{path}: not a text CSV file (not UTF-8)") from None
-    rows = csv_rows(csv.reader(text.splitlines()), path)
+    rows = csv_rows(csv.reader(text.splitlines()), lambda n: f"{path}: line {n}", CsvError)
     header = next(rows, None)
     if header is None or not any(h.strip() for h in header):
         raise CsvError(

@@ -218,6 +218,14 @@ def network_card(
         "inputs": list(check_inputs(inputs)),
         "outputs": list(OUTPUTS),
         "hidden": list(hidden),
+        **normalization(res, region),
+        "params": {},
+    }
+
+
+def normalization(res: FitResult, region: np.ndarray) -> dict[str, Any]:
+    """A trained network's card keys for its scalings and its trained region."""
+    return {
         "activation": "relu",
         "input_mean": res.input_mean.tolist(),
         "input_std": res.input_std.tolist(),
@@ -225,7 +233,6 @@ def network_card(
         "output_std": res.output_std.tolist(),
         "input_min": region.min(axis=0).tolist(),
         "input_max": region.max(axis=0).tolist(),
-        "params": {},
     }
 
 
@@ -385,13 +392,7 @@ def train_check(
         "outputs": list(CHECK_OUTPUTS),
         "output_definition": CHECK_OUTPUT_DEFINITION,
         "hidden": list(check.hidden),
-        "activation": "relu",
-        "input_mean": res.input_mean.tolist(),
-        "input_std": res.input_std.tolist(),
-        "output_mean": res.output_mean.tolist(),
-        "output_std": res.output_std.tolist(),
-        "input_min": region.min(axis=0).tolist(),
-        "input_max": region.max(axis=0).tolist(),
+        **normalization(res, region),
         "perturbation": check.perturbation,
         "training": dict(asdict(cfg), epochs=res.epochs, seconds=round(res.seconds, 1)),
         "metrics": metrics,
