@@ -153,7 +153,8 @@ def cmd_train_check(args: argparse.Namespace) -> int:
         ds = load_dataset(args.dataset)
         check = CheckConfig(target=args.target, hidden=tuple(args.hidden),
                             perturbation=args.perturbation, limit=args.limit_value,
-                            limit_quantile=args.limit_quantile)
+                            limit_quantile=args.limit_quantile,
+                            selfcal_window=args.selfcal_window, near_zero=args.near_zero)
         config = TrainConfig(hidden=args.hidden, max_epochs=args.epochs, batch_size=2048,
                              schedule="cosine", seed=args.seed)
         train_check(card, ds, check, config, TYPICAL_SENSOR, progress=not args.quiet)
@@ -168,21 +169,34 @@ def _register_train_check(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "train-check",
         help="train a model's consistency check and add it to the model card",
-        description="The history inputs over-determine apex i, so one input follows from the "
-        "other six. This trains a small network that gives the residual of --target (measured "
-        "minus implied) and adds it to the card (NAME_check.pt, the card's 'consistency' "
-        "entry): estimates whose |residual| exceeds the limit get status bit 128.",
+        description="The history inputs over-determine apex i (three durations for two "
+        "unknowns), so they hold one residual. This trains a small network that measures it "
+        "along --target and adds it to the card (NAME_check.pt, the card's 'consistency' "
+        "entry): estimates whose |residual| exceeds the limit get status bit 128. With the "
+        "default target timing_bias the residual is the switch's timing-bias sum, and the "
+        "check also drives the self-calibration (`slipsense estimate --self-calibrate`, the "
+        "firmware's filter; docs/estimator.md).",
     )
     p.add_argument("--model", required=True, help="card path (NAME.json) or committed name")
     p.add_argument("--dataset", type=Path, default=DEFAULT_DATASET,
                    help=f"dataset .npz, the model's own (default {DEFAULT_DATASET})")
-    p.add_argument("--target", choices=CHECK_TARGETS, default="t_stance_prev",
-                   help="the input the check reconstructs (default t_stance_prev)")
+    p.add_argument("--target", choices=CHECK_TARGETS, default="timing_bias",
+                   help="timing_bias: the bias sum of the three durations (flights longer, "
+                   "stances shorter); or the one input the check reconstructs "
+                   "(default timing_bias)")
     p.add_argument("--hidden", type=_hidden, default=[32, 32],
                    help="hidden widths of the check network (default 32,32)")
-    p.add_argument("--perturbation", type=float, default=0.03,
-                   help="training moves the target by up to this much, non-dimensional time "
-                   "(default 0.03)")
+    p.add_argument("--perturbation", type=float, default=0.01,
+                   help="training moves the target by up to this much, non-dimensional time; "
+                   "for timing_bias also the largest innovation the filter takes (default 0.01, "
+                   "3.2 ms at L = 1 m)")
+    p.add_argument("--selfcal-window", type=int, default=64,
+                   help="timing_bias: the most strides the self-calibration averages; after "
+                   "that it follows a drifting bias with this time constant (default 64)")
+    p.add_argument("--near-zero", type=float, default=0.0,
+                   help="fraction of training strides moved by at most a tenth of "
+                   "--perturbation: more accuracy where a converged self-calibration works "
+                   "(default 0)")
     p.add_argument("--limit", dest="limit_value", type=float, default=None,
                    help="flag above this |residual| (non-dimensional time; default: the "
                    "--limit-quantile of |residual| with the typical sensor)")
@@ -198,8 +212,11 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from slipsense.model_export.estimator.card import ModelError
     from slipsense.model_export.estimator.estimate import CsvError, estimate_csv
 
+    runs = None
     try:
-        if args.backend == "float":
+        if args.self_calibrate:
+            n, flagged, runs = _estimate_runs(args)
+        elif args.backend == "float":
             n, flagged = estimate_csv(args.model, args.in_path, args.out_path)
         else:
             n, flagged = _estimate_integer(args)
@@ -208,9 +225,20 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     bits = "1 out of region, 128 inconsistent" + (", 32 saturated" if args.backend != "float"
                                                   else "")
     label = "estimate" if args.backend == "float" else f"estimate ({args.backend})"
-    print(f"{label}: {n} rows -> {args.out_path}"
+    along = f" along {runs} run(s), self-calibrated" if runs is not None else ""
+    print(f"{label}: {n} rows{along} -> {args.out_path}"
           + (f" ({flagged} with a nonzero status: bit {bits})" if flagged else ""))
     return 0
+
+
+def _estimate_runs(args: argparse.Namespace) -> tuple[int, int, int]:
+    from slipsense.model_export.fixedpoint.backends import BackendError, estimate_runs_csv
+
+    try:
+        return estimate_runs_csv(args.model, args.in_path, args.out_path, args.backend,
+                                 _robot(args), args.ss_infer)
+    except (BackendError, ValueError) as exc:
+        raise CliError(str(exc)) from None
 
 
 # --- export and the integer estimate backends (fixedpoint.exporter, fixedpoint.backends)
@@ -437,6 +465,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         default=None,
         help="ss_infer binary for --backend firmware (default build/host/ss_infer)",
+    )
+    p.add_argument(
+        "--self-calibrate",
+        action="store_true",
+        help="learn the switch's timing bias along each run, as the firmware does: IN.csv needs "
+        "an integer column 'run' (a run's rows are its consecutive strides, in order); each run "
+        "starts from a zero bias, and OUT.csv gains a column timing_bias, the estimated bias "
+        "sum (flights measured longer, stances shorter by it; non-dimensional time) each row's "
+        "estimate used. Needs a model whose check has target timing_bias",
     )
     _robot_args(p)
     p.set_defaults(func=cmd_estimate)

@@ -8,8 +8,10 @@ inputs to normalized outputs:
 
 A card may carry a consistency check under "consistency": a second, small network (its weights
 in NAME_check.pt) whose one output is the residual of the over-determined history inputs (the
-measured value of the input named by "target" minus what the other six say it must be); where
-|residual| exceeds "limit" the estimate is flagged STATUS_INCONSISTENT.
+measured value of the input named by "target" minus what the other six say it must be, or with
+target "timing_bias" the switch's timing-bias sum the durations hold); where |residual| exceeds
+"limit" the estimate is flagged STATUS_INCONSISTENT. A "timing_bias" check may carry a
+"self_calibration" entry (window, clip, noise), the filter of estimator.selfcal.
 
 torch is imported inside the functions that need it, so importing this module stays cheap.
 """
@@ -242,6 +244,28 @@ def _check_consistency(c: Any, path: Path) -> None:
         raise ModelError(f"{where}: limit must be a positive number, got {lim!r}")
     _check_hidden(c["hidden"], f"{where}: hidden")
     _check_vectors(c, path, len(CHECK_OUTPUTS))
+    if "self_calibration" in c:
+        _check_selfcal(c["self_calibration"], c["target"], f"{where}: self_calibration")
+
+
+def _check_selfcal(sc: Any, target: str, where: str) -> None:
+    from slipsense.model_export.estimator.train import SELFCAL_MAX_WINDOW
+
+    if target != "timing_bias":
+        raise ModelError(f"{where}: only a check with target 'timing_bias' can self-calibrate")
+    if not isinstance(sc, dict) or sorted(sc) != ["clip", "noise", "window"]:
+        raise ModelError(f"{where}: must be an object with keys clip, noise, window")
+    w = sc["window"]
+    if not (isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= SELFCAL_MAX_WINDOW):
+        raise ModelError(f"{where}: window must be an integer in 1..{SELFCAL_MAX_WINDOW}")
+    for key, low in (("clip", 0.0), ("noise", -1.0)):
+        v = sc[key]
+        if not (isinstance(v, int | float) and not isinstance(v, bool) and _finite(v)
+                and low < v < 1.0):
+            raise ModelError(f"{where}: {key} must be a number in ({low:g}, 1) "
+                             f"(non-dimensional time), got {v!r}")
+    if sc["noise"] < 0:
+        raise ModelError(f"{where}: noise must be >= 0")
 
 
 def _finite(x: float) -> bool:

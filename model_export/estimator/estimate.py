@@ -89,17 +89,21 @@ def read_columns(path: Path, columns: Sequence[str],
 
 
 def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
-                    inputs: tuple[Path, ...] = ()) -> None:
-    """The estimate table; complete or not written (slipsense.outputs), never over an input."""
+                    inputs: tuple[Path, ...] = (),
+                    extra: dict[str, np.ndarray] | None = None) -> None:
+    """The estimate table, with `extra` columns after status (the self-calibration's
+    timing_bias); complete or not written (slipsense.outputs), never over an input."""
     from slipsense.outputs import output_file
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    extra = extra or {}
+    columns = list(extra.values())
     with output_file(path, "w", inputs, newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
-        w.writerow([*OUTPUTS, "status"])
-        for row, s in zip(estimates, status, strict=True):
-            w.writerow([f"{v:.6f}" for v in row] + [int(s)])
+        w.writerow([*OUTPUTS, "status", *extra])
+        for k, (row, s) in enumerate(zip(estimates, status, strict=True)):
+            w.writerow([f"{v:.6f}" for v in row] + [int(s)] + [f"{c[k]:.7f}" for c in columns])
 
 
 def estimate_csv(model: str | Path, in_path: Path, out_path: Path) -> tuple[int, int]:

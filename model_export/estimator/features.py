@@ -44,15 +44,46 @@ OUTPUT_DEFINITIONS: dict[str, str] = {
 }
 
 
+# A switch's timing bias: touchdown seen b_td late and liftoff b_lo early. Only the sum
+# b = b_td + b_lo moves the durations: every measured flight is b longer, every measured stance b
+# shorter. TIMING_BIAS_SIGNS[name] * b is what the bias adds to that input.
+TIMING_BIAS_SIGNS: dict[str, float] = {"t_flight": 1.0, "t_stance": -1.0, "t_stance_prev": -1.0}
+
 # The consistency check: the history inputs over-determine apex i (three durations for two
-# unknowns), so one input is predictable from the other six. The check's one output is the
-# measured value of its target input minus that prediction (non-dimensional time).
-CHECK_TARGETS: tuple[str, ...] = ("t_stance_prev", "t_flight", "t_stance")
+# unknowns), so the inputs hold one residual. The check's one output measures it along its target:
+# "timing_bias", the bias sum b the durations hold (then it also drives the self-calibration,
+# estimator.selfcal), or one input's measured value minus the value the other six imply.
+CHECK_TARGETS: tuple[str, ...] = ("timing_bias", "t_stance_prev", "t_flight", "t_stance")
 CHECK_OUTPUTS: tuple[str, ...] = ("residual",)
-CHECK_OUTPUT_DEFINITION = (
-    "residual: the check target's measured value minus the value the other six history inputs "
-    "imply on a flat-ground damped SLIP, non-dimensional time"
-)
+CHECK_OUTPUT_DEFINITIONS: dict[str, str] = {
+    "timing_bias": "residual: the timing-bias sum the history inputs hold (measured flights "
+    "minus true ones, true stances minus measured ones) on a flat-ground damped SLIP, "
+    "non-dimensional time",
+    "input": "residual: the check target's measured value minus the value the other six history "
+    "inputs imply on a flat-ground damped SLIP, non-dimensional time",
+}
+
+
+def check_output_definition(target: str) -> str:
+    """What a check's residual means, for its card."""
+    return CHECK_OUTPUT_DEFINITIONS["timing_bias" if target == "timing_bias" else "input"]
+
+
+def check_direction(target: str, names: Sequence[str]) -> np.ndarray:
+    """How a check target moves each input: the timing bias moves the three durations, an input
+    target only itself. (len(names),) array of signs."""
+    if target == "timing_bias":
+        return np.array([TIMING_BIAS_SIGNS.get(n, 0.0) for n in names])
+    return np.array([1.0 if n == target else 0.0 for n in names])
+
+
+def with_timing_bias(X: np.ndarray, names: Sequence[str], bias: np.ndarray | float) -> np.ndarray:
+    """X (N, len(names)) as a switch with timing-bias sum `bias` (per row or one value) would
+    measure it; a negative bias removes one."""
+    X = np.array(X, dtype=np.float64, copy=True)
+    X += np.multiply.outer(np.broadcast_to(np.asarray(bias, dtype=np.float64), X.shape[:1]),
+                           check_direction("timing_bias", names))
+    return X
 
 
 def check_inputs(names: Sequence[str]) -> tuple[str, ...]:

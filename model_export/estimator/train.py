@@ -35,6 +35,7 @@ if TYPE_CHECKING:
 # MCU budget agreed with the exporter and firmware.
 MAX_HIDDEN_WIDTH = 128  # firmware SS_MLP_MAX_WIDTH (firmware/core/include/ss_mlp.h)
 MAX_HIDDEN_LAYERS = 3
+SELFCAL_MAX_WINDOW = 1024  # firmware ss_model_check (firmware/core/include/ss_selfcal.h)
 
 
 @dataclass
@@ -321,11 +322,14 @@ class CheckConfig:
     the residual. `limit` None: the `limit_quantile` of |residual| on validation strides
     measured with the typical sensor."""
 
-    target: str = "t_stance_prev"
+    target: str = "timing_bias"
     hidden: tuple[int, ...] = (32, 32)
-    perturbation: float = 0.03
+    perturbation: float = 0.01
     limit: float | None = None
     limit_quantile: float = 0.99
+    # a "timing_bias" check also drives the self-calibration: the most strides it averages
+    selfcal_window: int = 64
+    near_zero: float = 0.0  # fraction of training rows moved by at most perturbation / 10
 
     def __post_init__(self) -> None:
         if self.target not in CHECK_TARGETS:
@@ -336,14 +340,21 @@ class CheckConfig:
             raise ValueError(f"limit must be positive, got {self.limit}")
         if not 0.5 <= self.limit_quantile < 1:
             raise ValueError(f"limit_quantile must be in [0.5, 1), got {self.limit_quantile}")
+        if not 0 <= self.near_zero <= 1:
+            raise ValueError(f"near_zero must be in [0, 1], got {self.near_zero}")
+        if not 1 <= self.selfcal_window <= SELFCAL_MAX_WINDOW:
+            raise ValueError(f"selfcal_window must be in 1..{SELFCAL_MAX_WINDOW}, "
+                             f"got {self.selfcal_window}")
 
 
-def _perturbed(X: np.ndarray, col: int, d: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """X with column col moved by delta ~ U(-d, d) per row, and delta as the (N, 1) target."""
-    delta = np.random.default_rng(seed).uniform(-d, d, len(X))
-    Xp = X.copy()
-    Xp[:, col] += delta
-    return Xp, delta[:, None]
+def _perturbed(X: np.ndarray, direction: np.ndarray, d: float, seed: int,
+               near_zero: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """X moved along `direction` by delta per row, and delta as the (N, 1) target: delta ~
+    U(-d, d), or for the fraction `near_zero` of rows ~ U(-d/10, d/10), where a converged
+    self-calibration keeps its innovations."""
+    rng = np.random.default_rng(seed)
+    delta = rng.uniform(-d, d, len(X)) * np.where(rng.random(len(X)) < near_zero, 0.1, 1.0)
+    return X + np.multiply.outer(delta, direction), delta[:, None]
 
 
 def train_check(
@@ -357,13 +368,20 @@ def train_check(
 ) -> Path:
     """Train the consistency check for the model at card_path on ds (its runner split) and attach
     it to the card (NAME_check.pt, the card's "consistency" entry). Returns the card path."""
-    from slipsense.model_export.estimator.features import CHECK_OUTPUT_DEFINITION, HISTORY_INPUTS
+    from slipsense.model_export.estimator.dataset import SensorSpec
+    from slipsense.model_export.estimator.features import (
+        HISTORY_INPUTS,
+        check_direction,
+        check_output_definition,
+    )
 
     tr, va, te = split_runners(ds.runner, config.seed)
     X = feature_matrix(ds.features(), HISTORY_INPUTS)
-    col = HISTORY_INPUTS.index(check.target)
-    Xtr, Ytr = _perturbed(X[tr], col, check.perturbation, config.seed + 11)
-    Xva, Yva = _perturbed(X[va], col, check.perturbation, config.seed + 12)
+    direction = check_direction(check.target, HISTORY_INPUTS)
+    Xtr, Ytr = _perturbed(X[tr], direction, check.perturbation, config.seed + 11,
+                          check.near_zero)
+    Xva, Yva = _perturbed(X[va], direction, check.perturbation, config.seed + 12,
+                          check.near_zero)
     log(f"train-check: target {check.target}, hidden {list(check.hidden)}, "
         f"{tr.sum()} train / {va.sum()} val strides")
     cfg = TrainConfig(**{**asdict(config), "hidden": list(check.hidden)})
@@ -384,19 +402,31 @@ def train_check(
         "flagged_noise_free_test": float(np.mean(np.abs(resid(X[te])) > limit)),
         "flagged_typical_test": float(np.mean(np.abs(resid(typ[te])) > limit)),
     }
+    selfcal = None
+    if check.target == "timing_bias":
+        # the innovation's spread once the bias is removed: the typical switch's jitter alone
+        jitter = SensorSpec(noise_std=typical.noise_std, quantum=typical.quantum)
+        jit = feature_matrix(ds.features(jitter, seed=config.seed + 14), HISTORY_INPUTS)
+        noise = float(np.std(resid(jit[va])))
+        selfcal = {"window": check.selfcal_window, "clip": check.perturbation, "noise": noise}
+        metrics["noise_free_test_mean_abs"] = float(np.mean(np.abs(resid(X[te]))))
+        metrics["jitter_test_std"] = float(np.std(resid(jit[te])))
     region = np.concatenate([Xtr, X[tr]])
     entry = {
         "target": check.target,
         "limit": limit,
         "inputs": list(HISTORY_INPUTS),
         "outputs": list(CHECK_OUTPUTS),
-        "output_definition": CHECK_OUTPUT_DEFINITION,
+        "output_definition": check_output_definition(check.target),
         "hidden": list(check.hidden),
         **normalization(res, region),
         "perturbation": check.perturbation,
+        "near_zero": check.near_zero,
         "training": dict(asdict(cfg), epochs=res.epochs, seconds=round(res.seconds, 1)),
         "metrics": metrics,
     }
+    if selfcal is not None:
+        entry["self_calibration"] = selfcal
     path = card_mod.attach_check(card_path, res.net, entry)
     log(f"train-check: limit {limit:.5f}, fit error p99 {metrics['fit_error_p99']:.5f}; "
         f"flagged on test strides: {100 * metrics['flagged_noise_free_test']:.2f}% noise-free, "

@@ -17,11 +17,14 @@ from typing import Any, Protocol
 import numpy as np
 
 from slipsense.binaries import ss_infer_binary
+from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.fixedpoint.qref import MAX_RAW_INPUTS, QModel, infer
+from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
 from slipsense.model_export.fixedpoint.quantize import (
     QuantizeError,
     Robot,
     features_to_raw,
+    input_units,
     quantize_loaded,
     raw_to_outputs,
 )
@@ -80,6 +83,21 @@ class ReferenceBackend:
         out, status = self.estimate_raw(self.to_raw(X))
         return raw_to_outputs(out, self.robot), status
 
+    def estimate_runs_raw(self, raw: np.ndarray,
+                          runs: Runs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not self.q.selfcal_window:
+            raise BackendError(f"model {self.model.name!r} cannot self-calibrate: it needs a "
+                               "consistency check with target timing_bias")
+        return selfcal_infer(self.q, raw, runs)
+
+    def estimate_runs(self, X: np.ndarray,
+                      runs: Runs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The self-calibrating estimate along runs: ((N, 4) outputs, (N,) status, (N,) bias-sum
+        estimate after each row, non-dimensional time)."""
+        out, status, bias_us = self.estimate_runs_raw(self.to_raw(X), runs)
+        per_us = input_units(self.robot, 2)[0][1]
+        return raw_to_outputs(out, self.robot), status, bias_us * per_us
+
 
 def ss_infer_model_id(binary: Path) -> int:
     """The model id compiled into an ss_infer binary (its --info line)."""
@@ -95,17 +113,23 @@ def ss_infer_model_id(binary: Path) -> int:
     return int(m.group(1), 16)
 
 
-def run_ss_infer(binary: Path, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Feed raw vectors (N, <= 7) to ss_infer on stdin; parse out0..out3,status per line."""
+def run_ss_infer(binary: Path, raw: np.ndarray,
+                 run: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Feed raw vectors (N, <= 7) to ss_infer on stdin; parse out0..out3,status per line.
+    With `run` (one integer per row), ss_infer --self-calibrate: the status array gains the
+    bias estimate (us) as a second column."""
     raw = np.asarray(raw, dtype=np.int64)
     if raw.ndim != 2 or raw.shape[1] > SS_INFER_INPUTS:
         raise ValueError(f"raw inputs must be (N, <= {SS_INFER_INPUTS}), got {raw.shape}")
     padded = np.zeros((raw.shape[0], SS_INFER_INPUTS), dtype=np.int64)
     padded[:, : raw.shape[1]] = raw
+    args = [str(binary)]
+    if run is not None:
+        padded = np.column_stack([np.asarray(run, dtype=np.int64), padded])
+        args.append("--self-calibrate")
     text = "\n".join(",".join(map(str, row)) for row in padded.tolist()) + "\n"
     try:
-        res = subprocess.run([str(binary)], input=text, capture_output=True, text=True,
-                             timeout=600)
+        res = subprocess.run(args, input=text, capture_output=True, text=True, timeout=600)
     except OSError as exc:
         raise BackendError(f"{binary}: cannot run ({exc.strerror}); build it with "
                            "`make firmware-host`") from None
@@ -115,6 +139,8 @@ def run_ss_infer(binary: Path, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     if len(lines) != raw.shape[0]:
         raise BackendError(f"{binary}: {len(lines)} output lines for {raw.shape[0]} inputs")
     arr = np.array([line.split(",") for line in lines], dtype=np.int64)
+    if run is not None:
+        return arr[:, :4], arr[:, 4:6]
     return arr[:, :4], arr[:, 4].astype(np.uint8)
 
 
@@ -146,6 +172,14 @@ class FirmwareBackend(ReferenceBackend):
         if np.shape(raw)[-1] > MAX_RAW_INPUTS:
             raise ValueError("too many raw inputs")
         return run_ss_infer(self.binary, raw)
+
+    def estimate_runs_raw(self, raw: np.ndarray,
+                          runs: Runs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not self.q.selfcal_window:
+            raise BackendError(f"model {self.model.name!r} cannot self-calibrate: it needs a "
+                               "consistency check with target timing_bias")
+        out, extra = run_ss_infer(self.binary, raw, run=runs.run)
+        return out, extra[:, 0].astype(np.uint8), extra[:, 1]
 
 
 def make_backend(kind: str, model: Any, robot: Robot | None = None,
@@ -182,6 +216,49 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
     est, status = backend.estimate(X)
     write_estimates(out_path, est, status, (Path(in_path),))
     return len(X), int(np.count_nonzero(status))
+
+
+def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
+                      robot: Robot | None = None,
+                      binary: Path | None = None) -> tuple[int, int, int]:
+    """`slipsense estimate --self-calibrate`: the estimate along each run of the file's `run`
+    column, with the timing-bias estimate in an extra column. Returns (rows, rows with a nonzero
+    status, runs)."""
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.estimator.estimate import CsvError, read_columns, write_estimates
+    from slipsense.model_export.estimator.selfcal import SelfCalibration, selfcal_predict
+    from slipsense.model_export.fixedpoint.quantize import RawRangeError
+    from slipsense.outputs import check_output
+
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+    check_output(out_path, [in_path])
+    model = load_model(model_arg)
+    try:
+        SelfCalibration.from_model(model)
+    except ValueError as exc:
+        raise BackendError(str(exc)) from None
+    robot = robot or Robot()
+    lines: list[int] = []
+    table = read_columns(in_path, [*model.inputs, "run"], lines)
+    X, run = table[:, :-1], table[:, -1]
+    bad = np.flatnonzero((run != np.round(run)) | (np.abs(run) > 2**53))
+    if bad.size:
+        raise CsvError(f"{in_path}: line {lines[bad[0]]}: column 'run': {run[bad[0]]!r} is not "
+                       "an integer run number")
+    try:
+        runs = Runs.from_ids(run.astype(np.int64), lambda r: f"{in_path}: line {lines[r]}")
+        features_to_raw(X, model.inputs, robot)
+    except RawRangeError as exc:
+        raise CsvError(f"{in_path}: line {lines[exc.row]}: {exc.what}") from None
+    except ValueError as exc:
+        raise CsvError(str(exc)) from None
+    if kind == "float":
+        est, status, bias = selfcal_predict(model, X, runs)
+    else:
+        backend = make_backend(kind, model, robot, binary)
+        est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
+    write_estimates(out_path, est, status, (Path(in_path),), {"timing_bias": bias})
+    return len(X), int(np.count_nonzero(status)), runs.n_runs
 
 
 def accuracy_allowance(float_mae: np.ndarray) -> np.ndarray:

@@ -202,6 +202,10 @@ def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
     ]
     if check is not None:
         body += [f"    .check = &{check[0]},", f"    .check_limit_us = {check[1]},"]
+    if q.selfcal_window:
+        body += [f"    .selfcal_window = {q.selfcal_window}u,",
+                 f"    .selfcal_clip_us = {q.selfcal_clip_us},",
+                 f"    .selfcal_noise_us = {q.selfcal_noise_us},"]
     body.append("};")
     return body
 
@@ -223,7 +227,9 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
     if q.check is not None:
         target = _comment_safe(card.get("consistency", {}).get("target", "?"))
         body.append(f"/* The consistency check: the residual of {target} in microseconds; "
-                    f"|residual| > {q.check_limit_us} us sets INCONSISTENT. */")
+                    f"|residual| > {q.check_limit_us} us sets INCONSISTENT."
+                    + (" It drives the self-calibration (ss_selfcal.h)." if q.selfcal_window
+                       else "") + " */")
         body += _network_c(q.check, f"{sym}_check", robot, static=True)
         body.append("")
         check = (f"{sym}_check", q.check_limit_us)

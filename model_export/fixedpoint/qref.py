@@ -20,6 +20,7 @@ INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 MAX_RAW_INPUTS = 8  # ss_model_t's in_* arrays
 N_OUTPUTS = 4
 SHIFT_MIN, SHIFT_MAX = 1, 62
+SELFCAL_MAX_WINDOW = 1024  # ss_model_check (firmware/core/src/ss_mlp.c)
 
 # APEX_ESTIMATE.Status bits this arithmetic sets (host/protocol/slipsense.dbc, Status comment).
 STATUS_OUT_OF_REGION = status_bit("out_of_region")
@@ -89,6 +90,10 @@ class QModel:
     out_shift: np.ndarray  # uint8 (4,)
     check: QModel | None = None  # the consistency check, run after the estimate
     check_limit_us: int = 0  # |residual| above this sets STATUS_INCONSISTENT
+    # self-calibration (fixedpoint.qselfcal): 0 window: the check does not measure the bias
+    selfcal_window: int = 0  # most strides averaged
+    selfcal_clip_us: int = 0  # a larger |innovation| does not update the filter
+    selfcal_noise_us: int = 0  # per-stride std of the innovation
 
     @property
     def n_outputs(self) -> int:
@@ -113,6 +118,9 @@ class QModel:
             parts.append(np.ascontiguousarray(arr, dtype=dt).tobytes())
         if self.check is not None:  # a model without a check keeps the bytes it always had
             parts += [self.check.descriptor_bytes(), np.int32(self.check_limit_us).tobytes()]
+        if self.selfcal_window:  # likewise a model that does not self-calibrate
+            parts += [np.uint16(self.selfcal_window).tobytes(),
+                      np.array([self.selfcal_clip_us, self.selfcal_noise_us], "<i4").tobytes()]
         return b"".join(parts)
 
     @property
@@ -136,6 +144,13 @@ def check_model(q: QModel, max_width: int | None = None, n_outputs: int = N_OUTP
             check_model(q.check, max_width, n_outputs=1)
         except ValueError as exc:
             raise ValueError(f"consistency check: {exc}") from None
+    if q.selfcal_window:
+        if q.check is None or not 0 < q.selfcal_window <= SELFCAL_MAX_WINDOW:
+            raise ValueError(f"selfcal_window {q.selfcal_window}: needs a check and 1.."
+                             f"{SELFCAL_MAX_WINDOW}")
+        if not 1 <= q.selfcal_clip_us <= INT16_MAX or not 0 <= q.selfcal_noise_us <= INT16_MAX:
+            raise ValueError(f"selfcal clip {q.selfcal_clip_us} us / noise "
+                             f"{q.selfcal_noise_us} us outside 1..32767 / 0..32767")
     if q.n_inputs not in (4, 7):
         raise ValueError(f"n_inputs must be 4 or 7 raw inputs, got {q.n_inputs}")
     if not q.layers:

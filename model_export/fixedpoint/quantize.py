@@ -429,6 +429,21 @@ def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
     limit_us = int(math.floor(float(check.card["limit"]) / per_us))
     if not 0 <= limit_us <= INT32_MAX:
         raise QuantizeError(f"consistency limit {check.card['limit']} does not fit the format")
-    qm = replace(q, check=qc, check_limit_us=limit_us)
+    qm = replace(q, check=qc, check_limit_us=limit_us, **_selfcal_fields(check.card, per_us))
     check_model(qm)
     return qm
+
+
+def _selfcal_fields(check_card: Mapping[str, Any], per_us: float) -> dict[str, int]:
+    """The QModel's self-calibration constants in microseconds (none without the card entry):
+    the clip rounded down, never looser."""
+    sc = check_card.get("self_calibration")
+    if sc is None:
+        return {}
+    clip_us = int(math.floor(float(sc["clip"]) / per_us))
+    noise_us = int(round(float(sc["noise"]) / per_us))
+    if not 1 <= clip_us <= INT16_MAX or not 0 <= noise_us <= INT16_MAX:
+        raise QuantizeError(f"self-calibration clip {clip_us} us or noise {noise_us} us does "
+                            "not fit the format (1..32767 / 0..32767 us): check the leg length")
+    return {"selfcal_window": int(sc["window"]), "selfcal_clip_us": clip_us,
+            "selfcal_noise_us": noise_us}

@@ -13,6 +13,7 @@ from slipsense.model_export.report import (
     beta,
     families,
     results,
+    selfcal,
     state_space,
     status,
     terrain,
@@ -23,13 +24,15 @@ from slipsense.model_export.report.common import Context, Section
 
 EVALUATIONS = (
     state_space, families, status, beta, timing_bias, basin, trajectory, terrain, ablations,
+    selfcal,
 )
 # Progress ticks per evaluation (basin: one per variant and resolution; terrain: per step size).
 BASIN_TICKS = 10
 
 
 def _ticks(quick: bool) -> int:
-    return 4 + BASIN_TICKS + len(terrain.STEPS[quick]) + 1 + 2 * len(FAMILIES) + 1
+    return (4 + BASIN_TICKS + len(terrain.STEPS[quick]) + 1 + 2 * len(FAMILIES) + 1
+            + len(selfcal.FAMILIES))
 
 
 def make_context(

@@ -1,0 +1,141 @@
+"""Self-calibration of the switch's timing bias along a run of strides.
+
+A force-threshold switch sees touchdown late and liftoff early; only the sum b of the two moves
+the durations (features.TIMING_BIAS_SIGNS). The history inputs over-determine apex i, so a
+check network with target "timing_bias" measures the bias still left in a stride's inputs. Along
+a run, stride by stride:
+
+1. correct the durations by the current estimate b_hat (flights shorter by it, stances longer);
+2. the check gives the innovation e, the bias the corrected inputs still hold;
+3. if the stride is usable and |e| <= clip: n = min(n + 1, window), b_hat += e / n (the running
+   mean of the per-stride measurements b_hat + e, which becomes an exponential average with time
+   constant `window` strides once n reaches it);
+4. correct again with the updated b_hat and run the estimator.
+
+The uncertainty reported with b_hat is noise / sqrt(n), where noise is the per-stride spread of
+e with a jittering switch (the card's self_calibration.noise). The firmware (ss_selfcal.c) runs
+the same steps in integers; fixedpoint.qref.selfcal_infer reproduces it to the bit, and this
+module is the float version and the run bookkeeping both share.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from slipsense.model_export.estimator.card import STATUS_INCONSISTENT
+from slipsense.model_export.estimator.features import with_timing_bias
+
+
+@dataclass(frozen=True)
+class SelfCalibration:
+    """The filter's constants (a card's consistency.self_calibration; non-dimensional time)."""
+
+    window: int
+    clip: float
+    noise: float
+
+    @classmethod
+    def from_model(cls, model: Any) -> SelfCalibration:
+        """From a LoadedModel; ValueError when its check cannot self-calibrate."""
+        check = getattr(model, "check", None)
+        sc = check.card.get("self_calibration") if check is not None else None
+        if sc is None:
+            raise ValueError(
+                f"model {model.name!r} cannot self-calibrate: it needs a consistency check with "
+                "target timing_bias (`slipsense train-check --target timing_bias`)")
+        return cls(window=int(sc["window"]), clip=float(sc["clip"]), noise=float(sc["noise"]))
+
+
+@dataclass(frozen=True)
+class Runs:
+    """Rows grouped into runs: each row's run (0..n_runs-1) and its place in that run."""
+
+    run: np.ndarray
+    position: np.ndarray
+    n_runs: int
+
+    @classmethod
+    def from_ids(cls, ids: np.ndarray, where: Callable[[int], str] = str) -> Runs:
+        """Runs from a per-row run id; a run's rows must be consecutive. `where(row)` names a
+        row in the error a run that resumes after another run gets."""
+        ids = np.asarray(ids)
+        if ids.ndim != 1:
+            raise ValueError(f"run ids must be one per row, got shape {ids.shape}")
+        if ids.size == 0:
+            return cls(np.zeros(0, np.int64), np.zeros(0, np.int64), 0)
+        new = np.r_[True, ids[1:] != ids[:-1]]
+        starts = np.flatnonzero(new)
+        first_ids = ids[starts]
+        order = np.argsort(first_ids, kind="stable")
+        repeated = np.flatnonzero(first_ids[order][1:] == first_ids[order][:-1])
+        if repeated.size:
+            row = int(starts[order[repeated[0] + 1]])
+            raise ValueError(f"{where(row)}: run {ids[row]} continues here after other runs' "
+                             "rows: keep each run's strides together, in order")
+        run = np.cumsum(new) - 1
+        return cls(run, np.arange(ids.size) - starts[run], int(starts.size))
+
+    def steps(self) -> list[np.ndarray]:
+        """Row indices of each step: step k holds stride k of every run long enough."""
+        if self.position.size == 0:
+            return []
+        order = np.argsort(self.position, kind="stable")
+        bounds = np.searchsorted(self.position[order], np.arange(self.position.max() + 2))
+        return [order[bounds[k]:bounds[k + 1]] for k in range(len(bounds) - 1)]
+
+
+@dataclass
+class FloatFilter:
+    """The float filter, one state per run."""
+
+    cal: SelfCalibration
+    bias: np.ndarray
+    n: np.ndarray
+
+    @classmethod
+    def start(cls, cal: SelfCalibration, n_runs: int, initial: float = 0.0) -> FloatFilter:
+        return cls(cal, np.full(n_runs, float(initial)), np.zeros(n_runs, np.int64))
+
+    def update(self, runs: np.ndarray, e: np.ndarray, usable: np.ndarray) -> None:
+        take = usable & (np.abs(e) <= self.cal.clip)
+        r = runs[take]
+        self.n[r] = np.minimum(self.n[r] + 1, self.cal.window)
+        self.bias[r] += e[take] / self.n[r]
+
+    def std(self, runs: np.ndarray) -> np.ndarray:
+        n = self.n[runs]
+        return np.where(n > 0, self.cal.noise / np.sqrt(np.maximum(n, 1)), np.inf)
+
+
+def selfcal_predict(model: Any, X: np.ndarray, runs: Runs,
+                    initial: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The float estimator along runs: ((N, 4) estimates, (N,) status, (N,) bias estimate used
+    for each row, non-dimensional). X: (N, 7) history features in the model's input order."""
+    cal = SelfCalibration.from_model(model)
+    X = np.asarray(X, dtype=np.float64)
+    names = model.inputs
+    filt = FloatFilter.start(cal, runs.n_runs, initial)
+    est = np.zeros((len(X), 4))
+    status = np.zeros(len(X), np.uint8)
+    bias = np.zeros(len(X))
+    check_lo = np.asarray(model.check.card["input_min"])
+    check_hi = np.asarray(model.check.card["input_max"])
+    cols = [list(names).index(n) for n in model.check.inputs]
+    for rows in runs.steps():
+        r = runs.run[rows]
+        corrected = with_timing_bias(X[rows], names, -filt.bias[r])
+        e = model.residual(corrected)
+        inside = np.all((corrected[:, cols] >= check_lo) & (corrected[:, cols] <= check_hi), 1)
+        filt.update(r, e, inside)
+        corrected = with_timing_bias(X[rows], names, -filt.bias[r])
+        est[rows] = model.predict(corrected)
+        # the model's status on the corrected inputs, with the check's verdict from step 2
+        st = model.status(corrected) & np.uint8(0xFF ^ STATUS_INCONSISTENT)
+        flagged = ~(np.abs(e) <= model.check.card["limit"])
+        status[rows] = st | np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
+        bias[rows] = filt.bias[r]
+    return est, status, bias

@@ -1,0 +1,106 @@
+"""The integer reference of the firmware's self-calibration (firmware/core/src/ss_selfcal.c).
+
+The same steps as estimator.selfcal, in the firmware's integers and to the bit: the estimate is
+held in 1/256 us, rounded half up to whole microseconds when it corrects the raw durations; each
+update adds round_half_away(256 e / n); the estimate stays within +-SELFCAL_MAX_BIAS_US.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from slipsense.model_export.estimator.selfcal import Runs
+from slipsense.model_export.fixedpoint.qref import (
+    INT32_MAX,
+    INT32_MIN,
+    STATUS_INCONSISTENT,
+    STATUS_OUT_OF_REGION,
+    QModel,
+    infer_network,
+)
+
+SELFCAL_MAX_BIAS_US = 20000  # SS_SELFCAL_MAX_BIAS_US
+Q = 256  # the estimate's fraction: 1/256 us
+STD_UNKNOWN = 0xFFFF  # TIMING_BIAS.BiasStd before the first stride
+STD_MAX = 0xFFFE
+# raw input slots the bias moves, and how: t_flight, t_stance, t_stance_prev
+BIAS_SLOTS = ((0, -1), (1, 1), (4, 1))
+
+
+def correct(raw: np.ndarray, bias_us: np.ndarray) -> np.ndarray:
+    """Raw inputs (N, 4 or 7) with the bias removed: flights shorter, stances longer by it,
+    saturated to int32 (ss_selfcal_correct)."""
+    out = np.asarray(raw, dtype=np.int64).copy()
+    for slot, sign in BIAS_SLOTS:
+        if slot < out.shape[1]:
+            out[:, slot] = np.clip(out[:, slot] + sign * bias_us, INT32_MIN, INT32_MAX)
+    return out
+
+
+@dataclass
+class IntFilter:
+    """ss_selfcal_t for each run: the estimate in 1/256 us and the strides averaged."""
+
+    window: int
+    clip_us: int
+    noise_us: int
+    bias_q8: np.ndarray
+    n: np.ndarray
+
+    @classmethod
+    def start(cls, q: QModel, n_runs: int, initial_us: int = 0) -> IntFilter:
+        b = int(np.clip(initial_us, -SELFCAL_MAX_BIAS_US, SELFCAL_MAX_BIAS_US)) * Q
+        return cls(q.selfcal_window, q.selfcal_clip_us, q.selfcal_noise_us,
+                   np.full(n_runs, b, np.int64), np.zeros(n_runs, np.int64))
+
+    def bias_us(self, runs: np.ndarray) -> np.ndarray:
+        return (self.bias_q8[runs] + Q // 2) >> 8
+
+    def update(self, runs: np.ndarray, e: np.ndarray, usable: np.ndarray) -> None:
+        if self.window == 0:
+            return
+        e = np.asarray(e, dtype=np.int64)
+        take = usable & (np.abs(e) <= self.clip_us)
+        r, v = runs[take], e[take] * Q
+        n = np.minimum(self.n[r] + 1, self.window)
+        half = n // 2
+        step = np.where(v >= 0, (v + half) // n, -((-v + half) // n))  # C division, rounded
+        lim = SELFCAL_MAX_BIAS_US * Q
+        self.n[r] = n
+        self.bias_q8[r] = np.clip(self.bias_q8[r] + step, -lim, lim)
+
+    def std_us(self, runs: np.ndarray) -> np.ndarray:
+        n = self.n[runs]
+        return np.array([STD_UNKNOWN if k == 0 else min(math.isqrt(self.noise_us**2 // int(k)),
+                                                         STD_MAX) for k in n], dtype=np.int64)
+
+
+def selfcal_infer(q: QModel, raw: np.ndarray, runs: Runs, initial_us: int = 0,
+                  usable: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ss_selfcal_estimate along runs: ((N, 4) raw outputs, (N,) status, (N,) bias estimate in
+    us after each row's update). `usable` (default all True): rows allowed to teach the filter.
+    A model without self-calibration only applies initial_us."""
+    raw = np.asarray(raw, dtype=np.int64)
+    usable = np.ones(len(raw), bool) if usable is None else np.asarray(usable, bool)
+    filt = IntFilter.start(q, runs.n_runs, initial_us)
+    out = np.zeros((len(raw), 4), np.int64)
+    status = np.zeros(len(raw), np.uint8)
+    bias = np.zeros(len(raw), np.int64)
+    for rows in runs.steps():
+        r = runs.run[rows]
+        corrected = correct(raw[rows], filt.bias_us(r))
+        flagged = np.zeros(len(rows), bool)
+        if q.check is not None:
+            e, cst = infer_network(q.check, corrected)
+            flagged = np.abs(e[:, 0]) > q.check_limit_us
+            filt.update(r, e[:, 0], usable[rows] & ((cst & STATUS_OUT_OF_REGION) == 0))
+            corrected = correct(raw[rows], filt.bias_us(r))
+        o, st = infer_network(q, corrected)
+        out[rows] = o
+        status[rows] = st | np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
+        bias[rows] = filt.bias_us(r)
+    return out, status, bias

@@ -1,0 +1,59 @@
+"""The self-calibration's float filter, its run bookkeeping and the bias's direction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slipsense.hil_sim.slip.sensor import SensorModel, phase_durations
+from slipsense.model_export.estimator.features import HISTORY_INPUTS, with_timing_bias
+from slipsense.model_export.estimator.selfcal import FloatFilter, Runs, SelfCalibration
+
+
+def test_runs_number_rows_within_each_run() -> None:
+    runs = Runs.from_ids(np.array([7, 7, 7, 2, 2, 9]))
+    assert runs.n_runs == 3
+    assert runs.run.tolist() == [0, 0, 0, 1, 1, 2]
+    assert runs.position.tolist() == [0, 1, 2, 0, 1, 0]
+    assert [s.tolist() for s in runs.steps()] == [[0, 3, 5], [1, 4], [2]]
+
+
+def test_a_run_that_resumes_after_another_is_refused_at_its_row() -> None:
+    with pytest.raises(ValueError, match=r"line 4: run 1 continues here"):
+        Runs.from_ids(np.array([1, 1, 2, 1]), lambda r: f"line {r + 1}")
+
+
+def test_the_bias_moves_durations_as_the_switch_model_does() -> None:
+    # two strides of true edges; the switch closes 0.002 late and opens 0.001 early
+    t_td, t_lo = np.array([[1.0, 3.0]]), np.array([[1.5, 3.6]])
+    sensor = SensorModel(bias_td=0.002, bias_lo=-0.001)
+    f_true, s_true = phase_durations(t_td, t_lo)
+    f_meas, s_meas = phase_durations(*sensor.edge_times(t_td, t_lo))
+    clean = {"t_flight": f_true[0, 1], "t_stance": s_true[0, 1], "t_stance_prev": s_true[0, 0]}
+    measured = {"t_flight": f_meas[0, 1], "t_stance": s_meas[0, 1],
+                "t_stance_prev": s_meas[0, 0]}
+    X = np.array([[clean.get(n, 0.5) for n in HISTORY_INPUTS]])
+    biased = with_timing_bias(X, HISTORY_INPUTS, 0.003)
+    for k, n in enumerate(HISTORY_INPUTS):
+        assert biased[0, k] == pytest.approx(measured.get(n, 0.5), abs=1e-12)
+    assert np.allclose(with_timing_bias(biased, HISTORY_INPUTS, -0.003), X)
+
+
+def test_the_float_filter_is_a_running_mean_capped_at_its_window() -> None:
+    f = FloatFilter.start(SelfCalibration(window=3, clip=0.01, noise=0.001), 1)
+    r, ok = np.array([0]), np.array([True])
+    measurements = [0.004, 0.002, 0.003]  # what b_hat + e measures each stride
+    for m in measurements:
+        f.update(r, np.array([m - f.bias[0]]), ok)
+    assert f.bias[0] == pytest.approx(np.mean(measurements))
+    f.update(r, np.array([0.006 - f.bias[0]]), ok)  # n stays 3: an average with weight 1/3
+    assert f.n[0] == 3
+    assert f.bias[0] == pytest.approx(0.003 + (0.006 - 0.003) / 3)
+    assert f.std(r)[0] == pytest.approx(0.001 / np.sqrt(3))
+
+
+def test_the_float_filter_skips_unusable_and_clipped_strides() -> None:
+    f = FloatFilter.start(SelfCalibration(window=8, clip=0.01, noise=0.0), 2)
+    f.update(np.array([0, 1]), np.array([0.02, 0.005]), np.array([True, False]))
+    assert f.bias.tolist() == [0.0, 0.0] and f.n.tolist() == [0, 0]
+    assert np.isinf(f.std(np.array([0]))[0])

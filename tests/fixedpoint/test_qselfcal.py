@@ -1,0 +1,96 @@
+"""The integer self-calibration (fixedpoint.qselfcal): rounding, limits, the order of steps."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from slipsense.model_export.estimator.selfcal import Runs
+from slipsense.model_export.fixedpoint.qselfcal import (
+    SELFCAL_MAX_BIAS_US,
+    STD_UNKNOWN,
+    IntFilter,
+    correct,
+)
+
+
+@pytest.fixture(scope="module")
+def default_q():
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
+
+    return quantize_loaded(load_model("default"), Robot())
+
+
+def _filter(window: int = 1024, clip: int = 30000, noise: int = 300, runs: int = 1) -> IntFilter:
+    return IntFilter(window, clip, noise, np.zeros(runs, np.int64), np.zeros(runs, np.int64))
+
+
+def _step(f: IntFilter, e: int, n_before: int) -> int:
+    f.n[:] = n_before
+    f.bias_q8[:] = 0
+    f.update(np.array([0]), np.array([e]), np.array([True]))
+    return int(f.bias_q8[0])
+
+
+def test_each_step_is_256_e_over_n_rounded_half_away_from_zero() -> None:
+    f = _filter()
+    assert _step(f, 3, 1) == 384  # 768 / 2
+    assert _step(f, -3, 1) == -384
+    assert _step(f, 1, 2) == 85  # 256 / 3 = 85.33
+    assert _step(f, -1, 2) == -85
+    assert _step(f, 2, 2) == 171  # 512 / 3 = 170.67
+    assert _step(f, 1, 511) == 1  # 256 / 512 = 0.5 rounds away from zero
+    assert _step(f, -1, 511) == -1
+    assert _step(f, 1, 512) == 0  # 256 / 513 < 0.5
+
+
+def test_the_estimate_in_us_rounds_half_up() -> None:
+    f = _filter(runs=4)
+    f.bias_q8[:] = [128, 127, -128, -129]
+    assert f.bias_us(np.arange(4)).tolist() == [1, 0, 0, -1]
+
+
+def test_window_clip_and_limit() -> None:
+    f = _filter(window=4, clip=1000)
+    r, ok = np.array([0]), np.array([True])
+    for _ in range(10):
+        f.update(r, np.array([800]), ok)
+    assert f.n[0] == 4
+    f.update(r, np.array([1001]), ok)  # beyond the clip: no update
+    assert f.n[0] == 4
+    g = _filter(window=1, clip=30000)
+    for _ in range(3):
+        g.update(r, np.array([30000]), ok)
+    assert g.bias_q8[0] == SELFCAL_MAX_BIAS_US * 256
+
+
+def test_std_is_noise_over_root_n_floored() -> None:
+    f = _filter(noise=300, runs=3)
+    f.n[:] = [0, 1, 7]
+    assert f.std_us(np.arange(3)).tolist() == [STD_UNKNOWN, 300, 113]  # isqrt(90000 // 7)
+
+
+def test_correct_moves_flight_and_stances_and_saturates() -> None:
+    raw = np.array([[1000, 2000, 3, 4, 2500, 6, 7], [5, 2**31 - 2, 3, 4, 2**31 - 1, 6, 7]])
+    out = correct(raw, np.array([10, 10]))
+    assert out[0].tolist() == [990, 2010, 3, 4, 2510, 6, 7]
+    assert out[1].tolist() == [-5, 2**31 - 1, 3, 4, 2**31 - 1, 6, 7]
+
+
+def test_a_model_without_selfcal_only_applies_the_configured_bias(default_q) -> None:
+    from slipsense.model_export.fixedpoint.qref import infer
+    from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
+
+    q = replace(default_q, selfcal_window=0)
+    raw = np.array([[400000, 250000, 19000, 9500, 250000, 19000, 9500]] * 3)
+    runs = Runs.from_ids(np.zeros(3, np.int64))
+    out, status, bias = selfcal_infer(q, raw, runs)
+    ref_out, ref_status = infer(q, raw)
+    assert np.array_equal(out, ref_out) and np.array_equal(status, ref_status)
+    assert bias.tolist() == [0, 0, 0]
+    out2, _, bias2 = selfcal_infer(q, raw, runs, initial_us=600)
+    assert bias2.tolist() == [600] * 3
+    assert np.array_equal(out2, infer(q, correct(raw, np.full(3, 600)))[0])
