@@ -399,6 +399,96 @@ static void test_check_rejects_bad_descriptors(void **state)
 #undef RESET
 }
 
+static void test_check_selfcal_fields(void **state)
+{
+    (void)state;
+    ss_model_t m = ss_model_default;
+    assert_non_null(m.check);
+    m.selfcal_window = 0;
+    m.selfcal_clip_us = -5; /* unused at window 0 */
+    m.selfcal_noise_us = INT32_MIN;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.selfcal_window = 1;
+    m.selfcal_clip_us = 1;
+    m.selfcal_noise_us = 0;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.selfcal_window = SS_MODEL_SELFCAL_MAX_WINDOW;
+    m.selfcal_clip_us = 32767;
+    m.selfcal_noise_us = 32767;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.selfcal_window = SS_MODEL_SELFCAL_MAX_WINDOW + 1u;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    m.selfcal_window = 16;
+    m.selfcal_clip_us = 0;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    m.selfcal_clip_us = 32768;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    m.selfcal_clip_us = 500;
+    m.selfcal_noise_us = -1;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    m.selfcal_noise_us = 32768;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    m.selfcal_noise_us = 300;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.check = NULL; /* the innovation comes from the check */
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    /* the check itself never self-calibrates */
+    ss_model_t check = *ss_model_default.check;
+    check.selfcal_window = 4;
+    check.selfcal_clip_us = 100;
+    m = ss_model_default;
+    m.selfcal_window = 0;
+    m.check = &check;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    assert_string_equal(ss_model_status_str(SS_MODEL_ERR_SELFCAL),
+                        "selfcal_window without a check or above 1024, clip or noise out of "
+                        "range");
+}
+
+/* One network without its check: the estimate of ss_mlp_infer minus INCONSISTENT, and a check
+ * model's single output, the residual ss_mlp_infer compares with the limit. */
+static void test_infer_network(void **state)
+{
+    (void)state;
+    const ss_model_t *m = &ss_model_default;
+    int seen_inconsistent = 0;
+    for (int n = 0; n < 2000; n++) {
+        int32_t raw[7];
+        for (unsigned k = 0; k < 7; k++) {
+            const int64_t span = (int64_t)m->in_max[k] - m->in_min[k];
+            const int64_t off = (int64_t)(lcg() % (uint32_t)(span * 3 / 2));
+            raw[k] = (int32_t)(m->in_min[k] - span / 4 + off);
+        }
+        int32_t out[4], net[4] = {0, 0, 0, 0}, ref[4];
+        uint8_t st = 0, net_st = 0xFF, ref_st = 0;
+        ss_mlp_infer(m, raw, out, &st);
+        assert_int_equal(ss_mlp_infer_network(m, raw, net, &net_st), 0);
+        assert_memory_equal(out, net, sizeof out);
+        assert_int_equal(net_st, st & (uint8_t)~SS_MLP_STATUS_INCONSISTENT);
+        int32_t residual[2] = {0, 12345};
+        uint8_t check_st = 0xFF;
+        assert_int_equal(ss_mlp_infer_network(m->check, raw, residual, &check_st), 0);
+        assert_int_equal(residual[1], 12345); /* one output only */
+        assert_true(residual[0] >= -32768 && residual[0] <= 32767);
+        ref_infer(m->check, raw, ref, &ref_st);
+        assert_int_equal(residual[0], ref[0]);
+        assert_int_equal(check_st, ref_st);
+        const int fires = residual[0] > m->check_limit_us || residual[0] < -m->check_limit_us;
+        assert_int_equal((st & SS_MLP_STATUS_INCONSISTENT) != 0, fires);
+        seen_inconsistent |= fires;
+    }
+    assert_true(seen_inconsistent);
+    int32_t out[4] = {7, 7, 7, 7};
+    uint8_t st = 9;
+    const int32_t raw[7] = {0};
+    assert_int_equal(ss_mlp_infer_network(NULL, raw, out, &st), -1);
+    assert_int_equal(ss_mlp_infer_network(m, NULL, out, &st), -1);
+    assert_int_equal(ss_mlp_infer_network(m, raw, NULL, &st), -1);
+    assert_int_equal(ss_mlp_infer_network(m, raw, out, NULL), -1);
+    assert_int_equal(out[0], 7);
+    assert_int_equal(st, 9);
+}
+
 static void test_check_overflow_bound_exact(void **state)
 {
     (void)state;
@@ -460,6 +550,8 @@ int main(void)
         cmocka_unit_test_setup(test_extreme_inputs_do_not_overflow, tiny_setup),
         cmocka_unit_test_setup(test_infer_null_arguments, tiny_setup),
         cmocka_unit_test(test_check_rejects_bad_descriptors),
+        cmocka_unit_test(test_check_selfcal_fields),
+        cmocka_unit_test(test_infer_network),
         cmocka_unit_test_setup(test_check_overflow_bound_exact, tiny_setup),
         cmocka_unit_test(test_status_strings),
         cmocka_unit_test(test_macs),

@@ -58,7 +58,18 @@ typedef struct ss_model_s {
      * SS_MLP_STATUS_INCONSISTENT; the check's own status bits are not reported. */
     const struct ss_model_s *check;
     int32_t check_limit_us;
+    /* Self-calibration of the switch's timing bias (ss_selfcal.h): for such a model the check's
+     * output is the bias sum still left in its inputs, in microseconds. */
+    uint16_t selfcal_window;  /* 0: the model cannot self-calibrate; else the most strides
+                                 averaged, 1..1024 */
+    int32_t selfcal_clip_us;  /* an innovation with |e| > this does not update the filter,
+                                 1..32767 */
+    int32_t selfcal_noise_us; /* per-stride std of the innovation, 0..32767: the reported
+                                 uncertainty */
 } ss_model_t;
+
+#define SS_MODEL_SELFCAL_MAX_WINDOW 1024u
+#define SS_MODEL_SELFCAL_MAX_US 32767 /* largest clip and noise */
 
 /* Result of ss_model_check(): 0 when the model can run, else the first problem found. */
 typedef enum {
@@ -76,6 +87,8 @@ typedef enum {
     SS_MODEL_ERR_IN_SCALING = -11,  /* an input shift outside 1..62, or in_min > in_max */
     SS_MODEL_ERR_OUT_SCALING = -12, /* an output shift outside 1..62 */
     SS_MODEL_ERR_CHECK = -13,       /* check: not 7 inputs, nested, or check_limit_us < 0 */
+    SS_MODEL_ERR_SELFCAL = -14,     /* selfcal_window > 0 without a check, window above 1024,
+                                       clip outside 1..32767 or noise outside 0..32767 */
 } ss_model_status_t;
 
 /* Validate a descriptor once at start-up (the firmware refuses to run a model that fails). */
@@ -130,6 +143,19 @@ uint32_t ss_dense_q15_portable(const ss_dense_t *layer, const int16_t *x, int16_
  */
 int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[4],
                  uint8_t *status);
+
+/**
+ * Run one network on raw inputs, without its consistency check.
+ *
+ * @param[in]  model   a descriptor that passed ss_model_check (an estimator or a check model).
+ * @param[in]  raw_in  int32 [model->n_inputs], as for ss_mlp_infer.
+ * @param[out] out_raw int32 [n_out of the last layer]: 4 for an estimator (as ss_mlp_infer),
+ *                     1 for a check model (its output in microseconds, clamped to int16).
+ * @param[out] status  OUT_OF_REGION and SATURATED bits of this network alone.
+ * @return 0, or -1 when a pointer is NULL (nothing written).
+ */
+int ss_mlp_infer_network(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[],
+                         uint8_t *status);
 
 /* Multiply-accumulates per inference (sum of n_in * n_out, the check's included), for
  * benchmarks. */

@@ -261,6 +261,16 @@ static void infer_network(const ss_model_t *model, const int32_t raw_in[], int32
     *status = st;
 }
 
+int ss_mlp_infer_network(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[],
+                         uint8_t *status)
+{
+    if (model == NULL || raw_in == NULL || out_raw == NULL || status == NULL) {
+        return -1;
+    }
+    infer_network(model, raw_in, out_raw, status);
+    return 0;
+}
+
 int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[4],
                  uint8_t *status)
 {
@@ -316,20 +326,40 @@ static ss_model_status_t check_layer(const ss_dense_t *layer)
 
 static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outputs);
 
+/* A model that self-calibrates needs a check (its output is the bias left in the inputs); a
+ * check model itself has none, so it never self-calibrates. Window 0 leaves clip and noise
+ * unused, whatever they hold. */
+static bool selfcal_ok(const ss_model_t *model)
+{
+    if (model->selfcal_window == 0u) {
+        return true;
+    }
+    return model->check != NULL && model->selfcal_window <= SS_MODEL_SELFCAL_MAX_WINDOW &&
+           model->selfcal_clip_us >= 1 && model->selfcal_clip_us <= SS_MODEL_SELFCAL_MAX_US &&
+           model->selfcal_noise_us >= 0 && model->selfcal_noise_us <= SS_MODEL_SELFCAL_MAX_US;
+}
+
 ss_model_status_t ss_model_check(const ss_model_t *model)
 {
     if (model == NULL) {
         return SS_MODEL_ERR_NULL;
     }
     const ss_model_status_t st = check_network(model, SS_MLP_N_OUTPUTS);
-    if (st != SS_MODEL_OK || model->check == NULL) {
+    if (st != SS_MODEL_OK) {
         return st;
+    }
+    if (model->check == NULL) {
+        return selfcal_ok(model) ? SS_MODEL_OK : SS_MODEL_ERR_SELFCAL;
     }
     const ss_model_t *c = model->check;
     if (c->n_inputs != SS_MLP_MAX_INPUTS || c->check != NULL || model->check_limit_us < 0) {
         return SS_MODEL_ERR_CHECK;
     }
-    return check_network(c, 1u);
+    const ss_model_status_t cst = check_network(c, 1u);
+    if (cst != SS_MODEL_OK) {
+        return cst;
+    }
+    return (selfcal_ok(model) && selfcal_ok(c)) ? SS_MODEL_OK : SS_MODEL_ERR_SELFCAL;
 }
 
 /* Everything but the check: sizes, scalings, the chain, n_outputs outputs. */
@@ -394,6 +424,8 @@ const char *ss_model_status_str(ss_model_status_t status)
     case SS_MODEL_ERR_IN_SCALING: return "input shift outside 1..62 or in_min > in_max";
     case SS_MODEL_ERR_OUT_SCALING: return "output shift outside 1..62";
     case SS_MODEL_ERR_CHECK: return "check model not 7 inputs, nested, or negative limit";
+    case SS_MODEL_ERR_SELFCAL:
+        return "selfcal_window without a check or above 1024, clip or noise out of range";
     }
     return "unknown model status";
 }
