@@ -17,7 +17,8 @@ from cantools.database.can import Database, Message
 DBC_PATH = Path(str(resources.files(__name__).joinpath("slipsense.dbc")))
 
 # Frames whose Crc/Counter signals protect data that control depends on.
-CHECKED_FRAMES = ("LEG_COMMAND", "APEX_ESTIMATE", "APEX_PREDICTION")
+CHECKED_FRAMES = ("LEG_COMMAND", "TIMING_BIAS_COMMAND", "APEX_ESTIMATE", "APEX_PREDICTION",
+                  "TIMING_BIAS")
 COUNTER_MODULO = 16
 
 _CRC8_POLY = 0x1D  # SAE J1850

@@ -37,11 +37,13 @@ def _core_define(macro: str) -> str:
 @pytest.mark.parametrize(("frame", "signal"), [("APEX_ESTIMATE", "Status"),
                                                ("APEX_PREDICTION", "Status"),
                                                ("PHASE_TIMING", "Flags"),
-                                               ("NODE_STATUS", "State")])
+                                               ("NODE_STATUS", "State"),
+                                               ("TIMING_BIAS", "State"),
+                                               ("TIMING_BIAS_COMMAND", "Action")])
 def test_generated_names_are_the_dbc_tables(frame, signal):
     table = protocol.choices(frame, signal)
     assert table and _generated(frame, signal) == table
-    if signal != "State":  # bit fields: one bit per name
+    if signal not in ("State", "Action"):  # bit fields: one bit per name
         assert all(v & (v - 1) == 0 for v in table.values())
 
 

@@ -21,3 +21,38 @@ def test_checked_frame_roundtrip_and_corruption_detected():
 def test_every_frame_fits_classic_can():
     for msg in protocol.database().messages:
         assert msg.length <= 8 and msg.frame_id < 0x800
+
+
+def test_every_frame_is_documented_and_checked_frames_carry_counter_and_crc():
+    for msg in protocol.database().messages:
+        assert msg.comment and msg.comment.strip(), f"{msg.name} has no CM_ BO_ comment"
+    for name in protocol.CHECKED_FRAMES:
+        msg = protocol.message(name)
+        crc = msg.get_signal_by_name("Crc")
+        counter = msg.get_signal_by_name("Counter")
+        assert (crc.start, crc.length, crc.is_signed) == (56, 8, False), name
+        assert counter.length == 4 and not counter.is_signed, name
+
+
+def test_timing_bias_frames():
+    """The self-calibration's frames: every signal explained, the value tables the node uses."""
+    for name in ("TIMING_BIAS", "TIMING_BIAS_COMMAND"):
+        msg = protocol.message(name)
+        assert msg.length == 8 and name in protocol.CHECKED_FRAMES
+        for sig in msg.signals:
+            if sig.name not in ("Counter", "Crc"):
+                assert sig.comment and sig.comment.strip(), f"{name}.{sig.name} has no comment"
+    assert protocol.choices("TIMING_BIAS", "State") == {"unavailable": 0, "learning": 1,
+                                                        "frozen": 2}
+    assert protocol.choices("TIMING_BIAS_COMMAND", "Action") == {
+        "query": 0, "learn": 1, "freeze": 2, "reset": 3, "set": 4}
+    # BiasSum in microseconds on the wire, as the node's estimate
+    data = protocol.encode("TIMING_BIAS_COMMAND", {"Action": 4, "BiasSum": -0.0015}, counter=7)
+    assert protocol.check_ok(protocol.message("TIMING_BIAS_COMMAND").frame_id, data)
+    raw = protocol.message("TIMING_BIAS_COMMAND").decode(data, scaling=False)
+    assert raw["BiasSum"] == -1500 and raw["Counter"] == 7
+    # BiasStd's top value is the "unknown" marker, inside the signal's range
+    msg = protocol.message("TIMING_BIAS")
+    unknown = msg.encode({"BiasSum": 0, "BiasStd": 0.065535, "Strides": 0, "Stride": 0,
+                          "State": 0, "Counter": 0, "Crc": 0}, strict=True)
+    assert msg.decode(unknown, scaling=False)["BiasStd"] == 0xFFFF
