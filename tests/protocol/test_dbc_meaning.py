@@ -16,7 +16,7 @@ from slipsense.model_export.fixedpoint import qref
 ROOT = source_root()
 GEN = (ROOT / "firmware" / "gen" / "slipsense.h").read_text()
 CORE = {name: (ROOT / "firmware" / "core" / "include" / name).read_text()
-        for name in ("ss_app.h", "ss_mlp.h", "ss_contact.h")}
+        for name in ("ss_app.h", "ss_mlp.h", "ss_contact.h", "ss_selfcal.h")}
 
 
 def _generated(frame: str, signal: str) -> dict[str, int]:
@@ -64,6 +64,9 @@ def test_generated_names_are_the_dbc_tables(frame, signal):
     ("SS_STATE_WAITING", "NODE_STATUS", "State", "waiting"),
     ("SS_STATE_RUNNING", "NODE_STATUS", "State", "running"),
     ("SS_STATE_FAULT", "NODE_STATUS", "State", "fault"),
+    ("SS_SELFCAL_UNAVAILABLE", "TIMING_BIAS", "State", "unavailable"),
+    ("SS_SELFCAL_LEARNING", "TIMING_BIAS", "State", "learning"),
+    ("SS_SELFCAL_FROZEN", "TIMING_BIAS", "State", "frozen"),
 ])
 def test_firmware_constants_are_the_generated_names(macro, frame, signal, name):
     assert _core_define(macro) == f"SLIPSENSE_{frame}_{signal.upper()}_{name.upper()}_CHOICE"

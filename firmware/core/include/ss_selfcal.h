@@ -1,0 +1,95 @@
+/* Online self-calibration of the foot switch's timing bias.
+ *
+ * A force-threshold switch sees touchdown late and liftoff early. Only their sum b changes the
+ * measured durations: T_s = true - b, T_f = true + b (T_s,i and T_s,i-1 alike). The node corrects
+ * every stride's durations by its estimate of b; for a model that can self-calibrate
+ * (ss_model_t.selfcal_window > 0) the consistency check's output is the bias still left in the
+ * corrected inputs (the innovation e, us), and a running average of e (at most selfcal_window
+ * strides) refines the estimate. The arithmetic is integer only and reproduced bit for bit by
+ * the Python reference (model_export/fixedpoint/qref.py). */
+#ifndef SS_SELFCAL_H
+#define SS_SELFCAL_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "slipsense.h" /* TIMING_BIAS.State: the DBC's VAL_ table */
+#include "ss_mlp.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define SS_SELFCAL_MAX_BIAS_US 20000 /* the estimate is clamped to +-this */
+#define SS_SELFCAL_STD_UNKNOWN 0xFFFFu /* TIMING_BIAS.BiasStd before any stride is averaged */
+#define SS_SELFCAL_STD_MAX 0xFFFEu     /* largest known BiasStd */
+
+/* TIMING_BIAS.State */
+#define SS_SELFCAL_UNAVAILABLE SLIPSENSE_TIMING_BIAS_STATE_UNAVAILABLE_CHOICE
+#define SS_SELFCAL_LEARNING SLIPSENSE_TIMING_BIAS_STATE_LEARNING_CHOICE
+#define SS_SELFCAL_FROZEN SLIPSENSE_TIMING_BIAS_STATE_FROZEN_CHOICE
+
+typedef struct {
+    int32_t bias_q8;    /* bias-sum estimate, 1/256 us */
+    int32_t initial_q8; /* what a reset returns to */
+    uint16_t n;         /* strides in the average, 0..window */
+    uint16_t window;    /* from the model (0: cannot learn) */
+    int32_t clip_us, noise_us;
+    uint8_t state;      /* SS_SELFCAL_UNAVAILABLE / LEARNING / FROZEN */
+    uint32_t updates;   /* strides that updated the average */
+    uint32_t skipped;   /* strides left out while learning */
+} ss_selfcal_t;
+
+/* Start from initial_us (clamped to +-SS_SELFCAL_MAX_BIAS_US), nothing averaged. UNAVAILABLE when
+ * the model is NULL, has no check or selfcal_window is 0 (the configured bias is still applied);
+ * else FROZEN if frozen, else LEARNING. */
+void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_us, bool frozen);
+
+/* The estimate in whole microseconds: (bias_q8 + 128) >> 8, round half up. */
+int32_t ss_selfcal_bias_us(const ss_selfcal_t *c);
+
+/* Its standard deviation, floor(sqrt(noise_us^2 / n)) capped at SS_SELFCAL_STD_MAX;
+ * SS_SELFCAL_STD_UNKNOWN when n is 0. */
+uint16_t ss_selfcal_std_us(const ss_selfcal_t *c);
+
+/* out = raw with the current estimate b taken out: out[0] = t_flight - b, out[1] = t_stance + b
+ * and, for n_inputs 7, out[4] = t_stance_prev + b, each saturated to int32; the other inputs
+ * copied. n_inputs above 7 is taken as 7. out may be raw. */
+void ss_selfcal_correct(const ss_selfcal_t *c, uint8_t n_inputs, const int32_t raw[],
+                        int32_t out[]);
+
+/* One innovation e_us. While LEARNING and usable with |e_us| <= clip_us: n = min(n + 1, window),
+ * bias_q8 += e_us * 256 / n rounded half away from zero, clamped to +-MAX * 256; returns true.
+ * Otherwise nothing changes but the skipped count (while LEARNING); returns false. */
+bool ss_selfcal_update(ss_selfcal_t *c, int32_t e_us, bool usable);
+
+/* The commands of TIMING_BIAS_COMMAND; none leaves UNAVAILABLE. */
+void ss_selfcal_learn(ss_selfcal_t *c);  /* LEARNING, from the current estimate */
+void ss_selfcal_freeze(ss_selfcal_t *c); /* FROZEN: applied, not updated */
+void ss_selfcal_reset(ss_selfcal_t *c);  /* the initial estimate, n = 0, LEARNING */
+/* The estimate becomes us (clamped), n = 0, FROZEN; when UNAVAILABLE it is still the correction
+ * applied. */
+void ss_selfcal_set(ss_selfcal_t *c, int32_t us);
+
+/**
+ * One stride through the whole path (the node and ss_infer share it):
+ * 1. the inputs corrected by the current estimate;
+ * 2. with a check: e = the check on them; INCONSISTENT when |e| > check_limit_us;
+ *    ss_selfcal_update(c, e, usable and the check's inputs inside its region); the inputs
+ *    corrected again by the updated estimate;
+ * 3. the estimator on them: out_raw and its status, plus INCONSISTENT.
+ * With bias 0 and a model that cannot self-calibrate this is exactly ss_mlp_infer.
+ *
+ * @param[in]  raw     int32 [7] when the model has a check (the check reads all 7), else
+ *                     [model->n_inputs]: docs/fixedpoint.md order, as measured.
+ * @param[in]  usable  the stride is clean enough to learn from.
+ * @return 0, or -1 when a pointer is NULL (nothing written or changed).
+ */
+int ss_selfcal_estimate(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
+                        bool usable, int32_t out_raw[4], uint8_t *status);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* SS_SELFCAL_H */

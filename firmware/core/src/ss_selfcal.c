@@ -1,0 +1,172 @@
+/* Timing-bias self-calibration: a running average of the check's innovations (ss_selfcal.h). */
+#include "ss_selfcal.h"
+
+#include <stddef.h>
+#include <string.h>
+
+#define Q8_ONE 256
+#define MAX_BIAS_Q8 ((int64_t)SS_SELFCAL_MAX_BIAS_US * Q8_ONE)
+
+static int32_t clamp_bias_us(int32_t us)
+{
+    return us > SS_SELFCAL_MAX_BIAS_US    ? SS_SELFCAL_MAX_BIAS_US
+           : us < -SS_SELFCAL_MAX_BIAS_US ? -SS_SELFCAL_MAX_BIAS_US
+                                          : us;
+}
+
+static int32_t clamp_bias_q8(int64_t q8)
+{
+    return (int32_t)(q8 > MAX_BIAS_Q8 ? MAX_BIAS_Q8 : q8 < -MAX_BIAS_Q8 ? -MAX_BIAS_Q8 : q8);
+}
+
+static int32_t sat32(int64_t v)
+{
+    return (int32_t)(v > INT32_MAX ? INT32_MAX : v < INT32_MIN ? INT32_MIN : v);
+}
+
+/* floor(sqrt(v)), bit by bit: no floating point on the node. */
+static uint32_t isqrt_floor(uint32_t v)
+{
+    uint32_t root = 0;
+    uint32_t bit = 1u << 30;
+    while (bit > v) {
+        bit >>= 2;
+    }
+    while (bit != 0u) {
+        if (v >= root + bit) {
+            v -= root + bit;
+            root = (root >> 1) + bit;
+        } else {
+            root >>= 1;
+        }
+        bit >>= 2;
+    }
+    return root;
+}
+
+void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_us, bool frozen)
+{
+    memset(c, 0, sizeof *c);
+    c->initial_q8 = clamp_bias_us(initial_us) * Q8_ONE;
+    c->bias_q8 = c->initial_q8;
+    const bool can_learn = model != NULL && model->check != NULL && model->selfcal_window > 0u;
+    if (!can_learn) {
+        c->state = SS_SELFCAL_UNAVAILABLE;
+        return;
+    }
+    c->window = model->selfcal_window;
+    c->clip_us = model->selfcal_clip_us;
+    c->noise_us = model->selfcal_noise_us;
+    c->state = frozen ? SS_SELFCAL_FROZEN : SS_SELFCAL_LEARNING;
+}
+
+int32_t ss_selfcal_bias_us(const ss_selfcal_t *c)
+{
+    return (c->bias_q8 + Q8_ONE / 2) >> 8;
+}
+
+uint16_t ss_selfcal_std_us(const ss_selfcal_t *c)
+{
+    if (c->n == 0u) {
+        return SS_SELFCAL_STD_UNKNOWN;
+    }
+    const uint32_t noise = (uint32_t)c->noise_us;
+    const uint32_t root = isqrt_floor(noise * noise / c->n);
+    return (uint16_t)(root > SS_SELFCAL_STD_MAX ? SS_SELFCAL_STD_MAX : root);
+}
+
+void ss_selfcal_correct(const ss_selfcal_t *c, uint8_t n_inputs, const int32_t raw[],
+                        int32_t out[])
+{
+    const unsigned n = n_inputs > SS_MLP_MAX_INPUTS ? SS_MLP_MAX_INPUTS : n_inputs;
+    const int64_t b = ss_selfcal_bias_us(c);
+    for (unsigned k = 0; k < n; k++) {
+        out[k] = raw[k];
+    }
+    /* a late touchdown and an early liftoff lengthen the flight and shorten each stance */
+    if (n > 0u) {
+        out[0] = sat32((int64_t)raw[0] - b);
+    }
+    if (n > 1u) {
+        out[1] = sat32((int64_t)raw[1] + b);
+    }
+    if (n > 4u) {
+        out[4] = sat32((int64_t)raw[4] + b);
+    }
+}
+
+bool ss_selfcal_update(ss_selfcal_t *c, int32_t e_us, bool usable)
+{
+    if (c->state != SS_SELFCAL_LEARNING) {
+        return false;
+    }
+    const int64_t e = e_us;
+    if (!usable || e > c->clip_us || e < -(int64_t)c->clip_us) {
+        c->skipped++;
+        return false;
+    }
+    if (c->n < c->window) {
+        c->n++;
+    }
+    /* e / n in 1/256 us, rounded half away from zero, so the Python reference can match it */
+    const int64_t n = c->n;
+    const int64_t v = e * Q8_ONE;
+    const int64_t step = v >= 0 ? (v + n / 2) / n : -((-v + n / 2) / n);
+    c->bias_q8 = clamp_bias_q8((int64_t)c->bias_q8 + step);
+    c->updates++;
+    return true;
+}
+
+void ss_selfcal_learn(ss_selfcal_t *c)
+{
+    if (c->state != SS_SELFCAL_UNAVAILABLE) {
+        c->state = SS_SELFCAL_LEARNING;
+    }
+}
+
+void ss_selfcal_freeze(ss_selfcal_t *c)
+{
+    if (c->state != SS_SELFCAL_UNAVAILABLE) {
+        c->state = SS_SELFCAL_FROZEN;
+    }
+}
+
+void ss_selfcal_reset(ss_selfcal_t *c)
+{
+    c->bias_q8 = c->initial_q8;
+    c->n = 0;
+    ss_selfcal_learn(c);
+}
+
+void ss_selfcal_set(ss_selfcal_t *c, int32_t us)
+{
+    c->bias_q8 = clamp_bias_us(us) * Q8_ONE;
+    c->n = 0;
+    ss_selfcal_freeze(c);
+}
+
+int ss_selfcal_estimate(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
+                        bool usable, int32_t out_raw[4], uint8_t *status)
+{
+    if (c == NULL || model == NULL || raw == NULL || out_raw == NULL || status == NULL) {
+        return -1;
+    }
+    const ss_model_t *check = model->check;
+    const uint8_t n_in = check != NULL ? check->n_inputs : model->n_inputs;
+    int32_t corr[SS_MLP_MAX_INPUTS];
+    ss_selfcal_correct(c, n_in, raw, corr);
+    bool inconsistent = false;
+    if (check != NULL) {
+        int32_t e = 0;
+        uint8_t check_status = 0;
+        (void)ss_mlp_infer_network(check, corr, &e, &check_status);
+        inconsistent = e > model->check_limit_us || e < -model->check_limit_us;
+        const bool in_region = (check_status & SS_MLP_STATUS_OUT_OF_REGION) == 0u;
+        (void)ss_selfcal_update(c, e, usable && in_region);
+        ss_selfcal_correct(c, n_in, raw, corr);
+    }
+    uint8_t st = 0;
+    (void)ss_mlp_infer_network(model, corr, out_raw, &st);
+    *status = (uint8_t)(st | (inconsistent ? SS_MLP_STATUS_INCONSISTENT : 0u));
+    return 0;
+}
