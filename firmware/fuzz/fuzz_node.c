@@ -9,7 +9,7 @@
 #define STATUS_DOCUMENTED 0xFFu /* APEX Status bits 1..128 (host/protocol/slipsense.dbc) */
 #define FUZZ_BOOT_ID 0xA5u
 
-enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS };
+enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS };
 
 static void check_alive(ss_fuzz_node_t *n, unsigned which, uint8_t counter)
 {
@@ -52,8 +52,62 @@ static void check_apex(ss_fuzz_node_t *n, const ss_can_frame_t *f)
                   n->estimate.stride, n->estimate.status);
     check_alive(n, TX_PREDICTION, m.counter);
     n->have_estimate = false;
-    n->expect_timing_stride = true;
+    n->expect_bias = true;
     n->timing_stride = m.stride;
+}
+
+/* floor(sqrt(v)) by search: independent of the firmware's bitwise one. */
+static uint32_t isqrt_ref(uint64_t v)
+{
+    uint64_t lo = 0, hi = 65536;
+    while (lo + 1u < hi) {
+        const uint64_t mid = (lo + hi) / 2u;
+        if (mid * mid <= v) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    return (uint32_t)lo;
+}
+
+static void check_bias(ss_fuzz_node_t *n, const ss_can_frame_t *f)
+{
+    SS_FUZZ_CHECK(f->data[7] == ss_fuzz_check_value(f->id, f->data), "bad check value on 0x%x",
+                  (unsigned)f->id);
+    struct slipsense_timing_bias_t m;
+    SS_FUZZ_CHECK(slipsense_timing_bias_unpack(&m, f->data, f->len) == 0, "unpack");
+    const ss_selfcal_t *c = &n->app.selfcal;
+    SS_FUZZ_CHECK(m.state == c->state && m.state <= SS_SELFCAL_FROZEN, "state %u", m.state);
+    SS_FUZZ_CHECK(m.bias_sum >= -SS_SELFCAL_MAX_BIAS_US && m.bias_sum <= SS_SELFCAL_MAX_BIAS_US,
+                  "bias %d", m.bias_sum);
+    const int64_t frac = (int64_t)c->bias_q8 - 256 * (int64_t)m.bias_sum;
+    SS_FUZZ_CHECK(frac >= -128 && frac < 128, "bias %d us for %d/256", m.bias_sum,
+                  (int)c->bias_q8);
+    SS_FUZZ_CHECK(c->n <= c->window, "n %u above the window %u", c->n, c->window);
+    SS_FUZZ_CHECK(m.strides == (c->n > 255u ? 255u : c->n), "strides %u, n %u", m.strides, c->n);
+    if (c->n == 0u) {
+        SS_FUZZ_CHECK(m.bias_std == 0xFFFFu, "std %u with nothing averaged", m.bias_std);
+    } else {
+        const uint64_t noise = (uint64_t)c->noise_us;
+        const uint32_t want = isqrt_ref(noise * noise / c->n);
+        SS_FUZZ_CHECK(m.bias_std == (want > 0xFFFEu ? 0xFFFEu : want), "std %u, want %u",
+                      m.bias_std, want);
+    }
+    if (n->in_rx) {
+        SS_FUZZ_CHECK(n->rx_sent == 0u, "more than one answer to a command");
+        SS_FUZZ_CHECK(m.stride == (n->have_bias_stride ? n->bias_stride : 0u),
+                      "answer stride %u, last estimated %u", m.stride, n->bias_stride);
+    } else {
+        SS_FUZZ_CHECK(n->expect_bias, "TIMING_BIAS out of order");
+        SS_FUZZ_CHECK(m.stride == n->timing_stride, "bias stride %u after estimate of %u",
+                      m.stride, n->timing_stride);
+        n->expect_bias = false;
+        n->expect_timing_stride = true;
+        n->have_bias_stride = true;
+        n->bias_stride = m.stride;
+    }
+    check_alive(n, TX_BIAS, m.counter);
 }
 
 static void check_timing(ss_fuzz_node_t *n, const ss_can_frame_t *f)
@@ -61,6 +115,7 @@ static void check_timing(ss_fuzz_node_t *n, const ss_can_frame_t *f)
     struct slipsense_phase_timing_t m;
     SS_FUZZ_CHECK(slipsense_phase_timing_unpack(&m, f->data, f->len) == 0, "unpack");
     SS_FUZZ_CHECK(!n->have_estimate, "estimate without prediction");
+    SS_FUZZ_CHECK(!n->expect_bias, "estimate without TIMING_BIAS");
     if (n->expect_timing_stride) {
         SS_FUZZ_CHECK(m.stride == n->timing_stride, "timing stride %u after estimate of %u",
                       m.stride, n->timing_stride);
@@ -103,11 +158,13 @@ static void check_counters(ss_fuzz_node_t *n, const ss_can_frame_t *f)
 static bool checked_send(void *ctx, const ss_can_frame_t *f)
 {
     ss_fuzz_node_t *n = ctx;
-    SS_FUZZ_CHECK(n->in_poll, "frame 0x%x sent outside ss_app_poll", (unsigned)f->id);
+    SS_FUZZ_CHECK(n->in_poll || (n->in_rx && f->id == SLIPSENSE_TIMING_BIAS_FRAME_ID),
+                  "frame 0x%x sent outside ss_app_poll", (unsigned)f->id);
     SS_FUZZ_CHECK(f->len == 8u, "frame 0x%x of length %u", (unsigned)f->id, f->len);
     switch (f->id) {
     case SLIPSENSE_APEX_ESTIMATE_FRAME_ID:
     case SLIPSENSE_APEX_PREDICTION_FRAME_ID: check_apex(n, f); break;
+    case SLIPSENSE_TIMING_BIAS_FRAME_ID: check_bias(n, f); break;
     case SLIPSENSE_PHASE_TIMING_FRAME_ID: check_timing(n, f); break;
     case SLIPSENSE_NODE_STATUS_FRAME_ID: check_status(n, f); break;
     case SLIPSENSE_NODE_COUNTERS_FRAME_ID: check_counters(n, f); break;
@@ -117,6 +174,7 @@ static bool checked_send(void *ctx, const ss_can_frame_t *f)
         n->hook(n, f);
     }
     n->last_id = f->id;
+    n->rx_sent += n->in_rx ? 1u : 0u;
     const bool refuse = ((n->refuse_mask >> (n->n_sent & 31u)) & 1u) != 0u;
     n->n_sent++;
     if (refuse) {
@@ -159,14 +217,21 @@ void ss_fuzz_node_poll(ss_fuzz_node_t *node, uint32_t now_us)
     node->heartbeats_this_poll = 0;
     ss_app_poll(&node->app, now_us);
     node->in_poll = false;
-    SS_FUZZ_CHECK(!node->have_estimate && !node->expect_timing_stride,
+    SS_FUZZ_CHECK(!node->have_estimate && !node->expect_bias && !node->expect_timing_stride,
                   "estimate frames left incomplete at the end of a poll");
     SS_FUZZ_CHECK(node->app.state <= SS_STATE_FAULT, "state %u", node->app.state);
 }
 
 ss_rx_result_t ss_fuzz_node_rx(ss_fuzz_node_t *node, const ss_can_frame_t *frame)
 {
+    node->in_rx = true;
+    node->rx_sent = 0;
     const ss_rx_result_t r = ss_app_on_can_rx(&node->app, frame);
+    node->in_rx = false;
+    const bool answers = r == SS_RX_ACCEPTED && frame != NULL &&
+                         frame->id == SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID;
+    SS_FUZZ_CHECK(node->rx_sent == (answers ? 1u : 0u), "%u frames sent for rx of 0x%x",
+                  node->rx_sent, frame != NULL ? (unsigned)frame->id : 0u);
     switch (r) {
     case SS_RX_ACCEPTED:
     case SS_RX_IGNORED: break;

@@ -33,6 +33,12 @@ def leg_command(phi: float, leg: float, counter: int) -> bytes:
     return bytes((0, 0, 8)) + data
 
 
+def bias_command(action: int, bias_s: float, counter: int) -> bytes:
+    """A TIMING_BIAS_COMMAND op of fuzz_can_rx (op 0, selector 32, length 8)."""
+    data = encode("TIMING_BIAS_COMMAND", {"Action": action, "BiasSum": bias_s}, counter)
+    return bytes((0, 32, 8)) + data
+
+
 def can_rx_seeds() -> dict[str, bytes]:
     stride = b""
     for _ in range(3):  # touchdown after 400 ms of flight, liftoff after 200 ms of stance
@@ -46,6 +52,10 @@ def can_rx_seeds() -> dict[str, bytes]:
         "commands_strides": node_header(5, 7, 100, 0, 1000) + cmds + stride + poll,
         "wrap_dropped_tx": node_header(5, 7, 100, 0x55555555, -300000) + stride + cmds + stride,
         "bad_frames": node_header(5, 7, 10, 0, 0) + others + poll + leg_command(3.1415, 6.5, 1),
+        "bias_commands": node_header(5, 7, 100, 0, 1000) + cmds + stride
+        + b"".join(bias_command(a, v, c) for c, (a, v) in
+                   enumerate(((0, 0), (2, 0), (2, 0), (1, 0), (4, 0.0015), (3, 0)), start=1))
+        + bias_command(4, -0.002, 6) + stride + poll,
     }
 
 
@@ -93,6 +103,51 @@ def mlp_seeds() -> dict[str, bytes]:
     }
 
 
+def selfcal_header(model: int, frozen: bool, initial_us: int, window: int, clip: int,
+                   noise: int) -> bytes:
+    """fuzz_selfcal.c's config byte, start bias, window, clip and noise."""
+    return bytes((model | (4 if frozen else 0),)) + struct.pack("<iHHH", initial_us, window - 1,
+                                                                 clip - 1, noise)
+
+
+def selfcal_stride(raw: tuple[int, ...], usable: bool = True) -> bytes:
+    return bytes((0 | (4 if usable else 0),)) + struct.pack("<7i", *raw)
+
+
+def selfcal_drift(delta_us: int, usable: bool = True) -> bytes:
+    """The previous stride again, with t_flight + delta and t_stance - delta."""
+    return bytes((8 | (4 if usable else 0),)) + struct.pack("<h", delta_us)
+
+
+def selfcal_command(action: int, value: int = 0) -> bytes:
+    op = bytes((2 | (action << 2),))
+    return op + (struct.pack("<i", value) if action == 4 else b"")
+
+
+def selfcal_seeds() -> dict[str, bytes]:
+    typical = (400000, 150000, 19000, 9000, 150000, 19000, 9000)
+    biased = (402500, 147500, 19000, 9000, 147500, 19000, 9000)  # 2.5 ms of bias
+    drift = b"".join(selfcal_drift(d) for d in (40, -25, 10, 0, -60, 35) * 4)
+    updates = b"".join(bytes((1 | 4,)) + struct.pack("<i", e)
+                       for e in (300, -299, 32767, -32768, 2**31 - 1, -2**31, 0, 1))
+    commands = b"".join(selfcal_command(a, v) for a, v in
+                        ((2, 0), (1, 0), (4, 1234), (0, 0), (3, 0), (4, -2**31), (1, 0)))
+    extremes = (-2**31, 2**31 - 1, 0, -1, 2**31 - 1, 1, -2**31)
+    correct = bytes((3, 255)) + struct.pack("<7i", *extremes)
+    return {
+        "learning_drift": selfcal_header(1, False, 0, 16, 5000, 300) + selfcal_stride(biased)
+        + drift + selfcal_stride(biased, usable=False) + drift,
+        "default_strides": selfcal_header(0, False, -800, 64, 3000, 300)
+        + selfcal_stride(typical) + selfcal_stride(biased) + drift,
+        "commands": selfcal_header(1, True, 1500, 8, 1000, 200) + updates + commands + updates
+        + selfcal_stride(biased) + drift,
+        "four_input": selfcal_header(2, False, 700, 1, 1, 0) + selfcal_stride(typical)
+        + commands + correct,
+        "extremes": selfcal_header(1, False, 2**31 - 1, 1024, 32767, 32767)
+        + selfcal_stride(extremes) + correct + updates + selfcal_stride(extremes),
+    }
+
+
 def msgpack_seeds() -> dict[str, bytes]:
     frames = {
         "leg_command": can.Message(arbitration_id=LEG_COMMAND, data=bytes(range(8)),
@@ -106,7 +161,7 @@ def msgpack_seeds() -> dict[str, bytes]:
 
 def main() -> None:
     sets = {"can_rx": can_rx_seeds(), "contact": contact_seeds(), "mlp": mlp_seeds(),
-            "msgpack": msgpack_seeds()}
+            "msgpack": msgpack_seeds(), "selfcal": selfcal_seeds()}
     for harness, seeds in sets.items():
         d = CORPUS / harness
         d.mkdir(parents=True, exist_ok=True)

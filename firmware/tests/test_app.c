@@ -1,5 +1,6 @@
 /* The node application: leg command checks, unknown frames, heartbeat, estimate frames at
- * liftoff (decoded with the generated unpack), TX drops, stuck switch, lost edges. */
+ * liftoff (decoded with the generated unpack), TX drops, stuck switch, lost edges, the
+ * timing-bias frames and commands. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -24,6 +25,9 @@ typedef struct {
 
 static bus_t bus;
 static ss_app_t app;
+/* The linked model with self-calibration off, whatever the linked model can do: the estimate is
+ * then ss_mlp_infer of the raw durations. */
+static ss_model_t model;
 
 static bool fake_send(void *ctx, const ss_can_frame_t *f)
 {
@@ -53,8 +57,10 @@ static int setup(void **state)
 {
     (void)state;
     memset(&bus, 0, sizeof bus);
+    model = ss_model_default;
+    model.selfcal_window = 0;
     const ss_app_config_t cfg = config();
-    assert_true(ss_app_init(&app, &ss_model_default, &cfg));
+    assert_true(ss_app_init(&app, &model, &cfg));
     return 0;
 }
 
@@ -93,6 +99,12 @@ static const uint8_t k_cmd_py_2[8] = {0x20, 0x4E, 0x28, 0x23, 0x04, 0x00, 0x02, 
 static const uint8_t k_cmd_py_0[8] = {0x38, 0x4A, 0x1C, 0x25, 0x00, 0x00, 0x01, 0x59};
 /* py: APEX_ESTIMATE {"Xdot": 1.573, "Y": 1.1983, "Stride": 1, "Status": 0} counter=0 */
 static const uint8_t k_est_py[8] = {0x25, 0x06, 0xCF, 0x2E, 0x01, 0x00, 0x00, 0xF1};
+/* py: TIMING_BIAS_COMMAND {"Action": 2, "BiasSum": 0} counter=1 */
+static const uint8_t k_bias_freeze_py[8] = {0x02, 0x00, 0x00, 0x00, 0x00, 0x00, 0x01, 0xE1};
+/* py: TIMING_BIAS_COMMAND {"Action": 4, "BiasSum": 0.001234} counter=3 */
+static const uint8_t k_bias_set_py[8] = {0x04, 0xD2, 0x04, 0x00, 0x00, 0x00, 0x03, 0xD5};
+/* py: TIMING_BIAS {"BiasSum":-0.00025,"BiasStd":0.00012,"Strides":16,"Stride":7,"State":1} counter=5 */
+static const uint8_t k_bias_py[8] = {0x06, 0xFF, 0x78, 0x00, 0x10, 0x07, 0x51, 0x97};
 
 static ss_can_frame_t frame(uint32_t id, const uint8_t *data, uint8_t len)
 {
@@ -146,6 +158,12 @@ static void test_c_packs_checked_frames_like_python(void **state)
     assert_memory_equal(d, k_est_py, 8);
     const ss_can_frame_t f = leg_cmd(19000, 9500, 1); /* Stride 0 */
     assert_memory_equal(f.data, k_cmd_py_0, 8);
+    struct slipsense_timing_bias_t b = {.bias_sum = -250, .bias_std = 120, .strides = 16,
+                                        .stride = 7, .state = SS_SELFCAL_LEARNING, .counter = 5,
+                                        .crc = 0};
+    assert_int_equal(slipsense_timing_bias_pack(d, &b, sizeof d), 8);
+    d[7] = ss_frame_check_value(SLIPSENSE_TIMING_BIAS_FRAME_ID, d);
+    assert_memory_equal(d, k_bias_py, 8);
 }
 
 static void test_bad_crc_rejected(void **state)
@@ -340,16 +358,17 @@ static void test_estimate_frames_at_liftoff(void **state)
     while (bus.frames[before].id != SLIPSENSE_APEX_ESTIMATE_FRAME_ID) {
         before++;
     }
-    /* order: estimate, prediction, timing */
+    /* order: estimate, prediction, timing bias, timing */
     assert_int_equal(bus.frames[before].id, SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
     assert_int_equal(bus.frames[before + 1].id, SLIPSENSE_APEX_PREDICTION_FRAME_ID);
-    assert_int_equal(bus.frames[before + 2].id, SLIPSENSE_PHASE_TIMING_FRAME_ID);
+    assert_int_equal(bus.frames[before + 2].id, SLIPSENSE_TIMING_BIAS_FRAME_ID);
+    assert_int_equal(bus.frames[before + 3].id, SLIPSENSE_PHASE_TIMING_FRAME_ID);
     assert_int_equal(bus.t_us[before], 1151000); /* sent in the poll that saw the liftoff */
 
     const int32_t raw[7] = {420000, 150000, 18000, 9000, 180000, 19000, 9500};
     int32_t out[4];
     uint8_t mst;
-    ss_mlp_infer(&ss_model_default, raw, out, &mst);
+    ss_mlp_infer(&model, raw, out, &mst);
     /* inside the trained region; whatever the consistency check says travels unchanged */
     assert_int_equal(mst & (uint8_t)~SS_MLP_STATUS_INCONSISTENT, 0);
 
@@ -379,7 +398,7 @@ static void test_estimate_frames_at_liftoff(void **state)
     assert_int_equal(est.stride, 2);
     assert_int_equal(est.counter, 1);
     const int32_t raw2[7] = {400000, 200000, 18000, 9000, 150000, 18000, 9000};
-    ss_mlp_infer(&ss_model_default, raw2, out, &mst);
+    ss_mlp_infer(&model, raw2, out, &mst);
     assert_int_equal(est.xdot, out[0]);
     assert_int_equal(est.y, out[1]);
 }
@@ -466,18 +485,18 @@ static void test_tx_dropped_counted(void **state)
     ss_app_config_t cfg = config();
     cfg.heartbeat_period_us = 10000000; /* no heartbeat inside the window of failures */
     cfg.stuck_timeout_us = 20000000;
-    ss_app_init(&app, &ss_model_default, &cfg);
+    ss_app_init(&app, &model, &cfg);
     ss_app_on_edge(&app, 1000, false);
     run_stride(401000, 601000);
     bus.fail = true;
-    run_stride(1001000, 1201000); /* estimate, prediction, timing: 3 drops */
-    assert_int_equal(app.counters.tx_dropped, 3);
+    run_stride(1001000, 1201000); /* estimate, prediction, timing bias, timing: 4 drops */
+    assert_int_equal(app.counters.tx_dropped, 4);
     bus.fail = false;
     poll(401000 + 10000000);
     struct slipsense_node_counters_t nc;
     const ss_can_frame_t *f = last_id(SLIPSENSE_NODE_COUNTERS_FRAME_ID);
     slipsense_node_counters_unpack(&nc, f->data, f->len);
-    assert_int_equal(nc.tx_dropped, 3);
+    assert_int_equal(nc.tx_dropped, 4);
     /* the counters still advanced: the receiver sees the gap */
     run_stride(1601000, 1801000);
     struct slipsense_apex_estimate_t est;
@@ -535,7 +554,7 @@ static void test_missing_edge_gap_gets_no_false_history(void **state)
 static void test_bad_model_runs_in_fault(void **state)
 {
     (void)state;
-    ss_model_t bad = ss_model_default;
+    ss_model_t bad = model;
     bad.n_inputs = 5;
     const ss_app_config_t cfg = config();
     assert_false(ss_app_init(&app, &bad, &cfg));
@@ -555,16 +574,354 @@ static void test_bad_config_refused(void **state)
     (void)state;
     ss_app_config_t cfg = config();
     cfg.send = NULL;
-    assert_false(ss_app_init(&app, &ss_model_default, &cfg));
+    assert_false(ss_app_init(&app, &model, &cfg));
     assert_int_equal(app.init_status, SS_APP_ERR_CONFIG);
     ss_app_poll(&app, 0); /* harmless */
     cfg = config();
     cfg.heartbeat_period_us = 0;
-    assert_false(ss_app_init(&app, &ss_model_default, &cfg));
+    assert_false(ss_app_init(&app, &model, &cfg));
     cfg = config();
     cfg.stuck_timeout_us = 0x80000000u;
-    assert_false(ss_app_init(&app, &ss_model_default, &cfg));
+    assert_false(ss_app_init(&app, &model, &cfg));
     assert_int_equal(bus.n, 0);
+}
+
+/* ---- timing bias ---- */
+
+/* The linked model with self-calibration on and known settings (its check's output need not be
+ * a bias: a reference filter fed the same inputs must agree with the node all the same). */
+static ss_model_t selfcal_model;
+
+static int setup_selfcal(void **state)
+{
+    (void)state;
+    memset(&bus, 0, sizeof bus);
+    selfcal_model = ss_model_default;
+    selfcal_model.selfcal_window = 8;
+    selfcal_model.selfcal_clip_us = 32767;
+    selfcal_model.selfcal_noise_us = 400;
+    const ss_app_config_t cfg = config();
+    assert_true(ss_app_init(&app, &selfcal_model, &cfg));
+    assert_int_equal(app.selfcal.state, SS_SELFCAL_LEARNING);
+    return 0;
+}
+
+static ss_can_frame_t bias_cmd(uint8_t action, int16_t bias_us, uint8_t counter)
+{
+    struct slipsense_timing_bias_command_t m = {.action = action, .bias_sum = bias_us,
+                                                .counter = counter, .crc = 0};
+    uint8_t d[8];
+    assert_int_equal(slipsense_timing_bias_command_pack(d, &m, sizeof d), 8);
+    d[7] = ss_frame_check_value(SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID, d);
+    return frame(SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID, d, 8);
+}
+
+static struct slipsense_timing_bias_t decode_bias(const ss_can_frame_t *f)
+{
+    assert_non_null(f);
+    check_crc(f);
+    struct slipsense_timing_bias_t m;
+    assert_int_equal(slipsense_timing_bias_unpack(&m, f->data, f->len), 0);
+    return m;
+}
+
+static struct slipsense_timing_bias_t last_bias(void)
+{
+    return decode_bias(last_id(SLIPSENSE_TIMING_BIAS_FRAME_ID));
+}
+
+/* rx that must be answered with exactly one TIMING_BIAS, sent at once */
+static struct slipsense_timing_bias_t command(ss_can_frame_t f)
+{
+    const unsigned before = bus.n;
+    assert_int_equal(rx(f), SS_RX_ACCEPTED);
+    assert_int_equal(bus.n, before + 1u);
+    return decode_bias(&bus.frames[before]);
+}
+
+static void refused_command(ss_can_frame_t f)
+{
+    const unsigned before = bus.n;
+    const uint32_t rejected = app.counters.cmd_rejected;
+    const ss_selfcal_t c = app.selfcal;
+    assert_int_equal(rx(f), SS_RX_REJECTED);
+    assert_int_equal(bus.n, before);
+    assert_int_equal(app.counters.cmd_rejected, rejected + 1u);
+    assert_int_equal(app.selfcal.bias_q8, c.bias_q8);
+    assert_int_equal(app.selfcal.n, c.n);
+    assert_int_equal(app.selfcal.state, c.state);
+}
+
+static void test_timing_bias_after_each_estimate(void **state)
+{
+    (void)state;
+    ss_app_on_edge(&app, 1000, false);
+    poll(1000);
+    uint32_t t = 1000;
+    for (uint8_t k = 0; k < 5u; k++) {
+        rx(leg_cmd(19000, 9500, (uint8_t)(k + 1u)));
+        run_stride(t + 400000, t + 580000);
+        t += 580000;
+    }
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 4); /* stride 0 has no history */
+    assert_int_equal(count_id(SLIPSENSE_TIMING_BIAS_FRAME_ID), 4);
+    unsigned seen = 0;
+    for (unsigned i = 0; i < bus.n; i++) {
+        if (bus.frames[i].id != SLIPSENSE_TIMING_BIAS_FRAME_ID) {
+            continue;
+        }
+        assert_int_equal(bus.frames[i - 1u].id, SLIPSENSE_APEX_PREDICTION_FRAME_ID);
+        assert_int_equal(bus.frames[i + 1u].id, SLIPSENSE_PHASE_TIMING_FRAME_ID);
+        struct slipsense_apex_prediction_t pred;
+        slipsense_apex_prediction_unpack(&pred, bus.frames[i - 1u].data, 8);
+        const struct slipsense_timing_bias_t b = decode_bias(&bus.frames[i]);
+        assert_int_equal(b.stride, pred.stride);
+        assert_int_equal(b.stride, seen + 1u);
+        assert_int_equal(b.counter, seen);
+        /* a model that cannot self-calibrate: the configured 0, nothing averaged */
+        assert_int_equal(b.state, SS_SELFCAL_UNAVAILABLE);
+        assert_int_equal(b.bias_sum, 0);
+        assert_int_equal(b.bias_std, 0xFFFF);
+        assert_int_equal(b.strides, 0);
+        seen++;
+    }
+    assert_int_equal(seen, 4);
+}
+
+static void test_selfcal_learns_from_clean_strides_only(void **state)
+{
+    (void)state;
+    ss_selfcal_t ref;
+    ss_selfcal_init(&ref, &selfcal_model, 0, false);
+    ss_app_on_edge(&app, 1000, false);
+    poll(1000);
+    /* strides 0..1 on the boot default command, then commands from stride 2 on; stride 5 has a
+     * bounce; stride 6 keeps stride 5's command (stale is fine) */
+    static const uint32_t t_flight[] = {400000, 410000, 405000, 395000, 402000, 398000, 401000,
+                                        404000};
+    static const uint32_t t_stance[] = {180000, 176000, 182000, 179000, 181000, 183000, 178000,
+                                        180500};
+    static const bool clean[] = {false, false, false, true, true, false, true, true};
+    uint32_t t = 1000, prev_stance = 0;
+    uint16_t prev_phi = 19000, prev_leg = 10000;
+    unsigned learned = 0;
+    for (uint8_t k = 0; k < 8u; k++) {
+        const uint16_t phi = (uint16_t)(18000u + 100u * k), leg = 9000;
+        if (k >= 2u && k != 6u) {
+            rx(leg_cmd(phi, leg, k));
+        }
+        const uint16_t used_phi = k < 2u ? 19000 : k == 6u ? 18500 : phi;
+        const uint16_t used_leg = k < 2u ? 10000 : leg;
+        const uint32_t td = t + t_flight[k], lo = td + t_stance[k];
+        ss_app_on_edge(&app, td, true);
+        if (k == 5u) {
+            ss_app_on_edge(&app, td + 1000, false); /* a bounce, dropped with its partner */
+            ss_app_on_edge(&app, td + 2000, true);
+        }
+        poll(td);
+        ss_app_on_edge(&app, lo, false);
+        poll(lo);
+        if (k > 0u) {
+            const int32_t raw[7] = {(int32_t)t_flight[k], (int32_t)t_stance[k], used_phi,
+                                    used_leg, (int32_t)prev_stance, prev_phi, prev_leg};
+            int32_t out[4];
+            uint8_t st;
+            ss_selfcal_estimate(&ref, &selfcal_model, raw, clean[k], out, &st);
+            learned += clean[k];
+            struct slipsense_apex_estimate_t est;
+            const ss_can_frame_t *f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+            slipsense_apex_estimate_unpack(&est, f->data, f->len);
+            assert_int_equal(est.stride, k);
+            assert_int_equal(est.xdot, out[0]);
+            assert_int_equal(est.y, out[1]);
+            assert_int_equal(est.status & (SS_MLP_STATUS_OUT_OF_REGION | SS_MLP_STATUS_SATURATED |
+                                           SS_MLP_STATUS_INCONSISTENT),
+                             st);
+            const struct slipsense_timing_bias_t b = last_bias();
+            assert_int_equal(b.stride, k);
+            assert_int_equal(b.state, SS_SELFCAL_LEARNING);
+            assert_int_equal(b.strides, learned);
+            assert_int_equal(b.bias_sum, ss_selfcal_bias_us(&ref));
+            assert_int_equal(b.bias_std, ss_selfcal_std_us(&ref));
+        }
+        t = lo;
+        prev_stance = t_stance[k];
+        prev_phi = used_phi;
+        prev_leg = used_leg;
+    }
+    assert_int_equal(learned, 4);
+    assert_int_equal(app.selfcal.n, 4);
+    assert_true(ss_selfcal_bias_us(&ref) != 0); /* it did move */
+    assert_int_equal(last_bias().bias_std, 200); /* 400 / sqrt(4) */
+}
+
+static void test_bias_commands_accepted(void **state)
+{
+    (void)state;
+    /* freeze, from the host's bytes; the answer carries the last estimated stride (none: 0) */
+    struct slipsense_timing_bias_t b =
+        command(frame(SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID, k_bias_freeze_py, 8));
+    assert_int_equal(b.state, SS_SELFCAL_FROZEN);
+    assert_int_equal(b.stride, 0);
+    assert_int_equal(b.counter, 0);
+    assert_int_equal(b.bias_sum, 0);
+    assert_int_equal(b.bias_std, 0xFFFF);
+    /* strides while frozen: nothing learned */
+    ss_app_on_edge(&app, 1000, false);
+    poll(1000);
+    uint32_t t = 1000;
+    for (uint8_t k = 0; k < 3u; k++) {
+        rx(leg_cmd(19000, 9500, (uint8_t)(k + 1u)));
+        run_stride(t + 400000, t + 580000);
+        t += 580000;
+    }
+    b = last_bias();
+    assert_int_equal(b.state, SS_SELFCAL_FROZEN);
+    assert_int_equal(b.strides, 0);
+    assert_int_equal(b.stride, 2);
+    /* learn: the next clean stride is averaged */
+    b = command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_LEARN_CHOICE, 0, 2));
+    assert_int_equal(b.state, SS_SELFCAL_LEARNING);
+    assert_int_equal(b.stride, 2);
+    rx(leg_cmd(19000, 9500, 4));
+    run_stride(t + 400000, t + 580000);
+    t += 580000;
+    assert_int_equal(last_bias().strides, 1);
+    const int32_t learned = app.selfcal.bias_q8;
+    /* set 1.234 ms, from the host's bytes: frozen, nothing averaged */
+    b = command(frame(SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID, k_bias_set_py, 8));
+    assert_int_equal(b.state, SS_SELFCAL_FROZEN);
+    assert_int_equal(b.bias_sum, 1234);
+    assert_int_equal(b.strides, 0);
+    assert_int_equal(b.bias_std, 0xFFFF);
+    assert_int_equal(b.stride, 3);
+    /* the next estimate is the network on the durations corrected by 1234 us */
+    rx(leg_cmd(18000, 9000, 5));
+    run_stride(t + 420000, t + 570000); /* T_f 420000, T_s 150000 */
+    t += 570000;
+    const int32_t fixed[7] = {420000 - 1234, 150000 + 1234, 18000, 9000, 180000 + 1234, 19000,
+                              9500};
+    int32_t out[4];
+    uint8_t st;
+    ss_mlp_infer(&selfcal_model, fixed, out, &st);
+    struct slipsense_apex_estimate_t est;
+    const ss_can_frame_t *f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    slipsense_apex_estimate_unpack(&est, f->data, f->len);
+    assert_int_equal(est.xdot, out[0]);
+    assert_int_equal(est.y, out[1]);
+    assert_int_equal(est.status, st);
+    assert_int_equal(last_bias().bias_sum, 1234);
+    /* query: the state as it is */
+    b = command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_QUERY_CHOICE, 999, 4));
+    assert_int_equal(b.state, SS_SELFCAL_FROZEN);
+    assert_int_equal(b.bias_sum, 1234);
+    assert_int_equal(b.stride, 4);
+    /* reset: the configured start value (0), learning, nothing averaged */
+    b = command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_RESET_CHOICE, 0, 5));
+    assert_int_equal(b.state, SS_SELFCAL_LEARNING);
+    assert_int_equal(b.bias_sum, 0);
+    assert_int_equal(b.strides, 0);
+    assert_true(learned != 0);
+    /* set clamps to +-20 ms; counters may jump anywhere but back to the last one */
+    b = command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE, -32768, 12));
+    assert_int_equal(b.bias_sum, -SS_SELFCAL_MAX_BIAS_US);
+    b = command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_QUERY_CHOICE, 0, 11));
+    assert_int_equal(app.counters.bias_cmd_accepted, 7);
+    assert_int_equal(app.counters.cmd_rejected, 0);
+    assert_int_equal(app.counters.cmd_accepted, 5); /* the leg commands, counted apart */
+}
+
+static void test_bias_commands_rejected(void **state)
+{
+    (void)state;
+    command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_FREEZE_CHOICE, 0, 1));
+    /* a repeated counter: the same frame again, or another action with it */
+    refused_command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_FREEZE_CHOICE, 0, 1));
+    refused_command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_LEARN_CHOICE, 0, 1));
+    /* bad check value: flipped Crc, flipped payload */
+    ss_can_frame_t f = bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_LEARN_CHOICE, 0, 2);
+    f.data[7] ^= 0x01;
+    refused_command(f);
+    f = bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE, 100, 2);
+    f.data[1] ^= 0x40;
+    refused_command(f);
+    /* unknown actions, with a right check value and a fresh counter */
+    refused_command(bias_cmd(5, 0, 2));
+    refused_command(bias_cmd(7, 0, 3));
+    /* short and overlong frames */
+    f = bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_LEARN_CHOICE, 0, 2);
+    f.len = 7;
+    refused_command(f);
+    f.len = 0;
+    refused_command(f);
+    f.len = 200;
+    refused_command(f);
+    assert_int_equal(app.selfcal.state, SS_SELFCAL_FROZEN);
+    assert_int_equal(app.counters.cmd_rejected, 9);
+    assert_int_equal(app.counters.bias_cmd_accepted, 1);
+    /* none of them used up counter 2 */
+    f.len = 8;
+    assert_int_equal(command(f).state, SS_SELFCAL_LEARNING);
+    poll(0);
+    struct slipsense_node_counters_t nc;
+    const ss_can_frame_t *c = last_id(SLIPSENSE_NODE_COUNTERS_FRAME_ID);
+    slipsense_node_counters_unpack(&nc, c->data, c->len);
+    assert_int_equal(nc.cmd_rejected, 9);
+}
+
+static void test_configured_bias(void **state)
+{
+    (void)state;
+    ss_app_config_t cfg = config();
+    cfg.timing_bias_us = SS_SELFCAL_MAX_BIAS_US + 1;
+    assert_false(ss_app_init(&app, &model, &cfg));
+    assert_int_equal(app.init_status, SS_APP_ERR_CONFIG);
+    cfg.timing_bias_us = -SS_SELFCAL_MAX_BIAS_US - 1;
+    assert_false(ss_app_init(&app, &model, &cfg));
+    cfg.timing_bias_us = -SS_SELFCAL_MAX_BIAS_US;
+    assert_true(ss_app_init(&app, &model, &cfg));
+    /* a model that cannot learn still applies the configured bias */
+    cfg.timing_bias_us = 1500;
+    cfg.timing_bias_frozen = true;
+    assert_true(ss_app_init(&app, &model, &cfg));
+    ss_app_on_edge(&app, 1000, false);
+    poll(1000);
+    rx(leg_cmd(19000, 9500, 1));
+    run_stride(401000, 581000);
+    rx(leg_cmd(18000, 9000, 2));
+    run_stride(1001000, 1151000);
+    const int32_t fixed[7] = {420000 - 1500, 150000 + 1500, 18000, 9000, 180000 + 1500, 19000,
+                              9500};
+    int32_t out[4];
+    uint8_t st;
+    ss_mlp_infer(&model, fixed, out, &st);
+    struct slipsense_apex_estimate_t est;
+    const ss_can_frame_t *f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    slipsense_apex_estimate_unpack(&est, f->data, f->len);
+    assert_int_equal(est.xdot, out[0]);
+    assert_int_equal(est.y, out[1]);
+    const struct slipsense_timing_bias_t b = last_bias();
+    assert_int_equal(b.bias_sum, 1500);
+    assert_int_equal(b.state, SS_SELFCAL_UNAVAILABLE);
+    /* a learning model started frozen at its configured value */
+    selfcal_model = ss_model_default;
+    selfcal_model.selfcal_window = 8;
+    selfcal_model.selfcal_clip_us = 1000;
+    assert_true(ss_app_init(&app, &selfcal_model, &cfg));
+    assert_int_equal(command(bias_cmd(0, 0, 0)).state, SS_SELFCAL_FROZEN);
+    assert_int_equal(last_bias().bias_sum, 1500);
+}
+
+static void test_bad_model_answers_unavailable(void **state)
+{
+    (void)state;
+    ss_model_t bad = model;
+    bad.selfcal_window = 2000;
+    const ss_app_config_t cfg = config();
+    assert_false(ss_app_init(&app, &bad, &cfg));
+    assert_int_equal(app.init_status, SS_MODEL_ERR_SELFCAL);
+    const struct slipsense_timing_bias_t b = command(bias_cmd(1, 0, 9));
+    assert_int_equal(b.state, SS_SELFCAL_UNAVAILABLE);
 }
 
 int main(void)
@@ -589,6 +946,12 @@ int main(void)
         cmocka_unit_test_setup(test_missing_edge_gap_gets_no_false_history, setup),
         cmocka_unit_test_setup(test_bad_model_runs_in_fault, setup),
         cmocka_unit_test_setup(test_bad_config_refused, setup),
+        cmocka_unit_test_setup(test_timing_bias_after_each_estimate, setup),
+        cmocka_unit_test_setup(test_selfcal_learns_from_clean_strides_only, setup_selfcal),
+        cmocka_unit_test_setup(test_bias_commands_accepted, setup_selfcal),
+        cmocka_unit_test_setup(test_bias_commands_rejected, setup_selfcal),
+        cmocka_unit_test_setup(test_configured_bias, setup),
+        cmocka_unit_test_setup(test_bad_model_answers_unavailable, setup),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -2,11 +2,12 @@
  *
  * A port (STM32F4, POSIX SIL node) provides a non-blocking CAN send function and calls:
  *   ss_app_on_edge    from the capture ISR, with the hardware timestamp (only pushes to a ring);
- *   ss_app_on_can_rx  for each received frame (main loop context);
+ *   ss_app_on_can_rx  for each received frame (main loop context); an accepted
+ *                     TIMING_BIAS_COMMAND is answered with TIMING_BIAS from here;
  *   ss_app_poll       from the main loop with the current time: turns edges into strides, runs
  *                     the estimator at each liftoff (APEX_ESTIMATE, APEX_PREDICTION,
- *                     PHASE_TIMING), sends NODE_STATUS + NODE_COUNTERS every heartbeat period and
- *                     checks for a stuck switch.
+ *                     TIMING_BIAS, PHASE_TIMING), sends NODE_STATUS + NODE_COUNTERS every
+ *                     heartbeat period and checks for a stuck switch.
  * All times are microseconds of one 32-bit wrapping clock. Frames are packed with the codec
  * generated from host/protocol/slipsense.dbc (firmware/gen/slipsense.h). */
 #ifndef SS_APP_H
@@ -19,6 +20,7 @@
 #include "ss_contact.h"
 #include "ss_mlp.h"
 #include "ss_ring.h"
+#include "ss_selfcal.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -45,7 +47,7 @@ extern "C" {
  * the timeout must leave a window (timeout, 2^31) for a poll to see the gap; at 2^31 - 1 there
  * was none and the stuck switch was never detected (found by firmware/fuzz/fuzz_contact). */
 #define SS_APP_MAX_STUCK_TIMEOUT_US 0x40000000u
-#define SS_APP_N_TX 5u /* frames the node sends, each with its own alive counter */
+#define SS_APP_N_TX 6u /* frames the node sends, each with its own alive counter */
 
 typedef struct {
     ss_can_send_fn send;
@@ -57,6 +59,9 @@ typedef struct {
     uint16_t default_phi_raw;     /* command used until the first LEG_COMMAND, 1e-4 rad */
     uint16_t default_leg_length_raw; /* 1e-4 m */
     uint16_t leg_length_max_raw;  /* the robot's free leg length L, 1e-4 m: longest command */
+    int32_t timing_bias_us;  /* configured bias sum: the start value, or the fixed one;
+                                within +-SS_SELFCAL_MAX_BIAS_US */
+    bool timing_bias_frozen; /* start frozen: apply timing_bias_us, learn only when told */
 } ss_app_config_t;
 
 /* Event counters since boot (sent modulo 256 in NODE_COUNTERS). */
@@ -65,8 +70,9 @@ typedef struct {
     uint32_t out_of_region;
     uint32_t rx_unknown;
     uint32_t tx_dropped;
-    uint32_t cmd_accepted;
+    uint32_t cmd_accepted;      /* LEG_COMMAND */
     uint32_t estimates;
+    uint32_t bias_cmd_accepted; /* TIMING_BIAS_COMMAND */
 } ss_app_counters_t;
 
 typedef struct {
@@ -76,8 +82,9 @@ typedef struct {
 
 /* Result of ss_app_on_can_rx. */
 typedef enum {
-    SS_RX_ACCEPTED = 0, /* a valid LEG_COMMAND, now the active command */
-    SS_RX_REJECTED,     /* a LEG_COMMAND that failed a check (counted in CmdRejected) */
+    SS_RX_ACCEPTED = 0, /* a valid LEG_COMMAND (now the active command) or TIMING_BIAS_COMMAND
+                           (acted on and answered) */
+    SS_RX_REJECTED,     /* one of those that failed a check (counted in CmdRejected) */
     SS_RX_IGNORED,      /* a frame of the DBC the node does not consume (e.g. another node's) */
     SS_RX_UNKNOWN,      /* an identifier not in the DBC (counted in RxUnknown) */
 } ss_rx_result_t;
@@ -107,7 +114,14 @@ typedef struct {
     uint32_t prev_t_lo_us; /* its liftoff: the next stride continues it if it starts there */
     uint32_t prev_t_stance_us;
     ss_leg_cmd_t prev_cmd;
+    uint8_t prev_cmd_status; /* td_cmd_status of the previous stride */
     uint8_t pending_status; /* stride status bits of strides sent without an estimate */
+
+    /* timing-bias self-calibration */
+    ss_selfcal_t selfcal;
+    uint8_t bias_stride;      /* the last estimated stride (TIMING_BIAS.Stride) */
+    bool have_bias_counter;
+    uint8_t bias_counter;     /* of the last accepted TIMING_BIAS_COMMAND */
 
     /* clock, heartbeat */
     bool started;
@@ -117,18 +131,20 @@ typedef struct {
     uint32_t next_heartbeat_us;
 
     uint8_t tx_counter[SS_APP_N_TX]; /* alive counters: estimate, prediction, timing, status,
-                                        counters */
+                                        counters, bias */
     ss_app_counters_t counters;
     uint8_t state;
 } ss_app_t;
 
 /* Defaults: debounce 5 ms, stuck timeout 2 s, heartbeat 100 ms, boot id 0, default command
- * phi 1.9 rad / leg length 1.0 m, L = 1.0 m; send must still be set. */
+ * phi 1.9 rad / leg length 1.0 m, L = 1.0 m, timing bias 0 and learning; send must still be
+ * set. */
 void ss_app_config_defaults(ss_app_config_t *cfg);
 
-/* true: ready. false: the config is bad (NULL send, zero heartbeat period, stuck timeout > 2^30;
- * the node stays silent) or the model fails ss_model_check (the node runs in FAULT state:
- * heartbeats only, no estimates); app->init_status says which. */
+/* true: ready. false: the config is bad (NULL send, zero heartbeat period, stuck timeout > 2^30,
+ * |timing_bias_us| > SS_SELFCAL_MAX_BIAS_US; the node stays silent) or the model fails
+ * ss_model_check (the node runs in FAULT state: heartbeats only, no estimates, TIMING_BIAS
+ * answers in state unavailable); app->init_status says which. */
 bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *cfg);
 
 /* ISR safe: pushes the edge to the ring (false: ring full, the edge is lost and counted). */

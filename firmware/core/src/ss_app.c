@@ -6,7 +6,7 @@
 #include "slipsense.h"
 #include "ss_crc8.h"
 
-enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_N };
+enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_N };
 _Static_assert(TX_N == SS_APP_N_TX, "one alive counter per sent frame");
 
 #define COUNTER_MASK 0x0Fu      /* 4-bit alive counters */
@@ -33,7 +33,9 @@ bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *
 {
     memset(app, 0, sizeof *app);
     if (cfg == NULL || cfg->send == NULL || cfg->heartbeat_period_us == 0u ||
-        cfg->stuck_timeout_us > SS_APP_MAX_STUCK_TIMEOUT_US) {
+        cfg->stuck_timeout_us > SS_APP_MAX_STUCK_TIMEOUT_US ||
+        cfg->timing_bias_us > SS_SELFCAL_MAX_BIAS_US ||
+        cfg->timing_bias_us < -SS_SELFCAL_MAX_BIAS_US) {
         app->state = SS_STATE_FAULT;
         app->init_status = SS_APP_ERR_CONFIG;
         return false;
@@ -46,8 +48,11 @@ bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *
     app->active.leg_length_raw = cfg->default_leg_length_raw;
     app->td_cmd = app->active;
     app->td_cmd_status = SS_STATUS_NO_CMD;
+    app->prev_cmd_status = SS_STATUS_NO_CMD;
     const ss_model_status_t st = ss_model_check(model);
     app->model_ok = (st == SS_MODEL_OK);
+    ss_selfcal_init(&app->selfcal, app->model_ok ? model : NULL, cfg->timing_bias_us,
+                    cfg->timing_bias_frozen);
     app->state = app->model_ok ? SS_STATE_WAITING : SS_STATE_FAULT;
     app->init_status = (int)st;
     return app->model_ok;
@@ -65,6 +70,9 @@ static void send(ss_app_t *app, uint32_t id, const uint8_t data[8], uint8_t len)
     f.id = id;
     f.len = len;
     memcpy(f.data, data, len);
+    if (app->cfg.send == NULL) {
+        return; /* init refused the config: the node stays silent */
+    }
     if (!app->cfg.send(app->cfg.send_ctx, &f)) {
         app->counters.tx_dropped++;
     }
@@ -75,6 +83,30 @@ static uint8_t next_counter(ss_app_t *app, unsigned which)
     const uint8_t c = app->tx_counter[which];
     app->tx_counter[which] = (uint8_t)((c + 1u) & COUNTER_MASK);
     return c;
+}
+
+static void send_checked(ss_app_t *app, uint32_t id, uint8_t data[8])
+{
+    data[7] = ss_frame_check_value(id, data); /* Crc is bits 56..63 of every checked frame */
+    send(app, id, data, 8u);
+}
+
+/* The self-calibration's state; stride is the stride whose update it includes. */
+static void send_bias(ss_app_t *app, uint8_t stride)
+{
+    const ss_selfcal_t *c = &app->selfcal;
+    uint8_t data[8];
+    struct slipsense_timing_bias_t m = {
+        .bias_sum = (int16_t)ss_selfcal_bias_us(c), /* within +-SS_SELFCAL_MAX_BIAS_US */
+        .bias_std = ss_selfcal_std_us(c),
+        .strides = (uint8_t)(c->n > 0xFFu ? 0xFFu : c->n),
+        .stride = stride,
+        .state = c->state,
+        .counter = next_counter(app, TX_BIAS),
+        .crc = 0,
+    };
+    (void)slipsense_timing_bias_pack(data, &m, sizeof data);
+    send_checked(app, SLIPSENSE_TIMING_BIAS_FRAME_ID, data);
 }
 
 /* ---- receive ---- */
@@ -130,15 +162,48 @@ static ss_rx_result_t rx_leg_command(ss_app_t *app, const ss_can_frame_t *frame)
     return SS_RX_ACCEPTED;
 }
 
+/* Accepted with length 8, the check value, a counter other than the last accepted one's (a
+ * repeated frame must not act twice: a second "set" after a "learn" would undo it) and a known
+ * action; then acted on and answered with TIMING_BIAS. */
+static ss_rx_result_t rx_bias_command(ss_app_t *app, const ss_can_frame_t *frame)
+{
+    struct slipsense_timing_bias_command_t m;
+    if (frame->len != SLIPSENSE_TIMING_BIAS_COMMAND_LENGTH ||
+        slipsense_timing_bias_command_unpack(&m, frame->data, frame->len) != 0 ||
+        m.crc != ss_frame_check_value(frame->id, frame->data) ||
+        (app->have_bias_counter && m.counter == app->bias_counter) ||
+        !slipsense_timing_bias_command_action_is_in_range(m.action)) {
+        return reject(app);
+    }
+    app->have_bias_counter = true;
+    app->bias_counter = m.counter;
+    switch (m.action) {
+    case SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_LEARN_CHOICE: ss_selfcal_learn(&app->selfcal); break;
+    case SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_FREEZE_CHOICE:
+        ss_selfcal_freeze(&app->selfcal);
+        break;
+    case SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_RESET_CHOICE: ss_selfcal_reset(&app->selfcal); break;
+    case SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE:
+        ss_selfcal_set(&app->selfcal, m.bias_sum);
+        break;
+    default: break; /* query: the answer below */
+    }
+    app->counters.bias_cmd_accepted++;
+    send_bias(app, app->bias_stride);
+    return SS_RX_ACCEPTED;
+}
+
 static bool in_dbc(uint32_t id)
 {
     switch (id) {
     case SLIPSENSE_SIM_CONTACT_EDGE_FRAME_ID:
     case SLIPSENSE_SIM_CLOCK_FRAME_ID:
     case SLIPSENSE_LEG_COMMAND_FRAME_ID:
+    case SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID:
     case SLIPSENSE_APEX_ESTIMATE_FRAME_ID:
     case SLIPSENSE_APEX_PREDICTION_FRAME_ID:
     case SLIPSENSE_PHASE_TIMING_FRAME_ID:
+    case SLIPSENSE_TIMING_BIAS_FRAME_ID:
     case SLIPSENSE_NODE_STATUS_FRAME_ID:
     case SLIPSENSE_NODE_COUNTERS_FRAME_ID:
     case SLIPSENSE_SIM_TRUTH_APEX_FRAME_ID:
@@ -155,7 +220,8 @@ ss_rx_result_t ss_app_on_can_rx(ss_app_t *app, const ss_can_frame_t *frame)
         return SS_RX_UNKNOWN;
     }
     if (frame->len > 8u) {
-        if (frame->id == SLIPSENSE_LEG_COMMAND_FRAME_ID) {
+        if (frame->id == SLIPSENSE_LEG_COMMAND_FRAME_ID ||
+            frame->id == SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID) {
             return reject(app);
         }
         app->counters.rx_unknown++;
@@ -163,6 +229,9 @@ ss_rx_result_t ss_app_on_can_rx(ss_app_t *app, const ss_can_frame_t *frame)
     }
     if (frame->id == SLIPSENSE_LEG_COMMAND_FRAME_ID) {
         return rx_leg_command(app, frame);
+    }
+    if (frame->id == SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID) {
+        return rx_bias_command(app, frame);
     }
     if (in_dbc(frame->id)) {
         return SS_RX_IGNORED; /* the SIL port consumes SIM_* itself; the rest is others' output */
@@ -194,12 +263,6 @@ static uint8_t stride_status(uint8_t flags)
     st |= (flags & SS_STRIDE_MISSING) ? SS_STATUS_MISSING : 0u;
     st |= (flags & SS_STRIDE_STUCK) ? SS_STATUS_STUCK : 0u;
     return st;
-}
-
-static void send_checked(ss_app_t *app, uint32_t id, uint8_t data[8])
-{
-    data[7] = ss_frame_check_value(id, data); /* Crc is bits 56..63 of every checked frame */
-    send(app, id, data, 8u);
 }
 
 static void send_estimate(ss_app_t *app, const ss_stride_t *s, const int32_t out[4],
@@ -246,7 +309,8 @@ static void send_timing(ss_app_t *app, const ss_stride_t *s)
 /* Estimate from the stride and the command latched at its touchdown. A 7-input model also needs
  * stride i-1, the stride that ended at this one's starting liftoff; without it (first stride, or
  * a gap) no estimate is sent, only PHASE_TIMING, and the stride's status bits wait for the next
- * estimate so that none is lost. */
+ * estimate so that none is lost. The timing-bias filter learns only from a clean stride whose
+ * commands (this one's and stride i-1's) were the controller's, not the boot default. */
 static void on_stride(ss_app_t *app, const ss_stride_t *s)
 {
     const uint32_t t_lo_before = s->t_td_us - s->t_flight_us;
@@ -259,9 +323,11 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
             duration_raw(app->prev_t_stance_us), app->prev_cmd.phi_raw,
             app->prev_cmd.leg_length_raw,
         };
+        const bool usable = stride_st == 0u &&
+                            ((app->td_cmd_status | app->prev_cmd_status) & SS_STATUS_NO_CMD) == 0u;
         int32_t out[SS_MLP_N_OUTPUTS];
         uint8_t mlp_status = 0;
-        (void)ss_mlp_infer(app->model, raw, out, &mlp_status);
+        (void)ss_selfcal_estimate(&app->selfcal, app->model, raw, usable, out, &mlp_status);
         if (mlp_status & SS_MLP_STATUS_OUT_OF_REGION) {
             app->counters.out_of_region++;
         }
@@ -270,6 +336,8 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
             (uint8_t)(mlp_status | stride_st | app->pending_status | app->td_cmd_status);
         app->pending_status = 0;
         send_estimate(app, s, out, status);
+        app->bias_stride = (uint8_t)(s->index & 0xFFu);
+        send_bias(app, app->bias_stride);
     } else {
         app->pending_status |= stride_st;
     }
@@ -278,6 +346,7 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
     app->prev_t_lo_us = s->t_lo_us;
     app->prev_t_stance_us = s->t_stance_us;
     app->prev_cmd = app->td_cmd;
+    app->prev_cmd_status = app->td_cmd_status;
 }
 
 static void drain_edges(ss_app_t *app)

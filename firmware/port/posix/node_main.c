@@ -47,6 +47,8 @@ typedef struct {
     long boot_id; /* -1: drawn at start */
     long debounce_us, stuck_timeout_us, heartbeat_us;
     double leg_length_m;
+    long timing_bias_us;
+    bool timing_bias_frozen;
     bool quiet;
 } node_options_t;
 
@@ -54,7 +56,8 @@ static void usage(FILE *out) {
     fprintf(out,
             "usage: slipsense_node [--bus SPEC] [--lockstep] [--edge-time arrival|frame]\n"
             "                      [--boot-id N] [--debounce-us US] [--stuck-timeout-us US]\n"
-            "                      [--heartbeat-us US] [--leg-length-m L] [--quiet] [--help]\n"
+            "                      [--heartbeat-us US] [--leg-length-m L] [--timing-bias-us US]\n"
+            "                      [--timing-bias-frozen] [--quiet] [--help]\n"
             "\n"
             "The slipsense firmware (core, application, the linked ss_model_default network) as a\n"
             "host process on a CAN bus, for software-in-the-loop runs. Runs until SIGINT/SIGTERM.\n"
@@ -76,6 +79,12 @@ static void usage(FILE *out) {
             "  --heartbeat-us US     NODE_STATUS/NODE_COUNTERS period (default 100000)\n"
             "  --leg-length-m L      the robot's free leg length: longest leg command accepted\n"
             "                        (default: the model header's, else the application's 1 m)\n"
+            "  --timing-bias-us US   the foot switch's timing bias: touchdown lateness plus\n"
+            "                        liftoff earliness, -20000..20000 us (default 0). Where the\n"
+            "                        self-calibration starts; with --timing-bias-frozen, or a\n"
+            "                        model that cannot self-calibrate, the fixed correction\n"
+            "  --timing-bias-frozen  start with the self-calibration frozen at --timing-bias-us;\n"
+            "                        TIMING_BIAS_COMMAND learn starts it (default: learning)\n"
             "  --quiet               no start/stop lines on stdout\n"
             "  --help                this text\n",
             SS_UDP_DEFAULT_GROUP, SS_UDP_DEFAULT_PORT);
@@ -102,6 +111,8 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
         {"stuck-timeout-us", required_argument, NULL, 's'},
         {"heartbeat-us", required_argument, NULL, 'H'},
         {"leg-length-m", required_argument, NULL, 'L'},
+        {"timing-bias-us", required_argument, NULL, 't'},
+        {"timing-bias-frozen", no_argument, NULL, 'f'},
         {"quiet", no_argument, NULL, 'q'},
         {"help", no_argument, NULL, 'h'},
         {NULL, 0, NULL, 0},
@@ -138,6 +149,13 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
             ok = end != optarg && *end == '\0' && o->leg_length_m > 0.0 && o->leg_length_m <= 6.5535;
             break;
         }
+        case 't':
+            ok = parse_long(optarg, -SS_SELFCAL_MAX_BIAS_US, SS_SELFCAL_MAX_BIAS_US,
+                            &o->timing_bias_us);
+            break;
+        case 'f':
+            o->timing_bias_frozen = true;
+            break;
         case 'q':
             o->quiet = true;
             break;
@@ -155,6 +173,7 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
                     : c == 'd' ? "debounce-us (0..10000000)"
                     : c == 's' ? "stuck-timeout-us (1..1073741824)"
                     : c == 'L' ? "leg-length-m (0 < L <= 6.5535)"
+                    : c == 't' ? "timing-bias-us (-20000..20000)"
                                : "heartbeat-us (1000..10000000)");
             return 2;
         }
@@ -223,7 +242,7 @@ static void on_stimulus(ss_app_t *app, const ss_can_frame_t *f, const node_optio
 }
 
 int main(int argc, char **argv) {
-    node_options_t o = {NULL, false, false, -1, -1, -1, -1, SS_NODE_LEG_LENGTH_M, false};
+    node_options_t o = {NULL, false, false, -1, -1, -1, -1, SS_NODE_LEG_LENGTH_M, 0, false, false};
     int rc = parse_options(argc, argv, &o);
     if (rc != 0) {
         return rc;
@@ -263,6 +282,8 @@ int main(int argc, char **argv) {
     if (cfg.default_leg_length_raw > cfg.leg_length_max_raw) {
         cfg.default_leg_length_raw = cfg.leg_length_max_raw;
     }
+    cfg.timing_bias_us = (int32_t)o.timing_bias_us;
+    cfg.timing_bias_frozen = o.timing_bias_frozen;
     static ss_app_t app;
     if (!ss_app_init(&app, &ss_model_default, &cfg)) {
         if (app.init_status == SS_APP_ERR_CONFIG) {

@@ -123,7 +123,8 @@ int main(void)
 {
     static const ss_clock_config_t clock_cfg = {SS_BOARD_HSE_HZ, SS_BOARD_SYSCLK_HZ,
                                                 SS_BOARD_READY_LOOPS};
-    static const uint16_t rx_ids[] = {SLIPSENSE_LEG_COMMAND_FRAME_ID};
+    static const uint16_t rx_ids[] = {SLIPSENSE_LEG_COMMAND_FRAME_ID,
+                                      SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID};
     ss_clock_status_t clk;
     char line[96];
 
@@ -159,7 +160,8 @@ int main(void)
     bool app_ok = ss_app_init(&g_app, &ss_model_default, &cfg);
 
     uint32_t can_status = ss_bxcan_init(&g_can, SS_CAN1, clk.pclk1_hz, SS_BOARD_CAN_BITRATE,
-                                        rx_ids, 1u, SS_BOARD_READY_LOOPS);
+                                        rx_ids, sizeof rx_ids / sizeof rx_ids[0],
+                                        SS_BOARD_READY_LOOPS);
     bool tim_ok = ss_tim2_init(SS_TIM2, clk.tim_apb1_hz, SS_BOARD_TICK_US);
     ss_text_init(&t, alive, sizeof alive);
     ss_text_str(&t, "init: app ");
