@@ -1,35 +1,49 @@
 /* ss_infer: run the firmware's fixed-point inference (ss_mlp_infer with the linked
- * ss_model_default) on raw input vectors. The firmware backend of `slipsense estimate` and the
+ * ss_model_default) on raw input vectors, or with --self-calibrate the node's whole stride path
+ * (ss_selfcal_estimate) on runs of strides. The firmware backend of `slipsense estimate` and the
  * reference side of the bit-exact tests. */
 #include <errno.h>
+#include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "model_default.h"
 #include "ss_mlp.h"
+#include "ss_selfcal.h"
 
 #define LINE_MAX_CHARS 512
+#define MAX_FIELDS (SS_MLP_MAX_INPUTS + 1u)
 
-static const char *const k_input_names[SS_MLP_MAX_INPUTS] = {
-    "t_flight", "t_stance", "phi_td", "leg_length_td",
+/* A line's fields: the run id (--self-calibrate only), then the raw inputs. */
+static const char *const k_field_names[MAX_FIELDS] = {
+    "run", "t_flight", "t_stance", "phi_td", "leg_length_td",
     "t_stance_prev", "phi_td_prev", "leg_length_td_prev",
 };
 
 static void usage(FILE *f)
 {
-    fputs("usage: ss_infer [--help] [--info]\n"
+    fputs("usage: ss_infer [--help] [--info] [--self-calibrate]\n"
           "\n"
           "Reads raw input vectors from stdin, one per line: 7 comma-separated int32 values\n"
           "t_flight,t_stance [us], phi_td [1e-4 rad], leg_length_td [1e-4 m], t_stance_prev [us],\n"
           "phi_td_prev [1e-4 rad], leg_length_td_prev [1e-4 m] (docs/fixedpoint.md). A four-input\n"
           "model uses the first four. Empty lines and lines starting with '#' are skipped.\n"
           "Writes one line per vector: out0,out1,out2,out3,status (xdot_i [0.001 m/s], y_i\n"
-          "[0.0001 m], xdot_next, y_next, APEX_ESTIMATE.Status bits 1 and 32).\n"
+          "[0.0001 m], xdot_next, y_next, APEX_ESTIMATE.Status bits 1, 32 and 128).\n"
           "Stops at the first malformed line with a message naming the line and field (exit 2).\n"
           "\n"
-          "  --help  this text\n"
-          "  --info  print the linked model's id, inputs, layer sizes and MACs, then exit\n",
+          "  --help            this text\n"
+          "  --info            print the linked model's id, inputs, layer sizes and MACs,\n"
+          "                    then exit\n"
+          "  --self-calibrate  each line is run,t_flight,...,leg_length_td_prev: a run id (any\n"
+          "                    integer) and the 7 raw inputs as measured. Consecutive lines of\n"
+          "                    one run are its strides in order; a new run id starts the\n"
+          "                    timing-bias filter again (0 us, learning). Each line goes\n"
+          "                    through the node's path (correction, check, filter update,\n"
+          "                    estimate; every stride usable) and gives\n"
+          "                    out0,out1,out2,out3,status,bias_us, bias_us the estimate after\n"
+          "                    this stride's update.\n",
           f);
 }
 
@@ -44,33 +58,46 @@ static int print_info(const ss_model_t *m)
     return 0;
 }
 
-/* Parse one CSV line into 7 int32; returns 0, or 1 with a message on stderr. */
-static int parse_line(char *line, unsigned long lineno, int32_t raw[SS_MLP_MAX_INPUTS])
+/* Parse one CSV line: with a run id (--self-calibrate, 8 fields: the id, any long long, then 7
+ * int32) or without (7 int32). Returns 0, or 1 with a message on stderr. */
+static int parse_line(char *line, unsigned long lineno, bool with_run, long long *run,
+                      int32_t raw[SS_MLP_MAX_INPUTS])
 {
+    const unsigned first = with_run ? 0u : 1u; /* index into k_field_names */
+    const unsigned n_fields = MAX_FIELDS - first;
     char *p = line;
-    for (unsigned k = 0; k < SS_MLP_MAX_INPUTS; k++) {
+    for (unsigned k = 0; k < n_fields; k++) {
+        const char *name = k_field_names[first + k];
         char *end = NULL;
         errno = 0;
         const long long v = strtoll(p, &end, 10);
         if (end == p) {
             fprintf(stderr, "ss_infer: line %lu: field %u (%s): expected an integer\n", lineno,
-                    k + 1u, k_input_names[k]);
+                    k + 1u, name);
             return 1;
         }
-        if (errno == ERANGE || v < INT32_MIN || v > INT32_MAX) {
-            fprintf(stderr, "ss_infer: line %lu: field %u (%s): %lld is outside int32\n", lineno,
-                    k + 1u, k_input_names[k], v);
+        const bool is_run = with_run && k == 0u;
+        if (errno == ERANGE || (!is_run && (v < INT32_MIN || v > INT32_MAX))) {
+            fprintf(stderr, "ss_infer: line %lu: field %u (%s): %.*s is outside %s\n", lineno,
+                    k + 1u, name, (int)(end - p), p, is_run ? "int64" : "int32");
             return 1;
         }
-        raw[k] = (int32_t)v;
+        if (is_run) {
+            *run = v;
+        } else {
+            raw[k - (with_run ? 1u : 0u)] = (int32_t)v;
+        }
         while (*end == ' ' || *end == '\t') {
             end++;
         }
-        const char want = (k + 1u < SS_MLP_MAX_INPUTS) ? ',' : '\0';
+        const char want = (k + 1u < n_fields) ? ',' : '\0';
         if (*end != want) {
-            fprintf(stderr, "ss_infer: line %lu: field %u (%s): %s\n", lineno, k + 1u,
-                    k_input_names[k],
-                    want == ',' ? "expected 7 comma-separated fields" : "trailing characters");
+            fprintf(stderr, "ss_infer: line %lu: field %u (%s): ", lineno, k + 1u, name);
+            if (want == ',') {
+                fprintf(stderr, "expected %u comma-separated fields\n", n_fields);
+            } else {
+                fprintf(stderr, "trailing characters\n");
+            }
             return 1;
         }
         p = end + 1;
@@ -81,6 +108,7 @@ static int parse_line(char *line, unsigned long lineno, int32_t raw[SS_MLP_MAX_I
 int main(int argc, char **argv)
 {
     const ss_model_t *model = &ss_model_default;
+    bool self_calibrate = false;
     for (int i = 1; i < argc; i++) {
         if (strcmp(argv[i], "--help") == 0 || strcmp(argv[i], "-h") == 0) {
             usage(stdout);
@@ -88,6 +116,10 @@ int main(int argc, char **argv)
         }
         if (strcmp(argv[i], "--info") == 0) {
             return print_info(model);
+        }
+        if (strcmp(argv[i], "--self-calibrate") == 0) {
+            self_calibrate = true;
+            continue;
         }
         fprintf(stderr, "ss_infer: unknown option %s\n", argv[i]);
         usage(stderr);
@@ -102,6 +134,9 @@ int main(int argc, char **argv)
 
     char line[LINE_MAX_CHARS];
     unsigned long lineno = 0;
+    ss_selfcal_t selfcal;
+    bool have_run = false;
+    long long last_run = 0;
     while (fgets(line, sizeof line, stdin) != NULL) {
         lineno++;
         size_t len = strlen(line);
@@ -117,14 +152,26 @@ int main(int argc, char **argv)
             continue;
         }
         int32_t raw[SS_MLP_MAX_INPUTS];
-        if (parse_line(line, lineno, raw) != 0) {
+        long long run = 0;
+        if (parse_line(line, lineno, self_calibrate, &run, raw) != 0) {
             return 2;
         }
         int32_t out[SS_MLP_N_OUTPUTS];
         uint8_t status = 0;
-        (void)ss_mlp_infer(model, raw, out, &status);
-        printf("%ld,%ld,%ld,%ld,%u\n", (long)out[0], (long)out[1], (long)out[2], (long)out[3],
-               (unsigned)status);
+        if (!self_calibrate) {
+            (void)ss_mlp_infer(model, raw, out, &status);
+            printf("%ld,%ld,%ld,%ld,%u\n", (long)out[0], (long)out[1], (long)out[2],
+                   (long)out[3], (unsigned)status);
+            continue;
+        }
+        if (!have_run || run != last_run) {
+            ss_selfcal_init(&selfcal, model, 0, false);
+            have_run = true;
+            last_run = run;
+        }
+        (void)ss_selfcal_estimate(&selfcal, model, raw, true, out, &status);
+        printf("%ld,%ld,%ld,%ld,%u,%ld\n", (long)out[0], (long)out[1], (long)out[2],
+               (long)out[3], (unsigned)status, (long)ss_selfcal_bias_us(&selfcal));
     }
     if (ferror(stdin)) {
         fprintf(stderr, "ss_infer: read error on stdin\n");
