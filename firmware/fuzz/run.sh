@@ -3,12 +3,12 @@
 # process each (no -jobs/-workers: libFuzzer's default single in-process worker). New inputs go to build/fuzz/corpus/<harness>/; the committed seeds
 # (firmware/fuzz/corpus/<harness>/) are read, never written. A crash, sanitizer report, broken
 # invariant or hang (-timeout) stops with the input saved as build/fuzz/artifacts/<harness>/.
-# Usage: firmware/fuzz/run.sh [harness...]     (default: all four)
+# Usage: firmware/fuzz/run.sh [harness...]     (default: all five)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 SECONDS_EACH=${FUZZ_SECONDS:-60}
 HARNESSES=("$@")
-[ ${#HARNESSES[@]} -gt 0 ] || HARNESSES=(can_rx contact mlp msgpack)
+[ ${#HARNESSES[@]} -gt 0 ] || HARNESSES=(can_rx contact mlp msgpack selfcal)
 
 cmake -S firmware/fuzz -B build/fuzz -DCMAKE_C_COMPILER=clang >/dev/null
 cmake --build build/fuzz -j 2 >/dev/null

@@ -17,7 +17,7 @@ from slipsense.binaries import source_root
 ROOT = source_root()
 FUZZ_SRC = ROOT / "firmware" / "fuzz"
 BUILD = ROOT / "build" / "fuzz"
-HARNESSES = ("can_rx", "contact", "mlp", "msgpack")
+HARNESSES = ("can_rx", "contact", "mlp", "msgpack", "selfcal")
 
 
 @pytest.fixture(scope="module")
