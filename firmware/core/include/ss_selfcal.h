@@ -42,7 +42,8 @@ typedef struct {
 
 /* Start from initial_us (clamped to +-SS_SELFCAL_MAX_BIAS_US), nothing averaged. UNAVAILABLE when
  * the model is NULL, has no check or selfcal_window is 0 (the configured bias is still applied);
- * else FROZEN if frozen, else LEARNING. */
+ * else FROZEN if frozen, else LEARNING, with the model's window, clip and noise (the last two
+ * clamped into ss_model_check's ranges). */
 void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_us, bool frozen);
 
 /* The estimate in whole microseconds: (bias_q8 + 128) >> 8, round half up. */

@@ -5,7 +5,7 @@
 #include <string.h>
 
 #define Q8_ONE 256
-#define MAX_BIAS_Q8 ((int64_t)SS_SELFCAL_MAX_BIAS_US * Q8_ONE)
+#define MAX_BIAS_Q8 (SS_SELFCAL_MAX_BIAS_US * Q8_ONE)
 
 static int32_t clamp_bias_us(int32_t us)
 {
@@ -14,9 +14,14 @@ static int32_t clamp_bias_us(int32_t us)
                                           : us;
 }
 
-static int32_t clamp_bias_q8(int64_t q8)
+static int32_t clamp_bias_q8(int32_t q8)
 {
-    return (int32_t)(q8 > MAX_BIAS_Q8 ? MAX_BIAS_Q8 : q8 < -MAX_BIAS_Q8 ? -MAX_BIAS_Q8 : q8);
+    return q8 > MAX_BIAS_Q8 ? MAX_BIAS_Q8 : q8 < -MAX_BIAS_Q8 ? -MAX_BIAS_Q8 : q8;
+}
+
+static int32_t clamp_i32(int32_t v, int32_t lo, int32_t hi)
+{
+    return v < lo ? lo : v > hi ? hi : v;
 }
 
 static int32_t sat32(int64_t v)
@@ -55,8 +60,9 @@ void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_u
         return;
     }
     c->window = model->selfcal_window;
-    c->clip_us = model->selfcal_clip_us;
-    c->noise_us = model->selfcal_noise_us;
+    /* ss_model_check's ranges, kept here too: then e * 256 and every step fit in 32 bits */
+    c->clip_us = clamp_i32(model->selfcal_clip_us, 0, SS_MODEL_SELFCAL_MAX_US);
+    c->noise_us = clamp_i32(model->selfcal_noise_us, 0, SS_MODEL_SELFCAL_MAX_US);
     c->state = frozen ? SS_SELFCAL_FROZEN : SS_SELFCAL_LEARNING;
 }
 
@@ -100,19 +106,19 @@ bool ss_selfcal_update(ss_selfcal_t *c, int32_t e_us, bool usable)
     if (c->state != SS_SELFCAL_LEARNING) {
         return false;
     }
-    const int64_t e = e_us;
-    if (!usable || e > c->clip_us || e < -(int64_t)c->clip_us) {
+    if (!usable || e_us > c->clip_us || e_us < -c->clip_us) {
         c->skipped++;
         return false;
     }
     if (c->n < c->window) {
         c->n++;
     }
-    /* e / n in 1/256 us, rounded half away from zero, so the Python reference can match it */
-    const int64_t n = c->n;
-    const int64_t v = e * Q8_ONE;
-    const int64_t step = v >= 0 ? (v + n / 2) / n : -((-v + n / 2) / n);
-    c->bias_q8 = clamp_bias_q8((int64_t)c->bias_q8 + step);
+    /* e / n in 1/256 us, rounded half away from zero, so the Python reference can match it;
+     * |e| <= 32767 keeps it in 32 bits (one SDIV on the M4, no library division) */
+    const int32_t n = c->n;
+    const int32_t v = e_us * Q8_ONE;
+    const int32_t step = v >= 0 ? (v + n / 2) / n : -((-v + n / 2) / n);
+    c->bias_q8 = clamp_bias_q8(c->bias_q8 + step);
     c->updates++;
     return true;
 }
