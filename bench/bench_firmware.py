@@ -73,12 +73,13 @@ def stride_records(n: int) -> str:
 
 
 def stride_path(elf: Path, n: int) -> tuple[float, float, float]:
-    """Instructions per ss_app_on_edge (the ISR's core call), per liftoff ss_app_poll, and of
-    that poll the share in ss_mlp_infer; the first two strides (no history yet) excluded by
+    """Instructions per ss_app_on_edge (the ISR's core call), per liftoff ss_app_poll (the
+    estimate, its frames and the self-calibration's learning step), and of that poll the share in
+    ss_mlp_infer_network (the three networks); the first two strides (no history yet) excluded by
     differencing two runs."""
     names = qemu.call_tree(elf, "ss_app_poll") + qemu.call_tree(elf, "ss_app_on_edge")
     ranges = qemu.symbol_ranges(elf, list(dict.fromkeys(names)))
-    infer = set(qemu.call_tree(elf, "ss_mlp_infer"))
+    infer = set(qemu.call_tree(elf, "ss_mlp_infer_network"))
     runs = [qemu.count_instructions(stride_records(k), elf, ranges) for k in (2, 2 + n)]
     def part(c: qemu.Counts, sel: set[str]) -> int:
         return sum(v.insns for name, v in c.ranges.items() if name in sel)
@@ -88,6 +89,21 @@ def stride_path(elf: Path, n: int) -> tuple[float, float, float]:
     d_poll = part(runs[1], poll) - part(runs[0], poll)
     d_inf = part(runs[1], infer) - part(runs[0], infer)
     return d_edge / (2 * n), d_poll / n, d_inf / n
+
+
+def selfcal_cost(elf: Path, n: int) -> float:
+    """Instructions per stride of the self-calibration's learning step (ss_selfcal_observe: the
+    bias network and the filter update, run once the estimate frames are out): the golden
+    runner's B records (estimate, then observe) minus its M records (the estimate's networks)
+    on the same inputs."""
+    rows = vectors(n).replace("M ", "B 0 ")
+    names = list(dict.fromkeys(qemu.call_tree(elf, "ss_selfcal_estimate")
+                               + qemu.call_tree(elf, "ss_selfcal_observe")))
+    both = qemu.count_instructions(rows, elf, qemu.symbol_ranges(elf, names))
+    plain = qemu.count_instructions(vectors(n), elf, qemu.symbol_ranges(
+        elf, qemu.call_tree(elf, "ss_mlp_infer")))
+    total = sum(c.insns for c in both.ranges.values())
+    return (total - sum(c.insns for c in plain.ranges.values())) / n
 
 
 def image_size(elf: Path) -> tuple[int, int]:
@@ -129,8 +145,12 @@ def main(argv: list[str] | None = None) -> None:
           f"inference, {ref.inner_per_mac / dsp.inner_per_mac:.2f}x in the inner loop")
     edge, poll, inf = stride_path(qemu.GOLDEN_ELF, 20)
     print(f"stride path (shipped core): ss_app_on_edge {edge:.0f} instr per edge; ss_app_poll at a "
-          f"liftoff {poll:.0f} instr (of which ss_mlp_infer {inf:.0f}); at 168 MHz and 1 cycle "
+          f"liftoff {poll:.0f} instr (of which the networks {inf:.0f}); at 168 MHz and 1 cycle "
           f"per instruction that poll is {poll / 168:.0f} us")
+    learn = selfcal_cost(qemu.GOLDEN_ELF, args.vectors)
+    print(f"self-calibration after the estimate frames (bias network + filter): {learn:.0f} "
+          f"instr per stride, {learn / 168:.0f} us at 168 MHz, outside the liftoff-to-estimate "
+          "time")
     flash, ram = image_size(qemu.need(qemu.FLASH_ELF, "firmware"))
     print(f"flash image slipsense.elf: flash {flash} B (budget 131072), "
           f"static RAM {ram} B incl. stack (budget 16384)")

@@ -149,18 +149,42 @@ def cmd_train_check(args: argparse.Namespace) -> int:
     card = resolve_card_path(args.model)
     if not card.is_file():
         raise CliError(f"{card}: model card not found")
+    selfcal = args.role == "self_calibration"
     try:
         ds = load_dataset(args.dataset)
-        check = CheckConfig(target=args.target, hidden=tuple(args.hidden),
-                            perturbation=args.perturbation, limit=args.limit_value,
-                            limit_quantile=args.limit_quantile,
-                            selfcal_window=args.selfcal_window, near_zero=args.near_zero)
+        check = CheckConfig(target="timing_bias" if selfcal else args.target,
+                            hidden=tuple(args.hidden), perturbation=args.perturbation,
+                            limit=None if selfcal else args.limit_value,
+                            limit_quantile=0.99 if selfcal else args.limit_quantile,
+                            selfcal_window=args.window if selfcal else 64,
+                            near_zero=args.near_zero)
         config = TrainConfig(hidden=args.hidden, max_epochs=args.epochs, batch_size=2048,
                              schedule="cosine", seed=args.seed)
-        train_check(card, ds, check, config, TYPICAL_SENSOR, progress=not args.quiet)
+        train_check(card, ds, check, config, TYPICAL_SENSOR, progress=not args.quiet,
+                    role=args.role)
     except (ValueError, ModelError) as exc:
         raise CliError(str(exc)) from None
     return 0
+
+
+def _small_network_args(p: argparse.ArgumentParser, hidden: list[int], epochs: int) -> None:
+    """The options train-check and train-selfcal share."""
+    p.add_argument("--model", required=True, help="card path (NAME.json) or committed name")
+    p.add_argument("--dataset", type=Path, default=DEFAULT_DATASET,
+                   help=f"dataset .npz, the model's own (default {DEFAULT_DATASET})")
+    p.add_argument("--hidden", type=_hidden, default=hidden,
+                   help=f"hidden widths of the network (default {','.join(map(str, hidden))})")
+    p.add_argument("--perturbation", type=float, default=0.01,
+                   help="training moves the durations by up to this much, non-dimensional time "
+                   "(default 0.01, 3.2 ms at L = 1 m)")
+    p.add_argument("--near-zero", type=float, default=0.0,
+                   help="fraction of training strides moved by at most a tenth of "
+                   "--perturbation: more accuracy where a converged calibration works "
+                   "(default 0)")
+    p.add_argument("--epochs", type=int, default=epochs,
+                   help=f"epochs, cosine schedule (default {epochs})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split and init (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _register_train_check(subparsers: argparse._SubParsersAction) -> None:
@@ -172,40 +196,35 @@ def _register_train_check(subparsers: argparse._SubParsersAction) -> None:
         description="The history inputs over-determine apex i (three durations for two "
         "unknowns), so they hold one residual. This trains a small network that measures it "
         "along --target and adds it to the card (NAME_check.pt, the card's 'consistency' "
-        "entry): estimates whose |residual| exceeds the limit get status bit 128. With the "
-        "default target timing_bias the residual is the switch's timing-bias sum, and the "
-        "check also drives the self-calibration (`slipsense estimate --self-calibrate`, the "
-        "firmware's filter; docs/estimator.md).",
+        "entry): estimates whose |residual| exceeds the limit get status bit 128.",
     )
-    p.add_argument("--model", required=True, help="card path (NAME.json) or committed name")
-    p.add_argument("--dataset", type=Path, default=DEFAULT_DATASET,
-                   help=f"dataset .npz, the model's own (default {DEFAULT_DATASET})")
+    _small_network_args(p, [32, 32], 60)
     p.add_argument("--target", choices=CHECK_TARGETS, default="timing_bias",
                    help="timing_bias: the bias sum of the three durations (flights longer, "
                    "stances shorter); or the one input the check reconstructs "
                    "(default timing_bias)")
-    p.add_argument("--hidden", type=_hidden, default=[32, 32],
-                   help="hidden widths of the check network (default 32,32)")
-    p.add_argument("--perturbation", type=float, default=0.01,
-                   help="training moves the target by up to this much, non-dimensional time; "
-                   "for timing_bias also the largest innovation the filter takes (default 0.01, "
-                   "3.2 ms at L = 1 m)")
-    p.add_argument("--selfcal-window", type=int, default=64,
-                   help="timing_bias: the most strides the self-calibration averages; after "
-                   "that it follows a drifting bias with this time constant (default 64)")
-    p.add_argument("--near-zero", type=float, default=0.0,
-                   help="fraction of training strides moved by at most a tenth of "
-                   "--perturbation: more accuracy where a converged self-calibration works "
-                   "(default 0)")
     p.add_argument("--limit", dest="limit_value", type=float, default=None,
                    help="flag above this |residual| (non-dimensional time; default: the "
                    "--limit-quantile of |residual| with the typical sensor)")
     p.add_argument("--limit-quantile", type=float, default=0.99,
                    help="quantile that sets the limit (default 0.99)")
-    p.add_argument("--epochs", type=int, default=60, help="epochs, cosine schedule (default 60)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the split and init (default 0)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_train_check)
+    p.set_defaults(func=cmd_train_check, role="consistency")
+
+    p = subparsers.add_parser(
+        "train-selfcal",
+        help="train a model's self-calibration network and add it to the model card",
+        description="The self-calibration learns the switch's timing bias (touchdown seen late "
+        "plus liftoff seen early) along a run: after each stride's estimate a network reads the "
+        "bias still left in the corrected durations, and a running average of it corrects the "
+        "next strides (`slipsense estimate --self-calibrate`, the firmware's ss_selfcal; "
+        "docs/estimator.md). This trains that network and adds it to the card (NAME_selfcal.pt, "
+        "the card's 'self_calibration' entry) with the filter's constants.",
+    )
+    _small_network_args(p, [96, 96], 400)
+    p.add_argument("--window", type=int, default=64,
+                   help="the most strides the filter averages; after that it follows a drifting "
+                   "bias with this time constant (default 64)")
+    p.set_defaults(func=cmd_train_check, role="self_calibration")
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:

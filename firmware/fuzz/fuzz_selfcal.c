@@ -2,11 +2,12 @@
  * innovations and commands, against a shadow filter written here from docs/firmware.md.
  *
  * Input: a config byte (bits 0..1 the model: 0 the linked ss_model_default as it is, 1 the same
- * with window, clip and noise from the input, 2 ss_model_four_input (no check), 3 the linked
+ * with window, clip and noise from the input (and its check as the bias network if it has none), 2 ss_model_four_input (no check), 3 the linked
  * model with self-calibration off; bit 2 start frozen), the start bias (int32, any value: init
  * clamps it), window, clip and noise (3 x uint16, mapped into their checked ranges), then ops
  * until the input ends:
- *   op & 3 == 0: one stride through ss_selfcal_estimate, usable = op bit 2; bit 3 repeats the
+ *   op & 3 == 0: one stride through ss_selfcal_estimate then ss_selfcal_observe, usable = op
+ *                bit 2; bit 3 repeats the
  *                previous stride with t_flight and t_stance moved by an int16 (a drifting
  *                bias), else 7 int32 raw inputs;
  *   op & 3 == 1: ss_selfcal_update with an int32 innovation, usable = op bit 2;
@@ -29,8 +30,9 @@
 typedef struct {
     int64_t bias_q8, initial_q8;
     uint32_t n, window;
-    int64_t clip;
+    int64_t clip, noise;
     uint8_t state;
+    uint32_t outliers;
     uint32_t updates, skipped;
 } shadow_t;
 
@@ -61,15 +63,23 @@ static void shadow_correct(const shadow_t *s, unsigned n_in, const int32_t raw[7
 }
 
 /* e / n rounded half away from zero, from quotient and remainder. */
-static void shadow_update(shadow_t *s, int64_t e, bool usable)
+static bool shadow_update(shadow_t *s, int64_t e, bool usable)
 {
     if (s->state != SS_SELFCAL_LEARNING) {
-        return;
+        return false;
     }
     if (!usable || e > s->clip || -e > s->clip) {
         s->skipped++;
-        return;
+        return false;
     }
+    if (s->n > 0u && s->noise > 0 && (e > 4 * s->noise || -e > 4 * s->noise)) {
+        if (++s->outliers < 8u) {
+            s->skipped++;
+            return false;
+        }
+        s->n = 0;
+    }
+    s->outliers = 0;
     s->n = s->n < s->window ? s->n + 1u : s->n;
     const int64_t mag = (e < 0 ? -e : e) * 256;
     int64_t q = mag / (int64_t)s->n;
@@ -78,6 +88,7 @@ static void shadow_update(shadow_t *s, int64_t e, bool usable)
     }
     s->bias_q8 = clamp64(s->bias_q8 + (e < 0 ? -q : q), -MAX_Q8, MAX_Q8);
     s->updates++;
+    return true;
 }
 
 static void shadow_command(shadow_t *s, unsigned action, int32_t value)
@@ -89,11 +100,13 @@ static void shadow_command(shadow_t *s, unsigned action, int32_t value)
     case 3:
         s->bias_q8 = s->initial_q8;
         s->n = 0;
+        s->outliers = 0;
         s->state = available ? SS_SELFCAL_LEARNING : s->state;
         break;
     case 4:
         s->bias_q8 = clamp64(value, -SS_SELFCAL_MAX_BIAS_US, SS_SELFCAL_MAX_BIAS_US) * 256;
         s->n = 0;
+        s->outliers = 0;
         s->state = available ? SS_SELFCAL_FROZEN : s->state;
         break;
     default: break;
@@ -117,6 +130,8 @@ static void check_invariants(const ss_selfcal_t *c, const shadow_t *s, bool avai
                   c->n, c->state, (long long)s->bias_q8, s->n, s->state);
     SS_FUZZ_CHECK(us == shadow_us(s), "bias %d us, shadow %lld", (int)us,
                   (long long)shadow_us(s));
+    SS_FUZZ_CHECK(c->outliers == s->outliers, "outliers %u, shadow %u", c->outliers,
+                  (unsigned)s->outliers);
     SS_FUZZ_CHECK(c->updates == s->updates && c->skipped == s->skipped,
                   "updates %u skipped %u, shadow %u %u", (unsigned)c->updates,
                   (unsigned)c->skipped, (unsigned)s->updates, (unsigned)s->skipped);
@@ -137,17 +152,15 @@ static void stride(ss_selfcal_t *c, shadow_t *s, const ss_model_t *m, const int3
     const unsigned n_in = check != NULL ? 7u : m->n_inputs;
     int32_t corr[7] = {0};
     uint8_t want_st = 0;
+    shadow_correct(s, n_in, raw, corr);
     if (check != NULL) {
-        shadow_correct(s, n_in, raw, corr);
         int32_t e = 0;
         uint8_t cst = 0;
         SS_FUZZ_CHECK(ss_mlp_infer_network(check, corr, &e, &cst) == 0, "check refused");
         if (e > m->check_limit_us || e < -m->check_limit_us) {
             want_st |= SS_MLP_STATUS_INCONSISTENT;
         }
-        shadow_update(s, e, usable && (cst & SS_MLP_STATUS_OUT_OF_REGION) == 0u);
     }
-    shadow_correct(s, n_in, raw, corr);
     int32_t want[4];
     uint8_t net_st = 0;
     SS_FUZZ_CHECK(ss_mlp_infer_network(m, corr, want, &net_st) == 0, "network refused");
@@ -155,7 +168,7 @@ static void stride(ss_selfcal_t *c, shadow_t *s, const ss_model_t *m, const int3
 
     int32_t out[4];
     uint8_t st = 0xFFu;
-    SS_FUZZ_CHECK(ss_selfcal_estimate(c, m, raw, usable, out, &st) == 0, "estimate refused");
+    SS_FUZZ_CHECK(ss_selfcal_estimate(c, m, raw, out, &st) == 0, "estimate refused");
     SS_FUZZ_CHECK(st == want_st, "status 0x%x, want 0x%x", st, want_st);
     SS_FUZZ_CHECK((st & ~(SS_MLP_STATUS_OUT_OF_REGION | SS_MLP_STATUS_SATURATED |
                           SS_MLP_STATUS_INCONSISTENT)) == 0u,
@@ -167,6 +180,19 @@ static void stride(ss_selfcal_t *c, shadow_t *s, const ss_model_t *m, const int3
                       (int)want[k]);
         SS_FUZZ_CHECK(out[k] >= lo && out[k] <= hi, "output %u = %d", k, (int)out[k]);
     }
+
+    /* then learning from it: the bias network on the same corrected inputs */
+    const ss_model_t *net = m->selfcal_net;
+    const bool learns = net != NULL && s->state == SS_SELFCAL_LEARNING;
+    bool want_update = false;
+    if (learns) {
+        shadow_correct(s, 7u, raw, corr);
+        int32_t e = 0;
+        uint8_t nst = 0;
+        SS_FUZZ_CHECK(ss_mlp_infer_network(net, corr, &e, &nst) == 0, "bias network refused");
+        want_update = shadow_update(s, e, usable && (nst & SS_MLP_STATUS_OUT_OF_REGION) == 0u);
+    }
+    SS_FUZZ_CHECK(ss_selfcal_observe(c, m, raw, usable) == want_update, "observe");
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
@@ -184,6 +210,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     case 0: model = ss_model_default; break;
     case 1:
         model = ss_model_default;
+        if (model.selfcal_net == NULL) {
+            model.selfcal_net = model.check; /* any 7-input, 1-output network will do */
+        }
         model.selfcal_window = (uint16_t)window;
         model.selfcal_clip_us = (int32_t)clip;
         model.selfcal_noise_us = (int32_t)noise;
@@ -195,7 +224,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         break;
     }
     SS_FUZZ_CHECK(ss_model_check(&model) == SS_MODEL_OK, "model refused");
-    const bool available = model.check != NULL && model.selfcal_window > 0u;
+    const bool available = model.selfcal_net != NULL && model.selfcal_window > 0u;
     const bool frozen = (cfg & 4u) != 0u;
 
     ss_selfcal_t c;
@@ -205,6 +234,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     s.bias_q8 = s.initial_q8;
     s.window = available ? model.selfcal_window : 0u;
     s.clip = available ? model.selfcal_clip_us : 0;
+    s.noise = available ? model.selfcal_noise_us : 0;
     s.state = !available ? SS_SELFCAL_UNAVAILABLE
               : frozen   ? SS_SELFCAL_FROZEN
                          : SS_SELFCAL_LEARNING;
@@ -232,7 +262,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         case 1: {
             const int32_t e = take_i32(&in);
             const uint32_t before = s.updates;
-            shadow_update(&s, e, usable);
+            (void)shadow_update(&s, e, usable);
             SS_FUZZ_CHECK(ss_selfcal_update(&c, e, usable) == (s.updates != before),
                           "update result for e %d", (int)e);
             break;

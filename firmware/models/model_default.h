@@ -7,11 +7,11 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_DEFAULT_ID 0xA6E1u
+#define SS_MODEL_DEFAULT_ID 0x4D74u
 #define SS_MODEL_DEFAULT_N_INPUTS 7u
 #define SS_MODEL_DEFAULT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_DEFAULT_GRAVITY_MPS2 9.81
-#define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1708 /* consistency check on t_stance_prev */
+#define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1386 /* consistency check on timing_bias */
 #define SS_MODEL_DEFAULT_BETA 25.0 /* SLIP params.beta */
 #define SS_MODEL_DEFAULT_C_PHI 0.02 /* SLIP params.c_phi */
 #define SS_MODEL_DEFAULT_C_ZETA 0.2 /* SLIP params.c_zeta */

@@ -404,6 +404,7 @@ static void test_check_selfcal_fields(void **state)
     (void)state;
     ss_model_t m = ss_model_default;
     assert_non_null(m.check);
+    m.selfcal_net = m.check; /* any 7-input, 1-output network, whatever the linked model has */
     m.selfcal_window = 0;
     m.selfcal_clip_us = -5; /* unused at window 0 */
     m.selfcal_noise_us = INT32_MIN;
@@ -430,19 +431,36 @@ static void test_check_selfcal_fields(void **state)
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
     m.selfcal_noise_us = 300;
     assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
-    m.check = NULL; /* the innovation comes from the check */
+    /* the bias network is what the filter needs; the check is not */
+    const ss_model_t *net = m.selfcal_net;
+    m.check = NULL;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.selfcal_net = NULL;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
-    /* the check itself never self-calibrates */
+    /* the bias network: 7 inputs, one output, nothing under it */
+    ss_model_t bad = *net;
+    bad.selfcal_window = 4;
+    bad.selfcal_clip_us = 100;
+    bad.selfcal_net = net;
+    m.selfcal_net = &bad;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    bad = *net;
+    bad.n_inputs = 4;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    m.selfcal_net = &ss_model_default; /* four outputs, and a check under it */
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    /* nor does the check self-calibrate */
     ss_model_t check = *ss_model_default.check;
     check.selfcal_window = 4;
     check.selfcal_clip_us = 100;
+    check.selfcal_net = net;
     m = ss_model_default;
     m.selfcal_window = 0;
     m.check = &check;
-    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_CHECK);
     assert_string_equal(ss_model_status_str(SS_MODEL_ERR_SELFCAL),
-                        "selfcal_window without a check or above 1024, clip or noise out of "
-                        "range");
+                        "selfcal_window without a selfcal_net or above 1024, clip or noise out of "
+                        "range, or a selfcal_net not 7 inputs or nested");
 }
 
 /* One network without its check: the estimate of ss_mlp_infer minus INCONSISTENT, and a check

@@ -1,7 +1,7 @@
 /* Timing-bias self-calibration: the filter's integer arithmetic worked out by hand, the commands,
- * the input correction at the int32 edges, ss_selfcal_estimate against ss_mlp_infer on a model
- * that cannot self-calibrate, and a constant bias learned through a hand-made check network whose
- * output is the bias left in its inputs. */
+ * the input correction at the int32 edges, ss_selfcal_estimate against ss_mlp_infer, and a
+ * constant bias learned by ss_selfcal_observe through a hand-made network whose output is the bias
+ * left in its inputs. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -78,6 +78,7 @@ static int nets_setup(void **state)
     }
     est_net.check = &check_net;
     est_net.check_limit_us = 100;
+    est_net.selfcal_net = &check_net; /* the same hand-made network measures the bias */
     est_net.selfcal_window = 16;
     est_net.selfcal_clip_us = 5000;
     est_net.selfcal_noise_us = 400;
@@ -112,13 +113,13 @@ static void test_init_states_and_clamp(void **state)
     ss_selfcal_init(&c, &est_net, -50000, true);
     assert_int_equal(c.state, SS_SELFCAL_FROZEN);
     assert_int_equal(ss_selfcal_bias_us(&c), -SS_SELFCAL_MAX_BIAS_US);
-    /* no check, window 0, no model: unavailable, the configured bias still applied */
+    /* no bias network, window 0, no model: unavailable, the configured bias still applied */
     ss_selfcal_init(&c, &plain_default, 1500, false);
     assert_int_equal(c.state, SS_SELFCAL_UNAVAILABLE);
     assert_int_equal(ss_selfcal_bias_us(&c), 1500);
-    ss_model_t no_check = est_net;
-    no_check.check = NULL;
-    ss_selfcal_init(&c, &no_check, 0, false);
+    ss_model_t no_net = est_net;
+    no_net.selfcal_net = NULL;
+    ss_selfcal_init(&c, &no_net, 0, false);
     assert_int_equal(c.state, SS_SELFCAL_UNAVAILABLE);
     ss_selfcal_init(&c, NULL, -7, true);
     assert_int_equal(c.state, SS_SELFCAL_UNAVAILABLE);
@@ -219,6 +220,42 @@ static void test_clipped_and_unusable_innovations_skipped(void **state)
     assert_int_equal(c.n, 2);
     assert_int_equal(c.bias_q8, 1000 * 256 - 1000 * 128);
     assert_int_equal(c.updates, 2);
+}
+
+static void test_outliers_are_gated_and_a_moved_bias_reacquired(void **state)
+{
+    (void)state;
+    ss_selfcal_t c = learning(64, 5000, 100); /* gate 4 x 100 = 400 us */
+    assert_true(ss_selfcal_update(&c, 4000, true)); /* n = 0: no gate yet */
+    assert_int_equal(ss_selfcal_bias_us(&c), 4000);
+    assert_true(ss_selfcal_update(&c, 400, true)); /* at the gate: taken */
+    assert_int_equal(ss_selfcal_bias_us(&c), 4200);
+    for (unsigned k = 1; k < SS_SELFCAL_REACQUIRE; k++) {
+        assert_false(ss_selfcal_update(&c, -401, true));
+        assert_int_equal(c.outliers, k);
+    }
+    assert_int_equal(ss_selfcal_bias_us(&c), 4200);
+    assert_int_equal(c.n, 2);
+    assert_int_equal(c.skipped, SS_SELFCAL_REACQUIRE - 1u);
+    /* an unusable or clipped stride neither counts nor breaks the run */
+    assert_false(ss_selfcal_update(&c, -401, false));
+    assert_false(ss_selfcal_update(&c, 5001, true));
+    assert_int_equal(c.outliers, SS_SELFCAL_REACQUIRE - 1u);
+    /* the eighth in a row: the bias moved; the average starts again from this stride */
+    assert_true(ss_selfcal_update(&c, -3000, true));
+    assert_int_equal(c.n, 1);
+    assert_int_equal(c.outliers, 0);
+    assert_int_equal(ss_selfcal_bias_us(&c), 1200);
+    /* an innovation inside the gate ends a run of outliers */
+    assert_false(ss_selfcal_update(&c, 900, true));
+    assert_false(ss_selfcal_update(&c, 900, true));
+    assert_true(ss_selfcal_update(&c, 100, true));
+    assert_int_equal(c.outliers, 0);
+    assert_int_equal(c.n, 2);
+    /* noise 0: no gate */
+    c = learning(64, 5000, 0);
+    assert_true(ss_selfcal_update(&c, 10, true));
+    assert_true(ss_selfcal_update(&c, 4000, true));
 }
 
 static void test_frozen_and_unavailable_do_not_learn(void **state)
@@ -342,7 +379,7 @@ static void test_correct_saturates_at_int32(void **state)
     assert_int_equal(v[4], 170000);
 }
 
-/* ---- one stride through the whole path ---- */
+/* ---- one stride: the estimate, then learning from it ---- */
 
 static uint32_t lcg_state = 7u;
 static uint32_t lcg(void)
@@ -378,7 +415,8 @@ static void test_estimate_is_infer_without_selfcal(void **state)
         random_inputs(m, raw, n);
         int32_t out[4], want[4];
         uint8_t st = 0xFF, want_st = 0xFF;
-        assert_int_equal(ss_selfcal_estimate(&c, m, raw, true, out, &st), 0);
+        assert_int_equal(ss_selfcal_estimate(&c, m, raw, out, &st), 0);
+        assert_false(ss_selfcal_observe(&c, m, raw, true));
         assert_int_equal(ss_mlp_infer(m, raw, want, &want_st), 0);
         assert_memory_equal(out, want, sizeof out);
         assert_int_equal(st, want_st);
@@ -400,7 +438,7 @@ static void test_estimate_is_infer_without_selfcal(void **state)
         fixed[4] = raw[4] < INT32_MIN + 850 ? INT32_MIN : raw[4] - 850;
         int32_t out[4], want[4];
         uint8_t st = 0, want_st = 0;
-        ss_selfcal_estimate(&c, m, raw, true, out, &st);
+        ss_selfcal_estimate(&c, m, raw, out, &st);
         ss_mlp_infer(m, fixed, want, &want_st);
         assert_memory_equal(out, want, sizeof out);
         assert_int_equal(st, want_st);
@@ -412,6 +450,7 @@ static void test_estimate_on_models_without_a_check(void **state)
     (void)state;
     ss_model_t plain = est_net;
     plain.check = NULL;
+    plain.selfcal_net = NULL;
     plain.selfcal_window = 0;
     assert_int_equal(ss_model_check(&plain), SS_MODEL_OK);
     ss_selfcal_t c;
@@ -419,7 +458,7 @@ static void test_estimate_on_models_without_a_check(void **state)
     const int32_t raw[7] = {400300, 179700, 0, 0, 179500, 0, 0};
     int32_t out[4];
     uint8_t st = 0xFF;
-    assert_int_equal(ss_selfcal_estimate(&c, &plain, raw, true, out, &st), 0);
+    assert_int_equal(ss_selfcal_estimate(&c, &plain, raw, out, &st), 0);
     assert_int_equal(out[0], 200); /* 400300 - 100 - 400000 */
     assert_int_equal(out[1], 0);   /* -200 clamped to the Y range */
     assert_int_equal(out[2], -400);
@@ -428,7 +467,7 @@ static void test_estimate_on_models_without_a_check(void **state)
     plain.n_inputs = 4;
     assert_int_equal(ss_model_check(&plain), SS_MODEL_OK);
     const int32_t raw4[4] = {400300, 180000, 0, 0};
-    assert_int_equal(ss_selfcal_estimate(&c, &plain, raw4, true, out, &st), 0);
+    assert_int_equal(ss_selfcal_estimate(&c, &plain, raw4, out, &st), 0);
     assert_int_equal(out[0], 200);
     assert_int_equal(out[1], 100);
     assert_int_equal(out[2], 0);
@@ -440,20 +479,22 @@ static void test_constant_bias_is_learned(void **state)
     const int32_t bias = 3000;
     ss_selfcal_t c;
     ss_selfcal_init(&c, &est_net, 0, false);
-    /* the first stride: all of the innovation, and the estimator already gets corrected inputs */
+    /* the first stride: estimated with the estimate before it, then all of the innovation */
     const int32_t raw[7] = {TRUE_FLIGHT_US + bias, TRUE_STANCE_US - bias, 19000, 9000,
                             TRUE_STANCE_US - bias, 19000, 9000};
     int32_t out[4];
     uint8_t st = 0;
-    assert_int_equal(ss_selfcal_estimate(&c, &est_net, raw, true, out, &st), 0);
-    assert_int_equal(st, SS_MLP_STATUS_INCONSISTENT); /* e = 3000 > 100 */
+    assert_int_equal(ss_selfcal_estimate(&c, &est_net, raw, out, &st), 0);
+    assert_int_equal(st & SS_MLP_STATUS_INCONSISTENT, SS_MLP_STATUS_INCONSISTENT); /* e 3000 */
+    assert_int_equal(out[0], bias);
+    assert_int_equal(ss_selfcal_bias_us(&c), 0);
+    assert_true(ss_selfcal_observe(&c, &est_net, raw, true));
     assert_int_equal(ss_selfcal_bias_us(&c), bias);
     assert_int_equal(c.n, 1);
+    ss_selfcal_estimate(&c, &est_net, raw, out, &st);
+    assert_int_equal(st, 0);
     assert_int_equal(out[0], 0);
     assert_int_equal(out[2], 0);
-    ss_selfcal_estimate(&c, &est_net, raw, true, out, &st);
-    assert_int_equal(st, 0);
-    assert_int_equal(ss_selfcal_bias_us(&c), bias);
 
     /* from a wrong start, with stride-to-stride noise on the flight: the average converges */
     ss_selfcal_init(&c, &est_net, -1500, false); /* e about 4500: inside the clip */
@@ -462,10 +503,12 @@ static void test_constant_bias_is_learned(void **state)
         int32_t r[7];
         memcpy(r, raw, sizeof r);
         r[0] += noise;
-        ss_selfcal_estimate(&c, &est_net, r, true, out, &st);
-        /* the estimator saw the inputs corrected by the estimate after this stride's update */
-        assert_int_equal(out[0], r[0] - ss_selfcal_bias_us(&c) - TRUE_FLIGHT_US);
-        assert_int_equal(out[2], raw[4] + ss_selfcal_bias_us(&c) - TRUE_STANCE_US);
+        const int32_t before = ss_selfcal_bias_us(&c);
+        ss_selfcal_estimate(&c, &est_net, r, out, &st);
+        /* the estimator saw the inputs corrected by the estimate before this stride */
+        assert_int_equal(out[0], r[0] - before - TRUE_FLIGHT_US);
+        assert_int_equal(out[2], raw[4] + before - TRUE_STANCE_US);
+        assert_true(ss_selfcal_observe(&c, &est_net, r, true));
     }
     assert_int_equal(c.n, 16);
     assert_int_equal(c.updates, 200);
@@ -473,7 +516,7 @@ static void test_constant_bias_is_learned(void **state)
     assert_int_equal(ss_selfcal_std_us(&c), 100); /* 400 / sqrt(16) */
 }
 
-static void test_estimate_learns_only_from_usable_in_region_strides(void **state)
+static void test_observe_learns_only_from_usable_in_region_strides(void **state)
 {
     (void)state;
     const int32_t raw[7] = {TRUE_FLIGHT_US + 900, TRUE_STANCE_US - 900, 0, 0,
@@ -482,25 +525,30 @@ static void test_estimate_learns_only_from_usable_in_region_strides(void **state
     uint8_t st = 0;
     ss_selfcal_t c;
     ss_selfcal_init(&c, &est_net, 0, false);
-    ss_selfcal_estimate(&c, &est_net, raw, false, out, &st);
+    assert_false(ss_selfcal_observe(&c, &est_net, raw, false));
     assert_int_equal(ss_selfcal_bias_us(&c), 0);
     assert_int_equal(c.skipped, 1);
-    assert_int_equal(out[0], 900);
-    check_net.in_max[0] = TRUE_FLIGHT_US; /* the check's input outside its region */
-    ss_selfcal_estimate(&c, &est_net, raw, true, out, &st);
+    check_net.in_max[0] = TRUE_FLIGHT_US; /* the network's input outside its region */
+    assert_false(ss_selfcal_observe(&c, &est_net, raw, true));
     assert_int_equal(ss_selfcal_bias_us(&c), 0);
     assert_int_equal(c.skipped, 2);
-    /* the check's own bits stay out (SATURATED is the estimator's Y clamp) */
+    /* the check's own bits stay out of the estimate (SATURATED is the estimator's Y clamp) */
+    ss_selfcal_estimate(&c, &est_net, raw, out, &st);
     assert_int_equal(st & (SS_MLP_STATUS_OUT_OF_REGION | SS_MLP_STATUS_INCONSISTENT),
                      SS_MLP_STATUS_INCONSISTENT);
     check_net.in_max[0] = INT32_MAX;
     ss_selfcal_freeze(&c);
-    ss_selfcal_estimate(&c, &est_net, raw, true, out, &st);
+    assert_false(ss_selfcal_observe(&c, &est_net, raw, true));
     assert_int_equal(ss_selfcal_bias_us(&c), 0);
     assert_int_equal(c.skipped, 2);
     ss_selfcal_learn(&c);
-    ss_selfcal_estimate(&c, &est_net, raw, true, out, &st);
+    assert_true(ss_selfcal_observe(&c, &est_net, raw, true));
     assert_int_equal(ss_selfcal_bias_us(&c), 900);
+    /* a model without a bias network learns nothing */
+    ss_model_t no_net = est_net;
+    no_net.selfcal_net = NULL;
+    assert_false(ss_selfcal_observe(&c, &no_net, raw, true));
+    assert_int_equal(c.updates, 1);
 }
 
 static void test_estimate_null_arguments(void **state)
@@ -511,11 +559,14 @@ static void test_estimate_null_arguments(void **state)
     const int32_t raw[7] = {0};
     int32_t out[4] = {7, 7, 7, 7};
     uint8_t st = 9;
-    assert_int_equal(ss_selfcal_estimate(NULL, &est_net, raw, true, out, &st), -1);
-    assert_int_equal(ss_selfcal_estimate(&c, NULL, raw, true, out, &st), -1);
-    assert_int_equal(ss_selfcal_estimate(&c, &est_net, NULL, true, out, &st), -1);
-    assert_int_equal(ss_selfcal_estimate(&c, &est_net, raw, true, NULL, &st), -1);
-    assert_int_equal(ss_selfcal_estimate(&c, &est_net, raw, true, out, NULL), -1);
+    assert_int_equal(ss_selfcal_estimate(NULL, &est_net, raw, out, &st), -1);
+    assert_int_equal(ss_selfcal_estimate(&c, NULL, raw, out, &st), -1);
+    assert_int_equal(ss_selfcal_estimate(&c, &est_net, NULL, out, &st), -1);
+    assert_int_equal(ss_selfcal_estimate(&c, &est_net, raw, NULL, &st), -1);
+    assert_int_equal(ss_selfcal_estimate(&c, &est_net, raw, out, NULL), -1);
+    assert_false(ss_selfcal_observe(NULL, &est_net, raw, true));
+    assert_false(ss_selfcal_observe(&c, NULL, raw, true));
+    assert_false(ss_selfcal_observe(&c, &est_net, NULL, true));
     assert_int_equal(out[0], 7);
     assert_int_equal(st, 9);
     assert_int_equal(c.n, 0);
@@ -528,6 +579,7 @@ int main(void)
         cmocka_unit_test(test_bias_us_rounds_half_up),
         cmocka_unit_test(test_update_rounds_half_away_from_zero),
         cmocka_unit_test(test_update_caps_n_at_the_window_and_clamps),
+        cmocka_unit_test(test_outliers_are_gated_and_a_moved_bias_reacquired),
         cmocka_unit_test(test_clipped_and_unusable_innovations_skipped),
         cmocka_unit_test_setup(test_frozen_and_unavailable_do_not_learn, nets_setup),
         cmocka_unit_test_setup(test_reset_and_set, nets_setup),
@@ -536,7 +588,7 @@ int main(void)
         cmocka_unit_test_setup(test_estimate_is_infer_without_selfcal, nets_setup),
         cmocka_unit_test_setup(test_estimate_on_models_without_a_check, nets_setup),
         cmocka_unit_test_setup(test_constant_bias_is_learned, nets_setup),
-        cmocka_unit_test_setup(test_estimate_learns_only_from_usable_in_region_strides,
+        cmocka_unit_test_setup(test_observe_learns_only_from_usable_in_region_strides,
                                nets_setup),
         cmocka_unit_test_setup(test_estimate_null_arguments, nets_setup),
     };

@@ -8,6 +8,7 @@
 #include "ss_app.h"
 #include "ss_contact.h"
 #include "ss_mlp.h"
+#include "ss_selfcal.h"
 
 #define LINE_CAP 256u
 
@@ -256,6 +257,56 @@ static int run_mlp(run_t *r, const char *p)
     return 0;
 }
 
+/* 'B run r0..r6': one stride of a run through the self-calibration (a new run id starts the
+ * filter again from 0 us, learning): ss_selfcal_estimate, then ss_selfcal_observe. */
+static ss_selfcal_t s_cal;
+static int64_t s_cal_run;
+static bool s_cal_started;
+
+static int run_selfcal(run_t *r, const char *p)
+{
+    static const char *const names[8] = {"run", "r0", "r1", "r2", "r3", "r4", "r5", "r6"};
+    int64_t run = 0;
+    int32_t raw[7];
+    for (uint32_t k = 0u; k < 8u; k++) {
+        int64_t v;
+        const char *err = "";
+        p = parse_int(p, k == 0u ? -((int64_t)1 << 40) : INT32_MIN,
+                      k == 0u ? ((int64_t)1 << 40) : INT32_MAX, &v, &err);
+        if (p == NULL) {
+            return fail(r, names[k], err);
+        }
+        if (k == 0u) {
+            run = v;
+        } else {
+            raw[k - 1u] = (int32_t)v;
+        }
+    }
+    if (!at_end(p)) {
+        return fail(r, "B", "more than 8 fields");
+    }
+    if (!s_cal_started || run != s_cal_run) {
+        ss_selfcal_init(&s_cal, &ss_model_default, 0, false);
+        s_cal_started = true;
+        s_cal_run = run;
+    }
+    int32_t out[4];
+    uint8_t status = 0u;
+    out_str(r, "B");
+    if (ss_selfcal_estimate(&s_cal, &ss_model_default, raw, out, &status) != 0) {
+        out_str(r, " error");
+    } else {
+        (void)ss_selfcal_observe(&s_cal, &ss_model_default, raw, true);
+        for (uint32_t k = 0u; k < 4u; k++) {
+            out_i64(r, out[k]);
+        }
+        out_i64(r, status);
+        out_i64(r, ss_selfcal_bias_us(&s_cal));
+    }
+    flush_line(r);
+    return 0;
+}
+
 int ss_golden_run(const ss_golden_io_t *io)
 {
     static ss_contact_t contact;
@@ -263,6 +314,7 @@ int ss_golden_run(const ss_golden_io_t *io)
     bool too_long = false;
     run_t r = {io, 0u, {0}, 0u};
     s_app_started = false;
+    s_cal_started = false;
     uint32_t records = 0u;
     ss_contact_init(&contact, 5000u, 2000000u);
 
@@ -285,6 +337,11 @@ int ss_golden_run(const ss_golden_io_t *io)
         switch (kind) {
         case 'M':
             if (run_mlp(&r, p) != 0) {
+                return 1;
+            }
+            break;
+        case 'B':
+            if (run_selfcal(&r, p) != 0) {
                 return 1;
             }
             break;

@@ -2,6 +2,9 @@
  *
  * Input, one record per line (fields separated by spaces; '#' starts a comment line):
  *   M r0 r1 r2 r3 r4 r5 r6     run ss_mlp_infer(ss_model_default) on 7 int32 raw inputs
+ *   B run r0 r1 .. r6          one stride of run `run` through the self-calibration
+ *                              (ss_selfcal_estimate, then ss_selfcal_observe; a new run id
+ *                              starts the filter again)
  *   C debounce_us stuck_us     (re)initialise the contact-timing state machine
  *   E t_us closed              feed one edge (closed 0/1) to ss_contact_on_edge
  *   P now_us                   ss_contact_poll
@@ -15,6 +18,7 @@
  *                              and the restarted image appends the "fault: ..." line and exits
  * Output, one line per input record:
  *   M o0 o1 o2 o3 status       (rc -1 from ss_mlp_infer prints "M error")
+ *   B o0 o1 o2 o3 status bias_us  (the bias estimate after the stride's update)
  *   C debounce_us stuck_us
  *   E event [t_flight t_stance t_td t_lo index flags]   (stride fields only for event 3)
  *   P stuck stuck_events debounce_rejects missing_edges

@@ -1,6 +1,6 @@
 /* ss_infer: run the firmware's fixed-point inference (ss_mlp_infer with the linked
  * ss_model_default) on raw input vectors, or with --self-calibrate the node's whole stride path
- * (ss_selfcal_estimate) on runs of strides. The firmware backend of `slipsense estimate` and the
+ * (ss_selfcal_estimate, then ss_selfcal_observe) on runs of strides. The firmware backend of `slipsense estimate` and the
  * reference side of the bit-exact tests. */
 #include <errno.h>
 #include <stdbool.h>
@@ -40,10 +40,10 @@ static void usage(FILE *f)
           "                    integer) and the 7 raw inputs as measured. Consecutive lines of\n"
           "                    one run are its strides in order; a new run id starts the\n"
           "                    timing-bias filter again (0 us, learning). Each line goes\n"
-          "                    through the node's path (correction, check, filter update,\n"
-          "                    estimate; every stride usable) and gives\n"
-          "                    out0,out1,out2,out3,status,bias_us, bias_us the estimate after\n"
-          "                    this stride's update.\n",
+          "                    through the node's path (correction, check and estimate,\n"
+          "                    then the bias network and the filter update; every stride\n"
+          "                    usable) and gives out0,out1,out2,out3,status,bias_us, bias_us\n"
+          "                    the estimate after this stride's update.\n",
           f);
 }
 
@@ -169,7 +169,8 @@ int main(int argc, char **argv)
             have_run = true;
             last_run = run;
         }
-        (void)ss_selfcal_estimate(&selfcal, model, raw, true, out, &status);
+        (void)ss_selfcal_estimate(&selfcal, model, raw, out, &status);
+        (void)ss_selfcal_observe(&selfcal, model, raw, true);
         printf("%ld,%ld,%ld,%ld,%u,%ld\n", (long)out[0], (long)out[1], (long)out[2],
                (long)out[3], (unsigned)status, (long)ss_selfcal_bias_us(&selfcal));
     }

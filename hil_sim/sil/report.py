@@ -7,11 +7,13 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from slipsense.hil_sim.sil.robot import SilRun
 from slipsense.hil_sim.slip.model import Failure
+from slipsense.host import protocol
 
 
 def _rms(v: np.ndarray) -> float:
@@ -66,6 +68,12 @@ class SilSummary:
     node_lost: str | None
     node_counters: dict[str, int]
     flagged_estimates: int
+    # self-calibration: the node's last TIMING_BIAS against the scenario's switch (ms)
+    true_timing_bias_ms: float = 0.0
+    node_timing_bias_ms: float = math.nan
+    node_timing_bias_std_ms: float = math.nan
+    node_timing_bias_state: str = "none heard"
+    node_timing_bias_strides: int = 0
     extra: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -107,6 +115,11 @@ class SilSummary:
             f"{[f'0x{m:04x}' for m in self.model_ids]}, {self.flagged_estimates} estimates "
             f"with status flags, counters {self.node_counters or 'none heard'}",
         ]
+        lines.append(
+            f"self-calibration ({self.node_timing_bias_state}, {self.node_timing_bias_strides} "
+            f"strides averaged): the node's timing-bias sum {self.node_timing_bias_ms:.3f} ms "
+            f"(+- {self.node_timing_bias_std_ms:.3f}), the switch's true sum "
+            f"{self.true_timing_bias_ms:.3f} ms")
         if self.second_node:
             lines.append(f"SECOND NODE on the bus: BootIds {self.boot_ids}")
         if self.node_lost:
@@ -172,7 +185,27 @@ def summarize(run: SilRun) -> SilSummary:
         boot_ids=list(w.boot_ids), model_ids=sorted(w.model_ids), second_node=w.second_node,
         node_lost=run.node_lost, node_counters=dict(w.last_counters),
         flagged_estimates=sum(1 for s in status if s),
+        **_timing_bias(run),
     )
+
+
+def _timing_bias(run: SilRun) -> dict[str, Any]:
+    """The summary's self-calibration fields: the scenario's true bias sum (touchdown lateness
+    plus liftoff earliness) and what the node last reported."""
+    sensor = run.scenario.sensor
+    fields: dict[str, Any] = {"true_timing_bias_ms": 1e3 * (sensor.bias_td_s - sensor.bias_lo_s)}
+    rec = run.watch.last_timing_bias
+    if rec is not None:
+        std_unknown = rec.raw["BiasStd"] == 0xFFFF
+        fields.update(
+            node_timing_bias_ms=1e3 * rec.phys["BiasSum"],
+            node_timing_bias_std_ms=math.inf if std_unknown else 1e3 * rec.phys["BiasStd"],
+            node_timing_bias_state=next(
+                (k for k, v in protocol.choices("TIMING_BIAS", "State").items()
+                 if v == rec.raw["State"]), str(rec.raw["State"])),
+            node_timing_bias_strides=rec.raw["Strides"],
+        )
+    return fields
 
 
 STRIDE_COLUMNS = (

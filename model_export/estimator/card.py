@@ -10,8 +10,9 @@ A card may carry a consistency check under "consistency": a second, small networ
 in NAME_check.pt) whose one output is the residual of the over-determined history inputs (the
 measured value of the input named by "target" minus what the other six say it must be, or with
 target "timing_bias" the switch's timing-bias sum the durations hold); where |residual| exceeds
-"limit" the estimate is flagged STATUS_INCONSISTENT. A "timing_bias" check may carry a
-"self_calibration" entry (window, clip, noise), the filter of estimator.selfcal.
+"limit" the estimate is flagged STATUS_INCONSISTENT. A card may also carry "self_calibration":
+a third network (NAME_selfcal.pt) with target "timing_bias" and the constants (window, clip,
+noise) of the filter that learns the switch's timing bias (estimator.selfcal).
 
 torch is imported inside the functions that need it, so importing this module stays cheap.
 """
@@ -125,6 +126,7 @@ class LoadedModel:
     net: torch.nn.Sequential
     card_path: Path
     check: LoadedModel | None = None  # the consistency check (its card: the "consistency" entry)
+    selfcal: LoadedModel | None = None  # the bias network (the "self_calibration" entry)
 
     @property
     def name(self) -> str:
@@ -175,6 +177,15 @@ class LoadedModel:
         return self.check.predict(np.asarray(X, dtype=np.float64)[:, cols])[:, 0]
 
 
+    def bias_innovation(self, X: np.ndarray) -> np.ndarray:
+        """(N,) timing-bias sums (non-dimensional time) the self-calibration's network reads in
+        features in card order."""
+        if self.selfcal is None:
+            raise ModelError(f"model {self.name!r} has no self-calibration network")
+        cols = [list(self.inputs).index(n) for n in self.selfcal.inputs]
+        return self.selfcal.predict(np.asarray(X, dtype=np.float64)[:, cols])[:, 0]
+
+
 def resolve_card_path(model: str | Path) -> Path:
     """A model given as a card path, a weights path, or a bare name in model_export/models/."""
     p = Path(model)
@@ -213,6 +224,8 @@ def _check_card(card: Any, path: Path) -> dict[str, Any]:
     _check_vectors(card, path, len(OUTPUTS))
     if "consistency" in card:
         _check_consistency(card["consistency"], path)
+    if "self_calibration" in card:
+        _check_selfcal(card["self_calibration"], path)
     return card
 
 
@@ -244,17 +257,26 @@ def _check_consistency(c: Any, path: Path) -> None:
         raise ModelError(f"{where}: limit must be a positive number, got {lim!r}")
     _check_hidden(c["hidden"], f"{where}: hidden")
     _check_vectors(c, path, len(CHECK_OUTPUTS))
-    if "self_calibration" in c:
-        _check_selfcal(c["self_calibration"], c["target"], f"{where}: self_calibration")
 
 
-def _check_selfcal(sc: Any, target: str, where: str) -> None:
+def _check_selfcal(sc: Any, path: Path) -> None:
+    """The "self_calibration" entry: a network like the check's, with target timing_bias, and
+    the filter's constants."""
     from slipsense.model_export.estimator.train import SELFCAL_MAX_WINDOW
 
-    if target != "timing_bias":
-        raise ModelError(f"{where}: only a check with target 'timing_bias' can self-calibrate")
-    if not isinstance(sc, dict) or sorted(sc) != ["clip", "noise", "window"]:
-        raise ModelError(f"{where}: must be an object with keys clip, noise, window")
+    where = f"{path}: field 'self_calibration'"
+    if not isinstance(sc, dict):
+        raise ModelError(f"{where} must be an object")
+    missing = [k for k in (*CHECK_KEYS, "window", "clip", "noise") if k not in sc and k != "limit"]
+    if missing:
+        raise ModelError(f"{where}: missing key(s) {missing}")
+    if sc["target"] != "timing_bias":
+        raise ModelError(f"{where}: target must be 'timing_bias'")
+    if sc["inputs"] != list(HISTORY_INPUTS) or sc["outputs"] != list(CHECK_OUTPUTS):
+        raise ModelError(f"{where}: inputs must be {list(HISTORY_INPUTS)}, outputs "
+                         f"{list(CHECK_OUTPUTS)}")
+    _check_hidden(sc["hidden"], f"{where}: hidden")
+    _check_vectors(sc, path, len(CHECK_OUTPUTS))
     w = sc["window"]
     if not (isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= SELFCAL_MAX_WINDOW):
         raise ModelError(f"{where}: window must be an integer in 1..{SELFCAL_MAX_WINDOW}")
@@ -317,12 +339,14 @@ def load_model(model: str | Path) -> LoadedModel:
         ) from None
     card = _check_card(card, path)
     net = _load_net(path, card, len(OUTPUTS))
-    check = None
-    if "consistency" in card:
-        c = card["consistency"]
-        check = LoadedModel(card=dict(c, name=f"{card['name']}_check"),
-                            net=_load_net(path, c, len(CHECK_OUTPUTS)), card_path=path)
-    return LoadedModel(card=card, net=net, card_path=path, check=check)
+    sub: dict[str, LoadedModel | None] = {}
+    for key, suffix in (("consistency", "check"), ("self_calibration", "selfcal")):
+        c = card.get(key)
+        sub[suffix] = None if c is None else LoadedModel(
+            card=dict(c, name=f"{card['name']}_{suffix}"),
+            net=_load_net(path, c, len(CHECK_OUTPUTS)), card_path=path)
+    return LoadedModel(card=card, net=net, card_path=path, check=sub["check"],
+                       selfcal=sub["selfcal"])
 
 
 def _load_net(path: Path, card: dict[str, Any], n_outputs: int) -> torch.nn.Sequential:
@@ -385,9 +409,15 @@ def save_model(net: torch.nn.Sequential, card: dict[str, Any], directory: Path) 
     return path
 
 
-def attach_check(card_path: Path, net: torch.nn.Sequential, entry: dict[str, Any]) -> Path:
-    """Write the consistency check's weights beside a card (NAME_check.pt) and add its
-    "consistency" entry to the card; the card is replaced atomically. Returns the card path."""
+# The networks a card holds besides its estimator: card key -> weights file suffix.
+SUB_NETWORKS = {"consistency": "check", "self_calibration": "selfcal"}
+
+
+def attach_check(card_path: Path, net: torch.nn.Sequential, entry: dict[str, Any],
+                 key: str = "consistency") -> Path:
+    """Write a sub-network's weights beside a card (NAME_check.pt for "consistency",
+    NAME_selfcal.pt for "self_calibration") and add its entry to the card; the card is replaced
+    atomically. Returns the card path."""
     import io
 
     import torch
@@ -396,13 +426,13 @@ def attach_check(card_path: Path, net: torch.nn.Sequential, entry: dict[str, Any
 
     card_path = Path(card_path)
     card = json.loads(card_path.read_text(encoding="utf-8"))
-    weights = card_path.with_name(f"{card['name']}_check.pt")
+    weights = card_path.with_name(f"{card['name']}_{SUB_NETWORKS[key]}.pt")
     state = {k: v.detach().clone().contiguous() for k, v in net.state_dict().items()}
     buf = io.BytesIO()
     torch.save(state, buf)
     data = buf.getvalue()
-    card["consistency"] = dict(entry, weights_file=weights.name,
-                               weights_sha256=hashlib.sha256(data).hexdigest())
+    card[key] = dict(entry, weights_file=weights.name,
+                     weights_sha256=hashlib.sha256(data).hexdigest())
     _check_card(card, card_path)  # refused before anything is written
     output_set({weights: data, card_path: (json.dumps(card, indent=2) + "\n").encode()})
     return card_path

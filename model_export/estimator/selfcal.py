@@ -1,21 +1,24 @@
 """Self-calibration of the switch's timing bias along a run of strides.
 
 A force-threshold switch sees touchdown late and liftoff early; only the sum b of the two moves
-the durations (features.TIMING_BIAS_SIGNS). The history inputs over-determine apex i, so a
-check network with target "timing_bias" measures the bias still left in a stride's inputs. Along
-a run, stride by stride:
+the durations (features.TIMING_BIAS_SIGNS). The history inputs over-determine apex i, so a small
+network (the card's "self_calibration" entry, target "timing_bias") can read the bias still left
+in a stride's inputs. Along a run, stride by stride:
 
 1. correct the durations by the current estimate b_hat (flights shorter by it, stances longer);
-2. the check gives the innovation e, the bias the corrected inputs still hold;
-3. if the stride is usable and |e| <= clip: n = min(n + 1, window), b_hat += e / n (the running
-   mean of the per-stride measurements b_hat + e, which becomes an exponential average with time
-   constant `window` strides once n reaches it);
-4. correct again with the updated b_hat and run the estimator.
+2. estimate on the corrected durations (the consistency check judges them too);
+3. then learn: the bias network gives the innovation e, the bias the corrected inputs still
+   hold; if the stride is usable, inside the network's region and |e| <= clip (and, once there is
+   an estimate, |e| <= GATE_SIGMAS * noise, unless REACQUIRE such outliers came in a row: then
+   n restarts at 0): n = min(n + 1, window), b_hat += e / n (the running mean of the per-stride
+   measurements b_hat + e, an exponential average with time constant `window` strides once n
+   reaches it).
 
 The uncertainty reported with b_hat is noise / sqrt(n), where noise is the per-stride spread of
-e with a jittering switch (the card's self_calibration.noise). The firmware (ss_selfcal.c) runs
-the same steps in integers; fixedpoint.qref.selfcal_infer reproduces it to the bit, and this
-module is the float version and the run bookkeeping both share.
+e with a jittering switch (the entry's noise). The firmware (ss_selfcal.c: ss_selfcal_estimate,
+then ss_selfcal_observe once the estimate frames are out) runs the same steps in integers;
+fixedpoint.qselfcal reproduces it to the bit, and this module is the float version and the run
+bookkeeping both share.
 """
 
 from __future__ import annotations
@@ -26,8 +29,13 @@ from typing import Any
 
 import numpy as np
 
-from slipsense.model_export.estimator.card import STATUS_INCONSISTENT
 from slipsense.model_export.estimator.features import with_timing_bias
+
+# Once the filter holds an estimate, an innovation beyond GATE_SIGMAS per-stride noises is an
+# outlier (a jitter burst, a terrain step) and is left out, unless REACQUIRE of them come in a
+# row: then the bias itself has moved, and the average starts again from that stride.
+GATE_SIGMAS = 4
+REACQUIRE = 8
 
 
 @dataclass(frozen=True)
@@ -40,13 +48,13 @@ class SelfCalibration:
 
     @classmethod
     def from_model(cls, model: Any) -> SelfCalibration:
-        """From a LoadedModel; ValueError when its check cannot self-calibrate."""
-        check = getattr(model, "check", None)
-        sc = check.card.get("self_calibration") if check is not None else None
-        if sc is None:
+        """From a LoadedModel; ValueError when it has no self-calibration network."""
+        net = getattr(model, "selfcal", None)
+        if net is None:
             raise ValueError(
-                f"model {model.name!r} cannot self-calibrate: it needs a consistency check with "
-                "target timing_bias (`slipsense train-check --target timing_bias`)")
+                f"model {model.name!r} cannot self-calibrate: it has no self-calibration "
+                "network (`slipsense train-selfcal`)")
+        sc = net.card
         return cls(window=int(sc["window"]), clip=float(sc["clip"]), noise=float(sc["noise"]))
 
 
@@ -95,13 +103,24 @@ class FloatFilter:
     cal: SelfCalibration
     bias: np.ndarray
     n: np.ndarray
+    outliers: np.ndarray
 
     @classmethod
     def start(cls, cal: SelfCalibration, n_runs: int, initial: float = 0.0) -> FloatFilter:
-        return cls(cal, np.full(n_runs, float(initial)), np.zeros(n_runs, np.int64))
+        return cls(cal, np.full(n_runs, float(initial)), np.zeros(n_runs, np.int64),
+                   np.zeros(n_runs, np.int64))
 
     def update(self, runs: np.ndarray, e: np.ndarray, usable: np.ndarray) -> None:
         take = usable & (np.abs(e) <= self.cal.clip)
+        outlier = (take & (self.n[runs] > 0) & (self.cal.noise > 0)
+                   & (np.abs(e) > GATE_SIGMAS * self.cal.noise))
+        ro = runs[outlier]
+        self.outliers[ro] += 1
+        restart = np.zeros(len(runs), bool)
+        restart[outlier] = self.outliers[ro] >= REACQUIRE
+        take &= ~outlier | restart
+        self.n[runs[restart]] = 0
+        self.outliers[runs[take]] = 0
         r = runs[take]
         self.n[r] = np.minimum(self.n[r] + 1, self.cal.window)
         self.bias[r] += e[take] / self.n[r]
@@ -113,8 +132,8 @@ class FloatFilter:
 
 def selfcal_predict(model: Any, X: np.ndarray, runs: Runs,
                     initial: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The float estimator along runs: ((N, 4) estimates, (N,) status, (N,) bias estimate used
-    for each row, non-dimensional). X: (N, 7) history features in the model's input order."""
+    """The float estimator along runs: ((N, 4) estimates, (N,) status, (N,) bias estimate after
+    each row's update, non-dimensional). X: (N, 7) history features in the model's input order."""
     cal = SelfCalibration.from_model(model)
     X = np.asarray(X, dtype=np.float64)
     names = model.inputs
@@ -122,20 +141,16 @@ def selfcal_predict(model: Any, X: np.ndarray, runs: Runs,
     est = np.zeros((len(X), 4))
     status = np.zeros(len(X), np.uint8)
     bias = np.zeros(len(X))
-    check_lo = np.asarray(model.check.card["input_min"])
-    check_hi = np.asarray(model.check.card["input_max"])
-    cols = [list(names).index(n) for n in model.check.inputs]
+    lo = np.asarray(model.selfcal.card["input_min"])
+    hi = np.asarray(model.selfcal.card["input_max"])
+    cols = [list(names).index(n) for n in model.selfcal.inputs]
     for rows in runs.steps():
         r = runs.run[rows]
         corrected = with_timing_bias(X[rows], names, -filt.bias[r])
-        e = model.residual(corrected)
-        inside = np.all((corrected[:, cols] >= check_lo) & (corrected[:, cols] <= check_hi), 1)
-        filt.update(r, e, inside)
-        corrected = with_timing_bias(X[rows], names, -filt.bias[r])
         est[rows] = model.predict(corrected)
-        # the model's status on the corrected inputs, with the check's verdict from step 2
-        st = model.status(corrected) & np.uint8(0xFF ^ STATUS_INCONSISTENT)
-        flagged = ~(np.abs(e) <= model.check.card["limit"])
-        status[rows] = st | np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
+        status[rows] = model.status(corrected)
+        e = model.bias_innovation(corrected)
+        inside = np.all((corrected[:, cols] >= lo) & (corrected[:, cols] <= hi), axis=1)
+        filt.update(r, e, inside)
         bias[rows] = filt.bias[r]
     return est, status, bias

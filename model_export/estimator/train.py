@@ -327,7 +327,7 @@ class CheckConfig:
     perturbation: float = 0.01
     limit: float | None = None
     limit_quantile: float = 0.99
-    # a "timing_bias" check also drives the self-calibration: the most strides it averages
+    # the self-calibration network (role self_calibration): the most strides its filter averages
     selfcal_window: int = 64
     near_zero: float = 0.0  # fraction of training rows moved by at most perturbation / 10
 
@@ -365,9 +365,14 @@ def train_check(
     typical: SensorSpec,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    role: str = "consistency",
 ) -> Path:
-    """Train the consistency check for the model at card_path on ds (its runner split) and attach
-    it to the card (NAME_check.pt, the card's "consistency" entry). Returns the card path."""
+    """Train one of a model's small networks on ds (its runner split) and attach it to the card.
+
+    role "consistency": the consistency check (NAME_check.pt, the card's "consistency" entry,
+    with its limit). role "self_calibration": the bias network of the self-calibration
+    (NAME_selfcal.pt, the "self_calibration" entry, with the filter's window, clip and noise);
+    its target must be timing_bias. Returns the card path."""
     from slipsense.model_export.estimator.dataset import SensorSpec
     from slipsense.model_export.estimator.features import (
         HISTORY_INPUTS,
@@ -375,6 +380,11 @@ def train_check(
         check_output_definition,
     )
 
+    if role not in card_mod.SUB_NETWORKS:
+        raise ValueError(f"role must be one of {list(card_mod.SUB_NETWORKS)}, got {role!r}")
+    selfcal = role == "self_calibration"
+    if selfcal and check.target != "timing_bias":
+        raise ValueError("the self-calibration's network needs target timing_bias")
     tr, va, te = split_runners(ds.runner, config.seed)
     X = feature_matrix(ds.features(), HISTORY_INPUTS)
     direction = check_direction(check.target, HISTORY_INPUTS)
@@ -382,39 +392,46 @@ def train_check(
                           check.near_zero)
     Xva, Yva = _perturbed(X[va], direction, check.perturbation, config.seed + 12,
                           check.near_zero)
-    log(f"train-check: target {check.target}, hidden {list(check.hidden)}, "
+    tag = "train-selfcal" if selfcal else "train-check"
+    log(f"{tag}: target {check.target}, hidden {list(check.hidden)}, "
         f"{tr.sum()} train / {va.sum()} val strides")
     cfg = TrainConfig(**{**asdict(config), "hidden": list(check.hidden)})
     res = fit(Xtr, Ytr, Xva, Yva, cfg, progress=progress)
-    typ = feature_matrix(ds.features(typical, seed=config.seed + 13), HISTORY_INPUTS)
 
     def resid(A: np.ndarray) -> np.ndarray:
         return res.predict(A)[:, 0]
 
-    limit = check.limit
-    if limit is None:
-        limit = float(np.quantile(np.abs(resid(typ[va])), check.limit_quantile))
     fit_err = np.abs(resid(Xva) - Yva[:, 0])
-    metrics = {
-        "limit_rule": "given" if check.limit is not None
-        else f"quantile {check.limit_quantile} of |residual|, typical sensor, validation strides",
-        "fit_error_p99": float(np.quantile(fit_err, 0.99)),
-        "flagged_noise_free_test": float(np.mean(np.abs(resid(X[te])) > limit)),
-        "flagged_typical_test": float(np.mean(np.abs(resid(typ[te])) > limit)),
-    }
-    selfcal = None
-    if check.target == "timing_bias":
+    metrics: dict[str, Any] = {"fit_error_p99": float(np.quantile(fit_err, 0.99))}
+    entry: dict[str, Any] = {"target": check.target}
+    if selfcal:
         # the innovation's spread once the bias is removed: the typical switch's jitter alone
         jitter = SensorSpec(noise_std=typical.noise_std, quantum=typical.quantum)
         jit = feature_matrix(ds.features(jitter, seed=config.seed + 14), HISTORY_INPUTS)
         noise = float(np.std(resid(jit[va])))
-        selfcal = {"window": check.selfcal_window, "clip": check.perturbation, "noise": noise}
         metrics["noise_free_test_mean_abs"] = float(np.mean(np.abs(resid(X[te]))))
         metrics["jitter_test_std"] = float(np.std(resid(jit[te])))
+        entry.update(window=check.selfcal_window, clip=check.perturbation, noise=noise)
+        summary = (f"noise-free |error| mean {metrics['noise_free_test_mean_abs']:.6f}, jitter "
+                   f"std {noise:.6f} (non-dimensional time)")
+    else:
+        typ = feature_matrix(ds.features(typical, seed=config.seed + 13), HISTORY_INPUTS)
+        limit = check.limit
+        if limit is None:
+            limit = float(np.quantile(np.abs(resid(typ[va])), check.limit_quantile))
+        metrics.update({
+            "limit_rule": "given" if check.limit is not None
+            else f"quantile {check.limit_quantile} of |residual|, typical sensor, validation "
+            "strides",
+            "flagged_noise_free_test": float(np.mean(np.abs(resid(X[te])) > limit)),
+            "flagged_typical_test": float(np.mean(np.abs(resid(typ[te])) > limit)),
+        })
+        entry["limit"] = limit
+        summary = (f"limit {limit:.5f}, fit error p99 {metrics['fit_error_p99']:.5f}; flagged on "
+                   f"test strides: {100 * metrics['flagged_noise_free_test']:.2f}% noise-free, "
+                   f"{100 * metrics['flagged_typical_test']:.2f}% typical sensor")
     region = np.concatenate([Xtr, X[tr]])
-    entry = {
-        "target": check.target,
-        "limit": limit,
+    entry.update({
         "inputs": list(HISTORY_INPUTS),
         "outputs": list(CHECK_OUTPUTS),
         "output_definition": check_output_definition(check.target),
@@ -424,11 +441,7 @@ def train_check(
         "near_zero": check.near_zero,
         "training": dict(asdict(cfg), epochs=res.epochs, seconds=round(res.seconds, 1)),
         "metrics": metrics,
-    }
-    if selfcal is not None:
-        entry["self_calibration"] = selfcal
-    path = card_mod.attach_check(card_path, res.net, entry)
-    log(f"train-check: limit {limit:.5f}, fit error p99 {metrics['fit_error_p99']:.5f}; "
-        f"flagged on test strides: {100 * metrics['flagged_noise_free_test']:.2f}% noise-free, "
-        f"{100 * metrics['flagged_typical_test']:.2f}% typical sensor -> {path}")
+    })
+    path = card_mod.attach_check(card_path, res.net, entry, key=role)
+    log(f"{tag}: {summary} -> {path}")
     return path

@@ -86,8 +86,8 @@ class ReferenceBackend:
     def estimate_runs_raw(self, raw: np.ndarray,
                           runs: Runs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not self.q.selfcal_window:
-            raise BackendError(f"model {self.model.name!r} cannot self-calibrate: it needs a "
-                               "consistency check with target timing_bias")
+            raise BackendError(f"model {self.model.name!r} cannot self-calibrate: it has no "
+                               "self-calibration network (`slipsense train-selfcal`)")
         return selfcal_infer(self.q, raw, runs)
 
     def estimate_runs(self, X: np.ndarray,
@@ -176,8 +176,8 @@ class FirmwareBackend(ReferenceBackend):
     def estimate_runs_raw(self, raw: np.ndarray,
                           runs: Runs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not self.q.selfcal_window:
-            raise BackendError(f"model {self.model.name!r} cannot self-calibrate: it needs a "
-                               "consistency check with target timing_bias")
+            raise BackendError(f"model {self.model.name!r} cannot self-calibrate: it has no "
+                               "self-calibration network (`slipsense train-selfcal`)")
         out, extra = run_ss_infer(self.binary, raw, run=runs.run)
         return out, extra[:, 0].astype(np.uint8), extra[:, 1]
 

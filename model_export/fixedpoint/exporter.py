@@ -33,7 +33,12 @@ from slipsense.model_export.fixedpoint.qref import (
     check_model,
     infer,
 )
-from slipsense.model_export.fixedpoint.quantize import QuantizeError, Robot, quantize_loaded
+from slipsense.model_export.fixedpoint.quantize import (
+    QuantizeError,
+    Robot,
+    features_to_raw,
+    quantize_loaded,
+)
 
 # The engine limits come from the firmware source: exporting needs the checkout.
 MLP_HEADER = (checkout_root() or Path("firmware/..")) / "firmware" / "core" / "include" / "ss_mlp.h"
@@ -125,6 +130,37 @@ def golden_inputs(q: QModel, count: int = GOLDEN_COUNT, seed: int = GOLDEN_SEED)
     return np.vstack(parts).astype(np.int64)
 
 
+def selfcal_golden_runs(model: Any, robot: Robot, n_runs: int = 120, n_strides: int = 60,
+                        seed: int = GOLDEN_SEED) -> tuple[np.ndarray, np.ndarray]:
+    """Raw strides for the self-calibration's bit-exact checks: (raw (N, 7), run id (N,)).
+
+    Long runs of three controller families through switches with their own bias (so the filter
+    moves), then as many hostile runs made from the first family's strides: bias jumps of every
+    size (beyond the clip too), int32 extremes and values far outside the trained region."""
+    from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.model_export.report.selfcal import biased_runs
+
+    params = SlipParams(**model.card["params"])
+    raws, ids, next_id = [], [], 0
+    for k, fam in enumerate(("er", "raibert", "deadbeat_noise")):
+        runs = biased_runs(params, fam, n_runs, n_strides, seed=seed + k)
+        raws.append(features_to_raw(runs.X, model.inputs, robot))
+        ids.append(runs.runs.run + next_id)
+        next_id += runs.runs.n_runs
+    rng = np.random.default_rng(seed)
+    hostile = raws[0].copy()
+    jump = rng.integers(-6000, 6000, len(hostile))
+    hostile[:, 0] += jump
+    hostile[:, [1, 4]] -= jump[:, None]
+    wild = rng.random(len(hostile)) < 0.1
+    hostile[wild, 0] = rng.integers(INT32_MIN, INT32_MAX, wild.sum())
+    hostile[rng.random(len(hostile)) < 0.02, 1] = INT32_MAX
+    hostile[rng.random(len(hostile)) < 0.02, 4] = INT32_MIN
+    raws.append(hostile)
+    ids.append(next_id + np.arange(len(hostile)) // 50)
+    return np.vstack(raws).astype(np.int64), np.concatenate(ids).astype(np.int64)
+
+
 def golden_csv(q: QModel, raw: np.ndarray) -> bytes:
     out, status = infer(q, raw)
     buf = io.StringIO()
@@ -161,8 +197,9 @@ def _init(values: np.ndarray) -> str:
 
 
 def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
-               check: tuple[str, int] | None = None) -> list[str]:
-    """The arrays and the ss_model_t of one network; `check`: (symbol, limit_us) of its check."""
+               check: tuple[str, int] | None = None, selfcal: str | None = None) -> list[str]:
+    """The arrays and the ss_model_t of one network; `check`: (symbol, limit_us) of its check,
+    `selfcal`: the symbol of its self-calibration network."""
     body = []
     layer_inits = []
     for i, layer in enumerate(q.layers):
@@ -202,8 +239,9 @@ def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
     ]
     if check is not None:
         body += [f"    .check = &{check[0]},", f"    .check_limit_us = {check[1]},"]
-    if q.selfcal_window:
-        body += [f"    .selfcal_window = {q.selfcal_window}u,",
+    if selfcal is not None:
+        body += [f"    .selfcal_net = &{selfcal},",
+                 f"    .selfcal_window = {q.selfcal_window}u,",
                  f"    .selfcal_clip_us = {q.selfcal_clip_us},",
                  f"    .selfcal_noise_us = {q.selfcal_noise_us},"]
     body.append("};")
@@ -227,13 +265,18 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
     if q.check is not None:
         target = _comment_safe(card.get("consistency", {}).get("target", "?"))
         body.append(f"/* The consistency check: the residual of {target} in microseconds; "
-                    f"|residual| > {q.check_limit_us} us sets INCONSISTENT."
-                    + (" It drives the self-calibration (ss_selfcal.h)." if q.selfcal_window
-                       else "") + " */")
+                    f"|residual| > {q.check_limit_us} us sets INCONSISTENT. */")
         body += _network_c(q.check, f"{sym}_check", robot, static=True)
         body.append("")
         check = (f"{sym}_check", q.check_limit_us)
-    body += _network_c(q, sym, robot, static=False, check=check)
+    selfcal = None
+    if q.selfcal is not None:
+        body.append("/* The self-calibration network: the timing-bias sum left in its inputs, in "
+                    "microseconds (ss_selfcal.h). */")
+        body += _network_c(q.selfcal, f"{sym}_selfcal", robot, static=True)
+        body.append("")
+        selfcal = f"{sym}_selfcal"
+    body += _network_c(q, sym, robot, static=False, check=check, selfcal=selfcal)
     return "\n".join(head + body) + "\n"
 
 

@@ -90,8 +90,9 @@ class QModel:
     out_shift: np.ndarray  # uint8 (4,)
     check: QModel | None = None  # the consistency check, run after the estimate
     check_limit_us: int = 0  # |residual| above this sets STATUS_INCONSISTENT
-    # self-calibration (fixedpoint.qselfcal): 0 window: the check does not measure the bias
-    selfcal_window: int = 0  # most strides averaged
+    # self-calibration (fixedpoint.qselfcal): the bias network, run after the estimate
+    selfcal: QModel | None = None
+    selfcal_window: int = 0  # most strides averaged; 0: no self-calibration
     selfcal_clip_us: int = 0  # a larger |innovation| does not update the filter
     selfcal_noise_us: int = 0  # per-stride std of the innovation
 
@@ -118,8 +119,8 @@ class QModel:
             parts.append(np.ascontiguousarray(arr, dtype=dt).tobytes())
         if self.check is not None:  # a model without a check keeps the bytes it always had
             parts += [self.check.descriptor_bytes(), np.int32(self.check_limit_us).tobytes()]
-        if self.selfcal_window:  # likewise a model that does not self-calibrate
-            parts += [np.uint16(self.selfcal_window).tobytes(),
+        if self.selfcal is not None:  # likewise a model that does not self-calibrate
+            parts += [self.selfcal.descriptor_bytes(), np.uint16(self.selfcal_window).tobytes(),
                       np.array([self.selfcal_clip_us, self.selfcal_noise_us], "<i4").tobytes()]
         return b"".join(parts)
 
@@ -144,10 +145,19 @@ def check_model(q: QModel, max_width: int | None = None, n_outputs: int = N_OUTP
             check_model(q.check, max_width, n_outputs=1)
         except ValueError as exc:
             raise ValueError(f"consistency check: {exc}") from None
+    if q.selfcal is not None:
+        s = q.selfcal
+        if s.n_inputs != 7 or s.check is not None or s.selfcal is not None:
+            raise ValueError("the self-calibration network must take the 7 history inputs, "
+                             "unnested")
+        try:
+            check_model(s, max_width, n_outputs=1)
+        except ValueError as exc:
+            raise ValueError(f"self-calibration network: {exc}") from None
     if q.selfcal_window:
-        if q.check is None or not 0 < q.selfcal_window <= SELFCAL_MAX_WINDOW:
-            raise ValueError(f"selfcal_window {q.selfcal_window}: needs a check and 1.."
-                             f"{SELFCAL_MAX_WINDOW}")
+        if q.selfcal is None or not 0 < q.selfcal_window <= SELFCAL_MAX_WINDOW:
+            raise ValueError(f"selfcal_window {q.selfcal_window}: needs a self-calibration "
+                             f"network and 1..{SELFCAL_MAX_WINDOW}")
         if not 1 <= q.selfcal_clip_us <= INT16_MAX or not 0 <= q.selfcal_noise_us <= INT16_MAX:
             raise ValueError(f"selfcal clip {q.selfcal_clip_us} us / noise "
                              f"{q.selfcal_noise_us} us outside 1..32767 / 0..32767")

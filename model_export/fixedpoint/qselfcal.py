@@ -1,14 +1,17 @@
 """The integer reference of the firmware's self-calibration (firmware/core/src/ss_selfcal.c).
 
-The same steps as estimator.selfcal, in the firmware's integers and to the bit: the estimate is
-held in 1/256 us, rounded half up to whole microseconds when it corrects the raw durations; each
-update adds round_half_away(256 e / n); the estimate stays within +-SELFCAL_MAX_BIAS_US.
+The same steps as estimator.selfcal, in the firmware's integers and in its order (the apex
+estimate with the bias estimate from before the stride, then the bias network and the update),
+to the bit: the bias estimate is held in 1/256 us, rounded half up to whole microseconds when it
+corrects the raw durations; each update adds round_half_away(256 e / n); the estimate stays
+within +-SELFCAL_MAX_BIAS_US; an innovation far beyond the per-stride noise is an outlier
+(estimator.selfcal).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -16,13 +19,15 @@ from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.fixedpoint.qref import (
     INT32_MAX,
     INT32_MIN,
-    STATUS_INCONSISTENT,
     STATUS_OUT_OF_REGION,
     QModel,
+    infer,
     infer_network,
 )
 
 SELFCAL_MAX_BIAS_US = 20000  # SS_SELFCAL_MAX_BIAS_US
+GATE_SIGMAS = 4  # SS_SELFCAL_GATE_SIGMAS: an innovation beyond this many noises is an outlier
+REACQUIRE = 8  # SS_SELFCAL_REACQUIRE: this many outliers in a row restart the average
 Q = 256  # the estimate's fraction: 1/256 us
 STD_UNKNOWN = 0xFFFF  # TIMING_BIAS.BiasStd before the first stride
 STD_MAX = 0xFFFE
@@ -49,6 +54,11 @@ class IntFilter:
     noise_us: int
     bias_q8: np.ndarray
     n: np.ndarray
+    outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __post_init__(self) -> None:
+        if len(self.outliers) != len(self.n):
+            self.outliers = np.zeros(len(self.n), np.int64)
 
     @classmethod
     def start(cls, q: QModel, n_runs: int, initial_us: int = 0) -> IntFilter:
@@ -64,6 +74,15 @@ class IntFilter:
             return
         e = np.asarray(e, dtype=np.int64)
         take = usable & (np.abs(e) <= self.clip_us)
+        gate = GATE_SIGMAS * self.noise_us
+        outlier = take & (self.n[runs] > 0) & (self.noise_us > 0) & (np.abs(e) > gate)
+        ro = runs[outlier]
+        self.outliers[ro] += 1
+        restart = np.zeros(len(runs), bool)
+        restart[outlier] = self.outliers[ro] >= REACQUIRE
+        take &= ~outlier | restart
+        self.n[runs[restart]] = 0
+        self.outliers[runs[take]] = 0
         r, v = runs[take], e[take] * Q
         n = np.minimum(self.n[r] + 1, self.window)
         half = n // 2
@@ -81,9 +100,9 @@ class IntFilter:
 def selfcal_infer(q: QModel, raw: np.ndarray, runs: Runs, initial_us: int = 0,
                   usable: np.ndarray | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ss_selfcal_estimate along runs: ((N, 4) raw outputs, (N,) status, (N,) bias estimate in
-    us after each row's update). `usable` (default all True): rows allowed to teach the filter.
-    A model without self-calibration only applies initial_us."""
+    """ss_selfcal_estimate then ss_selfcal_observe along runs: ((N, 4) raw outputs, (N,) status,
+    (N,) bias estimate in us after each row's update). `usable` (default all True): rows allowed
+    to teach the filter. A model without self-calibration only applies initial_us."""
     raw = np.asarray(raw, dtype=np.int64)
     usable = np.ones(len(raw), bool) if usable is None else np.asarray(usable, bool)
     filt = IntFilter.start(q, runs.n_runs, initial_us)
@@ -93,14 +112,9 @@ def selfcal_infer(q: QModel, raw: np.ndarray, runs: Runs, initial_us: int = 0,
     for rows in runs.steps():
         r = runs.run[rows]
         corrected = correct(raw[rows], filt.bias_us(r))
-        flagged = np.zeros(len(rows), bool)
-        if q.check is not None:
-            e, cst = infer_network(q.check, corrected)
-            flagged = np.abs(e[:, 0]) > q.check_limit_us
-            filt.update(r, e[:, 0], usable[rows] & ((cst & STATUS_OUT_OF_REGION) == 0))
-            corrected = correct(raw[rows], filt.bias_us(r))
-        o, st = infer_network(q, corrected)
-        out[rows] = o
-        status[rows] = st | np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
+        out[rows], status[rows] = infer(q, corrected)  # the estimator and its check
+        if q.selfcal is not None and filt.window:
+            e, est = infer_network(q.selfcal, corrected)
+            filt.update(r, e[:, 0], usable[rows] & ((est & STATUS_OUT_OF_REGION) == 0))
         bias[rows] = filt.bias_us(r)
     return out, status, bias

@@ -418,28 +418,30 @@ def _quantize_dense(
 
 def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
     """Quantize a ``slipsense.model_export.estimator.card.LoadedModel``, with its consistency
-    check when it has one (the limit in microseconds, rounded down: never looser)."""
+    check (the limit in microseconds, rounded down: never looser) and its self-calibration
+    network when it has them."""
     q = quantize(model.card, float_layers(model.net), robot, **kwargs)
-    check = getattr(model, "check", None)
-    if check is None:
-        return q
-    kwargs.pop("calib", None)  # the main model's calibration inputs are not the check's
-    qc = quantize(check.card, float_layers(check.net), robot, **kwargs)
+    kwargs.pop("calib", None)  # the main model's calibration inputs are not the others'
     per_us = input_units(robot, 2)[0][1]  # non-dimensional time per raw microsecond
-    limit_us = int(math.floor(float(check.card["limit"]) / per_us))
-    if not 0 <= limit_us <= INT32_MAX:
-        raise QuantizeError(f"consistency limit {check.card['limit']} does not fit the format")
-    qm = replace(q, check=qc, check_limit_us=limit_us, **_selfcal_fields(check.card, per_us))
-    check_model(qm)
-    return qm
+    check = getattr(model, "check", None)
+    if check is not None:
+        qc = quantize(check.card, float_layers(check.net), robot, **kwargs)
+        limit_us = int(math.floor(float(check.card["limit"]) / per_us))
+        if not 0 <= limit_us <= INT32_MAX:
+            raise QuantizeError(f"consistency limit {check.card['limit']} does not fit the "
+                                "format")
+        q = replace(q, check=qc, check_limit_us=limit_us)
+    selfcal = getattr(model, "selfcal", None)
+    if selfcal is not None:
+        qs = quantize(selfcal.card, float_layers(selfcal.net), robot, **kwargs)
+        q = replace(q, selfcal=qs, **_selfcal_fields(selfcal.card, per_us))
+    check_model(q)
+    return q
 
 
-def _selfcal_fields(check_card: Mapping[str, Any], per_us: float) -> dict[str, int]:
-    """The QModel's self-calibration constants in microseconds (none without the card entry):
-    the clip rounded down, never looser."""
-    sc = check_card.get("self_calibration")
-    if sc is None:
-        return {}
+def _selfcal_fields(sc: Mapping[str, Any], per_us: float) -> dict[str, int]:
+    """The QModel's self-calibration constants in microseconds: the clip rounded down, never
+    looser."""
     clip_us = int(math.floor(float(sc["clip"]) / per_us))
     noise_us = int(round(float(sc["noise"]) / per_us))
     if not 1 <= clip_us <= INT16_MAX or not 0 <= noise_us <= INT16_MAX:

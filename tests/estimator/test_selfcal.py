@@ -57,3 +57,87 @@ def test_the_float_filter_skips_unusable_and_clipped_strides() -> None:
     f.update(np.array([0, 1]), np.array([0.02, 0.005]), np.array([True, False]))
     assert f.bias.tolist() == [0.0, 0.0] and f.n.tolist() == [0, 0]
     assert np.isinf(f.std(np.array([0]))[0])
+
+
+# --- the committed default along biased runs, and `slipsense estimate --self-calibrate`
+
+@pytest.fixture(scope="module")
+def default_model():
+    from slipsense.model_export.estimator.card import load_model
+
+    return load_model("default")
+
+
+@pytest.fixture(scope="module")
+def biased(default_model):
+    from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.model_export.report.selfcal import biased_runs
+
+    return biased_runs(SlipParams(**default_model.card["params"]), "er", 30, 60, seed=3)
+
+
+def test_the_default_learns_each_runs_bias(default_model, biased) -> None:
+    from slipsense.model_export.estimator.selfcal import selfcal_predict
+
+    est, _, bias = selfcal_predict(default_model, biased.X, biased.runs)
+    late = biased.runs.position >= 30
+    assert late.sum() > 300
+    # each run's own bias (up to 2 ms, 0.0063 non-dimensional) learned to a tenth of a ms
+    assert np.mean(np.abs(bias[late] - biased.bias[late])) < 0.1e-3 / 0.3193
+    err = np.abs(est[late, 0] - biased.truth[late, 0])
+    plain = np.abs(default_model.predict(biased.X)[late, 0] - biased.truth[late, 0])
+    assert err.mean() < 0.5 * plain.mean()
+
+
+def _runs_csv(path, model, data, rows=slice(None)) -> None:
+    cols = [*model.inputs, "run"]
+    table = np.column_stack([data.X, data.runs.run])[rows]
+    lines = [",".join(cols)] + [",".join(f"{v:.9g}" for v in r[:-1]) + f",{int(r[-1])}"
+                                for r in table]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_estimate_self_calibrate_writes_the_bias_column(default_model, biased, tmp_path, capsys):
+    from slipsense.host.cli import main as slipsense
+    from slipsense.model_export.estimator.selfcal import selfcal_predict
+
+    src, out = tmp_path / "runs.csv", tmp_path / "out.csv"
+    _runs_csv(src, default_model, biased)
+    assert slipsense(["estimate", "--self-calibrate", "--in", str(src), "--out", str(out)]) == 0
+    assert "self-calibrated" in capsys.readouterr().out
+    lines = out.read_text().splitlines()
+    assert lines[0] == "xdot,y,xdot_next,y_next,status,timing_bias"
+    table = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    X = np.array([[float(v) for v in ln.split(",")[:-1]]
+                  for ln in src.read_text().splitlines()[1:]])
+    est, _, bias = selfcal_predict(default_model, X, biased.runs)
+    assert np.allclose(table[:, 5], bias, atol=1e-7)
+    assert np.allclose(table[:, :4], est, atol=1e-6)
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda t: t.replace(",0\n", ",0.5\n", 1), "is not an integer run number"),
+    (lambda t: t + t.splitlines()[1] + "\n", "continues here after other runs"),
+])
+def test_bad_run_column_is_a_one_line_error(default_model, biased, tmp_path, capsys, edit,
+                                            needle) -> None:
+    from slipsense.host.cli import main as slipsense
+
+    src, out = tmp_path / "runs.csv", tmp_path / "out.csv"
+    _runs_csv(src, default_model, biased, slice(0, 120))
+    src.write_text(edit(src.read_text()))
+    assert slipsense(["estimate", "--self-calibrate", "--in", str(src), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "line" in err
+    assert not out.exists()
+
+
+def test_a_model_without_the_network_says_so(tmp_path, capsys) -> None:
+    from slipsense.host.cli import main as slipsense
+
+    src, out = tmp_path / "runs.csv", tmp_path / "out.csv"
+    src.write_text("t_flight,t_stance,phi_td,zeta_td,run\n2.5,0.5,1.9,0.9,0\n")
+    assert slipsense(["estimate", "--model", "four_input", "--self-calibrate", "--in", str(src),
+                      "--out", str(out)]) == 2
+    assert "cannot self-calibrate" in capsys.readouterr().err
+    assert not out.exists()

@@ -55,3 +55,26 @@ def test_arm_build_matches_qref_on_the_committed_default_model() -> None:
     assert ((want_status & STATUS_OUT_OF_REGION) != 0).sum() > 1000
     assert ((want_status & STATUS_SATURATED) != 0).sum() > 1000
     assert ((want_status & STATUS_INCONSISTENT) != 0).sum() > 1000
+
+
+def test_arm_self_calibration_matches_the_reference() -> None:
+    from slipsense.model_export.estimator.selfcal import Runs
+    from slipsense.model_export.fixedpoint.exporter import selfcal_golden_runs
+    from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
+
+    m = load_model("default")
+    q = quantize_loaded(m, Robot())
+    raw, ids = selfcal_golden_runs(m, Robot())
+    assert len(raw) >= 10_000
+    records = "".join(f"B {i} " + " ".join(str(int(v)) for v in row) + "\n"
+                      for i, row in zip(ids, raw, strict=True))
+    rows = [ln.split()[1:] for ln in qemu.run_golden_arm(records, timeout=600).splitlines()
+            if ln.startswith("B ")]
+    assert len(rows) == len(raw), f"{len(rows)} results for {len(raw)} strides"
+    got = np.array(rows, dtype=np.int64)
+    want_out, want_status, want_bias = selfcal_infer(q, raw, Runs.from_ids(ids))
+    want = np.column_stack([want_out, want_status, want_bias])
+    bad = np.flatnonzero(np.any(got != want, axis=1))
+    assert bad.size == 0, (f"{bad.size} of {len(raw)} differ; first row {bad[0]}: ARM "
+                           f"{got[bad[0]].tolist()} reference {want[bad[0]].tolist()}")
+    assert np.abs(want_bias).max() > 300  # the filter moved

@@ -60,8 +60,8 @@ def region_samples(card: dict, n: int, seed: int = 0) -> np.ndarray:
 
 
 def build_ss_infer(model_c: Path, out_dir: Path, symbol: str = "ss_model_default") -> Path:
-    """Compile firmware/core's ss_infer + ss_mlp.c around model_c, sanitizers on. model_c
-    defines ``symbol``, renamed to the ss_model_default that ss_infer links (its
+    """Compile firmware/core's ss_infer + ss_mlp.c + ss_selfcal.c around model_c, sanitizers on.
+    model_c defines ``symbol``, renamed to the ss_model_default that ss_infer links (its
     model_default.h must be on the include path: beside model_c or in firmware/models)."""
     cc = shutil.which("gcc") or shutil.which("cc")
     assert cc, "no C compiler (gcc) found: `make setup` installs build tools"
@@ -70,7 +70,7 @@ def build_ss_infer(model_c: Path, out_dir: Path, symbol: str = "ss_model_default
     cmd = [cc, *C_FLAGS, *rename, f"-I{model_c.parent}", f"-I{REPO / 'firmware' / 'models'}",
            f"-I{CORE / 'include'}", f"-I{REPO / 'firmware' / 'gen'}",
            str(REPO / "firmware" / "tools" / "ss_infer.c"), str(CORE / "src" / "ss_mlp.c"),
-           str(model_c),
+           str(CORE / "src" / "ss_selfcal.c"), str(model_c),
            "-o", str(exe)]
     res = subprocess.run(cmd, capture_output=True, text=True)
     assert res.returncode == 0, f"compiling ss_infer failed:\n{' '.join(cmd)}\n{res.stderr}"

@@ -94,3 +94,28 @@ def test_a_model_without_selfcal_only_applies_the_configured_bias(default_q) -> 
     out2, _, bias2 = selfcal_infer(q, raw, runs, initial_us=600)
     assert bias2.tolist() == [600] * 3
     assert np.array_equal(out2, infer(q, correct(raw, np.full(3, 600)))[0])
+
+
+def test_outliers_are_gated_and_a_moved_bias_reacquired() -> None:
+    # the same steps as the C test (firmware/tests/test_selfcal.c), worked out by hand
+    f = _filter(window=64, clip=5000, noise=100)  # gate 400 us
+    r = np.array([0])
+
+    def step(e: int, usable: bool = True) -> None:
+        f.update(r, np.array([e]), np.array([usable]))
+
+    step(4000)
+    step(400)
+    assert f.bias_us(r)[0] == 4200
+    for k in range(1, 8):
+        step(-401)
+        assert f.outliers[0] == k
+    step(-401, usable=False)
+    step(5001)
+    assert f.outliers[0] == 7 and f.n[0] == 2 and f.bias_us(r)[0] == 4200
+    step(-3000)
+    assert f.n[0] == 1 and f.outliers[0] == 0 and f.bias_us(r)[0] == 1200
+    step(900)
+    step(900)
+    step(100)
+    assert f.outliers[0] == 0 and f.n[0] == 2

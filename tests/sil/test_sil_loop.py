@@ -62,7 +62,8 @@ def run_loop(scn, spec: str | None = None, boot_id: int = 17, on_stride=None) ->
 
 
 def offline_firmware(run: SilRun) -> tuple[list[int], np.ndarray]:
-    """ss_infer on the raw inputs the robot put on the bus, for every stride the node answered."""
+    """ss_infer --self-calibrate on the raw inputs the robot put on the bus, for every stride the
+    node answered, in order as one run (the node's calibration runs along its strides)."""
     recs = run.records
     rows, idx = [], []
     for i in range(1, len(recs)):
@@ -72,11 +73,11 @@ def offline_firmware(run: SilRun) -> tuple[list[int], np.ndarray]:
         t_f = (r.t_td_us - p.t_lo_us) % 2**32
         t_s = (r.t_lo_us - r.t_td_us) % 2**32
         t_s_prev = (p.t_lo_us - p.t_td_us) % 2**32
-        rows.append(f"{t_f},{t_s},{r.cmd_raw[0]},{r.cmd_raw[1]},{t_s_prev},"
+        rows.append(f"0,{t_f},{t_s},{r.cmd_raw[0]},{r.cmd_raw[1]},{t_s_prev},"
                     f"{p.cmd_raw[0]},{p.cmd_raw[1]}")
         idx.append(i)
-    out = subprocess.run([str(SS_INFER)], input="\n".join(rows) + "\n", capture_output=True,
-                         text=True, check=True).stdout
+    out = subprocess.run([str(SS_INFER), "--self-calibrate"], input="\n".join(rows) + "\n",
+                         capture_output=True, text=True, check=True).stdout
     return idx, np.array([[int(v) for v in line.split(",")] for line in out.split()])
 
 
@@ -114,6 +115,17 @@ def test_bus_estimates_equal_offline_firmware_across_a_timer_wrap():
     np.testing.assert_array_equal(got[:, :4], want[:, :4])
     np.testing.assert_array_equal(got[:, 4] & MLP_STATUS_BITS, want[:, 4])
     assert not np.any(got[:, 4] & (8 | 16)), "a stride ran on a stale or default command"
+
+
+def test_a_biased_switch_is_learned_and_the_loop_converges():
+    # touchdown seen 0.9 ms late, liftoff 0.5 ms early: a 1.4 ms bias sum unknown to the node
+    scn = load_scenario(REPO / "hil_sim" / "sil" / "scenarios" / "biased.toml")
+    s = summarize(run_loop(scn))
+    assert s.ok, s.text()
+    assert s.true_timing_bias_ms == pytest.approx(1.4)
+    assert s.node_timing_bias_state == "learning"
+    assert abs(s.node_timing_bias_ms - 1.4) < 0.1, s.text()
+    assert s.final_distance < 0.02
 
 
 def test_lockstep_runs_repeat_exactly():

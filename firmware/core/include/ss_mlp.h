@@ -53,13 +53,16 @@ typedef struct ss_model_s {
     int32_t out_offset[4], out_mult[4];
     uint8_t out_shift[4];
     /* Optional consistency check (NULL: none): a 7-input, 1-output model whose output is the
-     * residual of the over-determined history inputs in microseconds of t_stance_prev (0 on
-     * every input the SLIP can produce). |residual| > check_limit_us sets
-     * SS_MLP_STATUS_INCONSISTENT; the check's own status bits are not reported. */
+     * residual of the over-determined history inputs in microseconds (0 on every input the SLIP
+     * can produce). |residual| > check_limit_us sets SS_MLP_STATUS_INCONSISTENT; the check's
+     * own status bits are not reported. */
     const struct ss_model_s *check;
     int32_t check_limit_us;
-    /* Self-calibration of the switch's timing bias (ss_selfcal.h): for such a model the check's
-     * output is the bias sum still left in its inputs, in microseconds. */
+    /* Self-calibration of the switch's timing bias (ss_selfcal.h). selfcal_net (NULL: none) is
+     * a 7-input, 1-output model whose output is the bias sum still left in its inputs, in
+     * microseconds; the node runs it after a stride's estimate frames are out, so it is not
+     * part of the liftoff-to-estimate time. */
+    const struct ss_model_s *selfcal_net;
     uint16_t selfcal_window;  /* 0: the model cannot self-calibrate; else the most strides
                                  averaged, 1..1024 */
     int32_t selfcal_clip_us;  /* an innovation with |e| > this does not update the filter,
@@ -87,7 +90,7 @@ typedef enum {
     SS_MODEL_ERR_IN_SCALING = -11,  /* an input shift outside 1..62, or in_min > in_max */
     SS_MODEL_ERR_OUT_SCALING = -12, /* an output shift outside 1..62 */
     SS_MODEL_ERR_CHECK = -13,       /* check: not 7 inputs, nested, or check_limit_us < 0 */
-    SS_MODEL_ERR_SELFCAL = -14,     /* selfcal_window > 0 without a check, window above 1024,
+    SS_MODEL_ERR_SELFCAL = -14,     /* selfcal_window > 0 without a selfcal_net, window above 1024,
                                        clip outside 1..32767 or noise outside 0..32767 */
 } ss_model_status_t;
 

@@ -3,10 +3,11 @@
  * A force-threshold switch sees touchdown late and liftoff early. Only their sum b changes the
  * measured durations: T_s = true - b, T_f = true + b (T_s,i and T_s,i-1 alike). The node corrects
  * every stride's durations by its estimate of b; for a model that can self-calibrate
- * (ss_model_t.selfcal_window > 0) the consistency check's output is the bias still left in the
- * corrected inputs (the innovation e, us), and a running average of e (at most selfcal_window
- * strides) refines the estimate. The arithmetic is integer only and reproduced bit for bit by
- * the Python reference (model_export/fixedpoint/qref.py). */
+ * (ss_model_t.selfcal_window > 0) the bias network (ss_model_t.selfcal_net) gives the bias
+ * still left in the corrected inputs (the innovation e, us), and a running average of e (at most
+ * selfcal_window strides) refines the estimate after each stride's estimate is out. The
+ * arithmetic is integer only and reproduced bit for bit by the Python reference
+ * (model_export/fixedpoint/qselfcal.py). */
 #ifndef SS_SELFCAL_H
 #define SS_SELFCAL_H
 
@@ -21,6 +22,12 @@ extern "C" {
 #endif
 
 #define SS_SELFCAL_MAX_BIAS_US 20000 /* the estimate is clamped to +-this */
+/* Once the filter holds an estimate, an innovation beyond SS_SELFCAL_GATE_SIGMAS per-stride
+ * noises is an outlier (a jitter burst, a terrain step) and is left out, unless
+ * SS_SELFCAL_REACQUIRE of them come in a row: then the bias itself has moved (another switch),
+ * and the average starts again from that stride. */
+#define SS_SELFCAL_GATE_SIGMAS 4
+#define SS_SELFCAL_REACQUIRE 8u
 #define SS_SELFCAL_STD_UNKNOWN 0xFFFFu /* TIMING_BIAS.BiasStd before any stride is averaged */
 #define SS_SELFCAL_STD_MAX 0xFFFEu     /* largest known BiasStd */
 
@@ -36,6 +43,7 @@ typedef struct {
     uint16_t window;    /* from the model (0: cannot learn) */
     int32_t clip_us, noise_us;
     uint8_t state;      /* SS_SELFCAL_UNAVAILABLE / LEARNING / FROZEN */
+    uint8_t outliers;   /* innovations beyond the gate in a row */
     uint32_t updates;   /* strides that updated the average */
     uint32_t skipped;   /* strides left out while learning */
 } ss_selfcal_t;
@@ -59,9 +67,12 @@ uint16_t ss_selfcal_std_us(const ss_selfcal_t *c);
 void ss_selfcal_correct(const ss_selfcal_t *c, uint8_t n_inputs, const int32_t raw[],
                         int32_t out[]);
 
-/* One innovation e_us. While LEARNING and usable with |e_us| <= clip_us: n = min(n + 1, window),
- * bias_q8 += e_us * 256 / n rounded half away from zero, clamped to +-MAX * 256; returns true.
- * Otherwise nothing changes but the skipped count (while LEARNING); returns false. */
+/* One innovation e_us. While LEARNING and usable with |e_us| <= clip_us: if n > 0, noise_us > 0
+ * and |e_us| > SS_SELFCAL_GATE_SIGMAS * noise_us it is an outlier, skipped unless it is the
+ * SS_SELFCAL_REACQUIRE-th in a row (then n restarts at 0 and it is taken); a taken innovation
+ * clears the outlier run, n = min(n + 1, window), bias_q8 += e_us * 256 / n rounded half away
+ * from zero, clamped to +-MAX * 256; returns true. Otherwise nothing changes but the skipped
+ * count (while LEARNING) and the outlier run; returns false. */
 bool ss_selfcal_update(ss_selfcal_t *c, int32_t e_us, bool usable);
 
 /* The commands of TIMING_BIAS_COMMAND; none leaves UNAVAILABLE. */
@@ -73,21 +84,32 @@ void ss_selfcal_reset(ss_selfcal_t *c);  /* the initial estimate, n = 0, LEARNIN
 void ss_selfcal_set(ss_selfcal_t *c, int32_t us);
 
 /**
- * One stride through the whole path (the node and ss_infer share it):
+ * A stride's estimate, the liftoff-to-estimate path (the node and ss_infer share it):
  * 1. the inputs corrected by the current estimate;
  * 2. with a check: e = the check on them; INCONSISTENT when |e| > check_limit_us;
- *    ss_selfcal_update(c, e, usable and the check's inputs inside its region); the inputs
- *    corrected again by the updated estimate;
  * 3. the estimator on them: out_raw and its status, plus INCONSISTENT.
- * With bias 0 and a model that cannot self-calibrate this is exactly ss_mlp_infer.
+ * The estimate does not change; ss_selfcal_observe() learns from the stride afterwards. With bias
+ * 0 this is exactly ss_mlp_infer.
  *
  * @param[in]  raw     int32 [7] when the model has a check (the check reads all 7), else
  *                     [model->n_inputs]: docs/fixedpoint.md order, as measured.
- * @param[in]  usable  the stride is clean enough to learn from.
- * @return 0, or -1 when a pointer is NULL (nothing written or changed).
+ * @return 0, or -1 when a pointer is NULL (nothing written).
  */
-int ss_selfcal_estimate(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
-                        bool usable, int32_t out_raw[4], uint8_t *status);
+int ss_selfcal_estimate(const ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
+                        int32_t out_raw[4], uint8_t *status);
+
+/**
+ * Learn from a stride once its estimate is out: the inputs corrected by the current estimate
+ * (the one ss_selfcal_estimate used), e = model->selfcal_net on them, then
+ * ss_selfcal_update(c, e, usable and the inputs inside the network's region).
+ *
+ * @param[in]  raw     int32 [7], as measured (the bias network reads all 7).
+ * @param[in]  usable  the stride is clean enough to learn from.
+ * @return whether the estimate was updated; false without a selfcal_net or unless LEARNING
+ *         (nothing is run then).
+ */
+bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
+                        bool usable);
 
 #ifdef __cplusplus
 }

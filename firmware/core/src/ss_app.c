@@ -309,8 +309,9 @@ static void send_timing(ss_app_t *app, const ss_stride_t *s)
 /* Estimate from the stride and the command latched at its touchdown. A 7-input model also needs
  * stride i-1, the stride that ended at this one's starting liftoff; without it (first stride, or
  * a gap) no estimate is sent, only PHASE_TIMING, and the stride's status bits wait for the next
- * estimate so that none is lost. The timing-bias filter learns only from a clean stride whose
- * commands (this one's and stride i-1's) were the controller's, not the boot default. */
+ * estimate so that none is lost. The timing-bias filter learns, after the estimate frames, only
+ * from a clean stride whose commands (this one's and stride i-1's) were the controller's, not the
+ * boot default. */
 static void on_stride(ss_app_t *app, const ss_stride_t *s)
 {
     const uint32_t t_lo_before = s->t_td_us - s->t_flight_us;
@@ -327,7 +328,7 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
                             ((app->td_cmd_status | app->prev_cmd_status) & SS_STATUS_NO_CMD) == 0u;
         int32_t out[SS_MLP_N_OUTPUTS];
         uint8_t mlp_status = 0;
-        (void)ss_selfcal_estimate(&app->selfcal, app->model, raw, usable, out, &mlp_status);
+        (void)ss_selfcal_estimate(&app->selfcal, app->model, raw, out, &mlp_status);
         if (mlp_status & SS_MLP_STATUS_OUT_OF_REGION) {
             app->counters.out_of_region++;
         }
@@ -336,6 +337,10 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
             (uint8_t)(mlp_status | stride_st | app->pending_status | app->td_cmd_status);
         app->pending_status = 0;
         send_estimate(app, s, out, status);
+        /* the estimate is out: the bias network's time is not part of its latency */
+        if (history) {
+            (void)ss_selfcal_observe(&app->selfcal, app->model, raw, usable);
+        }
         app->bias_stride = (uint8_t)(s->index & 0xFFu);
         send_bias(app, app->bias_stride);
     } else {

@@ -326,17 +326,24 @@ static ss_model_status_t check_layer(const ss_dense_t *layer)
 
 static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outputs);
 
-/* A model that self-calibrates needs a check (its output is the bias left in the inputs); a
- * check model itself has none, so it never self-calibrates. Window 0 leaves clip and noise
- * unused, whatever they hold. */
+/* A model that self-calibrates needs its bias network; the networks under a model (check,
+ * selfcal_net) have none of their own. Window 0 leaves clip and noise unused, whatever they
+ * hold. */
 static bool selfcal_ok(const ss_model_t *model)
 {
     if (model->selfcal_window == 0u) {
         return true;
     }
-    return model->check != NULL && model->selfcal_window <= SS_MODEL_SELFCAL_MAX_WINDOW &&
+    return model->selfcal_net != NULL && model->selfcal_window <= SS_MODEL_SELFCAL_MAX_WINDOW &&
            model->selfcal_clip_us >= 1 && model->selfcal_clip_us <= SS_MODEL_SELFCAL_MAX_US &&
            model->selfcal_noise_us >= 0 && model->selfcal_noise_us <= SS_MODEL_SELFCAL_MAX_US;
+}
+
+/* A network under a model: the 7 history inputs, one output, nothing under it. */
+static bool sub_network_shape_ok(const ss_model_t *net)
+{
+    return net->n_inputs == SS_MLP_MAX_INPUTS && net->check == NULL && net->selfcal_net == NULL &&
+           net->selfcal_window == 0u;
 }
 
 ss_model_status_t ss_model_check(const ss_model_t *model)
@@ -348,18 +355,27 @@ ss_model_status_t ss_model_check(const ss_model_t *model)
     if (st != SS_MODEL_OK) {
         return st;
     }
-    if (model->check == NULL) {
-        return selfcal_ok(model) ? SS_MODEL_OK : SS_MODEL_ERR_SELFCAL;
-    }
     const ss_model_t *c = model->check;
-    if (c->n_inputs != SS_MLP_MAX_INPUTS || c->check != NULL || model->check_limit_us < 0) {
-        return SS_MODEL_ERR_CHECK;
+    if (c != NULL) {
+        if (!sub_network_shape_ok(c) || model->check_limit_us < 0) {
+            return SS_MODEL_ERR_CHECK;
+        }
+        const ss_model_status_t cst = check_network(c, 1u);
+        if (cst != SS_MODEL_OK) {
+            return cst;
+        }
     }
-    const ss_model_status_t cst = check_network(c, 1u);
-    if (cst != SS_MODEL_OK) {
-        return cst;
+    if (!selfcal_ok(model)) {
+        return SS_MODEL_ERR_SELFCAL;
     }
-    return (selfcal_ok(model) && selfcal_ok(c)) ? SS_MODEL_OK : SS_MODEL_ERR_SELFCAL;
+    const ss_model_t *b = model->selfcal_net;
+    if (b == NULL) {
+        return SS_MODEL_OK;
+    }
+    if (!sub_network_shape_ok(b)) {
+        return SS_MODEL_ERR_SELFCAL;
+    }
+    return check_network(b, 1u);
 }
 
 /* Everything but the check: sizes, scalings, the chain, n_outputs outputs. */
@@ -425,7 +441,8 @@ const char *ss_model_status_str(ss_model_status_t status)
     case SS_MODEL_ERR_OUT_SCALING: return "output shift outside 1..62";
     case SS_MODEL_ERR_CHECK: return "check model not 7 inputs, nested, or negative limit";
     case SS_MODEL_ERR_SELFCAL:
-        return "selfcal_window without a check or above 1024, clip or noise out of range";
+        return "selfcal_window without a selfcal_net or above 1024, clip or noise out of range, "
+               "or a selfcal_net not 7 inputs or nested";
     }
     return "unknown model status";
 }

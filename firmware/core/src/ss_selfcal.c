@@ -1,4 +1,5 @@
-/* Timing-bias self-calibration: a running average of the check's innovations (ss_selfcal.h). */
+/* Timing-bias self-calibration: a running average of the bias network's innovations
+ * (ss_selfcal.h). */
 #include "ss_selfcal.h"
 
 #include <stddef.h>
@@ -54,7 +55,8 @@ void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_u
     memset(c, 0, sizeof *c);
     c->initial_q8 = clamp_bias_us(initial_us) * Q8_ONE;
     c->bias_q8 = c->initial_q8;
-    const bool can_learn = model != NULL && model->check != NULL && model->selfcal_window > 0u;
+    const bool can_learn =
+        model != NULL && model->selfcal_net != NULL && model->selfcal_window > 0u;
     if (!can_learn) {
         c->state = SS_SELFCAL_UNAVAILABLE;
         return;
@@ -110,6 +112,16 @@ bool ss_selfcal_update(ss_selfcal_t *c, int32_t e_us, bool usable)
         c->skipped++;
         return false;
     }
+    const int32_t gate = SS_SELFCAL_GATE_SIGMAS * c->noise_us; /* noise <= 32767: no overflow */
+    if (c->n > 0u && c->noise_us > 0 && (e_us > gate || e_us < -gate)) {
+        c->outliers++;
+        if (c->outliers < SS_SELFCAL_REACQUIRE) {
+            c->skipped++;
+            return false;
+        }
+        c->n = 0; /* they keep coming: the bias moved, start the average again */
+    }
+    c->outliers = 0;
     if (c->n < c->window) {
         c->n++;
     }
@@ -141,6 +153,7 @@ void ss_selfcal_reset(ss_selfcal_t *c)
 {
     c->bias_q8 = c->initial_q8;
     c->n = 0;
+    c->outliers = 0;
     ss_selfcal_learn(c);
 }
 
@@ -148,11 +161,12 @@ void ss_selfcal_set(ss_selfcal_t *c, int32_t us)
 {
     c->bias_q8 = clamp_bias_us(us) * Q8_ONE;
     c->n = 0;
+    c->outliers = 0;
     ss_selfcal_freeze(c);
 }
 
-int ss_selfcal_estimate(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
-                        bool usable, int32_t out_raw[4], uint8_t *status)
+int ss_selfcal_estimate(const ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
+                        int32_t out_raw[4], uint8_t *status)
 {
     if (c == NULL || model == NULL || raw == NULL || out_raw == NULL || status == NULL) {
         return -1;
@@ -167,12 +181,26 @@ int ss_selfcal_estimate(ss_selfcal_t *c, const ss_model_t *model, const int32_t 
         uint8_t check_status = 0;
         (void)ss_mlp_infer_network(check, corr, &e, &check_status);
         inconsistent = e > model->check_limit_us || e < -model->check_limit_us;
-        const bool in_region = (check_status & SS_MLP_STATUS_OUT_OF_REGION) == 0u;
-        (void)ss_selfcal_update(c, e, usable && in_region);
-        ss_selfcal_correct(c, n_in, raw, corr);
     }
     uint8_t st = 0;
     (void)ss_mlp_infer_network(model, corr, out_raw, &st);
     *status = (uint8_t)(st | (inconsistent ? SS_MLP_STATUS_INCONSISTENT : 0u));
     return 0;
+}
+
+bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
+                        bool usable)
+{
+    if (c == NULL || model == NULL || raw == NULL || model->selfcal_net == NULL ||
+        c->state != SS_SELFCAL_LEARNING) {
+        return false;
+    }
+    const ss_model_t *net = model->selfcal_net;
+    int32_t corr[SS_MLP_MAX_INPUTS];
+    ss_selfcal_correct(c, net->n_inputs, raw, corr);
+    int32_t e = 0;
+    uint8_t net_status = 0;
+    (void)ss_mlp_infer_network(net, corr, &e, &net_status);
+    const bool in_region = (net_status & SS_MLP_STATUS_OUT_OF_REGION) == 0u;
+    return ss_selfcal_update(c, e, usable && in_region);
 }
