@@ -15,6 +15,12 @@ from slipsense.hil_sim.sil.robot import SilRun
 from slipsense.hil_sim.slip.model import Failure
 from slipsense.host import protocol
 
+# An honest verdict (docs/sil.md): the node's predictions steer at least MIN_STEERED of the
+# strides after warm-up, and the estimate's RMS error stays within ERROR_BOUND (non-dimensional:
+# 0.063 m/s and 0.02 m for L = 1 m), besides convergence and a healthy bus.
+MIN_STEERED = 0.95
+ERROR_BOUND = 0.02
+
 
 def _rms(v: np.ndarray) -> float:
     return float(np.sqrt(np.mean(v**2))) if v.size else math.nan
@@ -74,19 +80,63 @@ class SilSummary:
     node_timing_bias_std_ms: float = math.nan
     node_timing_bias_state: str = "none heard"
     node_timing_bias_strides: int = 0
+    speed_scale: float = 1.0  # sqrt(g L), m/s per non-dimensional speed
+    length_scale: float = 1.0  # L, m
     extra: dict[str, float] = field(default_factory=dict)
 
     @property
+    def steered_fraction(self) -> float:
+        """Of the strides after the warm-up, the share the node's predictions steered (1.0 in
+        truth mode, where the controller is meant to use the true state)."""
+        if self.mode == "truth":
+            return 1.0
+        after = self.strides_run - self.controlled_on.get("warmup", 0)
+        return self.controlled_on.get("prediction", 0) / after if after > 0 else 0.0
+
+    @property
+    def fallbacks(self) -> int:
+        """Strides after the warm-up the controller could not steer by a fresh prediction: the
+        answer was lost, made with a stale command, or unusable."""
+        return sum(v for k, v in self.controlled_on.items()
+                   if k not in ("prediction", "warmup", "truth"))
+
+    @property
+    def error_within_bound(self) -> bool:
+        """Estimate RMS within ERROR_BOUND (non-dimensional) in x' and y."""
+        return (self.estimates > 0 and self.est_xdot_rms <= ERROR_BOUND * self.speed_scale
+                and self.est_y_rms <= ERROR_BOUND * self.length_scale)
+
+    def problems(self) -> list[str]:
+        """Why the run is not OK, one phrase each (empty when it is)."""
+        checks = [
+            (self.converged, "not converged"),
+            (not self.failure, f"simulator failure {self.failure}"),
+            (self.node_lost is None, "node lost"),
+            (not self.second_node, "a second node on the bus"),
+            (self.missing_responses == 0, f"{self.missing_responses} liftoffs unanswered"),
+            (self.steered_fraction >= MIN_STEERED,
+             f"the node's predictions steered {100 * self.steered_fraction:.0f}% of the strides "
+             f"after warm-up (at least {100 * MIN_STEERED:.0f}% needed)"),
+            (self.fallbacks == 0, f"{self.fallbacks} strides on a fallback after warm-up"),
+            (self.error_within_bound,
+             f"estimate error beyond the bound ({ERROR_BOUND} non-dimensional RMS: "
+             f"{ERROR_BOUND * self.speed_scale:.3f} m/s, {ERROR_BOUND * self.length_scale:.3f} m)"),
+        ]
+        return [why for good, why in checks if not good]
+
+    @property
     def ok(self) -> bool:
-        """A run that shows what the SIL must show: converged, all answers, one node, alive."""
-        return (self.converged and not self.failure and self.node_lost is None
-                and not self.second_node and self.missing_responses == 0)
+        """A run that shows what the SIL must show: the estimator steered, its error within the
+        bound, converged, every liftoff answered, one node, alive (docs/sil.md)."""
+        return not self.problems()
 
     def to_json(self, path: Path) -> None:
         from slipsense.outputs import write_text
 
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_text(path, json.dumps(asdict(self), indent=2, sort_keys=True) + "\n")
+        verdict = {"ok": self.ok, "problems": self.problems(),
+                   "steered_fraction": self.steered_fraction, "fallbacks": self.fallbacks}
+        write_text(path, json.dumps({**asdict(self), **verdict}, indent=2, sort_keys=True) + "\n")
 
     def text(self) -> str:
         sent = ", ".join(f"{k} {v}" for k, v in sorted(self.frames_sent.items()))
@@ -126,7 +176,12 @@ class SilSummary:
             lines.append(f"NODE LOST: {self.node_lost}")
         if self.failure:
             lines.append(f"SIMULATOR FAILURE: {self.failure}")
-        lines.append("result: " + ("OK" if self.ok else "CHECK"))
+        if self.mode != "truth":
+            lines.append(
+                f"steering: the node's predictions steered {100 * self.steered_fraction:.1f}% of "
+                f"the strides after warm-up, {self.fallbacks} fallback(s)")
+        problems = self.problems()
+        lines.append("result: " + ("OK" if not problems else "CHECK: " + "; ".join(problems)))
         return "\n".join(lines)
 
 
@@ -186,6 +241,7 @@ def summarize(run: SilRun) -> SilSummary:
         node_lost=run.node_lost, node_counters=dict(w.last_counters),
         flagged_estimates=sum(1 for s in status if s),
         **_timing_bias(run),
+        speed_scale=v, length_scale=L,
     )
 
 

@@ -92,6 +92,11 @@ def score(model: Any, data: BiasedRuns, backend: str, settle: int) -> dict[str, 
 
     ms = 1e-3 / Units(LEG_LENGTH_M).time_scale  # non-dimensional time per ms
     keep = data.runs.position >= settle
+    if not keep.any():  # no run lasted `settle` strides: nothing to score
+        nan = float("nan")
+        return {"rows": 0, "runs": 0, **{k: nan for k in (
+            "xdot", "y", "xdot_plain", "y_plain", "xdot_known", "y_known", "bias_mae_ms",
+            "flagged")}}
     if backend == "float":
         est, status, bias = selfcal_predict(model, data.X, data.runs)
         plain = model.predict(data.X)
@@ -150,6 +155,10 @@ def evaluate(ctx: Any, progress: Any = None) -> Any:
         for name in ("float", backend):
             s = score(model, runs, name, settle)
             data.setdefault(fam, {})[name] = s
+            if not s["rows"]:
+                lines.append(f"| {fam} | {name} | 0 | 0 | no run lasted {settle} strides "
+                             "| | | | |")
+                continue
             lines.append(f"| {fam} | {name} | {s['runs']} | {s['rows']} | {s['xdot']:.4f} | "
                          f"{s['y']:.4f} | {s['bias_mae_ms']:.3f} | {s['xdot_plain']:.4f} / "
                          f"{s['y_plain']:.4f} | {s['xdot_known']:.4f} / {s['y_known']:.4f} |")
@@ -158,8 +167,10 @@ def evaluate(ctx: Any, progress: Any = None) -> Any:
         _, _, bias = selfcal_predict(model, runs.X, runs.runs)
         err = np.abs(bias - runs.bias) / ms
         pos = runs.runs.position
-        med = [np.median(err[pos == i]) for i in range(pos.max() + 1) if (pos == i).sum() >= 5]
-        ax.plot(np.arange(len(med)), med, label=fam)
+        med = [np.median(err[pos == i]) for i in range(pos.max(initial=-1) + 1)
+               if (pos == i).sum() >= 5]
+        if med:
+            ax.plot(np.arange(len(med)), med, label=fam)
         if progress:
             progress()
     ax.axvline(settle, color="gray", lw=0.8)
@@ -217,6 +228,10 @@ def main(argv: list[str] | None = None) -> int:
         data = biased_runs(params, fam, args.runs, args.strides, HELD_OUT_SEED + k)
         for backend in args.backends.split(","):
             s = score(model, data, backend, args.settle)
+            if not s["rows"]:
+                print(f"| {fam} | {backend} | 0 | 0 | no run lasted {args.settle} strides "
+                      "| | | | | |", flush=True)
+                continue
             print(f"| {fam} | {backend} | {s['runs']} | {s['rows']} | {s['xdot']:.4f} | "
                   f"{s['y']:.4f} | {s['bias_mae_ms']:.3f} | {s['xdot_plain']:.4f} / "
                   f"{s['y_plain']:.4f} | {s['xdot_known']:.4f} / {s['y_known']:.4f} | "

@@ -128,6 +128,19 @@ def test_a_biased_switch_is_learned_and_the_loop_converges():
     assert s.final_distance < 0.02
 
 
+def test_a_run_the_estimator_did_not_steer_is_not_ok():
+    # a robot with a 1.2 m leg against a node for a 1.0 m leg: the node refuses every command
+    # (longer than its leg), its estimates carry the default command, the controller falls back
+    base = load_scenario(DEFAULT_SCENARIO)
+    scn = dataclasses.replace(base, strides=30,
+                              robot=dataclasses.replace(base.robot, leg_length_m=1.2))
+    s = summarize(run_loop(scn))
+    assert not s.ok
+    assert s.steered_fraction < 0.95 and s.fallbacks > 0
+    assert any("steered" in p for p in s.problems()), s.problems()
+    assert "result: CHECK: " in s.text()
+
+
 def test_lockstep_runs_repeat_exactly():
     scn = scenario(strides=15, mode="truth")
     a, b = run_loop(scn), run_loop(scn, boot_id=99)
