@@ -6,7 +6,7 @@ if(NOT EXISTS ${PROJECT_SOURCE_DIR}/core/include/ss_app.h)
   return()
 endif()
 
-add_library(ss_posix_bus STATIC bus.c bus_socketcan.c bus_udp_multicast.c can_msgpack.c)
+add_library(ss_posix_bus STATIC bus.c bus_socketcan.c bus_udp_multicast.c can_msgpack.c udp_echo.c)
 target_include_directories(ss_posix_bus PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ss_posix_bus PUBLIC ss_core)
 target_compile_options(ss_posix_bus PRIVATE ${SS_WARNINGS})
@@ -29,4 +29,13 @@ if(SS_POSIX_CMOCKA_FOUND)
   target_compile_options(test_can_msgpack PRIVATE ${SS_WARNINGS})
   ss_sanitize(test_can_msgpack)
   add_test(NAME posix_can_msgpack COMMAND test_can_msgpack)
+
+  # The udp_multicast echo filter (port and address).
+  add_executable(test_udp_echo tests/test_udp_echo.c udp_echo.c)
+  target_include_directories(test_udp_echo PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
+    ${SS_POSIX_CMOCKA_INCLUDE_DIRS})
+  target_link_libraries(test_udp_echo PRIVATE ${SS_POSIX_CMOCKA_LIBRARIES})
+  target_compile_options(test_udp_echo PRIVATE ${SS_WARNINGS})
+  ss_sanitize(test_udp_echo)
+  add_test(NAME posix_udp_echo COMMAND test_udp_echo)
 endif()

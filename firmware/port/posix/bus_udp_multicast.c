@@ -1,7 +1,8 @@
 /* python-can udp_multicast transport: the same sockets python-can opens (SO_REUSEADDR/PORT, bound
  * to the group's port, group joined on any interface, hop limit 1). Sending uses a second socket on
  * an ephemeral port: multicast loopback delivers every datagram to every local member, the sender
- * included, and that source port is how the node recognises and drops its own frames. */
+ * included, and that source port from one of this host's addresses (udp_echo.h) is how the node
+ * recognises and drops its own frames. */
 #define _DEFAULT_SOURCE
 #include <arpa/inet.h>
 #include <errno.h>
@@ -15,6 +16,7 @@
 
 #include "can_msgpack.h"
 #include "ss_posix_bus.h"
+#include "udp_echo.h"
 
 typedef union {
     struct sockaddr sa;
@@ -26,6 +28,7 @@ typedef union {
 /* One destination per process: the node opens one bus. */
 static any_addr_t g_dest;
 static socklen_t g_dest_len;
+static ss_udp_locals_t g_locals; /* this host's addresses, read when the bus opens */
 
 static bool udp_send(ss_bus_t *bus, const ss_can_frame_t *frame) {
     uint8_t buf[SS_MP_MAX_PACKED];
@@ -56,7 +59,7 @@ static ss_bus_rx_t udp_recv(ss_bus_t *bus, ss_can_frame_t *frame, uint32_t timeo
     if (n < 0) {
         return (errno == EINTR || errno == EAGAIN) ? SS_BUS_TIMEOUT : SS_BUS_ERROR;
     }
-    if (source_port(&from) == bus->tx_port) {
+    if (ss_udp_is_own_echo(&from.sa, bus->tx_port, &g_locals)) {
         bus->rx_ignored++; /* our own datagram, looped back */
         return SS_BUS_TIMEOUT;
     }
@@ -162,6 +165,9 @@ bool ss_bus_open_udp(ss_bus_t *bus, const char *group, uint16_t port, char *err,
         return fail(bus, err, err_len, group, "cannot bind the sending socket");
     }
     bus->tx_port = source_port(&tx_local);
+    if (!ss_udp_locals_read(&g_locals)) {
+        return fail(bus, err, err_len, group, "cannot list this host's addresses");
+    }
     bus->ops = &UDP_OPS;
     snprintf(bus->name, sizeof bus->name, "udp_multicast:%s%s%s:%u", v6 ? "[" : "", group,
              v6 ? "]" : "", (unsigned)port);
