@@ -262,7 +262,7 @@ def _check_consistency(c: Any, path: Path) -> None:
 def _check_selfcal(sc: Any, path: Path) -> None:
     """The "self_calibration" entry: a network like the check's, with target timing_bias, and
     the filter's constants."""
-    from slipsense.model_export.estimator.train import SELFCAL_MAX_WINDOW
+    from slipsense.model_export.estimator.selfcal import SELFCAL_MAX_WINDOW
 
     where = f"{path}: field 'self_calibration'"
     if not isinstance(sc, dict):

@@ -36,6 +36,7 @@ from slipsense.model_export.estimator.features import with_timing_bias
 # row: then the bias itself has moved, and the average starts again from that stride.
 GATE_SIGMAS = 4
 REACQUIRE = 8
+SELFCAL_MAX_WINDOW = 1024  # the longest ss_model_check takes (firmware/core/include/ss_mlp.h)
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,25 @@ class Runs:
         return [order[bounds[k]:bounds[k + 1]] for k in range(len(bounds) - 1)]
 
 
+def admit(n: np.ndarray, outliers: np.ndarray, runs: np.ndarray, e: np.ndarray,
+          usable: np.ndarray, clip: float, noise: float) -> np.ndarray:
+    """Which of the runs' innovations e the filter takes (bool per row; runs distinct): usable
+    and within the clip, and once a run holds an estimate (n > 0) within GATE_SIGMAS noises,
+    unless it is the REACQUIRE-th outlier in a row (that run's n then restarts at 0). Keeps each
+    run's outlier count in `outliers` and the restarts in `n`, in place: one rule for the float
+    and the integer filter."""
+    take = usable & (np.abs(e) <= clip)
+    outlier = take & (n[runs] > 0) & (noise > 0) & (np.abs(e) > GATE_SIGMAS * noise)
+    ro = runs[outlier]
+    outliers[ro] += 1
+    restart = np.zeros(len(runs), bool)
+    restart[outlier] = outliers[ro] >= REACQUIRE
+    take &= ~outlier | restart
+    n[runs[restart]] = 0
+    outliers[runs[take]] = 0
+    return take
+
+
 @dataclass
 class FloatFilter:
     """The float filter, one state per run."""
@@ -111,16 +131,7 @@ class FloatFilter:
                    np.zeros(n_runs, np.int64))
 
     def update(self, runs: np.ndarray, e: np.ndarray, usable: np.ndarray) -> None:
-        take = usable & (np.abs(e) <= self.cal.clip)
-        outlier = (take & (self.n[runs] > 0) & (self.cal.noise > 0)
-                   & (np.abs(e) > GATE_SIGMAS * self.cal.noise))
-        ro = runs[outlier]
-        self.outliers[ro] += 1
-        restart = np.zeros(len(runs), bool)
-        restart[outlier] = self.outliers[ro] >= REACQUIRE
-        take &= ~outlier | restart
-        self.n[runs[restart]] = 0
-        self.outliers[runs[take]] = 0
+        take = admit(self.n, self.outliers, runs, e, usable, self.cal.clip, self.cal.noise)
         r = runs[take]
         self.n[r] = np.minimum(self.n[r] + 1, self.cal.window)
         self.bias[r] += e[take] / self.n[r]

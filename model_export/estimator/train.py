@@ -26,6 +26,7 @@ from slipsense.model_export.estimator.features import (
     check_inputs,
     feature_matrix,
 )
+from slipsense.model_export.estimator.selfcal import SELFCAL_MAX_WINDOW
 
 if TYPE_CHECKING:
     import torch
@@ -35,7 +36,6 @@ if TYPE_CHECKING:
 # MCU budget agreed with the exporter and firmware.
 MAX_HIDDEN_WIDTH = 128  # firmware SS_MLP_MAX_WIDTH (firmware/core/include/ss_mlp.h)
 MAX_HIDDEN_LAYERS = 3
-SELFCAL_MAX_WINDOW = 1024  # firmware ss_model_check (firmware/core/include/ss_selfcal.h)
 
 
 @dataclass

@@ -14,13 +14,13 @@ from functools import cache
 import numpy as np
 
 from slipsense.host.protocol import status_bit
+from slipsense.model_export.estimator.selfcal import SELFCAL_MAX_WINDOW
 
 INT16_MIN, INT16_MAX = -32768, 32767
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 MAX_RAW_INPUTS = 8  # ss_model_t's in_* arrays
 N_OUTPUTS = 4
 SHIFT_MIN, SHIFT_MAX = 1, 62
-SELFCAL_MAX_WINDOW = 1024  # ss_model_check (firmware/core/src/ss_mlp.c)
 
 # APEX_ESTIMATE.Status bits this arithmetic sets (host/protocol/slipsense.dbc, Status comment).
 STATUS_OUT_OF_REGION = status_bit("out_of_region")

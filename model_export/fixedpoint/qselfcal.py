@@ -15,7 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slipsense.model_export.estimator.selfcal import Runs
+# the outlier gate is estimator.selfcal's GATE_SIGMAS and REACQUIRE, the firmware's
+# SS_SELFCAL_GATE_SIGMAS and SS_SELFCAL_REACQUIRE
+from slipsense.model_export.estimator.selfcal import Runs, admit
 from slipsense.model_export.fixedpoint.qref import (
     INT32_MAX,
     INT32_MIN,
@@ -26,8 +28,6 @@ from slipsense.model_export.fixedpoint.qref import (
 )
 
 SELFCAL_MAX_BIAS_US = 20000  # SS_SELFCAL_MAX_BIAS_US
-GATE_SIGMAS = 4  # SS_SELFCAL_GATE_SIGMAS: an innovation beyond this many noises is an outlier
-REACQUIRE = 8  # SS_SELFCAL_REACQUIRE: this many outliers in a row restart the average
 Q = 256  # the estimate's fraction: 1/256 us
 STD_UNKNOWN = 0xFFFF  # TIMING_BIAS.BiasStd before the first stride
 STD_MAX = 0xFFFE
@@ -73,16 +73,7 @@ class IntFilter:
         if self.window == 0:
             return
         e = np.asarray(e, dtype=np.int64)
-        take = usable & (np.abs(e) <= self.clip_us)
-        gate = GATE_SIGMAS * self.noise_us
-        outlier = take & (self.n[runs] > 0) & (self.noise_us > 0) & (np.abs(e) > gate)
-        ro = runs[outlier]
-        self.outliers[ro] += 1
-        restart = np.zeros(len(runs), bool)
-        restart[outlier] = self.outliers[ro] >= REACQUIRE
-        take &= ~outlier | restart
-        self.n[runs[restart]] = 0
-        self.outliers[runs[take]] = 0
+        take = admit(self.n, self.outliers, runs, e, usable, self.clip_us, self.noise_us)
         r, v = runs[take], e[take] * Q
         n = np.minimum(self.n[r] + 1, self.window)
         half = n // 2

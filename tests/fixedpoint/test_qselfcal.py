@@ -119,3 +119,24 @@ def test_outliers_are_gated_and_a_moved_bias_reacquired() -> None:
     step(900)
     step(100)
     assert f.outliers[0] == 0 and f.n[0] == 2
+
+
+def test_the_constants_are_the_firmwares(repo_root) -> None:
+    import re
+
+    from slipsense.model_export.estimator import selfcal
+    from slipsense.model_export.fixedpoint import qselfcal
+
+    header = (repo_root / "firmware" / "core" / "include" / "ss_selfcal.h").read_text()
+    mlp = (repo_root / "firmware" / "core" / "include" / "ss_mlp.h").read_text()
+
+    def macro(text: str, name: str) -> int:
+        m = re.search(rf"#define {name} (0x[0-9A-Fa-f]+|\d+)u?\b", text)
+        assert m, name
+        return int(m.group(1), 0)
+
+    assert macro(header, "SS_SELFCAL_MAX_BIAS_US") == qselfcal.SELFCAL_MAX_BIAS_US
+    assert macro(header, "SS_SELFCAL_GATE_SIGMAS") == selfcal.GATE_SIGMAS
+    assert macro(header, "SS_SELFCAL_REACQUIRE") == selfcal.REACQUIRE
+    assert macro(header, "SS_SELFCAL_STD_UNKNOWN") == qselfcal.STD_UNKNOWN
+    assert macro(mlp, "SS_MODEL_SELFCAL_MAX_WINDOW") == selfcal.SELFCAL_MAX_WINDOW
