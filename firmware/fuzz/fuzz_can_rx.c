@@ -6,13 +6,13 @@
  *                   selector 0 with bit 5 is a TIMING_BIAS_COMMAND instead of a LEG_COMMAND;
  *                   selector bit 3 writes the right check value into byte 7 (so that the fuzzer
  *                   gets past the CRC to the counter and range checks), bit 4 sets the counter
- *                   to the next one expected.
+ *                   to the next one expected, bit 6 the LEG_COMMAND's BootId to the node's.
  *   op & 3 == 2:    a poll, 2 or 4 bytes of time step;
  *   op & 3 == 3:    an edge after a 2-byte time step (x16 us), then a poll; op bit 3 repeats the
  *                   previous level (a missing edge) instead of toggling it.
  * Besides the node's frame checks (fuzz_node.h), each received frame must follow
  * docs/firmware.md's rules exactly: a LEG_COMMAND is accepted iff length 8, check value right,
- * counter 1..8 ahead of the last accepted one (or, further off, exactly one ahead of the previous
+ * BootId the node's own, counter 1..8 ahead of the last accepted one (or, further off, exactly one ahead of the previous
  * checked command's counter that was also outside that window: a resynchronisation), PhiTd in
  * 1..31415 and LegLengthTd in
  * 1..leg_length_max_raw; then it is the active command, else the active command is unchanged.
@@ -67,6 +67,9 @@ static bool should_accept(const ss_fuzz_node_t *n, cmd_model_t *cm,
         return false;
     }
     if (m->crc != ss_fuzz_check_value(f->id, f->data)) {
+        return false;
+    }
+    if (m->boot_id != n->app.cfg.boot_id) {
         return false;
     }
     if (cm->have_counter) {
@@ -154,6 +157,9 @@ static void rx_op(ss_fuzz_node_t *n, cmd_model_t *cm, ss_fuzz_in_t *in)
     f.len = (uint8_t)((sel & 4u) ? len : len % 9u);
     for (unsigned k = 0; k < 8u; k++) {
         f.data[k] = (uint8_t)ss_fuzz_take(in, 1);
+    }
+    if ((sel & 64u) && f.id == SLIPSENSE_LEG_COMMAND_FRAME_ID) {
+        f.data[5] = n->app.cfg.boot_id; /* BootId is bits 40..47: the node's own */
     }
     if (sel & 16u) { /* Counter is bits 48..51 of both commands */
         const bool bias = f.id == SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID;

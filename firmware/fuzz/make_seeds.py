@@ -27,9 +27,13 @@ def node_header(debounce_ms: int, stuck_code: int, heartbeat_ms: int, refuse: in
     return struct.pack("<HII", cfg, refuse, start_us & 0xFFFFFFFF)
 
 
+FUZZ_BOOT_ID = 0xA5  # the harnesses' node (firmware/fuzz/fuzz_node.c)
+
+
 def leg_command(phi: float, leg: float, counter: int) -> bytes:
     """A LEG_COMMAND op of fuzz_can_rx (op 0, selector 0, length 8), check value from the host."""
-    data = encode("LEG_COMMAND", {"PhiTd": phi, "LegLengthTd": leg, "Stride": 0}, counter)
+    data = encode("LEG_COMMAND", {"PhiTd": phi, "LegLengthTd": leg, "Stride": 0,
+                                  "BootId": FUZZ_BOOT_ID}, counter)
     return bytes((0, 0, 8)) + data
 
 

@@ -91,12 +91,12 @@ static const ss_can_frame_t *last_id(uint32_t id)
 
 /* Frames encoded by host.protocol.encode (Python, cantools + its CRC), independent of this code;
  * tests/protocol/test_c_frames_python.py re-encodes each "py:" line and fails if the bytes drifted. */
-/* py: LEG_COMMAND {"PhiTd": 1.9, "LegLengthTd": 0.95, "Stride": 3} counter=1 */
-static const uint8_t k_cmd_py_1[8] = {0x38, 0x4A, 0x1C, 0x25, 0x03, 0x00, 0x01, 0xD5};
-/* py: LEG_COMMAND {"PhiTd": 2.0, "LegLengthTd": 0.9, "Stride": 4} counter=2 */
-static const uint8_t k_cmd_py_2[8] = {0x20, 0x4E, 0x28, 0x23, 0x04, 0x00, 0x02, 0xE5};
-/* py: LEG_COMMAND {"PhiTd": 1.9, "LegLengthTd": 0.95, "Stride": 0} counter=1 */
-static const uint8_t k_cmd_py_0[8] = {0x38, 0x4A, 0x1C, 0x25, 0x00, 0x00, 0x01, 0x59};
+/* py: LEG_COMMAND {"PhiTd": 1.9, "LegLengthTd": 0.95, "Stride": 3, "BootId": 42} counter=1 */
+static const uint8_t k_cmd_py_1[8] = {0x38, 0x4A, 0x1C, 0x25, 0x03, 0x2A, 0x01, 0x62};
+/* py: LEG_COMMAND {"PhiTd": 2.0, "LegLengthTd": 0.9, "Stride": 4, "BootId": 42} counter=2 */
+static const uint8_t k_cmd_py_2[8] = {0x20, 0x4E, 0x28, 0x23, 0x04, 0x2A, 0x02, 0x52};
+/* py: LEG_COMMAND {"PhiTd": 1.9, "LegLengthTd": 0.95, "Stride": 0, "BootId": 42} counter=1 */
+static const uint8_t k_cmd_py_0[8] = {0x38, 0x4A, 0x1C, 0x25, 0x00, 0x2A, 0x01, 0xEE};
 /* py: APEX_ESTIMATE {"Xdot": 1.573, "Y": 1.1983, "Stride": 1, "Status": 0} counter=0 */
 static const uint8_t k_est_py[8] = {0x25, 0x06, 0xCF, 0x2E, 0x01, 0x00, 0x00, 0xF1};
 /* py: TIMING_BIAS_COMMAND {"Action": 2, "BiasSum": 0} counter=1 */
@@ -120,7 +120,7 @@ static ss_can_frame_t frame(uint32_t id, const uint8_t *data, uint8_t len)
 static ss_can_frame_t leg_cmd(uint16_t phi, uint16_t leg, uint8_t counter)
 {
     struct slipsense_leg_command_t m = {.phi_td = phi, .leg_length_td = leg, .stride = 0,
-                                        .counter = counter, .crc = 0};
+                                        .boot_id = app.cfg.boot_id, .counter = counter, .crc = 0};
     uint8_t d[8];
     assert_int_equal(slipsense_leg_command_pack(d, &m, sizeof d), 8);
     d[7] = ss_frame_check_value(SLIPSENSE_LEG_COMMAND_FRAME_ID, d);
@@ -229,6 +229,36 @@ static void test_counter_resyncs_after_a_long_loss(void **state)
     /* and the window still works from the resynchronised counter */
     assert_int_equal(rx(leg_cmd(16000, 9500, 14)), SS_RX_ACCEPTED);
     assert_int_equal(app.active.phi_raw, 16000);
+}
+
+/* A LEG_COMMAND for another boot of the node (recorded before a restart, or replayed). */
+static ss_can_frame_t leg_cmd_for_boot(uint16_t phi, uint8_t boot_id, uint8_t counter)
+{
+    struct slipsense_leg_command_t m = {.phi_td = phi, .leg_length_td = 9500, .stride = 0,
+                                        .boot_id = boot_id, .counter = counter, .crc = 0};
+    uint8_t d[8];
+    assert_int_equal(slipsense_leg_command_pack(d, &m, sizeof d), 8);
+    d[7] = ss_frame_check_value(SLIPSENSE_LEG_COMMAND_FRAME_ID, d);
+    return frame(SLIPSENSE_LEG_COMMAND_FRAME_ID, d, 8);
+}
+
+static void test_commands_of_another_boot_never_steer(void **state)
+{
+    (void)state;
+    assert_int_equal(app.cfg.boot_id, 42);
+    assert_int_equal(rx(leg_cmd(19000, 9500, 1)), SS_RX_ACCEPTED);
+    /* the right counter, a valid Crc, another boot: refused */
+    assert_int_equal(rx(leg_cmd_for_boot(15000, 41, 2)), SS_RX_REJECTED);
+    /* a whole recorded run of another boot, frames that follow each other beyond the window:
+     * the resynchronisation rule never takes them */
+    for (uint8_t c = 10; c < 16; c++) {
+        assert_int_equal(rx(leg_cmd_for_boot(15000, 7, c)), SS_RX_REJECTED);
+    }
+    assert_int_equal(app.active.phi_raw, 19000);
+    assert_int_equal(app.counters.cmd_rejected, 7);
+    /* and they left the counter state alone: the next command of this boot is taken */
+    assert_int_equal(rx(leg_cmd(18000, 9500, 2)), SS_RX_ACCEPTED);
+    assert_int_equal(app.active.phi_raw, 18000);
 }
 
 static void test_out_of_range_rejected(void **state)
@@ -941,6 +971,7 @@ int main(void)
         cmocka_unit_test_setup(test_wrong_length_rejected, setup),
         cmocka_unit_test_setup(test_stale_counter_rejected, setup),
         cmocka_unit_test_setup(test_counter_resyncs_after_a_long_loss, setup),
+        cmocka_unit_test_setup(test_commands_of_another_boot_never_steer, setup),
         cmocka_unit_test_setup(test_out_of_range_rejected, setup),
         cmocka_unit_test_setup(test_unknown_and_foreign_frames, setup),
         cmocka_unit_test_setup(test_heartbeat_period, setup),

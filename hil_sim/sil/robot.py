@@ -254,6 +254,18 @@ class SilRobot:
                 self.resyncs += 1
                 return
 
+    def _node_boot_id(self) -> int:
+        """The node's BootId as last heard (NODE_STATUS): a LEG_COMMAND is for that boot only, so
+        after a restart the robot's commands follow the node's new boot."""
+        boot = self.watch.last_status.get("BootId")
+        return int(boot) if boot is not None else 0
+
+    def _hear_the_node(self) -> None:
+        """Before the first command: wait for the node's first heartbeat (it announces itself at
+        once), whose BootId the commands carry; silence beyond the link's limit is NodeLost."""
+        while "BootId" not in self.watch.last_status:
+            self.pump(0.02)
+
     def _waiting_more(self) -> bool:
         """Give a frame that came out of order a moment (one bus round trip) to arrive."""
         self.pump(0.002)
@@ -285,6 +297,7 @@ class SilRobot:
         self._t0 = self._wall0 = time.monotonic()
         self.pump(0.0)
         try:
+            self._hear_the_node()
             for i in tqdm(range(scn.strides), desc="sil", unit="stride", disable=not progress):
                 if scn.mode == "truth":
                     src, cx, cy = "truth", xdot, y
@@ -303,7 +316,8 @@ class SilRobot:
                 s = stride_batch(self.params, xdot, y, phi, zeta, h=ground[i])
                 self.physics_s += time.perf_counter() - t_phys
                 cmd = self._send("LEG_COMMAND", {"PhiTd": phi, "LegLengthTd": zeta * self.L,
-                                                 "Stride": i % STRIDE_MODULO})
+                                                 "Stride": i % STRIDE_MODULO,
+                                                 "BootId": self._node_boot_id()})
                 raw = protocol.message("LEG_COMMAND").decode(cmd, scaling=False)
                 fail = int(s.failure[0])
                 t_td = t_apex + float(s.t_fall[0]) * self.t_unit

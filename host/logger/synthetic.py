@@ -70,7 +70,8 @@ def synthetic_run(strides: int = 40, seed: int = 0, channel: str = "vcan0") -> l
             (t_apex, "SIM_TRUTH_APEX", {"Xdot": xdot[k], "Y": y[k], "Stride": stride,
                                         "Failure": 0}),
             (t_apex + 0.002, "LEG_COMMAND", {"PhiTd": 2.0 + 0.05 * np.sin(k / 3.0),
-                                             "LegLengthTd": 0.95, "Stride": stride}),
+                                             "LegLengthTd": 0.95, "Stride": stride,
+                                             "BootId": BOOT_ID}),
             (t_td, "SIM_CONTACT_EDGE", {"EdgeTime": (t_td - START_TIME), "Contact": 1,
                                         "EdgeSeq": (2 * k) % 65536}),
         ]

@@ -82,7 +82,7 @@ def app_records(rng: np.random.Generator) -> list[str]:
         counter += 1
         phi, leg = float(rng.uniform(1.75, 2.05)), float(rng.uniform(0.85, 1.0))
         data = protocol.encode("LEG_COMMAND", {"PhiTd": phi, "LegLengthTd": leg,
-                                               "Stride": i % 256}, counter=counter)
+                                               "Stride": i % 256, "BootId": 42}, counter=counter)
         recs.append(frame_record(leg_id, data))
         if i % 10 == 3:
             recs.append(frame_record(leg_id, data[:7]))                       # wrong length

@@ -125,8 +125,8 @@ def _with_bad_frames(run: list[can.Message]) -> tuple[list[can.Message], int]:
     good = len(msgs)
     est = bytes(msgs[_index(msgs, "APEX_ESTIMATE", 5)].data)
     leg = protocol.message("LEG_COMMAND")
-    bad_range = bytearray(leg.encode({"PhiTd": 6.0, "LegLengthTd": 0.9, "Stride": 1, "Counter": 0,
-                                      "Crc": 0}, strict=False))  # PhiTd 6 rad > 3.1415
+    bad_range = bytearray(leg.encode({"PhiTd": 6.0, "LegLengthTd": 0.9, "Stride": 1, "BootId": 0,
+                                      "Counter": 0, "Crc": 0}, strict=False))  # 6 rad > 3.1415
     bad_range[7] = protocol.frame_check_value(leg.frame_id, bytes(bad_range))
     corrupt = bytearray(est)
     corrupt[0] ^= 0x10

@@ -9,7 +9,7 @@ def test_crc8_check_string():
 
 
 def test_checked_frame_roundtrip_and_corruption_detected():
-    signals = {"PhiTd": 2.0, "LegLengthTd": 0.95, "Stride": 7}
+    signals = {"PhiTd": 2.0, "LegLengthTd": 0.95, "Stride": 7, "BootId": 42}
     data = protocol.encode("LEG_COMMAND", signals, counter=3)
     assert protocol.check_ok(0x100, data)
     decoded = protocol.message("LEG_COMMAND").decode(data)

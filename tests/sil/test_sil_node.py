@@ -84,7 +84,8 @@ def test_node_takes_only_foreign_classic_frames_and_survives_garbage():
         bus.send(can.Message(arbitration_id=0x100, is_remote_frame=True, dlc=8,
                              is_extended_id=False))
         for k in range(3):
-            send(bus, "LEG_COMMAND", {"PhiTd": 1.95, "LegLengthTd": 0.9, "Stride": k}, counter=k)
+            send(bus, "LEG_COMMAND", {"PhiTd": 1.95, "LegLengthTd": 0.9, "Stride": k,
+                                      "BootId": 42}, counter=k)
         send(bus, "SIM_CLOCK", {"SimTime": 5_000_000}, raw=True)
         status = None
         deadline = time.monotonic() + 3.0

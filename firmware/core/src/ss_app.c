@@ -127,6 +127,9 @@ static ss_rx_result_t rx_leg_command(ss_app_t *app, const ss_can_frame_t *frame)
     if (m.crc != ss_frame_check_value(frame->id, frame->data)) {
         return reject(app);
     }
+    if (m.boot_id != app->cfg.boot_id) {
+        return reject(app); /* meant for another boot: recorded before a restart, or replayed */
+    }
     if (app->have_counter) {
         const uint32_t advance = (uint32_t)(m.counter - app->last_counter) & COUNTER_MASK;
         if (advance == 0u) {
