@@ -618,8 +618,9 @@ static void test_bad_config_refused(void **state)
 
 /* ---- timing bias ---- */
 
-/* The linked model with self-calibration on and known settings (its check's output need not be
- * a bias: a reference filter fed the same inputs must agree with the node all the same). */
+/* The linked model with self-calibration on and known settings, its check standing in as the
+ * bias network (its output need not be a bias: a reference filter fed the same inputs must agree
+ * with the node all the same). */
 static ss_model_t selfcal_model;
 
 static int setup_selfcal(void **state)

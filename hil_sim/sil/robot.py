@@ -260,11 +260,15 @@ class SilRobot:
         boot = self.watch.last_status.get("BootId")
         return int(boot) if boot is not None else 0
 
-    def _hear_the_node(self) -> None:
-        """Before the first command: wait for the node's first heartbeat (it announces itself at
-        once), whose BootId the commands carry; silence beyond the link's limit is NodeLost."""
+    def _hear_the_node(self, t_start_s: float) -> None:
+        """Before the first command: wait for the node's heartbeat, whose BootId the commands
+        carry; silence beyond the link's limit is NodeLost. In lockstep the node's clock moves only
+        with stimulus frames, and its first heartbeat may have gone out before this bus listened:
+        a SIM_CLOCK at the run's start time makes the next one due."""
         while "BootId" not in self.watch.last_status:
-            self.pump(0.02)
+            if self.scn.clock_mode == "lockstep":
+                self._send("SIM_CLOCK", {"SimTime": _us(t_start_s)}, raw=True)
+            self.pump(0.05)
 
     def _waiting_more(self) -> bool:
         """Give a frame that came out of order a moment (one bus round trip) to arrive."""
@@ -297,7 +301,7 @@ class SilRobot:
         self._t0 = self._wall0 = time.monotonic()
         self.pump(0.0)
         try:
-            self._hear_the_node()
+            self._hear_the_node(t_apex)
             for i in tqdm(range(scn.strides), desc="sil", unit="stride", disable=not progress):
                 if scn.mode == "truth":
                     src, cx, cy = "truth", xdot, y
