@@ -116,15 +116,22 @@ static ss_can_frame_t frame(uint32_t id, const uint8_t *data, uint8_t len)
     return f;
 }
 
-/* A LEG_COMMAND built with the generated pack and the frame check value. */
-static ss_can_frame_t leg_cmd(uint16_t phi, uint16_t leg, uint8_t counter)
+/* A LEG_COMMAND built with the generated pack and the frame check value, for a given boot. */
+static ss_can_frame_t leg_cmd_for_boot(uint16_t phi, uint16_t leg, uint8_t boot_id,
+                                       uint8_t counter)
 {
     struct slipsense_leg_command_t m = {.phi_td = phi, .leg_length_td = leg, .stride = 0,
-                                        .boot_id = app.cfg.boot_id, .counter = counter, .crc = 0};
+                                        .boot_id = boot_id, .counter = counter, .crc = 0};
     uint8_t d[8];
     assert_int_equal(slipsense_leg_command_pack(d, &m, sizeof d), 8);
     d[7] = ss_frame_check_value(SLIPSENSE_LEG_COMMAND_FRAME_ID, d);
     return frame(SLIPSENSE_LEG_COMMAND_FRAME_ID, d, 8);
+}
+
+/* ... for the node under test's own boot. */
+static ss_can_frame_t leg_cmd(uint16_t phi, uint16_t leg, uint8_t counter)
+{
+    return leg_cmd_for_boot(phi, leg, app.cfg.boot_id, counter);
 }
 
 static ss_rx_result_t rx(ss_can_frame_t f)
@@ -231,28 +238,17 @@ static void test_counter_resyncs_after_a_long_loss(void **state)
     assert_int_equal(app.active.phi_raw, 16000);
 }
 
-/* A LEG_COMMAND for another boot of the node (recorded before a restart, or replayed). */
-static ss_can_frame_t leg_cmd_for_boot(uint16_t phi, uint8_t boot_id, uint8_t counter)
-{
-    struct slipsense_leg_command_t m = {.phi_td = phi, .leg_length_td = 9500, .stride = 0,
-                                        .boot_id = boot_id, .counter = counter, .crc = 0};
-    uint8_t d[8];
-    assert_int_equal(slipsense_leg_command_pack(d, &m, sizeof d), 8);
-    d[7] = ss_frame_check_value(SLIPSENSE_LEG_COMMAND_FRAME_ID, d);
-    return frame(SLIPSENSE_LEG_COMMAND_FRAME_ID, d, 8);
-}
-
 static void test_commands_of_another_boot_never_steer(void **state)
 {
     (void)state;
     assert_int_equal(app.cfg.boot_id, 42);
     assert_int_equal(rx(leg_cmd(19000, 9500, 1)), SS_RX_ACCEPTED);
     /* the right counter, a valid Crc, another boot: refused */
-    assert_int_equal(rx(leg_cmd_for_boot(15000, 41, 2)), SS_RX_REJECTED);
+    assert_int_equal(rx(leg_cmd_for_boot(15000, 9500, 41, 2)), SS_RX_REJECTED);
     /* a whole recorded run of another boot, frames that follow each other beyond the window:
      * the resynchronisation rule never takes them */
     for (uint8_t c = 10; c < 16; c++) {
-        assert_int_equal(rx(leg_cmd_for_boot(15000, 7, c)), SS_RX_REJECTED);
+        assert_int_equal(rx(leg_cmd_for_boot(15000, 9500, 7, c)), SS_RX_REJECTED);
     }
     assert_int_equal(app.active.phi_raw, 19000);
     assert_int_equal(app.counters.cmd_rejected, 7);
