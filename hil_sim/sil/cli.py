@@ -49,7 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--boot-id", type=int, default=None, metavar="N",
                    help="BootId for the node started here (default: drawn by the node)")
     p.add_argument("--record", type=Path, default=None, metavar="FILE",
-                   help="record the bus to FILE (.log, .asc, .blf, .csv: as `slipsense log`)")
+                   help="record the bus to FILE (.log, .asc, .blf, .csv, .mf4: as `slipsense "
+                        "log`); the run fails (exit 1) unless FILE holds exactly the frames the "
+                        "node and the robot sent")
     p.add_argument("--plot", type=Path, default=None, metavar="PNG",
                    help="write the run's figure (estimate vs truth, phase times, status flags; "
                    "`slipsense plot` of the recording); needs --record")
@@ -89,7 +91,7 @@ def _sil(args: argparse.Namespace) -> int:
 
     from slipsense.hil_sim.sil.node import NodeProcess, NodeStartError
     from slipsense.hil_sim.sil.recorder import BusRecorder
-    from slipsense.hil_sim.sil.report import summarize, write_strides_csv
+    from slipsense.hil_sim.sil.report import FrameAccount, summarize, write_strides_csv
     from slipsense.hil_sim.sil.robot import SilRobot
     from slipsense.host.logger import decoder, runplot
     from slipsense.host.protocol import bus as host_bus
@@ -112,10 +114,12 @@ def _sil(args: argparse.Namespace) -> int:
         host_bus.parse_bus_spec(spec)
     except ValueError as exc:
         raise CliError(f"--bus: {exc}") from None
+    rec: BusRecorder | None = None
+    node: NodeProcess | None = None
     try:
         with ExitStack() as stack:
             if args.record is not None:
-                stack.enter_context(BusRecorder(spec, args.record))
+                rec = stack.enter_context(BusRecorder(spec, args.record))
             if not args.no_node:
                 node = NodeProcess(spec, lockstep=scn.clock_mode == "lockstep",
                                    binary=args.node, boot_id=args.boot_id)
@@ -126,11 +130,19 @@ def _sil(args: argparse.Namespace) -> int:
             except ValueError as exc:  # e.g. no dead-beat gait at the set-point
                 raise CliError(f"scenario {scn.name}: {exc}") from None
             run = robot.run(progress=not args.quiet)
+            robot_dropped = host_bus.kernel_drops(can_bus)
     except (NodeStartError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     except (OSError, ValueError, can.CanError) as exc:
         raise CliError(f"--bus {spec}: {exc}") from None
-    summary = summarize(run)
+    # the stack closed in reverse: robot bus, node (its stop line), then the recorder (after a
+    # linger for frames in flight), so every count below is final
+    summary = summarize(run, FrameAccount(
+        node_sent=node.frames_sent() if node else None,
+        node_kernel_dropped=node.kernel_dropped() if node else None,
+        robot_kernel_dropped=robot_dropped,
+        recorded=rec.frames if rec else None,
+        recorder_kernel_dropped=rec.kernel_dropped if rec else None))
     print(summary.text())
     if args.json is not None:
         summary.to_json(args.json)

@@ -4,6 +4,7 @@ process."""
 from __future__ import annotations
 
 import os
+import re
 import selectors
 import signal
 import subprocess
@@ -14,6 +15,7 @@ from slipsense.binaries import node_binary
 
 NODE_BINARY = node_binary()
 READY_PREFIX = "slipsense_node: ready"
+STOPPED_PREFIX = "slipsense_node: stopped"
 
 
 class NodeStartError(RuntimeError):
@@ -96,6 +98,22 @@ class NodeProcess:
         self.proc.stdout.close()
         self.output += [ln for ln in rest.splitlines() if ln.strip()]
         return self.proc.returncode
+
+    def frames_sent(self) -> int | None:
+        """Frames the node put on the bus, from its stop line (None before it stopped)."""
+        return self._stop_count(r"(\d+) frames sent")
+
+    def kernel_dropped(self) -> int | None:
+        """Frames the kernel dropped before the node read them, from its stop line (None before
+        it stopped, or where the kernel does not count them)."""
+        return self._stop_count(r"(\d+) dropped by the kernel")
+
+    def _stop_count(self, pattern: str) -> int | None:
+        for line in self.output:
+            if line.startswith(STOPPED_PREFIX):
+                found = re.search(pattern, line)
+                return int(found.group(1)) if found else None
+        return None
 
     def __enter__(self) -> NodeProcess:
         return self.start()

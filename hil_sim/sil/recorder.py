@@ -26,11 +26,13 @@ def _record(spec: str, out: str, ready, stop, result) -> None:
     with can_bus:
         ready.put("")
         stats = recorder.record(can_bus, Path(out), should_stop=stop.is_set)
-    result.put(stats.frames)
+    result.put((stats.frames, stats.kernel_dropped))
 
 
 class BusRecorder:
-    """Context manager: records spec to out from enter to exit; `frames` is the count after."""
+    """Context manager: records spec to out from enter to exit; after it, `frames` is the count
+    written and `kernel_dropped` what the kernel dropped before the recorder read it (None where
+    unknown)."""
 
     def __init__(self, spec: str, out: Path, start_timeout_s: float = 60.0) -> None:
         self.spec, self.out, self.timeout = spec, Path(out), start_timeout_s
@@ -40,6 +42,7 @@ class BusRecorder:
         self._proc = ctx.Process(target=_record, daemon=True,
                                  args=(spec, str(self.out), self._ready, self._stop, self._result))
         self.frames: int | None = None
+        self.kernel_dropped: int | None = None
 
     def __enter__(self) -> BusRecorder:
         from slipsense.host.logger import recorder
@@ -60,9 +63,9 @@ class BusRecorder:
         time.sleep(LINGER_S)  # frames still in flight reach the file before it closes
         self._stop.set()
         try:
-            self.frames = self._result.get(timeout=10.0)
+            self.frames, self.kernel_dropped = self._result.get(timeout=10.0)
         except Exception:
-            self.frames = None
+            self.frames = self.kernel_dropped = None
         self._proc.join(timeout=5.0)
         if self._proc.is_alive():
             self._proc.terminate()

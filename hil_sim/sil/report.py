@@ -30,6 +30,18 @@ def _max(v: np.ndarray) -> float:
     return float(np.max(np.abs(v))) if v.size else math.nan
 
 
+@dataclass(frozen=True)
+class FrameAccount:
+    """What each participant says it put on or lost off the bus (None: it did not say), so a run
+    can check its recording holds exactly the frames sent."""
+
+    node_sent: int | None = None  # from the node's stop line
+    node_kernel_dropped: int | None = None
+    robot_kernel_dropped: int | None = None
+    recorded: int | None = None  # frames the recorder wrote
+    recorder_kernel_dropped: int | None = None
+
+
 @dataclass
 class SilSummary:
     scenario: str
@@ -82,6 +94,13 @@ class SilSummary:
     node_timing_bias_strides: int = 0
     speed_scale: float = 1.0  # sqrt(g L), m/s per non-dimensional speed
     length_scale: float = 1.0  # L, m
+    # bus accounting (FrameAccount; recording_expected: node and robot frames sent, when known)
+    node_frames_sent: int | None = None
+    node_kernel_dropped: int | None = None
+    robot_kernel_dropped: int | None = None
+    recording_frames: int | None = None
+    recording_expected: int | None = None
+    recorder_kernel_dropped: int | None = None
     extra: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -121,8 +140,48 @@ class SilSummary:
             (self.error_within_bound,
              f"estimate error beyond the bound ({ERROR_BOUND} non-dimensional RMS: "
              f"{ERROR_BOUND * self.speed_scale:.3f} m/s, {ERROR_BOUND * self.length_scale:.3f} m)"),
+            (not self.node_kernel_dropped,
+             f"the kernel dropped {self.node_kernel_dropped} frames before the node read them"),
+            (not self.robot_kernel_dropped,
+             f"the kernel dropped {self.robot_kernel_dropped} frames before the robot read them"),
+            (self.recording_complete, self._recording_gap()),
         ]
         return [why for good, why in checks if not good]
+
+    @property
+    def recording_complete(self) -> bool:
+        """No recording, or one that holds exactly the frames the node and the robot sent (when
+        the node's count is known) and nothing the kernel dropped."""
+        if self.recording_frames is None:
+            return True
+        expected = self.recording_expected
+        counted = expected is None or self.recording_frames == expected
+        return counted and not self.recorder_kernel_dropped
+
+    def _recording_gap(self) -> str:
+        if self.recording_expected is not None and self.recording_frames != self.recording_expected:
+            missing = (self.recording_expected or 0) - (self.recording_frames or 0)
+            what = (f"{missing} lost" if missing > 0
+                    else f"{-missing} more than sent: another sender")
+            why = (f", the kernel dropped {self.recorder_kernel_dropped} before the recorder read "
+                   "them" if self.recorder_kernel_dropped else "")
+            return (f"the recording holds {self.recording_frames} of the {self.recording_expected} "
+                    f"frames sent ({what}{why})")
+        return (f"the kernel dropped {self.recorder_kernel_dropped} frames before the recorder "
+                "read them")
+
+    def accounting_text(self) -> str:
+        def count(n: int | None, what: str) -> str:
+            return f"{what} not counted" if n is None else f"{n} {what}"
+        robot_sent = sum(self.frames_sent.values())
+        text = (f"bus accounting: node sent {count(self.node_frames_sent, 'frames')} "
+                f"({count(self.node_kernel_dropped, 'dropped by its kernel')}), robot sent "
+                f"{robot_sent} ({count(self.robot_kernel_dropped, 'dropped by its kernel')})")
+        if self.recording_frames is not None:
+            expected = ("?" if self.recording_expected is None else str(self.recording_expected))
+            text += (f", recording {self.recording_frames} of {expected} "
+                     f"({count(self.recorder_kernel_dropped, 'dropped by its kernel')})")
+        return text
 
     @property
     def ok(self) -> bool:
@@ -164,6 +223,7 @@ class SilSummary:
             f"node: boot id(s) {self.boot_ids}, model id(s) "
             f"{[f'0x{m:04x}' for m in self.model_ids]}, {self.flagged_estimates} estimates "
             f"with status flags, counters {self.node_counters or 'none heard'}",
+            self.accounting_text(),
         ]
         lines.append(
             f"self-calibration ({self.node_timing_bias_state}, {self.node_timing_bias_strides} "
@@ -185,7 +245,11 @@ class SilSummary:
         return "\n".join(lines)
 
 
-def summarize(run: SilRun) -> SilSummary:
+def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
+    """The run's summary; `account` adds the bus accounting (node, robot, recorder counts)."""
+    account = account or FrameAccount()
+    robot_sent = sum(run.sent.values())
+    expected = None if account.node_sent is None else account.node_sent + robot_sent
     scn = run.scenario
     recs = run.records
     L = scn.robot.leg_length_m
@@ -242,6 +306,10 @@ def summarize(run: SilRun) -> SilSummary:
         flagged_estimates=sum(1 for s in status if s),
         **_timing_bias(run),
         speed_scale=v, length_scale=L,
+        node_frames_sent=account.node_sent, node_kernel_dropped=account.node_kernel_dropped,
+        robot_kernel_dropped=account.robot_kernel_dropped,
+        recording_frames=account.recorded, recording_expected=expected,
+        recorder_kernel_dropped=account.recorder_kernel_dropped,
     )
 
 

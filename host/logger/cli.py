@@ -17,6 +17,7 @@ from slipsense.host.cli import CliError
 if TYPE_CHECKING:
     import can
 
+EXIT_INCOMPLETE = 1  # `log` recorded, but the kernel dropped frames before the recorder read them
 LOG_FORMATS = ".blf (Vector BLF), .asc (Vector ASCII), .log (candump -L), .csv (python-can), " \
               ".mf4 (needs asammdf)"
 
@@ -27,7 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Record every frame on the bus with python-can's writers; the format follows "
                     f"the suffix of --out: {LOG_FORMATS}. Ends cleanly on --duration, --frames, "
                     "Ctrl-C or SIGTERM; the file is flushed every 50 ms, so a killed recording "
-                    "keeps all but the last 50-100 ms.")
+                    "keeps all but the last 50-100 ms. Frames are received on their own thread, "
+                    "so a slow writer queues them instead of losing them; frames the kernel "
+                    "dropped before the recorder read them (socketcan and udp_multicast count "
+                    "them) are reported, and make the exit status 1.")
     p.add_argument("--bus", default=None, metavar="SPEC",
                    help="bus to listen on: socketcan:IFACE, udp_multicast, udp_multicast:GROUP"
                         "[:PORT] ([GROUP]:PORT for IPv6), virtual:NAME (default: socketcan:vcan0 "
@@ -137,8 +141,20 @@ def _log(args: argparse.Namespace) -> int:
     files = ", ".join(str(f) for f in stats.files) or "no file"
     skipped = f", {stats.bus_errors} unreadable bus messages skipped" if stats.bus_errors else ""
     print(f"slipsense log: {stats.frames} frames in {stats.seconds:.1f} s "
-          f"(stopped by {stats.stopped_by}){skipped} -> {files}", file=sys.stderr)
+          f"(stopped by {stats.stopped_by}){skipped}, {dropped_text(stats.kernel_dropped)} "
+          f"-> {files}", file=sys.stderr)
+    if stats.kernel_dropped:
+        print(f"slipsense log: error: the recording is incomplete: the kernel dropped "
+              f"{stats.kernel_dropped} frames before the recorder read them", file=sys.stderr)
+        return EXIT_INCOMPLETE
     return 0
+
+
+def dropped_text(dropped: int | None) -> str:
+    """The kernel's drop count for a summary line (None: the bus keeps no such counter)."""
+    if dropped is None:
+        return "kernel drops not counted on this bus"
+    return f"{dropped} dropped by the kernel"
 
 
 def _decode(args: argparse.Namespace) -> int:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import copy
 import glob
+import queue
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -15,6 +17,8 @@ from pathlib import Path
 
 import can
 from can.util import channel2int
+
+from slipsense.host.protocol import bus as bus_module
 
 WRITABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".mf4")
 FLUSH_INTERVAL = 0.05  # s; the SIGKILL loss bound is this plus one receive wait
@@ -28,6 +32,10 @@ class RecordStats:
     stopped_by: str = ""  # duration, frames, stop (signal or caller), interrupt
     bus_errors: int = 0  # receive errors skipped, e.g. a datagram that is not a CAN frame
     files: tuple[Path, ...] = ()
+    # frames the kernel dropped before the recorder read them (its socket's queue was full);
+    # None where the bus keeps no such counter (virtual)
+    kernel_dropped: int | None = None
+    most_queued: int = 0  # the deepest the queue between receiving and writing got
 
 
 def check_out_path(out: Path) -> None:
@@ -106,6 +114,41 @@ def _writable(msg: can.Message) -> can.Message:
     return msg
 
 
+class _Receiver(threading.Thread):
+    """Takes frames off the bus into a queue as fast as they come, so a slow writer (MF4, a
+    flush) makes the queue grow instead of the kernel's socket buffer overflow."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        super().__init__(name="slipsense-recorder-rx", daemon=True)
+        self.bus = bus
+        self.frames: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self.bus_errors = 0
+        self.failure: BaseException | None = None
+        self._stop_after_drain = threading.Event()
+
+    def run(self) -> None:
+        try:
+            while True:
+                draining = self._stop_after_drain.is_set()
+                try:
+                    # Stopping: take what the bus already holds (no wait), then end, so a
+                    # recorder that lags a busy run does not drop its tail.
+                    msg = self.bus.recv(0.0 if draining else RECV_TIMEOUT)
+                except can.CanOperationError:  # one bad datagram must not end the recording
+                    self.bus_errors += 1
+                    continue
+                if msg is not None:
+                    self.frames.put(msg)
+                elif draining:
+                    return
+        except BaseException as exc:  # handed to the writer, which raises it
+            self.failure = exc
+
+    def finish(self) -> None:
+        self._stop_after_drain.set()
+        self.join()
+
+
 def record(
     bus: can.BusABC,
     out: Path | None,
@@ -119,42 +162,51 @@ def record(
 ) -> RecordStats:
     """Record until duration/frames is reached, should_stop() says so or Ctrl-C; the file is
     always closed cleanly (BLF header written) unless the process is killed. With out=None
-    nothing is written (the live view's watch-only mode)."""
+    nothing is written (the live view's watch-only mode). Receiving runs on its own thread,
+    writing on this one; the stats say what the kernel dropped before either saw it."""
     listener: can.Listener | None = None
     names = None
     if out is not None:
         check_out_path(out)
         listener, names = _open_writer(out, max_bytes)
     stats = RecordStats()
+    drops_before = bus_module.kernel_drops(bus)
+    receiver = _Receiver(bus)
     start = last_flush = time.monotonic()
     dirty = False
+
+    def write(msg: can.Message) -> None:
+        nonlocal dirty
+        if listener is not None:
+            listener.on_message_received(_writable(msg))
+            dirty = True
+        stats.frames += 1
+        if on_message is not None:
+            on_message(msg)
+
+    def full() -> bool:
+        return frames is not None and stats.frames >= frames
+
+    receiver.start()
     try:
         while True:
             now = time.monotonic()
             if duration is not None and now - start >= duration:
                 stats.stopped_by = "duration"
                 break
-            if frames is not None and stats.frames >= frames:
+            if full():
                 stats.stopped_by = "frames"
                 break
-            stopping = should_stop()
-            try:
-                # On a stop request, take what the bus already holds (recv without waiting)
-                # before closing: a recorder that lags a busy run must not drop its tail.
-                msg = bus.recv(0.0 if stopping else RECV_TIMEOUT)
-            except can.CanOperationError:  # one bad datagram must not end the recording
-                stats.bus_errors += 1
-                continue
-            if msg is None and stopping:
+            if should_stop():
                 stats.stopped_by = "stop"
                 break
-            if msg is not None:
-                if listener is not None:
-                    listener.on_message_received(_writable(msg))
-                    dirty = True
-                stats.frames += 1
-                if on_message is not None:
-                    on_message(msg)
+            if receiver.failure is not None:
+                raise receiver.failure
+            try:
+                write(receiver.frames.get(timeout=RECV_TIMEOUT))
+            except queue.Empty:
+                pass
+            stats.most_queued = max(stats.most_queued, receiver.frames.qsize())
             if dirty and listener is not None and time.monotonic() - last_flush >= FLUSH_INTERVAL:
                 flush_writer(listener)
                 last_flush, dirty = time.monotonic(), False
@@ -163,9 +215,16 @@ def record(
     except KeyboardInterrupt:
         stats.stopped_by = "interrupt"
     finally:
+        receiver.finish()
+        while not receiver.frames.empty() and not full():  # what was received goes to the file
+            write(receiver.frames.get())
         if listener is not None:
             listener.stop()
         stats.seconds = time.monotonic() - start
+        stats.bus_errors = receiver.bus_errors
+        drops_after = bus_module.kernel_drops(bus)
+        if drops_before is not None and drops_after is not None:
+            stats.kernel_dropped = drops_after - drops_before
     parts = tuple(names.parts) if names else ()
     stats.files = parts + ((out,) if out is not None and out.exists() else ())
     return stats

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import copy
 import ipaddress
+import socket
+import struct
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -36,6 +38,11 @@ SPEC_FORMS = (
     "socketcan:IFACE (e.g. socketcan:vcan0), udp_multicast, udp_multicast:GROUP, "
     "udp_multicast:GROUP:PORT (IPv4), udp_multicast:[GROUP]:PORT (IPv6), virtual:NAME"
 )
+
+# getsockopt(SOL_SOCKET, SO_MEMINFO) (Linux >= 4.6): nine u32, the last (SK_MEMINFO_DROPS) the
+# socket's receive drop count, the counter SO_RXQ_OVFL reports, for UDP and CAN_RAW sockets alike.
+SO_MEMINFO = 55
+_MEMINFO_FIELDS = 9
 
 # Own datagrams not yet seen coming back; bounded so lost loopback copies cannot grow it.
 _MAX_PENDING_OWN = 4096
@@ -152,3 +159,26 @@ def open_bus(spec: str | None = None, *, receive_own_messages: bool = False) -> 
         channel=parsed.channel,
         receive_own_messages=receive_own_messages,
     )
+
+
+def _receive_socket(bus: can.BusABC) -> socket.socket | None:
+    if isinstance(bus, UdpMulticastBus):
+        sock = getattr(bus._multicast, "_socket", None)
+    else:
+        sock = getattr(bus, "socket", None)  # python-can's SocketcanBus
+    return sock if isinstance(sock, socket.socket) else None
+
+
+def kernel_drops(bus: can.BusABC) -> int | None:
+    """Frames the kernel dropped on this bus's receive socket since it opened (its queue was full
+    when they came), or None where the bus has no such counter (virtual, a non-Linux kernel)."""
+    sock = _receive_socket(bus)
+    if sock is None:
+        return None
+    try:
+        info = sock.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, 4 * _MEMINFO_FIELDS)
+    except OSError:
+        return None
+    if len(info) < 4 * _MEMINFO_FIELDS:
+        return None
+    return int(struct.unpack_from(f"{_MEMINFO_FIELDS}I", info)[-1])

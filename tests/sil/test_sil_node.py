@@ -117,3 +117,25 @@ def test_node_frames_decode_as_python_can_frames():
     assert names == ["NODE_COUNTERS", "NODE_STATUS"]
     for m in got:
         assert not m.is_extended_id and not m.is_fd and m.dlc == len(m.data) == 8
+
+
+def test_node_counts_the_frames_the_kernel_dropped_before_it_read_them():
+    spec, _ = udp_spec()
+    n = 3000  # far beyond what the node's socket queue holds
+    with NodeProcess(spec, lockstep=True) as node, host_bus.open_bus(spec) as bus:
+        assert node.proc is not None
+        node.proc.send_signal(signal.SIGSTOP)  # a node that cannot read for a while
+        for k in range(n):
+            bus.send(can.Message(arbitration_id=0x7F0, data=k.to_bytes(2, "little"),
+                                 is_extended_id=False))
+        time.sleep(0.2)
+        node.proc.send_signal(signal.SIGCONT)
+        time.sleep(0.5)
+    to_app = node._stop_count(r"(\d+) frames to the app")
+    dropped = node.kernel_dropped()
+    assert to_app is not None and dropped is not None, node.output
+    sent = node.frames_sent()
+    assert sent is not None and sent > 0  # its heartbeats
+    # every flood frame was read or counted; the count may also hold the node's own looped-back
+    # heartbeats, which the full queue dropped too
+    assert dropped > 0 and n <= to_app + dropped <= n + sent

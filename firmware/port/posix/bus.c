@@ -3,9 +3,37 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include "ss_posix_bus.h"
+
+/* getsockopt(SOL_SOCKET, SO_MEMINFO) (Linux >= 4.6): nine u32, the last the socket's drop count
+ * (SK_MEMINFO_DROPS, what SO_RXQ_OVFL would report per datagram), for UDP and CAN_RAW alike. */
+#ifndef SO_MEMINFO
+#define SO_MEMINFO 55
+#endif
+enum { MEMINFO_FIELDS = 9, MEMINFO_DROPS = 8 };
+
+bool ss_bus_send(ss_bus_t *bus, const ss_can_frame_t *frame) {
+    bool took = bus->ops->send(bus, frame);
+    if (took) {
+        bus->tx_frames++;
+    }
+    return took;
+}
+
+bool ss_bus_kernel_drops(const ss_bus_t *bus, uint32_t *dropped) {
+    uint32_t info[MEMINFO_FIELDS] = {0};
+    socklen_t len = sizeof info;
+    *dropped = 0;
+    if (bus->rx_fd < 0 || getsockopt(bus->rx_fd, SOL_SOCKET, SO_MEMINFO, info, &len) != 0 ||
+        len < sizeof info) {
+        return false;
+    }
+    *dropped = info[MEMINFO_DROPS];
+    return true;
+}
 
 const char *ss_bus_default_spec(void) {
     return access("/sys/class/net/vcan0", F_OK) == 0 ? "socketcan:vcan0" : "udp_multicast";

@@ -205,8 +205,7 @@ static uint8_t draw_boot_id(void) {
 }
 
 static bool send_frame(void *ctx, const ss_can_frame_t *frame) {
-    ss_bus_t *bus = ctx;
-    return bus->ops->send(bus, frame);
+    return ss_bus_send(ctx, frame);
 }
 
 typedef struct {
@@ -330,11 +329,18 @@ int main(int argc, char **argv) {
         ss_app_poll(&app, clock_us);
     }
     if (!o.quiet) {
+        uint32_t dropped = 0;
+        char drops[48] = "kernel drops not counted";
+        if (ss_bus_kernel_drops(&bus, &dropped)) {
+            snprintf(drops, sizeof drops, "%u dropped by the kernel", (unsigned)dropped);
+        }
+        /* the SIL reads "N frames sent" and "M dropped by the kernel" from this line */
         printf("slipsense_node: stopped (%s): %u edges, %u clock ticks, %u frames to the app, "
-               "%u bad stimulus frames, %u ignored, %u malformed datagrams\n",
+               "%u bad stimulus frames, %u ignored, %u malformed datagrams, %u frames sent, %s\n",
                g_stop == SIGINT ? "SIGINT" : g_stop == SIGTERM ? "SIGTERM" : "error",
                (unsigned)pc.edges, (unsigned)pc.clocks, (unsigned)pc.rx_app,
-               (unsigned)pc.stimulus_rejected, (unsigned)bus.rx_ignored, (unsigned)bus.rx_malformed);
+               (unsigned)pc.stimulus_rejected, (unsigned)bus.rx_ignored, (unsigned)bus.rx_malformed,
+               (unsigned)bus.tx_frames, drops);
         fflush(stdout);
     }
     bus.ops->close(&bus);

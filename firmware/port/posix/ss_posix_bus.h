@@ -39,11 +39,19 @@ struct ss_bus {
     uint16_t tx_port;     /* udp: own source port, to drop our own datagrams */
     uint32_t rx_ignored;  /* frames not for the node: extended/remote/error/FD, own datagrams */
     uint32_t rx_malformed;/* datagrams that are not a python-can frame map */
+    uint32_t tx_frames;   /* frames the transport took (ss_bus_send) */
     char name[96];        /* the resolved spec, for messages */
 };
 
 /* Open the bus named by spec; on failure returns false with a message in err. */
 bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len);
+
+/* Send one frame (non-blocking) and count it in tx_frames when the transport took it. */
+bool ss_bus_send(ss_bus_t *bus, const ss_can_frame_t *frame);
+
+/* Frames the kernel dropped on the receive socket since it opened (its queue was full), read
+ * with SO_MEMINFO; false where the kernel does not say (then *dropped is 0). */
+bool ss_bus_kernel_drops(const ss_bus_t *bus, uint32_t *dropped);
 
 /* The default spec: socketcan:vcan0 when /sys/class/net/vcan0 exists, else udp_multicast. */
 const char *ss_bus_default_spec(void);
