@@ -9,7 +9,7 @@
 #define STATUS_DOCUMENTED 0xFFu /* APEX Status bits 1..128 (host/protocol/slipsense.dbc) */
 #define FUZZ_BOOT_ID 0xA5u
 
-enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS };
+enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_RX };
 
 static void check_alive(ss_fuzz_node_t *n, unsigned which, uint8_t counter)
 {
@@ -155,6 +155,16 @@ static void check_counters(ss_fuzz_node_t *n, const ss_can_frame_t *f)
     check_alive(n, TX_COUNTERS, m.counter);
 }
 
+static void check_rx(ss_fuzz_node_t *n, const ss_can_frame_t *f)
+{
+    struct slipsense_node_rx_t m;
+    SS_FUZZ_CHECK(slipsense_node_rx_unpack(&m, f->data, f->len) == 0, "unpack");
+    SS_FUZZ_CHECK(n->last_id == SLIPSENSE_NODE_COUNTERS_FRAME_ID, "rx not after counters");
+    SS_FUZZ_CHECK(m.rx_lost == n->rx_lost, "RxLost %u, the port said %u", (unsigned)m.rx_lost,
+                  (unsigned)n->rx_lost);
+    check_alive(n, TX_RX, m.counter);
+}
+
 static bool checked_send(void *ctx, const ss_can_frame_t *f)
 {
     ss_fuzz_node_t *n = ctx;
@@ -168,6 +178,7 @@ static bool checked_send(void *ctx, const ss_can_frame_t *f)
     case SLIPSENSE_PHASE_TIMING_FRAME_ID: check_timing(n, f); break;
     case SLIPSENSE_NODE_STATUS_FRAME_ID: check_status(n, f); break;
     case SLIPSENSE_NODE_COUNTERS_FRAME_ID: check_counters(n, f); break;
+    case SLIPSENSE_NODE_RX_FRAME_ID: check_rx(n, f); break;
     default: SS_FUZZ_CHECK(false, "the node sent identifier 0x%x", (unsigned)f->id);
     }
     if (n->hook != NULL) {
@@ -215,6 +226,8 @@ void ss_fuzz_node_poll(ss_fuzz_node_t *node, uint32_t now_us)
 {
     node->in_poll = true;
     node->heartbeats_this_poll = 0;
+    node->rx_lost = now_us * 2654435761u; /* any 32-bit value, changing from poll to poll */
+    ss_app_set_rx_lost(&node->app, node->rx_lost);
     ss_app_poll(&node->app, now_us);
     node->in_poll = false;
     SS_FUZZ_CHECK(!node->have_estimate && !node->expect_bias && !node->expect_timing_stride,

@@ -36,6 +36,7 @@ struct ss_fuzz_node {
     uint32_t n_sent;      /* sends attempted */
     uint32_t n_refused;
     uint32_t cmd_rejected, rx_unknown; /* the harness's tallies from ss_app_on_can_rx results */
+    uint32_t rx_lost;     /* the receive losses the harness last reported (ss_app_set_rx_lost) */
     bool in_poll;
     bool in_rx;
     unsigned rx_sent; /* frames sent by the current ss_app_on_can_rx */
@@ -59,7 +60,8 @@ struct ss_fuzz_node {
 void ss_fuzz_node_init(ss_fuzz_node_t *node, uint32_t cfg_bits, ss_fuzz_frame_hook hook,
                        void *hook_ctx);
 
-/* ss_app_poll with the frame checks armed. */
+/* ss_app_set_rx_lost + ss_app_poll with the frame checks armed: a port whose receive path lost
+ * rx_lost frames since boot (the harness draws it from the time, so it moves and wraps). */
 void ss_fuzz_node_poll(ss_fuzz_node_t *node, uint32_t now_us);
 
 /* ss_app_on_can_rx, tallying the result; checks the result's class and that nothing is sent but

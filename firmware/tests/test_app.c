@@ -505,6 +505,30 @@ static void test_stuck_switch_fault_state(void **state)
     assert_int_equal(st.state, SS_STATE_RUNNING);
 }
 
+static void test_rx_lost_goes_out_with_every_heartbeat(void **state)
+{
+    (void)state;
+    poll(1000); /* boot: 0 lost */
+    ss_app_set_rx_lost(&app, 7u);
+    poll(1000 + 100000);
+    ss_app_set_rx_lost(&app, 0xFFFFFFFFu); /* a running total: it wraps, the frame carries it */
+    poll(1000 + 200000);
+    assert_int_equal(count_id(SLIPSENSE_NODE_RX_FRAME_ID), 3);
+    const uint32_t want[3] = {0u, 7u, 0xFFFFFFFFu};
+    unsigned k = 0;
+    for (unsigned i = 0; i < bus.n; i++) {
+        if (bus.frames[i].id != SLIPSENSE_NODE_RX_FRAME_ID) {
+            continue;
+        }
+        assert_true(i > 0 && bus.frames[i - 1].id == SLIPSENSE_NODE_COUNTERS_FRAME_ID);
+        struct slipsense_node_rx_t m;
+        assert_int_equal(slipsense_node_rx_unpack(&m, bus.frames[i].data, bus.frames[i].len), 0);
+        assert_int_equal(m.rx_lost, want[k]);
+        assert_int_equal(m.counter, k); /* its own alive counter */
+        k++;
+    }
+}
+
 static void test_tx_dropped_counted(void **state)
 {
     (void)state;
@@ -977,6 +1001,7 @@ int main(void)
         cmocka_unit_test_setup(test_no_command_since_boot_flagged, setup),
         cmocka_unit_test_setup(test_debounce_flag_reaches_estimate_and_counters, setup),
         cmocka_unit_test_setup(test_stuck_switch_fault_state, setup),
+        cmocka_unit_test_setup(test_rx_lost_goes_out_with_every_heartbeat, setup),
         cmocka_unit_test_setup(test_tx_dropped_counted, setup),
         cmocka_unit_test_setup(test_ring_overflow_resyncs, setup),
         cmocka_unit_test_setup(test_missing_edge_gap_gets_no_false_history, setup),

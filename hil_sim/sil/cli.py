@@ -139,7 +139,7 @@ def _sil(args: argparse.Namespace) -> int:
     # linger for frames in flight), so every count below is final
     summary = summarize(run, FrameAccount(
         node_sent=node.frames_sent() if node else None,
-        node_kernel_dropped=node.kernel_dropped() if node else None,
+        node_rx_lost=node.kernel_dropped() if node else run.watch.last_rx_lost,
         robot_kernel_dropped=robot_dropped,
         recorded=rec.frames if rec else None,
         recorder_kernel_dropped=rec.kernel_dropped if rec else None))

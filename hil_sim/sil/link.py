@@ -20,7 +20,7 @@ from slipsense.host import protocol
 from slipsense.host.protocol.framecheck import FrameChecker
 
 NODE_FRAMES = ("APEX_ESTIMATE", "APEX_PREDICTION", "TIMING_BIAS", "PHASE_TIMING", "NODE_STATUS",
-               "NODE_COUNTERS")
+               "NODE_COUNTERS", "NODE_RX")
 NODE_IDS = {protocol.message(n).frame_id: n for n in NODE_FRAMES}
 
 
@@ -116,6 +116,7 @@ class NodeWatch:
     last_heard: float | None = None  # time.monotonic() of the last node frame
     last_status: dict[str, float] = field(default_factory=dict)
     last_counters: dict[str, int] = field(default_factory=dict)
+    last_rx_lost: int | None = None  # the latest NODE_RX.RxLost
     last_timing_bias: Received | None = None  # the node's latest self-calibration report
     received: dict[str, int] = field(default_factory=dict)  # node frames per name, passed checks
     uptime_backwards: int = 0  # NODE_STATUS.Uptime decreasing: a second node or a reboot
@@ -142,6 +143,8 @@ class NodeWatch:
             self._status(rec)
         elif name == "NODE_COUNTERS":
             self.last_counters = dict(rec.raw)
+        elif name == "NODE_RX":
+            self.last_rx_lost = rec.raw["RxLost"]
         elif name == "TIMING_BIAS":
             self.last_timing_bias = rec
         return rec

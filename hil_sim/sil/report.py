@@ -36,7 +36,7 @@ class FrameAccount:
     can check its recording holds exactly the frames sent."""
 
     node_sent: int | None = None  # from the node's stop line
-    node_kernel_dropped: int | None = None
+    node_rx_lost: int | None = None  # its stop line, else its last NODE_RX.RxLost
     robot_kernel_dropped: int | None = None
     recorded: int | None = None  # frames the recorder wrote
     recorder_kernel_dropped: int | None = None
@@ -96,7 +96,7 @@ class SilSummary:
     length_scale: float = 1.0  # L, m
     # bus accounting (FrameAccount; recording_expected: node and robot frames sent, when known)
     node_frames_sent: int | None = None
-    node_kernel_dropped: int | None = None
+    node_rx_lost: int | None = None
     robot_kernel_dropped: int | None = None
     recording_frames: int | None = None
     recording_expected: int | None = None
@@ -140,8 +140,9 @@ class SilSummary:
             (self.error_within_bound,
              f"estimate error beyond the bound ({ERROR_BOUND} non-dimensional RMS: "
              f"{ERROR_BOUND * self.speed_scale:.3f} m/s, {ERROR_BOUND * self.length_scale:.3f} m)"),
-            (not self.node_kernel_dropped,
-             f"the kernel dropped {self.node_kernel_dropped} frames before the node read them"),
+            (not self.node_rx_lost,
+             f"the node lost {self.node_rx_lost} frames before reading them (its receive "
+             "queue was full)"),
             (not self.robot_kernel_dropped,
              f"the kernel dropped {self.robot_kernel_dropped} frames before the robot read them"),
             (self.recording_complete, self._recording_gap()),
@@ -175,7 +176,7 @@ class SilSummary:
             return f"{what} not counted" if n is None else f"{n} {what}"
         robot_sent = sum(self.frames_sent.values())
         text = (f"bus accounting: node sent {count(self.node_frames_sent, 'frames')} "
-                f"({count(self.node_kernel_dropped, 'dropped by its kernel')}), robot sent "
+                f"({count(self.node_rx_lost, 'lost before it read them')}), robot sent "
                 f"{robot_sent} ({count(self.robot_kernel_dropped, 'dropped by its kernel')})")
         if self.recording_frames is not None:
             expected = ("?" if self.recording_expected is None else str(self.recording_expected))
@@ -306,7 +307,7 @@ def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
         flagged_estimates=sum(1 for s in status if s),
         **_timing_bias(run),
         speed_scale=v, length_scale=L,
-        node_frames_sent=account.node_sent, node_kernel_dropped=account.node_kernel_dropped,
+        node_frames_sent=account.node_sent, node_rx_lost=account.node_rx_lost,
         robot_kernel_dropped=account.robot_kernel_dropped,
         recording_frames=account.recorded, recording_expected=expected,
         recorder_kernel_dropped=account.recorder_kernel_dropped,

@@ -109,12 +109,12 @@ def test_node_frames_decode_as_python_can_frames():
         send(bus, "SIM_CLOCK", {"SimTime": 1_000}, raw=True)
         got = []
         deadline = time.monotonic() + 3.0
-        while len(got) < 2 and time.monotonic() < deadline:
+        while len(got) < 3 and time.monotonic() < deadline:
             m = bus.recv(0.2)
             if m is not None:
                 got.append(m)
     names = sorted(protocol.message(m.arbitration_id).name for m in got)
-    assert names == ["NODE_COUNTERS", "NODE_STATUS"]
+    assert names == ["NODE_COUNTERS", "NODE_RX", "NODE_STATUS"]
     for m in got:
         assert not m.is_extended_id and not m.is_fd and m.dlc == len(m.data) == 8
 

@@ -42,7 +42,7 @@ def test_a_recording_holds_exactly_the_frames_sent(tmp_path: Path, suffix: str, 
     expected = summary["node_frames_sent"] + sum(summary["frames_sent"].values())
     assert summary["recording_expected"] == expected
     assert sum(1 for _ in can.LogReader(out)) == summary["recording_frames"] == expected
-    assert summary["node_kernel_dropped"] == summary["robot_kernel_dropped"] == 0
+    assert summary["node_rx_lost"] == summary["robot_kernel_dropped"] == 0
 
 
 class _LaggingReceiver(recorder._Receiver):
@@ -90,7 +90,7 @@ def _summary(**bus: int | None) -> SilSummary:
     ({"recording_frames": 31, "recording_expected": 30}, "1 more than sent: another sender"),
     ({"recording_frames": 30, "recording_expected": None, "recorder_kernel_dropped": 4},
      "the kernel dropped 4 frames before the recorder read them"),
-    ({"node_kernel_dropped": 3}, "the kernel dropped 3 frames before the node read them"),
+    ({"node_rx_lost": 3}, "the node lost 3 frames before reading them"),
     ({"robot_kernel_dropped": 5}, "the kernel dropped 5 frames before the robot read them"),
 ])
 def test_the_verdict_names_every_bus_loss(bus, problem):

@@ -6,8 +6,10 @@
  *                     TIMING_BIAS_COMMAND is answered with TIMING_BIAS from here;
  *   ss_app_poll       from the main loop with the current time: turns edges into strides, runs
  *                     the estimator at each liftoff (APEX_ESTIMATE, APEX_PREDICTION,
- *                     TIMING_BIAS, PHASE_TIMING), sends NODE_STATUS + NODE_COUNTERS every
- *                     heartbeat period and checks for a stuck switch.
+ *                     TIMING_BIAS, PHASE_TIMING), sends NODE_STATUS + NODE_COUNTERS +
+ *                     NODE_RX every heartbeat period and checks for a stuck switch;
+ *   ss_app_set_rx_lost with the frames its receive path lost (FIFO overrun, a full ring, the
+ *                     kernel's drops), before ss_app_poll.
  * All times are microseconds of one 32-bit wrapping clock. Frames are packed with the codec
  * generated from host/protocol/slipsense.dbc (firmware/gen/slipsense.h). */
 #ifndef SS_APP_H
@@ -47,7 +49,7 @@ extern "C" {
  * the timeout must leave a window (timeout, 2^31) for a poll to see the gap; at 2^31 - 1 there
  * was none and the stuck switch was never detected (found by firmware/fuzz/fuzz_contact). */
 #define SS_APP_MAX_STUCK_TIMEOUT_US 0x40000000u
-#define SS_APP_N_TX 6u /* frames the node sends, each with its own alive counter */
+#define SS_APP_N_TX 7u /* frames the node sends, each with its own alive counter */
 
 typedef struct {
     ss_can_send_fn send;
@@ -131,8 +133,9 @@ typedef struct {
     uint32_t next_heartbeat_us;
 
     uint8_t tx_counter[SS_APP_N_TX]; /* alive counters: estimate, prediction, timing, status,
-                                        counters, bias */
+                                        counters, bias, rx */
     ss_app_counters_t counters;
+    uint32_t rx_lost; /* the port's receive losses since boot (NODE_RX.RxLost) */
     uint8_t state;
 } ss_app_t;
 
@@ -152,6 +155,10 @@ bool ss_app_on_edge(ss_app_t *app, uint32_t t_us, bool closed);
 
 /* Main loop: one received frame. Never crashes on any content (len > 8 is rejected). */
 ss_rx_result_t ss_app_on_can_rx(ss_app_t *app, const ss_can_frame_t *frame);
+
+/* Main loop: the frames the port's receive path lost since boot (a running total, wrapping
+ * modulo 2^32), sent in the next NODE_RX. */
+void ss_app_set_rx_lost(ss_app_t *app, uint32_t lost);
 
 /* Main loop: all periodic work at time now_us. */
 void ss_app_poll(ss_app_t *app, uint32_t now_us);

@@ -6,7 +6,7 @@
 #include "slipsense.h"
 #include "ss_crc8.h"
 
-enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_N };
+enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_RX, TX_N };
 _Static_assert(TX_N == SS_APP_N_TX, "one alive counter per sent frame");
 
 #define COUNTER_MASK 0x0Fu      /* 4-bit alive counters */
@@ -416,6 +416,18 @@ static void send_heartbeat(ss_app_t *app)
     };
     (void)slipsense_node_counters_pack(data, &nc, sizeof data);
     send(app, SLIPSENSE_NODE_COUNTERS_FRAME_ID, data, SLIPSENSE_NODE_COUNTERS_LENGTH);
+
+    struct slipsense_node_rx_t rx = {
+        .rx_lost = app->rx_lost,
+        .counter = next_counter(app, TX_RX),
+    };
+    (void)slipsense_node_rx_pack(data, &rx, sizeof data);
+    send(app, SLIPSENSE_NODE_RX_FRAME_ID, data, SLIPSENSE_NODE_RX_LENGTH);
+}
+
+void ss_app_set_rx_lost(ss_app_t *app, uint32_t lost)
+{
+    app->rx_lost = lost;
 }
 
 static void advance_clock(ss_app_t *app, uint32_t now_us)

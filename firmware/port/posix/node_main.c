@@ -326,6 +326,9 @@ int main(int argc, char **argv) {
         if (!o.lockstep) {
             clock_us = monotonic_us();
         }
+        uint32_t dropped = 0;
+        (void)ss_bus_kernel_drops(&bus, &dropped);
+        ss_app_set_rx_lost(&app, dropped);
         ss_app_poll(&app, clock_us);
     }
     if (!o.quiet) {

@@ -184,6 +184,7 @@ int main(void)
         while (ss_bxcan_pop(&g_can, &f)) {
             (void)ss_app_on_can_rx(&g_app, &f);
         }
+        ss_app_set_rx_lost(&g_app, g_can.rx_dropped);
         ss_app_poll(&g_app, ss_tim2_now(SS_TIM2));
         ss_iwdg_kick(SS_IWDG);
         /* Sleep only if no interrupt came since the last pass: with PRIMASK set, WFI still wakes
