@@ -222,15 +222,17 @@ def test_garbage_datagram_does_not_stop_the_recording(tmp_path):
     assert _seqs([out]) == [0, 1]
 
 
-def test_sigterm_ends_cleanly_with_every_frame(tmp_path):
+@pytest.mark.parametrize(("sig", "stopped_by"), [(signal.SIGTERM, "stop"),
+                                                 (signal.SIGHUP, "interrupt")])
+def test_sigterm_or_sighup_ends_cleanly_with_every_frame(tmp_path, sig, stopped_by):
     spec, out = _udp_spec(), tmp_path / "term.blf"
     proc = _start_recorder(spec, out)
     sent = _send_for(spec, 0.5)
     time.sleep(0.2)  # let the datagrams arrive
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=10)
-    assert proc.returncode == 0, err
-    assert "stopped by stop" in err
+    assert proc.returncode == 0, err  # a stop on request is a complete recording
+    assert f"stopped by {stopped_by}" in err
     assert _seqs([out]) == list(range(len(sent)))
     header = can.BLFReader(out)  # a clean stop writes the file size into the BLF header
     assert header.file_size == out.stat().st_size

@@ -60,7 +60,7 @@ def test_bad_options_are_refused_with_the_option_named(args, words):
     assert words in r.stderr
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_signal_shuts_the_node_down_cleanly(sig):
     spec, _ = udp_spec()
     node = NodeProcess(spec, lockstep=False).start()

@@ -60,7 +60,7 @@ static void usage(FILE *out) {
             "                      [--timing-bias-frozen] [--quiet] [--help]\n"
             "\n"
             "The slipsense firmware (core, application, the linked ss_model_default network) as a\n"
-            "host process on a CAN bus, for software-in-the-loop runs. Runs until SIGINT/SIGTERM.\n"
+            "host process on a CAN bus, for software-in-the-loop runs. Runs until SIGINT/SIGTERM/SIGHUP.\n"
             "\n"
             "  --bus SPEC            socketcan:IFACE (vcan0, can0), udp_multicast (python-can's\n"
             "                        default group %s, port %u),\n"
@@ -260,6 +260,7 @@ int main(int argc, char **argv) {
     sigemptyset(&sa.sa_mask);
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGHUP, &sa, NULL); /* its terminal closed: stop the same clean way */
 
     ss_app_config_t cfg;
     ss_app_config_defaults(&cfg);
@@ -340,7 +341,8 @@ int main(int argc, char **argv) {
         /* the SIL reads "N frames sent" and "M dropped by the kernel" from this line */
         printf("slipsense_node: stopped (%s): %u edges, %u clock ticks, %u frames to the app, "
                "%u bad stimulus frames, %u ignored, %u malformed datagrams, %u frames sent, %s\n",
-               g_stop == SIGINT ? "SIGINT" : g_stop == SIGTERM ? "SIGTERM" : "error",
+               g_stop == SIGINT ? "SIGINT" : g_stop == SIGTERM ? "SIGTERM"
+                                   : g_stop == SIGHUP  ? "SIGHUP" : "error",
                (unsigned)pc.edges, (unsigned)pc.clocks, (unsigned)pc.rx_app,
                (unsigned)pc.stimulus_rejected, (unsigned)bus.rx_ignored, (unsigned)bus.rx_malformed,
                (unsigned)bus.tx_frames, drops);
