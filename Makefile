@@ -46,7 +46,8 @@ test-py: setup firmware-host firmware
 
 test: lint test-c test-py
 
-# The SIL node + the SLIP robot + a recorder on the default bus (vcan0, else udp_multicast):
+# The SIL node + the SLIP robot + a recorder on the default bus (vcan0, else udp_multicast
+# on its default group at a port of the run's own, so two demos at once never meet):
 # 100 strides from x' = 1.6, y = 1.3; summary on stdout, bus log and figure in build/demo/.
 demo: setup firmware-host
 	@$(SLIPSENSE) sil --record build/demo/demo.log --plot build/demo/demo.png \

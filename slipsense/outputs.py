@@ -90,6 +90,41 @@ def _commit(tmp: Path, target: Path) -> None:
             os.close(dfd)
 
 
+def temp_beside(path: Path | str, suffix: str = "") -> Path:
+    """A new empty file beside ``path`` for a writer that is not a Python file object (a log
+    writer), to be renamed over it with ``publish`` once complete; OutputError if impossible."""
+    target = check_output(path).resolve()
+    try:
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.",
+                                   suffix=suffix or ".tmp")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write there ({exc.strerror})") from None
+    os.close(fd)
+    return Path(tmp)
+
+
+def publish(tmp: Path, path: Path | str) -> Path:
+    """Rename a complete file written by temp_beside's caller over ``path`` (fsynced first;
+    written through when ``path`` is a fifo or device); OutputError naming the file on failure,
+    the temporary file removed and the old file untouched."""
+    path = Path(path)
+    try:
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        if _in_place(path):
+            with open(tmp, "rb") as src, open(path, "wb") as dst:
+                while chunk := src.read(1 << 20):
+                    dst.write(chunk)
+            tmp.unlink()
+        else:
+            _commit(tmp, path.resolve())
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"{path}: not written ({exc.strerror}); the old file is unchanged") \
+            from None
+    return path
+
+
 @contextlib.contextmanager
 def output_file(path: Path | str, mode: str = "w", inputs: Iterable[Path | str] = (),
                 **open_kwargs: Any) -> Iterator[IO[Any]]:

@@ -5,8 +5,15 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from slipsense.host.cli import CliError
+
+if TYPE_CHECKING:
+    from slipsense.hil_sim.sil.node import NodeProcess
+    from slipsense.hil_sim.sil.recorder import BusRecorder
+    from slipsense.hil_sim.sil.report import SilSummary
+    from slipsense.hil_sim.sil.robot import SilRun
 
 EXIT_CHECK = 1  # the run finished but did not show what it should (see the summary's last line)
 EXIT_NODE_LOST = 3
@@ -29,7 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--bus", default=None, metavar="SPEC",
                    help="socketcan:IFACE, udp_multicast, udp_multicast:GROUP (see `slipsense log "
-                   "--help`); default: socketcan:vcan0 when it exists, else udp_multicast")
+                   "--help`); default: socketcan:vcan0 when it exists, else a bus of the run's "
+                   "own: udp_multicast on the default group at a port no one holds, so runs "
+                   "on one machine never meet (printed at the start)")
     p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
                    help="scenario TOML (default: hil_sim/sil/scenarios/default.toml, the paper's "
                    "test point x' = 1.6, y = 1.3, 100 strides); docs/sil.md lists every key")
@@ -84,6 +93,34 @@ def _scenario(args: argparse.Namespace):
     return scn
 
 
+def _report(args: argparse.Namespace, run: SilRun, name: str, node: NodeProcess | None,
+            rec: BusRecorder | None, robot_dropped: int | None) -> SilSummary:
+    """Summary (stdout, --json), --strides-csv and --plot (drawn from the recording before it is
+    published). The stack closed in reverse: robot bus, node (its stop line), then the recorder
+    (after a linger for frames in flight), so every count here is final."""
+    from slipsense.hil_sim.sil.report import FrameAccount, summarize, write_strides_csv
+    from slipsense.host.logger import decoder, runplot
+
+    summary = summarize(run, FrameAccount(
+        node_sent=node.frames_sent() if node else None,
+        node_rx_lost=node.kernel_dropped() if node else run.watch.last_rx_lost,
+        robot_kernel_dropped=robot_dropped,
+        recorded=rec.frames if rec else None,
+        recorder_kernel_dropped=rec.kernel_dropped if rec else None))
+    print(summary.text())
+    if args.json is not None:
+        summary.to_json(args.json)
+    if args.strides_csv is not None:
+        write_strides_csv(run, args.strides_csv)
+    if args.plot is not None and rec is not None and rec.written is not None:
+        result = decoder.decode_files([rec.written], progress=False)
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        plot = runplot.plot_run(result.rows, args.plot, title=f"slipsense sil: {name}",
+                                rejects=len(result.rejects))
+        print(f"plot: {plot.text()} -> {args.plot}")
+    return summary
+
+
 def _sil(args: argparse.Namespace) -> int:
     from contextlib import ExitStack
 
@@ -91,9 +128,7 @@ def _sil(args: argparse.Namespace) -> int:
 
     from slipsense.hil_sim.sil.node import NodeProcess, NodeStartError
     from slipsense.hil_sim.sil.recorder import BusRecorder
-    from slipsense.hil_sim.sil.report import FrameAccount, summarize, write_strides_csv
     from slipsense.hil_sim.sil.robot import SilRobot
-    from slipsense.host.logger import decoder, runplot
     from slipsense.host.protocol import bus as host_bus
 
     scn = _scenario(args)
@@ -109,11 +144,15 @@ def _sil(args: argparse.Namespace) -> int:
             raise CliError(f"{name} {path}: is a folder, not a file")
     if args.boot_id is not None and not 0 <= args.boot_id <= 255:
         raise CliError(f"--boot-id must be 0..255, got {args.boot_id}")
-    spec = args.bus or host_bus.default_bus_spec()
+    spec = args.bus or host_bus.run_bus_spec()
     try:
         host_bus.parse_bus_spec(spec)
     except ValueError as exc:
         raise CliError(f"--bus: {exc}") from None
+    if not args.quiet:
+        whose = "named by --bus" if args.bus else "this run's own"
+        print(f"bus: {spec} ({whose}; watch it with `slipsense log --bus {spec} --live`)",
+              flush=True)
     rec: BusRecorder | None = None
     node: NodeProcess | None = None
     try:
@@ -135,27 +174,11 @@ def _sil(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     except (OSError, ValueError, can.CanError) as exc:
         raise CliError(f"--bus {spec}: {exc}") from None
-    # the stack closed in reverse: robot bus, node (its stop line), then the recorder (after a
-    # linger for frames in flight), so every count below is final
-    summary = summarize(run, FrameAccount(
-        node_sent=node.frames_sent() if node else None,
-        node_rx_lost=node.kernel_dropped() if node else run.watch.last_rx_lost,
-        robot_kernel_dropped=robot_dropped,
-        recorded=rec.frames if rec else None,
-        recorder_kernel_dropped=rec.kernel_dropped if rec else None))
-    print(summary.text())
-    if args.json is not None:
-        summary.to_json(args.json)
-    if args.strides_csv is not None:
-        write_strides_csv(run, args.strides_csv)
-    if args.plot is not None:
-        result = decoder.decode_files([args.record], progress=False)
-        args.plot.parent.mkdir(parents=True, exist_ok=True)
-        plot = runplot.plot_run(result.rows, args.plot, title=f"slipsense sil: {scn.name}",
-                                rejects=len(result.rejects))
-        print(f"plot: {plot.text()} -> {args.plot}")
-    if args.record is not None:
-        print(f"recording: {args.record}")
+    try:
+        summary = _report(args, run, scn.name, node, rec, robot_dropped)
+    finally:  # the recording replaces an earlier one only now, complete, whatever happened
+        if rec is not None:
+            print(f"recording: {rec.publish()}")
     sys.stdout.flush()
     if run.node_lost is not None:
         return EXIT_NODE_LOST

@@ -3,6 +3,8 @@
 A separate process, like `slipsense log` in another terminal, so recording costs the robot no
 time; it reports when its bus is open, so no frame of the run is missed. Forked (not spawned):
 the child has the modules already imported, which matters in the emulated VM of tests/vm.
+The recording goes to a temporary file beside the target and replaces it only when complete
+(`publish`), so an earlier recording is never cut and two runs never write one file.
 """
 
 from __future__ import annotations
@@ -30,36 +32,55 @@ def _record(spec: str, out: str, ready, stop, result) -> None:
 
 
 class BusRecorder:
-    """Context manager: records spec to out from enter to exit; after it, `frames` is the count
-    written and `kernel_dropped` what the kernel dropped before the recorder read it (None where
-    unknown)."""
+    """Context manager: records spec from enter to exit into `written`, a temporary file beside
+    out; after it, `frames` is the count written and `kernel_dropped` what the kernel dropped
+    before the recorder read it (None where unknown). `publish()` moves the file to out; exit
+    does it itself when an exception (Ctrl-C, SIGTERM) ends the run."""
 
     def __init__(self, spec: str, out: Path, start_timeout_s: float = 60.0) -> None:
         self.spec, self.out, self.timeout = spec, Path(out), start_timeout_s
-        ctx = mp.get_context("fork")
-        self._ready, self._result = ctx.Queue(), ctx.Queue()
-        self._stop = ctx.Event()
-        self._proc = ctx.Process(target=_record, daemon=True,
-                                 args=(spec, str(self.out), self._ready, self._stop, self._result))
+        self.written: Path | None = None
         self.frames: int | None = None
         self.kernel_dropped: int | None = None
 
     def __enter__(self) -> BusRecorder:
         from slipsense.host.logger import recorder
+        from slipsense.outputs import OutputError, temp_beside
 
         self.out.parent.mkdir(parents=True, exist_ok=True)
         try:  # a bad suffix fails here, before anything starts
             recorder.check_out_path(self.out)
-        except ValueError as exc:
+            self.written = temp_beside(self.out, suffix=self.out.suffix)
+        except (ValueError, OutputError) as exc:
             raise RuntimeError(f"--record: {exc}") from None
+        ctx = mp.get_context("fork")
+        self._ready, self._result = ctx.Queue(), ctx.Queue()
+        self._stop = ctx.Event()
+        self._proc = ctx.Process(target=_record, daemon=True, args=(
+            self.spec, str(self.written), self._ready, self._stop, self._result))
         self._proc.start()
         err = self._ready.get(timeout=self.timeout)
         if err:
             self._proc.join()
+            self.written.unlink(missing_ok=True)
             raise RuntimeError(f"recorder: {err}")
         return self
 
+    def publish(self) -> Path:
+        """Move the finished recording to out (once; later calls return out)."""
+        from slipsense.outputs import publish
+
+        if self.written is not None and self.written.exists():
+            publish(self.written, self.out)
+        self.written = None
+        return self.out
+
     def __exit__(self, *exc: object) -> None:
+        self._finish()
+        if exc[0] is not None:
+            self.publish()
+
+    def _finish(self) -> None:
         time.sleep(LINGER_S)  # frames still in flight reach the file before it closes
         self._stop.set()
         try:

@@ -68,6 +68,18 @@ def default_bus_spec() -> str:
     return "socketcan:vcan0" if VCAN_SYSFS.exists() else "udp_multicast"
 
 
+def run_bus_spec() -> str:
+    """The bus a run of its own gets when none is named: ``socketcan:vcan0`` where the kernel has
+    it (one kernel bus, which runs on this host share), else udp_multicast on the default group
+    at a port no socket on this host holds now, so two runs on one machine never meet."""
+    if VCAN_SYSFS.exists():
+        return "socketcan:vcan0"
+    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as probe:
+        probe.bind(("::", 0))  # the kernel's pick: a port nobody has bound
+        port = probe.getsockname()[1]
+    return str(BusSpec("udp_multicast", DEFAULT_UDP_GROUP, port))
+
+
 def _bad(spec: str, why: str) -> ValueError:
     return ValueError(f"bad bus spec {spec!r}: {why}; accepted forms: {SPEC_FORMS}")
 

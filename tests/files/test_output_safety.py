@@ -189,9 +189,14 @@ def test_sigterm_ends_sil_with_its_node_and_a_complete_recording(tmp_path, node_
                              "--record", str(rec), "--node", str(node_binary)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while not (_node_pids(port) and rec.exists() and rec.stat().st_size > 2000):
+
+    def recording() -> int:  # written beside rec, moved to rec when the run ends
+        return sum(p.stat().st_size for p in tmp_path.glob(f".{rec.name}.*"))
+
+    while not (_node_pids(port) and recording() > 2000):
         assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
         time.sleep(0.1)
+    assert not rec.exists()  # not before it is complete
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "interrupted" in err, err
@@ -202,6 +207,7 @@ def test_sigterm_ends_sil_with_its_node_and_a_complete_recording(tmp_path, node_
     assert rec.stat().st_size == size  # nothing still appending
     lines = rec.read_text().splitlines()
     assert lines and all(line.startswith("(") and "#" in line for line in lines)
+    assert recording() == 0  # no temporary file left
 
 
 @pytest.mark.parametrize(("argv", "needle"), [

@@ -83,3 +83,20 @@ def test_a_run_the_estimator_did_not_steer_exits_1(tmp_path: Path):
     summary = json.loads(js.read_text())
     assert summary["ok"] is False and summary["fallbacks"] > 0
     assert any("steered" in p for p in summary["problems"])
+
+
+def test_two_runs_at_once_each_get_a_bus_of_their_own(tmp_path: Path):
+    if not NODE_BINARY.is_file():
+        pytest.fail(f"{NODE_BINARY} is missing: run `make firmware-host` first")
+    runs = [subprocess.Popen([str(SLIPSENSE), "sil", "--strides", "60", "--record",
+                              str(tmp_path / f"{k}.blf"), "--json", str(tmp_path / f"{k}.json")],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            for k in range(2)]
+    outs = [r.communicate(timeout=120)[0] for r in runs]
+    summaries = [json.loads((tmp_path / f"{k}.json").read_text()) for k in range(2)]
+    for r, out, s in zip(runs, outs, summaries):
+        assert r.returncode == 0, out
+        assert "result: OK" in out and "SECOND NODE" not in out
+        assert len(s["boot_ids"]) == 1 and s["lost"] == 0
+        assert s["recording_frames"] == s["recording_expected"]
+    assert summaries[0]["bus"] != summaries[1]["bus"]
