@@ -94,7 +94,7 @@ def test_two_runs_at_once_each_get_a_bus_of_their_own(tmp_path: Path):
             for k in range(2)]
     outs = [r.communicate(timeout=120)[0] for r in runs]
     summaries = [json.loads((tmp_path / f"{k}.json").read_text()) for k in range(2)]
-    for r, out, s in zip(runs, outs, summaries):
+    for r, out, s in zip(runs, outs, summaries, strict=True):
         assert r.returncode == 0, out
         assert "result: OK" in out and "SECOND NODE" not in out
         assert len(s["boot_ids"]) == 1 and s["lost"] == 0
