@@ -61,6 +61,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="record the bus to FILE (.log, .asc, .blf, .csv, .mf4: as `slipsense "
                         "log`); the run fails (exit 1) unless FILE holds exactly the frames the "
                         "node and the robot sent")
+    p.add_argument("--record-clock", choices=("sim", "wall"), default="sim",
+                   help="timestamps in the recording of a lockstep run: sim (default), the "
+                        "simulated time from the robot's SIM_CLOCK/SIM_CONTACT_EDGE frames, "
+                        "counted from the wall time of the first frame, so other tools and "
+                        "can.player see the run's own time axis; wall, when each frame was "
+                        "received (a lockstep run goes faster than real time). A real-time run "
+                        "is recorded on the wall clock either way")
     p.add_argument("--plot", type=Path, default=None, metavar="PNG",
                    help="write the run's figure (estimate vs truth, phase times, status flags; "
                    "`slipsense plot` of the recording); needs --record")
@@ -158,7 +165,8 @@ def _sil(args: argparse.Namespace) -> int:
     try:
         with ExitStack() as stack:
             if args.record is not None:
-                rec = stack.enter_context(BusRecorder(spec, args.record))
+                sim_time = scn.clock_mode == "lockstep" and args.record_clock == "sim"
+                rec = stack.enter_context(BusRecorder(spec, args.record, sim_time=sim_time))
             if not args.no_node:
                 node = NodeProcess(spec, lockstep=scn.clock_mode == "lockstep",
                                    binary=args.node, boot_id=args.boot_id)

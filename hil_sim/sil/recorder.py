@@ -16,8 +16,9 @@ from pathlib import Path
 LINGER_S = 0.3
 
 
-def _record(spec: str, out: str, ready, stop, result) -> None:
+def _record(spec: str, out: str, sim_time: bool, ready, stop, result) -> None:
     from slipsense.host.logger import recorder
+    from slipsense.host.logger.simtime import SimTimeStamps
     from slipsense.host.protocol import bus
 
     try:
@@ -27,7 +28,8 @@ def _record(spec: str, out: str, ready, stop, result) -> None:
         return
     with can_bus:
         ready.put("")
-        stats = recorder.record(can_bus, Path(out), should_stop=stop.is_set)
+        stats = recorder.record(can_bus, Path(out), should_stop=stop.is_set,
+                                stamp=SimTimeStamps() if sim_time else None)
     result.put((stats.frames, stats.kernel_dropped))
 
 
@@ -35,10 +37,13 @@ class BusRecorder:
     """Context manager: records spec from enter to exit into `written`, a temporary file beside
     out; after it, `frames` is the count written and `kernel_dropped` what the kernel dropped
     before the recorder read it (None where unknown). `publish()` moves the file to out; exit
-    does it itself when an exception (Ctrl-C, SIGTERM) ends the run."""
+    does it itself when an exception (Ctrl-C, SIGTERM) ends the run. With sim_time the frames
+    carry the lockstep run's simulated time (host.logger.simtime), else the bus's receive time."""
 
-    def __init__(self, spec: str, out: Path, start_timeout_s: float = 60.0) -> None:
+    def __init__(self, spec: str, out: Path, *, sim_time: bool = False,
+                 start_timeout_s: float = 60.0) -> None:
         self.spec, self.out, self.timeout = spec, Path(out), start_timeout_s
+        self.sim_time = sim_time
         self.written: Path | None = None
         self.frames: int | None = None
         self.kernel_dropped: int | None = None
@@ -57,7 +62,7 @@ class BusRecorder:
         self._ready, self._result = ctx.Queue(), ctx.Queue()
         self._stop = ctx.Event()
         self._proc = ctx.Process(target=_record, daemon=True, args=(
-            self.spec, str(self.written), self._ready, self._stop, self._result))
+            self.spec, str(self.written), self.sim_time, self._ready, self._stop, self._result))
         self._proc.start()
         err = self._ready.get(timeout=self.timeout)
         if err:

@@ -159,11 +159,13 @@ def record(
     on_message: Callable[[can.Message], None] | None = None,
     should_stop: Callable[[], bool] = lambda: False,
     on_tick: Callable[[], None] | None = None,
+    stamp: Callable[[can.Message], can.Message] | None = None,
 ) -> RecordStats:
     """Record until duration/frames is reached, should_stop() says so or Ctrl-C; the file is
     always closed cleanly (BLF header written) unless the process is killed. With out=None
     nothing is written (the live view's watch-only mode). Receiving runs on its own thread,
-    writing on this one; the stats say what the kernel dropped before either saw it."""
+    writing on this one; the stats say what the kernel dropped before either saw it. `stamp`
+    gives each frame the time it is written with (simtime.SimTimeStamps for a lockstep run)."""
     listener: can.Listener | None = None
     names = None
     if out is not None:
@@ -178,7 +180,7 @@ def record(
     def write(msg: can.Message) -> None:
         nonlocal dirty
         if listener is not None:
-            listener.on_message_received(_writable(msg))
+            listener.on_message_received(_writable(stamp(msg) if stamp else msg))
             dirty = True
         stats.frames += 1
         if on_message is not None:
