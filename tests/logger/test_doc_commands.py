@@ -1,6 +1,6 @@
-"""Every command for an outside tool (cantools, can-utils, python-can's tools, asammdf) that the docs
-print runs here exactly as printed, read from the docs, never retyped: the ones a UDP machine can
-run on this machine, the kernel-CAN ones inside the vcan micro-VM (tests/vm) beside the node."""
+"""Every command for an outside tool (cantools, can-utils, python-can's tools, asammdf) that the
+docs print runs here exactly as printed, read from the docs, never retyped: the ones a UDP machine
+can run on this machine, the kernel-CAN ones inside the vcan micro-VM (tests/vm) beside the node."""
 
 from __future__ import annotations
 
