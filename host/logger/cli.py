@@ -48,6 +48,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true",
                    help="replace an existing recording at --out (and its rotated parts); "
                         "without it an existing file is refused")
+    p.add_argument("--sim-time", action="store_true",
+                   help="stamp frames with the simulated time a lockstep SIL run carries in its "
+                        "SIM_CLOCK/SIM_CONTACT_EDGE frames (from the wall time of the first "
+                        "frame) instead of the receive time, as `sil --record` does")
     p.add_argument("--live", action="store_true",
                    help="show a terminal view refreshed at 4 Hz: latest decoded signals per frame, "
                         "frame rates, error and counter-gap counts, the node's status")
@@ -87,6 +91,7 @@ def _log(args: argparse.Namespace) -> int:
 
     from slipsense.host.logger import recorder
     from slipsense.host.logger.live import LiveScreen, LiveView
+    from slipsense.host.logger.simtime import SimTimeStamps
     from slipsense.host.protocol import bus
 
     if args.out is None and not args.live:
@@ -134,7 +139,8 @@ def _log(args: argparse.Namespace) -> int:
             stats = recorder.record(
                 can_bus, args.out, duration=args.duration, frames=args.frames,
                 max_bytes=args.max_bytes, on_message=on_message,
-                should_stop=lambda: stop["flag"], on_tick=screen.tick if screen else None)
+                should_stop=lambda: stop["flag"], on_tick=screen.tick if screen else None,
+                stamp=SimTimeStamps() if args.sim_time else None)
     finally:
         signal.signal(signal.SIGTERM, previous)
         bar.close()

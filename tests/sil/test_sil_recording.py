@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import random
+import sys
 import time
 from pathlib import Path
 
@@ -100,3 +101,32 @@ def test_the_verdict_names_every_bus_loss(bus, problem):
         assert problems == [] and summary.ok
     else:
         assert len(problems) == 1 and problem in problems[0] and not summary.ok
+
+
+def test_a_lockstep_recording_replays_at_the_runs_simulated_speed(tmp_path, monkeypatch, capsys):
+    import can.player
+
+    out, strides = tmp_path / "run.blf", tmp_path / "strides.csv"
+    assert main(["sil", "--bus", _spec(), "--strides", "8", "--quiet", "--record", str(out),
+                 "--strides-csv", str(strides)]) == 0, capsys.readouterr().out
+    stamps = [m.timestamp for m in can.LogReader(out)]
+    span = stamps[-1] - stamps[0]
+    last_liftoff_s = int(strides.read_text().splitlines()[-1].split(",")[10]) * 1e-6
+    start_s = 1.0  # the default scenario's clock.start_s: the first SIM_CLOCK
+    assert abs(span - (last_liftoff_s - start_s)) < 0.15  # simulated, not wall-clock, seconds
+    monkeypatch.setattr(sys, "argv", ["can.player", "-i", "virtual", "-c", f"replay-{_spec()}",
+                                      str(out)])
+    t0 = time.monotonic()
+    can.player.main()
+    replay_s = time.monotonic() - t0
+    assert abs(replay_s - span) <= 0.05 * span, (replay_s, span)
+
+
+def test_a_wall_clock_recording_is_squashed(tmp_path, capsys):
+    out, strides = tmp_path / "run.blf", tmp_path / "strides.csv"
+    assert main(["sil", "--bus", _spec(), "--strides", "8", "--quiet", "--record", str(out),
+                 "--record-clock", "wall", "--strides-csv", str(strides)]) == 0, \
+        capsys.readouterr().out
+    stamps = [m.timestamp for m in can.LogReader(out)]
+    simulated_s = int(strides.read_text().splitlines()[-1].split(",")[10]) * 1e-6 - 1.0
+    assert stamps[-1] - stamps[0] < 0.5 * simulated_s  # lockstep runs faster than real time
