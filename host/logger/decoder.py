@@ -44,10 +44,8 @@ class DecodeResult:
         parts = [f"{self.frames_read} frames read, {len(self.rows)} decoded, "
                  f"{len(self.rejects)} rejects"]
         parts += [f"{k}: {self.counts[k]}" for k in KINDS if self.counts[k]]
-        g = self.gaps
-        if g.lost or g.duplicated or g.out_of_order:
-            parts.append(f"counter gaps: {g.lost} lost, {g.duplicated} duplicated, "
-                         f"{g.out_of_order} out of order")
+        if gaps := self.gaps.text():
+            parts.append(gaps)
         return "; ".join(parts)
 
 

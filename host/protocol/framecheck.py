@@ -5,6 +5,12 @@ Every frame gets, in this order: error frame, unknown identifier, wrong length, 
 [min|max]), and the alive counter. The first five reject a frame, and a rejected frame counts as
 not received for the counter. A counter that does not step by 1 mod 16 is reported and the frame
 kept: its data are valid, the event is what matters.
+
+A 4-bit counter cannot see 16 frames lost in a row. Wider counts bound that: NODE_STATUS.Uptime
+says how many heartbeats went by (so a wrap there is counted exactly, into `lost`), and the node's
+per-stride frames (ONE_PER_STRIDE) come at most once per stride, so their 8-bit Stride tells a
+burst of losses from a late frame and bounds what a wrap could hide (`may_hide`). Gaps on other
+frames have no such bound (`unbounded`).
 """
 
 from __future__ import annotations
@@ -31,6 +37,10 @@ KINDS = (
     "truncated_file",
 )
 COUNTER_SIGNAL = "Counter"
+STRIDE_SIGNAL = "Stride"
+STRIDE_MODULO = 256
+# The node sends these once per stride (at its liftoff), so their Stride bounds a counter wrap.
+ONE_PER_STRIDE = ("APEX_ESTIMATE", "APEX_PREDICTION", "PHASE_TIMING")
 # A counter step of 2..8 is read as frames lost; 9..15 as a frame that came back out of order.
 _MAX_LOST_STEP = 8
 
@@ -55,6 +65,25 @@ class GapCounts:
     lost: int = 0
     duplicated: int = 0
     out_of_order: int = 0
+    lost_in_wraps: int = 0  # of lost: the ones only NODE_STATUS.Uptime showed (a wrapped counter)
+    may_hide: int = 0  # at most this many more, hidden by wraps on frames with a Stride
+    unbounded: int = 0  # gaps on frames without a wider count: each could hide 16 more per wrap
+
+    def text(self) -> str:
+        """One phrase for a summary ("" when there is nothing to say)."""
+        if not (self.lost or self.duplicated or self.out_of_order or self.may_hide):
+            return ""
+        text = (f"counter gaps: {self.lost} lost, {self.duplicated} duplicated, "
+                f"{self.out_of_order} out of order")
+        if self.lost_in_wraps:
+            text += (f" ({self.lost_in_wraps} of the lost behind a wrapped 4-bit counter, "
+                     "counted from NODE_STATUS.Uptime)")
+        if self.may_hide:
+            text += f"; wrapped counters may hide up to {self.may_hide} more (bound from Stride)"
+        if self.unbounded:
+            text += (f"; {self.unbounded} gaps on frames with no wider count, where a wrapped "
+                     "counter could hide 16 more each")
+        return text
 
 
 @dataclass
@@ -65,6 +94,8 @@ class FrameChecker:
     counts: Counter[str] = field(default_factory=Counter)
     gaps: GapCounts = field(default_factory=GapCounts)
     _last_counter: dict[int, int] = field(default_factory=dict)
+    _last_wide: dict[int, int] = field(default_factory=dict)  # last Stride / Uptime (ms) per id
+    _heartbeat_ms: int | None = None  # the smallest Uptime step between consecutive heartbeats
 
     def check(self, msg: can.Message) -> CheckResult:
         problems = self._reject_reasons(msg)
@@ -88,6 +119,7 @@ class FrameChecker:
         """The sender restarted: its alive counters start over, so no step to the old ones is a
         gap."""
         self._last_counter.clear()
+        self._last_wide.clear()
 
     def _reject_reasons(self, msg: can.Message) -> list[Problem]:
         if msg.is_error_frame:
@@ -117,25 +149,89 @@ class FrameChecker:
         if COUNTER_SIGNAL not in signals:
             return None
         now = int(signals[COUNTER_SIGNAL])
-        last = self._last_counter.get(frame.frame_id)
+        fid = frame.frame_id
+        last = self._last_counter.get(fid)
+        wide = _wide_count(frame, signals)
+        last_wide = self._last_wide.get(fid)
+        if wide is not None:
+            self._last_wide[fid] = wide
         if last is None:
-            self._last_counter[frame.frame_id] = now
+            self._last_counter[fid] = now
             return None
         step = (now - last) % protocol.COUNTER_MODULO
+        elapsed = None if wide is None or last_wide is None else \
+            self._elapsed(frame, step, wide - last_wide)
+        if elapsed is not None and elapsed >= 1 and (elapsed - step) % protocol.COUNTER_MODULO == 0:
+            if elapsed == 1:
+                self._last_counter[fid] = now
+                return None
+            self.gaps.lost += elapsed - 1  # the heartbeats' own clock says how many went by
+            self.gaps.lost_in_wraps += elapsed - max(step, 1)
+            self._last_counter[fid] = now
+            return Problem("counter_gap", f"{frame.name} Counter {last} -> {now}, Uptime "
+                           f"+{elapsed} heartbeats: {elapsed - 1} lost")
+        by_stride = _stride_losses(frame, step, wide, last_wide)
+        if by_stride is not None:  # a burst of losses, bounded by the Stride
+            lost, hidden = by_stride
+            self.gaps.lost += lost
+            self.gaps.may_hide += hidden
+            self._last_counter[fid] = now
+            if not (lost or hidden):
+                return None
+            more = f"a wrapped counter may hide up to {hidden} more" if hidden else ""
+            return Problem("counter_gap", f"{frame.name} Counter {last} -> {now}: "
+                           + ", ".join(w for w in (f"{lost} lost" if lost else "", more) if w))
         if step == 1:
-            self._last_counter[frame.frame_id] = now
+            self._last_counter[fid] = now
             return None
+        if wide is None:
+            self.gaps.unbounded += 1
         if step == 0:
             self.gaps.duplicated += 1
             what = "duplicated"
         elif step <= _MAX_LOST_STEP:
             self.gaps.lost += step - 1
-            self._last_counter[frame.frame_id] = now
+            self._last_counter[fid] = now
             what = f"{step - 1} lost"
         else:  # a late frame: keep the newest counter so the next in-order frame passes
             self.gaps.out_of_order += 1
             what = "out of order"
         return Problem("counter_gap", f"{frame.name} Counter {last} -> {now}: {what}")
+
+    def _elapsed(self, frame: DbcMessage, step: int, wide_step: int) -> int | None:
+        """Heartbeats between two NODE_STATUS frames from their Uptime (None: not a heartbeat, or
+        the period is not known yet)."""
+        if frame.name != "NODE_STATUS" or wide_step <= 0:
+            return None
+        if step == 1 and (self._heartbeat_ms is None or wide_step < self._heartbeat_ms):
+            self._heartbeat_ms = wide_step
+        if self._heartbeat_ms is None:
+            return None
+        return round(wide_step / self._heartbeat_ms)
+
+
+def _stride_losses(frame: DbcMessage, step: int, wide: int | None,
+                   last_wide: int | None) -> tuple[int, int] | None:
+    """For a once-per-stride frame whose Stride went ahead by d: the fewest frames lost that the
+    counter step allows, and how many more (whole counter wraps) the d - 1 strides between leave
+    room for. None where the Stride does not say (another frame, same Stride: a duplicate, or
+    behind: a late frame)."""
+    if frame.name not in ONE_PER_STRIDE or wide is None or last_wide is None:
+        return None
+    strides = (wide - last_wide) % STRIDE_MODULO
+    fewest = (step - 1) % protocol.COUNTER_MODULO
+    if not fewest < strides < STRIDE_MODULO // 2:
+        return None
+    return fewest, protocol.COUNTER_MODULO * ((strides - 1 - fewest) // protocol.COUNTER_MODULO)
+
+
+def _wide_count(frame: DbcMessage, signals: dict) -> int | None:
+    """The frame's wider count beside its alive counter: Uptime in ms (NODE_STATUS), Stride."""
+    if frame.name == "NODE_STATUS" and "Uptime" in signals:
+        return int(round(float(signals["Uptime"]) * 1000))
+    if frame.name in ONE_PER_STRIDE:
+        return int(signals[STRIDE_SIGNAL])
+    return None
 
 
 def _range_problems(frame: DbcMessage, signals: dict) -> list[Problem]:

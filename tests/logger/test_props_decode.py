@@ -109,3 +109,49 @@ def test_counter_gaps_account_for_every_lost_and_duplicated_frame(fid, data):
     assert result.gaps.lost == len(sent) - sum(keep)  # sent = received + counted lost
     assert result.gaps.duplicated == dups
     assert result.gaps.out_of_order == 0
+
+
+LONG_RUN = synthetic_run(60, seed=11)  # long enough for bursts beyond a counter's 16 values
+
+
+def _of(name: str) -> list[can.Message]:
+    fid = protocol.message(name).frame_id
+    return [m for m in LONG_RUN if m.arbitration_id == fid]
+
+
+def _keep_with_bursts(data, n: int) -> list[bool]:
+    """The first two frames and the last arrive; in between any bursts of losses, long ones
+    (16 and more: a whole counter wrap) included."""
+    keep = [True, True]
+    while len(keep) < n - 1:
+        if data.draw(st.booleans()):
+            keep += [False] * min(data.draw(st.integers(1, 40)), n - 1 - len(keep))
+        else:
+            keep.append(True)
+    return keep + [True]
+
+
+@PROPS
+@given(st.data())
+def test_heartbeats_lost_behind_a_wrapped_counter_are_counted_exactly(data):
+    sent = _of("NODE_STATUS")
+    keep = _keep_with_bursts(data, len(sent))
+    received = [m for m, k in zip(sent, keep, strict=True) if k]
+    result = decode_frames(LogFrame(m, f"#{i}") for i, m in enumerate(received))
+    assert result.gaps.lost == len(sent) - len(received)  # Uptime counts what Counter cannot
+    assert result.gaps.out_of_order == result.gaps.duplicated == 0
+
+
+@PROPS
+@given(st.sampled_from(["APEX_ESTIMATE", "APEX_PREDICTION", "PHASE_TIMING"]), st.data())
+def test_a_wrap_on_a_stride_frame_is_bounded_and_said(name, data):
+    sent = _of(name)
+    keep = _keep_with_bursts(data, len(sent))
+    received = [m for m, k in zip(sent, keep, strict=True) if k]
+    result = decode_frames(LogFrame(m, f"#{i}") for i, m in enumerate(received))
+    g = result.gaps
+    lost = len(sent) - len(received)
+    assert g.out_of_order == 0  # a burst is not taken for a late frame: the Stride went ahead
+    assert g.lost <= lost <= g.lost + g.may_hide
+    if lost > g.lost:  # a wrap hid some: the summary says how many at most
+        assert f"may hide up to {g.may_hide} more" in result.summary()
