@@ -13,6 +13,7 @@ from pathlib import Path
 
 import cantools
 from cantools.database.can import Database, Message
+from crccheck.crc import Crc8SaeJ1850
 
 DBC_PATH = Path(str(resources.files(__name__).joinpath("slipsense.dbc")))
 
@@ -21,28 +22,9 @@ CHECKED_FRAMES = ("LEG_COMMAND", "TIMING_BIAS_COMMAND", "APEX_ESTIMATE", "APEX_P
                   "TIMING_BIAS")
 COUNTER_MODULO = 16
 
-_CRC8_POLY = 0x1D  # SAE J1850
-
-
-def _crc8_table() -> list[int]:
-    table = []
-    for byte in range(256):
-        crc = byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ _CRC8_POLY) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        table.append(crc)
-    return table
-
-
-_CRC8_TABLE = _crc8_table()
-
-
 def crc8_sae_j1850(data: bytes) -> int:
     """CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF, not reflected (check 0x4B)."""
-    crc = 0xFF
-    for b in data:
-        crc = _CRC8_TABLE[crc ^ b]
-    return crc ^ 0xFF
+    return int(Crc8SaeJ1850.calc(data))
 
 
 def frame_check_value(frame_id: int, data: bytes) -> int:
