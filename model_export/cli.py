@@ -195,7 +195,7 @@ def _register_train_check(subparsers: argparse._SubParsersAction) -> None:
         help="train a model's consistency check and add it to the model card",
         description="The history inputs over-determine apex i (three durations for two "
         "unknowns), so they hold one residual. This trains a small network that measures it "
-        "along --target and adds it to the card (NAME_check.pt, the card's 'consistency' "
+        "along --target and adds it to the card (NAME_check.npz, the card's 'consistency' "
         "entry): estimates whose |residual| exceeds the limit get status bit 128.",
     )
     _small_network_args(p, [32, 32], 60)
@@ -217,7 +217,7 @@ def _register_train_check(subparsers: argparse._SubParsersAction) -> None:
         "plus liftoff seen early) along a run: after each stride's estimate a network reads the "
         "bias still left in the corrected durations, and a running average of it corrects the "
         "next strides (`slipsense estimate --self-calibrate`, the firmware's ss_selfcal; "
-        "docs/estimator.md). This trains that network and adds it to the card (NAME_selfcal.pt, "
+        "docs/estimator.md). This trains that network and adds it to the card (NAME_selfcal.npz, "
         "the card's 'self_calibration' entry) with the filter's constants.",
     )
     _small_network_args(p, [96, 96], 400)
@@ -329,7 +329,7 @@ def _register_export(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--model",
         required=True,
-        help="model card path (NAME.json), weights path (NAME.pt) or a committed model "
+        help="model card path (NAME.json), weights path (NAME.npz) or a committed model "
         "name from model_export/models",
     )
     p.add_argument(
@@ -376,7 +376,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "train",
         help="train an estimator MLP and write its model card",
         description="Train an MLP on a dataset from `slipsense dataset`, evaluate it on held-out "
-        "runners noise-free and with the typical sensor errors, write NAME.pt and NAME.json.",
+        "runners noise-free and with the typical sensor errors, write NAME.npz and NAME.json.",
     )
     p.add_argument(
         "--dataset",
@@ -405,7 +405,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--out-dir",
         type=Path,
         default=Path("build/models"),
-        help="where NAME.json and NAME.pt go (default build/models; the committed models in "
+        help="where NAME.json and NAME.npz go (default build/models; the committed models in "
         "model_export/models change only by copying a model there)",
     )
     p.add_argument("--epochs", type=int, default=400, help="maximum epochs (default 400)")
@@ -464,7 +464,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--model",
         default="default",
-        help="model card path (NAME.json), weights path (NAME.pt) or a committed model "
+        help="model card path (NAME.json), weights path (NAME.npz) or a committed model "
         "name from model_export/models (default 'default')",
     )
     p.add_argument("--in", dest="in_path", type=Path, required=True, help="input CSV")

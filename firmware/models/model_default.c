@@ -2,7 +2,7 @@
  * slipsense firmware (docs/fixedpoint.md). Generated, do not edit; regenerate with
  *   slipsense export --model default --out <this directory> --name default
  * Card version 1, code e518a85-dirty, weights sha256
- * 1229d0634b42e1596bd45c29fe7d7d5df9ac7aafa58837e69dc47e465cfac533. */
+ * 3109e1b2fc1df0e66479b8c4b2c5307ab201622b414a672815143273ecd0a350. */
 #include "model_default.h"
 
 /* The consistency check: the residual of timing_bias in microseconds; |residual| > 1386 us sets INCONSISTENT. */

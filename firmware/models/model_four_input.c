@@ -2,7 +2,7 @@
  * slipsense firmware (docs/fixedpoint.md). Generated, do not edit; regenerate with
  *   slipsense export --model four_input --out <this directory> --name four_input
  * Card version 1, code 78481d4-dirty, weights sha256
- * 2a194aad8fddc3bbfd96ea775e78dacae5a559e969c0899a4585e3f7e83be833. */
+ * 05407b0cb4e38e3c61672513a10febb00f9396e1982cf6d4016771391b27dc51. */
 #include "model_four_input.h"
 
 /* layer 0: 4 -> 128, ReLU; requantization 1407757916 / 2^46 */

@@ -1,17 +1,20 @@
-"""Model files: a JSON model card plus a torch state_dict, and the loader everyone uses.
+"""Model files: a JSON model card plus its weights, and the loader everyone uses.
 
-A model named NAME is two files side by side: NAME.json (the card) and NAME.pt (the weights of an
-``nn.Sequential`` of Linear and ReLU layers, last layer Linear). The network maps normalized
-inputs to normalized outputs:
+A model named NAME is two files side by side: NAME.json (the card) and NAME.npz (the weights of an
+``nn.Sequential`` of Linear and ReLU layers, last layer Linear, as numpy arrays named like its
+state_dict: "0.weight", "0.bias", "2.weight", ...; a torch state_dict NAME.pt is read too). The
+weights load without torch, so the integer backends (reference, firmware) run where torch is not
+installed; the float network (``LoadedModel.net``) is built with torch when asked for. The
+network maps normalized inputs to normalized outputs:
 
     out = net((x - input_mean) / input_std) * output_std + output_mean
 
 A card may carry a consistency check under "consistency": a second, small network (its weights
-in NAME_check.pt) whose one output is the residual of the over-determined history inputs (the
+in NAME_check.npz) whose one output is the residual of the over-determined history inputs (the
 measured value of the input named by "target" minus what the other six say it must be, or with
 target "timing_bias" the switch's timing-bias sum the durations hold); where |residual| exceeds
 "limit" the estimate is flagged STATUS_INCONSISTENT. A card may also carry "self_calibration":
-a third network (NAME_selfcal.pt) with target "timing_bias" and the constants (window, clip,
+a third network (NAME_selfcal.npz) with target "timing_bias" and the constants (window, clip,
 noise) of the filter that learns the switch's timing bias (estimator.selfcal).
 
 torch is imported inside the functions that need it, so importing this module stays cheap.
@@ -23,7 +26,7 @@ import hashlib
 import json
 import math
 import subprocess
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -120,13 +123,35 @@ def build_mlp(n_in: int, hidden: list[int], n_out: int) -> torch.nn.Sequential:
 
 @dataclass
 class LoadedModel:
-    """A model card with its network; ``predict`` works in physical non-dimensional units."""
+    """A model card with its network's weights; ``predict`` works in physical non-dimensional
+    units (with torch)."""
 
     card: dict[str, Any]
-    net: torch.nn.Sequential
+    state: dict[str, np.ndarray]  # the weights by state_dict key, as stored (float32)
     card_path: Path
     check: LoadedModel | None = None  # the consistency check (its card: the "consistency" entry)
     selfcal: LoadedModel | None = None  # the bias network (the "self_calibration" entry)
+    _net: torch.nn.Sequential | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def net(self) -> torch.nn.Sequential:
+        """The float network (needs torch), built from the weights on first use."""
+        if self._net is None:
+            import torch
+
+            net = build_mlp(len(self.card["inputs"]), list(self.card["hidden"]),
+                            self.state[_last_key(self.state, "weight")].shape[0])
+            net.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in self.state.items()},
+                                strict=True)
+            net.eval()
+            self._net = net
+        return self._net
+
+    def layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(weight (n_out, n_in), bias (n_out,)) per Linear layer, first to last, float64."""
+        n = len(self.card["hidden"]) + 1
+        return [(self.state[f"{2 * i}.weight"].astype(np.float64),
+                 self.state[f"{2 * i}.bias"].astype(np.float64)) for i in range(n)]
 
     @property
     def name(self) -> str:
@@ -189,10 +214,10 @@ class LoadedModel:
 def resolve_card_path(model: str | Path) -> Path:
     """A model given as a card path, a weights path, or a bare name in model_export/models/."""
     p = Path(model)
-    if p.suffix == ".pt":
+    if p.suffix in (".pt", ".npz"):
         p = p.with_suffix(".json")
     elif p.suffix != ".json" and p.is_file():
-        raise ModelError(f"{p}: not a model card (give NAME.json, NAME.pt or a committed name)")
+        raise ModelError(f"{p}: not a model card (give NAME.json, NAME.npz or a committed name)")
     elif p.suffix != ".json":
         if p.parent == Path(".") and not p.exists():
             p = MODELS_DIR / f"{p.name}.json"
@@ -322,7 +347,7 @@ def _check_vectors(card: dict[str, Any], path: Path, n_outputs: int) -> None:
 
 
 def load_model(model: str | Path) -> LoadedModel:
-    """Load a model from its card path (NAME.json), weights path (NAME.pt) or a committed name.
+    """Load a model from its card path (NAME.json), weights path (NAME.npz) or a committed name.
 
     Raises ModelError with the file and field for anything that is not a valid model.
     """
@@ -344,59 +369,88 @@ def load_model(model: str | Path) -> LoadedModel:
         c = card.get(key)
         sub[suffix] = None if c is None else LoadedModel(
             card=dict(c, name=f"{card['name']}_{suffix}"),
-            net=_load_net(path, c, len(CHECK_OUTPUTS)), card_path=path)
-    return LoadedModel(card=card, net=net, card_path=path, check=sub["check"],
+            state=_load_net(path, c, len(CHECK_OUTPUTS)), card_path=path)
+    return LoadedModel(card=card, state=net, card_path=path, check=sub["check"],
                        selfcal=sub["selfcal"])
 
 
-def _load_net(path: Path, card: dict[str, Any], n_outputs: int) -> torch.nn.Sequential:
-    """The network a card (or its consistency entry) names, checked against its sha256."""
-    import torch
+def _last_key(state: dict[str, np.ndarray], kind: str) -> str:
+    return max((k for k in state if k.endswith(f".{kind}")), key=lambda k: int(k.split(".")[0]))
 
-    weights = path.parent / str(card["weights_file"])
-    if not weights.is_file():
-        raise ModelError(f"{path}: weights file {weights} not found (field 'weights_file')")
-    if file_sha256(weights) != card["weights_sha256"]:
-        raise ModelError(f"{weights}: sha256 does not match the card's 'weights_sha256'")
+
+def _read_weights(weights: Path) -> dict[str, np.ndarray]:
+    """A weights file as float32 arrays by state_dict key: .npz with numpy alone, .pt with torch."""
+    if weights.suffix == ".npz":
+        try:
+            with np.load(weights, allow_pickle=False) as z:
+                return {k: np.asarray(z[k], dtype=np.float32) for k in z.files}
+        except Exception as exc:  # zipfile and numpy raise many types for a corrupt file
+            raise ModelError(f"{weights}: not an .npz of weights ({type(exc).__name__}: "
+                             f"{exc})") from None
+    try:
+        import torch
+    except ImportError:
+        raise ModelError(f"{weights}: a torch state_dict needs torch to read; store the "
+                         "weights as .npz (slipsense train writes .npz)") from None
     try:
         state = torch.load(weights, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a corrupt file
         raise ModelError(
             f"{weights}: not a torch state_dict ({type(exc).__name__}: {exc})"
         ) from None
-    if not isinstance(state, dict):
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ModelError(f"{weights}: not a torch state_dict")
-    net = build_mlp(len(card["inputs"]), list(card["hidden"]), n_outputs)
-    try:
-        net.load_state_dict(state, strict=True)
-    except RuntimeError as exc:
-        first = str(exc).strip().splitlines()
-        detail = " ".join(line.strip() for line in first[:4])
+    return {str(k): v.detach().cpu().float().numpy() for k, v in state.items()}
+
+
+def _load_net(path: Path, card: dict[str, Any], n_outputs: int) -> dict[str, np.ndarray]:
+    """The weights a card (or its consistency entry) names, checked against its sha256 and
+    against the card's shape: Linear layers n_in -> hidden... -> n_outputs."""
+    weights = path.parent / str(card["weights_file"])
+    if not weights.is_file():
+        raise ModelError(f"{path}: weights file {weights} not found (field 'weights_file')")
+    if file_sha256(weights) != card["weights_sha256"]:
+        raise ModelError(f"{weights}: sha256 does not match the card's 'weights_sha256'")
+    state = _read_weights(weights)
+    widths = [len(card["inputs"]), *[int(h) for h in card["hidden"]], n_outputs]
+    want = {}
+    for i, (n_in, n_out) in enumerate(zip(widths, widths[1:], strict=False)):
+        want[f"{2 * i}.weight"] = (n_out, n_in)
+        want[f"{2 * i}.bias"] = (n_out,)
+    got = {k: tuple(v.shape) for k, v in state.items()}
+    if got != want:
+        missing = sorted(set(want) - set(got))
+        extra = sorted(set(got) - set(want))
+        wrong = sorted(k for k in set(want) & set(got) if want[k] != got[k])
+        detail = "; ".join(x for x in (
+            f"missing {missing}" if missing else "", f"unexpected {extra}" if extra else "",
+            ", ".join(f"{k} is {got[k]}, the card says {want[k]}" for k in wrong)) if x)
         raise ModelError(
             f"{weights}: weights do not match the card (inputs {len(card['inputs'])}, hidden "
             f"{card['hidden']}, outputs {n_outputs}): {detail}"
-        ) from None
-    net.eval()
-    return net
+        )
+    return state
+
+
+def weights_bytes(net: torch.nn.Sequential) -> bytes:
+    """A network's weights as the bytes of an .npz (what save_model and attach_check write)."""
+    import io
+
+    buf = io.BytesIO()
+    np.savez(buf, **{k: v.detach().cpu().float().numpy() for k, v in net.state_dict().items()})
+    return buf.getvalue()
 
 
 def save_model(net: torch.nn.Sequential, card: dict[str, Any], directory: Path) -> Path:
-    """Write NAME.pt and NAME.json into directory (card gets weights_file/sha256); return the
+    """Write NAME.npz and NAME.json into directory (card gets weights_file/sha256); return the
     card path."""
-    import io
-
-    import torch
-
     from slipsense.outputs import output_set
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     name = str(card["name"])
-    weights = directory / f"{name}.pt"
-    state = {k: v.detach().clone().contiguous() for k, v in net.state_dict().items()}
-    buf = io.BytesIO()
-    torch.save(state, buf)
-    data = buf.getvalue()
+    weights = directory / f"{name}.npz"
+    data = weights_bytes(net)
     card = dict(
         card,
         version=card.get("version", CARD_VERSION),
@@ -415,22 +469,15 @@ SUB_NETWORKS = {"consistency": "check", "self_calibration": "selfcal"}
 
 def attach_check(card_path: Path, net: torch.nn.Sequential, entry: dict[str, Any],
                  key: str = "consistency") -> Path:
-    """Write a sub-network's weights beside a card (NAME_check.pt for "consistency",
-    NAME_selfcal.pt for "self_calibration") and add its entry to the card; the card is replaced
+    """Write a sub-network's weights beside a card (NAME_check.npz for "consistency",
+    NAME_selfcal.npz for "self_calibration") and add its entry to the card; the card is replaced
     atomically. Returns the card path."""
-    import io
-
-    import torch
-
     from slipsense.outputs import output_set
 
     card_path = Path(card_path)
     card = json.loads(card_path.read_text(encoding="utf-8"))
-    weights = card_path.with_name(f"{card['name']}_{SUB_NETWORKS[key]}.pt")
-    state = {k: v.detach().clone().contiguous() for k, v in net.state_dict().items()}
-    buf = io.BytesIO()
-    torch.save(state, buf)
-    data = buf.getvalue()
+    weights = card_path.with_name(f"{card['name']}_{SUB_NETWORKS[key]}.npz")
+    data = weights_bytes(net)
     card[key] = dict(entry, weights_file=weights.name,
                      weights_sha256=hashlib.sha256(data).hexdigest())
     _check_card(card, card_path)  # refused before anything is written

@@ -250,7 +250,7 @@ def train_on_dataset(
     log: Callable[[str], None] = print,
 ) -> Path:
     """Train one model on a dataset, evaluate it noise-free and with `typical` sensor errors on
-    the held-out test runners, and write NAME.json + NAME.pt into out_dir. Returns the card path.
+    the held-out test runners, and write NAME.json + NAME.npz into out_dir. Returns the card path.
 
     train_sensor, if given, is applied to the training and validation measurements (augmentation);
     the test set is always measured noise-free and with `typical`.
@@ -369,9 +369,9 @@ def train_check(
 ) -> Path:
     """Train one of a model's small networks on ds (its runner split) and attach it to the card.
 
-    role "consistency": the consistency check (NAME_check.pt, the card's "consistency" entry,
+    role "consistency": the consistency check (NAME_check.npz, the card's "consistency" entry,
     with its limit). role "self_calibration": the bias network of the self-calibration
-    (NAME_selfcal.pt, the "self_calibration" entry, with the filter's window, clip and noise);
+    (NAME_selfcal.npz, the "self_calibration" entry, with the filter's window, clip and noise);
     its target must be timing_bias. Returns the card path."""
     from slipsense.model_export.estimator.dataset import SensorSpec
     from slipsense.model_export.estimator.features import (

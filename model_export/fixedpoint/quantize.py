@@ -416,16 +416,22 @@ def _quantize_dense(
                   relu=relu)
 
 
+def loaded_layers(model: Any) -> list[FloatLayer]:
+    """A LoadedModel's Linear/ReLU stack from its stored weights (no torch needed)."""
+    pairs = model.layers()
+    return [FloatLayer(w, b, i + 1 < len(pairs)) for i, (w, b) in enumerate(pairs)]
+
+
 def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
     """Quantize a ``slipsense.model_export.estimator.card.LoadedModel``, with its consistency
     check (the limit in microseconds, rounded down: never looser) and its self-calibration
     network when it has them."""
-    q = quantize(model.card, float_layers(model.net), robot, **kwargs)
+    q = quantize(model.card, loaded_layers(model), robot, **kwargs)
     kwargs.pop("calib", None)  # the main model's calibration inputs are not the others'
     per_us = input_units(robot, 2)[0][1]  # non-dimensional time per raw microsecond
     check = getattr(model, "check", None)
     if check is not None:
-        qc = quantize(check.card, float_layers(check.net), robot, **kwargs)
+        qc = quantize(check.card, loaded_layers(check), robot, **kwargs)
         limit_us = int(math.floor(float(check.card["limit"]) / per_us))
         if not 0 <= limit_us <= INT32_MAX:
             raise QuantizeError(f"consistency limit {check.card['limit']} does not fit the "
@@ -433,7 +439,7 @@ def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
         q = replace(q, check=qc, check_limit_us=limit_us)
     selfcal = getattr(model, "selfcal", None)
     if selfcal is not None:
-        qs = quantize(selfcal.card, float_layers(selfcal.net), robot, **kwargs)
+        qs = quantize(selfcal.card, loaded_layers(selfcal), robot, **kwargs)
         q = replace(q, selfcal=qs, **_selfcal_fields(selfcal.card, per_us))
     check_model(q)
     return q

@@ -115,7 +115,7 @@ def test_missing_input_file(model_card, tmp_path, capsys):
 
 def _copy_model(src: Path, dst_dir: Path) -> Path:
     dst_dir.mkdir()
-    for suffix in (".json", ".pt"):
+    for suffix in (".json", ".npz"):
         (dst_dir / f"lin{suffix}").write_bytes(src.with_suffix(suffix).read_bytes())
     return dst_dir / "lin.json"
 
@@ -124,7 +124,7 @@ def test_model_file_errors(model_card, tmp_path):
     good = card_mod.load_model(model_card)
     assert good.inputs == FOUR_INPUTS
     # Loading by the weights path resolves the card next to it.
-    assert card_mod.load_model(model_card.with_suffix(".pt")).name == "lin"
+    assert card_mod.load_model(model_card.with_suffix(".npz")).name == "lin"
 
     with pytest.raises(card_mod.ModelError, match="model card not found"):
         card_mod.load_model(tmp_path / "absent.json")
@@ -134,18 +134,21 @@ def test_model_file_errors(model_card, tmp_path):
     with pytest.raises(card_mod.ModelError, match=r"missing key\(s\)"):
         card_mod.load_model(write(tmp_path / "half.json", '{"name": "x"}'))
 
-    # Weights that are not a torch file (sha256 updated so the format check is what fails).
-    d = _copy_model(model_card, tmp_path / "corrupt")
-    d.with_suffix(".pt").write_bytes(b"not a torch file")
-    card = json.loads(d.read_text())
-    card["weights_sha256"] = card_mod.file_sha256(d.with_suffix(".pt"))
-    d.write_text(json.dumps(card))
-    with pytest.raises(card_mod.ModelError, match="not a torch state_dict"):
-        card_mod.load_model(d)
+    # Weights that are not an .npz, or a .pt that is not a torch file (sha256 updated so the
+    # format check is what fails).
+    for suffix, words in ((".npz", "not an .npz of weights"), (".pt", "not a torch state_dict")):
+        d = _copy_model(model_card, tmp_path / f"corrupt{suffix}")
+        d.with_suffix(suffix).write_bytes(b"not a weights file")
+        card = json.loads(d.read_text())
+        card["weights_file"] = f"lin{suffix}"
+        card["weights_sha256"] = card_mod.file_sha256(d.with_suffix(suffix))
+        d.write_text(json.dumps(card))
+        with pytest.raises(card_mod.ModelError, match=words):
+            card_mod.load_model(d)
 
     # Weights changed behind the card's back.
     d = _copy_model(model_card, tmp_path / "tampered")
-    d.with_suffix(".pt").write_bytes(d.with_suffix(".pt").read_bytes() + b"\0")
+    d.with_suffix(".npz").write_bytes(d.with_suffix(".npz").read_bytes() + b"\0")
     with pytest.raises(card_mod.ModelError, match="sha256 does not match"):
         card_mod.load_model(d)
 

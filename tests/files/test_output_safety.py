@@ -113,11 +113,11 @@ def test_train_on_a_dataset_with_a_nan_changes_no_model_file(tmp_path, capsys):
     out = tmp_path / "models"
     out.mkdir()
     (out / "m.json").write_text("{}\n")
-    (out / "m.pt").write_bytes(b"old weights")
+    (out / "m.npz").write_bytes(b"old weights")
     assert main(["train", "--dataset", str(path), "--name", "m", "--out-dir", str(out),
                  "--epochs", "1", "--quiet"]) == 2
     _one_line_error(capsys, "non-finite value in row 7")
-    assert (out / "m.json").read_text() == "{}\n" and (out / "m.pt").read_bytes() == b"old weights"
+    assert (out / "m.json").read_text() == "{}\n" and (out / "m.npz").read_bytes() == b"old weights"
 
 
 def test_export_set_is_swapped_in_whole_or_not_at_all(tmp_path, monkeypatch, capsys):

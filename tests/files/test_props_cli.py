@@ -128,7 +128,7 @@ def test_sil_on_hostile_scenarios(tmp_path, capsys, data):
 @given(data=card_text())
 def test_export_on_hostile_cards(tmp_path, capsys, data):
     src = tmp_path / "four_input.json"
-    (tmp_path / "four_input.pt").write_bytes((MODELS / "four_input.pt").read_bytes())
+    (tmp_path / "four_input.npz").write_bytes((MODELS / "four_input.npz").read_bytes())
     fw = tmp_path / "fw"
     fw.mkdir(exist_ok=True)
     old = fw / "golden_x.csv"

@@ -92,7 +92,7 @@ def test_wrong_shapes_are_refused(tmp_path, capsys):
     out = tmp_path / "out"
     assert _export(["--model", str(card), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "do not match the card" in err and "size mismatch" in err
+    assert "do not match the card" in err and "the card says (16, 32)" in err
     _assert_nothing_written(out)
 
 
@@ -165,8 +165,8 @@ def test_card_text_cannot_inject_c(tmp_path):
 
     src = REPO / "model_export" / "models"
     card = json.loads((src / "four_input.json").read_text())
-    shutil.copy(src / "four_input.pt", tmp_path / "evil.pt")
-    card.update(name="evil */ int injected_by_card = 1; /*", weights_file="evil.pt",
+    shutil.copy(src / "four_input.npz", tmp_path / "evil.npz")
+    card.update(name="evil */ int injected_by_card = 1; /*", weights_file="evil.npz",
                 code_version="x */ int injected_cv = 2; /*")
     card["params"]["beta */ int injected_p = 3; /*"] = 25.0
     (tmp_path / "evil.json").write_text(json.dumps(card))

@@ -54,7 +54,7 @@ def test_wheel_holds_one_package_with_its_data(wheel: Path) -> None:
     for want in ("slipsense/py.typed", "slipsense/host/protocol/slipsense.dbc",
                  "slipsense/hil_sim/sil/scenarios/default.toml",
                  "slipsense/model_export/models/default.json",
-                 "slipsense/model_export/models/default.pt"):
+                 "slipsense/model_export/models/default.npz"):
         assert want in names, want
     # every package folder of the checkout is in the wheel
     for part in ("hil_sim", "model_export", "host"):
