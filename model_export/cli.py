@@ -306,10 +306,15 @@ def cmd_export(args: argparse.Namespace) -> int:
     robot = _robot(args)
     if not 1 <= args.golden <= MAX_GOLDEN:
         raise CliError(f"--golden {args.golden}: 1 to {MAX_GOLDEN} vectors")
+    from slipsense.model_export.estimator.onnx_export import OnnxExportError, export_onnx
+
     try:
         model = load_model(args.model)
-        paths = export_model(model, args.out, args.name, robot, golden_count=args.golden)
-    except (ModelError, ExportError) as exc:
+        if args.onnx:
+            paths = [export_onnx(model, args.out, args.name)]
+        else:
+            paths = export_model(model, args.out, args.name, robot, golden_count=args.golden)
+    except (ModelError, ExportError, OnnxExportError) as exc:
         raise CliError(str(exc)) from None
     print(f"export: {model.name} -> " + ", ".join(str(p) for p in paths))
     return 0
@@ -348,6 +353,13 @@ def _register_export(subparsers: argparse._SubParsersAction) -> None:
         type=int,
         default=1000,
         help="number of golden vectors in golden_NAME.csv (default 1000)",
+    )
+    p.add_argument(
+        "--onnx",
+        action="store_true",
+        help="write the float network as DIR/NAME.onnx instead (input 'inputs' (N, n_in) in "
+        "the card's non-dimensional units, outputs 'outputs' (N, 4) and 'in_region' (N,); the "
+        "card's normalization inside), for running the estimator in another stack; needs onnx",
     )
     _robot_args(p)
     p.set_defaults(func=cmd_export)
