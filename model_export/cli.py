@@ -84,7 +84,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     print(
         f"dataset: {len(ds)} samples from {ds.meta['runners']} runners "
         f"({ds.meta['strides_simulated']} strides) in {time.perf_counter() - t0:.1f} s "
-        f"-> {args.out}"
+        f"-> {args.out}", file=sys.stderr
     )
     return 0
 
@@ -246,7 +246,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     label = "estimate" if args.backend == "float" else f"estimate ({args.backend})"
     along = f" along {runs} run(s), self-calibrated" if runs is not None else ""
     print(f"{label}: {n} rows{along} -> {args.out_path}"
-          + (f" ({flagged} with a nonzero status: bit {bits})" if flagged else ""))
+          + (f" ({flagged} with a nonzero status: bit {bits})" if flagged else ""),
+          file=sys.stderr)
     return 0
 
 

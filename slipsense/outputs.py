@@ -8,6 +8,7 @@
 - A fifo, a character device or a socket is written through in place (`--out /dev/stdout`).
 - `output_set` writes several files as one set: each goes to a temporary name, and they are
   renamed into place only once every one of them is complete.
+- `-` is the standard output (`is_stdout`): written through, never closed.
 
 Errors are `OutputError` (a ValueError) with one line naming the file.
 """
@@ -17,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import os
 import stat
+import sys
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -34,11 +36,21 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+STDOUT = "-"
+
+
+def is_stdout(path: Path | str | None) -> bool:
+    """True for the output name `-`, the standard output."""
+    return path is not None and str(path) == STDOUT
+
+
 def check_output(path: Path | str, inputs: Iterable[Path | str] = ()) -> Path:
     """Refuse an output that is a folder or one of the inputs; return it as a Path."""
     path = Path(path)
     if str(path) == "":
         raise OutputError("output path is empty")
+    if is_stdout(path):
+        return path
     if path.is_dir():
         raise OutputError(f"{path}: is a folder, not a file")
     for src in inputs:
@@ -132,6 +144,11 @@ def output_file(path: Path | str, mode: str = "w", inputs: Iterable[Path | str] 
     if mode not in ("w", "wb"):
         raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
     path = check_output(path, inputs)
+    if is_stdout(path):
+        stream: IO[Any] = sys.stdout if mode == "w" else sys.stdout.buffer
+        yield stream
+        stream.flush()
+        return
     if _in_place(path):
         with open(path, mode, **open_kwargs) as f:
             yield f

@@ -72,7 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="write the run's figure (estimate vs truth, phase times, status flags; "
                    "`slipsense plot` of the recording); needs --record")
     p.add_argument("--json", type=Path, default=None, metavar="FILE",
-                   help="write the summary as JSON")
+                   help="write the summary as JSON (- for stdout: the summary text then goes to "
+                        "stderr; likewise for --strides-csv and --plot)")
     p.add_argument("--strides-csv", type=Path, default=None, metavar="FILE",
                    help="write one CSV row per stride: truth, command, edge times, the node's "
                    "estimate, prediction and phase times, and their raw frame bytes")
@@ -114,7 +115,7 @@ def _report(args: argparse.Namespace, run: SilRun, name: str, node: NodeProcess 
         robot_kernel_dropped=robot_dropped,
         recorded=rec.frames if rec else None,
         recorder_kernel_dropped=rec.kernel_dropped if rec else None))
-    print(summary.text())
+    print(summary.text(), file=args.text_out)
     if args.json is not None:
         summary.to_json(args.json)
     if args.strides_csv is not None:
@@ -124,7 +125,7 @@ def _report(args: argparse.Namespace, run: SilRun, name: str, node: NodeProcess 
         args.plot.parent.mkdir(parents=True, exist_ok=True)
         plot = runplot.plot_run(result.rows, args.plot, title=f"slipsense sil: {name}",
                                 rejects=len(result.rejects))
-        print(f"plot: {plot.text()} -> {args.plot}")
+        print(f"plot: {plot.text()} -> {args.plot}", file=args.text_out)
     return summary
 
 
@@ -141,6 +142,13 @@ def _sil(args: argparse.Namespace) -> int:
     scn = _scenario(args)
     if args.plot is not None and args.record is None:
         raise CliError("--plot needs --record FILE (the figure is drawn from the recording)")
+    from slipsense.outputs import is_stdout
+
+    if is_stdout(args.record):
+        raise CliError("--record -: a recording needs a file (its format is the suffix)")
+    # an output on stdout moves the summary text to stderr, so stdout holds that output alone
+    stdout_used = any(is_stdout(v) for v in (args.plot, args.json, args.strides_csv))
+    args.text_out = sys.stderr if stdout_used else sys.stdout
     outs = [(n, Path(v).resolve()) for n, v in (("--record", args.record), ("--plot", args.plot),
             ("--json", args.json), ("--strides-csv", args.strides_csv)) if v is not None]
     for i, (name, path) in enumerate(outs):
@@ -159,7 +167,7 @@ def _sil(args: argparse.Namespace) -> int:
     if not args.quiet:
         whose = "named by --bus" if args.bus else "this run's own"
         print(f"bus: {spec} ({whose}; watch it with `slipsense log --bus {spec} --live`)",
-              flush=True)
+              file=args.text_out, flush=True)
     rec: BusRecorder | None = None
     node: NodeProcess | None = None
     try:
@@ -186,7 +194,7 @@ def _sil(args: argparse.Namespace) -> int:
         summary = _report(args, run, scn.name, node, rec, robot_dropped)
     finally:  # the recording replaces an earlier one only now, complete, whatever happened
         if rec is not None:
-            print(f"recording: {rec.publish()}")
+            print(f"recording: {rec.publish()}", file=args.text_out)
     sys.stdout.flush()
     if run.node_lost is not None:
         return EXIT_NODE_LOST

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 from slipsense.hil_sim.slip.controller import SETPOINT
@@ -185,5 +186,5 @@ def _stride(args) -> int:
     except ValueError as exc:
         raise CliError(str(exc)) from None
     n_fail = int((results["failure"] != 0).sum())
-    print(f"{len(results['failure'])} strides, {n_fail} failed -> {args.out}")
+    print(f"{len(results['failure'])} strides, {n_fail} failed -> {args.out}", file=sys.stderr)
     return 0

@@ -71,7 +71,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "named by its FILE alone: its rotated parts FILE-stem.NNN.suffix are "
                         "found and read first, oldest first")
     d.add_argument("--out", "-o", type=Path, required=True, metavar="OUT",
-                   help="decoded table: .csv, or .parquet when pyarrow is installed")
+                   help="decoded table: .csv, or .parquet when pyarrow is installed; - for CSV "
+                        "on stdout (the rejects are then counted, not written)")
     d.set_defaults(func=_decode)
 
     q = sub.add_parser(
@@ -165,12 +166,13 @@ def dropped_text(dropped: int | None) -> str:
 
 def _decode(args: argparse.Namespace) -> int:
     from slipsense.host.logger import decoder
+    from slipsense.host.logger.recorder import recording_files
+    from slipsense.outputs import check_output, is_stdout
 
-    suffix = args.out.suffix.lower()
+    to_stdout = is_stdout(args.out)
+    suffix = ".csv" if to_stdout else args.out.suffix.lower()
     if suffix not in (".csv", ".parquet"):
         raise CliError(f"--out {args.out}: write .csv or .parquet, not {suffix!r}")
-    from slipsense.host.logger.recorder import recording_files
-    from slipsense.outputs import check_output
 
     files: list[Path] = []
     for f in args.files:  # a recording's name brings its rotated parts, each file once
@@ -181,14 +183,19 @@ def _decode(args: argparse.Namespace) -> int:
     inputs = tuple(files)
     try:
         check_output(args.out, inputs)
-        check_output(decoder.rejects_path(args.out), inputs)
+        if not to_stdout:
+            check_output(decoder.rejects_path(args.out), inputs)
         result = decoder.decode_files(args.files)
         write = decoder.write_parquet if suffix == ".parquet" else decoder.write_csv
         rejects = write(result, args.out, inputs)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     print(f"slipsense decode: {result.summary()}", file=sys.stderr)
-    print(f"slipsense decode: wrote {args.out} and {rejects}", file=sys.stderr)
+    if rejects is None:
+        print(f"slipsense decode: wrote the table to stdout; {len(result.rejects)} rejects not "
+              "written (name an --out file to get OUT.rejects.csv)", file=sys.stderr)
+    else:
+        print(f"slipsense decode: wrote {args.out} and {rejects}", file=sys.stderr)
     return 0
 
 

@@ -143,17 +143,18 @@ def rejects_path(out: Path) -> Path:
     return out.with_name(out.stem + ".rejects.csv")
 
 
-def write_csv(result: DecodeResult, out: Path, inputs: tuple[Path, ...] = ()) -> Path:
-    """Write the decoded table to ``out`` and the rejects next to it; returns the rejects path.
-    Each file is complete or not written (slipsense.outputs); an input is never overwritten."""
-    from slipsense.outputs import output_file
+def write_csv(result: DecodeResult, out: Path, inputs: tuple[Path, ...] = ()) -> Path | None:
+    """Write the decoded table to ``out`` and the rejects next to it; returns the rejects path
+    (None when ``out`` is `-`, stdout: no rejects file). Each file is complete or not written
+    (slipsense.outputs); an input is never overwritten."""
+    from slipsense.outputs import is_stdout, output_file
 
     columns = list(BASE_COLUMNS) + signal_columns()
     with output_file(out, "w", inputs, newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, lineterminator="\n")
         w.writeheader()
         w.writerows(result.rows)
-    return _write_rejects(result, out, inputs)
+    return None if is_stdout(out) else _write_rejects(result, out, inputs)
 
 
 def _write_rejects(result: DecodeResult, out: Path, inputs: tuple[Path, ...] = ()) -> Path:
