@@ -14,7 +14,7 @@ import signal
 import sys
 import threading
 
-from slipsense import __version__, binaries
+from slipsense import __version__, binaries, progress
 from slipsense.outputs import OutputError
 
 # Modules that contribute subcommands, in the order they appear in --help.
@@ -82,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         module.register(sub)
+    for command in sub.choices.values():  # one rule: every command takes --quiet
+        if "--quiet" not in command._option_string_actions:
+            command.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
@@ -100,6 +103,7 @@ def _stop_on_signal(signum: int, _frame: object) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    progress.set_quiet(args.quiet)
     previous = {}
     if threading.current_thread() is threading.main_thread():
         previous = {sig: signal.signal(sig, _stop_on_signal)

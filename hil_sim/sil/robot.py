@@ -286,7 +286,7 @@ class SilRobot:
             self.pump(min(left, 0.05))
 
     def run(self, progress: bool = True) -> SilRun:
-        from tqdm import tqdm
+        from slipsense.progress import bar
 
         scn = self.scn
         ground = _ground(scn)
@@ -302,7 +302,7 @@ class SilRobot:
         self.pump(0.0)
         try:
             self._hear_the_node(t_apex)
-            for i in tqdm(range(scn.strides), desc="sil", unit="stride", disable=not progress):
+            for i in bar(range(scn.strides), desc="sil", unit="stride", show=progress):
                 if scn.mode == "truth":
                     src, cx, cy = "truth", xdot, y
                 elif pred is None:  # none yet, lost, or made with a stale command

@@ -104,9 +104,9 @@ def rollout(
 
     steps = range(n_strides)
     if progress:
-        from tqdm import tqdm
+        from slipsense.progress import bar
 
-        steps = tqdm(steps, desc="rollout", unit="stride")
+        steps = bar(steps, desc="rollout", unit="stride")
     for i in steps:
         xdot = np.where(alive, xdot, np.nan)
         y = np.where(alive, y, np.nan)

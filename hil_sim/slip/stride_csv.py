@@ -108,12 +108,12 @@ def run_strides(
     params: SlipParams, rows: dict[str, np.ndarray], progress: bool = True
 ) -> dict[str, np.ndarray]:
     """The batch path over all rows, in chunks, with a progress bar for large files."""
-    from tqdm import tqdm
+    from slipsense.progress import bar as progress_bar
 
     n = len(rows["xdot"])
     out = {c: np.empty(n) for c in OUT_COLUMNS[:-1]}
     out["failure"] = np.zeros(n, dtype=np.int8)
-    with tqdm(total=n, unit="stride", disable=not progress or n <= CHUNK) as bar:
+    with progress_bar(total=n, unit="stride", show=progress and n > CHUNK) as bar:
         for s in range(0, n, CHUNK):
             sl = slice(s, s + CHUNK)
             b = stride_batch(params, rows["xdot"][sl], rows["y"][sl], rows["phi_td"][sl],

@@ -88,8 +88,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _log(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+    from slipsense import progress
     from slipsense.host.logger import recorder
     from slipsense.host.logger.live import LiveScreen, LiveView
     from slipsense.host.logger.simtime import SimTimeStamps
@@ -128,7 +127,7 @@ def _log(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
     view = LiveView() if args.live else None
     screen = LiveScreen(view) if view else None
-    bar = tqdm(unit=" frames", desc="log", disable=bool(args.live) or None)
+    bar = progress.bar(unit=" frames", desc="log", show=not args.live)
 
     def on_message(msg: can.Message) -> None:
         bar.update()

@@ -15,8 +15,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tqdm import tqdm
-
+from slipsense import progress as progress_bar
 from slipsense.host import protocol
 from slipsense.host.logger.logread import LogDamage, LogFrame, read_log
 from slipsense.host.protocol.framecheck import KINDS, FrameChecker, GapCounts
@@ -133,8 +132,7 @@ def decode_files(paths: Sequence[Path], progress: bool = True) -> DecodeResult:
             if not p.is_file():
                 raise ValueError(f"{p}: no such log file")
             yield from read_log(p)
-    bar = tqdm(items(), unit=" frames", desc="decode", leave=False,
-               disable=None if progress else True)  # None: only on a terminal
+    bar = progress_bar.bar(items(), unit=" frames", desc="decode", leave=False, show=progress)
     return decode_frames(bar)
 
 

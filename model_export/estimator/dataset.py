@@ -242,12 +242,11 @@ def generate(
 ) -> Dataset:
     """Run rollouts of every family until each has its share of n_samples strides;
     deterministic for a seed."""
-    from tqdm import tqdm
-
     from slipsense.hil_sim.slip.model import SlipParams
     from slipsense.hil_sim.slip.rollout import rollout
     from slipsense.model_export.estimator.card import code_version
     from slipsense.model_export.estimator.families import deadbeat_map
+    from slipsense.progress import bar as progress_bar
 
     params = params or SlipParams()
     ranges = {**RANGES, **(ranges or {})}  # keys a card predating them lacks take the defaults
@@ -261,7 +260,7 @@ def generate(
     n = int(ranges["n_strides"])
     parts: list[dict[str, np.ndarray]] = []
     runners, strides_run = 0, 0
-    bar = tqdm(total=n_samples, desc="dataset", unit="sample", disable=not progress)
+    bar = progress_bar(total=n_samples, desc="dataset", unit="sample", show=progress)
     for fam, want in counts.items():
         have = 0
         for _ in range(10_000):

@@ -102,7 +102,8 @@ def fit(
 ) -> FitResult:
     """Train an MLP on (X_train, Y_train), early-stopped on (X_val, Y_val); best epoch kept."""
     import torch
-    from tqdm import tqdm
+
+    from slipsense.progress import bar as progress_bar
 
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
@@ -125,7 +126,7 @@ def fit(
     gen = torch.Generator().manual_seed(config.seed)
     loss_fn = torch.nn.MSELoss()
     best, best_state, since_best, history = float("inf"), None, 0, []
-    bar = tqdm(range(config.max_epochs), desc="train", unit="epoch", disable=not progress)
+    bar = progress_bar(range(config.max_epochs), desc="train", unit="epoch", show=progress)
     epoch, step = 0, 0
     total_steps = config.max_epochs * -(-len(xt) // config.batch_size)
     for epoch in bar:  # noqa: B007 (epoch is reported after the loop)

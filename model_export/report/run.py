@@ -69,12 +69,11 @@ def make_context(
 def run_report(ctx: Context, results_md: Path | None, command: str,
                progress: bool = True) -> list[Section]:
     """Every evaluation in order; writes figures, and the results section if results_md."""
-    from tqdm import tqdm
-
     from slipsense.model_export.estimator.card import code_version
+    from slipsense.progress import bar as progress_bar
 
     t0 = time.perf_counter()
-    bar = tqdm(total=_ticks(ctx.quick), desc="report", unit="step", disable=not progress)
+    bar = progress_bar(total=_ticks(ctx.quick), desc="report", unit="step", show=progress)
     sections = []
     for mod in EVALUATIONS:
         bar.set_postfix_str(mod.__name__.rsplit(".", 1)[1])
