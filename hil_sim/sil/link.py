@@ -58,6 +58,8 @@ class FaultInjector:
         self._quiet: dict[int, int] = {}
         self._held: dict[int, can.Message] = {}
         self._drop_pending: dict[int, bool] = {}  # the last thing done to this id was a drop
+        self._passed: set[int] = set()  # identifiers of which a frame got through
+        self._leading_drops = 0  # drops before any frame of their identifier got through
 
     @property
     def active(self) -> bool:
@@ -66,11 +68,14 @@ class FaultInjector:
     def __call__(self, msg: can.Message) -> Iterator[can.Message]:
         for m in self._inject(msg):
             self._drop_pending[m.arbitration_id] = False
+            self._passed.add(m.arbitration_id)
             yield m
 
     def undetectable_drops(self) -> int:
-        """Drops after which no frame of that identifier came: no counter can see them."""
-        return sum(self._drop_pending.values())
+        """Drops after which no frame of that identifier came, or before the first one that
+        came: no counter can see them."""
+        trailing = sum(v for fid, v in self._drop_pending.items() if fid in self._passed)
+        return trailing + self._leading_drops
 
     def _inject(self, msg: can.Message) -> Iterator[can.Message]:
         fid = msg.arbitration_id
@@ -89,6 +94,7 @@ class FaultInjector:
         if u < drop:
             self.counts.dropped += 1
             self._drop_pending[fid] = True
+            self._leading_drops += fid not in self._passed
         elif u < drop + dup:
             self.counts.duplicated += 1
             yield msg

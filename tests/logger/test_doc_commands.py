@@ -178,12 +178,18 @@ def ran_in_vm(tmp_path_factory: pytest.TempPathFactory, recordings: list[Path]) 
     """One boot: the node on vcan0 (heartbeats, answers to cansend), then the runner."""
     work = tmp_path_factory.mktemp("docs-vm")
     _prepare(work, IN_VM, recordings)
+    # cantools imports matplotlib, whose first import builds a font cache: minutes under the
+    # VM's emulation. Build it here, where the VM reads the same fonts (/usr is shared).
+    mpl = work / "matplotlib"
+    subprocess.run([sys.executable, "-c", "import matplotlib.font_manager"], check=True,
+                   env={**os.environ, "MPLCONFIGDIR": str(mpl)}, timeout=300)
     node = REPO / "build" / "host" / "slipsense_node"
     script = (f"{node} --bus socketcan:vcan0 --quiet & sleep 1; "
-              f"bash {RUNNER} {work} 30 240; kill %1")
-    r = subprocess.run([str(VM_RUN), "--timeout", "500", "--rw", str(work),
-                        "--env", f"PATH={VENV_BIN}:/usr/bin:/bin", "bash", "-c", script],
-                       cwd=REPO, capture_output=True, text=True, timeout=600)
+              f"bash {RUNNER} {work} 45 240; kill %1")
+    r = subprocess.run([str(VM_RUN), "--timeout", "540", "--rw", str(work),
+                        "--env", f"PATH={VENV_BIN}:/usr/bin:/bin", "--env", f"MPLCONFIGDIR={mpl}",
+                        "bash", "-c", script],
+                       cwd=REPO, capture_output=True, text=True, timeout=620)
     assert r.returncode == 0, r.stdout + r.stderr
     return work
 
