@@ -50,12 +50,13 @@ class BusRecorder:
 
     def __enter__(self) -> BusRecorder:
         from slipsense.host.logger import recorder
+        from slipsense.host.logger.logread import format_suffix
         from slipsense.outputs import OutputError, temp_beside
 
         self.out.parent.mkdir(parents=True, exist_ok=True)
         try:  # a bad suffix fails here, before anything starts
             recorder.check_out_path(self.out)
-            self.written = temp_beside(self.out, suffix=self.out.suffix)
+            self.written = temp_beside(self.out, suffix=format_suffix(self.out))
         except (ValueError, OutputError) as exc:
             raise RuntimeError(f"--record: {exc}") from None
         ctx = mp.get_context("fork")

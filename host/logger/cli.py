@@ -19,14 +19,16 @@ if TYPE_CHECKING:
 
 EXIT_INCOMPLETE = 1  # `log` recorded, but the kernel dropped frames before the recorder read them
 LOG_FORMATS = ".blf (Vector BLF), .asc (Vector ASCII), .log (candump -L), .csv (python-can), " \
-              ".mf4 (needs asammdf)"
+              ".trc (PEAK), .mf4 (needs asammdf); the text ones also gzip-compressed " \
+              "(.log.gz, .asc.gz, .csv.gz, .trc.gz)"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "log", help="record the bus to a log file (and/or watch it live)",
         description="Record every frame on the bus with python-can's writers; the format follows "
-                    f"the suffix of --out: {LOG_FORMATS}. Ends cleanly on --duration, --frames, "
+                    f"the suffix of --out: {LOG_FORMATS}, or .txt (a printout, not read back). "
+                    "Ends cleanly on --duration, --frames, "
                     "Ctrl-C or SIGTERM; the file is flushed every 50 ms, so a killed recording "
                     "keeps all but the last 50-100 ms. Frames are received on their own thread, "
                     "so a slow writer queues them instead of losing them; frames the kernel "
@@ -103,7 +105,7 @@ def _log(args: argparse.Namespace) -> int:
         raise CliError(f"--max-bytes must be >= 0, got {args.max_bytes}")
     if args.out is not None:
         try:
-            recorder.check_out_path(args.out)
+            recorder.check_out_path(args.out, args.max_bytes)
         except ValueError as exc:
             raise CliError(str(exc)) from None
         existing = recorder.existing_parts(args.out)

@@ -1,17 +1,22 @@
 """Read CAN log files with python-can's readers, surviving damage instead of stopping at it.
 
-Text formats (.log candump -L, .asc, .csv) are fed to python-can one line at a time, so a garbled
-line is reported with its number and the lines after it still decode; a last line without its
-newline is a line the writer never finished (killed mid-write) and is reported as truncated. Binary
-formats (.blf, .mf4) decode up to the first damaged object, which is reported as truncated_file.
+Text formats (.log candump -L, .asc, .csv, .trc PEAK) are fed to python-can one line at a time,
+so a garbled line is reported with its number and the lines after it still decode; a last line
+without its newline is a line the writer never finished (killed mid-write) and is reported as
+truncated. A text format may be gzip-compressed (run.log.gz); a compressed file cut short keeps
+the frames before the cut and reports truncated_file. Binary formats (.blf, .mf4) decode up to
+the first damaged object, which is reported as truncated_file.
 """
 
 from __future__ import annotations
 
+import gzip
 import io
 import itertools
+import logging
 import re
-from collections.abc import Callable, Iterator
+import zlib
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,10 +24,12 @@ import can
 from can.io.asc import ASCReader
 from can.io.canutils import CanutilsLogReader
 from can.io.csv import CSVReader
+from can.io.trc import TRCReader
 
-TEXT_SUFFIXES = (".log", ".asc", ".csv")
+TEXT_SUFFIXES = (".log", ".asc", ".csv", ".trc")
 BINARY_SUFFIXES = (".blf", ".mf4")
-READABLE_SUFFIXES = TEXT_SUFFIXES + BINARY_SUFFIXES
+COMPRESSED = ".gz"  # of a text format: run.log.gz
+READABLE_SUFFIXES = TEXT_SUFFIXES + BINARY_SUFFIXES + tuple(s + COMPRESSED for s in TEXT_SUFFIXES)
 CSV_LOG_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
 # What python-can's ASCReader reads as header (date, base, events, comments) and a triggerblock.
 _ASC_HEADER = re.compile(r"^\s*(date\s|base\s|(no\s+)?internal\s+events|//|begin\s+triggerblock)",
@@ -47,8 +54,20 @@ class LogDamage:
     reason: str
 
 
+def format_suffix(path: Path) -> str:
+    """The log format's suffix as python-can reads it: the last one, or the last two for a
+    compressed file (".log.gz")."""
+    suffixes = [s.lower() for s in Path(path).suffixes]
+    if len(suffixes) >= 2 and suffixes[-1] == COMPRESSED:
+        return "".join(suffixes[-2:])
+    return suffixes[-1] if suffixes else ""
+
+
 def suffix_of(path: Path) -> str:
-    suffix = path.suffix.lower()
+    suffix = format_suffix(path)
+    if suffix == ".txt":
+        raise ValueError(f"{path}: .txt is python-can's printout, which it has no reader for; "
+                         "record .log, .asc, .trc, .csv, .blf or .mf4 to decode it later")
     if suffix not in READABLE_SUFFIXES:
         raise ValueError(f"{path}: unknown log format {suffix!r}; readable: "
                          f"{', '.join(READABLE_SUFFIXES)}")
@@ -58,10 +77,26 @@ def suffix_of(path: Path) -> str:
 def read_log(path: Path) -> Iterator[LogFrame | LogDamage]:
     """Frames of a log in file order, with damage reported in place."""
     suffix = suffix_of(path)
-    if suffix in TEXT_SUFFIXES:
+    if suffix.endswith(COMPRESSED):
+        yield from _read_compressed(path, suffix[:-len(COMPRESSED)])
+    elif suffix in TEXT_SUFFIXES:
         yield from _read_text(path, suffix)
     else:
         yield from _read_binary(path)
+
+
+def _read_compressed(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
+    """A gzip-compressed text log; a cut or damaged stream ends it with truncated_file."""
+    last = f"{path.name}:0"
+    try:
+        with gzip.open(path, "rt", encoding="utf-8", errors="replace", newline="") as f:
+            for item in _read_text_lines(path, suffix, f):
+                last = item.where
+                yield item
+    except (EOFError, OSError, zlib.error) as exc:  # gzip.BadGzipFile is an OSError
+        yield LogDamage("truncated_file", last,
+                        f"compressed file damaged or cut after {last}: {type(exc).__name__}: "
+                        f"{exc}")
 
 
 class _ShortReadWatch(io.BufferedReader):
@@ -111,47 +146,59 @@ def _read_binary(path: Path) -> Iterator[LogFrame | LogDamage]:
 
 def _read_text(path: Path, suffix: str) -> Iterator[LogFrame | LogDamage]:
     with open(path, encoding="utf-8", errors="replace", newline="") as f:
-        lines = iter(enumerate(f, start=1))
-        header = ""
-        if suffix == ".csv":
-            first = next(lines, None)
-            if first is None:
-                return
-            if first[1].strip() != CSV_LOG_HEADER:
-                raise ValueError(f"{path}:1: not a python-can CSV log (header must be "
-                                 f"{CSV_LOG_HEADER!r})")
-            header = first[1]
-        pending: list[tuple[int, str]] = []
-        if suffix == ".asc":  # the header: every line before the first timestamped one
-            for number, line in lines:
-                if _ASC_HEADER.match(line) or not line.strip():
-                    header += line
-                elif _ASC_EVENT.match(line) or not line.endswith("\n"):
-                    pending.append((number, line))
-                    break
-                else:  # a damaged header line costs itself only: python-can's defaults apply
-                    yield LogDamage("garbled_line", f"{path.name}:{number}",
-                                    f"line {number}: unreadable ASC header line, ignored: "
-                                    f"{line.strip()[:60]!r}")
-        try:
-            parse = _line_parser(suffix, header)
-        except ValueError as exc:  # python-can cannot read the ASC date (a damaged header line)
-            line = next((n for n, ln in enumerate(header.splitlines(), 1) if _ASC_DATED.match(ln)),
-                        1)
-            yield LogDamage("garbled_line", f"{path.name}:{line}",
-                            f"line {line}: unreadable ASC header date ({exc}); times are "
-                            "relative to the measurement start")
-            parse = _line_parser(suffix, _undated(header))
-        for number, line in itertools.chain(pending, lines):
-            where = f"{path.name}:{number}"
-            if not line.endswith("\n"):
-                if line.strip():
-                    yield LogDamage("truncated_line", where,
-                                    f"line {number} ends without a newline: {line[:60]!r}")
-                return
-            if not line.strip():
-                continue
-            yield from _parse_line(parse, suffix, line, where, number)
+        yield from _read_text_lines(path, suffix, f)
+
+
+def _read_text_lines(path: Path, suffix: str,
+                     f: Iterable[str]) -> Iterator[LogFrame | LogDamage]:
+    lines = iter(enumerate(f, start=1))
+    header = ""
+    if suffix == ".csv":
+        first = next(lines, None)
+        if first is None:
+            return
+        if first[1].strip() != CSV_LOG_HEADER:
+            raise ValueError(f"{path}:1: not a python-can CSV log (header must be "
+                             f"{CSV_LOG_HEADER!r})")
+        header = first[1]
+    pending: list[tuple[int, str]] = []
+    if suffix == ".trc":  # the header: the leading comment lines (version, columns, start)
+        for number, line in lines:
+            if line.startswith(";") or not line.strip():
+                header += line
+            else:
+                pending.append((number, line))
+                break
+    if suffix == ".asc":  # the header: every line before the first timestamped one
+        for number, line in lines:
+            if _ASC_HEADER.match(line) or not line.strip():
+                header += line
+            elif _ASC_EVENT.match(line) or not line.endswith("\n"):
+                pending.append((number, line))
+                break
+            else:  # a damaged header line costs itself only: python-can's defaults apply
+                yield LogDamage("garbled_line", f"{path.name}:{number}",
+                                f"line {number}: unreadable ASC header line, ignored: "
+                                f"{line.strip()[:60]!r}")
+    try:
+        parse = _line_parser(suffix, header)
+    except ValueError as exc:  # python-can cannot read the ASC date (a damaged header line)
+        line = next((n for n, ln in enumerate(header.splitlines(), 1) if _ASC_DATED.match(ln)),
+                    1)
+        yield LogDamage("garbled_line", f"{path.name}:{line}",
+                        f"line {line}: unreadable ASC header date ({exc}); times are "
+                        "relative to the measurement start")
+        parse = _line_parser(suffix, _undated(header))
+    for number, line in itertools.chain(pending, lines):
+        where = f"{path.name}:{number}"
+        if not line.endswith("\n"):
+            if line.strip():
+                yield LogDamage("truncated_line", where,
+                                f"line {number} ends without a newline: {line[:60]!r}")
+            return
+        if not line.strip():
+            continue
+        yield from _parse_line(parse, suffix, line, where, number)
 
 
 def _undated(header: str) -> str:
@@ -165,6 +212,10 @@ def _line_parser(suffix: str, header: str) -> Callable[[str], list[can.Message]]
         return lambda line: list(CanutilsLogReader(io.StringIO(line)))
     if suffix == ".csv":
         return lambda line: list(CSVReader(io.StringIO(header + line)))
+    if suffix == ".trc":
+        # TRCReader logs a warning and skips a line it cannot read: that line is reported here
+        logging.getLogger("can.io.trc").setLevel(logging.ERROR)
+        return lambda line: list(TRCReader(io.StringIO(header + line)))
     # ASC: the start time comes from the header's date/triggerblock lines, read once (parsing
     # the date tries many formats); each line is then read relative to it.
     start_reader = ASCReader(io.StringIO(header), relative_timestamp=False)
@@ -191,7 +242,9 @@ def _parse_line(parse: Callable[[str], list[can.Message]], suffix: str, line: st
         yield LogDamage("garbled_line", where,
                         f"line {number}: {type(exc).__name__}: {exc}: {line.strip()[:60]!r}")
         return
-    if not msgs and suffix == ".asc" and _ASC_EVENT.match(line) and not _ASC_NOT_FRAMES.match(line):
+    unread = (suffix == ".asc" and _ASC_EVENT.match(line) and not _ASC_NOT_FRAMES.match(line)) \
+        or (suffix == ".trc" and not line.startswith(";"))  # TRCReader skips what it cannot read
+    if not msgs and unread:
         yield LogDamage("garbled_line", where,
                         f"line {number}: not a readable frame: {line.strip()[:60]!r}")
     for msg in msgs:

@@ -18,9 +18,13 @@ from pathlib import Path
 import can
 from can.util import channel2int
 
+from slipsense.host.logger.logread import format_suffix
 from slipsense.host.protocol import bus as bus_module
 
-WRITABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".mf4")
+# python-can's writers by suffix; the text ones also gzip-compressed (run.log.gz); .txt is its
+# human-readable printout, which nothing reads back
+WRITABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4", ".txt", ".log.gz",
+                     ".asc.gz", ".csv.gz", ".trc.gz")
 FLUSH_INTERVAL = 0.05  # s; the SIGKILL loss bound is this plus one receive wait
 RECV_TIMEOUT = 0.02  # s; how long one receive may wait before the loop checks its clocks
 
@@ -38,9 +42,12 @@ class RecordStats:
     most_queued: int = 0  # the deepest the queue between receiving and writing got
 
 
-def check_out_path(out: Path) -> None:
+def check_out_path(out: Path, max_bytes: int = 0) -> None:
     """ValueError naming the accepted suffixes (and the mf4 extra) before anything is opened."""
-    suffix = out.suffix.lower()
+    suffix = format_suffix(out)
+    if max_bytes > 0 and suffix.endswith(".gz"):
+        raise ValueError(f"--out {out}: a compressed log cannot rotate (--max-bytes); record "
+                         "uncompressed and compress the parts after")
     if suffix not in WRITABLE_SUFFIXES:
         raise ValueError(f"--out {out}: unknown log format {suffix!r}; "
                          f"use one of {', '.join(WRITABLE_SUFFIXES)}")
@@ -54,21 +61,34 @@ def check_out_path(out: Path) -> None:
         raise ValueError(f"--out {out}: folder {out.parent} does not exist")
 
 
+def _base(out: Path) -> tuple[str, str]:
+    """A log's name without its format suffix, and that suffix: run.log.gz -> (run, .log.gz)."""
+    suffix = format_suffix(out)
+    return out.name[:len(out.name) - len(suffix)], out.name[len(out.name) - len(suffix):]
+
+
+def _part_number(out: Path, part: Path) -> int | None:
+    base, suffix = _base(out)
+    middle = part.name[len(base) + 1:len(part.name) - len(suffix)]
+    return int(middle) if part.name.startswith(base + ".") and middle.isdigit() else None
+
+
 def recording_files(out: Path) -> list[Path]:
     """The files of one recording to ``out`` in recording order: its rotated parts by number
     (oldest first), then ``out`` itself (the newest part)."""
     out = Path(out)
-    rest = existing_parts(out)
-    parts = sorted((p for p in rest if p != out), key=lambda p: int(p.stem[len(out.stem) + 1:]))
+    parts = [p for p in existing_parts(out) if p != out]
+    parts.sort(key=lambda p: _part_number(out, p) or 0)
     return parts + ([out] if out.exists() else [])
 
 
 def existing_parts(out: Path) -> list[Path]:
     """The files a recording to ``out`` would write over: out itself and its rotated parts."""
     out = Path(out)
-    parts = sorted(out.parent.glob(f"{glob.escape(out.stem)}.[0-9][0-9][0-9]*{out.suffix}"))
-    return ([out] if out.exists() else []) + [p for p in parts if p.stem[len(out.stem) + 1:]
-                                              .isdigit()]
+    base, suffix = _base(out)
+    parts = sorted(out.parent.glob(f"{glob.escape(base)}.[0-9][0-9][0-9]*{glob.escape(suffix)}"))
+    return ([out] if out.exists() else []) + [p for p in parts
+                                              if _part_number(out, p) is not None]
 
 
 class _RotatingNames:
@@ -79,7 +99,8 @@ class _RotatingNames:
         self.parts: list[Path] = []
 
     def __call__(self, _default: str) -> str:
-        part = self.out.with_name(f"{self.out.stem}.{len(self.parts):03d}{self.out.suffix}")
+        base, suffix = _base(self.out)
+        part = self.out.with_name(f"{base}.{len(self.parts):03d}{suffix}")
         self.parts.append(part)
         return str(part)
 
@@ -169,7 +190,7 @@ def record(
     listener: can.Listener | None = None
     names = None
     if out is not None:
-        check_out_path(out)
+        check_out_path(out, max_bytes)
         listener, names = _open_writer(out, max_bytes)
     stats = RecordStats()
     drops_before = bus_module.kernel_drops(bus)

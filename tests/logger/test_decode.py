@@ -55,6 +55,33 @@ def test_three_formats_decode_to_identical_csv(run, tmp_path):
         "where,timestamp,frame_id,dlc,data,kind,reason"]
 
 
+@pytest.mark.parametrize("suffix", [".trc", ".log.gz", ".csv.gz", ".trc.gz"])
+def test_trc_and_compressed_logs_decode_like_the_log(run, tmp_path, suffix):
+    want = _decode_to_csv(write_log(run, tmp_path / "run.log"), tmp_path / "log.csv")
+    got = _decode_to_csv(write_log(run, tmp_path / f"run{suffix}"), tmp_path / "got.csv")
+    # .trc keeps microseconds: compare every column but the absolute receive time
+    strip = [{k: v for k, v in r.items() if k != "timestamp"} for r in _table(want)]
+    assert [{k: v for k, v in r.items() if k != "timestamp"} for r in _table(got)] == strip
+    assert len(strip) == len(run)
+
+
+def test_a_cut_compressed_log_keeps_the_frames_before_the_cut(run, tmp_path):
+    full = write_log(run, tmp_path / "full.log.gz")
+    cut = tmp_path / "cut.log.gz"
+    cut.write_bytes(full.read_bytes()[: full.stat().st_size * 2 // 3])
+    result = decode_files([cut], progress=False)
+    assert [r["kind"] for r in result.rejects][-1:] == ["truncated_file"]
+    whole = decode_files([full], progress=False).rows
+    assert 0 < len(result.rows) < len(whole) and result.rows == whole[: len(result.rows)]
+
+
+def test_a_txt_printout_is_refused_with_the_reason(tmp_path):
+    path = tmp_path / "run.txt"
+    path.write_text("Timestamp: 1.0 ID: 180\n")
+    with pytest.raises(ValueError, match="no reader for"):
+        decode_files([path], progress=False)
+
+
 def test_asc_matches_except_absolute_time(run, tmp_path):
     # python-can 4.6.1's ASCWriter writes the header milliseconds unpadded, so .asc absolute
     # times can be off by up to 0.9 s; times relative to the first frame (t) are exact.
@@ -196,7 +223,7 @@ def _lines(run, tmp_path, suffix: str) -> list[str]:
     return write_log(run, tmp_path / f"full{suffix}").read_text().splitlines(keepends=True)
 
 
-@pytest.mark.parametrize("suffix", [".log", ".csv", ".asc"])
+@pytest.mark.parametrize("suffix", [".log", ".csv", ".asc", ".trc"])
 def test_garbled_line_reported_with_number_and_rest_decoded(run, tmp_path, suffix):
     lines = _lines(run, tmp_path, suffix)
     mid = len(lines) // 2  # a frame line in every format
@@ -211,7 +238,7 @@ def test_garbled_line_reported_with_number_and_rest_decoded(run, tmp_path, suffi
     assert len(result.rows) == len(run) - 1
 
 
-@pytest.mark.parametrize("suffix", [".log", ".csv", ".asc"])
+@pytest.mark.parametrize("suffix", [".log", ".csv", ".asc", ".trc"])
 def test_truncated_text_file_decodes_up_to_the_damage(run, tmp_path, suffix):
     text = write_log(run, tmp_path / f"full{suffix}").read_text()
     if suffix == ".asc":

@@ -54,7 +54,8 @@ class _Sender(threading.Thread):
                 time.sleep(self.period)
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".log", ".asc", ".csv"])
+@pytest.mark.parametrize("suffix", [".blf", ".log", ".asc", ".csv", ".trc", ".log.gz",
+                                    ".trc.gz"])
 def test_frames_limit_records_exactly_n_in_order(tmp_path, suffix):
     spec = f"virtual:{uuid.uuid4()}"
     out = tmp_path / f"rec{suffix}"
@@ -122,7 +123,7 @@ def test_cli_duration_ends_cleanly(tmp_path, capsys):
     ("argv", "message"),
     [
         (["log", "--bus", "virtual:x"], "--out FILE is required"),
-        (["log", "--bus", "virtual:x", "--out", "r.txt"], "unknown log format '.txt'"),
+        (["log", "--bus", "virtual:x", "--out", "r.xyz"], "unknown log format '.xyz'"),
         (["log", "--bus", "virtual:x", "--out", "r.log", "--frames", "0"], "--frames must be"),
         (["log", "--bus", "can:0", "--out", "r.log"], "unknown interface 'can'"),
         (["log", "--bus", "virtual:x", "--out", "nodir/r.log"], "does not exist"),
@@ -263,3 +264,11 @@ def test_can_player_replay_records_the_same_frames(tmp_path):
     got = _frames(out)
     assert [(m.arbitration_id, bytes(m.data)) for m in got] == \
         [(m.arbitration_id, bytes(m.data)) for m in run]
+
+
+def test_a_compressed_log_cannot_rotate_and_says_so(tmp_path, capsys):
+    from slipsense.host.cli import main
+
+    assert main(["log", "--out", str(tmp_path / "x.log.gz"), "--max-bytes", "1000"]) == 2
+    assert "a compressed log cannot rotate" in capsys.readouterr().err
+    assert not (tmp_path / "x.log.gz").exists()
