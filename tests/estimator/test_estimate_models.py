@@ -88,7 +88,7 @@ def test_estimate_cli_end_to_end_with_default(fresh, tmp_path, capsys):
     )
     out = tmp_path / "out.csv"
     assert slipsense(["estimate", "--in", str(inp), "--out", str(out)]) == 0
-    assert "with a nonzero status" in capsys.readouterr().out
+    assert "with a nonzero status" in capsys.readouterr().err
     got = np.loadtxt(out, delimiter=",", skiprows=1)
     assert got.shape == (50, 5)
     np.testing.assert_allclose(got[:-1, :2], fresh.targets[:49, :2], atol=0.02)

@@ -104,7 +104,7 @@ def test_estimate_self_calibrate_writes_the_bias_column(default_model, biased, t
     src, out = tmp_path / "runs.csv", tmp_path / "out.csv"
     _runs_csv(src, default_model, biased)
     assert slipsense(["estimate", "--self-calibrate", "--in", str(src), "--out", str(out)]) == 0
-    assert "self-calibrated" in capsys.readouterr().out
+    assert "self-calibrated" in capsys.readouterr().err
     lines = out.read_text().splitlines()
     assert lines[0] == "xdot,y,xdot_next,y_next,status,timing_bias"
     table = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
