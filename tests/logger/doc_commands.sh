@@ -9,40 +9,25 @@
 #                             tty a bg command that needs a terminal (run under script(1));
 #   each block's commands run in WORK/blockN; ID.out, ID.err and ID.rc land beside them (rc
 #   "stopped" for a bg command still running when it was stopped, its exit status if it ended).
-# bg commands start first; the fg ones start once each bg one shows output (its stdout, or the
-# file it redirects to), or after SETTLE_S; 3 s after the last fg one the bg ones are stopped
-# (SIGINT to their process group, SIGKILL if still there 20 s later). Python runs unbuffered, so
-# what a bg tool printed is in its file when it is stopped.
+# bg commands start first and get SETTLE_S to come up (2 s when none of them is a Python tool);
+# the fg ones run in order; 3 s later the bg ones are stopped (SIGINT to their process group,
+# then SIGKILL).
 set -u
 work=$1 settle=$2 fg_limit=$3
-export TERM=xterm PYTHONUNBUFFERED=1
-
-ready() {  # $1 id, $2 command, $3 seconds waited: is the bg command up?
-  local target=""
-  case "$2" in
-    *cantools*|*python*) ;;  # slow to start: up once it has printed or written something
-    *) [ "$3" -ge 2 ] && return 0 ;;  # a C tool (candump) is up at once
-  esac
-  case "$2" in *"> "*) target=${2##*> } ;; esac
-  [ -s "$1.out" ] || { [ -n "$target" ] && [ -s "$target" ]; }
-}
+export TERM=xterm
 for block in "$work"/block*/; do
   cd "$block" || exit 125
-  pids=() ids=() cmds=()
+  pids=() ids=() wait_s=2
   while IFS=$'\t' read -r id kind cmd; do
     case "$kind" in
       bg) setsid bash -c "$cmd" > "$id.out" 2> "$id.err" < /dev/null & ;;
       tty) setsid script -qfec "$cmd" /dev/null > "$id.out" 2> "$id.err" < /dev/null & ;;
       *) continue ;;
     esac
-    pids+=($!) ids+=("$id") cmds+=("$cmd")
+    pids+=($!) ids+=("$id")
+    case "$cmd" in *cantools*|*python*) wait_s=$settle ;; esac
   done < commands.tsv
-  for ((t = 0; t < settle; t++)); do
-    all_up=1
-    for i in "${!pids[@]}"; do ready "${ids[$i]}" "${cmds[$i]}" "$t" || all_up=0; done
-    [ $all_up -eq 1 ] && break
-    sleep 1
-  done
+  [ ${#pids[@]} -eq 0 ] || sleep "$wait_s"
   while IFS=$'\t' read -r id kind cmd; do
     [ "$kind" = fg ] || continue
     timeout "$fg_limit" bash -c "$cmd" > "$id.out" 2> "$id.err" < /dev/null
@@ -56,12 +41,7 @@ for block in "$work"/block*/; do
       kill -INT -- "-${pids[$i]}" 2>/dev/null
     fi
   done
-  for ((t = 0; t < 20; t++)); do
-    alive=0
-    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
-    [ $alive -eq 0 ] && break
-    sleep 1
-  done
+  sleep 1
   for i in "${!pids[@]}"; do
     kill -KILL -- "-${pids[$i]}" 2>/dev/null
     wait "${pids[$i]}" 2>/dev/null

@@ -143,7 +143,7 @@ def _check(work: Path, c: DocCommand) -> None:
 
 def _run_here(work: Path) -> None:
     env = {**os.environ, "PATH": f"{VENV_BIN}:{os.environ['PATH']}"}
-    subprocess.run(["bash", str(RUNNER), str(work), "30", "120"], env=env, check=True,
+    subprocess.run(["bash", str(RUNNER), str(work), "4", "120"], env=env, check=True,
                    timeout=900)
 
 
@@ -185,7 +185,7 @@ def ran_in_vm(tmp_path_factory: pytest.TempPathFactory, recordings: list[Path]) 
                    env={**os.environ, "MPLCONFIGDIR": str(mpl)}, timeout=300)
     node = REPO / "build" / "host" / "slipsense_node"
     script = (f"{node} --bus socketcan:vcan0 --quiet & sleep 1; "
-              f"bash {RUNNER} {work} 150 240; kill %1")
+              f"bash {RUNNER} {work} 45 240; kill %1")
     r = subprocess.run([str(VM_RUN), "--timeout", "540", "--rw", str(work),
                         "--env", f"PATH={VENV_BIN}:/usr/bin:/bin", "--env", f"MPLCONFIGDIR={mpl}",
                         "bash", "-c", script],
