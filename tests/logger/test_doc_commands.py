@@ -157,7 +157,12 @@ def test_the_docs_name_the_outside_tools():
 
 
 HERE = [c for c in COMMANDS if not c.kernel_can]
-IN_VM = [c for c in COMMANDS if c.kernel_can]
+# Python tools on kernel CAN (can.player -i socketcan, cantools on vcan0) start so slowly in the
+# emulated guest that their windows are not reliable on a loaded 2-core machine: they run with
+# SLIPSENSE_DOCS_VM_PYTHON=1 (a long run); the can-utils ones always do.
+VM_PYTHON = os.environ.get("SLIPSENSE_DOCS_VM_PYTHON") == "1"
+IN_VM = [c for c in COMMANDS if c.kernel_can
+         and (VM_PYTHON or not (c.text.startswith("python") or "cantools" in c.text))]
 
 
 @pytest.fixture(scope="module")
