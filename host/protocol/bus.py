@@ -74,9 +74,14 @@ def run_bus_spec() -> str:
     at a port no socket on this host holds now, so two runs on one machine never meet."""
     if VCAN_SYSFS.exists():
         return "socketcan:vcan0"
-    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as probe:
-        probe.bind(("::", 0))  # the kernel's pick: a port nobody has bound
-        port = probe.getsockname()[1]
+    for family, anywhere in ((socket.AF_INET6, "::"), (socket.AF_INET, "0.0.0.0")):
+        try:
+            with socket.socket(family, socket.SOCK_DGRAM) as probe:
+                probe.bind((anywhere, 0))  # the kernel's pick: a port nobody has bound
+                port = probe.getsockname()[1]
+            break
+        except OSError:  # no IPv6 on this host: ask IPv4 for a free port
+            port = DEFAULT_UDP_PORT
     return str(BusSpec("udp_multicast", DEFAULT_UDP_GROUP, port))
 
 
