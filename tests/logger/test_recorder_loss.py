@@ -3,6 +3,7 @@ dropped before the recorder read them is counted, exactly."""
 
 from __future__ import annotations
 
+import multiprocessing
 import socket
 import threading
 import time
@@ -22,10 +23,14 @@ def _msg(i: int) -> can.Message:
     return can.Message(arbitration_id=0x7F0, data=i.to_bytes(4, "little"), is_extended_id=False)
 
 
-def _flood(spec: str, n: int) -> None:
+def _flood(spec: str, n: int, burst: int = 0) -> None:
+    """n frames as fast as possible, or in bursts of `burst` about 2.5 ms apart (about 20,000
+    frames/s, twice what a lockstep SIL run sends)."""
     with bus.open_bus(spec) as tx:
         for i in range(n):
             tx.send(_msg(i))
+            if burst and i % burst == burst - 1:
+                time.sleep(0.0025)
 
 
 def test_kernel_drops_counts_what_an_unread_socket_lost():
@@ -97,7 +102,10 @@ def test_a_slow_writer_queues_frames_and_loses_none():
         seen.append(int.from_bytes(msg.data, "little"))
 
     with bus.open_bus(spec) as rx:
-        sender = threading.Thread(target=_flood, args=(spec, 2000))
+        # another process floods, as the node and the robot do: a sender thread here would hold
+        # the interpreter while the receiving thread needs it
+        sender = multiprocessing.get_context("fork").Process(target=_flood,
+                                                             args=(spec, 2000, 50))
         sender.start()
         stats = recorder.record(rx, None, frames=2000, duration=30, on_message=slow_write)
         sender.join()
