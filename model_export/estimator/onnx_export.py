@@ -8,8 +8,8 @@ card's normalization included, and says whether each row lies inside the trained
     outputs       float32 (N, 4)     xdot, y, xdot_next, y_next (non-dimensional)
     in_region     bool    (N,)       every input within [input_min, input_max] (else: status 1)
 
-Built from the stored weights with onnx.helper (no torch needed); tests compare it with the torch
-network through onnxruntime.
+Built from the stored weights with the onnx package's graph builders (no torch needed); tests
+compare it with the torch network through onnxruntime.
 """
 
 from __future__ import annotations
