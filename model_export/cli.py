@@ -50,20 +50,39 @@ def _params_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--c-phi", type=float, default=None, help="angular damping (default: SlipParams)"
     )
+    p.add_argument(
+        "--robot", type=Path, default=None, metavar="FILE",
+        help="robot file (TOML, docs/robot.md) or a shipped robot's name: its beta, c_zeta and "
+        "c_phi, and its leg length, gravity and switch, which the dataset records for the "
+        "models trained on it (default: the default robot)",
+    )
 
 
-def _params(args: argparse.Namespace):
-    from slipsense.hil_sim.slip.model import SlipParams
+def _robot_file(args: argparse.Namespace):
+    """The robot a dataset is simulated for: --robot FILE, else the default robot with any of
+    --beta/--c-zeta/--c-phi changed."""
+    from dataclasses import replace
+
+    from slipsense.hil_sim.slip.robotfile import Robot, RobotFile, RobotFileError, load_robot
 
     kw = {
         k: v
         for k, v in (("beta", args.beta), ("c_zeta", args.c_zeta), ("c_phi", args.c_phi))
         if v is not None
     }
+    if args.robot is not None:
+        if kw:
+            raise CliError("--robot and --beta/--c-zeta/--c-phi: the robot file states them")
+        try:
+            return load_robot(args.robot)
+        except RobotFileError as exc:
+            raise CliError(str(exc)) from None
     try:
-        return SlipParams(**kw)
+        robot = replace(Robot(), **kw)
+        robot.params()
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    return RobotFile(name="default" if not kw else "custom", robot=robot, sensor=None)
 
 
 def _created_with() -> str:
@@ -74,11 +93,15 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     import time
 
     from slipsense.model_export.estimator.dataset import generate
+    from slipsense.model_export.estimator.robot import robot_entry
 
     if args.samples < 1:
         raise CliError(f"--samples must be >= 1, got {args.samples}")
+    rf = _robot_file(args)
     t0 = time.perf_counter()
-    ds = generate(args.samples, params=_params(args), seed=args.seed, progress=not args.quiet)
+    ds = generate(args.samples, params=rf.robot.params(), seed=args.seed,
+                  progress=not args.quiet)
+    ds.meta["robot"] = robot_entry(rf)
     ds.meta["created_with"] = _created_with()
     ds.save(args.out)
     print(
@@ -97,7 +120,8 @@ MAX_GOLDEN = 1_000_000
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR, load_dataset
+    from slipsense.model_export.estimator.dataset import load_dataset
+    from slipsense.model_export.estimator.robot import robot_of, typical_of
     from slipsense.model_export.estimator.train import TrainConfig, train_on_dataset
 
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", args.name):
@@ -127,14 +151,15 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     if args.limit is not None:
         ds = ds.spread(args.limit)
+    typical = typical_of(robot_of(ds.meta))  # the dataset's robot's switch, in its units
     train_on_dataset(
         ds,
         args.name,
         args.inputs,
         config,
         args.out_dir,
-        typical=TYPICAL_SENSOR,
-        train_sensor=TYPICAL_SENSOR if args.train_noise else None,
+        typical=typical,
+        train_sensor=typical if args.train_noise else None,
         created_with=_created_with(),
         progress=not args.quiet,
     )
@@ -142,15 +167,15 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_train_check(args: argparse.Namespace) -> int:
-    from slipsense.model_export.estimator.card import ModelError, resolve_card_path
-    from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR, load_dataset
+    from slipsense.model_export.estimator.card import ModelError, load_model, resolve_card_path
+    from slipsense.model_export.estimator.dataset import load_dataset
+    from slipsense.model_export.estimator.robot import robot_of, typical_of
     from slipsense.model_export.estimator.train import CheckConfig, TrainConfig, train_check
 
-    card = resolve_card_path(args.model)
-    if not card.is_file():
-        raise CliError(f"{card}: model card not found")
     selfcal = args.role == "self_calibration"
     try:
+        card = resolve_card_path(args.model)
+        typical = typical_of(robot_of(load_model(card).card))
         ds = load_dataset(args.dataset)
         check = CheckConfig(target="timing_bias" if selfcal else args.target,
                             hidden=tuple(args.hidden), perturbation=args.perturbation,
@@ -160,7 +185,7 @@ def cmd_train_check(args: argparse.Namespace) -> int:
                             near_zero=args.near_zero)
         config = TrainConfig(hidden=args.hidden, max_epochs=args.epochs, batch_size=2048,
                              schedule="cosine", seed=args.seed)
-        train_check(card, ds, check, config, TYPICAL_SENSOR, progress=not args.quiet,
+        train_check(card, ds, check, config, typical, progress=not args.quiet,
                     role=args.role)
     except (ValueError, ModelError) as exc:
         raise CliError(str(exc)) from None
@@ -169,7 +194,8 @@ def cmd_train_check(args: argparse.Namespace) -> int:
 
 def _small_network_args(p: argparse.ArgumentParser, hidden: list[int], epochs: int) -> None:
     """The options train-check and train-selfcal share."""
-    p.add_argument("--model", required=True, help="card path (NAME.json) or committed name")
+    p.add_argument("--model", required=True,
+                   help="card path (NAME.json), model folder or committed name")
     p.add_argument("--dataset", type=Path, default=DEFAULT_DATASET,
                    help=f"dataset .npz, the model's own (default {DEFAULT_DATASET})")
     p.add_argument("--hidden", type=_hidden, default=hidden,
@@ -263,13 +289,35 @@ def _estimate_runs(args: argparse.Namespace) -> tuple[int, int, int]:
 
 # --- export and the integer estimate backends (fixedpoint.exporter, fixedpoint.backends)
 def _robot(args: argparse.Namespace):
+    """The scales (L, g) to quantize args.model for: --robot FILE (whose physics must be the
+    model's), else --leg-length/--gravity, else the robot on the model's card."""
+    from slipsense.hil_sim.slip.robotfile import RobotFileError, load_robot
+    from slipsense.model_export.estimator.card import ModelError, load_model
+    from slipsense.model_export.estimator.robot import robot_of, same_physics
     from slipsense.model_export.fixedpoint.quantize import QuantizeError, Robot
 
-    kw = {"leg_length": args.leg_length}
-    if args.gravity is not None:
-        kw["gravity"] = args.gravity
     try:
-        return Robot(**kw)
+        model = load_model(args.model)
+    except ModelError as exc:
+        raise CliError(str(exc)) from None
+    made_for = robot_of(model.card).robot
+    if args.robot is not None:
+        if args.leg_length is not None or args.gravity is not None:
+            raise CliError("--robot and --leg-length/--gravity: the robot file states them")
+        try:
+            rf = load_robot(args.robot)
+        except RobotFileError as exc:
+            raise CliError(str(exc)) from None
+        if not same_physics(rf.robot, made_for):
+            raise CliError(
+                f"--robot {args.robot}: its leg ({rf.robot.describe()}) is not the one model "
+                f"{model.name!r} was trained for ({made_for.describe()}); make a model for it "
+                f"with `slipsense build-model --robot {args.robot} --out DIR`")
+        made_for = rf.robot
+    try:
+        return Robot(leg_length=args.leg_length if args.leg_length is not None
+                     else made_for.leg_length_m,
+                     gravity=args.gravity if args.gravity is not None else made_for.gravity)
     except QuantizeError as exc:
         raise CliError(f"--leg-length/--gravity: {exc}") from None
 
@@ -287,16 +335,22 @@ def _estimate_integer(args: argparse.Namespace) -> tuple[int, int]:
 
 def _robot_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
+        "--robot", type=Path, default=None, metavar="FILE",
+        help="robot file (docs/robot.md) whose leg length and gravity scale raw durations and "
+        "leg lengths; its beta, c_zeta, c_phi must be the model's (default: the robot on the "
+        "model's card)",
+    )
+    p.add_argument(
         "--leg-length",
         type=float,
-        default=1.0,
-        help="robot free leg length L in m: scales raw durations and leg lengths (default 1.0)",
+        default=None,
+        help="robot free leg length L in m (default: the model card's robot's)",
     )
     p.add_argument(
         "--gravity",
         type=float,
         default=None,
-        help="gravity g in m/s^2 (default slipsense.hil_sim.slip.units.G_STANDARD, 9.81)",
+        help="gravity g in m/s^2 (default: the model card's robot's)",
     )
 
 
@@ -304,11 +358,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     from slipsense.model_export.estimator.card import ModelError, load_model
     from slipsense.model_export.fixedpoint.exporter import ExportError, export_model
 
-    robot = _robot(args)
     if not 1 <= args.golden <= MAX_GOLDEN:
         raise CliError(f"--golden {args.golden}: 1 to {MAX_GOLDEN} vectors")
     from slipsense.model_export.estimator.onnx_export import OnnxExportError, export_onnx
 
+    robot = _robot(args)
     try:
         model = load_model(args.model)
         if args.onnx:
@@ -335,8 +389,8 @@ def _register_export(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--model",
         required=True,
-        help="model card path (NAME.json), weights path (NAME.npz) or a committed model "
-        "name from model_export/models",
+        help="model card path (NAME.json), weights path (NAME.npz), a model folder from "
+        "`slipsense build-model` or a committed model name from model_export/models",
     )
     p.add_argument(
         "--out",
@@ -421,7 +475,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="where NAME.json and NAME.npz go (default build/models; the committed models in "
         "model_export/models change only by copying a model there)",
     )
-    p.add_argument("--epochs", type=int, default=400, help="maximum epochs (default 400)")
+    p.add_argument("--epochs", type=int, default=500,
+                   help="maximum epochs (default 500, the committed default's)")
     p.add_argument(
         "--schedule",
         choices=("cosine", "plateau"),
@@ -477,8 +532,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--model",
         default="default",
-        help="model card path (NAME.json), weights path (NAME.npz) or a committed model "
-        "name from model_export/models (default 'default')",
+        help="model card path (NAME.json), weights path (NAME.npz), a model folder from "
+        "`slipsense build-model` or a committed model name from model_export/models "
+        "(default 'default')",
     )
     p.add_argument("--in", dest="in_path", type=Path, required=True, help="input CSV")
     p.add_argument("--out", dest="out_path", type=Path, required=True, help="output CSV")

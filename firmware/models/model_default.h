@@ -11,6 +11,7 @@
 #define SS_MODEL_DEFAULT_N_INPUTS 7u
 #define SS_MODEL_DEFAULT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_DEFAULT_GRAVITY_MPS2 9.81
+#define SS_MODEL_DEFAULT_ROBOT_HASH 0xD956u /* NODE_IDENTITY.RobotHash: L = 1 m, g = 9.81 m/s^2, beta = 25, c_zeta = 0.2, c_phi = 0.02 */
 #define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1386 /* consistency check on timing_bias */
 #define SS_MODEL_DEFAULT_BETA 25.0 /* SLIP params.beta */
 #define SS_MODEL_DEFAULT_C_PHI 0.02 /* SLIP params.c_phi */

@@ -11,6 +11,7 @@
 #define SS_MODEL_FOUR_INPUT_N_INPUTS 4u
 #define SS_MODEL_FOUR_INPUT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_FOUR_INPUT_GRAVITY_MPS2 9.81
+#define SS_MODEL_FOUR_INPUT_ROBOT_HASH 0xD956u /* NODE_IDENTITY.RobotHash: L = 1 m, g = 9.81 m/s^2, beta = 25, c_zeta = 0.2, c_phi = 0.02 */
 #define SS_MODEL_FOUR_INPUT_BETA 25.0 /* SLIP params.beta */
 #define SS_MODEL_FOUR_INPUT_C_PHI 0.02 /* SLIP params.c_phi */
 #define SS_MODEL_FOUR_INPUT_C_ZETA 0.2 /* SLIP params.c_zeta */

@@ -31,8 +31,7 @@ from slipsense.hil_sim.sil.scenario import Scenario
 from slipsense.hil_sim.slip import sensor as sensor_mod
 from slipsense.hil_sim.slip.batch import stride_batch
 from slipsense.hil_sim.slip.controller import ApexController
-from slipsense.hil_sim.slip.model import Failure, SlipParams
-from slipsense.hil_sim.slip.units import Units
+from slipsense.hil_sim.slip.model import Failure
 from slipsense.host import protocol
 
 TIMER_MODULO = 1 << 32  # the node's microsecond timer
@@ -116,15 +115,13 @@ class SilRobot:
         self.bus_name = bus_name
         self.on_stride = on_stride
         r = scenario.robot
-        self.params = SlipParams(beta=r.beta, c_zeta=r.c_zeta, c_phi=r.c_phi)
+        self.params = r.params()
         self.L, self.g = r.leg_length_m, r.gravity
-        u = Units(self.L, self.g)
+        u = r.units()
         self.t_unit = u.time_scale  # seconds per non-dimensional time unit
         self.v_unit = u.speed_scale  # m/s per non-dimensional speed unit
         s = scenario.sensor
-        self.sensor = sensor_mod.SensorModel(
-            noise_std=s.noise_std_s / self.t_unit, bias_td=s.bias_td_s / self.t_unit,
-            bias_lo=s.bias_lo_s / self.t_unit, quantum=s.quantum_s / self.t_unit, seed=s.seed)
+        self.sensor = sensor_mod.SensorModel(**s.non_dimensional(u), seed=s.seed)
         self.controller = ApexController(self.params, scenario.setpoint.xdot, scenario.setpoint.y)
         lk = scenario.link
         self.injector = FaultInjector(lk.drop, lk.duplicate, lk.reorder, lk.seed)

@@ -7,15 +7,19 @@ tables or keys are errors, so a typo never silently falls back to a default.
 
 from __future__ import annotations
 
-import math
-import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from slipsense.hil_sim.slip.controller import SETPOINT, TEST_POINT
-from slipsense.hil_sim.slip.model import SlipParams
-from slipsense.hil_sim.slip.units import G_STANDARD
+from slipsense.hil_sim.slip.robotfile import (
+    Robot,
+    Sensor,
+    parse_robot,
+    parse_sensor,
+)
+from slipsense.hil_sim.slip.tomlfile import SettingsError, choice, fail, integer, number, read_toml
+from slipsense.hil_sim.slip.tomlfile import table as _table
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 DEFAULT_SCENARIO = SCENARIO_DIR / "default.toml"
@@ -25,22 +29,9 @@ CLOCKS = ("lockstep", "realtime")
 TERRAINS = ("flat", "steps", "random")
 
 
-class ScenarioError(ValueError):
-    """A scenario file that cannot be used; the message names the file and the key."""
+ScenarioError = SettingsError  # a scenario that cannot be used: names the file and the key
 
-
-_SLIP = SlipParams()
-
-
-@dataclass(frozen=True)
-class Robot:
-    """The simulated robot; defaults: hil_sim.slip.model.SlipParams() and a 1 m leg."""
-
-    leg_length_m: float = 1.0
-    gravity: float = G_STANDARD
-    beta: float = _SLIP.beta
-    c_zeta: float = _SLIP.c_zeta
-    c_phi: float = _SLIP.c_phi
+__all__ = ["Robot", "Scenario", "ScenarioError", "Sensor"]
 
 
 @dataclass(frozen=True)
@@ -55,17 +46,6 @@ class Terrain:
     heights: tuple[float, ...] = ()  # steps: ground height under touchdown i (repeats), units of L
     std: float = 0.0  # random: standard deviation of the ground height, units of L
     seed: int = 0
-
-
-@dataclass(frozen=True)
-class Sensor:
-    """The foot switch, in seconds (slipsense.hil_sim.slip.sensor.SensorModel after conversion)."""
-
-    noise_std_s: float = 0.0
-    bias_td_s: float = 0.0
-    bias_lo_s: float = 0.0
-    quantum_s: float = 0.0
-    seed: int = 1
 
 
 @dataclass(frozen=True)
@@ -104,64 +84,7 @@ class Scenario:
     tolerance: float = 0.02
 
 
-def _fail(path: Path, key: str, why: str) -> ScenarioError:
-    return ScenarioError(f"{path}: {key}: {why}")
-
-
-# Documented bounds (docs/sil.md): what the bus can carry and the SLIP model can mean.
-MAX_LEG_LENGTH_M = 6.5
-GRAVITY_RANGE = (0.1, 100.0)  # m/s^2: from a small asteroid's pull to ten times the Earth's
 APEX_MAX = (10.0, 20.0)  # non-dimensional x', y: far beyond any gait
-
-
-def _number(path: Path, key: str, value: Any, *, lo: float = -math.inf, hi: float = math.inf,
-            lo_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise _fail(path, key, f"must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v < lo or v > hi or (lo_open and v == lo):
-        lo_txt = f"> {lo:g}" if lo_open else f">= {lo:g}"
-        raise _fail(path, key, f"must be finite, {lo_txt} and <= {hi:g}, got {value!r}")
-    return v
-
-
-def _integer(path: Path, key: str, value: Any, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise _fail(path, key, f"must be an integer in {lo}..{hi}, got {value!r}")
-    return value
-
-
-def _choice(path: Path, key: str, value: Any, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise _fail(path, key, f"must be one of {', '.join(choices)}, got {value!r}")
-    return value
-
-
-def _table(path: Path, raw: dict[str, Any], name: str, cls: type) -> dict[str, Any]:
-    """The table's items, after checking that every key is a field of cls."""
-    table = raw.get(name, {})
-    if not isinstance(table, dict):
-        raise _fail(path, name, "must be a table ([" + name + "])")
-    known = {f.name for f in fields(cls)}
-    for key in table:
-        if key not in known:
-            raise _fail(path, f"{name}.{key}", f"unknown key (known: {', '.join(sorted(known))})")
-    return table
-
-
-def _robot(path: Path, raw: dict[str, Any]) -> Robot:
-    t = _table(path, raw, "robot", Robot)
-    d = Robot()
-    return Robot(
-        # LEG_COMMAND.LegLengthTd carries up to 6.5535 m; keep clear of its last raw step
-        leg_length_m=_number(path, "robot.leg_length_m", t.get("leg_length_m", d.leg_length_m),
-                             lo=0.0, hi=MAX_LEG_LENGTH_M, lo_open=True),
-        gravity=_number(path, "robot.gravity", t.get("gravity", d.gravity), lo=GRAVITY_RANGE[0],
-                        hi=GRAVITY_RANGE[1]),
-        beta=_number(path, "robot.beta", t.get("beta", d.beta), lo=0.0, lo_open=True),
-        c_zeta=_number(path, "robot.c_zeta", t.get("c_zeta", d.c_zeta), lo=0.0),
-        c_phi=_number(path, "robot.c_phi", t.get("c_phi", d.c_phi), lo=0.0),
-    )
 
 
 def _apex(path: Path, raw: dict[str, Any], name: str) -> Apex:
@@ -171,42 +94,31 @@ def _apex(path: Path, raw: dict[str, Any], name: str) -> Apex:
     t = _table(path, raw, name, Apex)
     for key in ("xdot", "y"):
         if key not in t:
-            raise _fail(path, f"{name}.{key}", "missing")
-    return Apex(_number(path, f"{name}.xdot", t["xdot"], lo=0.0, hi=APEX_MAX[0], lo_open=True),
-                _number(path, f"{name}.y", t["y"], lo=0.0, hi=APEX_MAX[1], lo_open=True))
+            raise fail(path, f"{name}.{key}", "missing")
+    return Apex(number(path, f"{name}.xdot", t["xdot"], lo=0.0, hi=APEX_MAX[0], lo_open=True),
+                number(path, f"{name}.y", t["y"], lo=0.0, hi=APEX_MAX[1], lo_open=True))
 
 
 def _terrain(path: Path, raw: dict[str, Any]) -> Terrain:
     t = _table(path, raw, "terrain", Terrain)
-    kind = _choice(path, "terrain.kind", t.get("kind", "flat"), TERRAINS)
+    kind = choice(path, "terrain.kind", t.get("kind", "flat"), TERRAINS)
     heights = t.get("heights", [])
     if not isinstance(heights, list):
-        raise _fail(path, "terrain.heights", "must be a list of numbers")
-    hs = tuple(_number(path, f"terrain.heights[{k}]", h, lo=-0.5, hi=0.5)
+        raise fail(path, "terrain.heights", "must be a list of numbers")
+    hs = tuple(number(path, f"terrain.heights[{k}]", h, lo=-0.5, hi=0.5)
                for k, h in enumerate(heights))
     if kind == "steps" and not hs:
-        raise _fail(path, "terrain.heights", "kind = 'steps' needs at least one height")
+        raise fail(path, "terrain.heights", "kind = 'steps' needs at least one height")
     return Terrain(kind=kind, heights=hs,
-                   std=_number(path, "terrain.std", t.get("std", 0.0), lo=0.0, hi=0.2),
-                   seed=_integer(path, "terrain.seed", t.get("seed", 0), 0, 2**63 - 1))
-
-
-def _sensor(path: Path, raw: dict[str, Any]) -> Sensor:
-    t = _table(path, raw, "sensor", Sensor)
-    return Sensor(
-        noise_std_s=_number(path, "sensor.noise_std_s", t.get("noise_std_s", 0.0), lo=0.0, hi=0.1),
-        bias_td_s=_number(path, "sensor.bias_td_s", t.get("bias_td_s", 0.0), lo=-0.1, hi=0.1),
-        bias_lo_s=_number(path, "sensor.bias_lo_s", t.get("bias_lo_s", 0.0), lo=-0.1, hi=0.1),
-        quantum_s=_number(path, "sensor.quantum_s", t.get("quantum_s", 0.0), lo=0.0, hi=0.1),
-        seed=_integer(path, "sensor.seed", t.get("seed", 1), 0, 2**63 - 1),
-    )
+                   std=number(path, "terrain.std", t.get("std", 0.0), lo=0.0, hi=0.2),
+                   seed=integer(path, "terrain.seed", t.get("seed", 0), 0, 2**63 - 1))
 
 
 def _clock(path: Path, raw: dict[str, Any]) -> Clock:
     t = _table(path, raw, "clock", Clock)
     return Clock(
-        start_s=_number(path, "clock.start_s", t.get("start_s", 1.0), lo=0.0, hi=4294.0),
-        tick_s=_number(path, "clock.tick_s", t.get("tick_s", 0.1), lo=0.001, hi=1.0),
+        start_s=number(path, "clock.start_s", t.get("start_s", 1.0), lo=0.0, hi=4294.0),
+        tick_s=number(path, "clock.tick_s", t.get("tick_s", 0.1), lo=0.001, hi=1.0),
     )
 
 
@@ -215,16 +127,16 @@ def _link(path: Path, raw: dict[str, Any]) -> Link:
     d = Link()
 
     def prob(key: str) -> float:
-        return _number(path, f"link.{key}", t.get(key, 0.0), lo=0.0, hi=0.2)
+        return number(path, f"link.{key}", t.get(key, 0.0), lo=0.0, hi=0.2)
 
     return Link(
-        response_timeout_s=_number(path, "link.response_timeout_s",
+        response_timeout_s=number(path, "link.response_timeout_s",
                                    t.get("response_timeout_s", d.response_timeout_s),
                                    lo=0.01, hi=10.0),
-        node_lost_s=_number(path, "link.node_lost_s", t.get("node_lost_s", d.node_lost_s),
+        node_lost_s=number(path, "link.node_lost_s", t.get("node_lost_s", d.node_lost_s),
                             lo=0.05, hi=10.0),
         drop=prob("drop"), duplicate=prob("duplicate"), reorder=prob("reorder"),
-        seed=_integer(path, "link.seed", t.get("seed", 0), 0, 2**63 - 1),
+        seed=integer(path, "link.seed", t.get("seed", 0), 0, 2**63 - 1),
     )
 
 
@@ -236,25 +148,25 @@ def parse_scenario(raw: dict[str, Any], path: Path) -> Scenario:
     """Validate a parsed TOML document; ScenarioError names the file and the key."""
     for key in raw:
         if key not in _TOP_KEYS:
-            raise _fail(path, key, f"unknown key (known: {', '.join(sorted(_TOP_KEYS))})")
+            raise fail(path, key, f"unknown key (known: {', '.join(sorted(_TOP_KEYS))})")
     name = raw.get("name", path.stem)
     if not isinstance(name, str) or not name:
-        raise _fail(path, "name", f"must be a non-empty string, got {name!r}")
+        raise fail(path, "name", f"must be a non-empty string, got {name!r}")
     if "strides" not in raw:
-        raise _fail(path, "strides", "missing")
+        raise fail(path, "strides", "missing")
     return Scenario(
         name=name,
-        strides=_integer(path, "strides", raw["strides"], 2, 1_000_000),
+        strides=integer(path, "strides", raw["strides"], 2, 1_000_000),
         start=_apex(path, raw, "start"),
         setpoint=_apex(path, raw, "setpoint"),
-        mode=_choice(path, "mode", raw.get("mode", "estimate"), MODES),
-        clock_mode=_choice(path, "clock_mode", raw.get("clock_mode", "lockstep"), CLOCKS),
-        robot=_robot(path, raw),
+        mode=choice(path, "mode", raw.get("mode", "estimate"), MODES),
+        clock_mode=choice(path, "clock_mode", raw.get("clock_mode", "lockstep"), CLOCKS),
+        robot=parse_robot(path, raw),
         terrain=_terrain(path, raw),
-        sensor=_sensor(path, raw),
+        sensor=parse_sensor(path, raw),
         clock=_clock(path, raw),
         link=_link(path, raw),
-        tolerance=_number(path, "tolerance", raw.get("tolerance", 0.02), lo=0.0, lo_open=True,
+        tolerance=number(path, "tolerance", raw.get("tolerance", 0.02), lo=0.0, lo_open=True,
                           hi=1.0),
     )
 
@@ -274,18 +186,18 @@ _REPLACED_TABLES = ("terrain",)  # one terrain is one thing: no key-by-key merge
 
 
 def _load_raw(p: Path, depth: int) -> dict[str, Any]:
-    raw = _read_toml(p)
+    raw = read_toml(p)
     base_name = raw.pop("based_on", None)
     if base_name is None:
         return raw
     if not isinstance(base_name, str) or not base_name:
-        raise _fail(p, "based_on", f"must be a scenario name or file, got {base_name!r}")
+        raise fail(p, "based_on", f"must be a scenario name or file, got {base_name!r}")
     if depth >= MAX_BASE_DEPTH:
-        raise _fail(p, "based_on", f"more than {MAX_BASE_DEPTH} levels (a loop?)")
+        raise fail(p, "based_on", f"more than {MAX_BASE_DEPTH} levels (a loop?)")
     shipped = SCENARIO_DIR / f"{base_name}.toml"
     base_path = shipped if shipped.is_file() and "/" not in base_name else p.parent / base_name
     if not base_path.is_file():
-        raise _fail(p, "based_on", f"no scenario {base_name!r} (shipped: "
+        raise fail(p, "based_on", f"no scenario {base_name!r} (shipped: "
                     f"{', '.join(sorted(q.stem for q in SCENARIO_DIR.glob('*.toml')))})")
     merged = _load_raw(base_path, depth + 1)
     merged.pop("name", None)  # a scenario's name is its own
@@ -297,19 +209,3 @@ def _load_raw(p: Path, depth: int) -> dict[str, Any]:
             merged[key] = value
     return merged
 
-
-def _read_toml(p: Path) -> dict[str, Any]:
-    try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        line = p.read_bytes()[: exc.start].count(b"\n") + 1
-        raise ScenarioError(f"{p}: line {line}: not UTF-8 text") from None
-    except OSError as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: {exc}") from None
-    except RecursionError:
-        raise ScenarioError(f"{p}: arrays or tables nest too deep to be a scenario") from None
-    return raw

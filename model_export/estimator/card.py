@@ -212,8 +212,16 @@ class LoadedModel:
 
 
 def resolve_card_path(model: str | Path) -> Path:
-    """A model given as a card path, a weights path, or a bare name in model_export/models/."""
+    """A model given as a card path, a weights path, a model folder (`slipsense build-model
+    --out DIR`: the one card in it) or a bare name in model_export/models/."""
     p = Path(model)
+    if p.is_dir():
+        cards = sorted(p.glob("*.json"))
+        if len(cards) != 1:
+            found = ", ".join(c.name for c in cards) or "none"
+            raise ModelError(f"{p}: a model folder holds exactly one model card (NAME.json); "
+                             f"found {found}")
+        return cards[0]
     if p.suffix in (".pt", ".npz"):
         p = p.with_suffix(".json")
     elif p.suffix != ".json" and p.is_file():

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from slipsense.hil_sim.slip.robotfile import TYPICAL_SWITCH, Robot
 from slipsense.model_export.estimator.families import FAMILIES
 from slipsense.model_export.estimator.features import window_features
 
@@ -85,33 +86,10 @@ class SensorSpec:
         return model.edge_times(t_td, t_lo)
 
 
-# "Typical" sensor errors, in seconds for the reference robot of the SIL scenario (L = 1 m; see
-# docs/estimator.md): 0.15 ms of jitter per edge, a force-threshold switch that closes 0.3 ms after
-# touchdown and opens 0.3 ms before liftoff (stance 0.6 ms short, flight 0.6 ms long), a 1 MHz
-# timer. Non-dimensional: noise 0.00047, bias +-0.00094.
-TYPICAL_SENSOR_SI = {
-    "leg_length_m": 1.0,
-    "noise_std_s": 150e-6,
-    "bias_td_s": 300e-6,
-    "bias_lo_s": -300e-6,
-    "quantum_s": 1e-6,
-}
-
-
-def _typical() -> SensorSpec:
-    from slipsense.hil_sim.slip.units import Units
-
-    t = Units(TYPICAL_SENSOR_SI["leg_length_m"]).time_scale  # seconds per time unit
-    si = TYPICAL_SENSOR_SI
-    return SensorSpec(
-        noise_std=si["noise_std_s"] / t,
-        bias_td=si["bias_td_s"] / t,
-        bias_lo=si["bias_lo_s"] / t,
-        quantum=si["quantum_s"] / t,
-    )
-
-
-TYPICAL_SENSOR = _typical()
+# The typical switch (hil_sim.slip.robotfile.TYPICAL_SWITCH: 0.15 ms jitter, 0.3 ms threshold bias
+# per edge, 1 us timer) on the default robot (L = 1 m): noise 0.00047, bias +-0.00094. A model for
+# another robot is reported against its own switch in its own units (estimator.robot.typical_of).
+TYPICAL_SENSOR = SensorSpec(**TYPICAL_SWITCH.non_dimensional(Robot().units()))
 
 
 @dataclass

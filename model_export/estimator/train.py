@@ -281,6 +281,7 @@ def train_on_dataset(
         {
             "created_with": created_with,
             "params": ds.meta["params"],
+            **({"robot": ds.meta["robot"]} if "robot" in ds.meta else {}),
             "ranges": ds.meta["ranges"],
             "sensor": {
                 "train": asdict(train_sensor) if train_sensor else None,

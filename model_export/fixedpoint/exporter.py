@@ -13,7 +13,7 @@ import json
 import re
 import textwrap
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,7 @@ from slipsense.model_export.estimator.features import (
     OUTPUT_DEFINITIONS,
     OUTPUTS,
 )
+from slipsense.model_export.estimator.robot import robot_of
 from slipsense.model_export.fixedpoint.qref import (
     INT32_MAX,
     INT32_MIN,
@@ -284,6 +285,8 @@ def render_h(q: QModel, name: str, card: Mapping[str, Any], robot: Robot) -> str
     up = f"SS_MODEL_{name.upper()}"
     guard = f"MODEL_{name.upper()}_H"
     params = card.get("params", {}) or {}
+    made_for = replace(robot_of(card).robot, leg_length_m=float(robot.leg_length),
+                       gravity=float(robot.gravity))
     lines = [
         f"/* model_{name}.h: the exported network \"{_comment_safe(card['name'])}\" and its",
         " * model card constants.",
@@ -298,6 +301,8 @@ def render_h(q: QModel, name: str, card: Mapping[str, Any], robot: Robot) -> str
         f"#define {up}_N_INPUTS {q.n_inputs}u",
         f"#define {up}_LEG_LENGTH_M {float(robot.leg_length)!r} /* robot leg length L */",
         f"#define {up}_GRAVITY_MPS2 {float(robot.gravity)!r}",
+        f"#define {up}_ROBOT_HASH 0x{made_for.robot_hash():04X}u /* NODE_IDENTITY.RobotHash: "
+        f"{_comment_safe(made_for.describe())} */",
     ]
     if q.check is not None:
         target = card.get("consistency", {}).get("target", "?")
