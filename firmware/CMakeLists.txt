@@ -11,6 +11,20 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 # Warnings for every target of the project (host and target builds alike).
 set(SS_WARNINGS -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -Wpedantic)
 
+# The firmware version (NODE_IDENTITY.FwMajor/FwMinor/FwPatch) is the package's: the version line
+# of pyproject.toml, for every target here (ss_core, ss_core_test, the ports); a change there
+# reconfigures.
+set(SS_PYPROJECT ${CMAKE_CURRENT_SOURCE_DIR}/../pyproject.toml)
+file(READ ${SS_PYPROJECT} SS_PYPROJECT_TEXT)
+string(REGEX MATCH "(^|\n)version = \"([0-9]+)\\.([0-9]+)\\.([0-9]+)\"" SS_FW_VERSION_LINE
+  "${SS_PYPROJECT_TEXT}")
+if(NOT SS_FW_VERSION_LINE)
+  message(FATAL_ERROR "no version = \"X.Y.Z\" line in ${SS_PYPROJECT}")
+endif()
+add_compile_definitions(SS_FW_VERSION_MAJOR=${CMAKE_MATCH_2} SS_FW_VERSION_MINOR=${CMAKE_MATCH_3}
+  SS_FW_VERSION_PATCH=${CMAKE_MATCH_4})
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${SS_PYPROJECT})
+
 # Sanitizers only on host test targets: option is meaningless (and ignored) when cross compiling.
 if(NOT CMAKE_CROSSCOMPILING)
   option(SLIPSENSE_SANITIZE "Build host tests and tools with ASan + UBSan" OFF)

@@ -8,8 +8,11 @@
 
 #define STATUS_DOCUMENTED 0xFFu /* APEX Status bits 1..128 (host/protocol/slipsense.dbc) */
 #define FUZZ_BOOT_ID 0xA5u
+#define FUZZ_ROBOT_HASH 0xC35Au
 
-enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_RX };
+enum {
+    TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_RX, TX_IDENTITY
+};
 
 static void check_alive(ss_fuzz_node_t *n, unsigned which, uint8_t counter)
 {
@@ -165,6 +168,19 @@ static void check_rx(ss_fuzz_node_t *n, const ss_can_frame_t *f)
     check_alive(n, TX_RX, m.counter);
 }
 
+static void check_identity(ss_fuzz_node_t *n, const ss_can_frame_t *f)
+{
+    struct slipsense_node_identity_t m;
+    SS_FUZZ_CHECK(slipsense_node_identity_unpack(&m, f->data, f->len) == 0, "unpack");
+    SS_FUZZ_CHECK(n->last_id == SLIPSENSE_NODE_RX_FRAME_ID, "identity not after rx");
+    SS_FUZZ_CHECK(m.model_id == ss_model_default.model_id, "model id 0x%x", m.model_id);
+    SS_FUZZ_CHECK(m.robot_hash == FUZZ_ROBOT_HASH, "robot hash 0x%x", m.robot_hash);
+    SS_FUZZ_CHECK(m.fw_major == SS_FW_VERSION_MAJOR && m.fw_minor == SS_FW_VERSION_MINOR &&
+                      m.fw_patch == SS_FW_VERSION_PATCH,
+                  "firmware %u.%u.%u", m.fw_major, m.fw_minor, m.fw_patch);
+    check_alive(n, TX_IDENTITY, m.counter);
+}
+
 static bool checked_send(void *ctx, const ss_can_frame_t *f)
 {
     ss_fuzz_node_t *n = ctx;
@@ -179,6 +195,7 @@ static bool checked_send(void *ctx, const ss_can_frame_t *f)
     case SLIPSENSE_NODE_STATUS_FRAME_ID: check_status(n, f); break;
     case SLIPSENSE_NODE_COUNTERS_FRAME_ID: check_counters(n, f); break;
     case SLIPSENSE_NODE_RX_FRAME_ID: check_rx(n, f); break;
+    case SLIPSENSE_NODE_IDENTITY_FRAME_ID: check_identity(n, f); break;
     default: SS_FUZZ_CHECK(false, "the node sent identifier 0x%x", (unsigned)f->id);
     }
     if (n->hook != NULL) {
@@ -205,6 +222,7 @@ void ss_fuzz_node_init(ss_fuzz_node_t *node, uint32_t cfg_bits, ss_fuzz_frame_ho
     cfg.send = checked_send;
     cfg.send_ctx = node;
     cfg.boot_id = FUZZ_BOOT_ID;
+    cfg.robot_hash = FUZZ_ROBOT_HASH;
     /* small scales so that a few fuzz bytes cross every threshold */
     cfg.debounce_us = (cfg_bits & 0x0Fu) * 1000u;
     if (cfg_bits & 0x80u) { /* the longest stuck timeout; one more is refused */

@@ -1,6 +1,6 @@
 /* A whole node (ss_app on the committed default model) under fuzzing, with a send function that
  * checks every frame the node puts on the bus against the DBC and docs/firmware.md:
- * - only the node's six frames, 8 bytes, sent from ss_app_poll only, except the TIMING_BIAS
+ * - only the node's eight frames, 8 bytes, sent from ss_app_poll only, except the TIMING_BIAS
  *   that answers an accepted TIMING_BIAS_COMMAND (one, from ss_app_on_can_rx);
  * - each frame's alive counter steps by exactly 1 modulo 16 per frame attempted;
  * - APEX_* carry a valid check value, Status only from the documented bits (0xFF), the same
@@ -10,9 +10,11 @@
  *   within +-20 ms; Strides min(n, 255) with n <= window; BiasStd unknown exactly when nothing is
  *   averaged, else floor(noise / sqrt(n))); from a poll the stride just estimated, in an answer
  *   the last one;
- * - NODE_STATUS: State 0..3, the model's id, the configured BootId, Uptime never going back;
- *   NODE_COUNTERS right after it, at most one heartbeat pair per poll, and CmdRejected,
- *   RxUnknown and TxDropped equal to the harness's own tallies modulo 256.
+ * - NODE_STATUS: State 0..3, the model's id, the configured BootId, Uptime never going back,
+ *   at most one heartbeat per poll; NODE_COUNTERS right after it, with CmdRejected, RxUnknown
+ *   and TxDropped equal to the harness's own tallies modulo 256; NODE_RX right after that with
+ *   the receive losses the harness reported; NODE_IDENTITY last, with the model's id, the
+ *   configured robot hash and the build's firmware version.
  * The harness may refuse sends (a full mailbox) to exercise TxDropped. */
 #ifndef SS_FUZZ_NODE_H
 #define SS_FUZZ_NODE_H

@@ -529,6 +529,54 @@ static void test_rx_lost_goes_out_with_every_heartbeat(void **state)
     }
 }
 
+static void test_identity_goes_out_with_every_heartbeat(void **state)
+{
+    (void)state;
+    ss_app_config_t cfg = config();
+    assert_int_equal(cfg.robot_hash, 0); /* the default: unknown */
+    cfg.robot_hash = 0xBEEFu;
+    assert_true(ss_app_init(&app, &model, &cfg));
+    for (uint32_t k = 0; k < 18u; k++) { /* past a wrap of the alive counter */
+        poll(1000u + 100000u * k);
+    }
+    assert_int_equal(count_id(SLIPSENSE_NODE_IDENTITY_FRAME_ID), 18);
+    unsigned k = 0;
+    for (unsigned i = 0; i < bus.n; i++) {
+        if (bus.frames[i].id != SLIPSENSE_NODE_IDENTITY_FRAME_ID) {
+            continue;
+        }
+        assert_true(i > 0 && bus.frames[i - 1].id == SLIPSENSE_NODE_RX_FRAME_ID);
+        assert_int_equal(bus.frames[i].len, SLIPSENSE_NODE_IDENTITY_LENGTH);
+        struct slipsense_node_identity_t m;
+        assert_int_equal(
+            slipsense_node_identity_unpack(&m, bus.frames[i].data, bus.frames[i].len), 0);
+        assert_int_equal(m.model_id, ss_model_default.model_id);
+        assert_int_equal(m.robot_hash, 0xBEEFu);
+        assert_int_equal(m.fw_major, SS_FW_VERSION_MAJOR);
+        assert_int_equal(m.fw_minor, SS_FW_VERSION_MINOR);
+        assert_int_equal(m.fw_patch, SS_FW_VERSION_PATCH);
+        assert_int_equal(m.counter, k % 16u); /* its own alive counter */
+        k++;
+    }
+}
+
+static void test_identity_of_a_rejected_model(void **state)
+{
+    (void)state;
+    ss_model_t bad = model;
+    bad.n_inputs = 5;
+    const ss_app_config_t cfg = config();
+    assert_false(ss_app_init(&app, &bad, &cfg));
+    poll(1000);
+    const ss_can_frame_t *f = last_id(SLIPSENSE_NODE_IDENTITY_FRAME_ID);
+    assert_non_null(f);
+    struct slipsense_node_identity_t m;
+    assert_int_equal(slipsense_node_identity_unpack(&m, f->data, f->len), 0);
+    assert_int_equal(m.model_id, 0); /* as NODE_STATUS.ModelId */
+    assert_int_equal(m.robot_hash, 0);
+    assert_int_equal(m.fw_major, SS_FW_VERSION_MAJOR);
+}
+
 static void test_tx_dropped_counted(void **state)
 {
     (void)state;
@@ -1002,6 +1050,8 @@ int main(void)
         cmocka_unit_test_setup(test_debounce_flag_reaches_estimate_and_counters, setup),
         cmocka_unit_test_setup(test_stuck_switch_fault_state, setup),
         cmocka_unit_test_setup(test_rx_lost_goes_out_with_every_heartbeat, setup),
+        cmocka_unit_test_setup(test_identity_goes_out_with_every_heartbeat, setup),
+        cmocka_unit_test_setup(test_identity_of_a_rejected_model, setup),
         cmocka_unit_test_setup(test_tx_dropped_counted, setup),
         cmocka_unit_test_setup(test_ring_overflow_resyncs, setup),
         cmocka_unit_test_setup(test_missing_edge_gap_gets_no_false_history, setup),

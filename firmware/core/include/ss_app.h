@@ -7,7 +7,8 @@
  *   ss_app_poll       from the main loop with the current time: turns edges into strides, runs
  *                     the estimator at each liftoff (APEX_ESTIMATE, APEX_PREDICTION,
  *                     TIMING_BIAS, PHASE_TIMING), sends NODE_STATUS + NODE_COUNTERS +
- *                     NODE_RX every heartbeat period and checks for a stuck switch;
+ *                     NODE_RX + NODE_IDENTITY every heartbeat period and checks for a stuck
+ *                     switch;
  *   ss_app_set_rx_lost with the frames its receive path lost (FIFO overrun, a full ring, the
  *                     kernel's drops), before ss_app_poll.
  * All times are microseconds of one 32-bit wrapping clock. Frames are packed with the codec
@@ -49,7 +50,19 @@ extern "C" {
  * the timeout must leave a window (timeout, 2^31) for a poll to see the gap; at 2^31 - 1 there
  * was none and the stuck switch was never detected (found by firmware/fuzz/fuzz_contact). */
 #define SS_APP_MAX_STUCK_TIMEOUT_US 0x40000000u
-#define SS_APP_N_TX 7u /* frames the node sends, each with its own alive counter */
+#define SS_APP_N_TX 8u /* frames the node sends, each with its own alive counter */
+
+/* The firmware version sent in NODE_IDENTITY: firmware/CMakeLists.txt defines these from the
+ * version line of pyproject.toml; a build that does not reports 0.0.0. */
+#ifndef SS_FW_VERSION_MAJOR
+#define SS_FW_VERSION_MAJOR 0
+#endif
+#ifndef SS_FW_VERSION_MINOR
+#define SS_FW_VERSION_MINOR 0
+#endif
+#ifndef SS_FW_VERSION_PATCH
+#define SS_FW_VERSION_PATCH 0
+#endif
 
 typedef struct {
     ss_can_send_fn send;
@@ -64,6 +77,8 @@ typedef struct {
     int32_t timing_bias_us;  /* configured bias sum: the start value, or the fixed one;
                                 within +-SS_SELFCAL_MAX_BIAS_US */
     bool timing_bias_frozen; /* start frozen: apply timing_bias_us, learn only when told */
+    uint16_t robot_hash;     /* the robot the linked model was exported for
+                                (NODE_IDENTITY.RobotHash), 0 unknown */
 } ss_app_config_t;
 
 /* Event counters since boot (sent modulo 256 in NODE_COUNTERS). */
@@ -133,15 +148,15 @@ typedef struct {
     uint32_t next_heartbeat_us;
 
     uint8_t tx_counter[SS_APP_N_TX]; /* alive counters: estimate, prediction, timing, status,
-                                        counters, bias, rx */
+                                        counters, bias, rx, identity */
     ss_app_counters_t counters;
     uint32_t rx_lost; /* the port's receive losses since boot (NODE_RX.RxLost) */
     uint8_t state;
 } ss_app_t;
 
 /* Defaults: debounce 5 ms, stuck timeout 2 s, heartbeat 100 ms, boot id 0, default command
- * phi 1.9 rad / leg length 1.0 m, L = 1.0 m, timing bias 0 and learning; send must still be
- * set. */
+ * phi 1.9 rad / leg length 1.0 m, L = 1.0 m, timing bias 0 and learning, robot hash 0
+ * (unknown); send must still be set. */
 void ss_app_config_defaults(ss_app_config_t *cfg);
 
 /* true: ready. false: the config is bad (NULL send, zero heartbeat period, stuck timeout > 2^30,

@@ -6,8 +6,14 @@
 #include "slipsense.h"
 #include "ss_crc8.h"
 
-enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_RX, TX_N };
+enum {
+    TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_RX, TX_IDENTITY,
+    TX_N
+};
 _Static_assert(TX_N == SS_APP_N_TX, "one alive counter per sent frame");
+_Static_assert(SS_FW_VERSION_MAJOR <= 255 && SS_FW_VERSION_MINOR <= 255 &&
+                   SS_FW_VERSION_PATCH <= 255,
+               "NODE_IDENTITY has 8 bits per version part");
 
 #define COUNTER_MASK 0x0Fu      /* 4-bit alive counters */
 #define COUNTER_MAX_ADVANCE 8u  /* a LEG_COMMAND counter 1..8 ahead is new; 0 or behind is stale */
@@ -423,6 +429,17 @@ static void send_heartbeat(ss_app_t *app)
     };
     (void)slipsense_node_rx_pack(data, &rx, sizeof data);
     send(app, SLIPSENSE_NODE_RX_FRAME_ID, data, SLIPSENSE_NODE_RX_LENGTH);
+
+    struct slipsense_node_identity_t id = {
+        .model_id = st.model_id,
+        .robot_hash = app->cfg.robot_hash,
+        .fw_major = SS_FW_VERSION_MAJOR,
+        .fw_minor = SS_FW_VERSION_MINOR,
+        .fw_patch = SS_FW_VERSION_PATCH,
+        .counter = next_counter(app, TX_IDENTITY),
+    };
+    (void)slipsense_node_identity_pack(data, &id, sizeof data);
+    send(app, SLIPSENSE_NODE_IDENTITY_FRAME_ID, data, SLIPSENSE_NODE_IDENTITY_LENGTH);
 }
 
 void ss_app_set_rx_lost(ss_app_t *app, uint32_t lost)

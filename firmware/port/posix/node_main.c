@@ -284,6 +284,9 @@ int main(int argc, char **argv) {
     }
     cfg.timing_bias_us = (int32_t)o.timing_bias_us;
     cfg.timing_bias_frozen = o.timing_bias_frozen;
+#ifdef SS_MODEL_DEFAULT_ROBOT_HASH
+    cfg.robot_hash = SS_MODEL_DEFAULT_ROBOT_HASH;
+#endif
     static ss_app_t app;
     if (!ss_app_init(&app, &ss_model_default, &cfg)) {
         if (app.init_status == SS_APP_ERR_CONFIG) {
@@ -298,9 +301,12 @@ int main(int argc, char **argv) {
     /* In lockstep the clock starts at 0 and only stimulus frames move it. */
     uint32_t clock_us = o.lockstep ? 0u : monotonic_us();
     if (!o.quiet) {
-        printf("slipsense_node: ready on %s, %s clock, boot id %u, model id 0x%04x\n", bus.name,
-               o.lockstep ? "lockstep" : "real-time", (unsigned)cfg.boot_id,
-               (unsigned)ss_model_default.model_id);
+        printf("slipsense_node: ready on %s, %s clock, boot id %u, model id 0x%04x, robot hash "
+               "0x%04x, firmware %u.%u.%u\n",
+               bus.name, o.lockstep ? "lockstep" : "real-time", (unsigned)cfg.boot_id,
+               (unsigned)ss_model_default.model_id, (unsigned)cfg.robot_hash,
+               (unsigned)SS_FW_VERSION_MAJOR, (unsigned)SS_FW_VERSION_MINOR,
+               (unsigned)SS_FW_VERSION_PATCH);
         fflush(stdout);
     }
 

@@ -157,6 +157,9 @@ int main(void)
     if (cfg.default_leg_length_raw > cfg.leg_length_max_raw) {
         cfg.default_leg_length_raw = cfg.leg_length_max_raw;
     }
+#ifdef SS_MODEL_DEFAULT_ROBOT_HASH
+    cfg.robot_hash = SS_MODEL_DEFAULT_ROBOT_HASH;
+#endif
     bool app_ok = ss_app_init(&g_app, &ss_model_default, &cfg);
 
     uint32_t can_status = ss_bxcan_init(&g_can, SS_CAN1, clk.pclk1_hz, SS_BOARD_CAN_BITRATE,
