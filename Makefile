@@ -1,7 +1,7 @@
 # slipsense: every user-facing job is a target here. Each target does its own set-up.
 #   make demo      the SIL demo on the default virtual bus with the committed model
 #   make test      every test: C unit tests (ctest) and pytest
-#   make firmware  the flash-ready STM32F405 image in build/firmware/
+#   make firmware  the flash-ready STM32F405 image in build/firmware/ (MODEL=DIR: your model's)
 #   make fuzz      each libFuzzer harness for FUZZ_SECONDS (default 60) seconds
 SHELL := /bin/bash
 MAKEFLAGS += --no-print-directory
@@ -19,23 +19,42 @@ help:
 setup:
 	@scripts/setup.sh
 
+# MODEL=DIR (a folder from `slipsense build-model --out DIR`) builds the node, ss_infer and the
+# flash image with that model, into DIR/build/host and DIR/build/firmware; without it, the
+# committed default and everything else (tests, tools) into build/.
+MODEL ?=
+ifeq ($(strip $(MODEL)),)
+HOST_BUILD := build/host
+FW_BUILD   := build/firmware
+HOST_TARGETS :=
+FW_TARGETS :=
+else
+MODEL_DIR  := $(abspath $(MODEL))
+HOST_BUILD := $(MODEL_DIR)/build/host
+FW_BUILD   := $(MODEL_DIR)/build/firmware
+HOST_TARGETS := --target slipsense_node ss_infer
+FW_TARGETS := --target slipsense slipsense_size
+endif
+
 # Host build of the firmware core (tests run under ASan/UBSan) plus the POSIX SIL node.
 firmware-host: setup
-	@cmake -S firmware -B build/host -DCMAKE_BUILD_TYPE=Debug -DSLIPSENSE_SANITIZE=ON \
-	  -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
-	@cmake --build build/host -j $(JOBS)
+	@cmake -S firmware -B $(HOST_BUILD) -DCMAKE_BUILD_TYPE=Debug -DSLIPSENSE_SANITIZE=ON \
+	  -DSLIPSENSE_MODEL_DIR=$(MODEL_DIR) -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
+	@cmake --build $(HOST_BUILD) -j $(JOBS) $(HOST_TARGETS)
 
-# Cross build for the STM32F405: build/firmware/slipsense.{elf,bin,hex,map} and a size report.
+# Cross build for the STM32F405: build/firmware/slipsense.{elf,bin,hex,map} and a size report
+# (naming the linked model and its robot).
 firmware: setup
-	@cmake -S firmware -B build/firmware -DCMAKE_TOOLCHAIN_FILE=$(abspath $(ARM_TOOLCHAIN)) \
-	  -DCMAKE_BUILD_TYPE=MinSizeRel -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
-	@cmake --build build/firmware -j $(JOBS)
+	@cmake -S firmware -B $(FW_BUILD) -DCMAKE_TOOLCHAIN_FILE=$(abspath $(ARM_TOOLCHAIN)) \
+	  -DCMAKE_BUILD_TYPE=MinSizeRel -DSLIPSENSE_MODEL_DIR=$(MODEL_DIR) \
+	  -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
+	@cmake --build $(FW_BUILD) -j $(JOBS) $(FW_TARGETS)
 
 # Flash a real board over SWD (ST-LINK); cannot run on machines without a probe.
 flash: firmware
-	@if command -v st-flash >/dev/null; then st-flash --reset write build/firmware/slipsense.bin 0x08000000; \
+	@if command -v st-flash >/dev/null; then st-flash --reset write $(FW_BUILD)/slipsense.bin 0x08000000; \
 	elif command -v openocd >/dev/null; then openocd -f interface/stlink.cfg -f target/stm32f4x.cfg \
-	  -c "program build/firmware/slipsense.elf verify reset exit"; \
+	  -c "program $(FW_BUILD)/slipsense.elf verify reset exit"; \
 	else echo "flash: install stlink-tools or openocd (see docs/firmware.md)"; exit 1; fi
 
 test-c: firmware-host

@@ -64,11 +64,55 @@ if(SLIPSENSE_MLP_PORTABLE)
   target_compile_definitions(ss_core PUBLIC SS_MLP_PORTABLE=1)
 endif()
 
-# The network the image runs (a deterministic test network until the exporter replaces it).
+# The committed default network (models/model_default.c): what the tests, the golden runners
+# and the benchmarks check.
 add_library(ss_model_default STATIC ${CMAKE_CURRENT_SOURCE_DIR}/models/model_default.c)
 target_include_directories(ss_model_default PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/models)
 target_link_libraries(ss_model_default PUBLIC ss_core)
 target_compile_options(ss_model_default PRIVATE ${SS_WARNINGS})
+
+# The network the node, ss_infer and the flash image run: the committed default, or the one
+# exported into SLIPSENSE_MODEL_DIR (`make firmware MODEL=DIR`; the folder holds one
+# model_NAME.c/.h, `slipsense build-model --out DIR` writes them). ss_linked_model.h names it.
+set(SLIPSENSE_MODEL_DIR "" CACHE PATH "folder of the exported model to link (empty: models/model_default)")
+if(SLIPSENSE_MODEL_DIR)
+  file(GLOB SS_LINKED_SOURCES "${SLIPSENSE_MODEL_DIR}/model_*.c")
+  list(LENGTH SS_LINKED_SOURCES ss_n_models)
+  if(NOT ss_n_models EQUAL 1)
+    message(FATAL_ERROR "SLIPSENSE_MODEL_DIR=${SLIPSENSE_MODEL_DIR} holds ${ss_n_models} "
+      "model_NAME.c files, not one: give the folder `slipsense build-model --out DIR` wrote")
+  endif()
+  get_filename_component(ss_stem ${SS_LINKED_SOURCES} NAME_WE)
+  string(REGEX REPLACE "^model_" "" SS_LINKED_NAME ${ss_stem})
+  if(SS_LINKED_NAME STREQUAL "default")
+    message(FATAL_ERROR "${SS_LINKED_SOURCES}: 'default' is the committed model's name; "
+      "export the model with another --name")
+  endif()
+  add_library(ss_linked_model STATIC ${SS_LINKED_SOURCES})
+  target_include_directories(ss_linked_model PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/core/include
+    ${CMAKE_CURRENT_SOURCE_DIR}/gen)
+  target_compile_options(ss_linked_model PRIVATE ${SS_WARNINGS})
+  set(SS_LINKED_MODEL_LIB ss_linked_model)  # the node, the image and ss_infer link it
+  set(SS_LINKED_HEADER_DIR ${SLIPSENSE_MODEL_DIR})
+else()
+  set(SS_LINKED_NAME default)
+  set(SS_LINKED_MODEL_LIB ss_model_default)  # ss_core_test (ss_infer) holds it already
+  set(SS_LINKED_HEADER_DIR ${CMAKE_CURRENT_SOURCE_DIR}/models)
+endif()
+set(SS_LINKED_HEADER ${SS_LINKED_HEADER_DIR}/model_${SS_LINKED_NAME}.h)
+string(TOUPPER ${SS_LINKED_NAME} SS_LINKED_UP)
+configure_file(cmake/ss_linked_model.h.in ${CMAKE_BINARY_DIR}/linked/ss_linked_model.h @ONLY)
+# ss_linked_model.h and the model header it includes
+add_library(ss_linked_model_h INTERFACE)
+target_include_directories(ss_linked_model_h INTERFACE ${CMAKE_BINARY_DIR}/linked
+  ${SS_LINKED_HEADER_DIR})
+# For the size report: "model 0xID, robot 0xHASH (L = ..., ...)", read from the model header.
+file(STRINGS ${SS_LINKED_HEADER} ss_id_line REGEX "_ID 0x[0-9A-F]+u")
+file(STRINGS ${SS_LINKED_HEADER} ss_robot_line REGEX "_ROBOT_HASH 0x")
+string(REGEX MATCH "0x[0-9A-F]+" ss_model_id "${ss_id_line}")
+string(REGEX REPLACE ".*_ROBOT_HASH (0x[0-9A-F]+)u /\\* [^:]*: (.*) \\*/.*" "\\1 (\\2)" ss_robot "${ss_robot_line}")
+set(SS_LINKED_DESCRIPTION "model ${SS_LINKED_NAME} ${ss_model_id}, robot ${ss_robot}")
+message(STATUS "linked ${SS_LINKED_DESCRIPTION}")
 
 if(CMAKE_CROSSCOMPILING)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/port/stm32f4/CMakeLists.txt)

@@ -1,5 +1,5 @@
-/* ss_infer: run the firmware's fixed-point inference (ss_mlp_infer with the linked
- * ss_model_default) on raw input vectors, or with --self-calibrate the node's whole stride path
+/* ss_infer: run the firmware's fixed-point inference (ss_mlp_infer with the linked model,
+ * ss_linked_model.h) on raw input vectors, or with --self-calibrate the node's whole stride path
  * (ss_selfcal_estimate, then ss_selfcal_observe) on runs of strides. The firmware backend of `slipsense estimate` and the
  * reference side of the bit-exact tests. */
 #include <errno.h>
@@ -8,7 +8,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "model_default.h"
+#include "ss_linked_model.h"
 #include "ss_mlp.h"
 #include "ss_selfcal.h"
 
@@ -107,7 +107,7 @@ static int parse_line(char *line, unsigned long lineno, bool with_run, long long
 
 int main(int argc, char **argv)
 {
-    const ss_model_t *model = &ss_model_default;
+    const ss_model_t *model = &SS_LINKED_MODEL;
     bool self_calibrate = false;
     for (int i = 1; i < argc; i++) {
         if (strcmp(argv[i], "--help") == 0 || strcmp(argv[i], "-h") == 0) {

@@ -12,7 +12,8 @@ target_link_libraries(ss_posix_bus PUBLIC ss_core)
 target_compile_options(ss_posix_bus PRIVATE ${SS_WARNINGS})
 
 add_executable(slipsense_node node_main.c)
-target_link_libraries(slipsense_node PRIVATE ss_posix_bus ss_model_default ss_core m)
+target_link_libraries(slipsense_node PRIVATE ss_posix_bus ss_linked_model_h ${SS_LINKED_MODEL_LIB}
+  ss_core m)
 target_compile_options(slipsense_node PRIVATE ${SS_WARNINGS})
 set_target_properties(slipsense_node PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 

@@ -23,18 +23,14 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "model_default.h"
+#include "ss_linked_model.h"
 #include "slipsense.h"
 #include "ss_app.h"
 #include "ss_posix_bus.h"
 
-/* The robot's free leg length L: the longest leg command accepted. The exporter writes it into
- * the model header; without it (the test network) the application's default is kept. */
-#ifdef SS_MODEL_DEFAULT_LEG_LENGTH_M
-#define SS_NODE_LEG_LENGTH_M (SS_MODEL_DEFAULT_LEG_LENGTH_M)
-#else
-#define SS_NODE_LEG_LENGTH_M (-1.0)
-#endif
+/* The robot's free leg length L (the exporter writes it into the model header): the longest leg
+ * command accepted. */
+#define SS_NODE_LEG_LENGTH_M (SS_LINKED_MODEL_LEG_LENGTH_M)
 
 static volatile sig_atomic_t g_stop = 0;
 
@@ -59,7 +55,7 @@ static void usage(FILE *out) {
             "                      [--heartbeat-us US] [--leg-length-m L] [--timing-bias-us US]\n"
             "                      [--timing-bias-frozen] [--quiet] [--help]\n"
             "\n"
-            "The slipsense firmware (core, application, the linked ss_model_default network) as a\n"
+            "The slipsense firmware (core, application, the linked network: ss_linked_model.h) as a\n"
             "host process on a CAN bus, for software-in-the-loop runs. Runs until SIGINT/SIGTERM/SIGHUP.\n"
             "\n"
             "  --bus SPEC            socketcan:IFACE (vcan0, can0), udp_multicast (python-can's\n"
@@ -284,11 +280,9 @@ int main(int argc, char **argv) {
     }
     cfg.timing_bias_us = (int32_t)o.timing_bias_us;
     cfg.timing_bias_frozen = o.timing_bias_frozen;
-#ifdef SS_MODEL_DEFAULT_ROBOT_HASH
-    cfg.robot_hash = SS_MODEL_DEFAULT_ROBOT_HASH;
-#endif
+    cfg.robot_hash = SS_LINKED_MODEL_ROBOT_HASH;
     static ss_app_t app;
-    if (!ss_app_init(&app, &ss_model_default, &cfg)) {
+    if (!ss_app_init(&app, &SS_LINKED_MODEL, &cfg)) {
         if (app.init_status == SS_APP_ERR_CONFIG) {
             fprintf(stderr, "slipsense_node: error: the application refused its configuration\n");
             bus.ops->close(&bus);
@@ -304,7 +298,7 @@ int main(int argc, char **argv) {
         printf("slipsense_node: ready on %s, %s clock, boot id %u, model id 0x%04x, robot hash "
                "0x%04x, firmware %u.%u.%u\n",
                bus.name, o.lockstep ? "lockstep" : "real-time", (unsigned)cfg.boot_id,
-               (unsigned)ss_model_default.model_id, (unsigned)cfg.robot_hash,
+               (unsigned)SS_LINKED_MODEL.model_id, (unsigned)cfg.robot_hash,
                (unsigned)SS_FW_VERSION_MAJOR, (unsigned)SS_FW_VERSION_MINOR,
                (unsigned)SS_FW_VERSION_PATCH);
         fflush(stdout);

@@ -32,12 +32,13 @@ function(ss_image target)
 endfunction()
 
 add_executable(slipsense main.c)
-target_link_libraries(slipsense PRIVATE ss_port_rt ss_port_drivers ss_core ss_model_default
-  ss_port_link)
+target_link_libraries(slipsense PRIVATE ss_port_rt ss_port_drivers ss_linked_model_h
+  ${SS_LINKED_MODEL_LIB} ss_core ss_port_link)
 target_compile_options(slipsense PRIVATE ${SS_WARNINGS})
-ss_image(slipsense -DFLASH_BUDGET=131072 -DRAM_BUDGET=16384)
+ss_image(slipsense -DFLASH_BUDGET=131072 -DRAM_BUDGET=16384 "-DMODEL=${SS_LINKED_DESCRIPTION}")
 # The flash image's report on every build, also when nothing had to be relinked.
 add_custom_target(slipsense_size ALL
   COMMAND ${CMAKE_COMMAND} -DELF=$<TARGET_FILE:slipsense> -DSIZE=${CMAKE_SIZE}
-          -DFLASH_BUDGET=131072 -DRAM_BUDGET=16384 -P ${SS_PORT_DIR}/size_report.cmake
+          -DFLASH_BUDGET=131072 -DRAM_BUDGET=16384 "-DMODEL=${SS_LINKED_DESCRIPTION}"
+          -P ${SS_PORT_DIR}/size_report.cmake
   DEPENDS slipsense VERBATIM)

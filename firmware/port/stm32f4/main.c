@@ -14,7 +14,7 @@
 #include "clock.h"
 #include "fault.h"
 #include "iwdg.h"
-#include "model_default.h"
+#include "ss_linked_model.h"
 #include "semihost.h"
 #include "slipsense.h"
 #include "ss_app.h"
@@ -153,14 +153,12 @@ int main(void)
     cfg.send_ctx = &g_can;
     cfg.boot_id = draw_boot_id();
     /* the robot the linked model was exported for: its leg is the longest command accepted */
-    cfg.leg_length_max_raw = (uint16_t)(SS_MODEL_DEFAULT_LEG_LENGTH_M * 1e4 + 0.5);
+    cfg.leg_length_max_raw = (uint16_t)(SS_LINKED_MODEL_LEG_LENGTH_M * 1e4 + 0.5);
     if (cfg.default_leg_length_raw > cfg.leg_length_max_raw) {
         cfg.default_leg_length_raw = cfg.leg_length_max_raw;
     }
-#ifdef SS_MODEL_DEFAULT_ROBOT_HASH
-    cfg.robot_hash = SS_MODEL_DEFAULT_ROBOT_HASH;
-#endif
-    bool app_ok = ss_app_init(&g_app, &ss_model_default, &cfg);
+    cfg.robot_hash = SS_LINKED_MODEL_ROBOT_HASH;
+    bool app_ok = ss_app_init(&g_app, &SS_LINKED_MODEL, &cfg);
 
     uint32_t can_status = ss_bxcan_init(&g_can, SS_CAN1, clk.pclk1_hz, SS_BOARD_CAN_BITRATE,
                                         rx_ids, sizeof rx_ids / sizeof rx_ids[0],

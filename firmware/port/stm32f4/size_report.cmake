@@ -1,6 +1,7 @@
 # Size report of an STM32F405 image: flash = everything loaded into flash (vectors, text, rodata,
 # exidx, the .data initialisers); static RAM = .data + .bss + .noinit + the reserved stack.
-# cmake -DELF=x.elf -DSIZE=arm-none-eabi-size [-DFLASH_BUDGET=n -DRAM_BUDGET=n] -P size_report.cmake
+# cmake -DELF=x.elf -DSIZE=arm-none-eabi-size [-DFLASH_BUDGET=n -DRAM_BUDGET=n] [-DMODEL=text]
+#   -P size_report.cmake
 execute_process(COMMAND ${SIZE} -A -d ${ELF} OUTPUT_VARIABLE out RESULT_VARIABLE rc)
 if(NOT rc EQUAL 0)
   message(FATAL_ERROR "size report: ${SIZE} failed on ${ELF}")
@@ -26,6 +27,9 @@ foreach(line IN LISTS lines)
 endforeach()
 get_filename_component(name ${ELF} NAME)
 set(msg "size ${name}: flash ${flash} B, static RAM ${ram} B (incl. ${stack} B stack)")
+if(DEFINED MODEL)
+  string(APPEND msg "; ${MODEL}")
+endif()
 if(DEFINED FLASH_BUDGET)
   string(APPEND msg "; budget flash ${FLASH_BUDGET} B, RAM ${RAM_BUDGET} B")
 endif()
