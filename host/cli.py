@@ -21,6 +21,7 @@ from slipsense.outputs import OutputError
 COMMAND_MODULES = (
     "slipsense.hil_sim.slip.cli",
     "slipsense.model_export.cli",
+    "slipsense.model_export.buildmodel",
     "slipsense.host.logger.cli",
     "slipsense.hil_sim.sil.cli",
 )

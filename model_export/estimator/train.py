@@ -134,7 +134,12 @@ def fit(
         perm = torch.randperm(len(xt), generator=gen)
         for i in range(0, len(xt), config.batch_size):
             if config.schedule == "cosine":
-                c = 0.5 * (1.0 + math.cos(math.pi * step / total_steps))
+                # under a wall-clock cap the rate reaches min_lr by the cap, not only by the
+                # last epoch (a cut-off cosine would stop at a high rate)
+                frac = step / total_steps
+                if config.max_seconds is not None:
+                    frac = max(frac, (time.perf_counter() - start) / config.max_seconds)
+                c = 0.5 * (1.0 + math.cos(math.pi * min(frac, 1.0)))
                 for group in opt.param_groups:
                     group["lr"] = config.min_lr + (config.lr - config.min_lr) * c
             step += 1
@@ -369,12 +374,30 @@ def train_check(
     log: Callable[[str], None] = print,
     role: str = "consistency",
 ) -> Path:
-    """Train one of a model's small networks on ds (its runner split) and attach it to the card.
+    """Train one of a model's small networks on ds (its runner split) and attach it to the card
+    (fit_check, then card.attach_check). Returns the card path."""
+    net, entry, summary = fit_check(ds, check, config, typical, progress, log, role)
+    path = card_mod.attach_check(card_path, net, entry, key=role)
+    log(f"{'train-selfcal' if role == 'self_calibration' else 'train-check'}: {summary} -> {path}")
+    return path
+
+
+def fit_check(
+    ds: Dataset,
+    check: CheckConfig,
+    config: TrainConfig,
+    typical: SensorSpec,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+    role: str = "consistency",
+) -> tuple[Any, dict[str, Any], str]:
+    """Train one of a model's small networks on ds (its runner split): (network, card entry,
+    one-line summary). It needs nothing of the model's own network, so it can train beside it.
 
     role "consistency": the consistency check (NAME_check.npz, the card's "consistency" entry,
     with its limit). role "self_calibration": the bias network of the self-calibration
     (NAME_selfcal.npz, the "self_calibration" entry, with the filter's window, clip and noise);
-    its target must be timing_bias. Returns the card path."""
+    its target must be timing_bias."""
     from slipsense.model_export.estimator.dataset import SensorSpec
     from slipsense.model_export.estimator.features import (
         HISTORY_INPUTS,
@@ -444,6 +467,4 @@ def train_check(
         "training": dict(asdict(cfg), epochs=res.epochs, seconds=round(res.seconds, 1)),
         "metrics": metrics,
     })
-    path = card_mod.attach_check(card_path, res.net, entry, key=role)
-    log(f"{tag}: {summary} -> {path}")
-    return path
+    return res.net, entry, summary
