@@ -42,6 +42,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
                    help="scenario TOML (default: hil_sim/sil/scenarios/default.toml, the paper's "
                    "test point x' = 1.6, y = 1.3, 100 strides); docs/sil.md lists every key")
+    p.add_argument("--robot", type=Path, default=None, metavar="FILE",
+                   help="robot file (docs/robot.md) or a shipped robot's name: its [robot] "
+                   "replaces the scenario's, and its [sensor], if it has one, the scenario's "
+                   "switch (default: the scenario's robot, or --model's robot)")
+    p.add_argument("--model", default=None, metavar="MODEL",
+                   help="the model the node must run: a model folder (`slipsense build-model "
+                   "--out DIR`), a card or a committed name. The node is then DIR/build/host/"
+                   "slipsense_node (`make firmware-host MODEL=DIR` builds it) and, without "
+                   "--robot, the robot is the model's. A node that runs another model, or a "
+                   "model made for another robot than the run's, is refused (exit 2)")
     p.add_argument("--strides", type=int, default=None, metavar="N",
                    help="override the scenario's stride count")
     p.add_argument("--mode", choices=("estimate", "truth"), default=None,
@@ -82,14 +92,45 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _scenario(args: argparse.Namespace):
+    """The scenario with the command line's changes, and what it needs of the node."""
     from dataclasses import replace
 
+    from slipsense.hil_sim.sil.identity import Wanted, model_node
     from slipsense.hil_sim.sil.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+    from slipsense.hil_sim.slip.robotfile import load_robot
 
     try:
         scn = load_scenario(args.scenario or DEFAULT_SCENARIO)
+        rf = load_robot(args.robot) if args.robot is not None else None
     except ScenarioError as exc:
         raise CliError(str(exc)) from None
+    label = f"scenario {scn.name}"
+    if rf is not None:
+        scn = replace(scn, robot=rf.robot, sensor=rf.sensor or scn.sensor)
+        label = f"robot file {args.robot}"
+    wanted = Wanted(robot=scn.robot, robot_label=label, known_robots=_known_robots())
+    if args.model is not None:
+        from slipsense.model_export.estimator.card import ModelError, load_model
+        from slipsense.model_export.estimator.robot import robot_of
+        from slipsense.model_export.fixedpoint.quantize import QuantizeError, quantize_loaded
+        from slipsense.model_export.fixedpoint.quantize import Robot as ExportRobot
+
+        try:
+            model = load_model(args.model)
+            made_for = robot_of(model.card)
+            if rf is None:
+                scn = replace(scn, robot=made_for.robot)
+                label = f"model {model.name}'s"
+            q = quantize_loaded(model, ExportRobot(scn.robot.leg_length_m, scn.robot.gravity))
+        except (ModelError, QuantizeError) as exc:
+            raise CliError(f"--model {args.model}: {exc}") from None
+        node, hint = model_node(model.card_path)
+        if args.node is None and node is not None:
+            args.node = node
+        wanted = Wanted(robot=scn.robot, robot_label=label, model_id=q.model_id,
+                        model_label=f"--model {args.model}", build_hint=hint,
+                        known_robots=((made_for.robot.robot_hash(), made_for.robot.describe()),
+                                      *wanted.known_robots))
     if args.strides is not None:
         if args.strides < 2:
             raise CliError(f"--strides must be >= 2, got {args.strides}")
@@ -98,7 +139,21 @@ def _scenario(args: argparse.Namespace):
         scn = replace(scn, mode=args.mode)
     if args.clock is not None:
         scn = replace(scn, clock_mode=args.clock)
-    return scn
+    return scn, replace(wanted, robot=scn.robot)
+
+
+def _known_robots() -> tuple[tuple[int, str], ...]:
+    """The shipped robots, by hash, so a mismatch can name the node's robot."""
+    from slipsense.hil_sim.slip.robotfile import ROBOT_DIR, RobotFileError, load_robot
+
+    known = []
+    for path in sorted(ROBOT_DIR.glob("*.toml")):
+        try:
+            r = load_robot(path).robot
+        except RobotFileError:
+            continue
+        known.append((r.robot_hash(), f"the shipped robot {path.stem}: {r.describe()}"))
+    return tuple(known)
 
 
 def _report(args: argparse.Namespace, run: SilRun, name: str, node: NodeProcess | None,
@@ -134,12 +189,13 @@ def _sil(args: argparse.Namespace) -> int:
 
     import can
 
+    from slipsense.hil_sim.sil import identity
     from slipsense.hil_sim.sil.node import NodeProcess, NodeStartError
     from slipsense.hil_sim.sil.recorder import BusRecorder
     from slipsense.hil_sim.sil.robot import SilRobot
     from slipsense.host.protocol import bus as host_bus
 
-    scn = _scenario(args)
+    scn, wanted = _scenario(args)
     if args.plot is not None and args.record is None:
         raise CliError("--plot needs --record FILE (the figure is drawn from the recording)")
     from slipsense.outputs import is_stdout
@@ -177,8 +233,12 @@ def _sil(args: argparse.Namespace) -> int:
                 rec = stack.enter_context(BusRecorder(spec, args.record, sim_time=sim_time))
             if not args.no_node:
                 node = NodeProcess(spec, lockstep=scn.clock_mode == "lockstep",
-                                   binary=args.node, boot_id=args.boot_id)
+                                   binary=args.node, boot_id=args.boot_id,
+                                   missing_hint=wanted.build_hint)
                 stack.enter_context(node)
+                said = identity.from_ready_line(node.ready_line)
+                if said is not None:
+                    identity.check(wanted, *said)
             can_bus = stack.enter_context(host_bus.open_bus(spec))
             try:
                 robot = SilRobot(scn, can_bus, bus_name=spec)
@@ -186,10 +246,19 @@ def _sil(args: argparse.Namespace) -> int:
                 raise CliError(f"scenario {scn.name}: {exc}") from None
             run = robot.run(progress=not args.quiet)
             robot_dropped = host_bus.kernel_drops(can_bus)
+    except identity.NodeMismatch as exc:
+        raise CliError(f"refused: {exc}") from None
     except (NodeStartError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     except (OSError, ValueError, can.CanError) as exc:
         raise CliError(f"--bus {spec}: {exc}") from None
+    if args.no_node and run.watch.identity is not None:  # a node started elsewhere
+        try:
+            identity.check(wanted, *run.watch.identity[:2])
+        except identity.NodeMismatch as exc:
+            if rec is not None:
+                print(f"recording: {rec.publish()}", file=args.text_out)
+            raise CliError(f"refused: {exc}") from None
     try:
         summary = _report(args, run, scn.name, node, rec, robot_dropped)
     finally:  # the recording replaces an earlier one only now, complete, whatever happened

@@ -27,8 +27,9 @@ class NodeProcess:
 
     def __init__(self, bus: str, *, lockstep: bool, binary: Path | None = None,
                  boot_id: int | None = None, extra: tuple[str, ...] = (),
-                 start_timeout_s: float = 5.0) -> None:
+                 start_timeout_s: float = 5.0, missing_hint: str = "make firmware-host") -> None:
         self.binary = Path(binary) if binary is not None else NODE_BINARY
+        self.missing_hint = missing_hint
         self.args = [str(self.binary), "--bus", bus]
         if lockstep:
             self.args.append("--lockstep")
@@ -42,7 +43,7 @@ class NodeProcess:
 
     def start(self) -> NodeProcess:
         if not os.access(self.binary, os.X_OK):
-            raise NodeStartError(f"{self.binary}: SIL node not built (run `make firmware-host`)")
+            raise NodeStartError(f"{self.binary}: SIL node not built (run `{self.missing_hint}`)")
         self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True, bufsize=1)
         assert self.proc.stdout is not None
