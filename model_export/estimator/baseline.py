@@ -125,8 +125,11 @@ def _initial_guess(params, X: np.ndarray, n_grid: int = 13) -> np.ndarray:
     return np.column_stack([cand[np.argmin(err, axis=1)], y0])
 
 
-# Restart grid (apex states) for rows whose first solve does not converge.
-_RETRY_GRID = (np.linspace(0.5, 2.8, 6), np.linspace(1.0, 3.0, 5))  # holds dataset.RANGES
+# Restart grid (apex states) for rows whose first solve does not converge; LM restarts from the
+# _N_RESTARTS best grid points of each such row, and the row keeps its best solve. One start is
+# not enough on stiff or soft legs, where the cost has several basins inside the state range.
+_RETRY_GRID = (np.linspace(0.3, 3.4, 16), np.linspace(0.9, 4.0, 14))  # beyond dataset.RANGES
+_N_RESTARTS = 6
 
 
 def _solve(
@@ -135,7 +138,7 @@ def _solve(
     meas: np.ndarray,
     u0: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """LM from u0; rows that do not converge restart from the best point of _RETRY_GRID.
+    """LM from u0; rows that do not converge restart from the best points of _RETRY_GRID.
 
     make_durations(X_rows) returns the forward map u -> predicted durations for those rows."""
     u, res, it = levenberg_marquardt(lambda v: make_durations(X)(v) - meas, u0)
@@ -147,9 +150,16 @@ def _solve(
         rep = np.repeat(bad, k)
         r = make_durations(X[rep])(np.tile(cand, (len(bad), 1))) - meas[rep]
         cost = np.sum(r * r, axis=1).reshape(len(bad), k)
-        start = cand[np.argmin(np.where(np.isfinite(cost), cost, np.inf), axis=1)]
-        F_bad = make_durations(X[bad])
-        u2, res2, it2 = levenberg_marquardt(lambda v: F_bad(v) - meas[bad], start)
+        best = np.argsort(np.where(np.isfinite(cost), cost, np.inf), axis=1)[:, :_N_RESTARTS]
+        starts = cand[best].reshape(-1, 2)  # (len(bad) * n, 2), row-major per bad row
+        n = best.shape[1]
+        rows = np.repeat(bad, n)
+        F_bad = make_durations(X[rows])
+        u2, res2, it2 = levenberg_marquardt(lambda v: F_bad(v) - meas[rows], starts)
+        res2 = np.where(np.isfinite(res2), res2, np.inf).reshape(len(bad), n)
+        pick = np.argmin(res2, axis=1)
+        u2 = u2.reshape(len(bad), n, 2)[np.arange(len(bad)), pick]
+        res2 = res2[np.arange(len(bad)), pick]
         better = res2 < res[bad]
         u[bad[better]], res[bad[better]] = u2[better], res2[better]
         it += it2

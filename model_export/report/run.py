@@ -44,6 +44,7 @@ def make_context(
     from slipsense.hil_sim.slip.sensor import SensorModel
     from slipsense.model_export.estimator.card import ModelError, load_model
     from slipsense.model_export.estimator.dataset import RANGES, TYPICAL_SENSOR
+    from slipsense.model_export.estimator.robot import robot_of, typical_of
     from slipsense.model_export.report import wide
 
     wide_model = wide.card_path() if wide_model is None else wide_model
@@ -55,15 +56,36 @@ def make_context(
     card = getattr(models["history"], "card", {})
     params = SlipParams(**card["params"]) if card.get("params") else SlipParams()
     state = card.get("ranges", RANGES)["state"]
-    t = TYPICAL_SENSOR
+    t = typical_of(robot_of(card)) if card else TYPICAL_SENSOR
     typical = SensorModel(t.noise_std, t.bias_td, t.bias_lo, t.quantum, seed=seed)
     if isinstance(wide_model, str | Path):
         if not Path(wide_model).is_file():
             raise ModelError(f"{wide_model}: model card not found (make it with "
                              "`python -m slipsense.model_export.report.wide`)")
         wide_model = load_model(wide_model)
+    if card:  # every model is run under the history model's physics: they must share it
+        _same_robot(card, {"--four-model": models["four_input"], "--wide-model": wide_model})
     return Context(params, models, names, state, typical, Path(out) / "figures", quick, seed,
                    wide_model)
+
+
+def _same_robot(card: dict, others: dict) -> None:
+    """ModelError when another model was made for another robot than the history model."""
+    from slipsense.model_export.estimator.card import ModelError
+    from slipsense.model_export.estimator.robot import robot_of, same_physics
+
+    mine = robot_of(card).robot
+    for option, model in others.items():
+        other_card = getattr(model, "card", None)
+        if other_card is None:
+            continue
+        theirs = robot_of(other_card).robot
+        if not same_physics(mine, theirs):
+            raise ModelError(
+                f"{option} {other_card['name']!r} was made for another robot ({theirs.describe()}) "
+                f"than --model {card['name']!r} ({mine.describe()}); the report runs every model "
+                f"under --model's physics: give models of one robot ({option} MODEL, made with "
+                "`slipsense build-model` or `slipsense train` on that robot's dataset)")
 
 
 def run_report(ctx: Context, results_md: Path | None, command: str,

@@ -71,13 +71,14 @@ def test_short_run_records_plots_and_writes_json(tmp_path: Path):
 def test_a_run_the_estimator_did_not_steer_exits_1(tmp_path: Path):
     if not NODE_BINARY.is_file():
         pytest.fail(f"{NODE_BINARY} is missing: run `make firmware-host` first")
-    # the robot's leg (1.2 m) is longer than the node's model allows (1.0 m): every command is
-    # refused, and the loop runs on fallbacks while the estimates still come
-    scn = tmp_path / "long_leg.toml"
-    scn.write_text('based_on = "default"\nname = "long_leg"\n[robot]\nleg_length_m = 1.2\n')
+    # the node is told its leg is 0.5 m although its model's robot (and this run's) has 1.0 m:
+    # every command is refused, and the loop runs on fallbacks while the estimates still come
+    node = tmp_path / "short_leg_node"
+    node.write_text(f'#!/bin/sh\nexec "{NODE_BINARY}" "$@" --leg-length-m 0.5\n')
+    node.chmod(0o755)
     spec = f"udp_multicast:[{GROUP}]:{random.randint(20000, 60000)}"
     js = tmp_path / "s.json"
-    r = sil("--bus", spec, "--scenario", str(scn), "--strides", "30", "--quiet", "--json", str(js))
+    r = sil("--bus", spec, "--node", str(node), "--strides", "30", "--quiet", "--json", str(js))
     assert r.returncode == 1, r.stdout + r.stderr
     assert "result: CHECK: " in r.stdout and "steered" in r.stdout
     summary = json.loads(js.read_text())
