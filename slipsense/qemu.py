@@ -89,11 +89,14 @@ class Boot:
     running: bool       # QEMU was still running when killed (the image did not stop or lock up)
 
 
-def boot_flash_image(want: str = "slipsense alive", timeout: float = 10.0) -> Boot:
-    """Boot the real flash image, collect its USART (stdout) and semihosting (stderr) lines until
+def boot_flash_image(want: str = "slipsense alive", timeout: float = 10.0,
+                     elf: Path | None = None) -> Boot:
+    """Boot the real flash image (or `elf`, e.g. DIR/build/firmware/slipsense.elf of
+    `make firmware MODEL=DIR`), collect its USART (stdout) and semihosting (stderr) lines until
     one contains `want` or the timeout passes, then kill QEMU."""
-    need(FLASH_ELF, "firmware")
-    cmd = [qemu_binary(), *QEMU_BASE, "-kernel", str(FLASH_ELF)]
+    image = FLASH_ELF if elf is None else Path(elf)
+    need(image, "firmware")
+    cmd = [qemu_binary(), *QEMU_BASE, "-kernel", str(image)]
     with tempfile.TemporaryFile("w+") as log:
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,

@@ -174,6 +174,16 @@ int main(void)
     }
     ss_text_str(&t, tim_ok ? ", tim2 ok" : ", tim2 bad-clock");
     say(alive);
+    /* which network, made for which robot: what NODE_IDENTITY says on the bus */
+    ss_text_init(&t, alive, sizeof alive);
+    ss_text_str(&t, "model " SS_LINKED_MODEL_NAME " id ");
+    ss_text_hex(&t, SS_LINKED_MODEL.model_id);
+    ss_text_str(&t, ", robot ");
+    ss_text_hex(&t, cfg.robot_hash);
+    ss_text_str(&t, ", leg ");
+    ss_text_u32(&t, cfg.leg_length_max_raw);
+    ss_text_str(&t, " x 0.1 mm");
+    say(alive);
 
     nvic_enable(SS_IRQ_TIM2, 1u);      /* capture timestamps are latched in hardware anyway */
     nvic_enable(SS_IRQ_CAN1_RX0, 2u);
