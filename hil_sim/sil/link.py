@@ -3,8 +3,8 @@
 Every received frame goes through protocol.framecheck.FrameChecker (the DBC checks and the alive
 counters: lost, duplicated, out-of-order frames), then this module watches the node itself: when
 it was last heard (node lost), which BootIds announce themselves in NODE_STATUS (a second node),
-and its latest NODE_COUNTERS. A FaultInjector can sit in front of it to drop, duplicate or
-reorder frames on purpose, so the counting can be tested.
+its latest NODE_COUNTERS and what it says it runs (NODE_IDENTITY). A FaultInjector can sit in
+front of it to drop, duplicate or reorder frames on purpose, so the counting can be tested.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from slipsense.host import protocol
 from slipsense.host.protocol.framecheck import FrameChecker
 
 NODE_FRAMES = ("APEX_ESTIMATE", "APEX_PREDICTION", "TIMING_BIAS", "PHASE_TIMING", "NODE_STATUS",
-               "NODE_COUNTERS", "NODE_RX")
+               "NODE_COUNTERS", "NODE_RX", "NODE_IDENTITY")
 NODE_IDS = {protocol.message(n).frame_id: n for n in NODE_FRAMES}
 
 
@@ -123,6 +123,8 @@ class NodeWatch:
     last_status: dict[str, float] = field(default_factory=dict)
     last_counters: dict[str, int] = field(default_factory=dict)
     last_rx_lost: int | None = None  # the latest NODE_RX.RxLost
+    # the latest NODE_IDENTITY: (ModelId, RobotHash, firmware version "X.Y.Z")
+    identity: tuple[int, int, str] | None = None
     last_timing_bias: Received | None = None  # the node's latest self-calibration report
     received: dict[str, int] = field(default_factory=dict)  # node frames per name, passed checks
     uptime_backwards: int = 0  # NODE_STATUS.Uptime decreasing: a second node or a reboot
@@ -151,6 +153,10 @@ class NodeWatch:
             self.last_counters = dict(rec.raw)
         elif name == "NODE_RX":
             self.last_rx_lost = rec.raw["RxLost"]
+        elif name == "NODE_IDENTITY":
+            r = rec.raw
+            self.identity = (r["ModelId"], r["RobotHash"],
+                             f"{r['FwMajor']}.{r['FwMinor']}.{r['FwPatch']}")
         elif name == "TIMING_BIAS":
             self.last_timing_bias = rec
         return rec

@@ -1,5 +1,6 @@
 """The DBC and the check value: the contract every participant on the bus relies on."""
 
+from slipsense.hil_sim.sil.link import NODE_FRAMES
 from slipsense.host import protocol
 
 
@@ -56,3 +57,29 @@ def test_timing_bias_frames():
     unknown = msg.encode({"BiasSum": 0, "BiasStd": 0.065535, "Strides": 0, "Stride": 0,
                           "State": 0, "Counter": 0, "Crc": 0}, strict=True)
     assert msg.decode(unknown, scaling=False)["BiasStd"] == 0xFFFF
+
+
+def test_node_identity_frame():
+    """NODE_IDENTITY: model, robot and firmware version, each field where the firmware packs it."""
+    msg = protocol.message("NODE_IDENTITY")
+    assert (msg.frame_id, msg.length, msg.senders) == (0x303, 8, ["NODE"])
+    layout = {s.name: (s.start, s.length, s.byte_order, s.is_signed) for s in msg.signals}
+    assert layout == {
+        "ModelId": (0, 16, "little_endian", False),
+        "RobotHash": (16, 16, "little_endian", False),
+        "FwMajor": (32, 8, "little_endian", False),
+        "FwMinor": (40, 8, "little_endian", False),
+        "FwPatch": (48, 8, "little_endian", False),
+        "Counter": (56, 4, "little_endian", False),
+    }
+    for sig in msg.signals:
+        assert sig.name == "Counter" or sig.comment, f"NODE_IDENTITY.{sig.name} has no comment"
+        assert sig.receivers == ["CONTROLLER", "SIM"]
+    data = msg.encode({"ModelId": 0x4D74, "RobotHash": 0xBEEF, "FwMajor": 1, "FwMinor": 2,
+                       "FwPatch": 3, "Counter": 9}, strict=True)
+    assert data == bytes((0x74, 0x4D, 0xEF, 0xBE, 1, 2, 3, 9))
+
+
+def test_the_sil_watches_every_frame_the_node_sends():
+    sent = {m.name for m in protocol.database().messages if m.senders == ["NODE"]}
+    assert set(NODE_FRAMES) == sent

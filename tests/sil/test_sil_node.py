@@ -9,10 +9,14 @@ import signal
 import socket
 import subprocess
 import time
+import tomllib
 
 import can
+import cantools
 import pytest
 
+from slipsense.binaries import source_root
+from slipsense.hil_sim.sil.link import NodeWatch
 from slipsense.hil_sim.sil.node import NODE_BINARY, NodeProcess
 from slipsense.host import protocol
 from slipsense.host.protocol import bus as host_bus
@@ -109,14 +113,48 @@ def test_node_frames_decode_as_python_can_frames():
         send(bus, "SIM_CLOCK", {"SimTime": 1_000}, raw=True)
         got = []
         deadline = time.monotonic() + 3.0
-        while len(got) < 3 and time.monotonic() < deadline:
+        while len(got) < 4 and time.monotonic() < deadline:
             m = bus.recv(0.2)
             if m is not None:
                 got.append(m)
     names = sorted(protocol.message(m.arbitration_id).name for m in got)
-    assert names == ["NODE_COUNTERS", "NODE_RX", "NODE_STATUS"]
+    assert names == ["NODE_COUNTERS", "NODE_IDENTITY", "NODE_RX", "NODE_STATUS"]
     for m in got:
         assert not m.is_extended_id and not m.is_fd and m.dlc == len(m.data) == 8
+
+
+def test_node_identity_names_the_linked_model_and_the_package_version():
+    """NODE_IDENTITY, decoded straight from the DBC, says what the ready line says: the model id,
+    the robot hash, and the firmware version, which is pyproject.toml's."""
+    version = tomllib.loads((source_root() / "pyproject.toml").read_text())["project"]["version"]
+    db = cantools.database.load_file(str(protocol.DBC_PATH), strict=True)
+    frame = db.get_message_by_name("NODE_IDENTITY")
+    spec, _ = udp_spec()
+    watch = NodeWatch()
+    with NodeProcess(spec, lockstep=True) as node, host_bus.open_bus(spec) as bus:
+        for t in (1_000, 101_000, 201_000):  # heartbeats, whether or not one went out at 0
+            send(bus, "SIM_CLOCK", {"SimTime": t}, raw=True)
+        got = []
+        deadline = time.monotonic() + 3.0
+        while len(got) < 2 and time.monotonic() < deadline:
+            m = bus.recv(0.2)
+            if m is None:
+                continue
+            watch.take(m)
+            if m.arbitration_id == frame.frame_id:
+                got.append(frame.decode(bytes(m.data), decode_choices=False))
+    ready = re.search(r"model id 0x([0-9a-f]{4}), robot hash 0x([0-9a-f]{4}), "
+                      r"firmware (\d+\.\d+\.\d+)$", node.ready_line)
+    assert ready, node.ready_line
+    model_id, robot_hash = int(ready[1], 16), int(ready[2], 16)
+    assert ready[3] == version
+    assert len(got) == 2, watch.received  # one per heartbeat
+    for ident in got:
+        assert ident["ModelId"] == model_id
+        assert ident["RobotHash"] == robot_hash
+        assert f"{ident['FwMajor']}.{ident['FwMinor']}.{ident['FwPatch']}" == version
+    assert got[1]["Counter"] == (got[0]["Counter"] + 1) % protocol.COUNTER_MODULO
+    assert watch.identity == (model_id, robot_hash, version)
 
 
 def test_node_counts_the_frames_the_kernel_dropped_before_it_read_them():
