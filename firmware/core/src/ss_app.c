@@ -14,6 +14,11 @@ _Static_assert(TX_N == SS_APP_N_TX, "one alive counter per sent frame");
 _Static_assert(SS_FW_VERSION_MAJOR <= 255 && SS_FW_VERSION_MINOR <= 255 &&
                    SS_FW_VERSION_PATCH <= 255,
                "NODE_IDENTITY has 8 bits per version part");
+_Static_assert(SS_APP_DEFAULT_HEARTBEAT_US == SLIPSENSE_NODE_STATUS_CYCLE_TIME_MS * 1000u &&
+                   SS_APP_DEFAULT_HEARTBEAT_US == SLIPSENSE_NODE_COUNTERS_CYCLE_TIME_MS * 1000u &&
+                   SS_APP_DEFAULT_HEARTBEAT_US == SLIPSENSE_NODE_RX_CYCLE_TIME_MS * 1000u &&
+                   SS_APP_DEFAULT_HEARTBEAT_US == SLIPSENSE_NODE_IDENTITY_CYCLE_TIME_MS * 1000u,
+               "the heartbeat frames' GenMsgCycleTime in the DBC is the default heartbeat");
 
 #define COUNTER_MASK 0x0Fu      /* 4-bit alive counters */
 #define COUNTER_MAX_ADVANCE 8u  /* a LEG_COMMAND counter 1..8 ahead is new; 0 or behind is stale */
