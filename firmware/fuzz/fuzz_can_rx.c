@@ -6,7 +6,7 @@
  *                   selector 0 with bit 5 is a TIMING_BIAS_COMMAND instead of a LEG_COMMAND;
  *                   selector bit 3 writes the right check value into byte 7 (so that the fuzzer
  *                   gets past the CRC to the counter and range checks), bit 4 sets the counter
- *                   to the next one expected, bit 6 the LEG_COMMAND's BootId to the node's.
+ *                   to the next one expected, bit 6 the command's BootId to the node's.
  *   op & 3 == 2:    a poll, 2 or 4 bytes of time step;
  *   op & 3 == 3:    an edge after a 2-byte time step (x16 us), then a poll; op bit 3 repeats the
  *                   previous level (a missing edge) instead of toggling it.
@@ -16,8 +16,8 @@
  * checked command's counter that was also outside that window: a resynchronisation), PhiTd in
  * 1..31415 and LegLengthTd in
  * 1..leg_length_max_raw; then it is the active command, else the active command is unchanged.
- * A TIMING_BIAS_COMMAND is accepted iff length 8, check value right, counter other than the last
- * accepted one's and Action 0..4; then the filter moves as docs/firmware.md says (query: not at
+ * A TIMING_BIAS_COMMAND is accepted iff length 8, check value right, BootId the node's own,
+ * counter other than the last accepted one's and Action 0..4; then the filter moves as docs/firmware.md says (query: not at
  * all; learn / freeze: only the state; reset: the start value, nothing averaged, learning; set:
  * the clamped value, nothing averaged, frozen; an unavailable filter stays unavailable) and one
  * TIMING_BIAS answers it; else nothing changes and nothing is sent. Other DBC frames are
@@ -91,14 +91,17 @@ static bool should_accept(const ss_fuzz_node_t *n, cmd_model_t *cm,
            m->leg_length_td <= n->app.cfg.leg_length_max_raw;
 }
 
-static bool should_accept_bias(const cmd_model_t *cm, const ss_can_frame_t *f,
-                               struct slipsense_timing_bias_command_t *m)
+static bool should_accept_bias(const ss_fuzz_node_t *n, const cmd_model_t *cm,
+                               const ss_can_frame_t *f, struct slipsense_timing_bias_command_t *m)
 {
     if (f->id != SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID || f->len != 8u ||
         slipsense_timing_bias_command_unpack(m, f->data, f->len) != 0) {
         return false;
     }
     if (m->crc != ss_fuzz_check_value(f->id, f->data)) {
+        return false;
+    }
+    if (m->boot_id != n->app.cfg.boot_id) {
         return false;
     }
     if (cm->have_bias_counter && m->counter == cm->bias_counter) {
@@ -158,8 +161,9 @@ static void rx_op(ss_fuzz_node_t *n, cmd_model_t *cm, ss_fuzz_in_t *in)
     for (unsigned k = 0; k < 8u; k++) {
         f.data[k] = (uint8_t)ss_fuzz_take(in, 1);
     }
-    if ((sel & 64u) && f.id == SLIPSENSE_LEG_COMMAND_FRAME_ID) {
-        f.data[5] = n->app.cfg.boot_id; /* BootId is bits 40..47: the node's own */
+    if ((sel & 64u) && (f.id == SLIPSENSE_LEG_COMMAND_FRAME_ID ||
+                        f.id == SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID)) {
+        f.data[5] = n->app.cfg.boot_id; /* BootId is bits 40..47 of both commands: the node's */
     }
     if (sel & 16u) { /* Counter is bits 48..51 of both commands */
         const bool bias = f.id == SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID;
@@ -174,7 +178,7 @@ static void rx_op(ss_fuzz_node_t *n, cmd_model_t *cm, ss_fuzz_in_t *in)
 
     struct slipsense_leg_command_t m;
     struct slipsense_timing_bias_command_t bm;
-    const bool accept_bias = should_accept_bias(cm, &f, &bm);
+    const bool accept_bias = should_accept_bias(n, cm, &f, &bm);
     const bool accept = accept_bias || should_accept(n, cm, &f, &m);
     const ss_leg_cmd_t before = n->app.active;
     const ss_selfcal_t bias_before = n->app.selfcal;

@@ -37,9 +37,10 @@ def leg_command(phi: float, leg: float, counter: int) -> bytes:
     return bytes((0, 0, 8)) + data
 
 
-def bias_command(action: int, bias_s: float, counter: int) -> bytes:
+def bias_command(action: int, bias_s: float, counter: int, boot_id: int = FUZZ_BOOT_ID) -> bytes:
     """A TIMING_BIAS_COMMAND op of fuzz_can_rx (op 0, selector 32, length 8)."""
-    data = encode("TIMING_BIAS_COMMAND", {"Action": action, "BiasSum": bias_s}, counter)
+    data = encode("TIMING_BIAS_COMMAND", {"Action": action, "BiasSum": bias_s,
+                                          "BootId": boot_id}, counter)
     return bytes((0, 32, 8)) + data
 
 
@@ -59,7 +60,8 @@ def can_rx_seeds() -> dict[str, bytes]:
         "bias_commands": node_header(5, 7, 100, 0, 1000) + cmds + stride
         + b"".join(bias_command(a, v, c) for c, (a, v) in
                    enumerate(((0, 0), (2, 0), (2, 0), (1, 0), (4, 0.0015), (3, 0)), start=1))
-        + bias_command(4, -0.002, 6) + stride + poll,
+        + bias_command(4, -0.002, 6) + bias_command(3, 0, 7, boot_id=FUZZ_BOOT_ID ^ 1)
+        + stride + poll,
     }
 
 

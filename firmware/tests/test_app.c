@@ -99,10 +99,10 @@ static const uint8_t k_cmd_py_2[8] = {0x20, 0x4E, 0x28, 0x23, 0x04, 0x2A, 0x02, 
 static const uint8_t k_cmd_py_0[8] = {0x38, 0x4A, 0x1C, 0x25, 0x00, 0x2A, 0x01, 0xEE};
 /* py: APEX_ESTIMATE {"Xdot": 1.573, "Y": 1.1983, "Stride": 1, "Status": 0} counter=0 */
 static const uint8_t k_est_py[8] = {0x25, 0x06, 0xCF, 0x2E, 0x01, 0x00, 0x00, 0xF1};
-/* py: TIMING_BIAS_COMMAND {"Action": 2, "BiasSum": 0} counter=1 */
-static const uint8_t k_bias_freeze_py[8] = {0x02, 0x00, 0x00, 0x00, 0x00, 0x00, 0x01, 0xE1};
-/* py: TIMING_BIAS_COMMAND {"Action": 4, "BiasSum": 0.001234} counter=3 */
-static const uint8_t k_bias_set_py[8] = {0x04, 0xD2, 0x04, 0x00, 0x00, 0x00, 0x03, 0xD5};
+/* py: TIMING_BIAS_COMMAND {"Action": 2, "BiasSum": 0, "BootId": 42} counter=1 */
+static const uint8_t k_bias_freeze_py[8] = {0x02, 0x00, 0x00, 0x00, 0x00, 0x2A, 0x01, 0x56};
+/* py: TIMING_BIAS_COMMAND {"Action": 4, "BiasSum": 0.001234, "BootId": 42} counter=3 */
+static const uint8_t k_bias_set_py[8] = {0x04, 0xD2, 0x04, 0x00, 0x00, 0x2A, 0x03, 0x62};
 /* py: TIMING_BIAS {"BiasSum":-0.00025,"BiasStd":0.00012,"Strides":16,"Stride":7,"State":1} counter=5 */
 static const uint8_t k_bias_py[8] = {0x06, 0xFF, 0x78, 0x00, 0x10, 0x07, 0x51, 0x97};
 
@@ -706,14 +706,23 @@ static int setup_selfcal(void **state)
     return 0;
 }
 
-static ss_can_frame_t bias_cmd(uint8_t action, int16_t bias_us, uint8_t counter)
+/* A TIMING_BIAS_COMMAND built with the generated pack and the frame check value, for a given
+ * boot. */
+static ss_can_frame_t bias_cmd_for_boot(uint8_t action, int16_t bias_us, uint8_t boot_id,
+                                        uint8_t counter)
 {
     struct slipsense_timing_bias_command_t m = {.action = action, .bias_sum = bias_us,
-                                                .counter = counter, .crc = 0};
+                                                .boot_id = boot_id, .counter = counter, .crc = 0};
     uint8_t d[8];
     assert_int_equal(slipsense_timing_bias_command_pack(d, &m, sizeof d), 8);
     d[7] = ss_frame_check_value(SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID, d);
     return frame(SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID, d, 8);
+}
+
+/* ... for the node under test's own boot. */
+static ss_can_frame_t bias_cmd(uint8_t action, int16_t bias_us, uint8_t counter)
+{
+    return bias_cmd_for_boot(action, bias_us, app.cfg.boot_id, counter);
 }
 
 static struct slipsense_timing_bias_t decode_bias(const ss_can_frame_t *f)
@@ -975,6 +984,42 @@ static void test_bias_commands_rejected(void **state)
     assert_int_equal(nc.cmd_rejected, 9);
 }
 
+static void test_bias_commands_of_another_boot_change_nothing(void **state)
+{
+    (void)state;
+    assert_int_equal(app.cfg.boot_id, 42);
+    /* this boot's set: 1.5 ms, frozen */
+    assert_int_equal(
+        command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE, 1500, 1)).bias_sum,
+        1500);
+    /* the next counter, a valid Crc, another boot: a recorded "reset", "learn" and "set" */
+    refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_RESET_CHOICE, 0, 41,
+                                      2));
+    refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_LEARN_CHOICE, 0, 7,
+                                      3));
+    for (uint8_t c = 4; c < 16; c++) { /* a whole recorded run of another boot */
+        refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE,
+                                          -900, 43, c));
+    }
+    refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_QUERY_CHOICE, 0, 0,
+                                      0));
+    assert_int_equal(app.selfcal.state, SS_SELFCAL_FROZEN);
+    assert_int_equal(ss_selfcal_bias_us(&app.selfcal), 1500);
+    assert_int_equal(app.counters.cmd_rejected, 15);
+    assert_int_equal(app.counters.bias_cmd_accepted, 1);
+    /* they left the counter alone: this boot's counter 2 is still new */
+    const struct slipsense_timing_bias_t b =
+        command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_RESET_CHOICE, 0, 2));
+    assert_int_equal(b.state, SS_SELFCAL_LEARNING);
+    assert_int_equal(b.bias_sum, 0);
+    assert_int_equal(app.counters.cmd_rejected, 15);
+    poll(0);
+    struct slipsense_node_counters_t nc;
+    const ss_can_frame_t *c = last_id(SLIPSENSE_NODE_COUNTERS_FRAME_ID);
+    slipsense_node_counters_unpack(&nc, c->data, c->len);
+    assert_int_equal(nc.cmd_rejected, 15);
+}
+
 static void test_configured_bias(void **state)
 {
     (void)state;
@@ -1061,6 +1106,7 @@ int main(void)
         cmocka_unit_test_setup(test_selfcal_learns_from_clean_strides_only, setup_selfcal),
         cmocka_unit_test_setup(test_bias_commands_accepted, setup_selfcal),
         cmocka_unit_test_setup(test_bias_commands_rejected, setup_selfcal),
+        cmocka_unit_test_setup(test_bias_commands_of_another_boot_change_nothing, setup_selfcal),
         cmocka_unit_test_setup(test_configured_bias, setup),
         cmocka_unit_test_setup(test_bad_model_answers_unavailable, setup),
     };

@@ -48,10 +48,16 @@ def test_timing_bias_frames():
     assert protocol.choices("TIMING_BIAS_COMMAND", "Action") == {
         "query": 0, "learn": 1, "freeze": 2, "reset": 3, "set": 4}
     # BiasSum in microseconds on the wire, as the node's estimate
-    data = protocol.encode("TIMING_BIAS_COMMAND", {"Action": 4, "BiasSum": -0.0015}, counter=7)
+    data = protocol.encode("TIMING_BIAS_COMMAND", {"Action": 4, "BiasSum": -0.0015, "BootId": 42},
+                           counter=7)
     assert protocol.check_ok(protocol.message("TIMING_BIAS_COMMAND").frame_id, data)
     raw = protocol.message("TIMING_BIAS_COMMAND").decode(data, scaling=False)
     assert raw["BiasSum"] == -1500 and raw["Counter"] == 7
+    # both commands carry the node's BootId in the same byte
+    assert raw["BootId"] == 42 == data[5]
+    for name in ("LEG_COMMAND", "TIMING_BIAS_COMMAND"):
+        boot = protocol.message(name).get_signal_by_name("BootId")
+        assert (boot.start, boot.length) == (40, 8) and boot.comment
     # BiasStd's top value is the "unknown" marker, inside the signal's range
     msg = protocol.message("TIMING_BIAS")
     unknown = msg.encode({"BiasSum": 0, "BiasStd": 0.065535, "Strides": 0, "Stride": 0,

@@ -176,16 +176,21 @@ static ss_rx_result_t rx_leg_command(ss_app_t *app, const ss_can_frame_t *frame)
     return SS_RX_ACCEPTED;
 }
 
-/* Accepted with length 8, the check value, a counter other than the last accepted one's (a
- * repeated frame must not act twice: a second "set" after a "learn" would undo it) and a known
- * action; then acted on and answered with TIMING_BIAS. */
+/* Accepted with length 8, the check value, the node's own BootId, a counter other than the last
+ * accepted one's (a repeated frame must not act twice: a second "set" after a "learn" would undo
+ * it) and a known action; then acted on and answered with TIMING_BIAS. */
 static ss_rx_result_t rx_bias_command(ss_app_t *app, const ss_can_frame_t *frame)
 {
     struct slipsense_timing_bias_command_t m;
     if (frame->len != SLIPSENSE_TIMING_BIAS_COMMAND_LENGTH ||
         slipsense_timing_bias_command_unpack(&m, frame->data, frame->len) != 0 ||
-        m.crc != ss_frame_check_value(frame->id, frame->data) ||
-        (app->have_bias_counter && m.counter == app->bias_counter) ||
+        m.crc != ss_frame_check_value(frame->id, frame->data)) {
+        return reject(app);
+    }
+    if (m.boot_id != app->cfg.boot_id) {
+        return reject(app); /* meant for another boot: recorded before a restart, or replayed */
+    }
+    if ((app->have_bias_counter && m.counter == app->bias_counter) ||
         !slipsense_timing_bias_command_action_is_in_range(m.action)) {
         return reject(app);
     }
