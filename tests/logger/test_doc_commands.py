@@ -68,6 +68,15 @@ def doc_commands() -> list[DocCommand]:
 
 
 COMMANDS = doc_commands()
+NODE_LINE = re.compile(r"^build/host/slipsense_node (--bus socketcan:vcan0 [^&#]*?)\s*&", re.M)
+
+
+def documented_node_args() -> str:
+    """The node the kernel-CAN lines are for, as docs/host.md starts it (its BootId, which the
+    documented TIMING_BIAS_COMMAND payloads carry): the VM starts that node."""
+    found = NODE_LINE.findall((REPO / "docs" / "host.md").read_text())
+    assert len(found) == 1, found
+    return found[0]
 
 
 def _record(tmp: Path, suffix: str) -> Path:
@@ -156,6 +165,22 @@ def test_the_docs_name_the_outside_tools():
     assert any(c.kernel_can for c in COMMANDS) and any(not c.kernel_can for c in COMMANDS)
 
 
+def test_the_documented_commands_are_for_the_documented_node():
+    """Each cansend of a checked frame carries a right Crc, and a command the documented node's
+    BootId: sent as printed, the node takes it and answers."""
+    boot = re.search(r"--boot-id (\d+)", documented_node_args())
+    assert boot, "docs/host.md starts the node with a known --boot-id"
+    sent = [c for c in COMMANDS if c.text.startswith("cansend ")]
+    assert sent
+    for c in sent:
+        frame_id, data = c.text.split()[2].split("#")
+        msg = protocol.message(int(frame_id, 16))
+        payload = bytes.fromhex(data)
+        assert protocol.check_ok(msg.frame_id, payload), c.text
+        if "BootId" in [s.name for s in msg.signals]:
+            assert msg.decode(payload)["BootId"] == int(boot[1]), c.text
+
+
 HERE = [c for c in COMMANDS if not c.kernel_can]
 # Python tools on kernel CAN (can.player -i socketcan, cantools on vcan0) start so slowly in the
 # emulated guest that their windows are not reliable on a loaded 2-core machine: they run with
@@ -189,7 +214,7 @@ def ran_in_vm(tmp_path_factory: pytest.TempPathFactory, recordings: list[Path]) 
     subprocess.run([sys.executable, "-c", "import matplotlib.font_manager"], check=True,
                    env={**os.environ, "MPLCONFIGDIR": str(mpl)}, timeout=300)
     node = REPO / "build" / "host" / "slipsense_node"
-    script = (f"{node} --bus socketcan:vcan0 --quiet & sleep 1; "
+    script = (f"{node} {documented_node_args()} --quiet & sleep 1; "
               f"bash {RUNNER} {work} 45 240; kill %1")
     r = subprocess.run([str(VM_RUN), "--timeout", "540", "--rw", str(work),
                         "--env", f"PATH={VENV_BIN}:/usr/bin:/bin", "--env", f"MPLCONFIGDIR={mpl}",
