@@ -552,7 +552,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--ss-infer",
         type=Path,
         default=None,
-        help="ss_infer binary for --backend firmware (default build/host/ss_infer)",
+        help="ss_infer binary for --backend firmware (default: a model folder's DIR/build/host/"
+        "ss_infer, else build/host/ss_infer)",
     )
     p.add_argument(
         "--self-calibrate",

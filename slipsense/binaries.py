@@ -60,6 +60,15 @@ def ss_infer_binary(explicit: Path | str | None = None) -> Path:
     return host_program("ss_infer", explicit)
 
 
+def model_build_dir(card_path: Path) -> Path | None:
+    """Where `make firmware-host MODEL=DIR` builds the programs of a model folder's model
+    (DIR/build/host); None for a committed model (the checkout's build)."""
+    from slipsense.model_export.estimator.card import MODELS_DIR
+
+    folder = Path(card_path).resolve().parent
+    return None if folder == MODELS_DIR.resolve() else folder / "build" / "host"
+
+
 def source_root() -> Path:
     """The source checkout; RuntimeError for an installed package (the tests need a checkout)."""
     root = checkout_root()

@@ -62,12 +62,12 @@ def check(wanted: Wanted, model_id: int, robot_hash: int) -> None:
 def model_node(card_path: Path) -> tuple[Path | None, str]:
     """The node built for a model card, and the command that builds it: a committed model's is
     the checkout's (build/host), a model folder's is DIR/build/host."""
-    from slipsense.model_export.estimator.card import MODELS_DIR
+    from slipsense.binaries import model_build_dir
 
-    folder = card_path.resolve().parent
-    if folder == MODELS_DIR.resolve():
+    build = model_build_dir(card_path)
+    if build is None:
         if card_path.stem == "default":
             return None, "make firmware-host"
         return None, (f"slipsense export --model {card_path.stem} --name my_{card_path.stem} "
                       f"--out DIR && make firmware-host MODEL=DIR, then --model DIR")
-    return folder / "build" / "host" / "slipsense_node", f"make firmware-host MODEL={folder}"
+    return build / "slipsense_node", f"make firmware-host MODEL={build.parent.parent}"

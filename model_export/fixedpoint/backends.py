@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from slipsense.binaries import ss_infer_binary
+from slipsense.binaries import model_build_dir, ss_infer_binary
 from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.fixedpoint.qref import MAX_RAW_INPUTS, QModel, infer
 from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
@@ -156,16 +156,22 @@ class FirmwareBackend(ReferenceBackend):
     def __init__(self, model: Any, robot: Robot, binary: Path | None = None,
                  qmodel: QModel | None = None, check_id: bool = True) -> None:
         super().__init__(model, robot, qmodel)
+        hint = "make firmware-host"
+        if binary is None:  # a model folder's own build, else the checkout's
+            card_path = getattr(model, "card_path", None)
+            build = model_build_dir(card_path) if card_path is not None else None
+            if build is not None:
+                binary, hint = build / "ss_infer", f"make firmware-host MODEL={build.parent.parent}"
         self.binary = Path(binary) if binary is not None else SS_INFER
         if not self.binary.is_file():
-            raise BackendError(f"{self.binary}: not built; run `make firmware-host`")
+            raise BackendError(f"{self.binary}: not built; run `{hint}`")
         if check_id:
             built = ss_infer_model_id(self.binary)
             if built != self.q.model_id:
                 raise BackendError(
                     f"{self.binary} runs model id 0x{built:04X}, but this model quantizes to "
                     f"0x{self.q.model_id:04X} (L = {robot.leg_length}, g = {robot.gravity}); "
-                    "export it into firmware/models and rebuild (`make firmware-host`)"
+                    f"rebuild it with this model's export (`{hint}`)"
                 )
 
     def estimate_raw(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -131,3 +131,14 @@ def test_the_history_inversion_converges_on_another_robot():
     err = np.abs(inv.estimate[:, :2] - ds.targets[:, :2])
     assert np.mean(inv.converged) >= 0.99
     assert np.nanmean(err) < 2e-3 and np.nanpercentile(err, 95) < 1e-8
+
+
+def test_the_firmware_backend_of_a_model_folder_is_its_own_build(robot18_model, tmp_path, capsys):
+    csv = tmp_path / "in.csv"
+    csv.write_text(",".join(HISTORY_INPUTS) + "\n2.6,0.5,1.93,0.87,0.5,1.93,0.87\n")
+    folder = robot18_model / "m"
+    assert main(["estimate", "--model", str(folder), "--backend", "firmware", "--in", str(csv),
+                 "--out", str(tmp_path / "out.csv")]) == 2
+    err = capsys.readouterr().err
+    assert f"{folder.resolve()}/build/host/ss_infer: not built" in err
+    assert f"make firmware-host MODEL={folder.resolve()}" in err
