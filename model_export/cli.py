@@ -420,7 +420,7 @@ def _register_export(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_export)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def _register_dataset(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "dataset",
         help="simulate the estimator's training set (.npz)",
@@ -439,6 +439,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _params_args(p)
     p.set_defaults(func=cmd_dataset)
 
+
+def _register_train(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "train",
         help="train an estimator MLP and write its model card",
@@ -517,8 +519,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
-    _register_train_check(subparsers)
 
+
+def _register_estimate(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "estimate",
         help="apex estimates for a CSV of measured durations and commands",
@@ -566,6 +569,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     _robot_args(p)
     p.set_defaults(func=cmd_estimate)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    _register_dataset(subparsers)
+    _register_train(subparsers)
+    _register_train_check(subparsers)
+    _register_estimate(subparsers)
     _register_export(subparsers)
     from slipsense.model_export.report.cli import register as _register_report
 
