@@ -1,6 +1,7 @@
 /* Fixed-point MLP engine: docs/fixedpoint.md, to the bit. */
 #include "ss_mlp.h"
 
+#include <stdbool.h>
 #include <stddef.h>
 #include <string.h>
 
@@ -136,6 +137,87 @@ static inline int16_t requantize_hi(int32_t acc, int32_t mult, int64_t round, ui
     return (int16_t)y;
 }
 
+/* floor(a * b / 2^32): SMMUL, the high word alone (SMLAL needs the 64-bit rounding term in two
+ * registers and a copy of it per row). */
+static inline int32_t smmul(int32_t a, int32_t b)
+{
+    int32_t r;
+    __asm__("smmul %0, %1, %2" : "=r"(r) : "r"(a), "r"(b));
+    return r;
+}
+
+/* requantize() for shift >= 33: the rounding term 2^(shift-1) has a zero low word, so
+ * floor((acc * mult + 2^(shift-1)) / 2^32) = smmul(acc, mult) + 2^(shift-33) exactly, then the
+ * ASR by shift - 32 (|smmul| < 2^30, so the add cannot overflow). The ReLU is a constant of
+ * the caller: with it the floor is 0 (one BIC), without it SSAT's floor is already -32768. */
+static inline int16_t requantize_mul_hi(int32_t acc, int32_t mult, int32_t round_hi, uint32_t sh,
+                                        bool relu, uint32_t *n_sat)
+{
+    const int32_t r = (smmul(acc, mult) + round_hi) >> sh;
+    int32_t y = (int32_t)__builtin_arm_ssat(r, 16);
+    *n_sat += (y != r) ? 1u : 0u;
+    if (relu) {
+        y = (y < 0) ? 0 : y;
+    }
+    return (int16_t)y;
+}
+
+/* The kernel below for the layers every exported network has: shift >= 33 and n_in a multiple
+ * of 8 (no pair tail), one copy per ReLU setting. Same bits as requantize(). */
+static inline __attribute__((always_inline)) uint32_t dense_dsp_x8(const ss_dense_t *layer,
+                                                                   const int16_t *x, int16_t *y,
+                                                                   bool relu)
+{
+    const uint16_t n_in = layer->n_in;
+    const uint16_t n_out = layer->n_out;
+    const int32_t mult = layer->mult;
+    const uint32_t sh = layer->shift - 32u;
+    const int32_t round_hi = (int32_t)1 << (sh - 1u);
+    const int16_t *const x_end = x + n_in;
+    const int16_t *w0 = layer->weights;
+    const int32_t *bias = layer->bias;
+    int16_t *const y_end2 = y + (n_out & ~1u);
+    uint32_t n_sat = 0;
+
+    for (; y < y_end2; y += 2, bias += 2) {
+        const int16_t *w1 = w0 + n_in;
+        const int16_t *xp = x;
+        int32_t acc0 = bias[0];
+        int32_t acc1 = bias[1];
+        do {
+            int32_t xa, xb, wa, wb, va, vb;
+            next_quad(&xp, &xa, &xb);
+            next_quad(&w0, &wa, &wb);
+            next_quad(&w1, &va, &vb);
+            acc0 = __smlad(wa, xa, acc0);
+            acc1 = __smlad(va, xa, acc1);
+            acc0 = __smlad(wb, xb, acc0);
+            acc1 = __smlad(vb, xb, acc1);
+            next_quad(&xp, &xa, &xb);
+            next_quad(&w0, &wa, &wb);
+            next_quad(&w1, &va, &vb);
+            acc0 = __smlad(wa, xa, acc0);
+            acc1 = __smlad(va, xa, acc1);
+            acc0 = __smlad(wb, xb, acc0);
+            acc1 = __smlad(vb, xb, acc1);
+        } while (xp < x_end);
+        y[0] = requantize_mul_hi(acc0, mult, round_hi, sh, relu, &n_sat);
+        y[1] = requantize_mul_hi(acc1, mult, round_hi, sh, relu, &n_sat);
+        w0 = w1;
+    }
+    if ((n_out & 1u) != 0u) { /* odd last row */
+        int32_t acc = bias[0];
+        for (const int16_t *xp = x; xp < x_end;) {
+            int32_t xa, xb, wa, wb;
+            next_quad(&xp, &xa, &xb);
+            next_quad(&w0, &wa, &wb);
+            acc = __smlad(wb, xb, __smlad(wa, xa, acc));
+        }
+        y[0] = requantize_mul_hi(acc, mult, round_hi, sh, relu, &n_sat);
+    }
+    return n_sat;
+}
+
 /* SMLAD kernel: two rows per pass share each x load, eight inputs per loop turn, word-aligned
  * weights and x read with LDRD (four int16 per load): 6 LDRD + 8 SMLAD + compare + branch per 16
  * MACs. Layers it does not cover (shift < 32, weights not word aligned) run the portable kernel:
@@ -144,6 +226,9 @@ static uint32_t dense_dsp(const ss_dense_t *layer, const int16_t *x, int16_t *y)
 {
     if (layer->shift < 32u || (((uintptr_t)layer->weights | (uintptr_t)x) & 3u) != 0u) {
         return dense_portable(layer, x, y);
+    }
+    if (layer->shift >= 33u && (layer->n_in & 7u) == 0u && layer->n_in != 0u) {
+        return layer->relu ? dense_dsp_x8(layer, x, y, true) : dense_dsp_x8(layer, x, y, false);
     }
     const uint16_t n_in = layer->n_in;
     const uint16_t n_out = layer->n_out;
