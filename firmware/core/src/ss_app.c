@@ -225,6 +225,8 @@ static bool in_dbc(uint32_t id)
     case SLIPSENSE_TIMING_BIAS_FRAME_ID:
     case SLIPSENSE_NODE_STATUS_FRAME_ID:
     case SLIPSENSE_NODE_COUNTERS_FRAME_ID:
+    case SLIPSENSE_NODE_RX_FRAME_ID:
+    case SLIPSENSE_NODE_IDENTITY_FRAME_ID:
     case SLIPSENSE_SIM_TRUTH_APEX_FRAME_ID:
         return true;
     default:
