@@ -80,9 +80,13 @@ FUZZ_SECONDS ?= 60
 fuzz: setup
 	@FUZZ_SECONDS=$(FUZZ_SECONDS) firmware/fuzz/run.sh
 
+# Hand-written C (firmware/gen and firmware/models are generated): the style of .clang-format.
+C_SOURCES = $(shell git ls-files 'firmware/*.c' 'firmware/*.h' | grep -v -e '^firmware/gen/' -e '^firmware/models/')
+
 lint: setup
 	@$(VENV)/bin/ruff check .
 	@$(VENV)/bin/mypy
+	@clang-format --dry-run --Werror $(C_SOURCES)
 
 clean:
 	rm -rf build

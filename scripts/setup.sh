@@ -8,6 +8,7 @@ DEB_PACKAGES=(
   gcc-arm-none-eabi libnewlib-arm-none-eabi binutils-arm-none-eabi
   qemu-system-arm can-utils libcmocka-dev cmake pkg-config
   clang llvm cppcheck libclang-rt-14-dev  # libFuzzer + sanitizer runtimes (only a Recommends of clang)
+  clang-format  # make lint: the C style of .clang-format
   qemu-system-x86 busybox-static xz-utils  # tests/vm: the micro-VM with a real vcan0
 )
 missing=()

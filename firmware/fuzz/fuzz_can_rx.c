@@ -58,8 +58,8 @@ typedef struct {
 } cmd_model_t;
 
 /* The acceptance rule of docs/firmware.md, from the DBC-generated unpack. */
-static bool should_accept(const ss_fuzz_node_t *n, cmd_model_t *cm,
-                          const ss_can_frame_t *f, struct slipsense_leg_command_t *m)
+static bool should_accept(const ss_fuzz_node_t *n, cmd_model_t *cm, const ss_can_frame_t *f,
+                          struct slipsense_leg_command_t *m)
 {
     if (f->id != SLIPSENSE_LEG_COMMAND_FRAME_ID || f->len != 8u) {
         return false;
@@ -150,8 +150,8 @@ static void rx_op(ss_fuzz_node_t *n, cmd_model_t *cm, ss_fuzz_in_t *in)
     memset(&f, 0, sizeof f);
     switch (sel & 3u) {
     case 0:
-        f.id = (sel & 32u) ? SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID
-                           : SLIPSENSE_LEG_COMMAND_FRAME_ID;
+        f.id =
+            (sel & 32u) ? SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID : SLIPSENSE_LEG_COMMAND_FRAME_ID;
         break;
     case 1: f.id = k_dbc_ids[ss_fuzz_take(in, 1) % N_DBC_IDS]; break;
     case 2: f.id = ss_fuzz_take(in, 2); break;
@@ -230,8 +230,7 @@ static void rx_op(ss_fuzz_node_t *n, cmd_model_t *cm, ss_fuzz_in_t *in)
         SS_FUZZ_CHECK(r == SS_RX_UNKNOWN, "id 0x%x: result %d", (unsigned)f.id, (int)r);
         SS_FUZZ_CHECK(n->app.counters.rx_unknown == cnt.rx_unknown + 1u, "RxUnknown");
     } else {
-        SS_FUZZ_CHECK(r == SS_RX_UNKNOWN || r == SS_RX_IGNORED, "len %u: result %d", f.len,
-                      (int)r);
+        SS_FUZZ_CHECK(r == SS_RX_UNKNOWN || r == SS_RX_IGNORED, "len %u: result %d", f.len, (int)r);
     }
 }
 
@@ -256,7 +255,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             ss_fuzz_node_poll(&node, now);
             break;
         default:
-            now += ss_fuzz_take(&in, 2) * 16u; /* up to ~1 s: whole phases */
+            now += ss_fuzz_take(&in, 2) * 16u;     /* up to ~1 s: whole phases */
             closed = (op & 8u) ? closed : !closed; /* bit 3: a repeated level (missing edge) */
             (void)ss_app_on_edge(&node.app, now, closed);
             ss_fuzz_node_poll(&node, now);

@@ -26,7 +26,7 @@
 #include "fuzz_util.h"
 
 #define MAX_PENDING 32u /* SS_RING_SIZE edges, so at most 16 strides between polls */
-#define TIMING_MAX 0xFFFFFFu
+#define TIMING_MAX  0xFFFFFFu
 #define STRIDE_BITS (SS_STATUS_DEBOUNCE | SS_STATUS_MISSING | SS_STATUS_STUCK)
 
 typedef struct {
@@ -34,7 +34,7 @@ typedef struct {
     ss_stride_t fifo[MAX_PENDING];
     unsigned head, count; /* mirror strides the node has not yet sent */
     bool head_estimated;
-    uint8_t owed; /* stride status bits of strides sent without an estimate */
+    uint8_t owed;  /* stride status bits of strides sent without an estimate */
     bool diverged; /* the node's ring overflowed: it resynchronised, the mirror did not */
     unsigned queued;
     bool forward; /* every time step so far was below 2^31 - stuck timeout: gaps are seen */
@@ -71,8 +71,8 @@ static void check_stride(harness_t *h, const ss_stride_t *s, uint32_t t_edge)
     const bool wrapped = s->t_td_us < t_lo_before || s->t_lo_us < s->t_td_us;
     SS_FUZZ_CHECK(((s->flags & SS_STRIDE_WRAPPED) != 0u) == wrapped, "WRAPPED 0x%x, wrap %d",
                   s->flags, (int)wrapped);
-    SS_FUZZ_CHECK(s->index == c->touchdowns - 1u, "index %u, touchdowns %u",
-                  (unsigned)s->index, (unsigned)c->touchdowns);
+    SS_FUZZ_CHECK(s->index == c->touchdowns - 1u, "index %u, touchdowns %u", (unsigned)s->index,
+                  (unsigned)c->touchdowns);
     SS_FUZZ_CHECK(!h->have_stride || s->index > h->last_index, "stride index went back");
     if (h->forward) {
         const uint32_t lo = c->debounce_us, hi = c->stuck_timeout_us;
@@ -147,8 +147,7 @@ static void poll(harness_t *h, ss_fuzz_node_t *node, uint32_t now)
     check_counters_monotone(h, &before);
     ss_fuzz_node_poll(node, now);
     h->queued = 0;
-    SS_FUZZ_CHECK(h->diverged || h->count == 0u, "%u strides not reported after a poll",
-                  h->count);
+    SS_FUZZ_CHECK(h->diverged || h->count == 0u, "%u strides not reported after a poll", h->count);
     if (!h->diverged) {
         const ss_contact_t *a = &node->app.contact;
         SS_FUZZ_CHECK(a->debounce_rejects == h->mirror.debounce_rejects &&

@@ -34,7 +34,8 @@ __attribute__((no_sanitize("coverage"), noinline)) static i128 sat16(i128 v, uns
 
 /* No coverage instrumentation in the oracle: its comparisons are not the code under test, and
  * tracing them cost two thirds of the run time. */
-__attribute__((no_sanitize("coverage"), noinline)) static void oracle_net(const ss_model_t *m, const int32_t raw[7], int64_t out[4], uint8_t *status)
+__attribute__((no_sanitize("coverage"), noinline)) static void
+oracle_net(const ss_model_t *m, const int32_t raw[7], int64_t out[4], uint8_t *status)
 {
     unsigned n_sat = 0;
     uint8_t st = 0;
@@ -47,8 +48,8 @@ __attribute__((no_sanitize("coverage"), noinline)) static void oracle_net(const 
         if (raw[k] < m->in_min[k] || raw[k] > m->in_max[k]) {
             st |= SS_MLP_STATUS_OUT_OF_REGION;
         }
-        a[k] = (int64_t)sat16(rshift_round(((i128)raw[k] - m->in_offset[k]) * m->in_mult[k],
-                                  m->in_shift[k]), &n_sat);
+        a[k] = (int64_t)sat16(
+            rshift_round(((i128)raw[k] - m->in_offset[k]) * m->in_mult[k], m->in_shift[k]), &n_sat);
     }
     for (unsigned l = 0; l < m->n_layers; l++) {
         const ss_dense_t *d = &m->layers[l];

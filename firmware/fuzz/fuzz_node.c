@@ -7,12 +7,10 @@
 #include "model_default.h"
 
 #define STATUS_DOCUMENTED 0xFFu /* APEX Status bits 1..128 (host/protocol/slipsense.dbc) */
-#define FUZZ_BOOT_ID 0xA5u
-#define FUZZ_ROBOT_HASH 0xC35Au
+#define FUZZ_BOOT_ID      0xA5u
+#define FUZZ_ROBOT_HASH   0xC35Au
 
-enum {
-    TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_RX, TX_IDENTITY
-};
+enum { TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_RX, TX_IDENTITY };
 
 static void check_alive(ss_fuzz_node_t *n, unsigned which, uint8_t counter)
 {
@@ -38,8 +36,7 @@ static void check_apex(ss_fuzz_node_t *n, const ss_can_frame_t *f)
         SS_FUZZ_CHECK(!n->have_estimate && !n->expect_timing_stride, "estimate out of order");
         SS_FUZZ_CHECK((m.status & ~STATUS_DOCUMENTED) == 0u, "status 0x%x", m.status);
         if (!n->app.have_cmd) {
-            SS_FUZZ_CHECK((m.status & (SS_STATUS_NO_CMD | SS_STATUS_STALE_CMD)) ==
-                              SS_STATUS_NO_CMD,
+            SS_FUZZ_CHECK((m.status & (SS_STATUS_NO_CMD | SS_STATUS_STALE_CMD)) == SS_STATUS_NO_CMD,
                           "no command since boot but status 0x%x", m.status);
         }
         check_alive(n, TX_ESTIMATE, m.counter);
@@ -85,8 +82,7 @@ static void check_bias(ss_fuzz_node_t *n, const ss_can_frame_t *f)
     SS_FUZZ_CHECK(m.bias_sum >= -SS_SELFCAL_MAX_BIAS_US && m.bias_sum <= SS_SELFCAL_MAX_BIAS_US,
                   "bias %d", m.bias_sum);
     const int64_t frac = (int64_t)c->bias_q8 - 256 * (int64_t)m.bias_sum;
-    SS_FUZZ_CHECK(frac >= -128 && frac < 128, "bias %d us for %d/256", m.bias_sum,
-                  (int)c->bias_q8);
+    SS_FUZZ_CHECK(frac >= -128 && frac < 128, "bias %d us for %d/256", m.bias_sum, (int)c->bias_q8);
     SS_FUZZ_CHECK(c->n <= c->window, "n %u above the window %u", c->n, c->window);
     SS_FUZZ_CHECK(m.strides == (c->n > 255u ? 255u : c->n), "strides %u, n %u", m.strides, c->n);
     if (c->n == 0u) {
@@ -103,8 +99,8 @@ static void check_bias(ss_fuzz_node_t *n, const ss_can_frame_t *f)
                       "answer stride %u, last estimated %u", m.stride, n->bias_stride);
     } else {
         SS_FUZZ_CHECK(n->expect_bias, "TIMING_BIAS out of order");
-        SS_FUZZ_CHECK(m.stride == n->timing_stride, "bias stride %u after estimate of %u",
-                      m.stride, n->timing_stride);
+        SS_FUZZ_CHECK(m.stride == n->timing_stride, "bias stride %u after estimate of %u", m.stride,
+                      n->timing_stride);
         n->expect_bias = false;
         n->expect_timing_stride = true;
         n->have_bias_stride = true;
@@ -151,10 +147,10 @@ static void check_counters(ss_fuzz_node_t *n, const ss_can_frame_t *f)
     SS_FUZZ_CHECK(n->last_id == SLIPSENSE_NODE_STATUS_FRAME_ID, "counters not after status");
     SS_FUZZ_CHECK(m.cmd_rejected == (n->cmd_rejected & 0xFFu), "CmdRejected %u, tally %u",
                   m.cmd_rejected, (unsigned)n->cmd_rejected);
-    SS_FUZZ_CHECK(m.rx_unknown == (n->rx_unknown & 0xFFu), "RxUnknown %u, tally %u",
-                  m.rx_unknown, (unsigned)n->rx_unknown);
-    SS_FUZZ_CHECK(m.tx_dropped == (n->n_refused & 0xFFu), "TxDropped %u, refused %u",
-                  m.tx_dropped, (unsigned)n->n_refused);
+    SS_FUZZ_CHECK(m.rx_unknown == (n->rx_unknown & 0xFFu), "RxUnknown %u, tally %u", m.rx_unknown,
+                  (unsigned)n->rx_unknown);
+    SS_FUZZ_CHECK(m.tx_dropped == (n->n_refused & 0xFFu), "TxDropped %u, refused %u", m.tx_dropped,
+                  (unsigned)n->n_refused);
     check_alive(n, TX_COUNTERS, m.counter);
 }
 
@@ -259,8 +255,8 @@ ss_rx_result_t ss_fuzz_node_rx(ss_fuzz_node_t *node, const ss_can_frame_t *frame
     node->rx_sent = 0;
     const ss_rx_result_t r = ss_app_on_can_rx(&node->app, frame);
     node->in_rx = false;
-    const bool answers = r == SS_RX_ACCEPTED && frame != NULL &&
-                         frame->id == SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID;
+    const bool answers =
+        r == SS_RX_ACCEPTED && frame != NULL && frame->id == SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID;
     SS_FUZZ_CHECK(node->rx_sent == (answers ? 1u : 0u), "%u frames sent for rx of 0x%x",
                   node->rx_sent, frame != NULL ? (unsigned)frame->id : 0u);
     switch (r) {

@@ -38,7 +38,7 @@ struct ss_fuzz_node {
     uint32_t n_sent;      /* sends attempted */
     uint32_t n_refused;
     uint32_t cmd_rejected, rx_unknown; /* the harness's tallies from ss_app_on_can_rx results */
-    uint32_t rx_lost;     /* the receive losses the harness last reported (ss_app_set_rx_lost) */
+    uint32_t rx_lost; /* the receive losses the harness last reported (ss_app_set_rx_lost) */
     bool in_poll;
     bool in_rx;
     unsigned rx_sent; /* frames sent by the current ss_app_on_can_rx */
@@ -50,7 +50,7 @@ struct ss_fuzz_node {
     uint32_t last_id;   /* identifier of the previous frame sent */
     bool have_estimate; /* an APEX_ESTIMATE whose PREDICTION / TIMING is expected next */
     struct slipsense_apex_estimate_t estimate;
-    bool expect_bias;   /* a TIMING_BIAS of timing_stride is expected next */
+    bool expect_bias; /* a TIMING_BIAS of timing_stride is expected next */
     bool expect_timing_stride;
     uint8_t timing_stride;
     bool have_bias_stride;

@@ -126,15 +126,14 @@ static void check_invariants(const ss_selfcal_t *c, const shadow_t *s, bool avai
     SS_FUZZ_CHECK((ss_selfcal_std_us(c) == SS_SELFCAL_STD_UNKNOWN) == (c->n == 0u),
                   "std %u with n %u", ss_selfcal_std_us(c), c->n);
     SS_FUZZ_CHECK(c->bias_q8 == s->bias_q8 && c->n == s->n && c->state == s->state,
-                  "filter %d/256 n %u state %u, shadow %lld n %u state %u", (int)c->bias_q8,
-                  c->n, c->state, (long long)s->bias_q8, s->n, s->state);
-    SS_FUZZ_CHECK(us == shadow_us(s), "bias %d us, shadow %lld", (int)us,
-                  (long long)shadow_us(s));
+                  "filter %d/256 n %u state %u, shadow %lld n %u state %u", (int)c->bias_q8, c->n,
+                  c->state, (long long)s->bias_q8, s->n, s->state);
+    SS_FUZZ_CHECK(us == shadow_us(s), "bias %d us, shadow %lld", (int)us, (long long)shadow_us(s));
     SS_FUZZ_CHECK(c->outliers == s->outliers, "outliers %u, shadow %u", c->outliers,
                   (unsigned)s->outliers);
     SS_FUZZ_CHECK(c->updates == s->updates && c->skipped == s->skipped,
-                  "updates %u skipped %u, shadow %u %u", (unsigned)c->updates,
-                  (unsigned)c->skipped, (unsigned)s->updates, (unsigned)s->skipped);
+                  "updates %u skipped %u, shadow %u %u", (unsigned)c->updates, (unsigned)c->skipped,
+                  (unsigned)s->updates, (unsigned)s->skipped);
 }
 
 static int32_t take_i32(ss_fuzz_in_t *in)
@@ -176,8 +175,7 @@ static void stride(ss_selfcal_t *c, shadow_t *s, const ss_model_t *m, const int3
     for (unsigned k = 0; k < 4u; k++) {
         const int32_t lo = (k % 2u == 0u) ? SS_MLP_XDOT_RAW_MIN : SS_MLP_Y_RAW_MIN;
         const int32_t hi = (k % 2u == 0u) ? SS_MLP_XDOT_RAW_MAX : SS_MLP_Y_RAW_MAX;
-        SS_FUZZ_CHECK(out[k] == want[k], "output %u = %d, want %d", k, (int)out[k],
-                      (int)want[k]);
+        SS_FUZZ_CHECK(out[k] == want[k], "output %u = %d, want %d", k, (int)out[k], (int)want[k]);
         SS_FUZZ_CHECK(out[k] >= lo && out[k] <= hi, "output %u = %d", k, (int)out[k]);
     }
 

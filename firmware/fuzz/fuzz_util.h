@@ -11,14 +11,14 @@
 #include <stdlib.h>
 
 /* A broken invariant: say which and where, then abort so libFuzzer records the input. */
-#define SS_FUZZ_CHECK(cond, ...)                                                              \
-    do {                                                                                      \
-        if (!(cond)) {                                                                        \
-            fprintf(stderr, "fuzz invariant broken at %s:%d: %s: ", __FILE__, __LINE__, #cond); \
-            fprintf(stderr, __VA_ARGS__);                                                     \
-            fputc('\n', stderr);                                                              \
-            abort();                                                                          \
-        }                                                                                     \
+#define SS_FUZZ_CHECK(cond, ...)                                                                   \
+    do {                                                                                           \
+        if (!(cond)) {                                                                             \
+            fprintf(stderr, "fuzz invariant broken at %s:%d: %s: ", __FILE__, __LINE__, #cond);    \
+            fprintf(stderr, __VA_ARGS__);                                                          \
+            fputc('\n', stderr);                                                                   \
+            abort();                                                                               \
+        }                                                                                          \
     } while (0)
 
 typedef struct {
@@ -26,7 +26,10 @@ typedef struct {
     size_t n, pos;
 } ss_fuzz_in_t;
 
-static inline bool ss_fuzz_more(const ss_fuzz_in_t *in) { return in->pos < in->n; }
+static inline bool ss_fuzz_more(const ss_fuzz_in_t *in)
+{
+    return in->pos < in->n;
+}
 
 /* Little-endian unsigned of n_bytes (1..4); bytes past the end read as zero. */
 static inline uint32_t ss_fuzz_take(ss_fuzz_in_t *in, unsigned n_bytes)
@@ -51,7 +54,8 @@ static inline uint8_t ss_fuzz_check_value(uint32_t id, const uint8_t data[8])
     for (unsigned k = 0; k < 9u; k++) {
         crc ^= bytes[k];
         for (unsigned b = 0; b < 8u; b++) {
-            crc = (crc & 0x80u) ? (uint8_t)(((unsigned)crc << 1) ^ 0x1Du) : (uint8_t)((unsigned)crc << 1);
+            crc = (crc & 0x80u) ? (uint8_t)(((unsigned)crc << 1) ^ 0x1Du)
+                                : (uint8_t)((unsigned)crc << 1);
         }
     }
     return (uint8_t)(crc ^ 0xFFu);

@@ -56,8 +56,13 @@ int main(void)
         for (uint32_t i = 0; i < n_in; i++) {
             s_x[i] = (int16_t)(uint16_t)lcg();
         }
-        const ss_dense_t layer = {n_in, n_out, w, s_b, (int32_t)(1u + lcg() % 0x7FFFFFFEu),
-                                  (uint8_t)(24u + lcg() % 30u), (uint8_t)(lcg() & 1u)};
+        const ss_dense_t layer = {n_in,
+                                  n_out,
+                                  w,
+                                  s_b,
+                                  (int32_t)(1u + lcg() % 0x7FFFFFFEu),
+                                  (uint8_t)(24u + lcg() % 30u),
+                                  (uint8_t)(lcg() & 1u)};
         const uint32_t sat_dsp = ss_dense_q15(&layer, s_x, s_y_dsp);
         const uint32_t sat_ref = ss_dense_q15_portable(&layer, s_x, s_y_ref);
         if (sat_dsp != sat_ref || memcmp(s_y_dsp, s_y_ref, n_out * sizeof s_y_dsp[0]) != 0) {

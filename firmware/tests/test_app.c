@@ -117,11 +117,14 @@ static ss_can_frame_t frame(uint32_t id, const uint8_t *data, uint8_t len)
 }
 
 /* A LEG_COMMAND built with the generated pack and the frame check value, for a given boot. */
-static ss_can_frame_t leg_cmd_for_boot(uint16_t phi, uint16_t leg, uint8_t boot_id,
-                                       uint8_t counter)
+static ss_can_frame_t leg_cmd_for_boot(uint16_t phi, uint16_t leg, uint8_t boot_id, uint8_t counter)
 {
-    struct slipsense_leg_command_t m = {.phi_td = phi, .leg_length_td = leg, .stride = 0,
-                                        .boot_id = boot_id, .counter = counter, .crc = 0};
+    struct slipsense_leg_command_t m = {.phi_td = phi,
+                                        .leg_length_td = leg,
+                                        .stride = 0,
+                                        .boot_id = boot_id,
+                                        .counter = counter,
+                                        .crc = 0};
     uint8_t d[8];
     assert_int_equal(slipsense_leg_command_pack(d, &m, sizeof d), 8);
     d[7] = ss_frame_check_value(SLIPSENSE_LEG_COMMAND_FRAME_ID, d);
@@ -157,16 +160,20 @@ static void test_c_packs_checked_frames_like_python(void **state)
 {
     (void)state;
     /* the way ss_app sends a checked frame: generated pack with Crc 0, then the check value */
-    struct slipsense_apex_estimate_t m = {.xdot = 1573, .y = 11983, .stride = 1, .status = 0,
-                                          .counter = 0, .crc = 0};
+    struct slipsense_apex_estimate_t m = {
+        .xdot = 1573, .y = 11983, .stride = 1, .status = 0, .counter = 0, .crc = 0};
     uint8_t d[8];
     assert_int_equal(slipsense_apex_estimate_pack(d, &m, sizeof d), 8);
     d[7] = ss_frame_check_value(SLIPSENSE_APEX_ESTIMATE_FRAME_ID, d);
     assert_memory_equal(d, k_est_py, 8);
     const ss_can_frame_t f = leg_cmd(19000, 9500, 1); /* Stride 0 */
     assert_memory_equal(f.data, k_cmd_py_0, 8);
-    struct slipsense_timing_bias_t b = {.bias_sum = -250, .bias_std = 120, .strides = 16,
-                                        .stride = 7, .state = SS_SELFCAL_LEARNING, .counter = 5,
+    struct slipsense_timing_bias_t b = {.bias_sum = -250,
+                                        .bias_std = 120,
+                                        .strides = 16,
+                                        .stride = 7,
+                                        .state = SS_SELFCAL_LEARNING,
+                                        .counter = 5,
                                         .crc = 0};
     assert_int_equal(slipsense_timing_bias_pack(d, &b, sizeof d), 8);
     d[7] = ss_frame_check_value(SLIPSENSE_TIMING_BIAS_FRAME_ID, d);
@@ -204,13 +211,13 @@ static void test_stale_counter_rejected(void **state)
 {
     (void)state;
     assert_int_equal(rx(leg_cmd(19000, 9500, 5)), SS_RX_ACCEPTED);
-    assert_int_equal(rx(leg_cmd(18000, 9500, 5)), SS_RX_REJECTED); /* repeated */
-    assert_int_equal(rx(leg_cmd(18000, 9500, 4)), SS_RX_REJECTED); /* behind */
+    assert_int_equal(rx(leg_cmd(18000, 9500, 5)), SS_RX_REJECTED);  /* repeated */
+    assert_int_equal(rx(leg_cmd(18000, 9500, 4)), SS_RX_REJECTED);  /* behind */
     assert_int_equal(rx(leg_cmd(18000, 9500, 14)), SS_RX_REJECTED); /* 9 ahead = 7 behind */
     assert_int_equal(app.active.phi_raw, 19000);
-    assert_int_equal(rx(leg_cmd(18000, 9500, 7)), SS_RX_ACCEPTED); /* one frame lost: fine */
+    assert_int_equal(rx(leg_cmd(18000, 9500, 7)), SS_RX_ACCEPTED);  /* one frame lost: fine */
     assert_int_equal(rx(leg_cmd(17000, 9500, 15)), SS_RX_ACCEPTED); /* 8 ahead */
-    assert_int_equal(rx(leg_cmd(16000, 9500, 0)), SS_RX_ACCEPTED); /* wraps modulo 16 */
+    assert_int_equal(rx(leg_cmd(16000, 9500, 0)), SS_RX_ACCEPTED);  /* wraps modulo 16 */
     assert_int_equal(app.active.phi_raw, 16000);
     assert_int_equal(app.counters.cmd_rejected, 3);
 }
@@ -548,8 +555,8 @@ static void test_identity_goes_out_with_every_heartbeat(void **state)
         assert_true(i > 0 && bus.frames[i - 1].id == SLIPSENSE_NODE_RX_FRAME_ID);
         assert_int_equal(bus.frames[i].len, SLIPSENSE_NODE_IDENTITY_LENGTH);
         struct slipsense_node_identity_t m;
-        assert_int_equal(
-            slipsense_node_identity_unpack(&m, bus.frames[i].data, bus.frames[i].len), 0);
+        assert_int_equal(slipsense_node_identity_unpack(&m, bus.frames[i].data, bus.frames[i].len),
+                         0);
         assert_int_equal(m.model_id, ss_model_default.model_id);
         assert_int_equal(m.robot_hash, 0xBEEFu);
         assert_int_equal(m.fw_major, SS_FW_VERSION_MAJOR);
@@ -711,8 +718,8 @@ static int setup_selfcal(void **state)
 static ss_can_frame_t bias_cmd_for_boot(uint8_t action, int16_t bias_us, uint8_t boot_id,
                                         uint8_t counter)
 {
-    struct slipsense_timing_bias_command_t m = {.action = action, .bias_sum = bias_us,
-                                                .boot_id = boot_id, .counter = counter, .crc = 0};
+    struct slipsense_timing_bias_command_t m = {
+        .action = action, .bias_sum = bias_us, .boot_id = boot_id, .counter = counter, .crc = 0};
     uint8_t d[8];
     assert_int_equal(slipsense_timing_bias_command_pack(d, &m, sizeof d), 8);
     d[7] = ss_frame_check_value(SLIPSENSE_TIMING_BIAS_COMMAND_FRAME_ID, d);
@@ -806,10 +813,10 @@ static void test_selfcal_learns_from_clean_strides_only(void **state)
     poll(1000);
     /* strides 0..1 on the boot default command, then commands from stride 2 on; stride 5 has a
      * bounce; stride 6 keeps stride 5's command (stale is fine) */
-    static const uint32_t t_flight[] = {400000, 410000, 405000, 395000, 402000, 398000, 401000,
-                                        404000};
-    static const uint32_t t_stance[] = {180000, 176000, 182000, 179000, 181000, 183000, 178000,
-                                        180500};
+    static const uint32_t t_flight[] = {400000, 410000, 405000, 395000,
+                                        402000, 398000, 401000, 404000};
+    static const uint32_t t_stance[] = {180000, 176000, 182000, 179000,
+                                        181000, 183000, 178000, 180500};
     static const bool clean[] = {false, false, false, true, true, false, true, true};
     uint32_t t = 1000, prev_stance = 0;
     uint16_t prev_phi = 19000, prev_leg = 10000;
@@ -831,8 +838,13 @@ static void test_selfcal_learns_from_clean_strides_only(void **state)
         ss_app_on_edge(&app, lo, false);
         poll(lo);
         if (k > 0u) {
-            const int32_t raw[7] = {(int32_t)t_flight[k], (int32_t)t_stance[k], used_phi,
-                                    used_leg, (int32_t)prev_stance, prev_phi, prev_leg};
+            const int32_t raw[7] = {(int32_t)t_flight[k],
+                                    (int32_t)t_stance[k],
+                                    used_phi,
+                                    used_leg,
+                                    (int32_t)prev_stance,
+                                    prev_phi,
+                                    prev_leg};
             int32_t out[4];
             uint8_t st;
             ss_selfcal_estimate(&ref, &selfcal_model, raw, out, &st);
@@ -914,8 +926,8 @@ static void test_bias_commands_accepted(void **state)
     rx(leg_cmd(18000, 9000, 5));
     run_stride(t + 420000, t + 570000); /* T_f 420000, T_s 150000 */
     t += 570000;
-    const int32_t fixed[7] = {420000 - 1234, 150000 + 1234, 18000, 9000, 180000 + 1234, 19000,
-                              9500};
+    const int32_t fixed[7] = {420000 - 1234, 150000 + 1234, 18000, 9000,
+                              180000 + 1234, 19000,         9500};
     int32_t out[4];
     uint8_t st;
     ss_mlp_infer(&selfcal_model, fixed, out, &st);
@@ -990,19 +1002,15 @@ static void test_bias_commands_of_another_boot_change_nothing(void **state)
     assert_int_equal(app.cfg.boot_id, 42);
     /* this boot's set: 1.5 ms, frozen */
     assert_int_equal(
-        command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE, 1500, 1)).bias_sum,
-        1500);
+        command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE, 1500, 1)).bias_sum, 1500);
     /* the next counter, a valid Crc, another boot: a recorded "reset", "learn" and "set" */
-    refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_RESET_CHOICE, 0, 41,
-                                      2));
-    refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_LEARN_CHOICE, 0, 7,
-                                      3));
+    refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_RESET_CHOICE, 0, 41, 2));
+    refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_LEARN_CHOICE, 0, 7, 3));
     for (uint8_t c = 4; c < 16; c++) { /* a whole recorded run of another boot */
-        refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE,
-                                          -900, 43, c));
+        refused_command(
+            bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE, -900, 43, c));
     }
-    refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_QUERY_CHOICE, 0, 0,
-                                      0));
+    refused_command(bias_cmd_for_boot(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_QUERY_CHOICE, 0, 0, 0));
     assert_int_equal(app.selfcal.state, SS_SELFCAL_FROZEN);
     assert_int_equal(ss_selfcal_bias_us(&app.selfcal), 1500);
     assert_int_equal(app.counters.cmd_rejected, 15);
@@ -1041,8 +1049,8 @@ static void test_configured_bias(void **state)
     run_stride(401000, 581000);
     rx(leg_cmd(18000, 9000, 2));
     run_stride(1001000, 1151000);
-    const int32_t fixed[7] = {420000 - 1500, 150000 + 1500, 18000, 9000, 180000 + 1500, 19000,
-                              9500};
+    const int32_t fixed[7] = {420000 - 1500, 150000 + 1500, 18000, 9000,
+                              180000 + 1500, 19000,         9500};
     int32_t out[4];
     uint8_t st;
     ss_mlp_infer(&model, fixed, out, &st);

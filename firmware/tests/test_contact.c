@@ -8,7 +8,7 @@
 #include "ss_contact.h"
 
 #define DEBOUNCE 5000u
-#define STUCK 2000000u
+#define STUCK    2000000u
 
 static ss_contact_t c;
 static ss_stride_t s;

@@ -155,8 +155,13 @@ static void test_kernels_agree_with_reference_random(void **state)
         for (unsigned i = 0; i < n_in; i++) {
             x[i] = (int16_t)(uint16_t)lcg(); /* the full int16 range */
         }
-        const ss_dense_t layer = {n_in, n_out, w, bias, (int32_t)(1u + lcg() % 2000000u),
-                                  (uint8_t)(20u + lcg() % 20u), (uint8_t)(lcg() & 1u)};
+        const ss_dense_t layer = {n_in,
+                                  n_out,
+                                  w,
+                                  bias,
+                                  (int32_t)(1u + lcg() % 2000000u),
+                                  (uint8_t)(20u + lcg() % 20u),
+                                  (uint8_t)(lcg() & 1u)};
         const uint32_t s1 = ss_dense_q15_portable(&layer, x, y1);
         const uint32_t s2 = ss_dense_q15(&layer, x, y2);
         assert_int_equal(s1, s2);
@@ -176,9 +181,9 @@ static void test_kernels_agree_with_reference_random(void **state)
     }
 }
 
-static const int32_t k_edge_values[] = {INT32_MIN, INT32_MIN + 1, -1000000, -1, 0, 1,
-                                        7000, 10000, 16000, 200000, 600000, 1000000,
-                                        INT32_MAX - 1, INT32_MAX};
+static const int32_t k_edge_values[] = {INT32_MIN, INT32_MIN + 1, -1000000,      -1,       0,
+                                        1,         7000,          10000,         16000,    200000,
+                                        600000,    1000000,       INT32_MAX - 1, INT32_MAX};
 
 static void test_default_model_matches_reference(void **state)
 {
@@ -194,7 +199,8 @@ static void test_default_model_matches_reference(void **state)
                 raw[k] = k_edge_values[r % (sizeof k_edge_values / sizeof k_edge_values[0])];
             } else { /* around and beyond the trained region */
                 const int64_t span = (int64_t)m->in_max[k] - m->in_min[k];
-                raw[k] = (int32_t)(m->in_min[k] - span / 4 + (int64_t)(r % (uint32_t)(span * 3 / 2)));
+                raw[k] =
+                    (int32_t)(m->in_min[k] - span / 4 + (int64_t)(r % (uint32_t)(span * 3 / 2)));
             }
         }
         int32_t out[4], ref[4];
@@ -344,57 +350,80 @@ static void test_check_rejects_bad_descriptors(void **state)
     ss_model_t m;
     ss_dense_t l[2];
     static int16_t big_w[66 * 2];
-#define RESET()                                                                                \
-    do {                                                                                       \
-        tiny_setup(NULL);                                                                      \
-        memcpy(l, tiny_layers, sizeof l);                                                      \
-        m = tiny;                                                                              \
-        m.layers = l;                                                                          \
+#define RESET()                                                                                    \
+    do {                                                                                           \
+        tiny_setup(NULL);                                                                          \
+        memcpy(l, tiny_layers, sizeof l);                                                          \
+        m = tiny;                                                                                  \
+        m.layers = l;                                                                              \
     } while (0)
 
     RESET();
     assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
     assert_int_equal(ss_model_check(NULL), SS_MODEL_ERR_NULL);
-    RESET(); m.layers = NULL;
+    RESET();
+    m.layers = NULL;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_NULL);
-    RESET(); l[1].weights = NULL;
+    RESET();
+    l[1].weights = NULL;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_NULL);
-    RESET(); l[0].bias = NULL;
+    RESET();
+    l[0].bias = NULL;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_NULL);
-    RESET(); m.n_inputs = 5;
+    RESET();
+    m.n_inputs = 5;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_N_INPUTS);
-    RESET(); m.n_inputs = 7; /* the first layer has only 4 inputs */
+    RESET();
+    m.n_inputs = 7; /* the first layer has only 4 inputs */
     m.in_shift[4] = m.in_shift[5] = m.in_shift[6] = 1;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_N_INPUTS);
-    RESET(); m.n_layers = 0;
+    RESET();
+    m.n_layers = 0;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_N_LAYERS);
-    RESET(); m.n_layers = SS_MLP_MAX_LAYERS + 1;
+    RESET();
+    m.n_layers = SS_MLP_MAX_LAYERS + 1;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_N_LAYERS);
-    RESET(); l[0].n_out = 0;
+    RESET();
+    l[0].n_out = 0;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_WIDTH);
-    RESET(); l[0].n_in = SS_MLP_MAX_WIDTH + 2; l[0].weights = big_w;
+    RESET();
+    l[0].n_in = SS_MLP_MAX_WIDTH + 2;
+    l[0].weights = big_w;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_WIDTH);
-    RESET(); l[1].n_in = 3; l[0].n_out = 3;
+    RESET();
+    l[1].n_in = 3;
+    l[0].n_out = 3;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_ODD_N_IN);
-    RESET(); l[1].n_in = 2;
+    RESET();
+    l[1].n_in = 2;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_CHAIN);
-    RESET(); l[1].n_out = 3;
+    RESET();
+    l[1].n_out = 3;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_N_OUTPUTS);
-    RESET(); l[0].mult = 0;
+    RESET();
+    l[0].mult = 0;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_REQUANT);
-    RESET(); l[0].shift = 0;
+    RESET();
+    l[0].shift = 0;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_REQUANT);
-    RESET(); l[0].shift = 63;
+    RESET();
+    l[0].shift = 63;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_REQUANT);
-    RESET(); l[0].relu = 2;
+    RESET();
+    l[0].relu = 2;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_REQUANT);
-    RESET(); l[1].relu = 1;
+    RESET();
+    l[1].relu = 1;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_LAST_RELU);
-    RESET(); m.in_shift[2] = 0;
+    RESET();
+    m.in_shift[2] = 0;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_IN_SCALING);
-    RESET(); m.in_min[0] = 5; m.in_max[0] = 4;
+    RESET();
+    m.in_min[0] = 5;
+    m.in_max[0] = 4;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_IN_SCALING);
-    RESET(); m.out_shift[3] = 63;
+    RESET();
+    m.out_shift[3] = 63;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_OUT_SCALING);
 #undef RESET
 }

@@ -225,7 +225,7 @@ static void test_clipped_and_unusable_innovations_skipped(void **state)
 static void test_outliers_are_gated_and_a_moved_bias_reacquired(void **state)
 {
     (void)state;
-    ss_selfcal_t c = learning(64, 5000, 100); /* gate 4 x 100 = 400 us */
+    ss_selfcal_t c = learning(64, 5000, 100);       /* gate 4 x 100 = 400 us */
     assert_true(ss_selfcal_update(&c, 4000, true)); /* n = 0: no gate yet */
     assert_int_equal(ss_selfcal_bias_us(&c), 4000);
     assert_true(ss_selfcal_update(&c, 400, true)); /* at the gate: taken */
@@ -480,8 +480,13 @@ static void test_constant_bias_is_learned(void **state)
     ss_selfcal_t c;
     ss_selfcal_init(&c, &est_net, 0, false);
     /* the first stride: estimated with the estimate before it, then all of the innovation */
-    const int32_t raw[7] = {TRUE_FLIGHT_US + bias, TRUE_STANCE_US - bias, 19000, 9000,
-                            TRUE_STANCE_US - bias, 19000, 9000};
+    const int32_t raw[7] = {TRUE_FLIGHT_US + bias,
+                            TRUE_STANCE_US - bias,
+                            19000,
+                            9000,
+                            TRUE_STANCE_US - bias,
+                            19000,
+                            9000};
     int32_t out[4];
     uint8_t st = 0;
     assert_int_equal(ss_selfcal_estimate(&c, &est_net, raw, out, &st), 0);
@@ -519,8 +524,8 @@ static void test_constant_bias_is_learned(void **state)
 static void test_observe_learns_only_from_usable_in_region_strides(void **state)
 {
     (void)state;
-    const int32_t raw[7] = {TRUE_FLIGHT_US + 900, TRUE_STANCE_US - 900, 0, 0,
-                            TRUE_STANCE_US - 900, 0, 0};
+    const int32_t raw[7] = {
+        TRUE_FLIGHT_US + 900, TRUE_STANCE_US - 900, 0, 0, TRUE_STANCE_US - 900, 0, 0};
     int32_t out[4];
     uint8_t st = 0;
     ss_selfcal_t c;
@@ -588,8 +593,7 @@ int main(void)
         cmocka_unit_test_setup(test_estimate_is_infer_without_selfcal, nets_setup),
         cmocka_unit_test_setup(test_estimate_on_models_without_a_check, nets_setup),
         cmocka_unit_test_setup(test_constant_bias_is_learned, nets_setup),
-        cmocka_unit_test_setup(test_observe_learns_only_from_usable_in_region_strides,
-                               nets_setup),
+        cmocka_unit_test_setup(test_observe_learns_only_from_usable_in_region_strides, nets_setup),
         cmocka_unit_test_setup(test_estimate_null_arguments, nets_setup),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

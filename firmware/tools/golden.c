@@ -193,7 +193,7 @@ static int run_app(run_t *r, char kind, const char *p)
         out_str(r, "T");
         out_i64(r, s_sink.frames);
         break;
-    default: {   /* 'R' */
+    default: { /* 'R' */
         static const char *const names[8] = {"b0", "b1", "b2", "b3", "b4", "b5", "b6", "b7"};
         ss_can_frame_t f;
         memset(&f, 0, sizeof f);
@@ -430,8 +430,7 @@ int ss_golden_run(const ss_golden_io_t *io)
                 return 1;
             }
             break;
-        default:
-            return fail(&r, "record", "unknown kind (want M, C, E, P, I, S, X, T, R or K)");
+        default: return fail(&r, "record", "unknown kind (want M, C, E, P, I, S, X, T, R or K)");
         }
     }
     out_str(&r, "END records");

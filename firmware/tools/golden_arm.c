@@ -7,8 +7,8 @@
 #include "golden.h"
 #include "semihost.h"
 
-#define CHUNK 2048u
-#define SS_SH_MODE_RPB 3u   /* fopen "r+b": QEMU 7.2 opens "ab" without O_APPEND, so seek */
+#define CHUNK          2048u
+#define SS_SH_MODE_RPB 3u /* fopen "r+b": QEMU 7.2 opens "ab" without O_APPEND, so seek */
 
 typedef struct {
     int32_t in, out;
@@ -86,12 +86,12 @@ __attribute__((noinline)) void ss_golden_crash_udf(void)
 __attribute__((noinline)) uint32_t ss_golden_crash_read(void);
 __attribute__((noinline)) uint32_t ss_golden_crash_read(void)
 {
-    return *(const volatile uint32_t *)0x1FFF7A10u;   /* not mapped in QEMU's netduinoplus2 */
+    return *(const volatile uint32_t *)0x1FFF7A10u; /* not mapped in QEMU's netduinoplus2 */
 }
 
 static void arm_crash(void *ctx, int kind)
 {
-    flush(ctx);   /* the lines so far reach the file before the reset */
+    flush(ctx); /* the lines so far reach the file before the reset */
     if (kind == 1) {
         ss_golden_crash_udf();
     } else {
@@ -149,7 +149,7 @@ int main(void)
         (void)ss_sh_write(a.out, line, (uint32_t)strlen(line));
         (void)ss_sh_write(a.out, "\n", 1u);
         ss_sh_close(a.out);
-        ss_sh_exit(0);   /* a run that faulted fails */
+        ss_sh_exit(0); /* a run that faulted fails */
     }
     a.in = ss_sh_open(in_path, SS_SH_MODE_RB);
     a.out = ss_sh_open(out_path, SS_SH_MODE_WB);

@@ -13,12 +13,12 @@
 #include "ss_selfcal.h"
 
 #define LINE_MAX_CHARS 512
-#define MAX_FIELDS (SS_MLP_MAX_INPUTS + 1u)
+#define MAX_FIELDS     (SS_MLP_MAX_INPUTS + 1u)
 
 /* A line's fields: the run id (--self-calibrate only), then the raw inputs. */
 static const char *const k_field_names[MAX_FIELDS] = {
-    "run", "t_flight", "t_stance", "phi_td", "leg_length_td",
-    "t_stance_prev", "phi_td_prev", "leg_length_td_prev",
+    "run",           "t_flight",      "t_stance",    "phi_td",
+    "leg_length_td", "t_stance_prev", "phi_td_prev", "leg_length_td_prev",
 };
 
 static void usage(FILE *f)
@@ -51,8 +51,7 @@ static int print_info(const ss_model_t *m)
 {
     printf("model_id=0x%04x n_inputs=%u layers=", (unsigned)m->model_id, (unsigned)m->n_inputs);
     for (uint8_t l = 0; l < m->n_layers; l++) {
-        printf("%s%ux%u", l ? "," : "", (unsigned)m->layers[l].n_in,
-               (unsigned)m->layers[l].n_out);
+        printf("%s%ux%u", l ? "," : "", (unsigned)m->layers[l].n_in, (unsigned)m->layers[l].n_out);
     }
     printf(" macs=%lu\n", (unsigned long)ss_mlp_macs(m));
     return 0;
@@ -160,8 +159,8 @@ int main(int argc, char **argv)
         uint8_t status = 0;
         if (!self_calibrate) {
             (void)ss_mlp_infer(model, raw, out, &status);
-            printf("%ld,%ld,%ld,%ld,%u\n", (long)out[0], (long)out[1], (long)out[2],
-                   (long)out[3], (unsigned)status);
+            printf("%ld,%ld,%ld,%ld,%u\n", (long)out[0], (long)out[1], (long)out[2], (long)out[3],
+                   (unsigned)status);
             continue;
         }
         if (!have_run || run != last_run) {
@@ -171,8 +170,8 @@ int main(int argc, char **argv)
         }
         (void)ss_selfcal_estimate(&selfcal, model, raw, out, &status);
         (void)ss_selfcal_observe(&selfcal, model, raw, true);
-        printf("%ld,%ld,%ld,%ld,%u,%ld\n", (long)out[0], (long)out[1], (long)out[2],
-               (long)out[3], (unsigned)status, (long)ss_selfcal_bias_us(&selfcal));
+        printf("%ld,%ld,%ld,%ld,%u,%ld\n", (long)out[0], (long)out[1], (long)out[2], (long)out[3],
+               (unsigned)status, (long)ss_selfcal_bias_us(&selfcal));
     }
     if (ferror(stdin)) {
         fprintf(stderr, "ss_infer: read error on stdin\n");

@@ -29,28 +29,28 @@
 extern "C" {
 #endif
 
-
 /* APEX_ESTIMATE.Status bits besides the model's (SS_MLP_STATUS_OUT_OF_REGION 1, SATURATED 32). */
 /* (the values of the DBC's VAL_ table, generated in slipsense.h) */
-#define SS_STATUS_DEBOUNCE SLIPSENSE_APEX_ESTIMATE_STATUS_DEBOUNCE_CHOICE       /* edge rejected */
-#define SS_STATUS_MISSING SLIPSENSE_APEX_ESTIMATE_STATUS_MISSING_EDGE_CHOICE    /* resynchronised */
+#define SS_STATUS_DEBOUNCE  SLIPSENSE_APEX_ESTIMATE_STATUS_DEBOUNCE_CHOICE      /* edge rejected */
+#define SS_STATUS_MISSING   SLIPSENSE_APEX_ESTIMATE_STATUS_MISSING_EDGE_CHOICE  /* resynchronised */
 #define SS_STATUS_STALE_CMD SLIPSENSE_APEX_ESTIMATE_STATUS_STALE_COMMAND_CHOICE /* last command */
-#define SS_STATUS_NO_CMD SLIPSENSE_APEX_ESTIMATE_STATUS_NO_COMMAND_CHOICE       /* default command */
-#define SS_STATUS_STUCK SLIPSENSE_APEX_ESTIMATE_STATUS_STUCK_SWITCH_CHOICE      /* timeout fired */
+#define SS_STATUS_NO_CMD    SLIPSENSE_APEX_ESTIMATE_STATUS_NO_COMMAND_CHOICE   /* default command */
+#define SS_STATUS_STUCK     SLIPSENSE_APEX_ESTIMATE_STATUS_STUCK_SWITCH_CHOICE /* timeout fired */
 
 /* NODE_STATUS.State */
 #define SS_STATE_BOOTING SLIPSENSE_NODE_STATUS_STATE_BOOTING_CHOICE
 #define SS_STATE_WAITING SLIPSENSE_NODE_STATUS_STATE_WAITING_CHOICE /* no stride yet */
 #define SS_STATE_RUNNING SLIPSENSE_NODE_STATUS_STATE_RUNNING_CHOICE
-#define SS_STATE_FAULT SLIPSENSE_NODE_STATUS_STATE_FAULT_CHOICE /* model rejected, or stuck switch */
+#define SS_STATE_FAULT                                                                             \
+    SLIPSENSE_NODE_STATUS_STATE_FAULT_CHOICE /* model rejected, or stuck switch */
 
 #define SS_APP_DEFAULT_HEARTBEAT_US 100000u /* 10 Hz */
-#define SS_APP_ERR_CONFIG (-100)
+#define SS_APP_ERR_CONFIG           (-100)
 /* Longest stuck timeout: the 32-bit clock tells "later" from "earlier" only within 2^31 us, so
  * the timeout must leave a window (timeout, 2^31) for a poll to see the gap; at 2^31 - 1 there
  * was none and the stuck switch was never detected (found by firmware/fuzz/fuzz_contact). */
 #define SS_APP_MAX_STUCK_TIMEOUT_US 0x40000000u
-#define SS_APP_N_TX 8u /* frames the node sends, each with its own alive counter */
+#define SS_APP_N_TX                 8u /* frames the node sends, each with its own alive counter */
 
 /* The firmware version sent in NODE_IDENTITY: firmware/CMakeLists.txt defines these from the
  * version line of pyproject.toml; a build that does not reports 0.0.0. */
@@ -67,17 +67,17 @@ extern "C" {
 typedef struct {
     ss_can_send_fn send;
     void *send_ctx;
-    uint32_t debounce_us;         /* minimum phase duration, e.g. 5000 */
-    uint32_t stuck_timeout_us;    /* longest flight or stance, e.g. 2000000; <= 2^30 */
-    uint32_t heartbeat_period_us; /* SS_APP_DEFAULT_HEARTBEAT_US */
-    uint8_t boot_id;              /* drawn at each boot (NODE_STATUS.BootId) */
-    uint16_t default_phi_raw;     /* command used until the first LEG_COMMAND, 1e-4 rad */
+    uint32_t debounce_us;            /* minimum phase duration, e.g. 5000 */
+    uint32_t stuck_timeout_us;       /* longest flight or stance, e.g. 2000000; <= 2^30 */
+    uint32_t heartbeat_period_us;    /* SS_APP_DEFAULT_HEARTBEAT_US */
+    uint8_t boot_id;                 /* drawn at each boot (NODE_STATUS.BootId) */
+    uint16_t default_phi_raw;        /* command used until the first LEG_COMMAND, 1e-4 rad */
     uint16_t default_leg_length_raw; /* 1e-4 m */
-    uint16_t leg_length_max_raw;  /* the robot's free leg length L, 1e-4 m: longest command */
-    int32_t timing_bias_us;  /* configured bias sum: the start value, or the fixed one;
+    uint16_t leg_length_max_raw;     /* the robot's free leg length L, 1e-4 m: longest command */
+    int32_t timing_bias_us;          /* configured bias sum: the start value, or the fixed one;
                                 within +-SS_SELFCAL_MAX_BIAS_US */
-    bool timing_bias_frozen; /* start frozen: apply timing_bias_us, learn only when told */
-    uint16_t robot_hash;     /* the robot the linked model was exported for
+    bool timing_bias_frozen;         /* start frozen: apply timing_bias_us, learn only when told */
+    uint16_t robot_hash;             /* the robot the linked model was exported for
                                 (NODE_IDENTITY.RobotHash), 0 unknown */
 } ss_app_config_t;
 
@@ -87,7 +87,7 @@ typedef struct {
     uint32_t out_of_region;
     uint32_t rx_unknown;
     uint32_t tx_dropped;
-    uint32_t cmd_accepted;      /* LEG_COMMAND */
+    uint32_t cmd_accepted; /* LEG_COMMAND */
     uint32_t estimates;
     uint32_t bias_cmd_accepted; /* TIMING_BIAS_COMMAND */
 } ss_app_counters_t;
@@ -116,9 +116,9 @@ typedef struct {
     uint32_t ring_overflows_seen;
 
     /* leg commands */
-    ss_leg_cmd_t active;     /* the latest accepted command (or the default) */
-    bool have_cmd;           /* a command was accepted since boot */
-    bool cmd_fresh;          /* accepted since the last touchdown */
+    ss_leg_cmd_t active; /* the latest accepted command (or the default) */
+    bool have_cmd;       /* a command was accepted since boot */
+    bool cmd_fresh;      /* accepted since the last touchdown */
     bool have_counter;
     uint8_t last_counter;
     bool have_outside;       /* the last checked command had a counter outside the window */
@@ -132,13 +132,13 @@ typedef struct {
     uint32_t prev_t_stance_us;
     ss_leg_cmd_t prev_cmd;
     uint8_t prev_cmd_status; /* td_cmd_status of the previous stride */
-    uint8_t pending_status; /* stride status bits of strides sent without an estimate */
+    uint8_t pending_status;  /* stride status bits of strides sent without an estimate */
 
     /* timing-bias self-calibration */
     ss_selfcal_t selfcal;
-    uint8_t bias_stride;      /* the last estimated stride (TIMING_BIAS.Stride) */
+    uint8_t bias_stride; /* the last estimated stride (TIMING_BIAS.Stride) */
     bool have_bias_counter;
-    uint8_t bias_counter;     /* of the last accepted TIMING_BIAS_COMMAND */
+    uint8_t bias_counter; /* of the last accepted TIMING_BIAS_COMMAND */
 
     /* clock, heartbeat */
     bool started;

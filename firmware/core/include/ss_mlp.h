@@ -13,25 +13,25 @@ extern "C" {
 #endif
 
 /* Widest layer (n_in or n_out) the engine runs; sizes the two static activation buffers. */
-#define SS_MLP_MAX_WIDTH 128u
+#define SS_MLP_MAX_WIDTH  128u
 /* Most layers a model may have. */
 #define SS_MLP_MAX_LAYERS 8u
 /* Raw inputs a model may use: the first 4 (t_flight, t_stance, phi_td, leg_length_td) or all 7
  * (plus t_stance_prev, phi_td_prev, leg_length_td_prev); see docs/fixedpoint.md. */
 #define SS_MLP_MAX_INPUTS 7u
-#define SS_MLP_N_OUTPUTS 4u /* an estimator's outputs; a consistency check has 1 */
+#define SS_MLP_N_OUTPUTS  4u /* an estimator's outputs; a consistency check has 1 */
 
 /* Status bits, the same values as APEX_ESTIMATE.Status in host/protocol/slipsense.dbc. */
 /* (the values of the DBC's VAL_ table, generated in slipsense.h) */
 #define SS_MLP_STATUS_OUT_OF_REGION SLIPSENSE_APEX_ESTIMATE_STATUS_OUT_OF_REGION_CHOICE
-#define SS_MLP_STATUS_SATURATED SLIPSENSE_APEX_ESTIMATE_STATUS_SATURATED_CHOICE
-#define SS_MLP_STATUS_INCONSISTENT SLIPSENSE_APEX_ESTIMATE_STATUS_INCONSISTENT_CHOICE
+#define SS_MLP_STATUS_SATURATED     SLIPSENSE_APEX_ESTIMATE_STATUS_SATURATED_CHOICE
+#define SS_MLP_STATUS_INCONSISTENT  SLIPSENSE_APEX_ESTIMATE_STATUS_INCONSISTENT_CHOICE
 
 /* Raw output ranges: the DBC signals Xdot/XdotNext (int16) and Y/YNext (uint16). */
 #define SS_MLP_XDOT_RAW_MIN (-32768)
 #define SS_MLP_XDOT_RAW_MAX 32767
-#define SS_MLP_Y_RAW_MIN 0
-#define SS_MLP_Y_RAW_MAX 65535
+#define SS_MLP_Y_RAW_MIN    0
+#define SS_MLP_Y_RAW_MAX    65535
 
 typedef struct {
     uint16_t n_in, n_out;
@@ -72,7 +72,7 @@ typedef struct ss_model_s {
 } ss_model_t;
 
 #define SS_MODEL_SELFCAL_MAX_WINDOW 1024u
-#define SS_MODEL_SELFCAL_MAX_US 32767 /* largest clip and noise */
+#define SS_MODEL_SELFCAL_MAX_US     32767 /* largest clip and noise */
 
 /* Result of ss_model_check(): 0 when the model can run, else the first problem found. */
 typedef enum {

@@ -27,14 +27,14 @@ extern "C" {
  * SS_SELFCAL_REACQUIRE of them come in a row: then the bias itself has moved (another switch),
  * and the average starts again from that stride. */
 #define SS_SELFCAL_GATE_SIGMAS 4
-#define SS_SELFCAL_REACQUIRE 8u
+#define SS_SELFCAL_REACQUIRE   8u
 #define SS_SELFCAL_STD_UNKNOWN 0xFFFFu /* TIMING_BIAS.BiasStd before any stride is averaged */
-#define SS_SELFCAL_STD_MAX 0xFFFEu     /* largest known BiasStd */
+#define SS_SELFCAL_STD_MAX     0xFFFEu /* largest known BiasStd */
 
 /* TIMING_BIAS.State */
 #define SS_SELFCAL_UNAVAILABLE SLIPSENSE_TIMING_BIAS_STATE_UNAVAILABLE_CHOICE
-#define SS_SELFCAL_LEARNING SLIPSENSE_TIMING_BIAS_STATE_LEARNING_CHOICE
-#define SS_SELFCAL_FROZEN SLIPSENSE_TIMING_BIAS_STATE_FROZEN_CHOICE
+#define SS_SELFCAL_LEARNING    SLIPSENSE_TIMING_BIAS_STATE_LEARNING_CHOICE
+#define SS_SELFCAL_FROZEN      SLIPSENSE_TIMING_BIAS_STATE_FROZEN_CHOICE
 
 typedef struct {
     int32_t bias_q8;    /* bias-sum estimate, 1/256 us */
@@ -42,10 +42,10 @@ typedef struct {
     uint16_t n;         /* strides in the average, 0..window */
     uint16_t window;    /* from the model (0: cannot learn) */
     int32_t clip_us, noise_us;
-    uint8_t state;      /* SS_SELFCAL_UNAVAILABLE / LEARNING / FROZEN */
-    uint8_t outliers;   /* innovations beyond the gate in a row */
-    uint32_t updates;   /* strides that updated the average */
-    uint32_t skipped;   /* strides left out while learning */
+    uint8_t state;    /* SS_SELFCAL_UNAVAILABLE / LEARNING / FROZEN */
+    uint8_t outliers; /* innovations beyond the gate in a row */
+    uint32_t updates; /* strides that updated the average */
+    uint32_t skipped; /* strides left out while learning */
 } ss_selfcal_t;
 
 /* Start from initial_us (clamped to +-SS_SELFCAL_MAX_BIAS_US), nothing averaged. UNAVAILABLE when
@@ -108,8 +108,7 @@ int ss_selfcal_estimate(const ss_selfcal_t *c, const ss_model_t *model, const in
  * @return whether the estimate was updated; false without a selfcal_net or unless LEARNING
  *         (nothing is run then).
  */
-bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
-                        bool usable);
+bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[], bool usable);
 
 #ifdef __cplusplus
 }

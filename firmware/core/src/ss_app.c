@@ -7,7 +7,14 @@
 #include "ss_crc8.h"
 
 enum {
-    TX_ESTIMATE, TX_PREDICTION, TX_TIMING, TX_STATUS, TX_COUNTERS, TX_BIAS, TX_RX, TX_IDENTITY,
+    TX_ESTIMATE,
+    TX_PREDICTION,
+    TX_TIMING,
+    TX_STATUS,
+    TX_COUNTERS,
+    TX_BIAS,
+    TX_RX,
+    TX_IDENTITY,
     TX_N
 };
 _Static_assert(TX_N == SS_APP_N_TX, "one alive counter per sent frame");
@@ -20,9 +27,9 @@ _Static_assert(SS_APP_DEFAULT_HEARTBEAT_US == SLIPSENSE_NODE_STATUS_CYCLE_TIME_M
                    SS_APP_DEFAULT_HEARTBEAT_US == SLIPSENSE_NODE_IDENTITY_CYCLE_TIME_MS * 1000u,
                "the heartbeat frames' GenMsgCycleTime in the DBC is the default heartbeat");
 
-#define COUNTER_MASK 0x0Fu      /* 4-bit alive counters */
-#define COUNTER_MAX_ADVANCE 8u  /* a LEG_COMMAND counter 1..8 ahead is new; 0 or behind is stale */
-#define PHASE_TIMING_MAX 0xFFFFFFu /* TFlight/TStance are 24-bit */
+#define COUNTER_MASK        0x0Fu /* 4-bit alive counters */
+#define COUNTER_MAX_ADVANCE 8u /* a LEG_COMMAND counter 1..8 ahead is new; 0 or behind is stale */
+#define PHASE_TIMING_MAX    0xFFFFFFu /* TFlight/TStance are 24-bit */
 
 static inline bool time_reached(uint32_t now, uint32_t deadline)
 {
@@ -151,8 +158,8 @@ static ss_rx_result_t rx_leg_command(ss_app_t *app, const ss_can_frame_t *frame)
              * follow each other mean the sender went on (or restarted) without us: take the
              * second one, as AUTOSAR E2E's resynchronisation does, so a long loss does not lock
              * out every good command after it. A single replayed old frame never passes. */
-            const bool follows = app->have_outside &&
-                                 m.counter == ((app->outside_counter + 1u) & COUNTER_MASK);
+            const bool follows =
+                app->have_outside && m.counter == ((app->outside_counter + 1u) & COUNTER_MASK);
             app->have_outside = true;
             app->outside_counter = m.counter;
             if (!follows) {
@@ -227,10 +234,8 @@ static bool in_dbc(uint32_t id)
     case SLIPSENSE_NODE_COUNTERS_FRAME_ID:
     case SLIPSENSE_NODE_RX_FRAME_ID:
     case SLIPSENSE_NODE_IDENTITY_FRAME_ID:
-    case SLIPSENSE_SIM_TRUTH_APEX_FRAME_ID:
-        return true;
-    default:
-        return false;
+    case SLIPSENSE_SIM_TRUTH_APEX_FRAME_ID: return true;
+    default: return false;
     }
 }
 
@@ -266,7 +271,7 @@ ss_rx_result_t ss_app_on_can_rx(ss_app_t *app, const ss_can_frame_t *frame)
 static void latch_command(ss_app_t *app)
 {
     app->td_cmd = app->active;
-    app->td_cmd_status = !app->have_cmd ? SS_STATUS_NO_CMD
+    app->td_cmd_status = !app->have_cmd   ? SS_STATUS_NO_CMD
                          : app->cmd_fresh ? 0u
                                           : SS_STATUS_STALE_CMD;
     app->cmd_fresh = false;
@@ -286,8 +291,7 @@ static uint8_t stride_status(uint8_t flags)
     return st;
 }
 
-static void send_estimate(ss_app_t *app, const ss_stride_t *s, const int32_t out[4],
-                          uint8_t status)
+static void send_estimate(ss_app_t *app, const ss_stride_t *s, const int32_t out[4], uint8_t status)
 {
     uint8_t data[8];
     struct slipsense_apex_estimate_t est = {
@@ -340,9 +344,12 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
     const uint8_t stride_st = stride_status(s->flags);
     if (app->model_ok && (app->model->n_inputs == 4u || history)) {
         const int32_t raw[SS_MLP_MAX_INPUTS] = {
-            duration_raw(s->t_flight_us), duration_raw(s->t_stance_us),
-            app->td_cmd.phi_raw,          app->td_cmd.leg_length_raw,
-            duration_raw(app->prev_t_stance_us), app->prev_cmd.phi_raw,
+            duration_raw(s->t_flight_us),
+            duration_raw(s->t_stance_us),
+            app->td_cmd.phi_raw,
+            app->td_cmd.leg_length_raw,
+            duration_raw(app->prev_t_stance_us),
+            app->prev_cmd.phi_raw,
             app->prev_cmd.leg_length_raw,
         };
         const bool usable = stride_st == 0u &&

@@ -117,10 +117,10 @@ ss_contact_event_t ss_contact_on_edge(ss_contact_t *c, uint32_t t_us, bool close
 
     check_stuck(c, t_us); /* a late edge proves the gap even if nobody polled */
 
-    const bool ends_phase = (c->phase == SS_PHASE_STANCE && !closed) ||
-                            (c->phase == SS_PHASE_FLIGHT && closed);
-    const bool repeats_phase = (c->phase == SS_PHASE_STANCE && closed) ||
-                               (c->phase == SS_PHASE_FLIGHT && !closed);
+    const bool ends_phase =
+        (c->phase == SS_PHASE_STANCE && !closed) || (c->phase == SS_PHASE_FLIGHT && closed);
+    const bool repeats_phase =
+        (c->phase == SS_PHASE_STANCE && closed) || (c->phase == SS_PHASE_FLIGHT && !closed);
     uint32_t t0;
     if (ends_phase && phase_start(c, &t0) && elapsed(t_us, t0) < c->debounce_us) {
         c->debounce_rejects++;

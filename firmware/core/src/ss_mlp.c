@@ -106,9 +106,7 @@ static inline void next_quad(const int16_t **p, int32_t *lo, int32_t *hi)
 {
     const int16_t *q = *p;
     int32_t a, b;
-    __asm__("ldrd %0, %1, [%2], #8"
-            : "=r"(a), "=r"(b), "+r"(q)
-            : "m"(*(const int16_t(*)[4])q));
+    __asm__("ldrd %0, %1, [%2], #8" : "=r"(a), "=r"(b), "+r"(q) : "m"(*(const int16_t(*)[4])q));
     *lo = a;
     *hi = b;
     *p = q;
@@ -164,9 +162,8 @@ static inline int16_t requantize_mul_hi(int32_t acc, int32_t mult, int32_t round
 
 /* The kernel below for the layers every exported network has: shift >= 33 and n_in a multiple
  * of 8 (no pair tail), one copy per ReLU setting. Same bits as requantize(). */
-static inline __attribute__((always_inline)) uint32_t dense_dsp_x8(const ss_dense_t *layer,
-                                                                   const int16_t *x, int16_t *y,
-                                                                   bool relu)
+static inline __attribute__((always_inline)) uint32_t
+dense_dsp_x8(const ss_dense_t *layer, const int16_t *x, int16_t *y, bool relu)
 {
     const uint16_t n_in = layer->n_in;
     const uint16_t n_out = layer->n_out;

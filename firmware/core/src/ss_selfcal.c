@@ -5,7 +5,7 @@
 #include <stddef.h>
 #include <string.h>
 
-#define Q8_ONE 256
+#define Q8_ONE      256
 #define MAX_BIAS_Q8 (SS_SELFCAL_MAX_BIAS_US * Q8_ONE)
 
 static int32_t clamp_bias_us(int32_t us)
@@ -83,8 +83,7 @@ uint16_t ss_selfcal_std_us(const ss_selfcal_t *c)
     return (uint16_t)(root > SS_SELFCAL_STD_MAX ? SS_SELFCAL_STD_MAX : root);
 }
 
-void ss_selfcal_correct(const ss_selfcal_t *c, uint8_t n_inputs, const int32_t raw[],
-                        int32_t out[])
+void ss_selfcal_correct(const ss_selfcal_t *c, uint8_t n_inputs, const int32_t raw[], int32_t out[])
 {
     const unsigned n = n_inputs > SS_MLP_MAX_INPUTS ? SS_MLP_MAX_INPUTS : n_inputs;
     const int64_t b = ss_selfcal_bias_us(c);
@@ -188,8 +187,7 @@ int ss_selfcal_estimate(const ss_selfcal_t *c, const ss_model_t *model, const in
     return 0;
 }
 
-bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
-                        bool usable)
+bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[], bool usable)
 {
     if (c == NULL || model == NULL || raw == NULL || model->selfcal_net == NULL ||
         c->state != SS_SELFCAL_LEARNING) {

@@ -15,7 +15,8 @@
 #endif
 enum { MEMINFO_FIELDS = 9, MEMINFO_DROPS = 8 };
 
-bool ss_bus_send(ss_bus_t *bus, const ss_can_frame_t *frame) {
+bool ss_bus_send(ss_bus_t *bus, const ss_can_frame_t *frame)
+{
     bool took = bus->ops->send(bus, frame);
     if (took) {
         bus->tx_frames++;
@@ -23,7 +24,8 @@ bool ss_bus_send(ss_bus_t *bus, const ss_can_frame_t *frame) {
     return took;
 }
 
-bool ss_bus_kernel_drops(const ss_bus_t *bus, uint32_t *dropped) {
+bool ss_bus_kernel_drops(const ss_bus_t *bus, uint32_t *dropped)
+{
     uint32_t info[MEMINFO_FIELDS] = {0};
     socklen_t len = sizeof info;
     *dropped = 0;
@@ -35,11 +37,13 @@ bool ss_bus_kernel_drops(const ss_bus_t *bus, uint32_t *dropped) {
     return true;
 }
 
-const char *ss_bus_default_spec(void) {
+const char *ss_bus_default_spec(void)
+{
     return access("/sys/class/net/vcan0", F_OK) == 0 ? "socketcan:vcan0" : "udp_multicast";
 }
 
-bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len) {
+bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len)
+{
     static const char sc[] = "socketcan:", udp[] = "udp_multicast";
     memset(bus, 0, sizeof *bus);
     bus->rx_fd = bus->tx_fd = -1;
@@ -60,7 +64,9 @@ bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len) {
             if (*g == '[') {
                 const char *close = strchr(g, ']');
                 if (close == NULL || (close[1] != '\0' && close[1] != ':')) {
-                    snprintf(err, err_len, "bad bus spec '%s': write an IPv6 group with a port as [GROUP]:PORT", spec);
+                    snprintf(err, err_len,
+                             "bad bus spec '%s': write an IPv6 group with a port as [GROUP]:PORT",
+                             spec);
                     return false;
                 }
                 g_len = (size_t)(close - g - 1);
@@ -73,7 +79,8 @@ bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len) {
                 port_text = one_colon ? colon + 1 : NULL;
             }
             if (g_len == 0 || g_len >= sizeof group) {
-                snprintf(err, err_len, "bad bus spec '%s': group address missing or too long", spec);
+                snprintf(err, err_len, "bad bus spec '%s': group address missing or too long",
+                         spec);
                 return false;
             }
             memcpy(group, g, g_len);
@@ -89,9 +96,10 @@ bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len) {
             return ss_bus_open_udp(bus, group, (uint16_t)port, err, err_len);
         }
     }
-    snprintf(err, err_len,
-             "bad bus spec '%s': accepted forms are socketcan:IFACE, udp_multicast, "
-             "udp_multicast:GROUP, udp_multicast:GROUP:PORT (IPv4), udp_multicast:[GROUP]:PORT (IPv6)",
-             spec);
+    snprintf(
+        err, err_len,
+        "bad bus spec '%s': accepted forms are socketcan:IFACE, udp_multicast, "
+        "udp_multicast:GROUP, udp_multicast:GROUP:PORT (IPv4), udp_multicast:[GROUP]:PORT (IPv6)",
+        spec);
     return false;
 }

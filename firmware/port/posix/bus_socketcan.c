@@ -14,7 +14,8 @@
 
 #include "ss_posix_bus.h"
 
-static bool sc_send(ss_bus_t *bus, const ss_can_frame_t *frame) {
+static bool sc_send(ss_bus_t *bus, const ss_can_frame_t *frame)
+{
     struct can_frame cf;
     memset(&cf, 0, sizeof cf);
     cf.can_id = frame->id & CAN_SFF_MASK;
@@ -24,7 +25,8 @@ static bool sc_send(ss_bus_t *bus, const ss_can_frame_t *frame) {
     return n == (ssize_t)sizeof cf;
 }
 
-static ss_bus_rx_t sc_recv(ss_bus_t *bus, ss_can_frame_t *frame, uint32_t timeout_us) {
+static ss_bus_rx_t sc_recv(ss_bus_t *bus, ss_can_frame_t *frame, uint32_t timeout_us)
+{
     struct pollfd pfd = {.fd = bus->rx_fd, .events = POLLIN, .revents = 0};
     int ready = poll(&pfd, 1, (int)((timeout_us + 999u) / 1000u));
     if (ready <= 0) {
@@ -47,7 +49,8 @@ static ss_bus_rx_t sc_recv(ss_bus_t *bus, ss_can_frame_t *frame, uint32_t timeou
     return SS_BUS_FRAME;
 }
 
-static void sc_close(ss_bus_t *bus) {
+static void sc_close(ss_bus_t *bus)
+{
     if (bus->rx_fd >= 0) {
         close(bus->rx_fd);
     }
@@ -56,11 +59,14 @@ static void sc_close(ss_bus_t *bus) {
 
 static const ss_bus_ops_t SC_OPS = {sc_send, sc_recv, sc_close};
 
-bool ss_bus_open_socketcan(ss_bus_t *bus, const char *iface, char *err, size_t err_len) {
+bool ss_bus_open_socketcan(ss_bus_t *bus, const char *iface, char *err, size_t err_len)
+{
     int fd = socket(PF_CAN, SOCK_RAW, CAN_RAW);
     if (fd < 0) {
-        snprintf(err, err_len, "socketcan:%s: cannot open a CAN socket (%s); this kernel may lack CAN "
-                 "support, use --bus udp_multicast", iface, strerror(errno));
+        snprintf(err, err_len,
+                 "socketcan:%s: cannot open a CAN socket (%s); this kernel may lack CAN "
+                 "support, use --bus udp_multicast",
+                 iface, strerror(errno));
         return false;
     }
     struct ifreq ifr;

@@ -30,11 +30,13 @@ static any_addr_t g_dest;
 static socklen_t g_dest_len;
 static ss_udp_locals_t g_locals; /* this host's addresses, read when the bus opens */
 
-static bool udp_send(ss_bus_t *bus, const ss_can_frame_t *frame) {
+static bool udp_send(ss_bus_t *bus, const ss_can_frame_t *frame)
+{
     uint8_t buf[SS_MP_MAX_PACKED];
     struct timespec ts;
     clock_gettime(CLOCK_REALTIME, &ts);
-    size_t n = ss_mp_pack_frame(frame, (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9, buf, sizeof buf);
+    size_t n =
+        ss_mp_pack_frame(frame, (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9, buf, sizeof buf);
     if (n == 0) {
         return false;
     }
@@ -42,11 +44,13 @@ static bool udp_send(ss_bus_t *bus, const ss_can_frame_t *frame) {
     return sent == (ssize_t)n;
 }
 
-static uint16_t source_port(const any_addr_t *from) {
+static uint16_t source_port(const any_addr_t *from)
+{
     return ntohs(from->sa.sa_family == AF_INET6 ? from->v6.sin6_port : from->v4.sin_port);
 }
 
-static ss_bus_rx_t udp_recv(ss_bus_t *bus, ss_can_frame_t *frame, uint32_t timeout_us) {
+static ss_bus_rx_t udp_recv(ss_bus_t *bus, ss_can_frame_t *frame, uint32_t timeout_us)
+{
     struct pollfd pfd = {.fd = bus->rx_fd, .events = POLLIN, .revents = 0};
     int ready = poll(&pfd, 1, (int)((timeout_us + 999u) / 1000u));
     if (ready <= 0) {
@@ -64,18 +68,14 @@ static ss_bus_rx_t udp_recv(ss_bus_t *bus, ss_can_frame_t *frame, uint32_t timeo
         return SS_BUS_TIMEOUT;
     }
     switch (ss_mp_unpack_frame(buf, (size_t)n, frame)) {
-    case SS_MP_OK:
-        return SS_BUS_FRAME;
-    case SS_MP_NOT_CLASSIC:
-        bus->rx_ignored++;
-        return SS_BUS_TIMEOUT;
-    default:
-        bus->rx_malformed++;
-        return SS_BUS_TIMEOUT;
+    case SS_MP_OK: return SS_BUS_FRAME;
+    case SS_MP_NOT_CLASSIC: bus->rx_ignored++; return SS_BUS_TIMEOUT;
+    default: bus->rx_malformed++; return SS_BUS_TIMEOUT;
     }
 }
 
-static void udp_close(ss_bus_t *bus) {
+static void udp_close(ss_bus_t *bus)
+{
     if (bus->rx_fd >= 0) {
         close(bus->rx_fd);
     }
@@ -87,13 +87,15 @@ static void udp_close(ss_bus_t *bus) {
 
 static const ss_bus_ops_t UDP_OPS = {udp_send, udp_recv, udp_close};
 
-static bool fail(ss_bus_t *bus, char *err, size_t err_len, const char *group, const char *what) {
+static bool fail(ss_bus_t *bus, char *err, size_t err_len, const char *group, const char *what)
+{
     snprintf(err, err_len, "udp_multicast:%s: %s (%s)", group, what, strerror(errno));
     udp_close(bus);
     return false;
 }
 
-bool ss_bus_open_udp(ss_bus_t *bus, const char *group, uint16_t port, char *err, size_t err_len) {
+bool ss_bus_open_udp(ss_bus_t *bus, const char *group, uint16_t port, char *err, size_t err_len)
+{
     bool v6 = strchr(group, ':') != NULL;
     int family = v6 ? AF_INET6 : AF_INET;
     memset(&g_dest, 0, sizeof g_dest);
@@ -102,7 +104,8 @@ bool ss_bus_open_udp(ss_bus_t *bus, const char *group, uint16_t port, char *err,
         g_dest.v6.sin6_port = htons(port);
         if (inet_pton(AF_INET6, group, &g_dest.v6.sin6_addr) != 1 ||
             g_dest.v6.sin6_addr.s6_addr[0] != 0xFFu) {
-            snprintf(err, err_len, "udp_multicast:%s: not an IPv6 multicast group (ff00::/8)", group);
+            snprintf(err, err_len, "udp_multicast:%s: not an IPv6 multicast group (ff00::/8)",
+                     group);
             return false;
         }
         g_dest_len = sizeof g_dest.v6;
@@ -111,7 +114,8 @@ bool ss_bus_open_udp(ss_bus_t *bus, const char *group, uint16_t port, char *err,
         g_dest.v4.sin_port = htons(port);
         if (inet_pton(AF_INET, group, &g_dest.v4.sin_addr) != 1 ||
             (ntohl(g_dest.v4.sin_addr.s_addr) >> 28) != 0xEu) {
-            snprintf(err, err_len, "udp_multicast:%s: not an IPv4 multicast group (224.0.0.0/4)", group);
+            snprintf(err, err_len, "udp_multicast:%s: not an IPv4 multicast group (224.0.0.0/4)",
+                     group);
             return false;
         }
         g_dest_len = sizeof g_dest.v4;
@@ -147,21 +151,24 @@ bool ss_bus_open_udp(ss_bus_t *bus, const char *group, uint16_t port, char *err,
             joined = setsockopt(bus->tx_fd, IPPROTO_IPV6, IPV6_MULTICAST_HOPS, &hops, sizeof hops);
         }
     } else {
-        struct ip_mreq req = {.imr_multiaddr = g_dest.v4.sin_addr, .imr_interface = {htonl(INADDR_ANY)}};
+        struct ip_mreq req = {.imr_multiaddr = g_dest.v4.sin_addr,
+                              .imr_interface = {htonl(INADDR_ANY)}};
         joined = setsockopt(bus->rx_fd, IPPROTO_IP, IP_ADD_MEMBERSHIP, &req, sizeof req);
         if (joined == 0) {
             joined = setsockopt(bus->tx_fd, IPPROTO_IP, IP_MULTICAST_TTL, &hops, sizeof hops);
         }
     }
     if (joined < 0) {
-        return fail(bus, err, err_len, group, "cannot join the multicast group (no multicast route?)");
+        return fail(bus, err, err_len, group,
+                    "cannot join the multicast group (no multicast route?)");
     }
     /* Bind the sender to an ephemeral port now so its number is known before the first send. */
     any_addr_t tx_local;
     memset(&tx_local, 0, sizeof tx_local);
     tx_local.ss.ss_family = (sa_family_t)family;
     socklen_t tx_len = v6 ? sizeof tx_local.v6 : sizeof tx_local.v4;
-    if (bind(bus->tx_fd, &tx_local.sa, tx_len) < 0 || getsockname(bus->tx_fd, &tx_local.sa, &tx_len) < 0) {
+    if (bind(bus->tx_fd, &tx_local.sa, tx_len) < 0 ||
+        getsockname(bus->tx_fd, &tx_local.sa, &tx_len) < 0) {
         return fail(bus, err, err_len, group, "cannot bind the sending socket");
     }
     bus->tx_port = source_port(&tx_local);

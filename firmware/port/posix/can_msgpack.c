@@ -12,7 +12,8 @@ typedef struct {
     bool ok;
 } mp_writer_t;
 
-static void w_byte(mp_writer_t *w, uint8_t b) {
+static void w_byte(mp_writer_t *w, uint8_t b)
+{
     if (w->pos >= w->cap) {
         w->ok = false;
         return;
@@ -20,13 +21,15 @@ static void w_byte(mp_writer_t *w, uint8_t b) {
     w->buf[w->pos++] = b;
 }
 
-static void w_be(mp_writer_t *w, uint64_t v, unsigned n_bytes) {
+static void w_be(mp_writer_t *w, uint64_t v, unsigned n_bytes)
+{
     for (unsigned k = n_bytes; k-- > 0;) {
         w_byte(w, (uint8_t)(v >> (8u * k)));
     }
 }
 
-static void w_str(mp_writer_t *w, const char *s) {
+static void w_str(mp_writer_t *w, const char *s)
+{
     size_t n = strlen(s); /* keys only: all shorter than 32, so fixstr */
     w_byte(w, (uint8_t)(0xA0u | (uint8_t)n));
     for (size_t k = 0; k < n; k++) {
@@ -34,9 +37,13 @@ static void w_str(mp_writer_t *w, const char *s) {
     }
 }
 
-static void w_bool(mp_writer_t *w, bool v) { w_byte(w, v ? 0xC3u : 0xC2u); }
+static void w_bool(mp_writer_t *w, bool v)
+{
+    w_byte(w, v ? 0xC3u : 0xC2u);
+}
 
-static void w_uint(mp_writer_t *w, uint32_t v) {
+static void w_uint(mp_writer_t *w, uint32_t v)
+{
     if (v < 0x80u) {
         w_byte(w, (uint8_t)v);
     } else if (v <= 0xFFu) {
@@ -51,7 +58,8 @@ static void w_uint(mp_writer_t *w, uint32_t v) {
     }
 }
 
-size_t ss_mp_pack_frame(const ss_can_frame_t *frame, double timestamp, uint8_t *buf, size_t cap) {
+size_t ss_mp_pack_frame(const ss_can_frame_t *frame, double timestamp, uint8_t *buf, size_t cap)
+{
     if (frame == NULL || buf == NULL || frame->len > 8u || frame->id > 0x7FFu) {
         return 0;
     }
@@ -107,7 +115,8 @@ typedef struct {
 
 #define MP_MAX_DEPTH 4
 
-static bool r_be(mp_reader_t *r, unsigned n_bytes, uint64_t *out) {
+static bool r_be(mp_reader_t *r, unsigned n_bytes, uint64_t *out)
+{
     if (r->n - r->pos < n_bytes) {
         return false;
     }
@@ -119,7 +128,8 @@ static bool r_be(mp_reader_t *r, unsigned n_bytes, uint64_t *out) {
     return true;
 }
 
-static bool r_span(mp_reader_t *r, size_t len, mp_value_t *v, mp_kind_t kind) {
+static bool r_span(mp_reader_t *r, size_t len, mp_value_t *v, mp_kind_t kind)
+{
     if (r->n - r->pos < len) {
         return false;
     }
@@ -133,7 +143,8 @@ static bool r_span(mp_reader_t *r, size_t len, mp_value_t *v, mp_kind_t kind) {
 static bool r_value(mp_reader_t *r, mp_value_t *v, unsigned depth);
 
 /* Skip n values (n_pairs * 2 for a map), used for containers the frame map never holds. */
-static bool r_skip_n(mp_reader_t *r, uint64_t n, unsigned depth) {
+static bool r_skip_n(mp_reader_t *r, uint64_t n, unsigned depth)
+{
     if (depth >= MP_MAX_DEPTH) {
         return false;
     }
@@ -146,7 +157,8 @@ static bool r_skip_n(mp_reader_t *r, uint64_t n, unsigned depth) {
     return true;
 }
 
-static bool r_value(mp_reader_t *r, mp_value_t *v, unsigned depth) {
+static bool r_value(mp_reader_t *r, mp_value_t *v, unsigned depth)
+{
     uint64_t u;
     if (r->pos >= r->n) {
         return false;
@@ -176,9 +188,7 @@ static bool r_value(mp_reader_t *r, mp_value_t *v, unsigned depth) {
         return r_skip_n(r, 2u * (t & 0x0Fu), depth);
     }
     switch (t) {
-    case 0xC0u:
-        v->kind = V_NIL;
-        return true;
+    case 0xC0u: v->kind = V_NIL; return true;
     case 0xC2u:
     case 0xC3u:
         v->kind = V_BOOL;
@@ -213,53 +223,41 @@ static bool r_value(mp_reader_t *r, mp_value_t *v, unsigned depth) {
         memcpy(&v->i, &u, sizeof v->i); /* two's complement reinterpretation */
         return true;
     }
-    case 0xCAu:
-        v->kind = V_FLOAT;
-        return r_be(r, 4, &u);
-    case 0xCBu:
-        v->kind = V_FLOAT;
-        return r_be(r, 8, &u);
+    case 0xCAu: v->kind = V_FLOAT; return r_be(r, 4, &u);
+    case 0xCBu: v->kind = V_FLOAT; return r_be(r, 8, &u);
     case 0xD9u:
-    case 0xC4u:
-        return r_be(r, 1, &u) && r_span(r, (size_t)u, v, t == 0xD9u ? V_STR : V_BIN);
+    case 0xC4u: return r_be(r, 1, &u) && r_span(r, (size_t)u, v, t == 0xD9u ? V_STR : V_BIN);
     case 0xDAu:
-    case 0xC5u:
-        return r_be(r, 2, &u) && r_span(r, (size_t)u, v, t == 0xDAu ? V_STR : V_BIN);
+    case 0xC5u: return r_be(r, 2, &u) && r_span(r, (size_t)u, v, t == 0xDAu ? V_STR : V_BIN);
     case 0xDBu:
     case 0xC6u:
         return r_be(r, 4, &u) && u <= r->n && r_span(r, (size_t)u, v, t == 0xDBu ? V_STR : V_BIN);
-    case 0xDCu:
-        return r_be(r, 2, &u) && r_skip_n(r, u, depth);
-    case 0xDDu:
-        return r_be(r, 4, &u) && u <= r->n && r_skip_n(r, u, depth);
-    case 0xDEu:
-        return r_be(r, 2, &u) && r_skip_n(r, 2u * u, depth);
-    case 0xDFu:
-        return r_be(r, 4, &u) && u <= r->n && r_skip_n(r, 2u * u, depth);
+    case 0xDCu: return r_be(r, 2, &u) && r_skip_n(r, u, depth);
+    case 0xDDu: return r_be(r, 4, &u) && u <= r->n && r_skip_n(r, u, depth);
+    case 0xDEu: return r_be(r, 2, &u) && r_skip_n(r, 2u * u, depth);
+    case 0xDFu: return r_be(r, 4, &u) && u <= r->n && r_skip_n(r, 2u * u, depth);
     case 0xD4u:
     case 0xD5u:
     case 0xD6u:
     case 0xD7u:
     case 0xD8u: /* fixext 1..16: type byte + 2^k data bytes */
         return r_span(r, 1u + (1u << (t - 0xD4u)), v, V_OTHER);
-    case 0xC7u:
-        return r_be(r, 1, &u) && r_span(r, (size_t)u + 1u, v, V_OTHER);
-    case 0xC8u:
-        return r_be(r, 2, &u) && r_span(r, (size_t)u + 1u, v, V_OTHER);
-    case 0xC9u:
-        return r_be(r, 4, &u) && u < r->n && r_span(r, (size_t)u + 1u, v, V_OTHER);
-    default: /* 0xC1 is never used */
-        return false;
+    case 0xC7u: return r_be(r, 1, &u) && r_span(r, (size_t)u + 1u, v, V_OTHER);
+    case 0xC8u: return r_be(r, 2, &u) && r_span(r, (size_t)u + 1u, v, V_OTHER);
+    case 0xC9u: return r_be(r, 4, &u) && u < r->n && r_span(r, (size_t)u + 1u, v, V_OTHER);
+    default: /* 0xC1 is never used */ return false;
     }
 }
 
-static bool key_is(const mp_value_t *k, const char *name) {
+static bool key_is(const mp_value_t *k, const char *name)
+{
     size_t n = strlen(name);
     return k->kind == V_STR && k->len == n && memcmp(k->ptr, name, n) == 0;
 }
 
 /* A flag field: bool, or an integer 0/1 as some writers produce. */
-static bool flag_value(const mp_value_t *v, bool *out) {
+static bool flag_value(const mp_value_t *v, bool *out)
+{
     if ((v->kind == V_BOOL || v->kind == V_INT) && (v->i == 0 || v->i == 1)) {
         *out = v->i == 1;
         return true;
@@ -267,7 +265,8 @@ static bool flag_value(const mp_value_t *v, bool *out) {
     return false;
 }
 
-ss_mp_result_t ss_mp_unpack_frame(const uint8_t *buf, size_t len, ss_can_frame_t *frame) {
+ss_mp_result_t ss_mp_unpack_frame(const uint8_t *buf, size_t len, ss_can_frame_t *frame)
+{
     if (buf == NULL || frame == NULL || len == 0) {
         return SS_MP_MALFORMED;
     }

@@ -34,7 +34,10 @@
 
 static volatile sig_atomic_t g_stop = 0;
 
-static void on_signal(int sig) { g_stop = sig; }
+static void on_signal(int sig)
+{
+    g_stop = sig;
+}
 
 typedef struct {
     const char *bus_spec;
@@ -48,45 +51,49 @@ typedef struct {
     bool quiet;
 } node_options_t;
 
-static void usage(FILE *out) {
-    fprintf(out,
-            "usage: slipsense_node [--bus SPEC] [--lockstep] [--edge-time arrival|frame]\n"
-            "                      [--boot-id N] [--debounce-us US] [--stuck-timeout-us US]\n"
-            "                      [--heartbeat-us US] [--leg-length-m L] [--timing-bias-us US]\n"
-            "                      [--timing-bias-frozen] [--quiet] [--help]\n"
-            "\n"
-            "The slipsense firmware (core, application, the linked network: ss_linked_model.h) as a\n"
-            "host process on a CAN bus, for software-in-the-loop runs. Runs until SIGINT/SIGTERM/SIGHUP.\n"
-            "\n"
-            "  --bus SPEC            socketcan:IFACE (vcan0, can0), udp_multicast (python-can's\n"
-            "                        default group %s, port %u),\n"
-            "                        udp_multicast:GROUP, udp_multicast:GROUP:PORT (IPv4) or\n"
-            "                        udp_multicast:[GROUP]:PORT (IPv6). Default: socketcan:vcan0\n"
-            "                        when that interface exists, else udp_multicast.\n"
-            "  --lockstep            the node's clock follows SIM_CONTACT_EDGE/SIM_CLOCK times\n"
-            "                        (deterministic); default: real time (CLOCK_MONOTONIC)\n"
-            "  --edge-time MODE      real time only: stamp edges on 'arrival' (default) or with\n"
-            "                        the frame's EdgeTime ('frame')\n"
-            "  --boot-id N           NODE_STATUS.BootId 0..255 (default: drawn at start)\n"
-            "  --debounce-us US      minimum phase duration; shorter edge pairs are bounces\n"
-            "                        (default: the application's, 5000)\n"
-            "  --stuck-timeout-us US no edge for this long is a stuck switch (default: the\n"
-            "                        application's, 2000000)\n"
-            "  --heartbeat-us US     NODE_STATUS/NODE_COUNTERS period (default 100000)\n"
-            "  --leg-length-m L      the robot's free leg length: longest leg command accepted\n"
-            "                        (default: the model header's, else the application's 1 m)\n"
-            "  --timing-bias-us US   the foot switch's timing bias: touchdown lateness plus\n"
-            "                        liftoff earliness, -20000..20000 us (default 0). Where the\n"
-            "                        self-calibration starts; with --timing-bias-frozen, or a\n"
-            "                        model that cannot self-calibrate, the fixed correction\n"
-            "  --timing-bias-frozen  start with the self-calibration frozen at --timing-bias-us;\n"
-            "                        TIMING_BIAS_COMMAND learn starts it (default: learning)\n"
-            "  --quiet               no start/stop lines on stdout\n"
-            "  --help                this text\n",
-            SS_UDP_DEFAULT_GROUP, SS_UDP_DEFAULT_PORT);
+static void usage(FILE *out)
+{
+    fprintf(
+        out,
+        "usage: slipsense_node [--bus SPEC] [--lockstep] [--edge-time arrival|frame]\n"
+        "                      [--boot-id N] [--debounce-us US] [--stuck-timeout-us US]\n"
+        "                      [--heartbeat-us US] [--leg-length-m L] [--timing-bias-us US]\n"
+        "                      [--timing-bias-frozen] [--quiet] [--help]\n"
+        "\n"
+        "The slipsense firmware (core, application, the linked network: ss_linked_model.h) as a\n"
+        "host process on a CAN bus, for software-in-the-loop runs. Runs until "
+        "SIGINT/SIGTERM/SIGHUP.\n"
+        "\n"
+        "  --bus SPEC            socketcan:IFACE (vcan0, can0), udp_multicast (python-can's\n"
+        "                        default group %s, port %u),\n"
+        "                        udp_multicast:GROUP, udp_multicast:GROUP:PORT (IPv4) or\n"
+        "                        udp_multicast:[GROUP]:PORT (IPv6). Default: socketcan:vcan0\n"
+        "                        when that interface exists, else udp_multicast.\n"
+        "  --lockstep            the node's clock follows SIM_CONTACT_EDGE/SIM_CLOCK times\n"
+        "                        (deterministic); default: real time (CLOCK_MONOTONIC)\n"
+        "  --edge-time MODE      real time only: stamp edges on 'arrival' (default) or with\n"
+        "                        the frame's EdgeTime ('frame')\n"
+        "  --boot-id N           NODE_STATUS.BootId 0..255 (default: drawn at start)\n"
+        "  --debounce-us US      minimum phase duration; shorter edge pairs are bounces\n"
+        "                        (default: the application's, 5000)\n"
+        "  --stuck-timeout-us US no edge for this long is a stuck switch (default: the\n"
+        "                        application's, 2000000)\n"
+        "  --heartbeat-us US     NODE_STATUS/NODE_COUNTERS period (default 100000)\n"
+        "  --leg-length-m L      the robot's free leg length: longest leg command accepted\n"
+        "                        (default: the model header's, else the application's 1 m)\n"
+        "  --timing-bias-us US   the foot switch's timing bias: touchdown lateness plus\n"
+        "                        liftoff earliness, -20000..20000 us (default 0). Where the\n"
+        "                        self-calibration starts; with --timing-bias-frozen, or a\n"
+        "                        model that cannot self-calibrate, the fixed correction\n"
+        "  --timing-bias-frozen  start with the self-calibration frozen at --timing-bias-us;\n"
+        "                        TIMING_BIAS_COMMAND learn starts it (default: learning)\n"
+        "  --quiet               no start/stop lines on stdout\n"
+        "  --help                this text\n",
+        SS_UDP_DEFAULT_GROUP, SS_UDP_DEFAULT_PORT);
 }
 
-static bool parse_long(const char *text, long lo, long hi, long *out) {
+static bool parse_long(const char *text, long lo, long hi, long *out)
+{
     char *end = NULL;
     errno = 0;
     long v = strtol(text, &end, 0);
@@ -97,7 +104,8 @@ static bool parse_long(const char *text, long lo, long hi, long *out) {
     return true;
 }
 
-static int parse_options(int argc, char **argv, node_options_t *o) {
+static int parse_options(int argc, char **argv, node_options_t *o)
+{
     static const struct option longopts[] = {
         {"bus", required_argument, NULL, 'b'},
         {"lockstep", no_argument, NULL, 'l'},
@@ -117,54 +125,37 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
     while ((c = getopt_long(argc, argv, "", longopts, NULL)) != -1) {
         bool ok = true;
         switch (c) {
-        case 'b':
-            o->bus_spec = optarg;
-            break;
-        case 'l':
-            o->lockstep = true;
-            break;
+        case 'b': o->bus_spec = optarg; break;
+        case 'l': o->lockstep = true; break;
         case 'e':
             ok = strcmp(optarg, "arrival") == 0 || strcmp(optarg, "frame") == 0;
             o->edge_time_from_frame = strcmp(optarg, "frame") == 0;
             break;
-        case 'i':
-            ok = parse_long(optarg, 0, 255, &o->boot_id);
-            break;
-        case 'd':
-            ok = parse_long(optarg, 0, 10000000, &o->debounce_us);
-            break;
+        case 'i': ok = parse_long(optarg, 0, 255, &o->boot_id); break;
+        case 'd': ok = parse_long(optarg, 0, 10000000, &o->debounce_us); break;
         case 's':
             ok = parse_long(optarg, 1, SS_APP_MAX_STUCK_TIMEOUT_US, &o->stuck_timeout_us);
             break;
-        case 'H':
-            ok = parse_long(optarg, 1000, 10000000, &o->heartbeat_us);
-            break;
+        case 'H': ok = parse_long(optarg, 1000, 10000000, &o->heartbeat_us); break;
         case 'L': {
             char *end = NULL;
             o->leg_length_m = strtod(optarg, &end);
-            ok = end != optarg && *end == '\0' && o->leg_length_m > 0.0 && o->leg_length_m <= 6.5535;
+            ok =
+                end != optarg && *end == '\0' && o->leg_length_m > 0.0 && o->leg_length_m <= 6.5535;
             break;
         }
         case 't':
             ok = parse_long(optarg, -SS_SELFCAL_MAX_BIAS_US, SS_SELFCAL_MAX_BIAS_US,
                             &o->timing_bias_us);
             break;
-        case 'f':
-            o->timing_bias_frozen = true;
-            break;
-        case 'q':
-            o->quiet = true;
-            break;
-        case 'h':
-            usage(stdout);
-            exit(0);
-        default:
-            usage(stderr);
-            return 2;
+        case 'f': o->timing_bias_frozen = true; break;
+        case 'q': o->quiet = true; break;
+        case 'h': usage(stdout); exit(0);
+        default: usage(stderr); return 2;
         }
         if (!ok) {
             fprintf(stderr, "slipsense_node: error: bad value '%s' for --%s\n", optarg,
-                    c == 'e' ? "edge-time (arrival or frame)"
+                    c == 'e'   ? "edge-time (arrival or frame)"
                     : c == 'i' ? "boot-id (0..255)"
                     : c == 'd' ? "debounce-us (0..10000000)"
                     : c == 's' ? "stuck-timeout-us (1..1073741824)"
@@ -181,14 +172,16 @@ static int parse_options(int argc, char **argv, node_options_t *o) {
     return 0;
 }
 
-static uint32_t monotonic_us(void) {
+static uint32_t monotonic_us(void)
+{
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     uint64_t us = (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
     return (uint32_t)us; /* the target's 32-bit microsecond timer wraps the same way */
 }
 
-static uint8_t draw_boot_id(void) {
+static uint8_t draw_boot_id(void)
+{
     uint8_t b = 0;
     int fd = open("/dev/urandom", O_RDONLY);
     if (fd < 0 || read(fd, &b, 1) != 1) {
@@ -200,7 +193,8 @@ static uint8_t draw_boot_id(void) {
     return b;
 }
 
-static bool send_frame(void *ctx, const ss_can_frame_t *frame) {
+static bool send_frame(void *ctx, const ss_can_frame_t *frame)
+{
     return ss_bus_send(ctx, frame);
 }
 
@@ -210,7 +204,8 @@ typedef struct {
 
 /* A SIL stimulus frame: handled by the port, never passed to the application. */
 static void on_stimulus(ss_app_t *app, const ss_can_frame_t *f, const node_options_t *o,
-                        uint32_t *clock_us, port_counts_t *pc) {
+                        uint32_t *clock_us, port_counts_t *pc)
+{
     if (f->id == SLIPSENSE_SIM_CONTACT_EDGE_FRAME_ID) {
         struct slipsense_sim_contact_edge_t edge;
         if (slipsense_sim_contact_edge_unpack(&edge, f->data, f->len) != 0) {
@@ -236,7 +231,8 @@ static void on_stimulus(ss_app_t *app, const ss_can_frame_t *f, const node_optio
     }
 }
 
-int main(int argc, char **argv) {
+int main(int argc, char **argv)
+{
     node_options_t o = {NULL, false, false, -1, -1, -1, -1, SS_NODE_LEG_LENGTH_M, 0, false, false};
     int rc = parse_options(argc, argv, &o);
     if (rc != 0) {
@@ -317,7 +313,8 @@ int main(int argc, char **argv) {
             break;
         }
         if (got == SS_BUS_FRAME) {
-            if (f.id == SLIPSENSE_SIM_CONTACT_EDGE_FRAME_ID || f.id == SLIPSENSE_SIM_CLOCK_FRAME_ID) {
+            if (f.id == SLIPSENSE_SIM_CONTACT_EDGE_FRAME_ID ||
+                f.id == SLIPSENSE_SIM_CLOCK_FRAME_ID) {
                 on_stimulus(&app, &f, &o, &clock_us, &pc);
             } else {
                 pc.rx_app++;
@@ -341,8 +338,10 @@ int main(int argc, char **argv) {
         /* the SIL reads "N frames sent" and "M dropped by the kernel" from this line */
         printf("slipsense_node: stopped (%s): %u edges, %u clock ticks, %u frames to the app, "
                "%u bad stimulus frames, %u ignored, %u malformed datagrams, %u frames sent, %s\n",
-               g_stop == SIGINT ? "SIGINT" : g_stop == SIGTERM ? "SIGTERM"
-                                   : g_stop == SIGHUP  ? "SIGHUP" : "error",
+               g_stop == SIGINT    ? "SIGINT"
+               : g_stop == SIGTERM ? "SIGTERM"
+               : g_stop == SIGHUP  ? "SIGHUP"
+                                   : "error",
                (unsigned)pc.edges, (unsigned)pc.clocks, (unsigned)pc.rx_app,
                (unsigned)pc.stimulus_rejected, (unsigned)bus.rx_ignored, (unsigned)bus.rx_malformed,
                (unsigned)bus.tx_frames, drops);

@@ -15,12 +15,12 @@
 #include "ss_can.h"
 
 #define SS_UDP_DEFAULT_GROUP "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
-#define SS_UDP_DEFAULT_PORT 43113u
+#define SS_UDP_DEFAULT_PORT  43113u
 
 typedef enum {
-    SS_BUS_FRAME = 1,    /* a frame was received */
-    SS_BUS_TIMEOUT = 0,  /* nothing within the timeout, or a signal interrupted the wait */
-    SS_BUS_ERROR = -1,   /* the transport failed (errno set) */
+    SS_BUS_FRAME = 1,   /* a frame was received */
+    SS_BUS_TIMEOUT = 0, /* nothing within the timeout, or a signal interrupted the wait */
+    SS_BUS_ERROR = -1,  /* the transport failed (errno set) */
 } ss_bus_rx_t;
 
 typedef struct ss_bus ss_bus_t;
@@ -36,11 +36,11 @@ typedef struct {
 struct ss_bus {
     const ss_bus_ops_t *ops;
     int rx_fd, tx_fd;
-    uint16_t tx_port;     /* udp: own source port, to drop our own datagrams */
-    uint32_t rx_ignored;  /* frames not for the node: extended/remote/error/FD, own datagrams */
-    uint32_t rx_malformed;/* datagrams that are not a python-can frame map */
-    uint32_t tx_frames;   /* frames the transport took (ss_bus_send) */
-    char name[96];        /* the resolved spec, for messages */
+    uint16_t tx_port;      /* udp: own source port, to drop our own datagrams */
+    uint32_t rx_ignored;   /* frames not for the node: extended/remote/error/FD, own datagrams */
+    uint32_t rx_malformed; /* datagrams that are not a python-can frame map */
+    uint32_t tx_frames;    /* frames the transport took (ss_bus_send) */
+    char name[96];         /* the resolved spec, for messages */
 };
 
 /* Open the bus named by spec; on failure returns false with a message in err. */

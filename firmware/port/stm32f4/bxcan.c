@@ -71,7 +71,7 @@ uint32_t ss_bxcan_filter_words(const uint16_t *ids, uint32_t n_ids, uint32_t *fr
             if (id > 0x7FFu) {
                 return 0u;
             }
-            slot[k] = (uint32_t)id << 5;   /* STID[15:5], RTR=0, IDE=0 */
+            slot[k] = (uint32_t)id << 5; /* STID[15:5], RTR=0, IDE=0 */
         }
         fr[2u * b] = slot[0] | slot[1] << 16;
         fr[2u * b + 1u] = slot[2] | slot[3] << 16;
@@ -105,12 +105,12 @@ uint32_t ss_bxcan_init(ss_bxcan_t *can, ss_can_t *regs, uint32_t pclk_hz, uint32
     regs->MCR = SS_CAN_MCR_INRQ | SS_CAN_MCR_ABOM | SS_CAN_MCR_TXFP;
     regs->BTR = ss_bxcan_btr(&t);
 
-    regs->FMR = SS_CAN_FMR_FINIT | 14u << SS_CAN_FMR_CAN2SB_POS;   /* banks 0..13 for CAN1 */
+    regs->FMR = SS_CAN_FMR_FINIT | 14u << SS_CAN_FMR_CAN2SB_POS; /* banks 0..13 for CAN1 */
     uint32_t mask = (1u << banks) - 1u;
     regs->FA1R &= ~mask;
-    regs->FM1R |= mask;      /* list mode */
-    regs->FS1R &= ~mask;     /* dual 16-bit */
-    regs->FFA1R &= ~mask;    /* FIFO0 */
+    regs->FM1R |= mask;   /* list mode */
+    regs->FS1R &= ~mask;  /* dual 16-bit */
+    regs->FFA1R &= ~mask; /* FIFO0 */
     for (uint32_t b = 0u; b < banks; b++) {
         regs->FB[b].FR1 = fr[2u * b];
         regs->FB[b].FR2 = fr[2u * b + 1u];
@@ -136,7 +136,7 @@ bool ss_bxcan_send(void *ctx, const ss_can_frame_t *frame)
     if ((tsr & (7u << 26)) == 0u || frame->id > 0x7FFu || frame->len > 8u) {
         return false;
     }
-    box = (tsr >> SS_CAN_TSR_CODE_POS) & 3u;   /* CODE: an empty mailbox when any is empty */
+    box = (tsr >> SS_CAN_TSR_CODE_POS) & 3u; /* CODE: an empty mailbox when any is empty */
     if (box > 2u || (tsr & (SS_CAN_TSR_TME0 << box)) == 0u) {
         return false;
     }
@@ -160,7 +160,7 @@ void ss_bxcan_rx_isr(ss_bxcan_t *can)
     ss_can_t *regs = can->regs;
     if (regs->RF0R & SS_CAN_RF0R_FOVR0) {
         can->rx_dropped++;
-        regs->RF0R = SS_CAN_RF0R_FOVR0;   /* rc_w1 */
+        regs->RF0R = SS_CAN_RF0R_FOVR0; /* rc_w1 */
     }
     /* Bounded: the FIFO holds at most 3 frames. */
     for (uint32_t n = 0u; n < 3u && (regs->RF0R & SS_CAN_RF0R_FMP0_MASK) != 0u; n++) {
@@ -168,9 +168,9 @@ void ss_bxcan_rx_isr(ss_bxcan_t *can)
         uint32_t rdtr = regs->RX[0].RDTR;
         uint32_t lo = regs->RX[0].RDLR;
         uint32_t hi = regs->RX[0].RDHR;
-        regs->RF0R = SS_CAN_RF0R_RFOM0;   /* release the FIFO slot */
+        regs->RF0R = SS_CAN_RF0R_RFOM0; /* release the FIFO slot */
         if (rir & (SS_CAN_RIR_IDE | SS_CAN_RIR_RTR)) {
-            continue;   /* the filters pass only standard data frames; be safe anyway */
+            continue; /* the filters pass only standard data frames; be safe anyway */
         }
         uint32_t head = can->head;
         if (head - can->tail >= SS_BXCAN_RX_RING) {
@@ -184,7 +184,7 @@ void ss_bxcan_rx_isr(ss_bxcan_t *can)
             f->data[i] = (uint8_t)(lo >> (8u * i));
             f->data[4u + i] = (uint8_t)(hi >> (8u * i));
         }
-        SS_MEMORY_BARRIER();   /* frame contents visible before the new head */
+        SS_MEMORY_BARRIER(); /* frame contents visible before the new head */
         can->head = head + 1u;
     }
 }
@@ -195,7 +195,7 @@ bool ss_bxcan_pop(ss_bxcan_t *can, ss_can_frame_t *frame)
     if (tail == can->head) {
         return false;
     }
-    SS_MEMORY_BARRIER();   /* read the frame after seeing the head that published it */
+    SS_MEMORY_BARRIER(); /* read the frame after seeing the head that published it */
     *frame = can->ring[tail & (SS_BXCAN_RX_RING - 1u)];
     SS_MEMORY_BARRIER();
     can->tail = tail + 1u;

@@ -19,31 +19,31 @@
 #include "ss_can.h"
 #include "stm32f405_regs.h"
 
-#define SS_BXCAN_RX_RING 8u        /* power of two */
-#define SS_BXCAN_MAX_IDS 8u        /* two filter banks */
+#define SS_BXCAN_RX_RING 8u /* power of two */
+#define SS_BXCAN_MAX_IDS 8u /* two filter banks */
 
 typedef struct {
-    uint16_t brp;   /* 1..1024 */
-    uint8_t ts1;    /* 1..16 tq */
-    uint8_t ts2;    /* 1..8 tq */
-    uint8_t sjw;    /* 1..4 tq */
+    uint16_t brp; /* 1..1024 */
+    uint8_t ts1;  /* 1..16 tq */
+    uint8_t ts2;  /* 1..8 tq */
+    uint8_t sjw;  /* 1..4 tq */
 } ss_bxcan_timing_t;
 
 enum {
     SS_BXCAN_OK = 0,
-    SS_BXCAN_BAD_TIMING = 1u << 0,     /* no exact bit timing for this clock and rate */
-    SS_BXCAN_INIT_TIMEOUT = 1u << 1,   /* INAK did not rise after INRQ */
-    SS_BXCAN_SYNC_TIMEOUT = 1u << 2,   /* INAK did not fall: no 11 recessive bits (no bus?) */
-    SS_BXCAN_BAD_FILTER = 1u << 3      /* more ids than SS_BXCAN_MAX_IDS, or an id above 0x7FF */
+    SS_BXCAN_BAD_TIMING = 1u << 0,   /* no exact bit timing for this clock and rate */
+    SS_BXCAN_INIT_TIMEOUT = 1u << 1, /* INAK did not rise after INRQ */
+    SS_BXCAN_SYNC_TIMEOUT = 1u << 2, /* INAK did not fall: no 11 recessive bits (no bus?) */
+    SS_BXCAN_BAD_FILTER = 1u << 3    /* more ids than SS_BXCAN_MAX_IDS, or an id above 0x7FF */
 };
 
 typedef struct {
     ss_can_t *regs;
     ss_can_frame_t ring[SS_BXCAN_RX_RING];
-    volatile uint32_t head;            /* written by the RX ISR only */
-    volatile uint32_t tail;            /* written by the main loop only */
-    volatile uint32_t rx_dropped;      /* ring full or hardware FIFO overrun */
-    uint32_t status;                   /* SS_BXCAN_* from init */
+    volatile uint32_t head;       /* written by the RX ISR only */
+    volatile uint32_t tail;       /* written by the main loop only */
+    volatile uint32_t rx_dropped; /* ring full or hardware FIFO overrun */
+    uint32_t status;              /* SS_BXCAN_* from init */
 } ss_bxcan_t;
 
 /* Exact bit timing with the sample point nearest sample_permille (pure). */

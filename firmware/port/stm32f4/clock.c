@@ -21,13 +21,13 @@ bool ss_clock_pll_factors(uint32_t hse_hz, uint32_t sysclk_hz, ss_pll_factors_t 
     }
     /* Smallest M first: VCO input as close to 2 MHz as allowed. Only exact VCO inputs (M divides
      * the crystal), which keeps the arithmetic in 32 bits (no 64-bit division pulled in). */
-    const uint32_t m_first = (hse_hz + 1999999u) / 2000000u;   /* 2..13 for 4..26 MHz */
+    const uint32_t m_first = (hse_hz + 1999999u) / 2000000u; /* 2..13 for 4..26 MHz */
     for (uint32_t m = 2u; m <= 63u; m++) {
         if (m < m_first || hse_hz % m != 0u || hse_hz / m < 1000000u) {
             continue;
         }
         for (uint32_t p = 2u; p <= 8u; p += 2u) {
-            uint32_t vco = sysclk_hz * p;   /* <= 1344 MHz: fits */
+            uint32_t vco = sysclk_hz * p; /* <= 1344 MHz: fits */
             const uint32_t vco_in = hse_hz / m;
             if (vco % vco_in != 0u || vco < 100000000u || vco > 432000000u) {
                 continue;
@@ -36,7 +36,7 @@ bool ss_clock_pll_factors(uint32_t hse_hz, uint32_t sysclk_hz, ss_pll_factors_t 
             if (n < 50u || n > 432u) {
                 continue;
             }
-            uint32_t q = (vco + 47999999u) / 48000000u;   /* USB clock <= 48 MHz */
+            uint32_t q = (vco + 47999999u) / 48000000u; /* USB clock <= 48 MHz */
             if (q < 2u) {
                 q = 2u;
             }
@@ -91,7 +91,7 @@ static void set_hsi(ss_rcc_t *rcc, ss_flash_t *flash, const ss_clock_config_t *c
         st->flags |= SS_CLOCK_SWITCH_TIMEOUT;
     }
     rcc->CR &= ~(SS_RCC_CR_PLLON | SS_RCC_CR_HSEON);
-    flash->ACR = SS_FLASH_ACR_ICEN | SS_FLASH_ACR_DCEN | SS_FLASH_ACR_PRFTEN;   /* 0 WS */
+    flash->ACR = SS_FLASH_ACR_ICEN | SS_FLASH_ACR_DCEN | SS_FLASH_ACR_PRFTEN; /* 0 WS */
     st->flags |= SS_CLOCK_ON_HSI;
     st->hclk_hz = st->pclk1_hz = st->pclk2_hz = st->tim_apb1_hz = SS_HSI_HZ;
 }
@@ -111,12 +111,11 @@ void ss_clock_init(ss_rcc_t *rcc, ss_flash_t *flash, const ss_clock_config_t *cf
         set_hsi(rcc, flash, cfg, st);
         return;
     }
-    rcc->CR &= ~SS_RCC_CR_PLLON;   /* PLLCFGR may only change with the PLL off */
+    rcc->CR &= ~SS_RCC_CR_PLLON; /* PLLCFGR may only change with the PLL off */
     rcc->PLLCFGR = (uint32_t)st->pll.m << SS_RCC_PLLCFGR_M_POS |
                    (uint32_t)st->pll.n << SS_RCC_PLLCFGR_N_POS |
                    (uint32_t)(st->pll.p / 2u - 1u) << SS_RCC_PLLCFGR_P_POS |
-                   SS_RCC_PLLCFGR_SRC_HSE |
-                   (uint32_t)st->pll.q << SS_RCC_PLLCFGR_Q_POS;
+                   SS_RCC_PLLCFGR_SRC_HSE | (uint32_t)st->pll.q << SS_RCC_PLLCFGR_Q_POS;
     rcc->CR |= SS_RCC_CR_PLLON;
     if (!wait_bits(&rcc->CR, SS_RCC_CR_PLLRDY, SS_RCC_CR_PLLRDY, cfg->ready_loops)) {
         st->flags |= SS_CLOCK_PLL_TIMEOUT;
@@ -127,8 +126,8 @@ void ss_clock_init(ss_rcc_t *rcc, ss_flash_t *flash, const ss_clock_config_t *cf
     uint32_t div1 = ss_clock_apb_divider(hclk, 42000000u);
     uint32_t div2 = ss_clock_apb_divider(hclk, 84000000u);
     /* Wait states before the faster clock, never after (RM0090 3.5.1). */
-    flash->ACR = ss_clock_flash_latency(hclk) | SS_FLASH_ACR_ICEN | SS_FLASH_ACR_DCEN |
-                 SS_FLASH_ACR_PRFTEN;
+    flash->ACR =
+        ss_clock_flash_latency(hclk) | SS_FLASH_ACR_ICEN | SS_FLASH_ACR_DCEN | SS_FLASH_ACR_PRFTEN;
     uint32_t cfgr = rcc->CFGR;
     cfgr &= ~(SS_RCC_CFGR_SW_MASK | (0xFu << SS_RCC_CFGR_HPRE_POS) |
               (SS_RCC_CFGR_PRE_MASK << SS_RCC_CFGR_PPRE1_POS) |
@@ -149,9 +148,9 @@ void ss_clock_init(ss_rcc_t *rcc, ss_flash_t *flash, const ss_clock_config_t *cf
 
 void ss_clock_describe(const ss_clock_status_t *st, char *buf, uint32_t len)
 {
-    const char *why = (st->flags & SS_CLOCK_BAD_CONFIG)      ? "bad-config"
-                      : (st->flags & SS_CLOCK_HSE_TIMEOUT)   ? "hse-timeout"
-                      : (st->flags & SS_CLOCK_PLL_TIMEOUT)   ? "pll-timeout"
+    const char *why = (st->flags & SS_CLOCK_BAD_CONFIG)       ? "bad-config"
+                      : (st->flags & SS_CLOCK_HSE_TIMEOUT)    ? "hse-timeout"
+                      : (st->flags & SS_CLOCK_PLL_TIMEOUT)    ? "pll-timeout"
                       : (st->flags & SS_CLOCK_SWITCH_TIMEOUT) ? "switch-timeout"
                                                               : "";
     ss_text_t t;

@@ -17,31 +17,34 @@
 #define SS_HSI_HZ 16000000u
 
 typedef struct {
-    uint32_t hse_hz;        /* crystal, 4..26 MHz */
-    uint32_t sysclk_hz;     /* target SYSCLK = HCLK, <= 168 MHz */
-    uint32_t ready_loops;   /* polls of each ready flag before giving up */
+    uint32_t hse_hz;      /* crystal, 4..26 MHz */
+    uint32_t sysclk_hz;   /* target SYSCLK = HCLK, <= 168 MHz */
+    uint32_t ready_loops; /* polls of each ready flag before giving up */
 } ss_clock_config_t;
 
-#define SS_CLOCK_CONFIG_DEFAULT { 8000000u, 168000000u, 200000u }
+#define SS_CLOCK_CONFIG_DEFAULT                                                                    \
+    {                                                                                              \
+        8000000u, 168000000u, 200000u                                                              \
+    }
 
 typedef struct {
-    uint8_t m, p, q;        /* PLLM 2..63, PLLP 2/4/6/8, PLLQ 2..15 */
-    uint16_t n;             /* PLLN 50..432 */
+    uint8_t m, p, q; /* PLLM 2..63, PLLP 2/4/6/8, PLLQ 2..15 */
+    uint16_t n;      /* PLLN 50..432 */
 } ss_pll_factors_t;
 
 enum {
     SS_CLOCK_OK = 0,
-    SS_CLOCK_BAD_CONFIG = 1u << 0,   /* no PLL factors reach sysclk_hz from hse_hz */
+    SS_CLOCK_BAD_CONFIG = 1u << 0, /* no PLL factors reach sysclk_hz from hse_hz */
     SS_CLOCK_HSE_TIMEOUT = 1u << 1,
     SS_CLOCK_PLL_TIMEOUT = 1u << 2,
     SS_CLOCK_SWITCH_TIMEOUT = 1u << 3,
-    SS_CLOCK_ON_HSI = 1u << 4        /* fallback: running from the 16 MHz HSI */
+    SS_CLOCK_ON_HSI = 1u << 4 /* fallback: running from the 16 MHz HSI */
 };
 
 typedef struct {
-    uint32_t flags;         /* SS_CLOCK_* */
+    uint32_t flags; /* SS_CLOCK_* */
     uint32_t hclk_hz, pclk1_hz, pclk2_hz;
-    uint32_t tim_apb1_hz;   /* TIM2 kernel clock: pclk1, x2 when the APB1 prescaler is not 1 */
+    uint32_t tim_apb1_hz; /* TIM2 kernel clock: pclk1, x2 when the APB1 prescaler is not 1 */
     ss_pll_factors_t pll;
 } ss_clock_status_t;
 

@@ -49,11 +49,11 @@ void ss_fault_describe(const ss_fault_record_t *rec, char *buf, uint32_t len)
     ss_text_hex(&t, rec->cfsr);
     ss_text_str(&t, " hfsr=");
     ss_text_hex(&t, rec->hfsr);
-    if (rec->cfsr & (1u << 15)) {   /* BFARVALID */
+    if (rec->cfsr & (1u << 15)) { /* BFARVALID */
         ss_text_str(&t, " bfar=");
         ss_text_hex(&t, rec->bfar);
     }
-    if (rec->cfsr & (1u << 7)) {    /* MMARVALID */
+    if (rec->cfsr & (1u << 7)) { /* MMARVALID */
         ss_text_str(&t, " mmfar=");
         ss_text_hex(&t, rec->mmfar);
     }

@@ -24,10 +24,10 @@ typedef enum {
 
 typedef struct {
     uint32_t magic;
-    uint32_t kind;                     /* ss_fault_kind_t */
+    uint32_t kind; /* ss_fault_kind_t */
     uint32_t cfsr, hfsr, mmfar, bfar;
-    uint32_t pc, lr, xpsr;             /* from the exception stack frame */
-    uint32_t check;                    /* xor of the words above and ~magic */
+    uint32_t pc, lr, xpsr; /* from the exception stack frame */
+    uint32_t check;        /* xor of the words above and ~magic */
 } ss_fault_record_t;
 
 /* Fill *rec from the stacked frame (r0 r1 r2 r3 r12 lr pc xpsr) and the SCB (pure apart from the

@@ -4,7 +4,7 @@
 bool ss_iwdg_params(uint32_t timeout_ms, uint32_t lsi_hz, uint32_t *pr, uint32_t *rlr)
 {
     if (timeout_ms > 100000u || lsi_hz > 100000u) {
-        return false;   /* beyond any IWDG setting; also keeps the product below 2^32 */
+        return false; /* beyond any IWDG setting; also keeps the product below 2^32 */
     }
     for (uint32_t code = 0u; code <= 6u; code++) {
         uint32_t counts = timeout_ms * (lsi_hz / 10u) / (100u * (4u << code));

@@ -17,6 +17,9 @@ bool ss_iwdg_params(uint32_t timeout_ms, uint32_t lsi_hz, uint32_t *pr, uint32_t
  * runs, with whatever prescaler took effect). */
 bool ss_iwdg_start(ss_iwdg_t *iwdg, uint32_t timeout_ms, uint32_t loops);
 
-static inline void ss_iwdg_kick(ss_iwdg_t *iwdg) { iwdg->KR = SS_IWDG_KEY_RELOAD; }
+static inline void ss_iwdg_kick(ss_iwdg_t *iwdg)
+{
+    iwdg->KR = SS_IWDG_KEY_RELOAD;
+}
 
 #endif /* SS_PORT_IWDG_H */

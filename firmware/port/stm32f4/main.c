@@ -24,14 +24,14 @@
 #include "usart.h"
 
 /* Board and robot configuration (one place). */
-#define SS_BOARD_HSE_HZ 8000000u
-#define SS_BOARD_SYSCLK_HZ 168000000u
+#define SS_BOARD_HSE_HZ      8000000u
+#define SS_BOARD_SYSCLK_HZ   168000000u
 #define SS_BOARD_CAN_BITRATE 1000000u
-#define SS_BOARD_UART_BAUD 115200u
-#define SS_BOARD_TICK_US 1000u
-#define SS_BOARD_IWDG_MS 500u
-#define SS_BOARD_READY_LOOPS 200000u       /* per ready flag, ~10 ms at 16 MHz */
-#define SS_FOOT_PIN 0u                     /* PA0 */
+#define SS_BOARD_UART_BAUD   115200u
+#define SS_BOARD_TICK_US     1000u
+#define SS_BOARD_IWDG_MS     500u
+#define SS_BOARD_READY_LOOPS 200000u /* per ready flag, ~10 ms at 16 MHz */
+#define SS_FOOT_PIN          0u      /* PA0 */
 
 static ss_app_t g_app;
 static ss_bxcan_t g_can;
@@ -132,10 +132,10 @@ int main(void)
     SS_RCC->AHB1ENR |= SS_RCC_AHB1ENR_GPIOAEN | SS_RCC_AHB1ENR_GPIOBEN | SS_RCC_AHB1ENR_CCMEN;
     SS_RCC->APB1ENR |= SS_RCC_APB1ENR_TIM2EN | SS_RCC_APB1ENR_CAN1EN;
     SS_RCC->APB2ENR |= SS_RCC_APB2ENR_USART1EN;
-    gpio_af(SS_GPIOA, 9u, 7u, 0u);            /* USART1 TX */
-    gpio_af(SS_GPIOA, SS_FOOT_PIN, 1u, 1u);   /* TIM2_CH1, pull-up */
-    gpio_af(SS_GPIOB, 8u, 9u, 1u);            /* CAN1 RX, pull-up keeps it recessive */
-    gpio_af(SS_GPIOB, 9u, 9u, 0u);            /* CAN1 TX */
+    gpio_af(SS_GPIOA, 9u, 7u, 0u);          /* USART1 TX */
+    gpio_af(SS_GPIOA, SS_FOOT_PIN, 1u, 1u); /* TIM2_CH1, pull-up */
+    gpio_af(SS_GPIOB, 8u, 9u, 1u);          /* CAN1 RX, pull-up keeps it recessive */
+    gpio_af(SS_GPIOB, 9u, 9u, 0u);          /* CAN1 TX */
     ss_usart_init(SS_USART1, clk.pclk2_hz, SS_BOARD_UART_BAUD);
 
     report_reset();
@@ -148,7 +148,7 @@ int main(void)
     say(alive);
 
     ss_app_config_t cfg;
-    ss_app_config_defaults(&cfg);   /* debounce, timeouts, default command: the core's */
+    ss_app_config_defaults(&cfg); /* debounce, timeouts, default command: the core's */
     cfg.send = ss_bxcan_send;
     cfg.send_ctx = &g_can;
     cfg.boot_id = draw_boot_id();
@@ -160,9 +160,8 @@ int main(void)
     cfg.robot_hash = SS_LINKED_MODEL_ROBOT_HASH;
     bool app_ok = ss_app_init(&g_app, &SS_LINKED_MODEL, &cfg);
 
-    uint32_t can_status = ss_bxcan_init(&g_can, SS_CAN1, clk.pclk1_hz, SS_BOARD_CAN_BITRATE,
-                                        rx_ids, sizeof rx_ids / sizeof rx_ids[0],
-                                        SS_BOARD_READY_LOOPS);
+    uint32_t can_status = ss_bxcan_init(&g_can, SS_CAN1, clk.pclk1_hz, SS_BOARD_CAN_BITRATE, rx_ids,
+                                        sizeof rx_ids / sizeof rx_ids[0], SS_BOARD_READY_LOOPS);
     bool tim_ok = ss_tim2_init(SS_TIM2, clk.tim_apb1_hz, SS_BOARD_TICK_US);
     ss_text_init(&t, alive, sizeof alive);
     ss_text_str(&t, "init: app ");
@@ -185,7 +184,7 @@ int main(void)
     ss_text_str(&t, " x 0.1 mm");
     say(alive);
 
-    nvic_enable(SS_IRQ_TIM2, 1u);      /* capture timestamps are latched in hardware anyway */
+    nvic_enable(SS_IRQ_TIM2, 1u); /* capture timestamps are latched in hardware anyway */
     nvic_enable(SS_IRQ_CAN1_RX0, 2u);
     (void)ss_iwdg_start(SS_IWDG, SS_BOARD_IWDG_MS, SS_BOARD_READY_LOOPS);
     say("running");

@@ -43,8 +43,7 @@ SS_WEAK_HANDLER(USART1_IRQHandler);
 typedef void (*ss_vector_t)(void);
 
 /* 16 system entries + SS_IRQ_COUNT device interrupts (RM0090 table 61); unused ones default. */
-__attribute__((section(".isr_vector"), used))
-const ss_vector_t ss_vectors[16 + SS_IRQ_COUNT] = {
+__attribute__((section(".isr_vector"), used)) const ss_vector_t ss_vectors[16 + SS_IRQ_COUNT] = {
     [0] = (ss_vector_t)(uintptr_t)&_estack,
     [1] = Reset_Handler,
     [2] = NMI_Handler,
@@ -65,7 +64,7 @@ const ss_vector_t ss_vectors[16 + SS_IRQ_COUNT] = {
 
 void SystemInit(void)
 {
-    SS_CPACR |= 0xFu << 20;   /* CP10, CP11: full access */
+    SS_CPACR |= 0xFu << 20; /* CP10, CP11: full access */
     __asm volatile("dsb\n\tisb" ::: "memory");
     SS_SCB->VTOR = (uint32_t)&_svectors;
     SS_SCB->SHCSR |= SS_SCB_SHCSR_MEMFAULTENA | SS_SCB_SHCSR_BUSFAULTENA | SS_SCB_SHCSR_USGFAULTENA;

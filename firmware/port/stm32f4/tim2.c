@@ -20,9 +20,10 @@ bool ss_tim2_init(ss_tim_t *tim, uint32_t timer_clk_hz, uint32_t tick_us)
     tim->CR1 = 0u;
     tim->PSC = psc;
     tim->ARR = 0xFFFFFFFFu;
-    tim->CCMR1 = SS_TIM_CCMR1_CC1S_TI1 | SS_TIM2_IC_FILTER << SS_TIM_CCMR1_IC1F_POS;  /* CC2: frozen compare */
+    tim->CCMR1 = SS_TIM_CCMR1_CC1S_TI1 | SS_TIM2_IC_FILTER
+                                             << SS_TIM_CCMR1_IC1F_POS; /* CC2: frozen compare */
     tim->CCER = SS_TIM_CCER_CC1E | SS_TIM_CCER_CC1P | SS_TIM_CCER_CC1NP;
-    tim->EGR = SS_TIM_EGR_UG;   /* load PSC now, not at the first wrap */
+    tim->EGR = SS_TIM_EGR_UG; /* load PSC now, not at the first wrap */
     tim->SR = 0u;
     tim->CCR2 = tim->CNT + tick_us;
     tim->DIER = SS_TIM_DIER_CC1IE | SS_TIM_DIER_CC2IE;
@@ -36,10 +37,10 @@ bool ss_tim2_take_capture(ss_tim_t *tim, uint32_t *t_us, bool *overcapture)
     if ((sr & SS_TIM_SR_CC1IF) == 0u) {
         return false;
     }
-    *t_us = tim->CCR1;   /* reading CCR1 clears CC1IF */
+    *t_us = tim->CCR1; /* reading CCR1 clears CC1IF */
     *overcapture = (sr & SS_TIM_SR_CC1OF) != 0u;
     if (*overcapture) {
-        tim->SR = ~SS_TIM_SR_CC1OF;   /* rc_w0 */
+        tim->SR = ~SS_TIM_SR_CC1OF; /* rc_w0 */
     }
     return true;
 }
@@ -50,7 +51,7 @@ bool ss_tim2_take_tick(ss_tim_t *tim, uint32_t tick_us)
         return false;
     }
     tim->SR = ~SS_TIM_SR_CC2IF;
-    uint32_t next = tim->CCR2 + tick_us;   /* modular: stays exact across the 32-bit wrap */
+    uint32_t next = tim->CCR2 + tick_us; /* modular: stays exact across the 32-bit wrap */
     if ((int32_t)(next - tim->CNT) <= 0) {
         /* Served late (a debugger halt, a long higher-priority handler): a compare in the past
          * would only match again after a full 71-minute wrap, so restart from now. */

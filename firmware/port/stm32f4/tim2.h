@@ -13,8 +13,8 @@
 
 #include "stm32f405_regs.h"
 
-#define SS_TIM2_TICK_HZ 1000000u
-#define SS_TIM2_IC_FILTER 3u   /* IC1F=0011: 8 samples at f_CK_INT, about 0.1 us of glitch filter */
+#define SS_TIM2_TICK_HZ   1000000u
+#define SS_TIM2_IC_FILTER 3u /* IC1F=0011: 8 samples at f_CK_INT, about 0.1 us of glitch filter */
 
 /* PSC for tick_hz from the timer kernel clock; false when it does not divide exactly. */
 bool ss_tim2_prescaler(uint32_t timer_clk_hz, uint32_t tick_hz, uint32_t *psc);
@@ -22,7 +22,10 @@ bool ss_tim2_prescaler(uint32_t timer_clk_hz, uint32_t tick_hz, uint32_t *psc);
 /* Free-running 1 MHz counter, capture on CH1 both edges, compare tick on CH2 every tick_us. */
 bool ss_tim2_init(ss_tim_t *tim, uint32_t timer_clk_hz, uint32_t tick_us);
 
-static inline uint32_t ss_tim2_now(const ss_tim_t *tim) { return tim->CNT; }
+static inline uint32_t ss_tim2_now(const ss_tim_t *tim)
+{
+    return tim->CNT;
+}
 
 /* ISR helpers. take_capture: true when CH1 captured; *t_us is the latched timestamp and
  * *overcapture says an edge was lost in between (CC1OF). take_tick: true when the CH2 compare fired;

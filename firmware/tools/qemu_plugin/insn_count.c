@@ -33,10 +33,10 @@ typedef struct {
     uint64_t calls;
 } range_t;
 
-#define PROFILE_SLOTS 8192   /* power of two; distinct instruction addresses in the ranges */
+#define PROFILE_SLOTS 8192 /* power of two; distinct instruction addresses in the ranges */
 
 typedef struct {
-    uint64_t addr;   /* 0: free slot */
+    uint64_t addr; /* 0: free slot */
     uint64_t count;
 } slot_t;
 
@@ -49,7 +49,7 @@ static int profile_full;
 /* The counter of one instruction address (open addressing); NULL when the table is full. */
 static uint64_t *profile_counter(uint64_t pc)
 {
-    uint64_t key = pc | 1u;   /* Thumb addresses are even: bit 0 marks a used slot */
+    uint64_t key = pc | 1u; /* Thumb addresses are even: bit 0 marks a used slot */
     for (uint64_t i = 0; i < PROFILE_SLOTS; i++) {
         slot_t *s = &slots[(pc / 2u + i) & (PROFILE_SLOTS - 1u)];
         if (s->addr == key || s->addr == 0u) {
@@ -81,10 +81,10 @@ static void on_tb_translate(qemu_plugin_id_t id, struct qemu_plugin_tb *tb)
                 }
                 uint64_t *c = profile ? profile_counter(pc) : NULL;
                 if (c != NULL) {
-                    qemu_plugin_register_vcpu_insn_exec_inline(insn, QEMU_PLUGIN_INLINE_ADD_U64,
-                                                               c, 1);
+                    qemu_plugin_register_vcpu_insn_exec_inline(insn, QEMU_PLUGIN_INLINE_ADD_U64, c,
+                                                               1);
                 }
-                break;   /* overlapping ranges: the first one counts it */
+                break; /* overlapping ranges: the first one counts it */
             }
         }
     }
@@ -97,8 +97,7 @@ static void report(qemu_plugin_id_t id, void *userdata)
     char line[768];
     FILE *f = out_path[0] != '\0' ? fopen(out_path, "w") : NULL;
     if (out_path[0] != '\0' && f == NULL) {
-        snprintf(line, sizeof line, "insn_count: cannot write %s: %s\n", out_path,
-                 strerror(errno));
+        snprintf(line, sizeof line, "insn_count: cannot write %s: %s\n", out_path, strerror(errno));
         qemu_plugin_outs(line);
     }
     int n_lines = n_ranges + PROFILE_SLOTS + 2;
@@ -168,8 +167,8 @@ static int parse_range(const char *spec, range_t *r)
     return 0;
 }
 
-QEMU_PLUGIN_EXPORT int qemu_plugin_install(qemu_plugin_id_t id, const qemu_info_t *info,
-                                           int argc, char **argv)
+QEMU_PLUGIN_EXPORT int qemu_plugin_install(qemu_plugin_id_t id, const qemu_info_t *info, int argc,
+                                           char **argv)
 {
     (void)info;
     char msg[320];
@@ -179,8 +178,9 @@ QEMU_PLUGIN_EXPORT int qemu_plugin_install(qemu_plugin_id_t id, const qemu_info_
             if (n_ranges == MAX_RANGES || parse_range(eq + 1, &ranges[n_ranges]) != 0) {
                 snprintf(msg, sizeof msg,
                          "insn_count: bad argument '%s' (want rangeN=NAME:LO:HI, LO < HI, at most "
-                         "%d ranges)\n", argv[i], MAX_RANGES);
-                fputs(msg, stderr);   /* QEMU's log is not open yet at install time */
+                         "%d ranges)\n",
+                         argv[i], MAX_RANGES);
+                fputs(msg, stderr); /* QEMU's log is not open yet at install time */
                 return -1;
             }
             n_ranges++;
