@@ -1,6 +1,6 @@
 # slipsense: every user-facing job is a target here. Each target does its own set-up.
 #   make demo      the SIL demo on the default virtual bus with the committed model
-#   make test      every test: C unit tests (ctest) and pytest
+#   make test      every test: lint (ruff, mypy, clang-format), C unit tests (ctest), pytest
 #   make firmware  the flash-ready STM32F405 image in build/firmware/ (MODEL=DIR: your model's)
 #   make fuzz      each libFuzzer harness for FUZZ_SECONDS (default 60) seconds
 SHELL := /bin/bash
