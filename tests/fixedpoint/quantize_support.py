@@ -59,15 +59,23 @@ def region_samples(card: dict, n: int, seed: int = 0) -> np.ndarray:
     return lo + (hi - lo) * np.random.default_rng(seed).random((n, lo.size))
 
 
-def build_ss_infer(model_c: Path, out_dir: Path, symbol: str = "ss_model_default") -> Path:
-    """Compile firmware/core's ss_infer + ss_mlp.c + ss_selfcal.c around model_c, sanitizers on.
-    model_c defines ``symbol``, renamed to the ss_model_default that ss_infer links (its
-    model_default.h must be on the include path: beside model_c or in firmware/models)."""
+def build_ss_infer(model_c: Path, out_dir: Path, symbol: str | None = None) -> Path:
+    """Compile firmware/core's ss_infer + ss_mlp.c + ss_selfcal.c around model_c (an export's
+    model_NAME.c, its model_NAME.h beside it), sanitizers on. ss_infer runs the model that
+    ss_linked_model.h names: written here from the template CMake fills in. `symbol` is the
+    model's C symbol when it is not ss_model_NAME."""
     cc = shutil.which("gcc") or shutil.which("cc")
     assert cc, "no C compiler (gcc) found: `make setup` installs build tools"
-    exe = Path(out_dir) / "ss_infer"
-    rename = [f"-D{symbol}=ss_model_default"] if symbol != "ss_model_default" else []
-    cmd = [cc, *C_FLAGS, *rename, f"-I{model_c.parent}", f"-I{REPO / 'firmware' / 'models'}",
+    out_dir = Path(out_dir)
+    exe = out_dir / "ss_infer"
+    name = model_c.stem.removeprefix("model_")
+    linked = out_dir / "linked"
+    linked.mkdir(parents=True, exist_ok=True)
+    template = (REPO / "firmware" / "cmake" / "ss_linked_model.h.in").read_text()
+    (linked / "ss_linked_model.h").write_text(
+        template.replace("@SS_LINKED_NAME@", name).replace("@SS_LINKED_UP@", name.upper()))
+    rename = [f"-D{symbol}=ss_model_{name}"] if symbol not in (None, f"ss_model_{name}") else []
+    cmd = [cc, *C_FLAGS, *rename, f"-I{linked}", f"-I{model_c.parent}",
            f"-I{CORE / 'include'}", f"-I{REPO / 'firmware' / 'gen'}",
            str(REPO / "firmware" / "tools" / "ss_infer.c"), str(CORE / "src" / "ss_mlp.c"),
            str(CORE / "src" / "ss_selfcal.c"), str(model_c),

@@ -5,6 +5,7 @@ models are exactly the export of the committed estimator models, and the models 
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -141,7 +142,7 @@ def test_engine_limits_are_read_from_the_header():
     text = (REPO / "firmware" / "core" / "include" / "ss_mlp.h").read_text()
     limits = header_limits()
     for key, value in limits.items():
-        assert f"#define {key} {value}" in text
+        assert re.search(rf"^#define {key}\s+{value}u?\b", text, re.MULTILINE), key
 
 
 def test_golden_vectors_cover_region_edges_and_saturation(tmp_path):

@@ -131,7 +131,7 @@ def test_the_constants_are_the_firmwares(repo_root) -> None:
     mlp = (repo_root / "firmware" / "core" / "include" / "ss_mlp.h").read_text()
 
     def macro(text: str, name: str) -> int:
-        m = re.search(rf"#define {name} (0x[0-9A-Fa-f]+|\d+)u?\b", text)
+        m = re.search(rf"#define {name}\s+(0x[0-9A-Fa-f]+|\d+)u?\b", text)
         assert m, name
         return int(m.group(1), 0)
 

@@ -41,8 +41,8 @@ extern "C" {
 #define SS_STATE_BOOTING SLIPSENSE_NODE_STATUS_STATE_BOOTING_CHOICE
 #define SS_STATE_WAITING SLIPSENSE_NODE_STATUS_STATE_WAITING_CHOICE /* no stride yet */
 #define SS_STATE_RUNNING SLIPSENSE_NODE_STATUS_STATE_RUNNING_CHOICE
-#define SS_STATE_FAULT                                                                             \
-    SLIPSENSE_NODE_STATUS_STATE_FAULT_CHOICE /* model rejected, or stuck switch */
+/* model rejected, or stuck switch */
+#define SS_STATE_FAULT   SLIPSENSE_NODE_STATUS_STATE_FAULT_CHOICE
 
 #define SS_APP_DEFAULT_HEARTBEAT_US 100000u /* 10 Hz */
 #define SS_APP_ERR_CONFIG           (-100)
