@@ -89,22 +89,9 @@ static const ss_can_frame_t *last_id(uint32_t id)
     return NULL;
 }
 
-/* Frames encoded by host.protocol.encode (Python, cantools + its CRC), independent of this code;
- * tests/protocol/test_c_frames_python.py re-encodes each "py:" line and fails if the bytes drifted. */
-/* py: LEG_COMMAND {"PhiTd": 1.9, "LegLengthTd": 0.95, "Stride": 3, "BootId": 42} counter=1 */
-static const uint8_t k_cmd_py_1[8] = {0x38, 0x4A, 0x1C, 0x25, 0x03, 0x2A, 0x01, 0x62};
-/* py: LEG_COMMAND {"PhiTd": 2.0, "LegLengthTd": 0.9, "Stride": 4, "BootId": 42} counter=2 */
-static const uint8_t k_cmd_py_2[8] = {0x20, 0x4E, 0x28, 0x23, 0x04, 0x2A, 0x02, 0x52};
-/* py: LEG_COMMAND {"PhiTd": 1.9, "LegLengthTd": 0.95, "Stride": 0, "BootId": 42} counter=1 */
-static const uint8_t k_cmd_py_0[8] = {0x38, 0x4A, 0x1C, 0x25, 0x00, 0x2A, 0x01, 0xEE};
-/* py: APEX_ESTIMATE {"Xdot": 1.573, "Y": 1.1983, "Stride": 1, "Status": 0} counter=0 */
-static const uint8_t k_est_py[8] = {0x25, 0x06, 0xCF, 0x2E, 0x01, 0x00, 0x00, 0xF1};
-/* py: TIMING_BIAS_COMMAND {"Action": 2, "BiasSum": 0, "BootId": 42} counter=1 */
-static const uint8_t k_bias_freeze_py[8] = {0x02, 0x00, 0x00, 0x00, 0x00, 0x2A, 0x01, 0x56};
-/* py: TIMING_BIAS_COMMAND {"Action": 4, "BiasSum": 0.001234, "BootId": 42} counter=3 */
-static const uint8_t k_bias_set_py[8] = {0x04, 0xD2, 0x04, 0x00, 0x00, 0x2A, 0x03, 0x62};
-/* py: TIMING_BIAS {"BiasSum":-0.00025,"BiasStd":0.00012,"Strides":16,"Stride":7,"State":1} counter=5 */
-static const uint8_t k_bias_py[8] = {0x06, 0xFF, 0x78, 0x00, 0x10, 0x07, 0x51, 0x97};
+/* Frames encoded by host.protocol.encode (Python, cantools + its CRC), independent of this code,
+ * written by firmware/tests/make_test_frames.py. */
+#include "test_frames.h"
 
 static ss_can_frame_t frame(uint32_t id, const uint8_t *data, uint8_t len)
 {

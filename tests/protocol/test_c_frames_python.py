@@ -1,42 +1,45 @@
-"""The frames hard-coded in the C unit tests (firmware/tests/test_app.c, lines "py: NAME {signals}
-counter=N") are what host.protocol.encode gives today: the C tests check the firmware's packing,
-unpacking and check value against them, so C and Python agree on every byte."""
+"""The frames the C unit tests compare against (firmware/tests/test_frames.h) are what
+host.protocol.encode gives today: the header is written by firmware/tests/make_test_frames.py,
+and a header that drifted from the Python protocol (or was edited by hand) fails here."""
 
 from __future__ import annotations
 
-import json
+import importlib.util
 import re
-
-import pytest
 
 from slipsense.binaries import source_root
 from slipsense.host import protocol
 
 ROOT = source_root()
-C_TEST = ROOT / "firmware" / "tests" / "test_app.c"
-_ENTRY = re.compile(
-    r"/\* py: (\w+) (\{.*?\}) counter=(\d+) \*/\s*"
-    r"static const uint8_t (\w+)\[8\] = \{([^}]*)\};"
-)
+HEADER = ROOT / "firmware" / "tests" / "test_frames.h"
+_spec = importlib.util.spec_from_file_location(
+    "make_test_frames", ROOT / "firmware" / "tests" / "make_test_frames.py")
+assert _spec is not None and _spec.loader is not None
+make_test_frames = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(make_test_frames)
 
 
-def entries() -> list[tuple[str, str, dict[str, float], int, bytes]]:
-    found = []
-    for frame, signals, counter, name, data in _ENTRY.findall(C_TEST.read_text()):
-        values = bytes(int(v, 16) for v in data.split(","))
-        found.append((name, frame, json.loads(signals), int(counter), values))
-    return found
+def test_the_committed_header_is_what_the_generator_writes():
+    assert HEADER.read_text() == make_test_frames.render(), (
+        "firmware/tests/test_frames.h is stale: run .venv/bin/python "
+        "firmware/tests/make_test_frames.py")
 
 
-def test_the_c_test_has_frames_of_both_directions() -> None:
-    frames = {e[1] for e in entries()}
-    assert {"LEG_COMMAND", "APEX_ESTIMATE"} <= frames
+def test_the_frames_cover_both_directions_and_carry_right_check_values():
+    frames = {f[1] for f in make_test_frames.FRAMES}
+    assert {"LEG_COMMAND", "APEX_ESTIMATE", "TIMING_BIAS_COMMAND", "TIMING_BIAS"} <= frames
+    for name, frame, signals, counter in make_test_frames.FRAMES:
+        data = protocol.encode(frame, signals, counter=counter)
+        msg = protocol.message(frame)
+        assert protocol.check_ok(msg.frame_id, data), name
+        decoded = msg.decode(data, decode_choices=False)
+        for key, value in signals.items():
+            assert abs(float(decoded[key]) - value) < 1e-3, (name, key)
 
 
-@pytest.mark.parametrize("entry", entries(), ids=lambda e: e[0])
-def test_c_constant_equals_python_encoding(entry: tuple) -> None:
-    name, frame, signals, counter, data = entry
-    assert protocol.encode(frame, signals, counter=counter) == data, (
-        f"{name} in firmware/tests/test_app.c no longer matches slipsense.host.protocol.encode"
-    )
-    assert protocol.check_ok(protocol.message(frame).frame_id, data)
+def test_the_c_test_uses_every_generated_frame():
+    c_test = (ROOT / "firmware" / "tests" / "test_app.c").read_text()
+    assert '#include "test_frames.h"' in c_test
+    for name, *_ in make_test_frames.FRAMES:
+        assert re.search(rf"\b{name}\b", c_test), f"{name} is generated but unused"
+    assert not re.search(r"static const uint8_t k_\w+_py\w*\[8\] = \{", c_test)
