@@ -270,53 +270,101 @@ def quantize(
     """
     if not 8 <= weight_bits <= 16:
         raise QuantizeError(f"weight_bits must be 8..16, got {weight_bits}")
-    inputs = list(card["inputs"])
+    inputs, outputs = list(card["inputs"]), list(card["outputs"])
     n = firmware_input_count(inputs)
-    outputs = list(card["outputs"])
     if outputs not in (list(OUTPUTS), list(CHECK_OUTPUTS)):
         raise QuantizeError(f"outputs {card['outputs']}: the firmware sends {list(OUTPUTS)}")
-    layers = [FloatLayer(ly.weight.copy(), ly.bias.copy(), ly.relu) for ly in layers]
-    _check_shapes(card, layers)
-    for i, ly in enumerate(layers):
-        if not (np.all(np.isfinite(ly.weight)) and np.all(np.isfinite(ly.bias))):
-            raise QuantizeError(f"layer {i}: weights or biases are not finite")
+    layers = _checked_copy(card, layers)
 
     perm = [inputs.index(name) for name in FEATURES[:n]]  # firmware slot k <- card column perm[k]
     mean, std = _vector(card, "input_mean", perm), _vector(card, "input_std", perm)
     fmin, fmax = _vector(card, "input_min", perm), _vector(card, "input_max", perm)
     omean, ostd = _vector(card, "output_mean"), _vector(card, "output_std")
     layers[0] = FloatLayer(layers[0].weight[:, perm], layers[0].bias, layers[0].relu)
-
-    # Input map: raw -> z = (feature - mean) / std, with an integer offset in raw units; the
-    # rounding of that offset is folded into the first layer's bias.
     scale, sig_offset = input_units(robot, n)
-    offset_real = (mean - sig_offset) / scale
-    in_offset = np.rint(offset_real)
-    if np.any(np.abs(in_offset) > INT32_MAX):
-        raise QuantizeError(f"input_mean {mean.tolist()}: raw offsets do not fit int32")
-    dz = (offset_real - in_offset) * scale / std  # z = (raw - in_offset) * scale/std - dz
-    layers[0] = FloatLayer(layers[0].weight, layers[0].bias - layers[0].weight @ dz, layers[0].relu)
-
-    # Output map: raw = (o * ostd + omean) * U, integer offset, rounding folded into the last bias.
+    in_offset = _fold_input_offset(layers, mean, std, scale, sig_offset)
     U = output_units(robot, outputs)
-    out_offset = np.rint(omean * U)
-    last = layers[-1]
-    layers[-1] = FloatLayer(last.weight, last.bias + (omean * U - out_offset) / (ostd * U), False)
+    out_offset = _fold_output_offset(layers, omean, ostd, U)
 
     # Calibration: activation ranges on the region box (and the caller's data).
     X = _calibration_inputs(fmin, fmax, CALIB_SAMPLES, CALIB_SEED)
     if calib is not None:
         X = np.vstack([X, np.asarray(calib, dtype=np.float64)[:, perm]])
     z = (X - mean) / std
-    acts = _preactivations(layers, z)
-    s_prev = INT16_MAX / (max(np.abs(z).max(), 1e-12) * HEADROOM)
+    s_in = INT16_MAX / (max(np.abs(z).max(), 1e-12) * HEADROOM)
     in_mult = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
     in_shift = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
     for k in range(n):
-        in_mult[k], in_shift[k] = to_mult_shift(scale[k] * s_prev / std[k], 31,
+        in_mult[k], in_shift[k] = to_mult_shift(scale[k] * s_in / std[k], 31,
                                                 f"input {FEATURES[k]}")
+    qlayers, s_last = _quantize_layers(layers, _preactivations(layers, z), s_in, n, per_channel,
+                                       weight_bits)
+    out_mult = np.zeros(N_OUTPUTS, dtype=np.int64)
+    out_shift = np.zeros(N_OUTPUTS, dtype=np.int64)
+    for k, name in enumerate(outputs):
+        out_mult[k], out_shift[k] = to_mult_shift(ostd[k] * U[k] / s_last, 31, f"output {name}")
 
+    def raw8(values: np.ndarray) -> np.ndarray:  # n firmware inputs, padded to the 8 slots
+        out = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
+        out[:n] = values
+        return out.astype(np.int32)
+
+    qm = QModel(
+        n_inputs=n,
+        layers=tuple(qlayers),
+        in_offset=raw8(in_offset),
+        in_mult=in_mult.astype(np.int32),
+        in_shift=in_shift.astype(np.uint8),
+        in_min=raw8(np.clip(np.floor((fmin - sig_offset) / scale), INT32_MIN, INT32_MAX)),
+        in_max=raw8(np.clip(np.ceil((fmax - sig_offset) / scale), INT32_MIN, INT32_MAX)),
+        out_offset=np.pad(out_offset, (0, N_OUTPUTS - len(outputs))).astype(np.int32),
+        out_mult=out_mult.astype(np.int32),
+        out_shift=out_shift.astype(np.uint8),
+    )
+    check_model(qm, n_outputs=len(outputs))
+    return qm
+
+
+def _checked_copy(card: Mapping[str, Any], layers: Sequence[FloatLayer]) -> list[FloatLayer]:
+    """A copy of the layers (the folds below change biases), checked against the card."""
+    layers = [FloatLayer(ly.weight.copy(), ly.bias.copy(), ly.relu) for ly in layers]
+    _check_shapes(card, layers)
+    for i, ly in enumerate(layers):
+        if not (np.all(np.isfinite(ly.weight)) and np.all(np.isfinite(ly.bias))):
+            raise QuantizeError(f"layer {i}: weights or biases are not finite")
+    return layers
+
+
+def _fold_input_offset(layers: list[FloatLayer], mean: np.ndarray, std: np.ndarray,
+                       scale: np.ndarray, sig_offset: np.ndarray) -> np.ndarray:
+    """Input map raw -> z = (feature - mean) / std with an integer offset in raw units; the
+    rounding of that offset is folded into the first layer's bias. Returns the offsets."""
+    offset_real = (mean - sig_offset) / scale
+    in_offset = np.rint(offset_real)
+    if np.any(np.abs(in_offset) > INT32_MAX):
+        raise QuantizeError(f"input_mean {mean.tolist()}: raw offsets do not fit int32")
+    dz = (offset_real - in_offset) * scale / std  # z = (raw - in_offset) * scale/std - dz
+    first = layers[0]
+    layers[0] = FloatLayer(first.weight, first.bias - first.weight @ dz, first.relu)
+    return in_offset
+
+
+def _fold_output_offset(layers: list[FloatLayer], omean: np.ndarray, ostd: np.ndarray,
+                        U: np.ndarray) -> np.ndarray:
+    """Output map raw = (o * ostd + omean) * U with an integer offset; its rounding is folded
+    into the last layer's bias. Returns the offsets."""
+    out_offset = np.rint(omean * U)
+    last = layers[-1]
+    layers[-1] = FloatLayer(last.weight, last.bias + (omean * U - out_offset) / (ostd * U), False)
+    return out_offset
+
+
+def _quantize_layers(layers: list[FloatLayer], acts: Sequence[np.ndarray], s_in: float, n: int,
+                     per_channel: bool, weight_bits: int) -> tuple[list[QDense], float]:
+    """Each dense layer at the scale its calibrated pre-activations need; (layers, last scale).
+    The first layer's inputs are padded to an even count (the firmware reads pairs)."""
     qlayers = []
+    s_prev = s_in
     n_in_padded = n + (n % 2)
     for i, (ly, a) in enumerate(zip(layers, acts, strict=True)):
         w, b = ly.weight, ly.bias
@@ -325,36 +373,10 @@ def quantize(
         # Both signs even under a ReLU: the firmware flags any sat16 clip as SATURATED.
         amax = float(np.abs(a).max())
         s_out = INT16_MAX / (max(amax, 1e-12) * HEADROOM)
-        q = _quantize_dense(w, b, s_prev, s_out, ly.relu, per_channel, f"layer {i}",
-                            2 ** (weight_bits - 1) - 1)
-        qlayers.append(q)
+        qlayers.append(_quantize_dense(w, b, s_prev, s_out, ly.relu, per_channel, f"layer {i}",
+                                       2 ** (weight_bits - 1) - 1))
         s_prev = s_out
-
-    out_mult = np.zeros(N_OUTPUTS, dtype=np.int64)
-    out_shift = np.zeros(N_OUTPUTS, dtype=np.int64)
-    for k, name in enumerate(outputs):
-        out_mult[k], out_shift[k] = to_mult_shift(ostd[k] * U[k] / s_prev, 31, f"output {name}")
-
-    in_min = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
-    in_max = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
-    in_min[:n] = np.clip(np.floor((fmin - sig_offset) / scale), INT32_MIN, INT32_MAX)
-    in_max[:n] = np.clip(np.ceil((fmax - sig_offset) / scale), INT32_MIN, INT32_MAX)
-    off8 = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
-    off8[:n] = in_offset
-    qm = QModel(
-        n_inputs=n,
-        layers=tuple(qlayers),
-        in_offset=off8.astype(np.int32),
-        in_mult=in_mult.astype(np.int32),
-        in_shift=in_shift.astype(np.uint8),
-        in_min=in_min.astype(np.int32),
-        in_max=in_max.astype(np.int32),
-        out_offset=np.pad(out_offset, (0, N_OUTPUTS - len(outputs))).astype(np.int32),
-        out_mult=out_mult.astype(np.int32),
-        out_shift=out_shift.astype(np.uint8),
-    )
-    check_model(qm, n_outputs=len(outputs))
-    return qm
+    return qlayers, s_prev
 
 
 def _check_shapes(card: Mapping[str, Any], layers: Sequence[FloatLayer]) -> None:
