@@ -53,7 +53,7 @@ static void test_index_wrap(void **state)
     (void)state;
     ss_ring_t r;
     ss_ring_init(&r);
-    r.head = r.tail = UINT32_MAX - 2u; /* free-running indices about to wrap */
+    r.idx.head = r.idx.tail = UINT32_MAX - 2u; /* free-running indices about to wrap */
     for (uint32_t i = 0; i < SS_RING_SIZE; i++) {
         assert_true(ss_ring_push(&r, 100 + i, true));
     }
@@ -65,7 +65,7 @@ static void test_index_wrap(void **state)
         assert_int_equal(e.t_us, 100 + i);
     }
     assert_int_equal(ss_ring_count(&r), 0);
-    assert_true(r.head < 100u); /* it did wrap */
+    assert_true(r.idx.head < 100u); /* it did wrap */
 }
 
 int main(void)

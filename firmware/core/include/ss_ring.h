@@ -1,17 +1,16 @@
 /* Lock-free single-producer single-consumer ring of foot-switch edges.
  *
  * The producer (the input-capture ISR) calls ss_ring_push with the hardware capture time; the
- * consumer (the main loop) calls ss_ring_pop. head is written only by the producer, tail only by
- * the consumer; both run free (uint32, wrapping) and are masked into the buffer, so full is
- * head - tail == SS_RING_SIZE and no slot is wasted. Each side publishes its index only after a
- * barrier (ss_barrier.h): the producer after writing the slot, the consumer after reading it.
- * A push into a full ring drops the new edge and counts it (the contact state machine then
- * resynchronises). */
+ * consumer (the main loop) calls ss_ring_pop. The indices and their memory ordering are the
+ * shared SPSC piece of ss_spsc.h. A push into a full ring drops the new edge and counts it (the
+ * contact state machine then resynchronises). */
 #ifndef SS_RING_H
 #define SS_RING_H
 
 #include <stdbool.h>
 #include <stdint.h>
+
+#include "ss_spsc.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -29,8 +28,7 @@ typedef struct {
 } ss_edge_t;
 
 typedef struct {
-    volatile uint32_t head;     /* next slot to write; producer only */
-    volatile uint32_t tail;     /* next slot to read; consumer only */
+    ss_spsc_t idx;              /* head and tail into buf */
     volatile uint32_t overflow; /* edges dropped because the ring was full; producer only */
     ss_edge_t buf[SS_RING_SIZE];
 } ss_ring_t;

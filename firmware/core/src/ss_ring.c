@@ -1,14 +1,9 @@
-/* SPSC edge ring; the ordering argument is in ss_ring.h. */
+/* SPSC edge ring on the indices of ss_spsc.h (the ordering argument is there). */
 #include "ss_ring.h"
-
-#include "ss_barrier.h"
-
-#define SS_RING_MASK (SS_RING_SIZE - 1u)
 
 void ss_ring_init(ss_ring_t *ring)
 {
-    ring->head = 0;
-    ring->tail = 0;
+    ss_spsc_init(&ring->idx);
     ring->overflow = 0;
     for (uint32_t i = 0; i < SS_RING_SIZE; i++) {
         ring->buf[i].t_us = 0;
@@ -18,35 +13,32 @@ void ss_ring_init(ss_ring_t *ring)
 
 bool ss_ring_push(ss_ring_t *ring, uint32_t t_us, bool closed)
 {
-    const uint32_t head = ring->head;
-    if (head - ring->tail >= SS_RING_SIZE) { /* unsigned: correct across index wrap */
+    uint32_t slot;
+    if (!ss_spsc_reserve(&ring->idx, SS_RING_SIZE, &slot)) {
         ring->overflow = ring->overflow + 1u;
         return false;
     }
-    ring->buf[head & SS_RING_MASK].t_us = t_us;
-    ring->buf[head & SS_RING_MASK].closed = closed ? 1u : 0u;
-    SS_MEMORY_BARRIER(); /* slot contents before the new head */
-    ring->head = head + 1u;
+    ring->buf[slot].t_us = t_us;
+    ring->buf[slot].closed = closed ? 1u : 0u;
+    ss_spsc_publish(&ring->idx);
     return true;
 }
 
 bool ss_ring_pop(ss_ring_t *ring, ss_edge_t *out)
 {
-    const uint32_t tail = ring->tail;
-    if (ring->head == tail) {
+    uint32_t slot;
+    if (!ss_spsc_peek(&ring->idx, SS_RING_SIZE, &slot)) {
         return false;
     }
-    SS_MEMORY_BARRIER(); /* head read before the slot it covers */
-    out->t_us = ring->buf[tail & SS_RING_MASK].t_us;
-    out->closed = ring->buf[tail & SS_RING_MASK].closed;
-    SS_MEMORY_BARRIER(); /* slot read before it is handed back */
-    ring->tail = tail + 1u;
+    out->t_us = ring->buf[slot].t_us;
+    out->closed = ring->buf[slot].closed;
+    ss_spsc_release(&ring->idx);
     return true;
 }
 
 uint32_t ss_ring_count(const ss_ring_t *ring)
 {
-    return ring->head - ring->tail;
+    return ss_spsc_count(&ring->idx);
 }
 
 uint32_t ss_ring_overflows(const ss_ring_t *ring)
