@@ -1,8 +1,6 @@
 /* bxcan.c: see bxcan.h. */
 #include "bxcan.h"
 
-#include "ss_barrier.h"
-
 static bool wait_bits(volatile uint32_t *reg, uint32_t mask, uint32_t want, uint32_t loops)
 {
     for (uint32_t i = 0; i < loops; i++) {
@@ -85,7 +83,7 @@ uint32_t ss_bxcan_init(ss_bxcan_t *can, ss_can_t *regs, uint32_t pclk_hz, uint32
     ss_bxcan_timing_t t;
     uint32_t fr[2u * (SS_BXCAN_MAX_IDS / 4u)];
     can->regs = regs;
-    can->head = can->tail = 0u;
+    ss_spsc_init(&can->rx);
     can->rx_dropped = 0u;
     can->status = SS_BXCAN_OK;
     if (!ss_bxcan_bit_timing(pclk_hz, bitrate, 875u, &t)) {
@@ -155,6 +153,18 @@ bool ss_bxcan_send(void *ctx, const ss_can_frame_t *frame)
     return true;
 }
 
+/* A standard data frame from FIFO0's mailbox words; DLC above 8 is clamped to 8. */
+static void decode_rx_frame(ss_can_frame_t *f, uint32_t rir, uint32_t rdtr, uint32_t lo,
+                            uint32_t hi)
+{
+    f->id = rir >> SS_CAN_TIR_STID_POS;
+    f->len = (uint8_t)((rdtr & 0xFu) > 8u ? 8u : (rdtr & 0xFu));
+    for (uint32_t i = 0u; i < 4u; i++) {
+        f->data[i] = (uint8_t)(lo >> (8u * i));
+        f->data[4u + i] = (uint8_t)(hi >> (8u * i));
+    }
+}
+
 void ss_bxcan_rx_isr(ss_bxcan_t *can)
 {
     ss_can_t *regs = can->regs;
@@ -172,32 +182,23 @@ void ss_bxcan_rx_isr(ss_bxcan_t *can)
         if (rir & (SS_CAN_RIR_IDE | SS_CAN_RIR_RTR)) {
             continue; /* the filters pass only standard data frames; be safe anyway */
         }
-        uint32_t head = can->head;
-        if (head - can->tail >= SS_BXCAN_RX_RING) {
+        uint32_t slot;
+        if (!ss_spsc_reserve(&can->rx, SS_BXCAN_RX_RING, &slot)) {
             can->rx_dropped++;
             continue;
         }
-        ss_can_frame_t *f = &can->ring[head & (SS_BXCAN_RX_RING - 1u)];
-        f->id = rir >> SS_CAN_TIR_STID_POS;
-        f->len = (uint8_t)((rdtr & 0xFu) > 8u ? 8u : (rdtr & 0xFu));
-        for (uint32_t i = 0u; i < 4u; i++) {
-            f->data[i] = (uint8_t)(lo >> (8u * i));
-            f->data[4u + i] = (uint8_t)(hi >> (8u * i));
-        }
-        SS_MEMORY_BARRIER(); /* frame contents visible before the new head */
-        can->head = head + 1u;
+        decode_rx_frame(&can->ring[slot], rir, rdtr, lo, hi);
+        ss_spsc_publish(&can->rx);
     }
 }
 
 bool ss_bxcan_pop(ss_bxcan_t *can, ss_can_frame_t *frame)
 {
-    uint32_t tail = can->tail;
-    if (tail == can->head) {
+    uint32_t slot;
+    if (!ss_spsc_peek(&can->rx, SS_BXCAN_RX_RING, &slot)) {
         return false;
     }
-    SS_MEMORY_BARRIER(); /* read the frame after seeing the head that published it */
-    *frame = can->ring[tail & (SS_BXCAN_RX_RING - 1u)];
-    SS_MEMORY_BARRIER();
-    can->tail = tail + 1u;
+    *frame = can->ring[slot];
+    ss_spsc_release(&can->rx);
     return true;
 }

@@ -6,9 +6,10 @@
  * 16 tq, 1+13+2, 87.5 %).
  *
  * Receive: acceptance filters in 16-bit list mode (4 exact ids per bank) into FIFO0; the FIFO0
- * interrupt copies frames into a small single-producer single-consumer ring that the main loop
- * drains with ss_bxcan_pop(). Transmit: ss_bxcan_send() takes any empty one of the three mailboxes
- * and returns at once (false when all three are busy: the application counts it as TxDropped).
+ * interrupt copies frames into a small single-producer single-consumer ring (the indices of
+ * ss_spsc.h) that the main loop drains with ss_bxcan_pop(). Transmit: ss_bxcan_send() takes any
+ * empty one of the three mailboxes and returns at once (false when all three are busy: the
+ * application counts it as TxDropped).
  */
 #ifndef SS_PORT_BXCAN_H
 #define SS_PORT_BXCAN_H
@@ -17,10 +18,13 @@
 #include <stdint.h>
 
 #include "ss_can.h"
+#include "ss_spsc.h"
 #include "stm32f405_regs.h"
 
 #define SS_BXCAN_RX_RING 8u /* power of two */
 #define SS_BXCAN_MAX_IDS 8u /* two filter banks */
+_Static_assert((SS_BXCAN_RX_RING & (SS_BXCAN_RX_RING - 1u)) == 0u && SS_BXCAN_RX_RING >= 2u,
+               "SS_BXCAN_RX_RING must be a power of two");
 
 typedef struct {
     uint16_t brp; /* 1..1024 */
@@ -40,9 +44,8 @@ enum {
 typedef struct {
     ss_can_t *regs;
     ss_can_frame_t ring[SS_BXCAN_RX_RING];
-    volatile uint32_t head;       /* written by the RX ISR only */
-    volatile uint32_t tail;       /* written by the main loop only */
-    volatile uint32_t rx_dropped; /* ring full or hardware FIFO overrun */
+    ss_spsc_t rx;                 /* indices into ring, from the RX ISR to the main loop */
+    volatile uint32_t rx_dropped; /* ring full or hardware FIFO overrun; RX ISR only */
     uint32_t status;              /* SS_BXCAN_* from init */
 } ss_bxcan_t;
 
