@@ -81,6 +81,7 @@ class FaultInjector:
         fid = msg.arbitration_id
         held = self._held.pop(fid, None)
         if held is not None:  # the swap: this frame first, then the one held back
+            self.counts.reordered += 1  # counted here: a frame held to the end arrives in order
             yield msg
             yield held
             return
@@ -100,7 +101,6 @@ class FaultInjector:
             yield msg
             yield msg
         elif u < drop + dup + reorder:
-            self.counts.reordered += 1
             self._held[fid] = msg
         else:
             self._quiet[fid] = 0

@@ -300,14 +300,7 @@ class SilRobot:
         try:
             self._hear_the_node(t_apex)
             for i in bar(range(scn.strides), desc="sil", unit="stride", show=progress):
-                if scn.mode == "truth":
-                    src, cx, cy = "truth", xdot, y
-                elif pred is None:  # none yet, lost, or made with a stale command
-                    src = "stale_command" if flagged else (
-                        "no_prediction" if had_pred else "warmup")
-                    cx, cy = xdot, y
-                else:
-                    src, (cx, cy) = "prediction", pred
+                src, cx, cy = self._command_source(pred, flagged, had_pred, xdot, y)
                 t_phys = time.perf_counter()
                 phi, zeta = (float(np.asarray(v).reshape(-1)[0])
                              for v in self.controller(i, np.array([cx]), np.array([cy])))
@@ -332,26 +325,10 @@ class SilRobot:
                 m_td, m_lo = self.sensor.edge_times(np.array([t_td / self.t_unit]),
                                                     np.array([t_lo / self.t_unit]))
                 td_s, lo_s = float(m_td[0]) * self.t_unit, float(m_lo[0]) * self.t_unit
-                rec.t_td_us, rec.t_lo_us = _us(td_s), _us(lo_s)
-                if self.lockstep:
-                    self._ticks_until(td_s, t_lo_prev)
-                else:
-                    self._wait_wall(td_s)
-                self._edge(rec.t_td_us, True)
-                if self.lockstep:
-                    self._ticks_until(lo_s, td_s)
-                else:
-                    self._wait_wall(lo_s)
-                rec.lo_sent_wall = time.time()  # before the send: a cause precedes its effect
-                self._edge(rec.t_lo_us, False)
+                self._play_edges(rec, td_s, lo_s, t_lo_prev)
                 if i >= 1:  # stride 0 has no flight before it: the node cannot estimate it
                     rec.response = self._response(i, self._expect(rec, records[-1]))
-                p = rec.response.get("APEX_PREDICTION")
-                flagged = p is not None and bool(p.raw["Status"] & STALE_COMMAND_BITS)
-                if flagged:
-                    p = None
-                pred = None if p is None else (p.phys["XdotNext"] / self.v_unit,
-                                               p.phys["YNext"] / self.L)
+                pred, flagged = self._prediction(rec)
                 had_pred = had_pred or pred is not None
                 self._truth(rec, i)
                 records.append(rec)
@@ -369,6 +346,39 @@ class SilRobot:
         return SilRun(scn, self.bus_name, records, self.watch, self.injector, dict(self.sent),
                       self.missing, self.stale, lost, self.offset, time.monotonic() - self._t0,
                       self.physics_s, self.resyncs)
+
+    def _command_source(self, pred: tuple[float, float] | None, flagged: bool, had_pred: bool,
+                        xdot: float, y: float) -> tuple[str, float, float]:
+        """What the controller acts on this stride, and why: (source, x', y)."""
+        if self.scn.mode == "truth":
+            return "truth", xdot, y
+        if pred is None:  # none yet, lost, or made with a stale command
+            src = "stale_command" if flagged else ("no_prediction" if had_pred else "warmup")
+            return src, xdot, y
+        return "prediction", pred[0], pred[1]
+
+    def _play_edges(self, rec: StrideRecord, td_s: float, lo_s: float, t_lo_prev: float) -> None:
+        """The measured touchdown and liftoff on the bus, each at its time (lockstep: the clock
+        ticks up to it; real time: the wall clock waits for it)."""
+        rec.t_td_us, rec.t_lo_us = _us(td_s), _us(lo_s)
+        for t_s, t_before, t_us, closed in ((td_s, t_lo_prev, rec.t_td_us, True),
+                                            (lo_s, td_s, rec.t_lo_us, False)):
+            if self.lockstep:
+                self._ticks_until(t_s, t_before)
+            else:
+                self._wait_wall(t_s)
+            if not closed:
+                rec.lo_sent_wall = time.time()  # before the send: a cause precedes its effect
+            self._edge(t_us, closed)
+
+    def _prediction(self, rec: StrideRecord) -> tuple[tuple[float, float] | None, bool]:
+        """The node's prediction of the next apex (non-dimensional), None when it sent none or
+        made it with a stale or default command; and whether it was flagged so."""
+        p = rec.response.get("APEX_PREDICTION")
+        flagged = p is not None and bool(p.raw["Status"] & STALE_COMMAND_BITS)
+        if p is None or flagged:
+            return None, flagged
+        return (p.phys["XdotNext"] / self.v_unit, p.phys["YNext"] / self.L), flagged
 
     @staticmethod
     def _expect(rec: StrideRecord, prev: StrideRecord) -> tuple[int, int]:
