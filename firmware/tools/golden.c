@@ -118,6 +118,47 @@ static bool at_end(const char *p)
     return *p == '\0';
 }
 
+/* The next field as an integer in [lo, hi]; NULL after writing the error line naming it. */
+static const char *next_field(run_t *r, const char *p, const char *name, int64_t lo, int64_t hi,
+                              int64_t *out)
+{
+    const char *err = "";
+    p = parse_int(p, lo, hi, out, &err);
+    if (p == NULL) {
+        (void)fail(r, name, err);
+    }
+    return p;
+}
+
+/* "t_us closed", the fields of E and X records. Nonzero: the error line is written. */
+static int parse_edge_fields(run_t *r, const char *p, const char *kind, int64_t *t_us,
+                             int64_t *closed)
+{
+    if ((p = next_field(r, p, "t_us", 0, UINT32_MAX, t_us)) == NULL ||
+        (p = next_field(r, p, "closed", 0, 1, closed)) == NULL) {
+        return 1;
+    }
+    return at_end(p) ? 0 : fail(r, kind, "more than 2 fields");
+}
+
+/* "now_us", the field of P and T records. Nonzero: the error line is written. */
+static int parse_now_field(run_t *r, const char *p, const char *kind, int64_t *now_us)
+{
+    if ((p = next_field(r, p, "now_us", 0, UINT32_MAX, now_us)) == NULL) {
+        return 1;
+    }
+    return at_end(p) ? 0 : fail(r, kind, "more than 1 field");
+}
+
+/* The four network outputs and the status bits of an estimate. */
+static void out_estimate(run_t *r, const int32_t out[4], uint8_t status)
+{
+    for (uint32_t k = 0u; k < 4u; k++) {
+        out_i64(r, out[k]);
+    }
+    out_i64(r, status);
+}
+
 /* The application's CAN send: print each frame at once, as the record's output. */
 typedef struct {
     run_t *run;
@@ -142,100 +183,111 @@ static ss_app_t s_app;
 static app_sink_t s_sink;
 static bool s_app_started;
 
+/* 'S boot_id' */
+static int app_start(run_t *r, const char *p)
+{
+    int64_t boot_id;
+    if ((p = next_field(r, p, "boot_id", 0, 255, &boot_id)) == NULL) {
+        return 1;
+    }
+    if (!at_end(p)) {
+        return fail(r, "S", "more than 1 field");
+    }
+    ss_app_config_t cfg;
+    ss_app_config_defaults(&cfg);
+    cfg.send = sink_send;
+    cfg.send_ctx = &s_sink;
+    cfg.boot_id = (uint8_t)boot_id;
+    s_app_started = true;
+    out_str(r, "S");
+    out_i64(r, ss_app_init(&s_app, &ss_model_default, &cfg) ? 1 : 0);
+    flush_line(r);
+    return 0;
+}
+
+/* 'X t_us closed' */
+static int app_edge(run_t *r, const char *p)
+{
+    int64_t t_us, closed;
+    if (parse_edge_fields(r, p, "X", &t_us, &closed) != 0) {
+        return 1;
+    }
+    out_str(r, "X");
+    out_i64(r, ss_app_on_edge(&s_app, (uint32_t)t_us, closed != 0) ? 1 : 0);
+    flush_line(r);
+    return 0;
+}
+
+/* 'T now_us': the frames the poll sent come first, then their count. */
+static int app_poll(run_t *r, const char *p)
+{
+    int64_t now_us;
+    if (parse_now_field(r, p, "T", &now_us) != 0) {
+        return 1;
+    }
+    ss_app_poll(&s_app, (uint32_t)now_us);
+    out_str(r, "T");
+    out_i64(r, s_sink.frames);
+    flush_line(r);
+    return 0;
+}
+
+/* 'R id len b0 .. b(len-1)' */
+static int app_can_rx(run_t *r, const char *p)
+{
+    static const char *const names[8] = {"b0", "b1", "b2", "b3", "b4", "b5", "b6", "b7"};
+    int64_t id, len;
+    ss_can_frame_t f;
+    memset(&f, 0, sizeof f);
+    if ((p = next_field(r, p, "id", 0, 0x7FF, &id)) == NULL ||
+        (p = next_field(r, p, "len", 0, 8, &len)) == NULL) {
+        return 1;
+    }
+    f.id = (uint32_t)id;
+    f.len = (uint8_t)len;
+    for (int64_t i = 0; i < len; i++) {
+        int64_t v;
+        if ((p = next_field(r, p, names[i], 0, 255, &v)) == NULL) {
+            return 1;
+        }
+        f.data[i] = (uint8_t)v;
+    }
+    if (!at_end(p)) {
+        return fail(r, "R", "more data bytes than len");
+    }
+    ss_rx_result_t res = ss_app_on_can_rx(&s_app, &f);
+    out_str(r, "R");
+    out_i64(r, (int64_t)res);
+    out_i64(r, s_sink.frames);
+    flush_line(r);
+    return 0;
+}
+
+/* S, X, T and R: the whole application, its frames printed as it sends them. */
 static int run_app(run_t *r, char kind, const char *p)
 {
-    int64_t a, b;
-    const char *err = "";
     s_sink.run = r;
     s_sink.frames = 0u;
     if (kind != 'S' && !s_app_started) {
         return fail(r, "record", "application record before S");
     }
     switch (kind) {
-    case 'S': {
-        if ((p = parse_int(p, 0, 255, &a, &err)) == NULL) {
-            return fail(r, "boot_id", err);
-        }
-        if (!at_end(p)) {
-            return fail(r, "S", "more than 1 field");
-        }
-        ss_app_config_t cfg;
-        ss_app_config_defaults(&cfg);
-        cfg.send = sink_send;
-        cfg.send_ctx = &s_sink;
-        cfg.boot_id = (uint8_t)a;
-        s_app_started = true;
-        out_str(r, "S");
-        out_i64(r, ss_app_init(&s_app, &ss_model_default, &cfg) ? 1 : 0);
-        break;
+    case 'S': return app_start(r, p);
+    case 'X': return app_edge(r, p);
+    case 'T': return app_poll(r, p);
+    default: return app_can_rx(r, p); /* 'R' */
     }
-    case 'X':
-        if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
-            return fail(r, "t_us", err);
-        }
-        if ((p = parse_int(p, 0, 1, &b, &err)) == NULL) {
-            return fail(r, "closed", err);
-        }
-        if (!at_end(p)) {
-            return fail(r, "X", "more than 2 fields");
-        }
-        out_str(r, "X");
-        out_i64(r, ss_app_on_edge(&s_app, (uint32_t)a, b != 0) ? 1 : 0);
-        break;
-    case 'T':
-        if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
-            return fail(r, "now_us", err);
-        }
-        if (!at_end(p)) {
-            return fail(r, "T", "more than 1 field");
-        }
-        ss_app_poll(&s_app, (uint32_t)a);
-        out_str(r, "T");
-        out_i64(r, s_sink.frames);
-        break;
-    default: { /* 'R' */
-        static const char *const names[8] = {"b0", "b1", "b2", "b3", "b4", "b5", "b6", "b7"};
-        ss_can_frame_t f;
-        memset(&f, 0, sizeof f);
-        if ((p = parse_int(p, 0, 0x7FF, &a, &err)) == NULL) {
-            return fail(r, "id", err);
-        }
-        if ((p = parse_int(p, 0, 8, &b, &err)) == NULL) {
-            return fail(r, "len", err);
-        }
-        f.id = (uint32_t)a;
-        f.len = (uint8_t)b;
-        for (int64_t i = 0; i < b; i++) {
-            int64_t v;
-            if ((p = parse_int(p, 0, 255, &v, &err)) == NULL) {
-                return fail(r, names[i], err);
-            }
-            f.data[i] = (uint8_t)v;
-        }
-        if (!at_end(p)) {
-            return fail(r, "R", "more data bytes than len");
-        }
-        ss_rx_result_t res = ss_app_on_can_rx(&s_app, &f);
-        out_str(r, "R");
-        out_i64(r, (int64_t)res);
-        out_i64(r, s_sink.frames);
-        break;
-    }
-    }
-    flush_line(r);
-    return 0;
 }
 
+/* 'M r0 .. r6' */
 static int run_mlp(run_t *r, const char *p)
 {
     static const char *const names[7] = {"r0", "r1", "r2", "r3", "r4", "r5", "r6"};
     int32_t raw[7];
     for (uint32_t k = 0u; k < 7u; k++) {
         int64_t v;
-        const char *err = "";
-        p = parse_int(p, INT32_MIN, INT32_MAX, &v, &err);
-        if (p == NULL) {
-            return fail(r, names[k], err);
+        if ((p = next_field(r, p, names[k], INT32_MIN, INT32_MAX, &v)) == NULL) {
+            return 1;
         }
         raw[k] = (int32_t)v;
     }
@@ -248,10 +300,7 @@ static int run_mlp(run_t *r, const char *p)
     if (ss_mlp_infer(&ss_model_default, raw, out, &status) != 0) {
         out_str(r, " error");
     } else {
-        for (uint32_t k = 0u; k < 4u; k++) {
-            out_i64(r, out[k]);
-        }
-        out_i64(r, status);
+        out_estimate(r, out, status);
     }
     flush_line(r);
     return 0;
@@ -265,22 +314,19 @@ static bool s_cal_started;
 
 static int run_selfcal(run_t *r, const char *p)
 {
-    static const char *const names[8] = {"run", "r0", "r1", "r2", "r3", "r4", "r5", "r6"};
-    int64_t run = 0;
+    static const char *const names[7] = {"r0", "r1", "r2", "r3", "r4", "r5", "r6"};
+    const int64_t run_limit = (int64_t)1 << 40;
+    int64_t run;
     int32_t raw[7];
-    for (uint32_t k = 0u; k < 8u; k++) {
+    if ((p = next_field(r, p, "run", -run_limit, run_limit, &run)) == NULL) {
+        return 1;
+    }
+    for (uint32_t k = 0u; k < 7u; k++) {
         int64_t v;
-        const char *err = "";
-        p = parse_int(p, k == 0u ? -((int64_t)1 << 40) : INT32_MIN,
-                      k == 0u ? ((int64_t)1 << 40) : INT32_MAX, &v, &err);
-        if (p == NULL) {
-            return fail(r, names[k], err);
+        if ((p = next_field(r, p, names[k], INT32_MIN, INT32_MAX, &v)) == NULL) {
+            return 1;
         }
-        if (k == 0u) {
-            run = v;
-        } else {
-            raw[k - 1u] = (int32_t)v;
-        }
+        raw[k] = (int32_t)v;
     }
     if (!at_end(p)) {
         return fail(r, "B", "more than 8 fields");
@@ -297,26 +343,133 @@ static int run_selfcal(run_t *r, const char *p)
         out_str(r, " error");
     } else {
         (void)ss_selfcal_observe(&s_cal, &ss_model_default, raw, true);
-        for (uint32_t k = 0u; k < 4u; k++) {
-            out_i64(r, out[k]);
-        }
-        out_i64(r, status);
+        out_estimate(r, out, status);
         out_i64(r, ss_selfcal_bias_us(&s_cal));
     }
     flush_line(r);
     return 0;
 }
 
+/* C, E and P: the contact-timing state machine on its own. */
+static ss_contact_t s_contact;
+
+/* 'C debounce_us stuck_us' */
+static int run_contact_config(run_t *r, const char *p)
+{
+    int64_t debounce_us, stuck_us;
+    if ((p = next_field(r, p, "debounce_us", 0, UINT32_MAX, &debounce_us)) == NULL ||
+        (p = next_field(r, p, "stuck_us", 0, INT32_MAX, &stuck_us)) == NULL) {
+        return 1;
+    }
+    if (!at_end(p)) {
+        return fail(r, "C", "more than 2 fields");
+    }
+    ss_contact_init(&s_contact, (uint32_t)debounce_us, (uint32_t)stuck_us);
+    out_str(r, "C");
+    out_i64(r, debounce_us);
+    out_i64(r, stuck_us);
+    flush_line(r);
+    return 0;
+}
+
+/* 'E t_us closed' */
+static int run_contact_edge(run_t *r, const char *p)
+{
+    int64_t t_us, closed;
+    if (parse_edge_fields(r, p, "E", &t_us, &closed) != 0) {
+        return 1;
+    }
+    ss_stride_t s;
+    ss_contact_event_t ev = ss_contact_on_edge(&s_contact, (uint32_t)t_us, closed != 0, &s);
+    out_str(r, "E");
+    out_i64(r, (int64_t)ev);
+    if (ev == SS_CONTACT_STRIDE) {
+        out_i64(r, s.t_flight_us);
+        out_i64(r, s.t_stance_us);
+        out_i64(r, s.t_td_us);
+        out_i64(r, s.t_lo_us);
+        out_i64(r, s.index);
+        out_i64(r, s.flags);
+    }
+    flush_line(r);
+    return 0;
+}
+
+/* 'P now_us' */
+static int run_contact_poll(run_t *r, const char *p)
+{
+    int64_t now_us;
+    if (parse_now_field(r, p, "P", &now_us) != 0) {
+        return 1;
+    }
+    ss_contact_poll(&s_contact, (uint32_t)now_us);
+    out_str(r, "P");
+    out_i64(r, ss_contact_is_stuck(&s_contact) ? 1 : 0);
+    out_i64(r, s_contact.stuck_events);
+    out_i64(r, s_contact.debounce_rejects);
+    out_i64(r, s_contact.missing_edges);
+    flush_line(r);
+    return 0;
+}
+
+/* 'I' */
+static int run_model_info(run_t *r, const char *p)
+{
+    if (!at_end(p)) {
+        return fail(r, "I", "takes no fields");
+    }
+    out_str(r, "I");
+    out_i64(r, ss_model_default.model_id);
+    out_i64(r, ss_model_default.n_inputs);
+    out_i64(r, ss_model_default.n_layers);
+    out_i64(r, ss_mlp_macs(&ss_model_default));
+    out_i64(r, ss_model_default.check != NULL ? ss_model_default.check->n_layers : 0);
+    flush_line(r);
+    return 0;
+}
+
+/* 'K kind': returns only where the crash did not happen. */
+static int run_crash(run_t *r, const char *p)
+{
+    int64_t kind;
+    if ((p = next_field(r, p, "kind", 1, 2, &kind)) == NULL) {
+        return 1;
+    }
+    if (r->io->crash == NULL) {
+        return fail(r, "K", "crash records run on the target only");
+    }
+    r->io->crash(r->io->ctx, (int)kind);
+    return fail(r, "K", "the crash did not happen");
+}
+
+/* One record, its kind letter already read. Nonzero: the run stops (the error line is written). */
+static int run_record(run_t *r, char kind, const char *p)
+{
+    switch (kind) {
+    case 'M': return run_mlp(r, p);
+    case 'B': return run_selfcal(r, p);
+    case 'C': return run_contact_config(r, p);
+    case 'E': return run_contact_edge(r, p);
+    case 'P': return run_contact_poll(r, p);
+    case 'I': return run_model_info(r, p);
+    case 'K': return run_crash(r, p);
+    case 'S':
+    case 'X':
+    case 'T':
+    case 'R': return run_app(r, kind, p);
+    default: return fail(r, "record", "unknown kind (want M, C, E, P, I, S, X, T, R or K)");
+    }
+}
+
 int ss_golden_run(const ss_golden_io_t *io)
 {
-    static ss_contact_t contact;
     char line[LINE_CAP];
     bool too_long = false;
     run_t r = {io, 0u, {0}, 0u};
+    uint32_t records = 0u;
     s_app_started = false;
     s_cal_started = false;
-    uint32_t records = 0u;
-    ss_contact_init(&contact, 5000u, 2000000u);
+    ss_contact_init(&s_contact, 5000u, 2000000u);
 
     while (io->read_line(io->ctx, line, sizeof line, &too_long)) {
         r.line_no++;
@@ -330,107 +483,9 @@ int ss_golden_run(const ss_golden_io_t *io)
         if (*p == '\0' || *p == '#') {
             continue;
         }
-        char kind = *p++;
-        int64_t a, b;
-        const char *err = "";
         records++;
-        switch (kind) {
-        case 'M':
-            if (run_mlp(&r, p) != 0) {
-                return 1;
-            }
-            break;
-        case 'B':
-            if (run_selfcal(&r, p) != 0) {
-                return 1;
-            }
-            break;
-        case 'C':
-            if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
-                return fail(&r, "debounce_us", err);
-            }
-            if ((p = parse_int(p, 0, INT32_MAX, &b, &err)) == NULL) {
-                return fail(&r, "stuck_us", err);
-            }
-            if (!at_end(p)) {
-                return fail(&r, "C", "more than 2 fields");
-            }
-            ss_contact_init(&contact, (uint32_t)a, (uint32_t)b);
-            out_str(&r, "C");
-            out_i64(&r, a);
-            out_i64(&r, b);
-            flush_line(&r);
-            break;
-        case 'E': {
-            if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
-                return fail(&r, "t_us", err);
-            }
-            if ((p = parse_int(p, 0, 1, &b, &err)) == NULL) {
-                return fail(&r, "closed", err);
-            }
-            if (!at_end(p)) {
-                return fail(&r, "E", "more than 2 fields");
-            }
-            ss_stride_t s;
-            ss_contact_event_t ev = ss_contact_on_edge(&contact, (uint32_t)a, b != 0, &s);
-            out_str(&r, "E");
-            out_i64(&r, (int64_t)ev);
-            if (ev == SS_CONTACT_STRIDE) {
-                out_i64(&r, s.t_flight_us);
-                out_i64(&r, s.t_stance_us);
-                out_i64(&r, s.t_td_us);
-                out_i64(&r, s.t_lo_us);
-                out_i64(&r, s.index);
-                out_i64(&r, s.flags);
-            }
-            flush_line(&r);
-            break;
-        }
-        case 'P':
-            if ((p = parse_int(p, 0, UINT32_MAX, &a, &err)) == NULL) {
-                return fail(&r, "now_us", err);
-            }
-            if (!at_end(p)) {
-                return fail(&r, "P", "more than 1 field");
-            }
-            ss_contact_poll(&contact, (uint32_t)a);
-            out_str(&r, "P");
-            out_i64(&r, ss_contact_is_stuck(&contact) ? 1 : 0);
-            out_i64(&r, contact.stuck_events);
-            out_i64(&r, contact.debounce_rejects);
-            out_i64(&r, contact.missing_edges);
-            flush_line(&r);
-            break;
-        case 'I':
-            if (!at_end(p)) {
-                return fail(&r, "I", "takes no fields");
-            }
-            out_str(&r, "I");
-            out_i64(&r, ss_model_default.model_id);
-            out_i64(&r, ss_model_default.n_inputs);
-            out_i64(&r, ss_model_default.n_layers);
-            out_i64(&r, ss_mlp_macs(&ss_model_default));
-            out_i64(&r, ss_model_default.check != NULL ? ss_model_default.check->n_layers : 0);
-            flush_line(&r);
-            break;
-        case 'K':
-            if ((p = parse_int(p, 1, 2, &a, &err)) == NULL) {
-                return fail(&r, "kind", err);
-            }
-            if (io->crash == NULL) {
-                return fail(&r, "K", "crash records run on the target only");
-            }
-            io->crash(io->ctx, (int)a);
-            return fail(&r, "K", "the crash did not happen");
-        case 'S':
-        case 'X':
-        case 'T':
-        case 'R':
-            if (run_app(&r, kind, p) != 0) {
-                return 1;
-            }
-            break;
-        default: return fail(&r, "record", "unknown kind (want M, C, E, P, I, S, X, T, R or K)");
+        if (run_record(&r, p[0], p + 1) != 0) {
+            return 1;
         }
     }
     out_str(&r, "END records");
