@@ -157,9 +157,113 @@ static bool r_skip_n(mp_reader_t *r, uint64_t n, unsigned depth)
     return true;
 }
 
-static bool r_value(mp_reader_t *r, mp_value_t *v, unsigned depth)
+/* uint 8, 16, 32, 64; above INT64_MAX it is kept apart (no frame field can hold it). */
+static bool r_uint(mp_reader_t *r, unsigned n_bytes, mp_value_t *v)
 {
     uint64_t u;
+    if (!r_be(r, n_bytes, &u)) {
+        return false;
+    }
+    v->kind = u > (uint64_t)INT64_MAX ? V_UINT_BIG : V_INT;
+    v->i = u > (uint64_t)INT64_MAX ? 0 : (int64_t)u;
+    return true;
+}
+
+/* int 8, 16, 32, 64: big-endian two's complement. */
+static bool r_int(mp_reader_t *r, unsigned n_bytes, mp_value_t *v)
+{
+    uint64_t u;
+    if (!r_be(r, n_bytes, &u)) {
+        return false;
+    }
+    unsigned bits = 8u * n_bytes;
+    if (bits < 64u && (u >> (bits - 1u)) != 0u) {
+        u |= ~0ull << bits; /* sign-extend */
+    }
+    v->kind = V_INT;
+    memcpy(&v->i, &u, sizeof v->i); /* two's complement reinterpretation */
+    return true;
+}
+
+/* str, bin or ext: a length of n_bytes, then the bytes plus `extra` (ext's type byte). A length
+ * past the buffer's end is refused before the size_t arithmetic. */
+static bool r_sized_span(mp_reader_t *r, unsigned n_bytes, size_t extra, mp_value_t *v,
+                         mp_kind_t kind)
+{
+    uint64_t len;
+    if (!r_be(r, n_bytes, &len) || len + extra > r->n) {
+        return false;
+    }
+    return r_span(r, (size_t)len + extra, v, kind);
+}
+
+/* array or map: a count of n_bytes, then count * values_per_item values, skipped. */
+static bool r_skip_sized(mp_reader_t *r, unsigned n_bytes, unsigned values_per_item, unsigned depth)
+{
+    uint64_t count;
+    return r_be(r, n_bytes, &count) && count <= r->n && r_skip_n(r, values_per_item * count, depth);
+}
+
+/* nil, bool, float, uint and int after their type byte t. */
+static bool r_scalar(mp_reader_t *r, uint8_t t, mp_value_t *v)
+{
+    uint64_t ignored;
+    switch (t) {
+    case 0xC0u: v->kind = V_NIL; return true;
+    case 0xC2u:
+    case 0xC3u:
+        v->kind = V_BOOL;
+        v->i = t == 0xC3u;
+        return true;
+    case 0xCAu: v->kind = V_FLOAT; return r_be(r, 4, &ignored);
+    case 0xCBu: v->kind = V_FLOAT; return r_be(r, 8, &ignored);
+    case 0xCCu:
+    case 0xCDu:
+    case 0xCEu:
+    case 0xCFu: return r_uint(r, 1u << (t - 0xCCu), v);
+    case 0xD0u:
+    case 0xD1u:
+    case 0xD2u:
+    case 0xD3u: return r_int(r, 1u << (t - 0xD0u), v);
+    default: /* 0xC1 is never used */ return false;
+    }
+}
+
+/* str, bin, ext, array and map with an explicit length after their type byte t. */
+static bool r_sized(mp_reader_t *r, uint8_t t, mp_value_t *v, unsigned depth)
+{
+    switch (t) {
+    case 0xD9u:
+    case 0xDAu:
+    case 0xDBu: return r_sized_span(r, 1u << (t - 0xD9u), 0u, v, V_STR);
+    case 0xC4u:
+    case 0xC5u:
+    case 0xC6u: return r_sized_span(r, 1u << (t - 0xC4u), 0u, v, V_BIN);
+    case 0xC7u:
+    case 0xC8u:
+    case 0xC9u: return r_sized_span(r, 1u << (t - 0xC7u), 1u, v, V_OTHER);
+    case 0xD4u:
+    case 0xD5u:
+    case 0xD6u:
+    case 0xD7u:
+    case 0xD8u: /* fixext 1..16: type byte + 2^k data bytes */
+        return r_span(r, 1u + (1u << (t - 0xD4u)), v, V_OTHER);
+    case 0xDCu:
+    case 0xDDu: return r_skip_sized(r, 2u << (t - 0xDCu), 1u, depth);
+    case 0xDEu:
+    case 0xDFu: return r_skip_sized(r, 2u << (t - 0xDEu), 2u, depth);
+    default: return false;
+    }
+}
+
+static bool is_scalar_type(uint8_t t)
+{
+    return t <= 0xC3u || (t >= 0xCAu && t <= 0xD3u);
+}
+
+/* One value; containers (which the frame map never holds) are skipped and read as V_OTHER. */
+static bool r_value(mp_reader_t *r, mp_value_t *v, unsigned depth)
+{
     if (r->pos >= r->n) {
         return false;
     }
@@ -168,85 +272,21 @@ static bool r_value(mp_reader_t *r, mp_value_t *v, unsigned depth)
     v->ptr = NULL;
     v->len = 0;
     v->i = 0;
-    if (t <= 0x7Fu) {
+    if (t <= 0x7Fu || t >= 0xE0u) { /* positive and negative fixint */
         v->kind = V_INT;
-        v->i = t;
+        v->i = t <= 0x7Fu ? (int64_t)t : (int64_t)t - 256;
         return true;
     }
-    if (t >= 0xE0u) {
-        v->kind = V_INT;
-        v->i = (int64_t)t - 256;
-        return true;
+    if (t <= 0x8Fu) {
+        return r_skip_n(r, 2u * (t & 0x0Fu), depth); /* fixmap */
     }
-    if (t >= 0xA0u && t <= 0xBFu) {
-        return r_span(r, t & 0x1Fu, v, V_STR);
+    if (t <= 0x9Fu) {
+        return r_skip_n(r, t & 0x0Fu, depth); /* fixarray */
     }
-    if (t >= 0x90u && t <= 0x9Fu) {
-        return r_skip_n(r, t & 0x0Fu, depth);
+    if (t <= 0xBFu) {
+        return r_span(r, t & 0x1Fu, v, V_STR); /* fixstr */
     }
-    if (t >= 0x80u && t <= 0x8Fu) {
-        return r_skip_n(r, 2u * (t & 0x0Fu), depth);
-    }
-    switch (t) {
-    case 0xC0u: v->kind = V_NIL; return true;
-    case 0xC2u:
-    case 0xC3u:
-        v->kind = V_BOOL;
-        v->i = t == 0xC3u;
-        return true;
-    case 0xCCu:
-    case 0xCDu:
-    case 0xCEu:
-    case 0xCFu: {
-        static const unsigned width[] = {1, 2, 4, 8};
-        if (!r_be(r, width[t - 0xCCu], &u)) {
-            return false;
-        }
-        v->kind = u > (uint64_t)INT64_MAX ? V_UINT_BIG : V_INT;
-        v->i = u > (uint64_t)INT64_MAX ? 0 : (int64_t)u;
-        return true;
-    }
-    case 0xD0u:
-    case 0xD1u:
-    case 0xD2u:
-    case 0xD3u: {
-        static const unsigned width[] = {1, 2, 4, 8};
-        unsigned n_bytes = width[t - 0xD0u];
-        if (!r_be(r, n_bytes, &u)) {
-            return false;
-        }
-        unsigned bits = 8u * n_bytes;
-        if (bits < 64u && (u >> (bits - 1u)) != 0u) {
-            u |= ~0ull << bits; /* sign-extend */
-        }
-        v->kind = V_INT;
-        memcpy(&v->i, &u, sizeof v->i); /* two's complement reinterpretation */
-        return true;
-    }
-    case 0xCAu: v->kind = V_FLOAT; return r_be(r, 4, &u);
-    case 0xCBu: v->kind = V_FLOAT; return r_be(r, 8, &u);
-    case 0xD9u:
-    case 0xC4u: return r_be(r, 1, &u) && r_span(r, (size_t)u, v, t == 0xD9u ? V_STR : V_BIN);
-    case 0xDAu:
-    case 0xC5u: return r_be(r, 2, &u) && r_span(r, (size_t)u, v, t == 0xDAu ? V_STR : V_BIN);
-    case 0xDBu:
-    case 0xC6u:
-        return r_be(r, 4, &u) && u <= r->n && r_span(r, (size_t)u, v, t == 0xDBu ? V_STR : V_BIN);
-    case 0xDCu: return r_be(r, 2, &u) && r_skip_n(r, u, depth);
-    case 0xDDu: return r_be(r, 4, &u) && u <= r->n && r_skip_n(r, u, depth);
-    case 0xDEu: return r_be(r, 2, &u) && r_skip_n(r, 2u * u, depth);
-    case 0xDFu: return r_be(r, 4, &u) && u <= r->n && r_skip_n(r, 2u * u, depth);
-    case 0xD4u:
-    case 0xD5u:
-    case 0xD6u:
-    case 0xD7u:
-    case 0xD8u: /* fixext 1..16: type byte + 2^k data bytes */
-        return r_span(r, 1u + (1u << (t - 0xD4u)), v, V_OTHER);
-    case 0xC7u: return r_be(r, 1, &u) && r_span(r, (size_t)u + 1u, v, V_OTHER);
-    case 0xC8u: return r_be(r, 2, &u) && r_span(r, (size_t)u + 1u, v, V_OTHER);
-    case 0xC9u: return r_be(r, 4, &u) && u < r->n && r_span(r, (size_t)u + 1u, v, V_OTHER);
-    default: /* 0xC1 is never used */ return false;
-    }
+    return is_scalar_type(t) ? r_scalar(r, t, v) : r_sized(r, t, v, depth);
 }
 
 static bool key_is(const mp_value_t *k, const char *name)
@@ -265,6 +305,73 @@ static bool flag_value(const mp_value_t *v, bool *out)
     return false;
 }
 
+/* The frame map's top: fixmap or map 16 (a frame has 11 keys; map 32 is never written). */
+static bool r_map_header(mp_reader_t *r, uint64_t *n_pairs)
+{
+    uint8_t t = r->p[r->pos++];
+    if (t >= 0x80u && t <= 0x8Fu) {
+        *n_pairs = t & 0x0Fu;
+        return true;
+    }
+    return t == 0xDEu && r_be(r, 2, n_pairs);
+}
+
+/* What the frame is built from, as the map's pairs give it. */
+typedef struct {
+    bool have_id, have_data, not_classic;
+    int64_t id, dlc; /* dlc -1: not given */
+    mp_value_t data;
+} frame_fields_t;
+
+/* One key/value pair into ff; false when a known key has a bad value. */
+static bool take_field(const mp_value_t *key, const mp_value_t *val, frame_fields_t *ff)
+{
+    bool flag = false;
+    if (key_is(key, "arbitration_id")) {
+        if (val->kind != V_INT || val->i < 0 || val->i > 0x1FFFFFFF) {
+            return false;
+        }
+        ff->id = val->i;
+        ff->have_id = true;
+    } else if (key_is(key, "data")) {
+        if (val->kind != V_BIN && val->kind != V_NIL) {
+            return false;
+        }
+        ff->data = *val;
+        ff->have_data = true;
+    } else if (key_is(key, "dlc")) {
+        if (val->kind != V_INT || val->i < 0 || val->i > 64) {
+            return false;
+        }
+        ff->dlc = val->i;
+    } else if (key_is(key, "is_extended_id") || key_is(key, "is_remote_frame") ||
+               key_is(key, "is_error_frame") || key_is(key, "is_fd")) {
+        if (!flag_value(val, &flag)) {
+            return false;
+        }
+        ff->not_classic = ff->not_classic || flag;
+    } /* timestamp, channel, bitrate_switch, error_state_indicator and unknown keys: ignored */
+    return true;
+}
+
+/* A classic 11-bit data frame from the fields, or why there is none. */
+static ss_mp_result_t frame_from_fields(const frame_fields_t *ff, ss_can_frame_t *frame)
+{
+    if (ff->not_classic || ff->data.len > 8u) {
+        return SS_MP_NOT_CLASSIC;
+    }
+    if (ff->id > 0x7FF || (ff->dlc >= 0 && (size_t)ff->dlc != ff->data.len)) {
+        return SS_MP_MALFORMED; /* python-can's check=True rejects these too */
+    }
+    frame->id = (uint32_t)ff->id;
+    frame->len = (uint8_t)ff->data.len;
+    memset(frame->data, 0, sizeof frame->data);
+    if (ff->data.len > 0u) {
+        memcpy(frame->data, ff->data.ptr, ff->data.len);
+    }
+    return SS_MP_OK;
+}
+
 ss_mp_result_t ss_mp_unpack_frame(const uint8_t *buf, size_t len, ss_can_frame_t *frame)
 {
     if (buf == NULL || frame == NULL || len == 0) {
@@ -272,64 +379,19 @@ ss_mp_result_t ss_mp_unpack_frame(const uint8_t *buf, size_t len, ss_can_frame_t
     }
     mp_reader_t r = {buf, len, 0};
     uint64_t n_pairs;
-    uint8_t t = buf[r.pos++];
-    if (t >= 0x80u && t <= 0x8Fu) {
-        n_pairs = t & 0x0Fu;
-    } else if (t == 0xDEu) {
-        if (!r_be(&r, 2, &n_pairs)) {
-            return SS_MP_MALFORMED;
-        }
-    } else {
+    if (!r_map_header(&r, &n_pairs)) {
         return SS_MP_MALFORMED;
     }
-    bool have_id = false, have_data = false, not_classic = false;
-    int64_t id = 0, dlc = -1;
-    mp_value_t data = {V_NIL, 0, NULL, 0};
+    frame_fields_t ff = {false, false, false, 0, -1, {V_NIL, 0, NULL, 0}};
     for (uint64_t k = 0; k < n_pairs; k++) {
         mp_value_t key, val;
-        if (!r_value(&r, &key, 1) || key.kind != V_STR || !r_value(&r, &val, 1)) {
+        if (!r_value(&r, &key, 1) || key.kind != V_STR || !r_value(&r, &val, 1) ||
+            !take_field(&key, &val, &ff)) {
             return SS_MP_MALFORMED;
         }
-        bool flag = false;
-        if (key_is(&key, "arbitration_id")) {
-            if (val.kind != V_INT || val.i < 0 || val.i > 0x1FFFFFFF) {
-                return SS_MP_MALFORMED;
-            }
-            id = val.i;
-            have_id = true;
-        } else if (key_is(&key, "data")) {
-            if (val.kind != V_BIN && val.kind != V_NIL) {
-                return SS_MP_MALFORMED;
-            }
-            data = val;
-            have_data = true;
-        } else if (key_is(&key, "dlc")) {
-            if (val.kind != V_INT || val.i < 0 || val.i > 64) {
-                return SS_MP_MALFORMED;
-            }
-            dlc = val.i;
-        } else if (key_is(&key, "is_extended_id") || key_is(&key, "is_remote_frame") ||
-                   key_is(&key, "is_error_frame") || key_is(&key, "is_fd")) {
-            if (!flag_value(&val, &flag)) {
-                return SS_MP_MALFORMED;
-            }
-            not_classic = not_classic || flag;
-        } /* timestamp, channel, bitrate_switch, error_state_indicator and unknown keys: ignored */
     }
-    if (r.pos != r.n || !have_id || !have_data) {
+    if (r.pos != r.n || !ff.have_id || !ff.have_data) {
         return SS_MP_MALFORMED; /* trailing bytes or a required key missing */
     }
-    if (not_classic || data.len > 8u) {
-        return SS_MP_NOT_CLASSIC;
-    }
-    if (id > 0x7FF || (dlc >= 0 && (size_t)dlc != data.len)) {
-        return SS_MP_MALFORMED; /* python-can's check=True rejects these too */
-    }
-    frame->id = (uint32_t)id;
-    frame->len = (uint8_t)data.len;
-    memset(frame->data, 0, sizeof frame->data);
-    if (data.len > 0u) {
-        memcpy(frame->data, data.ptr, data.len);
-    }
-    return SS_MP_OK;
+    return frame_from_fields(&ff, frame);
 }
