@@ -104,64 +104,85 @@ static bool parse_long(const char *text, long lo, long hi, long *out)
     return true;
 }
 
+static const struct option k_longopts[] = {
+    {"bus", required_argument, NULL, 'b'},
+    {"lockstep", no_argument, NULL, 'l'},
+    {"edge-time", required_argument, NULL, 'e'},
+    {"boot-id", required_argument, NULL, 'i'},
+    {"debounce-us", required_argument, NULL, 'd'},
+    {"stuck-timeout-us", required_argument, NULL, 's'},
+    {"heartbeat-us", required_argument, NULL, 'H'},
+    {"leg-length-m", required_argument, NULL, 'L'},
+    {"timing-bias-us", required_argument, NULL, 't'},
+    {"timing-bias-frozen", no_argument, NULL, 'f'},
+    {"quiet", no_argument, NULL, 'q'},
+    {"help", no_argument, NULL, 'h'},
+    {NULL, 0, NULL, 0},
+};
+
+/* The option's name and accepted values, for the bad-value message. */
+static const char *option_rule(int c)
+{
+    switch (c) {
+    case 'e': return "edge-time (arrival or frame)";
+    case 'i': return "boot-id (0..255)";
+    case 'd': return "debounce-us (0..10000000)";
+    case 's': return "stuck-timeout-us (1..1073741824)";
+    case 'L': return "leg-length-m (0 < L <= 6.5535)";
+    case 't': return "timing-bias-us (-20000..20000)";
+    default: return "heartbeat-us (1000..10000000)";
+    }
+}
+
+static bool parse_leg_length(const char *text, double *out)
+{
+    char *end = NULL;
+    *out = strtod(text, &end);
+    return end != text && *end == '\0' && *out > 0.0 && *out <= 6.5535;
+}
+
+/* Stores the value of the option with an argument c (optarg); false when it is out of range. */
+static bool set_option_value(int c, node_options_t *o)
+{
+    switch (c) {
+    case 'b': o->bus_spec = optarg; return true;
+    case 'e':
+        o->edge_time_from_frame = strcmp(optarg, "frame") == 0;
+        return strcmp(optarg, "arrival") == 0 || o->edge_time_from_frame;
+    case 'i': return parse_long(optarg, 0, 255, &o->boot_id);
+    case 'd': return parse_long(optarg, 0, 10000000, &o->debounce_us);
+    case 's': return parse_long(optarg, 1, SS_APP_MAX_STUCK_TIMEOUT_US, &o->stuck_timeout_us);
+    case 'H': return parse_long(optarg, 1000, 10000000, &o->heartbeat_us);
+    case 'L': return parse_leg_length(optarg, &o->leg_length_m);
+    default: /* 't' */
+        return parse_long(optarg, -SS_SELFCAL_MAX_BIAS_US, SS_SELFCAL_MAX_BIAS_US,
+                          &o->timing_bias_us);
+    }
+}
+
+/* 0, or the exit status: 2 for a bad command line (after its message). --help exits here. */
 static int parse_options(int argc, char **argv, node_options_t *o)
 {
-    static const struct option longopts[] = {
-        {"bus", required_argument, NULL, 'b'},
-        {"lockstep", no_argument, NULL, 'l'},
-        {"edge-time", required_argument, NULL, 'e'},
-        {"boot-id", required_argument, NULL, 'i'},
-        {"debounce-us", required_argument, NULL, 'd'},
-        {"stuck-timeout-us", required_argument, NULL, 's'},
-        {"heartbeat-us", required_argument, NULL, 'H'},
-        {"leg-length-m", required_argument, NULL, 'L'},
-        {"timing-bias-us", required_argument, NULL, 't'},
-        {"timing-bias-frozen", no_argument, NULL, 'f'},
-        {"quiet", no_argument, NULL, 'q'},
-        {"help", no_argument, NULL, 'h'},
-        {NULL, 0, NULL, 0},
-    };
     int c;
-    while ((c = getopt_long(argc, argv, "", longopts, NULL)) != -1) {
-        bool ok = true;
+    while ((c = getopt_long(argc, argv, "", k_longopts, NULL)) != -1) {
         switch (c) {
-        case 'b': o->bus_spec = optarg; break;
-        case 'l': o->lockstep = true; break;
-        case 'e':
-            ok = strcmp(optarg, "arrival") == 0 || strcmp(optarg, "frame") == 0;
-            o->edge_time_from_frame = strcmp(optarg, "frame") == 0;
-            break;
-        case 'i': ok = parse_long(optarg, 0, 255, &o->boot_id); break;
-        case 'd': ok = parse_long(optarg, 0, 10000000, &o->debounce_us); break;
-        case 's':
-            ok = parse_long(optarg, 1, SS_APP_MAX_STUCK_TIMEOUT_US, &o->stuck_timeout_us);
-            break;
-        case 'H': ok = parse_long(optarg, 1000, 10000000, &o->heartbeat_us); break;
-        case 'L': {
-            char *end = NULL;
-            o->leg_length_m = strtod(optarg, &end);
-            ok =
-                end != optarg && *end == '\0' && o->leg_length_m > 0.0 && o->leg_length_m <= 6.5535;
-            break;
-        }
-        case 't':
-            ok = parse_long(optarg, -SS_SELFCAL_MAX_BIAS_US, SS_SELFCAL_MAX_BIAS_US,
-                            &o->timing_bias_us);
-            break;
-        case 'f': o->timing_bias_frozen = true; break;
-        case 'q': o->quiet = true; break;
+        case 'l': o->lockstep = true; continue;
+        case 'f': o->timing_bias_frozen = true; continue;
+        case 'q': o->quiet = true; continue;
         case 'h': usage(stdout); exit(0);
+        case 'b':
+        case 'e':
+        case 'i':
+        case 'd':
+        case 's':
+        case 'H':
+        case 'L':
+        case 't': break;
         default: usage(stderr); return 2;
         }
-        if (!ok) {
+        if (!set_option_value(c, o)) {
             fprintf(stderr, "slipsense_node: error: bad value '%s' for --%s\n", optarg,
-                    c == 'e'   ? "edge-time (arrival or frame)"
-                    : c == 'i' ? "boot-id (0..255)"
-                    : c == 'd' ? "debounce-us (0..10000000)"
-                    : c == 's' ? "stuck-timeout-us (1..1073741824)"
-                    : c == 'L' ? "leg-length-m (0 < L <= 6.5535)"
-                    : c == 't' ? "timing-bias-us (-20000..20000)"
-                               : "heartbeat-us (1000..10000000)");
+                    option_rule(c));
             return 2;
         }
     }
@@ -231,6 +252,137 @@ static void on_stimulus(ss_app_t *app, const ss_can_frame_t *f, const node_optio
     }
 }
 
+/* SIGINT, SIGTERM and SIGHUP end the main loop; no SA_RESTART, so a signal ends the current
+ * wait at once. SIGHUP: its terminal closed, stop the same clean way. */
+static void install_stop_signals(void)
+{
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGHUP, &sa, NULL);
+}
+
+/* The application's configuration: its defaults, overridden by the options given. */
+static void app_config_from_options(const node_options_t *o, ss_bus_t *bus, ss_app_config_t *cfg)
+{
+    ss_app_config_defaults(cfg);
+    cfg->send = send_frame;
+    cfg->send_ctx = bus;
+    cfg->boot_id = o->boot_id >= 0 ? (uint8_t)o->boot_id : draw_boot_id();
+    if (o->heartbeat_us >= 0) {
+        cfg->heartbeat_period_us = (uint32_t)o->heartbeat_us;
+    }
+    if (o->debounce_us >= 0) {
+        cfg->debounce_us = (uint32_t)o->debounce_us;
+    }
+    if (o->stuck_timeout_us >= 0) {
+        cfg->stuck_timeout_us = (uint32_t)o->stuck_timeout_us;
+    }
+    if (o->leg_length_m > 0.0) {
+        cfg->leg_length_max_raw = (uint16_t)lround(o->leg_length_m * 1e4);
+    }
+    if (cfg->default_leg_length_raw > cfg->leg_length_max_raw) {
+        cfg->default_leg_length_raw = cfg->leg_length_max_raw;
+    }
+    cfg->timing_bias_us = (int32_t)o->timing_bias_us;
+    cfg->timing_bias_frozen = o->timing_bias_frozen;
+    cfg->robot_hash = SS_LINKED_MODEL_ROBOT_HASH;
+}
+
+/* false when the application refuses its configuration. A model failing its check is only a
+ * warning: like the target, the node still runs, in FAULT state (heartbeats only). */
+static bool start_app(ss_app_t *app, const ss_app_config_t *cfg)
+{
+    if (ss_app_init(app, &SS_LINKED_MODEL, cfg)) {
+        return true;
+    }
+    if (app->init_status == SS_APP_ERR_CONFIG) {
+        fprintf(stderr, "slipsense_node: error: the application refused its configuration\n");
+        return false;
+    }
+    fprintf(stderr, "slipsense_node: warning: the linked model fails ss_model_check: %s\n",
+            ss_model_status_str((ss_model_status_t)app->init_status));
+    return true;
+}
+
+static void print_ready(const ss_bus_t *bus, const node_options_t *o, const ss_app_config_t *cfg)
+{
+    printf("slipsense_node: ready on %s, %s clock, boot id %u, model id 0x%04x, robot hash "
+           "0x%04x, firmware %u.%u.%u\n",
+           bus->name, o->lockstep ? "lockstep" : "real-time", (unsigned)cfg->boot_id,
+           (unsigned)SS_LINKED_MODEL.model_id, (unsigned)cfg->robot_hash,
+           (unsigned)SS_FW_VERSION_MAJOR, (unsigned)SS_FW_VERSION_MINOR,
+           (unsigned)SS_FW_VERSION_PATCH);
+    fflush(stdout);
+}
+
+/* A received frame: stimulus frames to the port, every other one to the application. */
+static void on_frame(ss_app_t *app, const ss_can_frame_t *f, const node_options_t *o,
+                     uint32_t *clock_us, port_counts_t *pc)
+{
+    if (f->id == SLIPSENSE_SIM_CONTACT_EDGE_FRAME_ID || f->id == SLIPSENSE_SIM_CLOCK_FRAME_ID) {
+        on_stimulus(app, f, o, clock_us, pc);
+    } else {
+        pc->rx_app++;
+        ss_app_on_can_rx(app, f);
+    }
+}
+
+/* Receives, polls and sends until a stop signal (0) or a receive error (1). In lockstep the
+ * clock starts at 0 and only stimulus frames move it. */
+static int run_node(ss_app_t *app, ss_bus_t *bus, const node_options_t *o, port_counts_t *pc)
+{
+    uint32_t clock_us = o->lockstep ? 0u : monotonic_us();
+    while (!g_stop) {
+        ss_can_frame_t f;
+        /* Real time: wake at least every millisecond for the heartbeat and stuck-switch checks. */
+        ss_bus_rx_t got = bus->ops->recv(bus, &f, o->lockstep ? 100000u : 1000u);
+        if (got == SS_BUS_ERROR) {
+            fprintf(stderr, "slipsense_node: error: receive failed on %s: %s\n", bus->name,
+                    strerror(errno));
+            return 1;
+        }
+        if (got == SS_BUS_FRAME) {
+            on_frame(app, &f, o, &clock_us, pc);
+        }
+        if (!o->lockstep) {
+            clock_us = monotonic_us();
+        }
+        uint32_t dropped = 0;
+        (void)ss_bus_kernel_drops(bus, &dropped);
+        ss_app_set_rx_lost(app, dropped);
+        ss_app_poll(app, clock_us);
+    }
+    return 0;
+}
+
+static const char *stop_reason(void)
+{
+    return g_stop == SIGINT    ? "SIGINT"
+           : g_stop == SIGTERM ? "SIGTERM"
+           : g_stop == SIGHUP  ? "SIGHUP"
+                               : "error";
+}
+
+/* The SIL reads "N frames sent" and "M dropped by the kernel" from this line. */
+static void print_stopped(ss_bus_t *bus, const port_counts_t *pc)
+{
+    uint32_t dropped = 0;
+    char drops[48] = "kernel drops not counted";
+    if (ss_bus_kernel_drops(bus, &dropped)) {
+        snprintf(drops, sizeof drops, "%u dropped by the kernel", (unsigned)dropped);
+    }
+    printf("slipsense_node: stopped (%s): %u edges, %u clock ticks, %u frames to the app, "
+           "%u bad stimulus frames, %u ignored, %u malformed datagrams, %u frames sent, %s\n",
+           stop_reason(), (unsigned)pc->edges, (unsigned)pc->clocks, (unsigned)pc->rx_app,
+           (unsigned)pc->stimulus_rejected, (unsigned)bus->rx_ignored, (unsigned)bus->rx_malformed,
+           (unsigned)bus->tx_frames, drops);
+    fflush(stdout);
+}
+
 int main(int argc, char **argv)
 {
     node_options_t o = {NULL, false, false, -1, -1, -1, -1, SS_NODE_LEG_LENGTH_M, 0, false, false};
@@ -245,107 +397,21 @@ int main(int argc, char **argv)
         fprintf(stderr, "slipsense_node: error: %s\n", err);
         return 1;
     }
-
-    struct sigaction sa;
-    memset(&sa, 0, sizeof sa);
-    sa.sa_handler = on_signal; /* no SA_RESTART: a signal ends the current wait at once */
-    sigemptyset(&sa.sa_mask);
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
-    sigaction(SIGHUP, &sa, NULL); /* its terminal closed: stop the same clean way */
-
+    install_stop_signals();
     ss_app_config_t cfg;
-    ss_app_config_defaults(&cfg);
-    cfg.send = send_frame;
-    cfg.send_ctx = &bus;
-    cfg.boot_id = o.boot_id >= 0 ? (uint8_t)o.boot_id : draw_boot_id();
-    if (o.heartbeat_us >= 0) {
-        cfg.heartbeat_period_us = (uint32_t)o.heartbeat_us;
-    }
-    if (o.debounce_us >= 0) {
-        cfg.debounce_us = (uint32_t)o.debounce_us;
-    }
-    if (o.stuck_timeout_us >= 0) {
-        cfg.stuck_timeout_us = (uint32_t)o.stuck_timeout_us;
-    }
-    if (o.leg_length_m > 0.0) {
-        cfg.leg_length_max_raw = (uint16_t)lround(o.leg_length_m * 1e4);
-    }
-    if (cfg.default_leg_length_raw > cfg.leg_length_max_raw) {
-        cfg.default_leg_length_raw = cfg.leg_length_max_raw;
-    }
-    cfg.timing_bias_us = (int32_t)o.timing_bias_us;
-    cfg.timing_bias_frozen = o.timing_bias_frozen;
-    cfg.robot_hash = SS_LINKED_MODEL_ROBOT_HASH;
+    app_config_from_options(&o, &bus, &cfg);
     static ss_app_t app;
-    if (!ss_app_init(&app, &SS_LINKED_MODEL, &cfg)) {
-        if (app.init_status == SS_APP_ERR_CONFIG) {
-            fprintf(stderr, "slipsense_node: error: the application refused its configuration\n");
-            bus.ops->close(&bus);
-            return 1;
-        }
-        /* like the target: the node still runs, in FAULT state (heartbeats only) */
-        fprintf(stderr, "slipsense_node: warning: the linked model fails ss_model_check: %s\n",
-                ss_model_status_str((ss_model_status_t)app.init_status));
+    if (!start_app(&app, &cfg)) {
+        bus.ops->close(&bus);
+        return 1;
     }
-    /* In lockstep the clock starts at 0 and only stimulus frames move it. */
-    uint32_t clock_us = o.lockstep ? 0u : monotonic_us();
     if (!o.quiet) {
-        printf("slipsense_node: ready on %s, %s clock, boot id %u, model id 0x%04x, robot hash "
-               "0x%04x, firmware %u.%u.%u\n",
-               bus.name, o.lockstep ? "lockstep" : "real-time", (unsigned)cfg.boot_id,
-               (unsigned)SS_LINKED_MODEL.model_id, (unsigned)cfg.robot_hash,
-               (unsigned)SS_FW_VERSION_MAJOR, (unsigned)SS_FW_VERSION_MINOR,
-               (unsigned)SS_FW_VERSION_PATCH);
-        fflush(stdout);
+        print_ready(&bus, &o, &cfg);
     }
-
     port_counts_t pc = {0, 0, 0, 0};
-    rc = 0;
-    while (!g_stop) {
-        ss_can_frame_t f;
-        /* Real time: wake at least every millisecond for the heartbeat and stuck-switch checks. */
-        ss_bus_rx_t got = bus.ops->recv(&bus, &f, o.lockstep ? 100000u : 1000u);
-        if (got == SS_BUS_ERROR) {
-            fprintf(stderr, "slipsense_node: error: receive failed on %s: %s\n", bus.name,
-                    strerror(errno));
-            rc = 1;
-            break;
-        }
-        if (got == SS_BUS_FRAME) {
-            if (f.id == SLIPSENSE_SIM_CONTACT_EDGE_FRAME_ID ||
-                f.id == SLIPSENSE_SIM_CLOCK_FRAME_ID) {
-                on_stimulus(&app, &f, &o, &clock_us, &pc);
-            } else {
-                pc.rx_app++;
-                ss_app_on_can_rx(&app, &f);
-            }
-        }
-        if (!o.lockstep) {
-            clock_us = monotonic_us();
-        }
-        uint32_t dropped = 0;
-        (void)ss_bus_kernel_drops(&bus, &dropped);
-        ss_app_set_rx_lost(&app, dropped);
-        ss_app_poll(&app, clock_us);
-    }
+    rc = run_node(&app, &bus, &o, &pc);
     if (!o.quiet) {
-        uint32_t dropped = 0;
-        char drops[48] = "kernel drops not counted";
-        if (ss_bus_kernel_drops(&bus, &dropped)) {
-            snprintf(drops, sizeof drops, "%u dropped by the kernel", (unsigned)dropped);
-        }
-        /* the SIL reads "N frames sent" and "M dropped by the kernel" from this line */
-        printf("slipsense_node: stopped (%s): %u edges, %u clock ticks, %u frames to the app, "
-               "%u bad stimulus frames, %u ignored, %u malformed datagrams, %u frames sent, %s\n",
-               g_stop == SIGINT    ? "SIGINT"
-               : g_stop == SIGTERM ? "SIGTERM"
-               : g_stop == SIGHUP  ? "SIGHUP"
-                                   : "error",
-               (unsigned)pc.edges, (unsigned)pc.clocks, (unsigned)pc.rx_app,
-               (unsigned)pc.stimulus_rejected, (unsigned)bus.rx_ignored, (unsigned)bus.rx_malformed,
-               (unsigned)bus.tx_frames, drops);
-        fflush(stdout);
+        print_stopped(&bus, &pc);
     }
     bus.ops->close(&bus);
     return rc;
