@@ -31,7 +31,7 @@ def onnx_bytes(model: Any) -> bytes:
     """A LoadedModel's float network as a serialized ONNX ModelProto."""
     try:
         import onnx
-        from onnx import TensorProto, helper, numpy_helper
+        from onnx import TensorProto, numpy_helper
     except ImportError:
         raise OnnxExportError("--onnx needs the onnx package (pip install onnx), which is not "
                               "installed") from None
@@ -44,35 +44,35 @@ def onnx_bytes(model: Any) -> bytes:
     inits = [const("input_mean", card["input_mean"]), const("input_std", card["input_std"]),
              const("output_mean", card["output_mean"]), const("output_std", card["output_std"]),
              const("input_min", card["input_min"]), const("input_max", card["input_max"])]
-    nodes = [helper.make_node("Sub", [INPUT_NAME, "input_mean"], ["centred"]),
-             helper.make_node("Div", ["centred", "input_std"], ["h0"])]
+    nodes = [onnx.helper.make_node("Sub", [INPUT_NAME, "input_mean"], ["centred"]),
+             onnx.helper.make_node("Div", ["centred", "input_std"], ["h0"])]
     layers = model.layers()
     for i, (w, b) in enumerate(layers):
         inits += [const(f"w{i}", w), const(f"b{i}", b)]
         last = i == len(layers) - 1
         out = "normalized" if last else f"a{i}"
-        nodes.append(helper.make_node("Gemm", [f"h{i}", f"w{i}", f"b{i}"], [out], transB=1))
+        nodes.append(onnx.helper.make_node("Gemm", [f"h{i}", f"w{i}", f"b{i}"], [out], transB=1))
         if not last:
-            nodes.append(helper.make_node("Relu", [out], [f"h{i + 1}"]))
-    nodes += [helper.make_node("Mul", ["normalized", "output_std"], ["scaled"]),
-              helper.make_node("Add", ["scaled", "output_mean"], [OUTPUT_NAME]),
-              helper.make_node("GreaterOrEqual", [INPUT_NAME, "input_min"], ["above_min"]),
-              helper.make_node("LessOrEqual", [INPUT_NAME, "input_max"], ["below_max"]),
-              helper.make_node("And", ["above_min", "below_max"], ["inside"]),
-              helper.make_node("Cast", ["inside"], ["inside_i"], to=TensorProto.INT32),
-              helper.make_node("ReduceMin", ["inside_i"], ["inside_row"], axes=[1],
+            nodes.append(onnx.helper.make_node("Relu", [out], [f"h{i + 1}"]))
+    nodes += [onnx.helper.make_node("Mul", ["normalized", "output_std"], ["scaled"]),
+              onnx.helper.make_node("Add", ["scaled", "output_mean"], [OUTPUT_NAME]),
+              onnx.helper.make_node("GreaterOrEqual", [INPUT_NAME, "input_min"], ["above_min"]),
+              onnx.helper.make_node("LessOrEqual", [INPUT_NAME, "input_max"], ["below_max"]),
+              onnx.helper.make_node("And", ["above_min", "below_max"], ["inside"]),
+              onnx.helper.make_node("Cast", ["inside"], ["inside_i"], to=TensorProto.INT32),
+              onnx.helper.make_node("ReduceMin", ["inside_i"], ["inside_row"], axes=[1],
                                keepdims=0),
-              helper.make_node("Cast", ["inside_row"], [REGION_NAME], to=TensorProto.BOOL)]
-    graph = helper.make_graph(
+              onnx.helper.make_node("Cast", ["inside_row"], [REGION_NAME], to=TensorProto.BOOL)]
+    graph = onnx.helper.make_graph(
         nodes, f"slipsense_{card['name']}",
-        [helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, ["N", n_in])],
-        [helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", n_out]),
-         helper.make_tensor_value_info(REGION_NAME, TensorProto.BOOL, ["N"])],
+        [onnx.helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, ["N", n_in])],
+        [onnx.helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", n_out]),
+         onnx.helper.make_tensor_value_info(REGION_NAME, TensorProto.BOOL, ["N"])],
         initializer=inits)
-    proto = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
+    proto = onnx.helper.make_model(graph, opset_imports=[onnx.helper.make_opsetid("", OPSET)],
                               producer_name="slipsense")
     proto.ir_version = 8  # what onnxruntime releases of the last years all read
-    helper.set_model_props(proto, {"inputs": ",".join(card["inputs"]),
+    onnx.helper.set_model_props(proto, {"inputs": ",".join(card["inputs"]),
                                    "outputs": ",".join(card["outputs"]),
                                    "weights_sha256": str(card["weights_sha256"])})
     onnx.checker.check_model(proto)
