@@ -67,6 +67,7 @@ bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len)
                     snprintf(err, err_len,
                              "bad bus spec '%s': write an IPv6 group with a port as [GROUP]:PORT",
                              spec);
+                    bus->bad_spec = true;
                     return false;
                 }
                 g_len = (size_t)(close - g - 1);
@@ -81,6 +82,7 @@ bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len)
             if (g_len == 0 || g_len >= sizeof group) {
                 snprintf(err, err_len, "bad bus spec '%s': group address missing or too long",
                          spec);
+                bus->bad_spec = true;
                 return false;
             }
             memcpy(group, g, g_len);
@@ -90,6 +92,7 @@ bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len)
                 port = strtoul(port_text, &end, 10);
                 if (*port_text == '\0' || *end != '\0' || port == 0 || port > 65535) {
                     snprintf(err, err_len, "bad bus spec '%s': port must be 1..65535", spec);
+                    bus->bad_spec = true;
                     return false;
                 }
             }
@@ -101,5 +104,6 @@ bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len)
         "bad bus spec '%s': accepted forms are socketcan:IFACE, udp_multicast, "
         "udp_multicast:GROUP, udp_multicast:GROUP:PORT (IPv4), udp_multicast:[GROUP]:PORT (IPv6)",
         spec);
+    bus->bad_spec = true;
     return false;
 }

@@ -73,6 +73,7 @@ bool ss_bus_open_socketcan(ss_bus_t *bus, const char *iface, char *err, size_t e
     memset(&ifr, 0, sizeof ifr);
     if (strlen(iface) >= sizeof ifr.ifr_name) {
         snprintf(err, err_len, "socketcan:%s: interface name too long", iface);
+        bus->bad_spec = true;
         close(fd);
         return false;
     }

@@ -106,6 +106,7 @@ bool ss_bus_open_udp(ss_bus_t *bus, const char *group, uint16_t port, char *err,
             g_dest.v6.sin6_addr.s6_addr[0] != 0xFFu) {
             snprintf(err, err_len, "udp_multicast:%s: not an IPv6 multicast group (ff00::/8)",
                      group);
+            bus->bad_spec = true;
             return false;
         }
         g_dest_len = sizeof g_dest.v6;
@@ -116,6 +117,7 @@ bool ss_bus_open_udp(ss_bus_t *bus, const char *group, uint16_t port, char *err,
             (ntohl(g_dest.v4.sin_addr.s_addr) >> 28) != 0xEu) {
             snprintf(err, err_len, "udp_multicast:%s: not an IPv4 multicast group (224.0.0.0/4)",
                      group);
+            bus->bad_spec = true;
             return false;
         }
         g_dest_len = sizeof g_dest.v4;
@@ -176,7 +178,13 @@ bool ss_bus_open_udp(ss_bus_t *bus, const char *group, uint16_t port, char *err,
         return fail(bus, err, err_len, group, "cannot list this host's addresses");
     }
     bus->ops = &UDP_OPS;
-    snprintf(bus->name, sizeof bus->name, "udp_multicast:%s%s%s:%u", v6 ? "[" : "", group,
+    /* the group as inet_ntop writes it (lower case, zeros compressed), as the Python tools do */
+    char canonical[INET6_ADDRSTRLEN];
+    const void *addr = v6 ? (const void *)&g_dest.v6.sin6_addr : (const void *)&g_dest.v4.sin_addr;
+    if (inet_ntop(family, addr, canonical, sizeof canonical) == NULL) {
+        return fail(bus, err, err_len, group, "cannot format the group address");
+    }
+    snprintf(bus->name, sizeof bus->name, "udp_multicast:%s%s%s:%u", v6 ? "[" : "", canonical,
              v6 ? "]" : "", (unsigned)port);
     return true;
 }

@@ -395,7 +395,7 @@ int main(int argc, char **argv)
     char err[256];
     if (!ss_bus_open(&bus, spec, err, sizeof err)) {
         fprintf(stderr, "slipsense_node: error: %s\n", err);
-        return 1;
+        return bus.bad_spec ? 2 : 1; /* a spec that names no bus is a bad command line */
     }
     install_stop_signals();
     ss_app_config_t cfg;

@@ -40,10 +40,12 @@ struct ss_bus {
     uint32_t rx_ignored;   /* frames not for the node: extended/remote/error/FD, own datagrams */
     uint32_t rx_malformed; /* datagrams that are not a python-can frame map */
     uint32_t tx_frames;    /* frames the transport took (ss_bus_send) */
-    char name[96];         /* the resolved spec, for messages */
+    char name[96];         /* the resolved spec (groups as inet_ntop writes them), for messages */
+    bool bad_spec;         /* after a failed open: the spec itself was wrong (bad input) */
 };
 
-/* Open the bus named by spec; on failure returns false with a message in err. */
+/* Open the bus named by spec; on failure returns false with a message in err, and bad_spec
+ * tells a spec that names no bus from a bus that could not be opened. */
 bool ss_bus_open(ss_bus_t *bus, const char *spec, char *err, size_t err_len);
 
 /* Send one frame (non-blocking) and count it in tx_frames when the transport took it. */
