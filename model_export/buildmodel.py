@@ -153,7 +153,10 @@ def build_model(args: argparse.Namespace) -> int:
 
     say(f"robot {rf.name} ({rf.robot.describe()}), model {name!r} -> {out}")
     t0 = time.perf_counter()
-    ds = generate(samples, params=rf.robot.params(), seed=args.seed, progress=not args.quiet)
+    try:
+        ds = generate(samples, params=rf.robot.params(), seed=args.seed, progress=not args.quiet)
+    except RuntimeError as exc:  # a leg that cannot run the sampled gaits
+        raise CliError(f"robot {rf.name} ({rf.robot.describe()}): no training set: {exc}") from None
     ds.meta["robot"] = robot_entry(rf)
     ds.meta["created_with"] = _created_with()
     ds.save(out / "build" / "dataset.npz")

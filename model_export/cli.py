@@ -99,8 +99,11 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise CliError(f"--samples must be >= 1, got {args.samples}")
     rf = _robot_file(args)
     t0 = time.perf_counter()
-    ds = generate(args.samples, params=rf.robot.params(), seed=args.seed,
-                  progress=not args.quiet)
+    try:
+        ds = generate(args.samples, params=rf.robot.params(), seed=args.seed,
+                      progress=not args.quiet)
+    except RuntimeError as exc:  # a leg that cannot run the sampled gaits
+        raise CliError(f"robot {rf.name} ({rf.robot.describe()}): {exc}") from None
     ds.meta["robot"] = robot_entry(rf)
     ds.meta["created_with"] = _created_with()
     ds.save(args.out)

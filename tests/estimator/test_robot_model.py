@@ -142,3 +142,29 @@ def test_the_firmware_backend_of_a_model_folder_is_its_own_build(robot18_model, 
     err = capsys.readouterr().err
     assert f"{folder.resolve()}/build/host/ss_infer: not built" in err
     assert f"make firmware-host MODEL={folder.resolve()}" in err
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--out", str(MODELS_DIR / "mine")], "holds or is inside the committed models"),
+    (["--out", "{tmp}/m", "--name", "default"], "--name default is the committed model's name"),
+    (["--out", "{tmp}/m", "--name", "Bad-Name"], "a C identifier in lower case"),
+    (["--out", "{tmp}/m", "--samples", "10"], "--samples 10: at least"),
+    (["--out", "{tmp}/m", "--max-minutes", "0"], "--max-minutes 0.0: must be > 0"),
+])
+def test_build_model_refuses_bad_options_in_one_line(tmp_path, capsys, args, needle):
+    robot = tmp_path / "r.toml"
+    robot.write_text(ROBOT18)
+    argv = ["build-model", "--robot", str(robot), *[a.format(tmp=tmp_path) for a in args]]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "m").exists() and not (MODELS_DIR / "mine").exists()
+
+
+def test_a_leg_that_cannot_run_is_one_line_not_a_traceback(tmp_path, capsys):
+    robot = tmp_path / "mush.toml"
+    robot.write_text('name = "mush"\n[robot]\nbeta = 1.5\nc_zeta = 3.0\n')
+    assert main(["build-model", "--robot", str(robot), "--out", str(tmp_path / "m"),
+                 "--samples", "3000", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "robot mush" in err and "no dead-beat gait" in err and "Traceback" not in err
