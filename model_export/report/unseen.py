@@ -1,0 +1,161 @@
+"""Controllers no model was trained on: the committed models on families outside
+estimator.families, made only for this evaluation.
+
+The training set's six families (estimator.families) are what the models learned from; a
+user's controller is none of them. These four policies are not used by any dataset:
+
+- ``sinusoid``: the dead-beat command of a random set-point, swept by a sine of random amplitude
+  (up to 0.12 rad and 0.05 in zeta) and period (3 to 12 strides);
+- ``bang_bang``: two random set-points' dead-beat commands, switched every 1 to 4 strides;
+- ``pd_velocity``: a set-point's dead-beat command plus proportional and derivative feedback on
+  the apex speed (gains up to 0.3 and 0.2 rad per unit of x'), the leg length held;
+- ``delayed_deadbeat``: the dead-beat command of the previous apex (a controller one stride late).
+
+    python -m slipsense.model_export.report.unseen [--model default] [--samples 4000]
+
+prints one markdown row per family: apex i, noise-free, MAE / p95 in x' and y, the share of rows
+with a status bit, and the unflagged rows' p99.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+from typing import Any
+
+import numpy as np
+
+from slipsense.hil_sim.slip.model import SlipParams
+from slipsense.hil_sim.slip.rollout import Policy
+from slipsense.model_export.estimator import families as fam
+
+UNSEEN_SEED = 950_001  # no training or test set uses seeds this large
+
+
+def sinusoid(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator) -> Policy:
+    command, _ = fam.deadbeat_map(params, ranges)
+    st: dict[str, np.ndarray] = {}
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        if not st:
+            p, z = command(*fam._setpoints(ranges, rng, m))
+            st.update(p=p, z=z, a=rng.uniform(0, 0.12, m), b=rng.uniform(0, 0.05, m),
+                      period=rng.uniform(3, 12, m), phase=rng.uniform(0, 2 * math.pi, m))
+        w = 2 * math.pi * i / st["period"] + st["phase"]
+        return fam._clip(ranges, st["p"] + st["a"] * np.sin(w), st["z"] + st["b"] * np.cos(w))
+
+    return policy
+
+
+def bang_bang(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator) -> Policy:
+    command, _ = fam.deadbeat_map(params, ranges)
+    st: dict[str, np.ndarray] = {}
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        if not st:
+            p1, z1 = command(*fam._setpoints(ranges, rng, m))
+            p2, z2 = command(*fam._setpoints(ranges, rng, m))
+            st.update(p1=p1, z1=z1, p2=p2, z2=z2, every=rng.integers(1, 5, m))
+        first = (i // st["every"]) % 2 == 0
+        return fam._clip(ranges, np.where(first, st["p1"], st["p2"]),
+                         np.where(first, st["z1"], st["z2"]))
+
+    return policy
+
+
+def pd_velocity(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator) -> Policy:
+    command, _ = fam.deadbeat_map(params, ranges)
+    st: dict[str, np.ndarray] = {}
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        x = np.nan_to_num(xdot, nan=1.5)
+        if not st:
+            xd, yd = fam._setpoints(ranges, rng, m)
+            p, z = command(xd, yd)
+            st.update(xd=xd, p=p, z=z, kp=rng.uniform(0, 0.3, m), kd=rng.uniform(0, 0.2, m),
+                      prev=x.copy())
+        phi = st["p"] + st["kp"] * (x - st["xd"]) + st["kd"] * (x - st["prev"])
+        st["prev"] = x.copy()
+        return fam._clip(ranges, phi, st["z"])
+
+    return policy
+
+
+def delayed_deadbeat(params: SlipParams, ranges: dict[str, Any],
+                     rng: np.random.Generator) -> Policy:
+    command, _ = fam.deadbeat_map(params, ranges)
+    last: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        now = command(xdot, y)
+        out = last[0] if last else now
+        last[:] = [now]
+        return fam._clip(ranges, *out)
+
+    return policy
+
+
+UNSEEN: dict[str, fam.PolicyFactory] = {
+    "sinusoid": sinusoid,
+    "bang_bang": bang_bang,
+    "pd_velocity": pd_velocity,
+    "delayed_deadbeat": delayed_deadbeat,
+}
+
+
+def windows(name: str, params: SlipParams, n: int, seed: int):
+    """n two-stride windows rolled out under one unseen family (estimator.dataset.generate with
+    that policy as its only family)."""
+    from slipsense.model_export.estimator.dataset import RANGES, generate
+
+    ranges = copy.deepcopy(RANGES)
+    ranges["families"] = {name: 1.0}
+    fam.FAMILIES[name] = UNSEEN[name]  # generate looks families up by name
+    try:
+        return generate(n, params, seed=seed, ranges=ranges, progress=False)
+    finally:
+        del fam.FAMILIES[name]
+
+
+def scores(model: Any, name: str, n: int, seed: int) -> dict[str, float]:
+    """Apex i, noise-free: MAE and p95 per output, the flagged share, unflagged p99."""
+    from slipsense.model_export.estimator.features import feature_matrix
+
+    ds = windows(name, SlipParams(**model.card["params"]), n, seed)
+    X = feature_matrix(ds.features(), model.inputs)
+    err = np.abs(model.predict(X)[:, :2] - ds.targets[:, :2])
+    ok = model.status(X) == 0
+    out = {"n": float(len(ds)), "flagged": float(np.mean(~ok))}
+    for k, o in enumerate(("xdot", "y")):
+        out[f"{o}_mae"] = float(err[:, k].mean())
+        out[f"{o}_p95"] = float(np.percentile(err[:, k], 95))
+        out[f"{o}_p99_unflagged"] = float(np.percentile(err[ok, k], 99))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from slipsense.model_export.estimator.card import load_model
+
+    ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.report.unseen",
+                                 description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", default="default", help="model (default 'default')")
+    ap.add_argument("--samples", type=int, default=4000, help="windows per family (4000)")
+    args = ap.parse_args(argv)
+    model = load_model(args.model)
+    print("| family | x' MAE / p95 | y MAE / p95 | status != 0 | unflagged p99 x' / y |")
+    print("|---|---|---|---|---|")
+    for k, name in enumerate(UNSEEN):
+        s = scores(model, name, args.samples, UNSEEN_SEED + k)
+        print(f"| {name} | {s['xdot_mae']:.4f} / {s['xdot_p95']:.4f} | {s['y_mae']:.4f} / "
+              f"{s['y_p95']:.4f} | {100 * s['flagged']:.1f}% | {s['xdot_p99_unflagged']:.4f} / "
+              f"{s['y_p99_unflagged']:.4f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
