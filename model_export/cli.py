@@ -261,11 +261,12 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from slipsense.model_export.estimator.estimate import CsvError, estimate_csv
 
     runs = None
+    args.si = _si_columns(args) if args.units == "si" else None
     try:
         if args.self_calibrate:
             n, flagged, runs = _estimate_runs(args)
         elif args.backend == "float":
-            n, flagged = estimate_csv(args.model, args.in_path, args.out_path)
+            n, flagged = estimate_csv(args.model, args.in_path, args.out_path, args.si)
         else:
             n, flagged = _estimate_integer(args)
     except (ModelError, CsvError) as exc:
@@ -285,7 +286,7 @@ def _estimate_runs(args: argparse.Namespace) -> tuple[int, int, int]:
 
     try:
         return estimate_runs_csv(args.model, args.in_path, args.out_path, args.backend,
-                                 _robot(args), args.ss_infer)
+                                 _robot(args), args.ss_infer, args.si)
     except (BackendError, ValueError) as exc:
         raise CliError(str(exc)) from None
 
@@ -325,13 +326,22 @@ def _robot(args: argparse.Namespace):
         raise CliError(f"--leg-length/--gravity: {exc}") from None
 
 
+def _si_columns(args: argparse.Namespace):
+    """The SI conversion of --units si, with the robot the model is quantized for."""
+    from slipsense.hil_sim.slip.units import Units
+    from slipsense.model_export.estimator.si_units import SiColumns
+
+    robot = _robot(args)
+    return SiColumns(Units(robot.leg_length, robot.gravity))
+
+
 def _estimate_integer(args: argparse.Namespace) -> tuple[int, int]:
     from slipsense.model_export.fixedpoint.backends import BackendError, estimate_csv
 
     try:
         return estimate_csv(
-            args.model, args.in_path, args.out_path, args.backend, _robot(args), args.ss_infer
-        )
+            args.model, args.in_path, args.out_path, args.backend, _robot(args), args.ss_infer,
+            args.si)
     except (BackendError, ValueError) as exc:  # ModelError/CsvError are ValueErrors too
         raise CliError(str(exc)) from None
 
@@ -543,6 +553,15 @@ def _register_estimate(subparsers: argparse._SubParsersAction) -> None:
         "(default 'default')",
     )
     p.add_argument("--in", dest="in_path", type=Path, required=True, help="input CSV")
+    p.add_argument(
+        "--units",
+        choices=("model", "si"),
+        default="model",
+        help="model: the columns in the model's non-dimensional units (time * sqrt(g/L), leg "
+        "length / L); si: durations in s, touchdown leg lengths (zeta_td, zeta_td_prev) in m, "
+        "angles in rad, and the estimates in m/s and m (timing_bias in s), converted with the "
+        "robot's L and g (the model card's, or --robot/--leg-length/--gravity) (default model)",
+    )
     p.add_argument("--out", dest="out_path", type=Path, required=True, help="output CSV")
     p.add_argument(
         "--backend",

@@ -19,6 +19,7 @@ import numpy as np
 
 from slipsense.hil_sim.slip.stride_csv import csv_rows
 from slipsense.model_export.estimator.features import OUTPUTS
+from slipsense.model_export.estimator.si_units import SiColumns
 
 
 class CsvError(ValueError):
@@ -106,8 +107,10 @@ def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
             w.writerow([f"{v:.6f}" for v in row] + [int(s)] + [f"{c[k]:.7f}" for c in columns])
 
 
-def estimate_csv(model: str | Path, in_path: Path, out_path: Path) -> tuple[int, int]:
-    """Estimate every row of in_path with a model; returns (rows, rows with nonzero status)."""
+def estimate_csv(model: str | Path, in_path: Path, out_path: Path,
+                 si: SiColumns | None = None) -> tuple[int, int]:
+    """Estimate every row of in_path with a model; returns (rows, rows with nonzero status).
+    `si`: the file is in SI units (estimator.si_units), and so are the estimates."""
     from slipsense.model_export.estimator.card import load_model
     from slipsense.outputs import check_output
 
@@ -118,10 +121,13 @@ def estimate_csv(model: str | Path, in_path: Path, out_path: Path) -> tuple[int,
     m = load_model(model)
     lines: list[int] = []
     X = read_columns(in_path, m.inputs, lines)
+    if si is not None:
+        X = si.to_model(X, m.inputs)
     try:  # the same rule as the integer backends: a value the bus can carry (an int32 raw value)
         features_to_raw(X, m.inputs, Robot())
     except RawRangeError as exc:
         raise CsvError(f"{in_path}: line {lines[exc.row]}: {exc.what}") from None
     est, status = m.predict(X), m.status(X)
-    write_estimates(out_path, est, status, (Path(in_path),))
+    write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
+                    (Path(in_path),))
     return len(X), int(np.count_nonzero(status))

@@ -18,6 +18,7 @@ import numpy as np
 
 from slipsense.binaries import model_build_dir, ss_infer_binary
 from slipsense.model_export.estimator.selfcal import Runs
+from slipsense.model_export.estimator.si_units import SiColumns
 from slipsense.model_export.fixedpoint.qref import MAX_RAW_INPUTS, QModel, infer
 from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
 from slipsense.model_export.fixedpoint.quantize import (
@@ -202,8 +203,10 @@ def make_backend(kind: str, model: Any, robot: Robot | None = None,
 
 
 def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
-                 robot: Robot | None = None, binary: Path | None = None) -> tuple[int, int]:
-    """`slipsense estimate --backend KIND`: rows and rows with a nonzero status."""
+                 robot: Robot | None = None, binary: Path | None = None,
+                 si: SiColumns | None = None) -> tuple[int, int]:
+    """`slipsense estimate --backend KIND`: rows and rows with a nonzero status (`si`: the file
+    and the estimates in SI units, estimator.si_units)."""
     from slipsense.model_export.estimator.card import load_model
     from slipsense.model_export.estimator.estimate import CsvError, read_columns, write_estimates
     from slipsense.model_export.fixedpoint.quantize import RawRangeError
@@ -215,18 +218,21 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
     backend = make_backend(kind, model, robot, binary)
     lines: list[int] = []
     X = read_columns(in_path, model.inputs, lines)
+    if si is not None:
+        X = si.to_model(X, model.inputs)
     try:
         features_to_raw(X, model.inputs, robot or Robot())
     except RawRangeError as exc:  # the file's own line, as the float backend names it
         raise CsvError(f"{in_path}: line {lines[exc.row]}: {exc.what}") from None
     est, status = backend.estimate(X)
-    write_estimates(out_path, est, status, (Path(in_path),))
+    write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
+                    (Path(in_path),))
     return len(X), int(np.count_nonzero(status))
 
 
 def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
-                      robot: Robot | None = None,
-                      binary: Path | None = None) -> tuple[int, int, int]:
+                      robot: Robot | None = None, binary: Path | None = None,
+                      si: SiColumns | None = None) -> tuple[int, int, int]:
     """`slipsense estimate --self-calibrate`: the estimate along each run of the file's `run`
     column, with the timing-bias estimate in an extra column. Returns (rows, rows with a nonzero
     status, runs)."""
@@ -247,6 +253,8 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     lines: list[int] = []
     table = read_columns(in_path, [*model.inputs, "run"], lines)
     X, run = table[:, :-1], table[:, -1]
+    if si is not None:
+        X = si.to_model(X, model.inputs)
     bad = np.flatnonzero((run != np.round(run)) | (np.abs(run) > 2**53))
     if bad.size:
         raise CsvError(f"{in_path}: line {lines[bad[0]]}: column 'run': {run[bad[0]]!r} is not "
@@ -263,6 +271,8 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     else:
         backend = make_backend(kind, model, robot, binary)
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
+    if si is not None:
+        est, bias = si.estimates_to_si(est), si.time_to_si(bias)
     write_estimates(out_path, est, status, (Path(in_path),), {"timing_bias": bias})
     return len(X), int(np.count_nonzero(status)), runs.n_runs
 
