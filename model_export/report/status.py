@@ -54,12 +54,12 @@ def _rows(ro, i: int) -> np.ndarray:
     return np.flatnonzero((ro.failure[:, i] == 0) & np.isfinite(ro.t_lo[:, i]))
 
 
-def terrain_inputs(ctx: Context, model, m: int, seed: int) -> np.ndarray:
-    """History inputs of strides i >= 1 landing STEP above or below the touchdown before."""
+def terrain_inputs(ctx: Context, model, m: int, seed: int, step: float = STEP) -> np.ndarray:
+    """History inputs of strides i >= 1 landing `step` above or below the touchdown before."""
     from slipsense.model_export.estimator.features import feature_matrix, window_features
 
     out = []
-    for _, ro in _rollouts(ctx, m, seed, STEP):
+    for _, ro in _rollouts(ctx, m, seed, step):
         for i in range(2, N_STRIDES):
             k = _rows(ro, i)
             w = slice(i - 1, i + 1)
@@ -140,3 +140,32 @@ def evaluate(ctx: Context, progress=None) -> Section:
                 + "\n".join(lines))
     sec.data = data
     return sec
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m slipsense.model_export.report.status`: the share of terrain-step strides the
+    model flags, by step size."""
+    import argparse
+    from pathlib import Path
+
+    from slipsense.model_export.report.run import make_context
+
+    ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.report.status",
+                                 description=main.__doc__)
+    ap.add_argument("--model", default="default", help="history model (default 'default')")
+    ap.add_argument("--steps", default="0.02,0.05,0.1,0.15,0.2",
+                    help="ground steps in units of L, comma separated")
+    ap.add_argument("--runners", type=int, default=200, help="runners per family (default 200)")
+    args = ap.parse_args(argv)
+    ctx = make_context(args.model, args.model, Path("build/report"), quick=True)
+    model = ctx.models["history"]
+    print("| ground step per touchdown | strides | flagged |")
+    print("|---|---|---|")
+    for step in (float(v) for v in args.steps.split(",")):
+        X = terrain_inputs(ctx, model, args.runners, SEED + 100, step)
+        print(f"| +-{step:g} L | {len(X)} | {100 * _flags(model, X).mean():.1f}% |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
