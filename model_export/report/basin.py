@@ -72,8 +72,9 @@ def evaluate(ctx: Context, progress=None) -> Section:
     area = (sr["xdot"][1] - sr["xdot"][0]) * (sr["y"][1] - sr["y"][0])
     variants = [("full state", None, None)] + [
         (ctx.model_names[k], ctx.models[k], None) for k in ("history", "four_input")
-    ] + [(f"{ctx.model_names['history']}, typical sensor", ctx.models["history"], ctx.typical),
-         (WIDE_LABEL, ctx.wide, None)]
+    ] + [(f"{ctx.model_names['history']}, typical sensor", ctx.models["history"], ctx.typical)]
+    if ctx.wide is not None:  # None: no wide-range model for this robot (report.run)
+        variants.append((WIDE_LABEL, ctx.wide, None))
     sec = Section("basin", "(d) Basin of attraction")
     results: dict[str, dict[str, float]] = {}
     maps = {}
@@ -132,8 +133,11 @@ def evaluate(ctx: Context, progress=None) -> Section:
         f"ablation: from the basin's edge the controller's first strides throw the runner up "
         f"to y ~ 3 and down to x' ~ 0.5, outside the start region; the estimator's training "
         f"range is x' {ctx.state_range['xdot']}, y {ctx.state_range['y']} (the history "
-        f"model's card); the last panel is a 32-32 history network trained over "
-        f"x' {WIDE_STATE['xdot']}, y {WIDE_STATE['y']} (model_export/report/wide.py)."
+        + (f"model's card); the last panel is a 32-32 history network trained over "
+           f"x' {WIDE_STATE['xdot']}, y {WIDE_STATE['y']} (model_export/report/wide.py)."
+           if ctx.wide is not None else
+           "model's card); no wide-range model was given for this robot (--wide-model), so "
+           "that panel is left out.")
     )
     sec.data = {"area": results, "diff_percent": diff, "resolutions": res_keys,
                 "maps": {f"{k[0]}@{k[1]}": v[2] for k, v in maps.items()}}

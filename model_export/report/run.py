@@ -47,6 +47,7 @@ def make_context(
     from slipsense.model_export.estimator.robot import robot_of, typical_of
     from slipsense.model_export.report import wide
 
+    wide_given = wide_model is not None
     wide_model = wide.card_path() if wide_model is None else wide_model
 
     models, names = {}, {}
@@ -63,10 +64,19 @@ def make_context(
             raise ModelError(f"{wide_model}: model card not found (make it with "
                              "`python -m slipsense.model_export.report.wide`)")
         wide_model = load_model(wide_model)
+    if card and not wide_given and not _shares_physics(card, wide_model):
+        wide_model = None  # the committed wide model is the default robot's: leave it out
     if card:  # every model is run under the history model's physics: they must share it
         _same_robot(card, {"--four-model": models["four_input"], "--wide-model": wide_model})
     return Context(params, models, names, state, typical, Path(out) / "figures", quick, seed,
                    wide_model)
+
+
+def _shares_physics(card: dict, model) -> bool:
+    from slipsense.model_export.estimator.robot import robot_of, same_physics
+
+    other = getattr(model, "card", None)
+    return other is None or same_physics(robot_of(card).robot, robot_of(other).robot)
 
 
 def _same_robot(card: dict, others: dict) -> None:

@@ -168,3 +168,16 @@ def test_a_leg_that_cannot_run_is_one_line_not_a_traceback(tmp_path, capsys):
                  "--samples", "3000", "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert "robot mush" in err and "no dead-beat gait" in err and "Traceback" not in err
+
+
+def test_the_report_runs_another_robots_models_without_the_default_robots_wide_model(
+        robot18_model, tmp_path):
+    from slipsense.model_export.report.run import make_context
+
+    card = robot18_model / "m" / "leg18.json"
+    ctx = make_context(card, card, tmp_path, quick=True)
+    assert ctx.wide is None and ctx.params.beta == 18.0  # left out, not run under beta 18
+    assert make_context("default", "four_input", tmp_path, quick=True).wide is not None
+    with pytest.raises(ModelError, match="--wide-model 'wide_history' was made for another"):
+        from slipsense.model_export.report import wide
+        make_context(card, card, tmp_path, quick=True, wide_model=wide.card_path())
