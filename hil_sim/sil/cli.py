@@ -184,6 +184,27 @@ def _report(args: argparse.Namespace, run: SilRun, name: str, node: NodeProcess 
     return summary
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """The output options make sense together; sets args.text_out (an output on stdout moves
+    the summary text to stderr, so stdout holds that output alone)."""
+    from slipsense.outputs import is_stdout
+
+    if args.plot is not None and args.record is None:
+        raise CliError("--plot needs --record FILE (the figure is drawn from the recording)")
+    if is_stdout(args.record):
+        raise CliError("--record -: a recording needs a file (its format is the suffix)")
+    stdout_used = any(is_stdout(v) for v in (args.plot, args.json, args.strides_csv))
+    args.text_out = sys.stderr if stdout_used else sys.stdout
+    outs = [(n, Path(v).resolve()) for n, v in (("--record", args.record), ("--plot", args.plot),
+            ("--json", args.json), ("--strides-csv", args.strides_csv)) if v is not None]
+    for i, (name, path) in enumerate(outs):
+        for other, path2 in outs[:i]:
+            if path == path2:
+                raise CliError(f"{name} and {other} are the same file {path}")
+        if path.is_dir():
+            raise CliError(f"{name} {path}: is a folder, not a file")
+
+
 def _sil(args: argparse.Namespace) -> int:
     from contextlib import ExitStack
 
@@ -196,23 +217,7 @@ def _sil(args: argparse.Namespace) -> int:
     from slipsense.host.protocol import bus as host_bus
 
     scn, wanted = _scenario(args)
-    if args.plot is not None and args.record is None:
-        raise CliError("--plot needs --record FILE (the figure is drawn from the recording)")
-    from slipsense.outputs import is_stdout
-
-    if is_stdout(args.record):
-        raise CliError("--record -: a recording needs a file (its format is the suffix)")
-    # an output on stdout moves the summary text to stderr, so stdout holds that output alone
-    stdout_used = any(is_stdout(v) for v in (args.plot, args.json, args.strides_csv))
-    args.text_out = sys.stderr if stdout_used else sys.stdout
-    outs = [(n, Path(v).resolve()) for n, v in (("--record", args.record), ("--plot", args.plot),
-            ("--json", args.json), ("--strides-csv", args.strides_csv)) if v is not None]
-    for i, (name, path) in enumerate(outs):
-        for other, path2 in outs[:i]:
-            if path == path2:
-                raise CliError(f"{name} and {other} are the same file {path}")
-        if path.is_dir():
-            raise CliError(f"{name} {path}: is a folder, not a file")
+    _check_outputs(args)
     if args.boot_id is not None and not 0 <= args.boot_id <= 255:
         raise CliError(f"--boot-id must be 0..255, got {args.boot_id}")
     spec = args.bus or host_bus.run_bus_spec()
