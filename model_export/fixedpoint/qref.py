@@ -136,6 +136,31 @@ def check_model(q: QModel, max_width: int | None = None, n_outputs: int = N_OUTP
     The same conditions as ``ss_model_check()`` (sizes, even n_in, widths, the no-overflow bound,
     the check's shape), plus the ranges this reference relies on to stay inside int64.
     """
+    _check_sub_networks(q, max_width)
+    if q.n_inputs not in (4, 7):
+        raise ValueError(f"n_inputs must be 4 or 7 raw inputs, got {q.n_inputs}")
+    if not q.layers:
+        raise ValueError("a model needs at least one layer")
+    for name, arr, n in (("in_offset", q.in_offset, 8), ("in_mult", q.in_mult, 8),
+                         ("in_shift", q.in_shift, 8), ("in_min", q.in_min, 8),
+                         ("in_max", q.in_max, 8), ("out_offset", q.out_offset, 4),
+                         ("out_mult", q.out_mult, 4), ("out_shift", q.out_shift, 4)):
+        if np.shape(arr) != (n,):
+            raise ValueError(f"{name} must have {n} entries, got shape {np.shape(arr)}")
+    first = q.layers[0]
+    if first.n_in < q.n_inputs or first.n_in > MAX_RAW_INPUTS:
+        raise ValueError(f"layer 0 takes {first.n_in} inputs, not {q.n_inputs}..{MAX_RAW_INPUTS}")
+    width = first.n_in
+    for i, layer in enumerate(q.layers):
+        _check_layer(layer, f"layer {i}", width, i == len(q.layers) - 1, max_width)
+        width = layer.n_out
+    if width != n_outputs:
+        raise ValueError(f"the last layer has {width} outputs, the format has {n_outputs}")
+    _check_io_ranges(q, n_outputs)
+
+
+def _check_sub_networks(q: QModel, max_width: int | None) -> None:
+    """The consistency check and the self-calibration network, and the filter's constants."""
     if q.check is not None:
         if q.check.n_inputs != 7 or q.check.check is not None:
             raise ValueError("the consistency check must take the 7 history inputs, unnested")
@@ -161,56 +186,46 @@ def check_model(q: QModel, max_width: int | None = None, n_outputs: int = N_OUTP
         if not 1 <= q.selfcal_clip_us <= INT16_MAX or not 0 <= q.selfcal_noise_us <= INT16_MAX:
             raise ValueError(f"selfcal clip {q.selfcal_clip_us} us / noise "
                              f"{q.selfcal_noise_us} us outside 1..32767 / 0..32767")
-    if q.n_inputs not in (4, 7):
-        raise ValueError(f"n_inputs must be 4 or 7 raw inputs, got {q.n_inputs}")
-    if not q.layers:
-        raise ValueError("a model needs at least one layer")
-    for name, arr, n in (("in_offset", q.in_offset, 8), ("in_mult", q.in_mult, 8),
-                         ("in_shift", q.in_shift, 8), ("in_min", q.in_min, 8),
-                         ("in_max", q.in_max, 8), ("out_offset", q.out_offset, 4),
-                         ("out_mult", q.out_mult, 4), ("out_shift", q.out_shift, 4)):
-        if np.shape(arr) != (n,):
-            raise ValueError(f"{name} must have {n} entries, got shape {np.shape(arr)}")
-    first = q.layers[0]
-    if first.n_in < q.n_inputs or first.n_in > MAX_RAW_INPUTS:
-        raise ValueError(f"layer 0 takes {first.n_in} inputs, not {q.n_inputs}..{MAX_RAW_INPUTS}")
-    width = first.n_in
-    for i, layer in enumerate(q.layers):
-        where = f"layer {i}"
-        if layer.n_in != width:
-            raise ValueError(f"{where}: n_in {layer.n_in} does not match the width {width} before")
-        if layer.n_in % 2:
-            raise ValueError(f"{where}: n_in {layer.n_in} is odd (the format pads to even)")
-        for n, what in ((layer.n_in, "n_in"), (layer.n_out, "n_out")):
-            if max_width is not None and n > max_width:
-                raise ValueError(f"{where}: {what} {n} exceeds SS_MLP_MAX_WIDTH {max_width}")
-        w = np.asarray(layer.weights, dtype=np.int64)
-        b = np.asarray(layer.bias, dtype=np.int64)
-        if w.min(initial=0) < INT16_MIN or w.max(initial=0) > INT16_MAX:
-            raise ValueError(f"{where}: a weight lies outside int16")
-        if b.shape != (layer.n_out,):
-            raise ValueError(f"{where}: bias has shape {b.shape}, expected ({layer.n_out},)")
-        bound = np.abs(b) + 32768 * np.abs(w).sum(axis=1)
-        if bound.max() > INT32_MAX:
-            row = int(bound.argmax())
-            raise ValueError(
-                f"{where}: row {row} can overflow the int32 accumulator "
-                f"(|b| + 32768*sum|W| = {int(bound[row])} > 2^31-1)"
-            )
-        mult, shift = np.asarray(layer.mult, np.int64), np.asarray(layer.shift, np.int64)
-        if mult.shape not in ((), (layer.n_out,)) or shift.shape != mult.shape:
-            raise ValueError(f"{where}: mult/shift must be scalars (or one per output row)")
-        if np.any((mult < 1) | (mult > INT32_MAX)):
-            raise ValueError(f"{where}: mult {mult.tolist()} outside 1..2^31-1")
-        if np.any((shift < SHIFT_MIN) | (shift > SHIFT_MAX)):
-            raise ValueError(f"{where}: shift {shift.tolist()} outside 1..62")
-        is_last = i == len(q.layers) - 1
-        if layer.relu == is_last:
-            what = "the last layer has no" if is_last else "hidden layers need"
-            raise ValueError(f"{where}: {what} ReLU")
-        width = layer.n_out
-    if width != n_outputs:
-        raise ValueError(f"the last layer has {width} outputs, the format has {n_outputs}")
+
+
+def _check_layer(layer: QDense, where: str, width: int, is_last: bool,
+                 max_width: int | None) -> None:
+    """One dense layer: its shape after the layer before, int16 weights, the accumulator's
+    no-overflow bound, the requantization constants, ReLU on hidden layers only."""
+    if layer.n_in != width:
+        raise ValueError(f"{where}: n_in {layer.n_in} does not match the width {width} before")
+    if layer.n_in % 2:
+        raise ValueError(f"{where}: n_in {layer.n_in} is odd (the format pads to even)")
+    for n, what in ((layer.n_in, "n_in"), (layer.n_out, "n_out")):
+        if max_width is not None and n > max_width:
+            raise ValueError(f"{where}: {what} {n} exceeds SS_MLP_MAX_WIDTH {max_width}")
+    w = np.asarray(layer.weights, dtype=np.int64)
+    b = np.asarray(layer.bias, dtype=np.int64)
+    if w.min(initial=0) < INT16_MIN or w.max(initial=0) > INT16_MAX:
+        raise ValueError(f"{where}: a weight lies outside int16")
+    if b.shape != (layer.n_out,):
+        raise ValueError(f"{where}: bias has shape {b.shape}, expected ({layer.n_out},)")
+    bound = np.abs(b) + 32768 * np.abs(w).sum(axis=1)
+    if bound.max() > INT32_MAX:
+        row = int(bound.argmax())
+        raise ValueError(
+            f"{where}: row {row} can overflow the int32 accumulator "
+            f"(|b| + 32768*sum|W| = {int(bound[row])} > 2^31-1)"
+        )
+    mult, shift = np.asarray(layer.mult, np.int64), np.asarray(layer.shift, np.int64)
+    if mult.shape not in ((), (layer.n_out,)) or shift.shape != mult.shape:
+        raise ValueError(f"{where}: mult/shift must be scalars (or one per output row)")
+    if np.any((mult < 1) | (mult > INT32_MAX)):
+        raise ValueError(f"{where}: mult {mult.tolist()} outside 1..2^31-1")
+    if np.any((shift < SHIFT_MIN) | (shift > SHIFT_MAX)):
+        raise ValueError(f"{where}: shift {shift.tolist()} outside 1..62")
+    if layer.relu == is_last:
+        what = "the last layer has no" if is_last else "hidden layers need"
+        raise ValueError(f"{where}: {what} ReLU")
+
+
+def _check_io_ranges(q: QModel, n_outputs: int) -> None:
+    """The input and output conversions' constants fit the firmware's integer types."""
     k = np.arange(MAX_RAW_INPUTS) < q.n_inputs
     for name, arr in (("in_offset", q.in_offset), ("in_mult", q.in_mult), ("in_min", q.in_min),
                       ("in_max", q.in_max), ("out_offset", q.out_offset), ("out_mult", q.out_mult)):
