@@ -101,6 +101,10 @@ class SilSummary:
     recording_frames: int | None = None
     recording_expected: int | None = None
     recorder_kernel_dropped: int | None = None
+    # what the node said it runs (its last NODE_IDENTITY), and the run's robot
+    node_robot_hash: int | None = None
+    node_firmware: str = ""
+    robot_hash: int = 0
     extra: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -124,6 +128,12 @@ class SilSummary:
         """Estimate RMS within ERROR_BOUND (non-dimensional) in x' and y."""
         return (self.estimates > 0 and self.est_xdot_rms <= ERROR_BOUND * self.speed_scale
                 and self.est_y_rms <= ERROR_BOUND * self.length_scale)
+
+    def _identity_text(self) -> str:
+        if self.node_robot_hash is None:
+            return "no NODE_IDENTITY heard"
+        return (f"model made for robot 0x{self.node_robot_hash:04x} (this run's robot "
+                f"0x{self.robot_hash:04x}), firmware {self.node_firmware}")
 
     def problems(self) -> list[str]:
         """Why the run is not OK, one phrase each (empty when it is)."""
@@ -222,8 +232,9 @@ class SilSummary:
             f"stale {self.stale_frames}"
             + (f"; injected {self.injected}" if any(self.injected.values()) else ""),
             f"node: boot id(s) {self.boot_ids}, model id(s) "
-            f"{[f'0x{m:04x}' for m in self.model_ids]}, {self.flagged_estimates} estimates "
-            f"with status flags, counters {self.node_counters or 'none heard'}",
+            f"{[f'0x{m:04x}' for m in self.model_ids]}, {self._identity_text()}, "
+            f"{self.flagged_estimates} estimates with status flags, counters "
+            f"{self.node_counters or 'none heard'}",
             self.accounting_text(),
         ]
         lines.append(
@@ -303,6 +314,9 @@ def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
         missing_responses=run.missing_responses, stale_frames=run.stale_frames,
         injected=asdict(run.injector.counts),
         boot_ids=list(w.boot_ids), model_ids=sorted(w.model_ids), second_node=w.second_node,
+        node_robot_hash=None if w.identity is None else w.identity[1],
+        node_firmware="" if w.identity is None else w.identity[2],
+        robot_hash=run.scenario.robot.robot_hash(),
         node_lost=run.node_lost, node_counters=dict(w.last_counters),
         flagged_estimates=sum(1 for s in status if s),
         **_timing_bias(run),

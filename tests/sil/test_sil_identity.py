@@ -98,3 +98,21 @@ def test_a_model_folder_without_its_node_names_the_build_command(tmp_path: Path)
     r = sil("--model", str(out), "--strides", "10")
     assert r.returncode == 2
     assert f"SIL node not built (run `make firmware-host MODEL={out.resolve()}`)" in r.stderr
+
+
+@pytest.mark.needs_host_build
+def test_the_summary_says_what_the_node_runs(node_binary, tmp_path: Path):
+    import json
+    import tomllib
+
+    from slipsense.binaries import source_root
+
+    js = tmp_path / "s.json"
+    r = sil("--strides", "10", "--json", str(js))
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = json.loads(js.read_text())
+    version = tomllib.loads((source_root() / "pyproject.toml").read_text())["project"]["version"]
+    assert s["node_robot_hash"] == s["robot_hash"] == Robot().robot_hash()
+    assert s["node_firmware"] == version
+    assert (f"model made for robot 0x{Robot().robot_hash():04x} (this run's robot "
+            f"0x{Robot().robot_hash():04x}), firmware {version}") in r.stdout
