@@ -124,10 +124,10 @@ def build_model(args: argparse.Namespace) -> int:
     import multiprocessing
 
     from slipsense.hil_sim.slip.robotfile import RobotFileError, load_robot
+    from slipsense.model_export.cli import created_with_line, robot_dataset
     from slipsense.model_export.estimator.card import attach_check, load_model
-    from slipsense.model_export.estimator.dataset import generate
     from slipsense.model_export.estimator.features import HISTORY_INPUTS
-    from slipsense.model_export.estimator.robot import robot_entry, typical_of
+    from slipsense.model_export.estimator.robot import typical_of
     from slipsense.model_export.estimator.train import TrainConfig, train_on_dataset
     from slipsense.model_export.fixedpoint.exporter import ExportError, export_model
     from slipsense.model_export.fixedpoint.quantize import Robot as ExportRobot
@@ -153,12 +153,7 @@ def build_model(args: argparse.Namespace) -> int:
 
     say(f"robot {rf.name} ({rf.robot.describe()}), model {name!r} -> {out}")
     t0 = time.perf_counter()
-    try:
-        ds = generate(samples, params=rf.robot.params(), seed=args.seed, progress=not args.quiet)
-    except RuntimeError as exc:  # a leg that cannot run the sampled gaits
-        raise CliError(f"robot {rf.name} ({rf.robot.describe()}): no training set: {exc}") from None
-    ds.meta["robot"] = robot_entry(rf)
-    ds.meta["created_with"] = _created_with()
+    ds = robot_dataset(rf, samples, args.seed, progress=not args.quiet)
     ds.save(out / "build" / "dataset.npz")
     say(f"dataset: {len(ds)} strides in {time.perf_counter() - t0:.0f} s")
 
@@ -174,7 +169,7 @@ def build_model(args: argparse.Namespace) -> int:
                              min_lr=recipe.min_lr, seed=args.seed, threads=1,
                              max_seconds=train_s)
         card_path = train_on_dataset(ds, name, HISTORY_INPUTS, config, out, typical=typical,
-                                     created_with=_created_with(), progress=not args.quiet,
+                                     created_with=created_with_line(), progress=not args.quiet,
                                      log=lambda m: say(m.removeprefix("train: ")))
         nets = small.result()
     for role, net, entry, summary in nets:
@@ -215,12 +210,6 @@ def summary_text(card: dict[str, Any], out: Path, robot_arg: Path, seconds: floa
               f"  slipsense sil --robot {robot_arg} --model {out}",
               f"  make firmware MODEL={out}        # the flash image, then make flash MODEL=..."]
     return "\n".join(lines)
-
-
-def _created_with() -> str:
-    import shlex
-
-    return "slipsense " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -85,27 +85,33 @@ def _robot_file(args: argparse.Namespace):
     return RobotFile(name="default" if not kw else "custom", robot=robot, sensor=None)
 
 
-def _created_with() -> str:
+def created_with_line() -> str:
     return "slipsense " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def robot_dataset(rf, samples: int, seed: int, progress: bool):
+    """The training set of a robot file's robot, recording the robot and the command line; a leg
+    that cannot run the sampled gaits is a CliError."""
+    from slipsense.model_export.estimator.dataset import generate
+    from slipsense.model_export.estimator.robot import robot_entry
+
+    try:
+        ds = generate(samples, params=rf.robot.params(), seed=seed, progress=progress)
+    except RuntimeError as exc:  # no gait for this leg over the sampling range
+        raise CliError(f"robot {rf.name} ({rf.robot.describe()}): {exc}") from None
+    ds.meta["robot"] = robot_entry(rf)
+    ds.meta["created_with"] = created_with_line()
+    return ds
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
     import time
 
-    from slipsense.model_export.estimator.dataset import generate
-    from slipsense.model_export.estimator.robot import robot_entry
-
     if args.samples < 1:
         raise CliError(f"--samples must be >= 1, got {args.samples}")
     rf = _robot_file(args)
     t0 = time.perf_counter()
-    try:
-        ds = generate(args.samples, params=rf.robot.params(), seed=args.seed,
-                      progress=not args.quiet)
-    except RuntimeError as exc:  # a leg that cannot run the sampled gaits
-        raise CliError(f"robot {rf.name} ({rf.robot.describe()}): {exc}") from None
-    ds.meta["robot"] = robot_entry(rf)
-    ds.meta["created_with"] = _created_with()
+    ds = robot_dataset(rf, args.samples, args.seed, progress=not args.quiet)
     ds.save(args.out)
     print(
         f"dataset: {len(ds)} samples from {ds.meta['runners']} runners "
@@ -163,7 +169,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         args.out_dir,
         typical=typical,
         train_sensor=typical if args.train_noise else None,
-        created_with=_created_with(),
+        created_with=created_with_line(),
         progress=not args.quiet,
     )
     return 0

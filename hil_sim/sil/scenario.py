@@ -18,7 +18,15 @@ from slipsense.hil_sim.slip.robotfile import (
     parse_robot,
     parse_sensor,
 )
-from slipsense.hil_sim.slip.tomlfile import SettingsError, choice, fail, integer, number, read_toml
+from slipsense.hil_sim.slip.tomlfile import (
+    SettingsError,
+    choice,
+    fail,
+    integer,
+    number,
+    read_toml,
+    top_level,
+)
 from slipsense.hil_sim.slip.tomlfile import table as _table
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
@@ -146,12 +154,7 @@ _TOP_KEYS = {"name", "strides", "mode", "clock_mode", "tolerance", "robot", "sta
 
 def parse_scenario(raw: dict[str, Any], path: Path) -> Scenario:
     """Validate a parsed TOML document; ScenarioError names the file and the key."""
-    for key in raw:
-        if key not in _TOP_KEYS:
-            raise fail(path, key, f"unknown key (known: {', '.join(sorted(_TOP_KEYS))})")
-    name = raw.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        raise fail(path, "name", f"must be a non-empty string, got {name!r}")
+    name = top_level(path, raw, _TOP_KEYS)
     if "strides" not in raw:
         raise fail(path, "strides", "missing")
     return Scenario(

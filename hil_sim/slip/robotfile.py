@@ -30,7 +30,15 @@ from pathlib import Path
 from typing import Any
 
 from slipsense.hil_sim.slip.model import SlipParams
-from slipsense.hil_sim.slip.tomlfile import SettingsError, fail, integer, number, read_toml, table
+from slipsense.hil_sim.slip.tomlfile import (
+    SettingsError,
+    fail,
+    integer,
+    number,
+    read_toml,
+    table,
+    top_level,
+)
 from slipsense.hil_sim.slip.units import G_STANDARD, Units
 
 ROBOT_DIR = Path(__file__).resolve().parents[1] / "robots"
@@ -150,12 +158,7 @@ def load_robot(path: Path | str) -> RobotFile:
         shipped = ", ".join(sorted(q.stem for q in ROBOT_DIR.glob("*.toml")))
         raise SettingsError(f"{p}: no such robot file (shipped robots: {shipped})")
     raw = read_toml(p)
-    for key in raw:
-        if key not in _KEYS:
-            raise fail(p, key, f"unknown key (known: {', '.join(sorted(_KEYS))})")
-    name = raw.get("name", p.stem)
-    if not isinstance(name, str) or not name:
-        raise fail(p, "name", f"must be a non-empty string, got {name!r}")
+    name = top_level(p, raw, _KEYS)
     robot = parse_robot(p, raw)
     try:
         robot.params()

@@ -53,6 +53,18 @@ def table(path: Path, raw: dict[str, Any], name: str, cls: type) -> dict[str, An
     return items
 
 
+def top_level(path: Path, raw: dict[str, Any], known: set[str]) -> str:
+    """Check the document's top-level keys against `known`; returns its name (key `name`, else
+    the file's stem)."""
+    for key in raw:
+        if key not in known:
+            raise fail(path, key, f"unknown key (known: {', '.join(sorted(known))})")
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise fail(path, "name", f"must be a non-empty string, got {name!r}")
+    return name
+
+
 def read_toml(p: Path) -> dict[str, Any]:
     """The parsed file (TOML syntax errors keep tomllib's line and column)."""
     try:
