@@ -135,6 +135,23 @@ static inline int16_t requantize_hi(int32_t acc, int32_t mult, int64_t round, ui
     return (int16_t)y;
 }
 
+/* Four inputs of two rows, x loaded once for both: 3 LDRD + 4 SMLAD. Always inlined, so the
+ * pointers and accumulators stay in registers. */
+static inline __attribute__((always_inline)) void smlad_rows4(const int16_t **xp,
+                                                              const int16_t **w0,
+                                                              const int16_t **w1, int32_t *acc0,
+                                                              int32_t *acc1)
+{
+    int32_t xa, xb, wa, wb, va, vb;
+    next_quad(xp, &xa, &xb);
+    next_quad(w0, &wa, &wb);
+    next_quad(w1, &va, &vb);
+    *acc0 = __smlad(wa, xa, *acc0);
+    *acc1 = __smlad(va, xa, *acc1);
+    *acc0 = __smlad(wb, xb, *acc0);
+    *acc1 = __smlad(vb, xb, *acc1);
+}
+
 /* floor(a * b / 2^32): SMMUL, the high word alone (SMLAL needs the 64-bit rounding term in two
  * registers and a copy of it per row). */
 static inline int32_t smmul(int32_t a, int32_t b)
@@ -182,21 +199,8 @@ dense_dsp_x8(const ss_dense_t *layer, const int16_t *x, int16_t *y, bool relu)
         int32_t acc0 = bias[0];
         int32_t acc1 = bias[1];
         do {
-            int32_t xa, xb, wa, wb, va, vb;
-            next_quad(&xp, &xa, &xb);
-            next_quad(&w0, &wa, &wb);
-            next_quad(&w1, &va, &vb);
-            acc0 = __smlad(wa, xa, acc0);
-            acc1 = __smlad(va, xa, acc1);
-            acc0 = __smlad(wb, xb, acc0);
-            acc1 = __smlad(vb, xb, acc1);
-            next_quad(&xp, &xa, &xb);
-            next_quad(&w0, &wa, &wb);
-            next_quad(&w1, &va, &vb);
-            acc0 = __smlad(wa, xa, acc0);
-            acc1 = __smlad(va, xa, acc1);
-            acc0 = __smlad(wb, xb, acc0);
-            acc1 = __smlad(vb, xb, acc1);
+            smlad_rows4(&xp, &w0, &w1, &acc0, &acc1);
+            smlad_rows4(&xp, &w0, &w1, &acc0, &acc1);
         } while (xp < x_end);
         y[0] = requantize_mul_hi(acc0, mult, round_hi, sh, relu, &n_sat);
         y[1] = requantize_mul_hi(acc1, mult, round_hi, sh, relu, &n_sat);
@@ -247,21 +251,8 @@ static uint32_t dense_dsp(const ss_dense_t *layer, const int16_t *x, int16_t *y)
         int32_t acc0 = bias[0];
         int32_t acc1 = bias[1];
         while (xp < x_end8) {
-            int32_t xa, xb, wa, wb, va, vb;
-            next_quad(&xp, &xa, &xb);
-            next_quad(&w0, &wa, &wb);
-            next_quad(&w1, &va, &vb);
-            acc0 = __smlad(wa, xa, acc0);
-            acc1 = __smlad(va, xa, acc1);
-            acc0 = __smlad(wb, xb, acc0);
-            acc1 = __smlad(vb, xb, acc1);
-            next_quad(&xp, &xa, &xb);
-            next_quad(&w0, &wa, &wb);
-            next_quad(&w1, &va, &vb);
-            acc0 = __smlad(wa, xa, acc0);
-            acc1 = __smlad(va, xa, acc1);
-            acc0 = __smlad(wb, xb, acc0);
-            acc1 = __smlad(vb, xb, acc1);
+            smlad_rows4(&xp, &w0, &w1, &acc0, &acc1);
+            smlad_rows4(&xp, &w0, &w1, &acc0, &acc1);
         }
         while (xp < x_end) {
             const int32_t xv = next_pair(&xp);
