@@ -60,13 +60,20 @@ def ss_infer_binary(explicit: Path | str | None = None) -> Path:
     return host_program("ss_infer", explicit)
 
 
-def model_build_dir(card_path: Path) -> Path | None:
-    """Where `make firmware-host MODEL=DIR` builds the programs of a model folder's model
-    (DIR/build/host); None for a committed model (the checkout's build)."""
+def model_build(card_path: Path) -> tuple[Path | None, str]:
+    """Where the host programs (node, ss_infer) of a model are built, and the command that
+    builds them: a model folder's in DIR/build/host (`make firmware-host MODEL=DIR`); a committed
+    model's in the checkout's build (None here: the usual lookup), which links only the default."""
     from slipsense.model_export.estimator.card import MODELS_DIR
 
-    folder = Path(card_path).resolve().parent
-    return None if folder == MODELS_DIR.resolve() else folder / "build" / "host"
+    card_path = Path(card_path)
+    folder = card_path.resolve().parent
+    if folder != MODELS_DIR.resolve():
+        return folder / "build" / "host", f"make firmware-host MODEL={folder}"
+    if card_path.stem == "default":
+        return None, "make firmware-host"
+    return None, (f"slipsense export --model {card_path.stem} --name my_{card_path.stem} "
+                  f"--out DIR && make firmware-host MODEL=DIR, then --model DIR")
 
 
 def source_root() -> Path:

@@ -62,12 +62,7 @@ def check(wanted: Wanted, model_id: int, robot_hash: int) -> None:
 def model_node(card_path: Path) -> tuple[Path | None, str]:
     """The node built for a model card, and the command that builds it: a committed model's is
     the checkout's (build/host), a model folder's is DIR/build/host."""
-    from slipsense.binaries import model_build_dir
+    from slipsense.binaries import model_build
 
-    build = model_build_dir(card_path)
-    if build is None:
-        if card_path.stem == "default":
-            return None, "make firmware-host"
-        return None, (f"slipsense export --model {card_path.stem} --name my_{card_path.stem} "
-                      f"--out DIR && make firmware-host MODEL=DIR, then --model DIR")
-    return build / "slipsense_node", f"make firmware-host MODEL={build.parent.parent}"
+    build, command = model_build(card_path)
+    return (None if build is None else build / "slipsense_node"), command

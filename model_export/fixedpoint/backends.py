@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from slipsense.binaries import model_build_dir, ss_infer_binary
+from slipsense.binaries import model_build, ss_infer_binary
 from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.estimator.si_units import SiColumns
 from slipsense.model_export.fixedpoint.qref import MAX_RAW_INPUTS, QModel, infer
@@ -157,12 +157,11 @@ class FirmwareBackend(ReferenceBackend):
     def __init__(self, model: Any, robot: Robot, binary: Path | None = None,
                  qmodel: QModel | None = None, check_id: bool = True) -> None:
         super().__init__(model, robot, qmodel)
-        hint = "make firmware-host"
-        if binary is None:  # a model folder's own build, else the checkout's
-            card_path = getattr(model, "card_path", None)
-            build = model_build_dir(card_path) if card_path is not None else None
-            if build is not None:
-                binary, hint = build / "ss_infer", f"make firmware-host MODEL={build.parent.parent}"
+        card_path = getattr(model, "card_path", None)
+        build, hint = model_build(card_path) if card_path is not None else (None,
+                                                                             "make firmware-host")
+        if binary is None and build is not None:  # a model folder's own build
+            binary = build / "ss_infer"
         self.binary = Path(binary) if binary is not None else SS_INFER
         if not self.binary.is_file():
             raise BackendError(f"{self.binary}: not built; run `{hint}`")
