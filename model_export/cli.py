@@ -267,7 +267,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from slipsense.model_export.estimator.estimate import CsvError, estimate_csv
 
     runs = None
-    args.si = _si_columns(args) if args.units == "si" else None
+    args.scales = _robot(args)  # checked for every backend, used by the integer ones and --units
+    args.si = _si_columns(args.scales) if args.units == "si" else None
     try:
         if args.self_calibrate:
             n, flagged, runs = _estimate_runs(args)
@@ -292,7 +293,7 @@ def _estimate_runs(args: argparse.Namespace) -> tuple[int, int, int]:
 
     try:
         return estimate_runs_csv(args.model, args.in_path, args.out_path, args.backend,
-                                 _robot(args), args.ss_infer, args.si)
+                                 args.scales, args.ss_infer, args.si)
     except (BackendError, ValueError) as exc:
         raise CliError(str(exc)) from None
 
@@ -332,13 +333,12 @@ def _robot(args: argparse.Namespace):
         raise CliError(f"--leg-length/--gravity: {exc}") from None
 
 
-def _si_columns(args: argparse.Namespace):
-    """The SI conversion of --units si, with the robot the model is quantized for."""
+def _si_columns(scales):
+    """The SI conversion of --units si, with the robot's scales the model is quantized for."""
     from slipsense.hil_sim.slip.units import Units
     from slipsense.model_export.estimator.si_units import SiColumns
 
-    robot = _robot(args)
-    return SiColumns(Units(robot.leg_length, robot.gravity))
+    return SiColumns(Units(scales.leg_length, scales.gravity))
 
 
 def _estimate_integer(args: argparse.Namespace) -> tuple[int, int]:
@@ -346,7 +346,7 @@ def _estimate_integer(args: argparse.Namespace) -> tuple[int, int]:
 
     try:
         return estimate_csv(
-            args.model, args.in_path, args.out_path, args.backend, _robot(args), args.ss_infer,
+            args.model, args.in_path, args.out_path, args.backend, args.scales, args.ss_infer,
             args.si)
     except (BackendError, ValueError) as exc:  # ModelError/CsvError are ValueErrors too
         raise CliError(str(exc)) from None
