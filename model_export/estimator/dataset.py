@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from slipsense.hil_sim.slip.robotfile import TYPICAL_SWITCH, Robot
-from slipsense.model_export.estimator.families import FAMILIES
+from slipsense.model_export.estimator.families import FAMILIES, PolicyFactory
 from slipsense.model_export.estimator.features import window_features
 
 # Documented sampling ranges (non-dimensional; docs/estimator.md).
@@ -172,11 +173,12 @@ def load_dataset(path: Path) -> Dataset:
     return Dataset(**arrays, meta=meta)
 
 
-def _family_counts(n_samples: int, weights: dict[str, float]) -> dict[str, int]:
+def _family_counts(n_samples: int, weights: dict[str, float],
+                   known: Mapping[str, Any]) -> dict[str, int]:
     """Samples per family in proportion to the weights, summing to n_samples."""
-    unknown = [f for f in weights if f not in FAMILIES]
+    unknown = [f for f in weights if f not in known]
     if unknown or not weights or any(w < 0 for w in weights.values()) or sum(weights.values()) <= 0:
-        raise ValueError(f"families: positive weights over {list(FAMILIES)}, got {weights}")
+        raise ValueError(f"families: positive weights over {list(known)}, got {weights}")
     total = sum(weights.values())
     names = [f for f, w in weights.items() if w > 0]
     counts = {f: int(n_samples * weights[f] / total) for f in names}
@@ -217,9 +219,11 @@ def generate(
     ranges: dict[str, Any] | None = None,
     chunk_runners: int = CHUNK_RUNNERS,
     progress: bool = True,
+    policies: Mapping[str, PolicyFactory] | None = None,
 ) -> Dataset:
     """Run rollouts of every family until each has its share of n_samples strides;
-    deterministic for a seed."""
+    deterministic for a seed. `policies`: the families by name (default
+    estimator.families.FAMILIES; an evaluation can bring controllers of its own)."""
     from slipsense.hil_sim.slip.model import SlipParams
     from slipsense.hil_sim.slip.rollout import rollout
     from slipsense.model_export.estimator.card import code_version
@@ -230,8 +234,9 @@ def generate(
     ranges = {**RANGES, **(ranges or {})}  # keys a card predating them lacks take the defaults
     if n_samples < 1:
         raise ValueError(f"n_samples must be >= 1, got {n_samples}")
-    counts = _family_counts(n_samples, ranges["families"])
-    names = list(FAMILIES)
+    policies = FAMILIES if policies is None else policies
+    counts = _family_counts(n_samples, ranges["families"], policies)
+    names = list(policies)
     rng = np.random.default_rng(seed)
     _, gait_fraction = deadbeat_map(params, ranges)
     (x0, x1), (y0, y1) = ranges["state"]["xdot"], ranges["state"]["y"]
@@ -245,7 +250,7 @@ def generate(
             if have >= want:
                 break
             m = chunk_runners
-            policy = FAMILIES[fam](params, ranges, rng)
+            policy = policies[fam](params, ranges, rng)
             ro = rollout(params, rng.uniform(x0, x1, m), rng.uniform(y0, y1, m), policy, n)
             strides_run += m * n
             w = _windows(ro, runners, ranges)

@@ -114,11 +114,8 @@ def windows(name: str, params: SlipParams, n: int, seed: int):
 
     ranges = copy.deepcopy(RANGES)
     ranges["families"] = {name: 1.0}
-    fam.FAMILIES[name] = UNSEEN[name]  # generate looks families up by name
-    try:
-        return generate(n, params, seed=seed, ranges=ranges, progress=False)
-    finally:
-        del fam.FAMILIES[name]
+    return generate(n, params, seed=seed, ranges=ranges, progress=False,
+                    policies={name: UNSEEN[name]})
 
 
 def scores(model: Any, name: str, n: int, seed: int) -> dict[str, float]:
