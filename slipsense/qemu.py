@@ -89,34 +89,41 @@ class Boot:
     running: bool       # QEMU was still running when killed (the image did not stop or lock up)
 
 
-def boot_flash_image(want: str = "slipsense alive", timeout: float = 10.0,
-                     elf: Path | None = None) -> Boot:
-    """Boot the real flash image (or `elf`, e.g. DIR/build/firmware/slipsense.elf of
-    `make firmware MODEL=DIR`), collect its USART (stdout) and semihosting (stderr) lines until
-    one contains `want` or the timeout passes, then kill QEMU."""
-    image = FLASH_ELF if elf is None else Path(elf)
-    need(image, "firmware")
-    cmd = [qemu_binary(), *QEMU_BASE, "-kernel", str(image)]
-    with tempfile.TemporaryFile("w+") as log:
-        t0 = time.monotonic()
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, text=True)
+def watch_output(cmd: list[str], want: str, timeout: float, linger: float = 0.3) -> Boot:
+    """Run cmd with stdout and stderr into one log until `want` appears in it, the process ends
+    or the timeout passes; `linger` seconds more, then kill it. Returns every non-empty line."""
+    with tempfile.TemporaryDirectory(prefix="ss_watch_") as tmp:
+        log_path = Path(tmp) / "output.log"
+        # The process writes through its own file description and the polling reads through
+        # fresh ones: with a shared offset, a seek here moves where its next bytes land.
+        with log_path.open("w") as log:
+            t0 = time.monotonic()
+            proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, text=True)
         try:
             while time.monotonic() - t0 < timeout and proc.poll() is None:
-                log.seek(0)
-                if want in log.read():
+                if want in log_path.read_text(errors="replace"):
                     break
                 time.sleep(0.05)
             elapsed = time.monotonic() - t0
-            # a moment more so the lines after `want` (init status) arrive too
-            time.sleep(0.3)
+            time.sleep(linger)
             running = proc.poll() is None
         finally:
             proc.kill()
             proc.wait(timeout=10)
-        log.seek(0)
-        text = log.read()
+        text = log_path.read_text(errors="replace")
     return Boot([ln.strip() for ln in text.splitlines() if ln.strip()], elapsed, running)
+
+
+def boot_flash_image(want: str = "slipsense alive", timeout: float = 10.0,
+                     elf: Path | None = None) -> Boot:
+    """Boot the real flash image (or `elf`, e.g. DIR/build/firmware/slipsense.elf of
+    `make firmware MODEL=DIR`), collect its USART (stdout) and semihosting (stderr) lines until
+    one contains `want` or the timeout passes (and the init lines right after it), then kill
+    QEMU."""
+    image = FLASH_ELF if elf is None else Path(elf)
+    need(image, "firmware")
+    return watch_output([qemu_binary(), *QEMU_BASE, "-kernel", str(image)], want, timeout)
 
 
 def symbol_ranges(elf: Path, names: list[str]) -> dict[str, tuple[int, int]]:
