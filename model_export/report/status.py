@@ -142,9 +142,31 @@ def evaluate(ctx: Context, progress=None) -> Section:
     return sec
 
 
+IDEAL_QUANTILES = (0.97, 0.99)
+
+
+def ideal_switch_limits(ctx: Context, model, n: int) -> dict[str, tuple[float, ...]]:
+    """Limits an ideal switch would allow: the IDEAL_QUANTILES of |output| on n fresh noise-free
+    windows per training family, for the consistency check and (where the model has one) the
+    self-calibration network, which read the same timing-bias direction."""
+    from slipsense.model_export.estimator.families import FAMILIES
+    from slipsense.model_export.estimator.features import feature_matrix
+    from slipsense.model_export.report.families import HELD_OUT_SEED, held_out
+
+    X = np.concatenate([feature_matrix(held_out(ctx, fam, n, HELD_OUT_SEED + 50 + k).features(),
+                                       model.inputs) for k, fam in enumerate(FAMILIES)])
+    X = X[np.isfinite(X).all(axis=1)]
+    nets = {"check": model.residual}
+    if model.selfcal is not None:
+        nets["self-calibration"] = model.bias_innovation
+    return {name: tuple(float(q) for q in np.quantile(np.abs(f(X)), IDEAL_QUANTILES))
+            for name, f in nets.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m slipsense.model_export.report.status`: the share of terrain-step strides the
-    model flags, by step size."""
+    model flags, by step size; with --ideal-limits also the share a limit set for an ideal switch
+    would flag (a bound on what the one residual direction can see)."""
     import argparse
     from pathlib import Path
 
@@ -156,14 +178,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", default="0.02,0.05,0.1,0.15,0.2",
                     help="ground steps in units of L, comma separated")
     ap.add_argument("--runners", type=int, default=200, help="runners per family (default 200)")
+    ap.add_argument("--ideal-limits", action="store_true",
+                    help="also flag with limits at the 97th and 99th percentile of |residual| on "
+                         "noise-free held-out strides of every family (3,000 each)")
     args = ap.parse_args(argv)
     ctx = make_context(args.model, args.model, Path("build/report"), quick=True)
     model = ctx.models["history"]
-    print("| ground step per touchdown | strides | flagged |")
-    print("|---|---|---|")
+    limits = ideal_switch_limits(ctx, model, 3000) if args.ideal_limits else {}
+    head = ["ground step per touchdown", "strides", "flagged"]
+    for name, qs in limits.items():
+        head += [f"{name} > {v:.5f} (ideal q{100 * q:g})"
+                 for v, q in zip(qs, IDEAL_QUANTILES, strict=True)]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    nets = {"check": model.residual, "self-calibration": model.bias_innovation}
     for step in (float(v) for v in args.steps.split(",")):
         X = terrain_inputs(ctx, model, args.runners, SEED + 100, step)
-        print(f"| +-{step:g} L | {len(X)} | {100 * _flags(model, X).mean():.1f}% |")
+        cells = [f"+-{step:g} L", str(len(X)), f"{100 * _flags(model, X).mean():.1f}%"]
+        for name, qs in limits.items():
+            r = np.abs(nets[name](X))
+            cells += [f"{100 * np.mean(~(r <= v)):.1f}%" for v in qs]
+        print("| " + " | ".join(cells) + " |")
     return 0
 
 

@@ -166,3 +166,14 @@ def test_splice_replaces_only_its_block(tmp_path):
     new = tmp_path / "new.md"
     results.splice(new, block1)
     assert new.read_text().startswith("# Results") and "first" in new.read_text()
+
+
+def test_ideal_switch_limits_are_tighter_than_the_cards_limit_for_a_real_switch(ctx):
+    from slipsense.model_export.report.status import ideal_switch_limits
+
+    model = ctx.models["history"]
+    limits = ideal_switch_limits(ctx, model, 300)
+    assert set(limits) == {"check", "self-calibration"}
+    for q97, q99 in limits.values():
+        # the card's limit tolerates the typical sensor's jitter: an ideal switch needs far less
+        assert 0.0 < q97 < q99 < model.check.card["limit"], limits
