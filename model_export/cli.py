@@ -591,9 +591,11 @@ def _register_estimate(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="learn the switch's timing bias along each run, as the firmware does: IN.csv needs "
         "an integer column 'run' (a run's rows are its consecutive strides, in order); each run "
-        "starts from a zero bias, and OUT.csv gains a column timing_bias, the estimated bias "
-        "sum (flights measured longer, stances shorter by it; non-dimensional time) each row's "
-        "estimate used. Needs a model whose check has target timing_bias",
+        "starts from a zero bias, and OUT.csv gains a column timing_bias, the bias-sum "
+        "correction (flights measured longer, stances shorter by it; non-dimensional time) "
+        "once the row's stride has been learned from, as the node's TIMING_BIAS frame after "
+        "that stride (the row's own estimate used the row before's; a run's first row used 0). "
+        "Needs a model whose check has target timing_bias",
     )
     _robot_args(p)
     p.set_defaults(func=cmd_estimate)

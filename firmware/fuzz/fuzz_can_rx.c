@@ -120,12 +120,14 @@ static ss_selfcal_t bias_after(ss_selfcal_t c, const struct slipsense_timing_bia
     case 2: c.state = available ? SS_SELFCAL_FROZEN : c.state; break;
     case 3:
         c.bias_q8 = c.initial_q8;
+        c.prior_q8 = c.initial_q8;
         c.n = 0;
         c.state = available ? SS_SELFCAL_LEARNING : c.state;
         break;
     case 4: {
         const int32_t v = m->bias_sum;
         c.bias_q8 = (v > 20000 ? 20000 : v < -20000 ? -20000 : v) * 256;
+        c.prior_q8 = c.bias_q8;
         c.n = 0;
         c.state = available ? SS_SELFCAL_FROZEN : c.state;
         break;
@@ -138,9 +140,10 @@ static ss_selfcal_t bias_after(ss_selfcal_t c, const struct slipsense_timing_bia
 /* Field by field: a struct copy need not keep its padding. */
 static bool same_filter(const ss_selfcal_t *a, const ss_selfcal_t *b)
 {
-    return a->bias_q8 == b->bias_q8 && a->initial_q8 == b->initial_q8 && a->n == b->n &&
-           a->window == b->window && a->clip_us == b->clip_us && a->noise_us == b->noise_us &&
-           a->state == b->state && a->updates == b->updates && a->skipped == b->skipped;
+    return a->bias_q8 == b->bias_q8 && a->prior_q8 == b->prior_q8 &&
+           a->initial_q8 == b->initial_q8 && a->n == b->n && a->window == b->window &&
+           a->clip_us == b->clip_us && a->noise_us == b->noise_us && a->state == b->state &&
+           a->updates == b->updates && a->skipped == b->skipped;
 }
 
 static void rx_op(ss_fuzz_node_t *n, cmd_model_t *cm, ss_fuzz_in_t *in)

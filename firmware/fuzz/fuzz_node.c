@@ -81,8 +81,9 @@ static void check_bias(ss_fuzz_node_t *n, const ss_can_frame_t *f)
     SS_FUZZ_CHECK(m.state == c->state && m.state <= SS_SELFCAL_FROZEN, "state %u", m.state);
     SS_FUZZ_CHECK(m.bias_sum >= -SS_SELFCAL_MAX_BIAS_US && m.bias_sum <= SS_SELFCAL_MAX_BIAS_US,
                   "bias %d", m.bias_sum);
-    const int64_t frac = (int64_t)c->bias_q8 - 256 * (int64_t)m.bias_sum;
-    SS_FUZZ_CHECK(frac >= -128 && frac < 128, "bias %d us for %d/256", m.bias_sum, (int)c->bias_q8);
+    const int32_t applied = ss_selfcal_applied_q8(c);
+    const int64_t frac = (int64_t)applied - 256 * (int64_t)m.bias_sum;
+    SS_FUZZ_CHECK(frac >= -128 && frac < 128, "bias %d us for %d/256", m.bias_sum, (int)applied);
     SS_FUZZ_CHECK(c->n <= c->window, "n %u above the window %u", c->n, c->window);
     SS_FUZZ_CHECK(m.strides == (c->n > 255u ? 255u : c->n), "strides %u, n %u", m.strides, c->n);
     if (c->n == 0u) {

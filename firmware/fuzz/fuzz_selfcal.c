@@ -13,10 +13,10 @@
  *   op & 3 == 1: ss_selfcal_update with an int32 innovation, usable = op bit 2;
  *   op & 3 == 2: a command, (op >> 2) % 5: query, learn, freeze, reset, set (an int32 value);
  *   op & 3 == 3: ss_selfcal_correct with an n_inputs byte and 7 int32 raw inputs.
- * After every op: the estimate within +-SS_SELFCAL_MAX_BIAS_US (bias_q8 within 256 times that),
+ * After every op: the correction within +-SS_SELFCAL_MAX_BIAS_US (bias_q8 within 256 times that),
  * n <= window, the state one of the three and unavailable exactly when the model cannot
- * self-calibrate, BiasStd unknown exactly when n is 0; and bias_q8, n, state and the counts equal
- * the shadow's. Each stride's outputs and status equal the networks run on the inputs the shadow
+ * self-calibrate, BiasStd unknown exactly when n is 0; and bias_q8, prior, n, state and the counts
+ * equal the shadow's. Each stride's outputs and status equal the networks run on the inputs the shadow
  * corrected (the networks themselves are fuzz_mlp's subject), outputs inside the DBC ranges. */
 #include <string.h>
 
@@ -28,7 +28,7 @@
 #define MAX_Q8 ((int64_t)SS_SELFCAL_MAX_BIAS_US * 256)
 
 typedef struct {
-    int64_t bias_q8, initial_q8;
+    int64_t bias_q8, prior_q8, initial_q8;
     uint32_t n, window;
     int64_t clip, noise;
     uint8_t state;
@@ -41,10 +41,26 @@ static int64_t clamp64(int64_t v, int64_t lo, int64_t hi)
     return v < lo ? lo : v > hi ? hi : v;
 }
 
-/* The estimate in us: round half up of bias_q8 / 256, by floor division. */
+/* The correction applied, 1/256 us: the average's deviation d from the prior, less var / d
+ * (towards zero), where it exceeds the standard deviation sqrt(var); var = noise^2 / n. */
+static int64_t shadow_applied_q8(const shadow_t *s)
+{
+    if (s->n == 0u) {
+        return s->prior_q8;
+    }
+    const int64_t d = s->bias_q8 - s->prior_q8;
+    const int64_t var = s->noise * s->noise * 65536 / (int64_t)s->n;
+    if (d * d <= var) {
+        return s->prior_q8;
+    }
+    const int64_t mag = var / (d < 0 ? -d : d);
+    return s->prior_q8 + d - (d < 0 ? -mag : mag);
+}
+
+/* The correction in us: round half up of the applied q8 / 256, by floor division. */
 static int64_t shadow_us(const shadow_t *s)
 {
-    const int64_t q = s->bias_q8 + 128;
+    const int64_t q = shadow_applied_q8(s) + 128;
     return q >= 0 ? q / 256 : -((-q + 255) / 256);
 }
 
@@ -62,7 +78,8 @@ static void shadow_correct(const shadow_t *s, unsigned n_in, const int32_t raw[7
     }
 }
 
-/* e / n rounded half away from zero, from quotient and remainder. */
+/* The stride measures shadow_us + e; dev, its distance from the average, / n rounded half away
+ * from zero, from quotient and remainder. */
 static bool shadow_update(shadow_t *s, int64_t e, bool usable)
 {
     if (s->state != SS_SELFCAL_LEARNING) {
@@ -72,7 +89,8 @@ static bool shadow_update(shadow_t *s, int64_t e, bool usable)
         s->skipped++;
         return false;
     }
-    if (s->n > 0u && s->noise > 0 && (e > 4 * s->noise || -e > 4 * s->noise)) {
+    const int64_t dev = (shadow_us(s) + e) * 256 - s->bias_q8;
+    if (s->n > 0u && s->noise > 0 && (dev > 4 * 256 * s->noise || -dev > 4 * 256 * s->noise)) {
         if (++s->outliers < 8u) {
             s->skipped++;
             return false;
@@ -81,12 +99,12 @@ static bool shadow_update(shadow_t *s, int64_t e, bool usable)
     }
     s->outliers = 0;
     s->n = s->n < s->window ? s->n + 1u : s->n;
-    const int64_t mag = (e < 0 ? -e : e) * 256;
+    const int64_t mag = dev < 0 ? -dev : dev;
     int64_t q = mag / (int64_t)s->n;
     if (2 * (mag % (int64_t)s->n) >= (int64_t)s->n) {
         q++;
     }
-    s->bias_q8 = clamp64(s->bias_q8 + (e < 0 ? -q : q), -MAX_Q8, MAX_Q8);
+    s->bias_q8 = clamp64(s->bias_q8 + (dev < 0 ? -q : q), -MAX_Q8, MAX_Q8);
     s->updates++;
     return true;
 }
@@ -99,12 +117,14 @@ static void shadow_command(shadow_t *s, unsigned action, int32_t value)
     case 2: s->state = available ? SS_SELFCAL_FROZEN : s->state; break;
     case 3:
         s->bias_q8 = s->initial_q8;
+        s->prior_q8 = s->initial_q8;
         s->n = 0;
         s->outliers = 0;
         s->state = available ? SS_SELFCAL_LEARNING : s->state;
         break;
     case 4:
         s->bias_q8 = clamp64(value, -SS_SELFCAL_MAX_BIAS_US, SS_SELFCAL_MAX_BIAS_US) * 256;
+        s->prior_q8 = s->bias_q8;
         s->n = 0;
         s->outliers = 0;
         s->state = available ? SS_SELFCAL_FROZEN : s->state;
@@ -125,6 +145,8 @@ static void check_invariants(const ss_selfcal_t *c, const shadow_t *s, bool avai
                   c->state, (int)available);
     SS_FUZZ_CHECK((ss_selfcal_std_us(c) == SS_SELFCAL_STD_UNKNOWN) == (c->n == 0u),
                   "std %u with n %u", ss_selfcal_std_us(c), c->n);
+    SS_FUZZ_CHECK(c->prior_q8 == s->prior_q8, "prior %d/256, shadow %lld", (int)c->prior_q8,
+                  (long long)s->prior_q8);
     SS_FUZZ_CHECK(c->bias_q8 == s->bias_q8 && c->n == s->n && c->state == s->state,
                   "filter %d/256 n %u state %u, shadow %lld n %u state %u", (int)c->bias_q8, c->n,
                   c->state, (long long)s->bias_q8, s->n, s->state);
@@ -230,6 +252,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     shadow_t s = {0};
     s.initial_q8 = clamp64(initial, -SS_SELFCAL_MAX_BIAS_US, SS_SELFCAL_MAX_BIAS_US) * 256;
     s.bias_q8 = s.initial_q8;
+    s.prior_q8 = s.initial_q8;
     s.window = available ? model.selfcal_window : 0u;
     s.clip = available ? model.selfcal_clip_us : 0;
     s.noise = available ? model.selfcal_noise_us : 0;

@@ -131,6 +131,7 @@ static void test_bias_us_rounds_half_up(void **state)
     (void)state;
     ss_selfcal_t c;
     ss_selfcal_init(&c, NULL, 0, false);
+    c.n = 1; /* an average to apply: noise 0 applies it whole */
     const int32_t q8[] = {127, 128, 383, 384, -127, -128, -129, -384, -385};
     const int32_t us[] = {0, 1, 1, 2, 0, 0, -1, -1, -2};
     for (unsigned k = 0; k < sizeof q8 / sizeof q8[0]; k++) {
@@ -150,9 +151,10 @@ static void test_update_rounds_half_away_from_zero(void **state)
     /* n = 2: 256 * -3 / 2 = -384 exactly */
     assert_true(ss_selfcal_update(&c, -3, true));
     assert_int_equal(c.bias_q8, 256000 - 384);
-    /* n = 3: 512 / 3 = 170.67 -> 171 */
+    /* n = 3: the stride measures 999 + 2 us (the correction it saw, rounded) against the average
+     * 998.5 us: 640 / 3 = 213.33 -> 213 */
     assert_true(ss_selfcal_update(&c, 2, true));
-    assert_int_equal(c.bias_q8, 256000 - 384 + 171);
+    assert_int_equal(c.bias_q8, 256000 - 384 + 213);
     c.bias_q8 = 0;
     c.n = 2; /* next n = 3: -512 / 3 = -170.67 -> -171 */
     assert_true(ss_selfcal_update(&c, -2, true));
@@ -183,15 +185,15 @@ static void test_update_caps_n_at_the_window_and_clamps(void **state)
     (void)state;
     ss_selfcal_t c = learning(4, 32767, 0);
     for (int k = 0; k < 10; k++) {
-        assert_true(ss_selfcal_update(&c, 800, true));
+        assert_true(ss_selfcal_update(&c, 1200, true));
     }
     assert_int_equal(c.n, 4);
-    /* 800 * 256 / n for n = 1, 2, 3 (68266.67 -> 68267), then seven times / 4 */
-    assert_int_equal(c.bias_q8, 204800 + 102400 + 68267 + 7 * 51200);
-    assert_int_equal(ss_selfcal_bias_us(&c), 2867);
+    /* whole microseconds throughout: 1200 * 256 / n for n = 1, 2, 3, then seven times / 4 */
+    assert_int_equal(c.bias_q8, 307200 + 153600 + 102400 + 7 * 76800);
+    assert_int_equal(ss_selfcal_bias_us(&c), 4300);
     /* at the window the step stays e / 4: e = 4 moves by 256 (1 us) */
     assert_true(ss_selfcal_update(&c, 4, true));
-    assert_int_equal(c.bias_q8, 204800 + 102400 + 68267 + 7 * 51200 + 256);
+    assert_int_equal(c.bias_q8, 307200 + 153600 + 102400 + 7 * 76800 + 256);
     /* a huge innovation runs into the clamp */
     c = learning(1, 32767, 0);
     for (int k = 0; k < 3; k++) {
@@ -227,14 +229,17 @@ static void test_outliers_are_gated_and_a_moved_bias_reacquired(void **state)
     (void)state;
     ss_selfcal_t c = learning(64, 5000, 100);       /* gate 4 x 100 = 400 us */
     assert_true(ss_selfcal_update(&c, 4000, true)); /* n = 0: no gate yet */
-    assert_int_equal(ss_selfcal_bias_us(&c), 4000);
-    assert_true(ss_selfcal_update(&c, 400, true)); /* at the gate: taken */
-    assert_int_equal(ss_selfcal_bias_us(&c), 4200);
+    /* the average 4000 us applied less its variance over itself, 100^2 / 4000 = 2.5 us */
+    assert_int_equal(ss_selfcal_bias_us(&c), 3998);
+    /* measured 3998 + 400 = 4398 us, 398 from the average: inside the gate, taken; the average
+     * 4199 us, applied less 100^2 / 2 / 4199 = 1.19 us */
+    assert_true(ss_selfcal_update(&c, 400, true));
+    assert_int_equal(ss_selfcal_bias_us(&c), 4198);
     for (unsigned k = 1; k < SS_SELFCAL_REACQUIRE; k++) {
-        assert_false(ss_selfcal_update(&c, -401, true));
+        assert_false(ss_selfcal_update(&c, -401, true)); /* 402 us from the average */
         assert_int_equal(c.outliers, k);
     }
-    assert_int_equal(ss_selfcal_bias_us(&c), 4200);
+    assert_int_equal(ss_selfcal_bias_us(&c), 4198);
     assert_int_equal(c.n, 2);
     assert_int_equal(c.skipped, SS_SELFCAL_REACQUIRE - 1u);
     /* an unusable or clipped stride neither counts nor breaks the run */
@@ -245,7 +250,8 @@ static void test_outliers_are_gated_and_a_moved_bias_reacquired(void **state)
     assert_true(ss_selfcal_update(&c, -3000, true));
     assert_int_equal(c.n, 1);
     assert_int_equal(c.outliers, 0);
-    assert_int_equal(ss_selfcal_bias_us(&c), 1200);
+    /* the average 1198 us (4198 - 3000), applied less 100^2 / 1198 = 8.3 us */
+    assert_int_equal(ss_selfcal_bias_us(&c), 1190);
     /* an innovation inside the gate ends a run of outliers */
     assert_false(ss_selfcal_update(&c, 900, true));
     assert_false(ss_selfcal_update(&c, 900, true));
@@ -270,11 +276,14 @@ static void test_frozen_and_unavailable_do_not_learn(void **state)
     ss_selfcal_learn(&c);
     assert_int_equal(c.state, SS_SELFCAL_LEARNING);
     assert_true(ss_selfcal_update(&c, 50, true));
-    assert_int_equal(ss_selfcal_bias_us(&c), 350);
+    /* the average moved to 350 us, 50 from the configured 300: within its 400 us std, so not
+     * applied */
+    assert_int_equal(c.bias_q8, 350 * 256);
+    assert_int_equal(ss_selfcal_bias_us(&c), 300);
     ss_selfcal_freeze(&c);
     assert_int_equal(c.state, SS_SELFCAL_FROZEN);
     assert_false(ss_selfcal_update(&c, 50, true));
-    assert_int_equal(ss_selfcal_bias_us(&c), 350);
+    assert_int_equal(c.bias_q8, 350 * 256);
 
     ss_selfcal_init(&c, &plain_default, 300, false);
     assert_false(ss_selfcal_update(&c, 50, true));
@@ -317,6 +326,30 @@ static void test_reset_and_set(void **state)
     ss_selfcal_set(&c, 777);
     assert_int_equal(c.state, SS_SELFCAL_UNAVAILABLE);
     assert_int_equal(ss_selfcal_bias_us(&c), 777);
+}
+
+static void test_the_correction_is_the_average_shrunk_towards_the_prior(void **state)
+{
+    (void)state;
+    ss_selfcal_t c = learning(64, 5000, 400);
+    ss_selfcal_set(&c, 1000); /* the prior */
+    ss_selfcal_learn(&c);
+    c.n = 16;               /* std 400 / 4 = 100 us */
+    c.bias_q8 = 1050 * 256; /* 50 us from the prior: within one std, not applied */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 1000 * 256);
+    c.bias_q8 = 1100 * 256; /* exactly one std: still not */
+    assert_int_equal(ss_selfcal_bias_us(&c), 1000);
+    c.bias_q8 = 1400 * 256; /* 400 us above: applied less 100^2 / 400 = 25 us */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 1375 * 256);
+    c.bias_q8 = 600 * 256; /* and below, towards the prior too */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 625 * 256);
+    c.noise_us = 4;             /* std 1 us: var = 65536 in 1/65536 us^2 */
+    c.bias_q8 = 1003 * 256 + 7; /* d = 775 / 256 us: var / d = 84.56, C division -> 84 */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 1003 * 256 + 7 - 84);
+    c.noise_us = 0; /* a filter without noise applies its average whole */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 1003 * 256 + 7);
+    c.n = 0; /* nothing averaged: the prior */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 1000 * 256);
 }
 
 static void test_std_us(void **state)
@@ -494,12 +527,15 @@ static void test_constant_bias_is_learned(void **state)
     assert_int_equal(out[0], bias);
     assert_int_equal(ss_selfcal_bias_us(&c), 0);
     assert_true(ss_selfcal_observe(&c, &est_net, raw, true));
-    assert_int_equal(ss_selfcal_bias_us(&c), bias);
+    assert_int_equal(c.bias_q8, bias * 256);
     assert_int_equal(c.n, 1);
+    /* one stride's average (std 400 us) is applied less 400^2 / 3000 = 53.3 us */
+    assert_int_equal(ss_selfcal_bias_us(&c), 2947);
     ss_selfcal_estimate(&c, &est_net, raw, out, &st);
-    assert_int_equal(st, 0);
-    assert_int_equal(out[0], 0);
-    assert_int_equal(out[2], 0);
+    /* consistent now (e 53 us, limit 100); the hand-made network's y outputs go below 0 */
+    assert_int_equal(st, SS_MLP_STATUS_SATURATED);
+    assert_int_equal(out[0], 53);
+    assert_int_equal(out[2], -53);
 
     /* from a wrong start, with stride-to-stride noise on the flight: the average converges */
     ss_selfcal_init(&c, &est_net, -1500, false); /* e about 4500: inside the clip */
@@ -548,7 +584,8 @@ static void test_observe_learns_only_from_usable_in_region_strides(void **state)
     assert_int_equal(c.skipped, 2);
     ss_selfcal_learn(&c);
     assert_true(ss_selfcal_observe(&c, &est_net, raw, true));
-    assert_int_equal(ss_selfcal_bias_us(&c), 900);
+    assert_int_equal(c.bias_q8, 900 * 256);
+    assert_int_equal(ss_selfcal_bias_us(&c), 722); /* less 400^2 / 900 = 177.8 us */
     /* a model without a bias network learns nothing */
     ss_model_t no_net = est_net;
     no_net.selfcal_net = NULL;
@@ -588,6 +625,7 @@ int main(void)
         cmocka_unit_test(test_clipped_and_unusable_innovations_skipped),
         cmocka_unit_test_setup(test_frozen_and_unavailable_do_not_learn, nets_setup),
         cmocka_unit_test_setup(test_reset_and_set, nets_setup),
+        cmocka_unit_test(test_the_correction_is_the_average_shrunk_towards_the_prior),
         cmocka_unit_test(test_std_us),
         cmocka_unit_test(test_correct_saturates_at_int32),
         cmocka_unit_test_setup(test_estimate_is_infer_without_selfcal, nets_setup),

@@ -5,18 +5,23 @@ the durations (features.TIMING_BIAS_SIGNS). The history inputs over-determine ap
 network (the card's "self_calibration" entry, target "timing_bias") can read the bias still left
 in a stride's inputs. Along a run, stride by stride:
 
-1. correct the durations by the current estimate b_hat (flights shorter by it, stances longer);
+1. correct the durations by the current correction c (flights shorter by it, stances longer);
 2. estimate on the corrected durations (the consistency check judges them too);
 3. then learn: the bias network gives the innovation e, the bias the corrected inputs still
-   hold; if the stride is usable, inside the network's region and |e| <= clip (and, once there is
-   an estimate, |e| <= GATE_SIGMAS * noise, unless REACQUIRE such outliers came in a row: then
-   n restarts at 0): n = min(n + 1, window), b_hat += e / n (the running mean of the per-stride
-   measurements b_hat + e, an exponential average with time constant `window` strides once n
-   reaches it).
+   hold, so the stride measures the bias sum as m = c + e; if the stride is usable, inside the
+   network's region and |e| <= clip (and, once there is an average, |m - b_hat| <= GATE_SIGMAS *
+   noise, unless REACQUIRE such outliers came in a row: then n restarts at 0):
+   n = min(n + 1, window), b_hat += (m - b_hat) / n (the running mean of the measurements, an
+   exponential average with time constant `window` strides once n reaches it).
 
-The uncertainty reported with b_hat is noise / sqrt(n), where noise is the per-stride spread of
-e with a jittering switch (the entry's noise). The firmware (ss_selfcal.c: ss_selfcal_estimate,
-then ss_selfcal_observe once the estimate frames are out) runs the same steps in integers;
+The uncertainty of b_hat is s = noise / sqrt(n), where noise is the per-stride spread of e with a
+jittering switch (the entry's noise). The correction applied (and reported) is b_hat shrunk
+towards the configured bias p by that uncertainty: with d = b_hat - p, c = p where d^2 <= s^2,
+else p + d - s^2 / d. The network's own error at a settled gait (hundredths of a millisecond)
+then stays unapplied on an ideal switch, while a real bias is applied to within s^2 / d.
+
+The firmware (ss_selfcal.c: ss_selfcal_estimate, then ss_selfcal_observe once the estimate frames
+are out) runs the same steps in integers;
 fixedpoint.qselfcal reproduces it to the bit, and this module is the float version and the run
 bookkeeping both share.
 """
@@ -97,15 +102,16 @@ class Runs:
         return [order[bounds[k]:bounds[k + 1]] for k in range(len(bounds) - 1)]
 
 
-def admit(n: np.ndarray, outliers: np.ndarray, runs: np.ndarray, e: np.ndarray,
-          usable: np.ndarray, clip: float, noise: float) -> np.ndarray:
-    """Which of the runs' innovations e the filter takes (bool per row; runs distinct): usable
-    and within the clip, and once a run holds an estimate (n > 0) within GATE_SIGMAS noises,
-    unless it is the REACQUIRE-th outlier in a row (that run's n then restarts at 0). Keeps each
-    run's outlier count in `outliers` and the restarts in `n`, in place: one rule for the float
-    and the integer filter."""
-    take = usable & (np.abs(e) <= clip)
-    outlier = take & (n[runs] > 0) & (noise > 0) & (np.abs(e) > GATE_SIGMAS * noise)
+def admit(n: np.ndarray, outliers: np.ndarray, runs: np.ndarray, dev: np.ndarray,
+          usable: np.ndarray, noise: float) -> np.ndarray:
+    """Which of the runs' measurements the filter takes (bool per row; runs distinct): usable
+    (the caller's clip included), and once a run holds an average (n > 0) within GATE_SIGMAS
+    noises of it (dev: the measurement less the average, in noise's units), unless it is the
+    REACQUIRE-th outlier in a row (that run's n then restarts at 0). Keeps each run's outlier
+    count in `outliers` and the restarts in `n`, in place: one rule for the float and the
+    integer filter."""
+    take = usable.copy()
+    outlier = take & (n[runs] > 0) & (noise > 0) & (np.abs(dev) > GATE_SIGMAS * noise)
     ro = runs[outlier]
     outliers[ro] += 1
     restart = np.zeros(len(runs), bool)
@@ -118,33 +124,53 @@ def admit(n: np.ndarray, outliers: np.ndarray, runs: np.ndarray, e: np.ndarray,
 
 @dataclass
 class FloatFilter:
-    """The float filter, one state per run."""
+    """The float filter, one state per run: the average b_hat (`bias`), the configured bias it
+    shrinks to (`prior`), the strides averaged and the outlier runs."""
 
     cal: SelfCalibration
     bias: np.ndarray
+    prior: np.ndarray
     n: np.ndarray
     outliers: np.ndarray
 
     @classmethod
     def start(cls, cal: SelfCalibration, n_runs: int, initial: float = 0.0) -> FloatFilter:
-        return cls(cal, np.full(n_runs, float(initial)), np.zeros(n_runs, np.int64),
-                   np.zeros(n_runs, np.int64))
+        return cls(cal, np.full(n_runs, float(initial)), np.full(n_runs, float(initial)),
+                   np.zeros(n_runs, np.int64), np.zeros(n_runs, np.int64))
+
+    def applied(self, runs: np.ndarray) -> np.ndarray:
+        """The correction: the average shrunk towards the prior by its own variance."""
+        return shrink(self.bias[runs] - self.prior[runs], self.variance(runs)) + self.prior[runs]
 
     def update(self, runs: np.ndarray, e: np.ndarray, usable: np.ndarray) -> None:
-        take = admit(self.n, self.outliers, runs, e, usable, self.cal.clip, self.cal.noise)
+        dev = self.applied(runs) + e - self.bias[runs]
+        take = admit(self.n, self.outliers, runs, dev, usable & (np.abs(e) <= self.cal.clip),
+                     self.cal.noise)
         r = runs[take]
         self.n[r] = np.minimum(self.n[r] + 1, self.cal.window)
-        self.bias[r] += e[take] / self.n[r]
+        self.bias[r] += dev[take] / self.n[r]
+
+    def variance(self, runs: np.ndarray) -> np.ndarray:
+        n = self.n[runs]
+        return np.where(n > 0, self.cal.noise**2 / np.maximum(n, 1), np.inf)
 
     def std(self, runs: np.ndarray) -> np.ndarray:
-        n = self.n[runs]
-        return np.where(n > 0, self.cal.noise / np.sqrt(np.maximum(n, 1)), np.inf)
+        return np.sqrt(self.variance(runs))
+
+
+def shrink(d: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """A deviation d with variance var, applied beyond its standard deviation: 0 where
+    d^2 <= var, else d - var / d."""
+    d = np.asarray(d, dtype=np.float64)
+    beyond = d * d > var
+    return np.where(beyond, d - np.where(beyond, var, 0.0) / np.where(beyond, d, 1.0), 0.0)
 
 
 def selfcal_predict(model: Any, X: np.ndarray, runs: Runs,
                     initial: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The float estimator along runs: ((N, 4) estimates, (N,) status, (N,) bias estimate after
-    each row's update, non-dimensional). X: (N, 7) history features in the model's input order."""
+    """The float estimator along runs: ((N, 4) estimates, (N,) status, (N,) bias correction
+    after each row's update, non-dimensional). X: (N, 7) history features in the model's input
+    order."""
     cal = SelfCalibration.from_model(model)
     X = np.asarray(X, dtype=np.float64)
     names = model.inputs
@@ -157,11 +183,11 @@ def selfcal_predict(model: Any, X: np.ndarray, runs: Runs,
     cols = [list(names).index(n) for n in model.selfcal.inputs]
     for rows in runs.steps():
         r = runs.run[rows]
-        corrected = with_timing_bias(X[rows], names, -filt.bias[r])
+        corrected = with_timing_bias(X[rows], names, -filt.applied(r))
         est[rows] = model.predict(corrected)
         status[rows] = model.status(corrected)
         e = model.bias_innovation(corrected)
         inside = np.all((corrected[:, cols] >= lo) & (corrected[:, cols] <= hi), axis=1)
         filt.update(r, e, inside)
-        bias[rows] = filt.bias[r]
+        bias[rows] = filt.applied(r)
     return est, status, bias

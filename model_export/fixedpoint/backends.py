@@ -256,8 +256,8 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         X = si.to_model(X, model.inputs)
     bad = np.flatnonzero((run != np.round(run)) | (np.abs(run) > 2**53))
     if bad.size:
-        raise CsvError(f"{in_path}: line {lines[bad[0]]}: column 'run': {run[bad[0]]!r} is not "
-                       "an integer run number")
+        raise CsvError(f"{in_path}: line {lines[bad[0]]}: column 'run': "
+                       f"{float(run[bad[0]]):g} is not an integer run number")
     try:
         runs = Runs.from_ids(run.astype(np.int64), lambda r: f"{in_path}: line {lines[r]}")
         features_to_raw(X, model.inputs, robot)

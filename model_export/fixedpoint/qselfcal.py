@@ -1,11 +1,12 @@
 """The integer reference of the firmware's self-calibration (firmware/core/src/ss_selfcal.c).
 
 The same steps as estimator.selfcal, in the firmware's integers and in its order (the apex
-estimate with the bias estimate from before the stride, then the bias network and the update),
-to the bit: the bias estimate is held in 1/256 us, rounded half up to whole microseconds when it
-corrects the raw durations; each update adds round_half_away(256 e / n); the estimate stays
-within +-SELFCAL_MAX_BIAS_US; an innovation far beyond the per-stride noise is an outlier
-(estimator.selfcal).
+estimate with the correction from before the stride, then the bias network and the update), to
+the bit: the average is held in 1/256 us; the correction is the average shrunk towards the prior
+(ss_selfcal_applied_q8), rounded half up to whole microseconds when it corrects the raw
+durations; each update adds round_half_away(dev / n), dev the stride's measurement (correction +
+e) less the average in 1/256 us; the average stays within +-SELFCAL_MAX_BIAS_US; a measurement
+far from the average is an outlier (estimator.selfcal).
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ class IntFilter:
     clip_us: int
     noise_us: int
     bias_q8: np.ndarray
+    prior_q8: np.ndarray
     n: np.ndarray
     outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
@@ -64,17 +66,29 @@ class IntFilter:
     def start(cls, q: QModel, n_runs: int, initial_us: int = 0) -> IntFilter:
         b = int(np.clip(initial_us, -SELFCAL_MAX_BIAS_US, SELFCAL_MAX_BIAS_US)) * Q
         return cls(q.selfcal_window, q.selfcal_clip_us, q.selfcal_noise_us,
-                   np.full(n_runs, b, np.int64), np.zeros(n_runs, np.int64))
+                   np.full(n_runs, b, np.int64), np.full(n_runs, b, np.int64),
+                   np.zeros(n_runs, np.int64))
+
+    def applied_q8(self, runs: np.ndarray) -> np.ndarray:
+        """ss_selfcal_applied_q8: the average shrunk towards the prior by noise^2 / n."""
+        prior, n = self.prior_q8[runs], self.n[runs]
+        d = self.bias_q8[runs] - prior
+        var = (self.noise_us**2 * 65536) // np.maximum(n, 1)
+        beyond = (n > 0) & (d * d > var)
+        mag = var // np.where(beyond, np.abs(d), 1)  # C division of var / d, towards zero
+        return np.where(beyond, prior + d - np.sign(d) * mag, prior)
 
     def bias_us(self, runs: np.ndarray) -> np.ndarray:
-        return (self.bias_q8[runs] + Q // 2) >> 8
+        return (self.applied_q8(runs) + Q // 2) >> 8
 
     def update(self, runs: np.ndarray, e: np.ndarray, usable: np.ndarray) -> None:
         if self.window == 0:
             return
         e = np.asarray(e, dtype=np.int64)
-        take = admit(self.n, self.outliers, runs, e, usable, self.clip_us, self.noise_us)
-        r, v = runs[take], e[take] * Q
+        dev = (self.bias_us(runs) + e) * Q - self.bias_q8[runs]
+        take = admit(self.n, self.outliers, runs, dev, usable & (np.abs(e) <= self.clip_us),
+                     self.noise_us * Q)
+        r, v = runs[take], dev[take]
         n = np.minimum(self.n[r] + 1, self.window)
         half = n // 2
         step = np.where(v >= 0, (v + half) // n, -((-v + half) // n))  # C division, rounded
@@ -92,7 +106,7 @@ def selfcal_infer(q: QModel, raw: np.ndarray, runs: Runs, initial_us: int = 0,
                   usable: np.ndarray | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ss_selfcal_estimate then ss_selfcal_observe along runs: ((N, 4) raw outputs, (N,) status,
-    (N,) bias estimate in us after each row's update). `usable` (default all True): rows allowed
+    (N,) bias correction in us after each row's update). `usable` (default all True): rows allowed
     to teach the filter. A model without self-calibration only applies initial_us."""
     raw = np.asarray(raw, dtype=np.int64)
     usable = np.ones(len(raw), bool) if usable is None else np.asarray(usable, bool)

@@ -42,14 +42,26 @@ def test_the_bias_moves_durations_as_the_switch_model_does() -> None:
 def test_the_float_filter_is_a_running_mean_capped_at_its_window() -> None:
     f = FloatFilter.start(SelfCalibration(window=3, clip=0.01, noise=0.001), 1)
     r, ok = np.array([0]), np.array([True])
-    measurements = [0.004, 0.002, 0.003]  # what b_hat + e measures each stride
+    measurements = [0.004, 0.002, 0.003]  # what correction + e measures each stride
     for m in measurements:
-        f.update(r, np.array([m - f.bias[0]]), ok)
+        f.update(r, np.array([m - f.applied(r)[0]]), ok)
     assert f.bias[0] == pytest.approx(np.mean(measurements))
-    f.update(r, np.array([0.006 - f.bias[0]]), ok)  # n stays 3: an average with weight 1/3
+    f.update(r, np.array([0.006 - f.applied(r)[0]]), ok)  # n stays 3: weight 1/3
     assert f.n[0] == 3
     assert f.bias[0] == pytest.approx(0.003 + (0.006 - 0.003) / 3)
     assert f.std(r)[0] == pytest.approx(0.001 / np.sqrt(3))
+    # the correction: the average less its variance over itself (prior 0)
+    assert f.applied(r)[0] == pytest.approx(0.004 - 0.001**2 / 3 / 0.004)
+
+
+def test_the_float_correction_leaves_a_deviation_within_its_std_unapplied() -> None:
+    f = FloatFilter.start(SelfCalibration(window=64, clip=0.01, noise=0.0008), 3, initial=0.001)
+    r = np.arange(3)
+    f.n[:] = 16  # std 0.0002
+    f.bias[:] = [0.0011, 0.00085, 0.003]
+    assert f.applied(r) == pytest.approx([0.001, 0.001, 0.003 - 0.0002**2 / 0.002])
+    f.n[:] = 0
+    assert f.applied(r) == pytest.approx([0.001] * 3)  # nothing averaged: the configured bias
 
 
 def test_the_float_filter_skips_unusable_and_clipped_strides() -> None:
@@ -87,6 +99,24 @@ def test_the_default_learns_each_runs_bias(default_model, biased) -> None:
     err = np.abs(est[late, 0] - biased.truth[late, 0])
     plain = np.abs(default_model.predict(biased.X)[late, 0] - biased.truth[late, 0])
     assert err.mean() < 0.5 * plain.mean()
+
+
+def test_each_rows_bias_is_the_correction_after_its_stride(default_model, biased) -> None:
+    from slipsense.model_export.estimator.features import with_timing_bias
+    from slipsense.model_export.estimator.selfcal import selfcal_predict
+
+    est, _, bias = selfcal_predict(default_model, biased.X, biased.runs)
+    first = np.flatnonzero(biased.runs.position == 0)
+    second = np.flatnonzero(biased.runs.position == 1)
+    # a run's first row is estimated uncorrected, yet reports what it learned
+    assert np.allclose(est[first], default_model.predict(biased.X[first]))
+    assert np.mean(np.abs(bias[first]) > 0) > 0.8
+    # the next row of the same run used that value
+    prev = second - 1
+    assert np.array_equal(biased.runs.run[prev], biased.runs.run[second])
+    want = default_model.predict(with_timing_bias(biased.X[second], default_model.inputs,
+                                                  -bias[prev]))
+    assert np.allclose(est[second], want)
 
 
 def _runs_csv(path, model, data, rows=slice(None)) -> None:

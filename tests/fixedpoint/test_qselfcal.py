@@ -25,7 +25,8 @@ def default_q():
 
 
 def _filter(window: int = 1024, clip: int = 30000, noise: int = 300, runs: int = 1) -> IntFilter:
-    return IntFilter(window, clip, noise, np.zeros(runs, np.int64), np.zeros(runs, np.int64))
+    z = np.zeros(runs, np.int64)
+    return IntFilter(window, clip, noise, z.copy(), z.copy(), z.copy())
 
 
 def _step(f: IntFilter, e: int, n_before: int) -> int:
@@ -47,8 +48,9 @@ def test_each_step_is_256_e_over_n_rounded_half_away_from_zero() -> None:
     assert _step(f, 1, 512) == 0  # 256 / 513 < 0.5
 
 
-def test_the_estimate_in_us_rounds_half_up() -> None:
-    f = _filter(runs=4)
+def test_the_correction_in_us_rounds_half_up() -> None:
+    f = _filter(noise=0, runs=4)  # without noise an average is applied whole
+    f.n[:] = 1
     f.bias_q8[:] = [128, 127, -128, -129]
     assert f.bias_us(np.arange(4)).tolist() == [1, 0, 0, -1]
 
@@ -105,20 +107,42 @@ def test_outliers_are_gated_and_a_moved_bias_reacquired() -> None:
         f.update(r, np.array([e]), np.array([usable]))
 
     step(4000)
-    step(400)
-    assert f.bias_us(r)[0] == 4200
+    assert f.bias_us(r)[0] == 3998  # the average 4000 less 100^2 / 4000 = 2.5 us
+    step(400)  # measured 4398, 398 from the average: taken
+    assert f.bias_us(r)[0] == 4198  # 4199 less 100^2 / 2 / 4199
     for k in range(1, 8):
-        step(-401)
+        step(-401)  # 402 from the average
         assert f.outliers[0] == k
     step(-401, usable=False)
     step(5001)
-    assert f.outliers[0] == 7 and f.n[0] == 2 and f.bias_us(r)[0] == 4200
+    assert f.outliers[0] == 7 and f.n[0] == 2 and f.bias_us(r)[0] == 4198
     step(-3000)
-    assert f.n[0] == 1 and f.outliers[0] == 0 and f.bias_us(r)[0] == 1200
+    assert f.n[0] == 1 and f.outliers[0] == 0 and f.bias_q8[0] == 1198 * 256
+    assert f.bias_us(r)[0] == 1190  # less 100^2 / 1198 = 8.3 us
     step(900)
     step(900)
     step(100)
     assert f.outliers[0] == 0 and f.n[0] == 2
+
+
+def test_the_correction_is_the_average_shrunk_towards_the_prior() -> None:
+    # the same values as the C test (firmware/tests/test_selfcal.c)
+    f = _filter(window=64, clip=5000, noise=400, runs=7)
+    f.prior_q8[:] = 1000 * 256
+    f.n[:] = [16, 16, 16, 16, 16, 16, 0]  # std 100 us
+    f.bias_q8[:] = [1050 * 256, 1100 * 256, 1400 * 256, 600 * 256, 1003 * 256 + 7,
+                    1003 * 256 + 7, 1400 * 256]
+    runs = np.arange(7)
+    got = f.applied_q8(runs)
+    assert got[:4].tolist() == [1000 * 256, 1000 * 256, 1375 * 256, 625 * 256]
+    assert got[6] == 1000 * 256  # nothing averaged: the prior
+    g = _filter(noise=4)  # std 1 us at n = 16: var / d = 65536 / 775 = 84.56 -> 84
+    g.prior_q8[:], g.n[:], g.bias_q8[:] = 1000 * 256, 16, 1003 * 256 + 7
+    assert g.applied_q8(np.array([0]))[0] == 1003 * 256 + 7 - 84
+    h = _filter(noise=400)
+    h.prior_q8[:], h.n[:], h.bias_q8[:] = 1000 * 256, 16, 600 * 256 - 1  # d < 0, C division
+    # d = -102401: var / d = -6399.94, towards zero -6399 (floor division would give -6400)
+    assert h.applied_q8(np.array([0]))[0] == 153599 + 6399
 
 
 def test_the_constants_are_the_firmwares(repo_root) -> None:

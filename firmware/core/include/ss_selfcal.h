@@ -4,10 +4,12 @@
  * measured durations: T_s = true - b, T_f = true + b (T_s,i and T_s,i-1 alike). The node corrects
  * every stride's durations by its estimate of b; for a model that can self-calibrate
  * (ss_model_t.selfcal_window > 0) the bias network (ss_model_t.selfcal_net) gives the bias
- * still left in the corrected inputs (the innovation e, us), and a running average of e (at most
- * selfcal_window strides) refines the estimate after each stride's estimate is out. The
- * arithmetic is integer only and reproduced bit for bit by the Python reference
- * (model_export/fixedpoint/qselfcal.py). */
+ * still left in the corrected inputs (the innovation e, us), and a running average of the
+ * per-stride measurements (at most selfcal_window strides) refines the estimate after each
+ * stride's estimate is out. The correction applied is the learned average shrunk towards the
+ * configured bias by its own uncertainty: a deviation within one standard deviation is not
+ * applied, a larger one loses var / deviation (ss_selfcal_bias_us). The arithmetic is integer
+ * only and reproduced bit for bit by the Python reference (model_export/fixedpoint/qselfcal.py). */
 #ifndef SS_SELFCAL_H
 #define SS_SELFCAL_H
 
@@ -22,8 +24,8 @@ extern "C" {
 #endif
 
 #define SS_SELFCAL_MAX_BIAS_US 20000 /* the estimate is clamped to +-this */
-/* Once the filter holds an estimate, an innovation beyond SS_SELFCAL_GATE_SIGMAS per-stride
- * noises is an outlier (a jitter burst, a terrain step) and is left out, unless
+/* Once the filter holds an estimate, a measurement more than SS_SELFCAL_GATE_SIGMAS per-stride
+ * noises away from the average is an outlier (a jitter burst, a terrain step) and is left out, unless
  * SS_SELFCAL_REACQUIRE of them come in a row: then the bias itself has moved (another switch),
  * and the average starts again from that stride. */
 #define SS_SELFCAL_GATE_SIGMAS 4
@@ -37,7 +39,8 @@ extern "C" {
 #define SS_SELFCAL_FROZEN      SLIPSENSE_TIMING_BIAS_STATE_FROZEN_CHOICE
 
 typedef struct {
-    int32_t bias_q8;    /* bias-sum estimate, 1/256 us */
+    int32_t bias_q8;    /* the average of the per-stride measurements of the bias sum, 1/256 us */
+    int32_t prior_q8;   /* the configured bias (boot, reset or set): what learning shrinks to */
     int32_t initial_q8; /* what a reset returns to */
     uint16_t n;         /* strides in the average, 0..window */
     uint16_t window;    /* from the model (0: cannot learn) */
@@ -54,33 +57,42 @@ typedef struct {
  * clamped into ss_model_check's ranges). */
 void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_us, bool frozen);
 
-/* The estimate in whole microseconds: (bias_q8 + 128) >> 8, round half up. */
+/* The correction applied, in 1/256 us: d = bias_q8 - prior_q8 and var = noise_us^2 * 65536 / n
+ * (integer division; the squared BiasStd in 1/65536 us^2). prior_q8 when n is 0 or d * d <= var,
+ * else prior_q8 + d - var / d (C division, towards zero): a learned deviation from the
+ * configured bias is applied only beyond its own uncertainty. */
+int32_t ss_selfcal_applied_q8(const ss_selfcal_t *c);
+
+/* The correction applied in whole microseconds: (ss_selfcal_applied_q8 + 128) >> 8, round half
+ * up. TIMING_BIAS.BiasSum. */
 int32_t ss_selfcal_bias_us(const ss_selfcal_t *c);
 
 /* Its standard deviation, floor(sqrt(noise_us^2 / n)) capped at SS_SELFCAL_STD_MAX;
  * SS_SELFCAL_STD_UNKNOWN when n is 0. */
 uint16_t ss_selfcal_std_us(const ss_selfcal_t *c);
 
-/* out = raw with the current estimate b taken out: out[0] = t_flight - b, out[1] = t_stance + b
+/* out = raw with the current correction b (ss_selfcal_bias_us) taken out: out[0] = t_flight - b, out[1] = t_stance + b
  * and, for n_inputs 7, out[4] = t_stance_prev + b, each saturated to int32; the other inputs
  * copied. n_inputs above 7 is taken as 7. out may be raw. */
 void ss_selfcal_correct(const ss_selfcal_t *c, uint8_t n_inputs, const int32_t raw[],
                         int32_t out[]);
 
-/* One innovation e_us. While LEARNING and usable with |e_us| <= clip_us: if n > 0, noise_us > 0
- * and |e_us| > SS_SELFCAL_GATE_SIGMAS * noise_us it is an outlier, skipped unless it is the
- * SS_SELFCAL_REACQUIRE-th in a row (then n restarts at 0 and it is taken); a taken innovation
- * clears the outlier run, n = min(n + 1, window), bias_q8 += e_us * 256 / n rounded half away
- * from zero, clamped to +-MAX * 256; returns true. Otherwise nothing changes but the skipped
- * count (while LEARNING) and the outlier run; returns false. */
+/* One innovation e_us, measured on inputs corrected by b = ss_selfcal_bias_us: the stride
+ * measures the bias sum as b + e_us, dev = (b + e_us) * 256 - bias_q8 away from the average.
+ * While LEARNING and usable with |e_us| <= clip_us: if n > 0, noise_us > 0 and
+ * |dev| > SS_SELFCAL_GATE_SIGMAS * noise_us * 256 it is an outlier, skipped unless it is the
+ * SS_SELFCAL_REACQUIRE-th in a row (then n restarts at 0 and it is taken); a taken one clears the
+ * outlier run, n = min(n + 1, window), bias_q8 += dev / n rounded half away from zero, clamped to
+ * +-MAX * 256; returns true. Otherwise nothing changes but the skipped count (while LEARNING) and
+ * the outlier run; returns false. */
 bool ss_selfcal_update(ss_selfcal_t *c, int32_t e_us, bool usable);
 
 /* The commands of TIMING_BIAS_COMMAND; none leaves UNAVAILABLE. */
 void ss_selfcal_learn(ss_selfcal_t *c);  /* LEARNING, from the current estimate */
 void ss_selfcal_freeze(ss_selfcal_t *c); /* FROZEN: applied, not updated */
-void ss_selfcal_reset(ss_selfcal_t *c);  /* the initial estimate, n = 0, LEARNING */
-/* The estimate becomes us (clamped), n = 0, FROZEN; when UNAVAILABLE it is still the correction
- * applied. */
+void ss_selfcal_reset(ss_selfcal_t *c);  /* the initial estimate and prior, n = 0, LEARNING */
+/* The estimate and the prior become us (clamped), n = 0, FROZEN; when UNAVAILABLE it is still the
+ * correction applied. */
 void ss_selfcal_set(ss_selfcal_t *c, int32_t us);
 
 /**

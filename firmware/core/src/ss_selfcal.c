@@ -1,5 +1,5 @@
-/* Timing-bias self-calibration: a running average of the bias network's innovations
- * (ss_selfcal.h). */
+/* Timing-bias self-calibration: a running average of the per-stride bias measurements, applied
+ * beyond its own uncertainty (ss_selfcal.h). */
 #include "ss_selfcal.h"
 
 #include <stddef.h>
@@ -55,6 +55,7 @@ void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_u
     memset(c, 0, sizeof *c);
     c->initial_q8 = clamp_bias_us(initial_us) * Q8_ONE;
     c->bias_q8 = c->initial_q8;
+    c->prior_q8 = c->initial_q8;
     const bool can_learn =
         model != NULL && model->selfcal_net != NULL && model->selfcal_window > 0u;
     if (!can_learn) {
@@ -68,9 +69,25 @@ void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_u
     c->state = frozen ? SS_SELFCAL_FROZEN : SS_SELFCAL_LEARNING;
 }
 
+int32_t ss_selfcal_applied_q8(const ss_selfcal_t *c)
+{
+    if (c->n == 0u) {
+        return c->prior_q8;
+    }
+    /* |d| <= 2 * MAX_BIAS_Q8 (about 1e7): d * d and var (noise^2 * 2^16 <= 7.1e13) fit in 64
+     * bits, and |var / d| < |d| keeps the result between prior and average */
+    const int64_t d = (int64_t)c->bias_q8 - c->prior_q8;
+    const int64_t noise = c->noise_us;
+    const int64_t var = noise * noise * 65536 / c->n;
+    if (d * d <= var) {
+        return c->prior_q8;
+    }
+    return (int32_t)(c->prior_q8 + d - var / d);
+}
+
 int32_t ss_selfcal_bias_us(const ss_selfcal_t *c)
 {
-    return (c->bias_q8 + Q8_ONE / 2) >> 8;
+    return (ss_selfcal_applied_q8(c) + Q8_ONE / 2) >> 8;
 }
 
 uint16_t ss_selfcal_std_us(const ss_selfcal_t *c)
@@ -111,8 +128,11 @@ bool ss_selfcal_update(ss_selfcal_t *c, int32_t e_us, bool usable)
         c->skipped++;
         return false;
     }
-    const int32_t gate = SS_SELFCAL_GATE_SIGMAS * c->noise_us; /* noise <= 32767: no overflow */
-    if (c->n > 0u && c->noise_us > 0 && (e_us > gate || e_us < -gate)) {
+    /* the stride's measurement b + e against the average; |b * 256 - bias_q8| <= |d| + 128 and
+     * |e| <= 32767 keep dev within 2e7, noise <= 32767 the gate within 3.4e7 */
+    const int32_t dev = (ss_selfcal_bias_us(c) + e_us) * Q8_ONE - c->bias_q8;
+    const int32_t gate = SS_SELFCAL_GATE_SIGMAS * c->noise_us * Q8_ONE;
+    if (c->n > 0u && c->noise_us > 0 && (dev > gate || dev < -gate)) {
         c->outliers++;
         if (c->outliers < SS_SELFCAL_REACQUIRE) {
             c->skipped++;
@@ -124,11 +144,10 @@ bool ss_selfcal_update(ss_selfcal_t *c, int32_t e_us, bool usable)
     if (c->n < c->window) {
         c->n++;
     }
-    /* e / n in 1/256 us, rounded half away from zero, so the Python reference can match it;
-     * |e| <= 32767 keeps it in 32 bits (one SDIV on the M4, no library division) */
+    /* dev / n in 1/256 us, rounded half away from zero, so the Python reference can match it
+     * (one SDIV on the M4) */
     const int32_t n = c->n;
-    const int32_t v = e_us * Q8_ONE;
-    const int32_t step = v >= 0 ? (v + n / 2) / n : -((-v + n / 2) / n);
+    const int32_t step = dev >= 0 ? (dev + n / 2) / n : -((-dev + n / 2) / n);
     c->bias_q8 = clamp_bias_q8(c->bias_q8 + step);
     c->updates++;
     return true;
@@ -151,6 +170,7 @@ void ss_selfcal_freeze(ss_selfcal_t *c)
 void ss_selfcal_reset(ss_selfcal_t *c)
 {
     c->bias_q8 = c->initial_q8;
+    c->prior_q8 = c->initial_q8;
     c->n = 0;
     c->outliers = 0;
     ss_selfcal_learn(c);
@@ -159,6 +179,7 @@ void ss_selfcal_reset(ss_selfcal_t *c)
 void ss_selfcal_set(ss_selfcal_t *c, int32_t us)
 {
     c->bias_q8 = clamp_bias_us(us) * Q8_ONE;
+    c->prior_q8 = c->bias_q8;
     c->n = 0;
     c->outliers = 0;
     ss_selfcal_freeze(c);
