@@ -49,7 +49,7 @@ static int64_t shadow_applied_q8(const shadow_t *s)
         return s->prior_q8;
     }
     const int64_t d = s->bias_q8 - s->prior_q8;
-    const int64_t var = s->noise * s->noise * 65536 / (int64_t)s->n;
+    const int64_t var = s->noise * s->noise / (int64_t)s->n * 65536;
     if (d * d <= var) {
         return s->prior_q8;
     }

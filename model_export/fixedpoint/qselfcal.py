@@ -73,9 +73,9 @@ class IntFilter:
         """ss_selfcal_applied_q8: the average shrunk towards the prior by noise^2 / n."""
         prior, n = self.prior_q8[runs], self.n[runs]
         d = self.bias_q8[runs] - prior
-        var = (self.noise_us**2 * 65536) // np.maximum(n, 1)
-        beyond = (n > 0) & (d * d > var)
-        mag = var // np.where(beyond, np.abs(d), 1)  # C division of var / d, towards zero
+        var = self.noise_us**2 // np.maximum(n, 1)  # us^2
+        beyond = (n > 0) & (d * d > var * 65536)
+        mag = (var * 65536) // np.where(beyond, np.abs(d), 1)  # floor, on |d|
         return np.where(beyond, prior + d - np.sign(d) * mag, prior)
 
     def bias_us(self, runs: np.ndarray) -> np.ndarray:

@@ -41,8 +41,10 @@ class BiasedRuns:
 
 
 def biased_runs(params: Any, family: str, n_runs: int, n_strides: int, seed: int,
-                ranges: dict[str, Any] | None = None) -> BiasedRuns:
-    """Long runs of one family, each measured through a switch with its own constant bias.
+                ranges: dict[str, Any] | None = None, edge_bias_max_s: float = EDGE_BIAS_MAX_S,
+                jitter_s: float = JITTER_S) -> BiasedRuns:
+    """Long runs of one family, each measured through a switch with its own constant bias (each
+    edge U(0, edge_bias_max_s)) and jitter_s of jitter per edge.
 
     A run is a runner's strides up to its first failure or apex outside the state range."""
     from slipsense.hil_sim.slip.rollout import rollout
@@ -62,9 +64,9 @@ def biased_runs(params: Any, family: str, n_runs: int, n_strides: int, seed: int
     ro = rollout(params, rng.uniform(x0, x1, n_runs), rng.uniform(y0, y1, n_runs), policy,
                  n_strides)
     t = Units(LEG_LENGTH_M).time_scale
-    b_td = rng.uniform(0, EDGE_BIAS_MAX_S, n_runs) / t
-    b_lo = -rng.uniform(0, EDGE_BIAS_MAX_S, n_runs) / t
-    q, sd = TIMER_S / t, JITTER_S / t
+    b_td = rng.uniform(0, edge_bias_max_s, n_runs) / t
+    b_lo = -rng.uniform(0, edge_bias_max_s, n_runs) / t
+    q, sd = TIMER_S / t, jitter_s / t
     t_td = np.floor((ro.t_td + b_td[:, None] + rng.normal(0, sd, ro.t_td.shape)) / q) * q
     t_lo = np.floor((ro.t_lo + b_lo[:, None] + rng.normal(0, sd, ro.t_lo.shape)) / q) * q
     good = ((np.asarray(ro.failure) == 0) & np.isfinite(ro.xdot) & np.isfinite(ro.y)
@@ -207,8 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m slipsense.model_export.report.selfcal",
         description="Self-calibration of the switch's timing bias on long held-out runs of each "
-        "controller family, each run with its own unknown constant bias (each edge 0 to 1 ms), "
-        "0.15 ms jitter and a 1 us timer (L = 1 m). Prints a markdown table.")
+        "controller family, each run with its own unknown constant bias (by default each edge "
+        "0 to 1 ms), 0.15 ms jitter and a 1 us timer (L = 1 m). Prints a markdown table.")
     p.add_argument("--model", default="default", help="model name or card (default default)")
     p.add_argument("--runs", type=int, default=200, help="runs per family (default 200)")
     p.add_argument("--strides", type=int, default=80, help="strides per run (default 80)")
@@ -218,14 +220,23 @@ def main(argv: list[str] | None = None) -> int:
                    help="comma-separated: float, reference, firmware (default float,reference)")
     p.add_argument("--families", default=",".join(FAMILIES),
                    help=f"comma-separated families (default {','.join(FAMILIES)})")
+    p.add_argument("--edge-bias-max-ms", type=float, default=EDGE_BIAS_MAX_S * 1e3,
+                   help="each edge's bias is uniform in 0 .. this, ms (default 1; 0: none)")
+    p.add_argument("--jitter-ms", type=float, default=JITTER_S * 1e3,
+                   help="jitter per edge, std in ms (default 0.15; 0 with --edge-bias-max-ms 0: "
+                        "an ideal switch)")
     args = p.parse_args(argv)
+    if args.edge_bias_max_ms < 0 or args.jitter_ms < 0:
+        p.error("--edge-bias-max-ms and --jitter-ms must be >= 0")
     model = load_model(args.model)
     params = _params(model)
     print("| family | backend | runs | scored strides | x' MAE | y MAE | bias MAE (ms) | "
           "x' / y MAE, no calibration | x' / y MAE, true bias removed | status != 0 |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for k, fam in enumerate(args.families.split(",")):
-        data = biased_runs(params, fam, args.runs, args.strides, HELD_OUT_SEED + k)
+        data = biased_runs(params, fam, args.runs, args.strides, HELD_OUT_SEED + k,
+                           edge_bias_max_s=args.edge_bias_max_ms * 1e-3,
+                           jitter_s=args.jitter_ms * 1e-3)
         for backend in args.backends.split(","):
             s = score(model, data, backend, args.settle)
             if not s["rows"]:

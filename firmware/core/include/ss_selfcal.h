@@ -57,10 +57,10 @@ typedef struct {
  * clamped into ss_model_check's ranges). */
 void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_us, bool frozen);
 
-/* The correction applied, in 1/256 us: d = bias_q8 - prior_q8 and var = noise_us^2 * 65536 / n
- * (integer division; the squared BiasStd in 1/65536 us^2). prior_q8 when n is 0 or d * d <= var,
- * else prior_q8 + d - var / d (C division, towards zero): a learned deviation from the
- * configured bias is applied only beyond its own uncertainty. */
+/* The correction applied, in 1/256 us: d = bias_q8 - prior_q8 and var = noise_us^2 / n (integer
+ * division; the squared BiasStd in us^2). prior_q8 when n is 0 or d * d <= var * 65536, else
+ * prior_q8 + d - sign(d) * floor(var * 65536 / |d|): a learned deviation from the configured
+ * bias is applied only beyond its own uncertainty. */
 int32_t ss_selfcal_applied_q8(const ss_selfcal_t *c);
 
 /* The correction applied in whole microseconds: (ss_selfcal_applied_q8 + 128) >> 8, round half

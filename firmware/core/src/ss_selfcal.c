@@ -69,20 +69,36 @@ void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_u
     c->state = frozen ? SS_SELFCAL_FROZEN : SS_SELFCAL_LEARNING;
 }
 
+/* floor(var * 65536 / mag) for mag > 0 by long division in base 256, in 32 bits: mag <= 2^24
+ * keeps every remainder * 256 below 2^32 (no 64-bit division, no library call on the M4). */
+static uint32_t div_q16(uint32_t var, uint32_t mag)
+{
+    uint32_t q = var / mag;
+    uint32_t r = var % mag;
+    for (unsigned k = 0; k < 2u; k++) {
+        r *= 256u;
+        q = q * 256u + r / mag;
+        r %= mag;
+    }
+    return q;
+}
+
 int32_t ss_selfcal_applied_q8(const ss_selfcal_t *c)
 {
     if (c->n == 0u) {
         return c->prior_q8;
     }
-    /* |d| <= 2 * MAX_BIAS_Q8 (about 1e7): d * d and var (noise^2 * 2^16 <= 7.1e13) fit in 64
-     * bits, and |var / d| < |d| keeps the result between prior and average */
-    const int64_t d = (int64_t)c->bias_q8 - c->prior_q8;
-    const int64_t noise = c->noise_us;
-    const int64_t var = noise * noise * 65536 / c->n;
-    if (d * d <= var) {
+    /* both within +-MAX_BIAS_Q8: |d| <= 2^24 */
+    const int32_t d = c->bias_q8 - c->prior_q8;
+    const uint32_t mag = d < 0 ? (uint32_t)-d : (uint32_t)d;
+    const uint32_t var = (uint32_t)(c->noise_us * c->noise_us) / c->n; /* us^2, <= 2^30 */
+    if ((uint64_t)mag * mag <= (uint64_t)var << 16) {
         return c->prior_q8;
     }
-    return (int32_t)(c->prior_q8 + d - var / d);
+    /* here var * 65536 < mag^2, so the quotient is below mag and the result lies between the
+     * prior and the average */
+    const int32_t shrink = (int32_t)div_q16(var, mag);
+    return c->prior_q8 + d - (d < 0 ? -shrink : shrink);
 }
 
 int32_t ss_selfcal_bias_us(const ss_selfcal_t *c)
