@@ -89,6 +89,54 @@ def read_columns(path: Path, columns: Sequence[str],
     return np.array(out, dtype=np.float64)
 
 
+# What a switch and a controller can produce: a phase lasts some time, a leg touches down at an
+# angle in (0, pi) (all LEG_COMMAND carries) and at a positive length.
+_DURATIONS = ("t_flight", "t_stance", "t_stance_prev")
+_ANGLES = ("phi_td", "phi_td_prev")
+_LENGTHS = ("zeta_td", "zeta_td_prev")
+
+
+def check_measurements(X: np.ndarray, inputs: Sequence[str]) -> tuple[int, str] | None:
+    """The first (row, what is wrong) among values no stride can have: a duration <= 0, a
+    touchdown angle outside (0, pi) or a leg length <= 0; None when every row could be real."""
+    rules = [(_DURATIONS, lambda v: v > 0, "a duration must be > 0"),
+             (_ANGLES, lambda v: (v > 0) & (v < math.pi), "a touchdown angle lies in (0, pi) rad"),
+             (_LENGTHS, lambda v: v > 0, "a leg length must be > 0")]
+    first: tuple[int, str] | None = None
+    for names, ok, why in rules:
+        for name in names:
+            if name not in inputs:
+                continue
+            k = list(inputs).index(name)
+            bad = np.flatnonzero(~ok(X[:, k]))
+            if bad.size and (first is None or bad[0] < first[0]):
+                first = (int(bad[0]), f"column {name!r}: {X[bad[0], k]:g} is no measurement "
+                                      f"({why})")
+    return first
+
+
+def read_measurements(path: Path, inputs: Sequence[str], robot, si: SiColumns | None = None,
+                      extra: Sequence[str] = ()) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """The model's inputs from a CSV (non-dimensional; from SI with `si`), its `extra` columns
+    as read, and each row's line; CsvError naming the line for a value no stride can have or
+    one the bus cannot carry (an int32 raw value): one rule for every backend."""
+    from slipsense.model_export.fixedpoint.quantize import RawRangeError, features_to_raw
+
+    lines: list[int] = []
+    table = read_columns(path, [*inputs, *extra], lines)
+    X, more = table[:, :len(inputs)], table[:, len(inputs):]
+    wrong = check_measurements(X, inputs)
+    if wrong is not None:
+        raise CsvError(f"{path}: line {lines[wrong[0]]}: {wrong[1]}")
+    if si is not None:
+        X = si.to_model(X, inputs)
+    try:
+        features_to_raw(X, inputs, robot)
+    except RawRangeError as exc:
+        raise CsvError(f"{path}: line {lines[exc.row]}: {exc.what}") from None
+    return X, more, lines
+
+
 def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
                     inputs: tuple[Path, ...] = (),
                     extra: dict[str, np.ndarray] | None = None) -> None:
@@ -112,21 +160,13 @@ def estimate_csv(model: str | Path, in_path: Path, out_path: Path,
     """Estimate every row of in_path with a model; returns (rows, rows with nonzero status).
     `si`: the file is in SI units (estimator.si_units), and so are the estimates."""
     from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.fixedpoint.quantize import Robot
     from slipsense.outputs import check_output
 
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     check_output(out_path, [in_path])
-    from slipsense.model_export.fixedpoint.quantize import RawRangeError, Robot, features_to_raw
-
     m = load_model(model)
-    lines: list[int] = []
-    X = read_columns(in_path, m.inputs, lines)
-    if si is not None:
-        X = si.to_model(X, m.inputs)
-    try:  # the same rule as the integer backends: a value the bus can carry (an int32 raw value)
-        features_to_raw(X, m.inputs, Robot())
-    except RawRangeError as exc:
-        raise CsvError(f"{in_path}: line {lines[exc.row]}: {exc.what}") from None
+    X, _, _ = read_measurements(in_path, m.inputs, Robot(), si)
     est, status = m.predict(X), m.status(X)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
                     (Path(in_path),))

@@ -207,22 +207,14 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
     """`slipsense estimate --backend KIND`: rows and rows with a nonzero status (`si`: the file
     and the estimates in SI units, estimator.si_units)."""
     from slipsense.model_export.estimator.card import load_model
-    from slipsense.model_export.estimator.estimate import CsvError, read_columns, write_estimates
-    from slipsense.model_export.fixedpoint.quantize import RawRangeError
+    from slipsense.model_export.estimator.estimate import read_measurements, write_estimates
     from slipsense.outputs import check_output
 
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     check_output(out_path, [in_path])
     model = load_model(model_arg)
     backend = make_backend(kind, model, robot, binary)
-    lines: list[int] = []
-    X = read_columns(in_path, model.inputs, lines)
-    if si is not None:
-        X = si.to_model(X, model.inputs)
-    try:
-        features_to_raw(X, model.inputs, robot or Robot())
-    except RawRangeError as exc:  # the file's own line, as the float backend names it
-        raise CsvError(f"{in_path}: line {lines[exc.row]}: {exc.what}") from None
+    X, _, _ = read_measurements(in_path, model.inputs, robot or Robot(), si)
     est, status = backend.estimate(X)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
                     (Path(in_path),))
@@ -236,9 +228,12 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     column, with the timing-bias estimate in an extra column. Returns (rows, rows with a nonzero
     status, runs)."""
     from slipsense.model_export.estimator.card import load_model
-    from slipsense.model_export.estimator.estimate import CsvError, read_columns, write_estimates
+    from slipsense.model_export.estimator.estimate import (
+        CsvError,
+        read_measurements,
+        write_estimates,
+    )
     from slipsense.model_export.estimator.selfcal import SelfCalibration, selfcal_predict
-    from slipsense.model_export.fixedpoint.quantize import RawRangeError
     from slipsense.outputs import check_output
 
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
@@ -249,20 +244,14 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     except ValueError as exc:
         raise BackendError(str(exc)) from None
     robot = robot or Robot()
-    lines: list[int] = []
-    table = read_columns(in_path, [*model.inputs, "run"], lines)
-    X, run = table[:, :-1], table[:, -1]
-    if si is not None:
-        X = si.to_model(X, model.inputs)
+    X, more, lines = read_measurements(in_path, model.inputs, robot, si, ["run"])
+    run = more[:, 0]
     bad = np.flatnonzero((run != np.round(run)) | (np.abs(run) > 2**53))
     if bad.size:
         raise CsvError(f"{in_path}: line {lines[bad[0]]}: column 'run': "
                        f"{float(run[bad[0]]):g} is not an integer run number")
     try:
         runs = Runs.from_ids(run.astype(np.int64), lambda r: f"{in_path}: line {lines[r]}")
-        features_to_raw(X, model.inputs, robot)
-    except RawRangeError as exc:
-        raise CsvError(f"{in_path}: line {lines[exc.row]}: {exc.what}") from None
     except ValueError as exc:
         raise CsvError(str(exc)) from None
     if kind == "float":

@@ -98,6 +98,17 @@ def test_estimate_matches_known_map_and_flags_out_of_region(model_card, tmp_path
         # a value no bus can carry is refused as the integer backends refuse it, not a NaN
         ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n1e38,0.3,2.0,0.9\n",
          "line 3: t_flight = 1e+38 has no int32 raw value"),
+        # values no switch or controller produces: a mix-up of columns or units, refused
+        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,-0.3,2.0,0.9\n",
+         "line 3: column 't_stance': -0.3 is no measurement (a duration must be > 0)"),
+        ("t_flight,t_stance,phi_td,zeta_td\n0,0.3,2.0,0.9\n",
+         "line 2: column 't_flight': 0 is no measurement"),
+        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,3.2,0.9\n",
+         "line 2: column 'phi_td': 3.2 is no measurement (a touchdown angle lies in (0, pi) rad)"),
+        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,0.3,-2.0,0.9\n0.9,0.3,2.0,0\n",
+         "line 3: column 'phi_td': -2 is no measurement"),
+        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,0.3,2.0,0\n",
+         "line 3: column 'zeta_td': 0 is no measurement (a leg length must be > 0)"),
     ],
 )
 def test_bad_csv_is_a_one_line_error_with_line_number(model_card, tmp_path, capsys, text, needle):

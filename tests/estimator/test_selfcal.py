@@ -145,18 +145,26 @@ def test_estimate_self_calibrate_writes_the_bias_column(default_model, biased, t
     assert np.allclose(table[:, :4], est, atol=1e-6)
 
 
+def _negative_first_duration(text: str) -> str:
+    head, first, *rest = text.splitlines()
+    return "\n".join([head, "-" + first, *rest]) + "\n"
+
+
+@pytest.mark.parametrize("backend", ["float", "reference"])
 @pytest.mark.parametrize("edit, needle", [
     (lambda t: t.replace(",0\n", ",0.5\n", 1), "is not an integer run number"),
     (lambda t: t + t.splitlines()[1] + "\n", "continues here after other runs"),
+    (_negative_first_duration, "line 2: column 't_flight'"),
 ])
 def test_bad_run_column_is_a_one_line_error(default_model, biased, tmp_path, capsys, edit,
-                                            needle) -> None:
+                                            needle, backend) -> None:
     from slipsense.host.cli import main as slipsense
 
     src, out = tmp_path / "runs.csv", tmp_path / "out.csv"
     _runs_csv(src, default_model, biased, slice(0, 120))
     src.write_text(edit(src.read_text()))
-    assert slipsense(["estimate", "--self-calibrate", "--in", str(src), "--out", str(out)]) == 2
+    assert slipsense(["estimate", "--self-calibrate", "--in", str(src), "--out", str(out),
+                      "--backend", backend]) == 2
     err = capsys.readouterr().err
     assert needle in err and "line" in err
     assert not out.exists()
