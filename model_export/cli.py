@@ -7,8 +7,12 @@ import re
 import shlex
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from slipsense.host.cli import CliError
+
+if TYPE_CHECKING:  # numpy is imported where a command needs it: --help stays quick
+    import numpy as np
 
 DEFAULT_DATASET = Path("build/dataset/dataset.npz")
 
@@ -271,24 +275,38 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     args.si = _si_columns(args.scales) if args.units == "si" else None
     try:
         if args.self_calibrate:
-            n, flagged, runs = _estimate_runs(args)
+            status, runs = _estimate_runs(args)
         elif args.backend == "float":
-            n, flagged = estimate_csv(args.model, args.in_path, args.out_path, args.si)
+            status = estimate_csv(args.model, args.in_path, args.out_path, args.si)
         else:
-            n, flagged = _estimate_integer(args)
+            status = _estimate_integer(args)
     except (ModelError, CsvError) as exc:
         raise CliError(str(exc)) from None
-    bits = "1 out of region, 128 inconsistent" + (", 32 saturated" if args.backend != "float"
-                                                  else "")
     label = "estimate" if args.backend == "float" else f"estimate ({args.backend})"
     along = f" along {runs} run(s), self-calibrated" if runs is not None else ""
-    print(f"{label}: {n} rows{along} -> {args.out_path}"
-          + (f" ({flagged} with a nonzero status: bit {bits})" if flagged else ""),
+    print(f"{label}: {len(status)} rows{along} -> {args.out_path}{_status_counts(status)}",
           file=sys.stderr)
     return 0
 
 
-def _estimate_runs(args: argparse.Namespace) -> tuple[int, int, int]:
+def _status_counts(status: np.ndarray) -> str:
+    """' (N with a nonzero status: k out_of_region (bit 1), ...)', by the DBC's bit names."""
+    import numpy as np
+
+    from slipsense.host import protocol
+
+    status = np.asarray(status, dtype=np.int64)
+    flagged = int(np.count_nonzero(status))
+    if not flagged:
+        return ""
+    bits = [f"{int(np.count_nonzero(status & bit))} {name} (bit {bit})"
+            for name, bit in sorted(protocol.choices("APEX_ESTIMATE", "Status").items(),
+                                    key=lambda item: item[1])
+            if np.any(status & bit)]
+    return f" ({flagged} with a nonzero status: {', '.join(bits)})"
+
+
+def _estimate_runs(args: argparse.Namespace) -> tuple[np.ndarray, int]:
     from slipsense.model_export.fixedpoint.backends import BackendError, estimate_runs_csv
 
     try:
@@ -341,7 +359,7 @@ def _si_columns(scales):
     return SiColumns(Units(scales.leg_length, scales.gravity))
 
 
-def _estimate_integer(args: argparse.Namespace) -> tuple[int, int]:
+def _estimate_integer(args: argparse.Namespace) -> np.ndarray:
     from slipsense.model_export.fixedpoint.backends import BackendError, estimate_csv
 
     try:

@@ -156,8 +156,8 @@ def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
 
 
 def estimate_csv(model: str | Path, in_path: Path, out_path: Path,
-                 si: SiColumns | None = None) -> tuple[int, int]:
-    """Estimate every row of in_path with a model; returns (rows, rows with nonzero status).
+                 si: SiColumns | None = None) -> np.ndarray:
+    """Estimate every row of in_path with a model; returns each row's status.
     `si`: the file is in SI units (estimator.si_units), and so are the estimates."""
     from slipsense.model_export.estimator.card import load_model
     from slipsense.model_export.fixedpoint.quantize import Robot
@@ -170,4 +170,4 @@ def estimate_csv(model: str | Path, in_path: Path, out_path: Path,
     est, status = m.predict(X), m.status(X)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
                     (Path(in_path),))
-    return len(X), int(np.count_nonzero(status))
+    return status

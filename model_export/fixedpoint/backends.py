@@ -203,7 +203,7 @@ def make_backend(kind: str, model: Any, robot: Robot | None = None,
 
 def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
                  robot: Robot | None = None, binary: Path | None = None,
-                 si: SiColumns | None = None) -> tuple[int, int]:
+                 si: SiColumns | None = None) -> np.ndarray:
     """`slipsense estimate --backend KIND`: rows and rows with a nonzero status (`si`: the file
     and the estimates in SI units, estimator.si_units)."""
     from slipsense.model_export.estimator.card import load_model
@@ -218,12 +218,12 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
     est, status = backend.estimate(X)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
                     (Path(in_path),))
-    return len(X), int(np.count_nonzero(status))
+    return status
 
 
 def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
                       robot: Robot | None = None, binary: Path | None = None,
-                      si: SiColumns | None = None) -> tuple[int, int, int]:
+                      si: SiColumns | None = None) -> tuple[np.ndarray, int]:
     """`slipsense estimate --self-calibrate`: the estimate along each run of the file's `run`
     column, with the timing-bias estimate in an extra column. Returns (rows, rows with a nonzero
     status, runs)."""
@@ -262,7 +262,7 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     if si is not None:
         est, bias = si.estimates_to_si(est), si.time_to_si(bias)
     write_estimates(out_path, est, status, (Path(in_path),), {"timing_bias": bias})
-    return len(X), int(np.count_nonzero(status)), runs.n_runs
+    return status, runs.n_runs
 
 
 def accuracy_allowance(float_mae: np.ndarray) -> np.ndarray:

@@ -72,6 +72,8 @@ def test_estimate_matches_known_map_and_flags_out_of_region(model_card, tmp_path
     np.testing.assert_allclose(got[:2, :4], truth(rows[:2]), atol=0.03)
     # Status: 0 inside the trained region, bit 1 (OUT_OF_REGION, as in the DBC) for t_flight = 2.
     assert got[:, 4].tolist() == [0, 0, 1]
+    # the summary counts the rows by the DBC's bit names
+    assert "3 rows" in err and "(1 with a nonzero status: 1 out_of_region (bit 1))" in err
 
 
 @pytest.mark.parametrize(
