@@ -382,6 +382,50 @@ def train_check(
     return path
 
 
+def _selfcal_constants(resid: Callable[[np.ndarray], np.ndarray], ds: Dataset, X: np.ndarray,
+                       parts: tuple[np.ndarray, np.ndarray], check: CheckConfig, seed: int,
+                       typical: SensorSpec, metrics: dict[str, Any],
+                       entry: dict[str, Any]) -> str:
+    """The self-calibration filter's constants into entry, its metrics; the summary line."""
+    from slipsense.model_export.estimator.dataset import SensorSpec
+    from slipsense.model_export.estimator.features import HISTORY_INPUTS
+
+    va, te = parts
+    # the innovation's spread once the bias is removed: the typical switch's jitter alone
+    jitter = SensorSpec(noise_std=typical.noise_std, quantum=typical.quantum)
+    jit = feature_matrix(ds.features(jitter, seed=seed + 14), HISTORY_INPUTS)
+    noise = float(np.std(resid(jit[va])))
+    metrics["noise_free_test_mean_abs"] = float(np.mean(np.abs(resid(X[te]))))
+    metrics["jitter_test_std"] = float(np.std(resid(jit[te])))
+    entry.update(window=check.selfcal_window, clip=check.perturbation, noise=noise)
+    return (f"noise-free |error| mean {metrics['noise_free_test_mean_abs']:.6f}, jitter "
+            f"std {noise:.6f} (non-dimensional time)")
+
+
+def _check_limit(resid: Callable[[np.ndarray], np.ndarray], ds: Dataset, X: np.ndarray,
+                 parts: tuple[np.ndarray, np.ndarray], check: CheckConfig, seed: int,
+                 typical: SensorSpec, metrics: dict[str, Any], entry: dict[str, Any]) -> str:
+    """The consistency check's limit into entry, its metrics; the summary line."""
+    from slipsense.model_export.estimator.features import HISTORY_INPUTS
+
+    va, te = parts
+    typ = feature_matrix(ds.features(typical, seed=seed + 13), HISTORY_INPUTS)
+    limit = check.limit
+    if limit is None:
+        limit = float(np.quantile(np.abs(resid(typ[va])), check.limit_quantile))
+    metrics.update({
+        "limit_rule": "given" if check.limit is not None
+        else f"quantile {check.limit_quantile} of |residual|, typical sensor, validation "
+        "strides",
+        "flagged_noise_free_test": float(np.mean(np.abs(resid(X[te])) > limit)),
+        "flagged_typical_test": float(np.mean(np.abs(resid(typ[te])) > limit)),
+    })
+    entry["limit"] = limit
+    return (f"limit {limit:.5f}, fit error p99 {metrics['fit_error_p99']:.5f}; flagged on "
+            f"test strides: {100 * metrics['flagged_noise_free_test']:.2f}% noise-free, "
+            f"{100 * metrics['flagged_typical_test']:.2f}% typical sensor")
+
+
 def fit_check(
     ds: Dataset,
     check: CheckConfig,
@@ -398,7 +442,6 @@ def fit_check(
     with its limit). role "self_calibration": the bias network of the self-calibration
     (NAME_selfcal.npz, the "self_calibration" entry, with the filter's window, clip and noise);
     its target must be timing_bias."""
-    from slipsense.model_export.estimator.dataset import SensorSpec
     from slipsense.model_export.estimator.features import (
         HISTORY_INPUTS,
         check_direction,
@@ -429,32 +472,8 @@ def fit_check(
     fit_err = np.abs(resid(Xva) - Yva[:, 0])
     metrics: dict[str, Any] = {"fit_error_p99": float(np.quantile(fit_err, 0.99))}
     entry: dict[str, Any] = {"target": check.target}
-    if selfcal:
-        # the innovation's spread once the bias is removed: the typical switch's jitter alone
-        jitter = SensorSpec(noise_std=typical.noise_std, quantum=typical.quantum)
-        jit = feature_matrix(ds.features(jitter, seed=config.seed + 14), HISTORY_INPUTS)
-        noise = float(np.std(resid(jit[va])))
-        metrics["noise_free_test_mean_abs"] = float(np.mean(np.abs(resid(X[te]))))
-        metrics["jitter_test_std"] = float(np.std(resid(jit[te])))
-        entry.update(window=check.selfcal_window, clip=check.perturbation, noise=noise)
-        summary = (f"noise-free |error| mean {metrics['noise_free_test_mean_abs']:.6f}, jitter "
-                   f"std {noise:.6f} (non-dimensional time)")
-    else:
-        typ = feature_matrix(ds.features(typical, seed=config.seed + 13), HISTORY_INPUTS)
-        limit = check.limit
-        if limit is None:
-            limit = float(np.quantile(np.abs(resid(typ[va])), check.limit_quantile))
-        metrics.update({
-            "limit_rule": "given" if check.limit is not None
-            else f"quantile {check.limit_quantile} of |residual|, typical sensor, validation "
-            "strides",
-            "flagged_noise_free_test": float(np.mean(np.abs(resid(X[te])) > limit)),
-            "flagged_typical_test": float(np.mean(np.abs(resid(typ[te])) > limit)),
-        })
-        entry["limit"] = limit
-        summary = (f"limit {limit:.5f}, fit error p99 {metrics['fit_error_p99']:.5f}; flagged on "
-                   f"test strides: {100 * metrics['flagged_noise_free_test']:.2f}% noise-free, "
-                   f"{100 * metrics['flagged_typical_test']:.2f}% typical sensor")
+    judge = _selfcal_constants if selfcal else _check_limit
+    summary = judge(resid, ds, X, (va, te), check, config.seed, typical, metrics, entry)
     region = np.concatenate([Xtr, X[tr]])
     entry.update({
         "inputs": list(HISTORY_INPUTS),
