@@ -92,6 +92,17 @@ def _std(a: np.ndarray) -> np.ndarray:
     return np.where(s > 1e-12, s, 1.0)  # a constant column would divide by zero
 
 
+def cosine_rate(config: TrainConfig, step_fraction: float, seconds: float) -> float:
+    """The learning rate along the half cosine from config.lr to config.min_lr. Under a
+    wall-clock cap (config.max_seconds) the rate follows the clock when that is further along,
+    so a capped run still ends at min_lr (a cut-off cosine would stop at a high rate)."""
+    frac = step_fraction
+    if config.max_seconds is not None:
+        frac = max(frac, seconds / config.max_seconds)
+    c = 0.5 * (1.0 + math.cos(math.pi * min(frac, 1.0)))
+    return config.min_lr + (config.lr - config.min_lr) * c
+
+
 def fit(
     X_train: np.ndarray,
     Y_train: np.ndarray,
@@ -134,14 +145,9 @@ def fit(
         perm = torch.randperm(len(xt), generator=gen)
         for i in range(0, len(xt), config.batch_size):
             if config.schedule == "cosine":
-                # under a wall-clock cap the rate reaches min_lr by the cap, not only by the
-                # last epoch (a cut-off cosine would stop at a high rate)
-                frac = step / total_steps
-                if config.max_seconds is not None:
-                    frac = max(frac, (time.perf_counter() - start) / config.max_seconds)
-                c = 0.5 * (1.0 + math.cos(math.pi * min(frac, 1.0)))
                 for group in opt.param_groups:
-                    group["lr"] = config.min_lr + (config.lr - config.min_lr) * c
+                    group["lr"] = cosine_rate(config, step / total_steps,
+                                              time.perf_counter() - start)
             step += 1
             idx = perm[i : i + config.batch_size]
             opt.zero_grad()
