@@ -277,7 +277,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         if args.self_calibrate:
             status, runs = _estimate_runs(args)
         elif args.backend == "float":
-            status = estimate_csv(args.model, args.in_path, args.out_path, args.si)
+            status = estimate_csv(args.model, args.in_path, args.out_path, args.si, _warn)
         else:
             status = _estimate_integer(args)
     except (ModelError, CsvError) as exc:
@@ -287,6 +287,10 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     print(f"{label}: {len(status)} rows{along} -> {args.out_path}{_status_counts(status)}",
           file=sys.stderr)
     return 0
+
+
+def _warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr)
 
 
 def _status_counts(status: np.ndarray) -> str:
@@ -311,7 +315,7 @@ def _estimate_runs(args: argparse.Namespace) -> tuple[np.ndarray, int]:
 
     try:
         return estimate_runs_csv(args.model, args.in_path, args.out_path, args.backend,
-                                 args.scales, args.ss_infer, args.si)
+                                 args.scales, args.ss_infer, args.si, _warn)
     except (BackendError, ValueError) as exc:
         raise CliError(str(exc)) from None
 
@@ -365,7 +369,7 @@ def _estimate_integer(args: argparse.Namespace) -> np.ndarray:
     try:
         return estimate_csv(
             args.model, args.in_path, args.out_path, args.backend, args.scales, args.ss_infer,
-            args.si)
+            args.si, _warn)
     except (BackendError, ValueError) as exc:  # ModelError/CsvError are ValueErrors too
         raise CliError(str(exc)) from None
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -96,45 +96,59 @@ _ANGLES = ("phi_td", "phi_td_prev")
 _LENGTHS = ("zeta_td", "zeta_td_prev")
 
 
-def check_measurements(X: np.ndarray, inputs: Sequence[str]) -> tuple[int, str] | None:
-    """The first (row, what is wrong) among values no stride can have: a duration <= 0, a
-    touchdown angle outside (0, pi) or a leg length <= 0; None when every row could be real."""
+def impossible_rows(X: np.ndarray, inputs: Sequence[str]) -> tuple[np.ndarray, int, str]:
+    """Rows holding a value no stride can have (a duration <= 0, a touchdown angle outside
+    (0, pi), a leg length <= 0), the first of them and what is wrong there (-1, '' if none)."""
     rules = [(_DURATIONS, lambda v: v > 0, "a duration must be > 0"),
              (_ANGLES, lambda v: (v > 0) & (v < math.pi), "a touchdown angle lies in (0, pi) rad"),
              (_LENGTHS, lambda v: v > 0, "a leg length must be > 0")]
+    mask = np.zeros(len(X), dtype=bool)
     first: tuple[int, str] | None = None
     for names, ok, why in rules:
         for name in names:
             if name not in inputs:
                 continue
             k = list(inputs).index(name)
-            bad = np.flatnonzero(~ok(X[:, k]))
-            if bad.size and (first is None or bad[0] < first[0]):
-                first = (int(bad[0]), f"column {name!r}: {X[bad[0], k]:g} is no measurement "
-                                      f"({why})")
-    return first
+            bad = ~ok(X[:, k])
+            mask |= bad
+            rows = np.flatnonzero(bad)
+            if rows.size and (first is None or rows[0] < first[0]):
+                first = (int(rows[0]), f"column {name!r}: {X[rows[0], k]:g} ({why})")
+    return (mask, -1, "") if first is None else (mask, *first)
 
 
 def read_measurements(path: Path, inputs: Sequence[str], robot, si: SiColumns | None = None,
-                      extra: Sequence[str] = ()) -> tuple[np.ndarray, np.ndarray, list[int]]:
+                      extra: Sequence[str] = (), warn: Callable[[str], None] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, list[int], np.ndarray]:
     """The model's inputs from a CSV (non-dimensional; from SI with `si`), its `extra` columns
-    as read, and each row's line; CsvError naming the line for a value no stride can have or
-    one the bus cannot carry (an int32 raw value): one rule for every backend."""
+    as read, each row's line, and the rows holding a value no stride can have: those are still
+    estimated (and must be flagged, `flag_impossible`) but `warn` gets one line naming the first,
+    since they mean a mix-up of columns or units. A value the bus cannot carry (no int32 raw
+    value) is a CsvError naming the line: one rule for every backend."""
     from slipsense.model_export.fixedpoint.quantize import RawRangeError, features_to_raw
 
     lines: list[int] = []
     table = read_columns(path, [*inputs, *extra], lines)
     X, more = table[:, :len(inputs)], table[:, len(inputs):]
-    wrong = check_measurements(X, inputs)
-    if wrong is not None:
-        raise CsvError(f"{path}: line {lines[wrong[0]]}: {wrong[1]}")
+    impossible, row, what = impossible_rows(X, inputs)
+    if impossible.any() and warn is not None:
+        warn(f"{path}: {int(impossible.sum())} row(s) hold values no stride can have (first: "
+             f"line {lines[row]}, {what}): estimated and flagged out of region; check the "
+             "columns and their units")
     if si is not None:
         X = si.to_model(X, inputs)
     try:
         features_to_raw(X, inputs, robot)
     except RawRangeError as exc:
         raise CsvError(f"{path}: line {lines[exc.row]}: {exc.what}") from None
-    return X, more, lines
+    return X, more, lines, impossible
+
+
+def flag_impossible(status: np.ndarray, impossible: np.ndarray) -> np.ndarray:
+    """Status with OUT_OF_REGION set on the impossible rows (whatever the model's region)."""
+    from slipsense.model_export.estimator.card import STATUS_OUT_OF_REGION
+
+    return np.where(impossible, status | STATUS_OUT_OF_REGION, status).astype(np.uint8)
 
 
 def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
@@ -156,7 +170,8 @@ def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
 
 
 def estimate_csv(model: str | Path, in_path: Path, out_path: Path,
-                 si: SiColumns | None = None) -> np.ndarray:
+                 si: SiColumns | None = None,
+                 warn: Callable[[str], None] | None = None) -> np.ndarray:
     """Estimate every row of in_path with a model; returns each row's status.
     `si`: the file is in SI units (estimator.si_units), and so are the estimates."""
     from slipsense.model_export.estimator.card import load_model
@@ -166,8 +181,8 @@ def estimate_csv(model: str | Path, in_path: Path, out_path: Path,
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     check_output(out_path, [in_path])
     m = load_model(model)
-    X, _, _ = read_measurements(in_path, m.inputs, Robot(), si)
-    est, status = m.predict(X), m.status(X)
+    X, _, _, impossible = read_measurements(in_path, m.inputs, Robot(), si, warn=warn)
+    est, status = m.predict(X), flag_impossible(m.status(X), impossible)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
                     (Path(in_path),))
     return status

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -203,19 +204,26 @@ def make_backend(kind: str, model: Any, robot: Robot | None = None,
 
 def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
                  robot: Robot | None = None, binary: Path | None = None,
-                 si: SiColumns | None = None) -> np.ndarray:
-    """`slipsense estimate --backend KIND`: rows and rows with a nonzero status (`si`: the file
-    and the estimates in SI units, estimator.si_units)."""
+                 si: SiColumns | None = None,
+                 warn: Callable[[str], None] | None = None) -> np.ndarray:
+    """`slipsense estimate --backend KIND`: each row's status (`si`: the file and the estimates
+    in SI units, estimator.si_units; `warn`: gets a line about rows no stride can have)."""
     from slipsense.model_export.estimator.card import load_model
-    from slipsense.model_export.estimator.estimate import read_measurements, write_estimates
+    from slipsense.model_export.estimator.estimate import (
+        flag_impossible,
+        read_measurements,
+        write_estimates,
+    )
     from slipsense.outputs import check_output
 
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     check_output(out_path, [in_path])
     model = load_model(model_arg)
     backend = make_backend(kind, model, robot, binary)
-    X, _, _ = read_measurements(in_path, model.inputs, robot or Robot(), si)
+    X, _, _, impossible = read_measurements(in_path, model.inputs, robot or Robot(), si,
+                                            warn=warn)
     est, status = backend.estimate(X)
+    status = flag_impossible(status, impossible)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
                     (Path(in_path),))
     return status
@@ -223,13 +231,15 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
 
 def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
                       robot: Robot | None = None, binary: Path | None = None,
-                      si: SiColumns | None = None) -> tuple[np.ndarray, int]:
+                      si: SiColumns | None = None,
+                      warn: Callable[[str], None] | None = None) -> tuple[np.ndarray, int]:
     """`slipsense estimate --self-calibrate`: the estimate along each run of the file's `run`
-    column, with the timing-bias estimate in an extra column. Returns (rows, rows with a nonzero
-    status, runs)."""
+    column, with the timing-bias estimate in an extra column. Returns (each row's status, the
+    number of runs)."""
     from slipsense.model_export.estimator.card import load_model
     from slipsense.model_export.estimator.estimate import (
         CsvError,
+        flag_impossible,
         read_measurements,
         write_estimates,
     )
@@ -244,7 +254,8 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     except ValueError as exc:
         raise BackendError(str(exc)) from None
     robot = robot or Robot()
-    X, more, lines = read_measurements(in_path, model.inputs, robot, si, ["run"])
+    X, more, lines, impossible = read_measurements(in_path, model.inputs, robot, si, ["run"],
+                                                   warn)
     run = more[:, 0]
     bad = np.flatnonzero((run != np.round(run)) | (np.abs(run) > 2**53))
     if bad.size:
@@ -261,6 +272,7 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
     if si is not None:
         est, bias = si.estimates_to_si(est), si.time_to_si(bias)
+    status = flag_impossible(status, impossible)
     write_estimates(out_path, est, status, (Path(in_path),), {"timing_bias": bias})
     return status, runs.n_runs
 

@@ -100,17 +100,6 @@ def test_estimate_matches_known_map_and_flags_out_of_region(model_card, tmp_path
         # a value no bus can carry is refused as the integer backends refuse it, not a NaN
         ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n1e38,0.3,2.0,0.9\n",
          "line 3: t_flight = 1e+38 has no int32 raw value"),
-        # values no switch or controller produces: a mix-up of columns or units, refused
-        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,-0.3,2.0,0.9\n",
-         "line 3: column 't_stance': -0.3 is no measurement (a duration must be > 0)"),
-        ("t_flight,t_stance,phi_td,zeta_td\n0,0.3,2.0,0.9\n",
-         "line 2: column 't_flight': 0 is no measurement"),
-        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,3.2,0.9\n",
-         "line 2: column 'phi_td': 3.2 is no measurement (a touchdown angle lies in (0, pi) rad)"),
-        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,0.3,-2.0,0.9\n0.9,0.3,2.0,0\n",
-         "line 3: column 'phi_td': -2 is no measurement"),
-        ("t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n0.9,0.3,2.0,0\n",
-         "line 3: column 'zeta_td': 0 is no measurement (a leg length must be > 0)"),
     ],
 )
 def test_bad_csv_is_a_one_line_error_with_line_number(model_card, tmp_path, capsys, text, needle):
@@ -119,6 +108,27 @@ def test_bad_csv_is_a_one_line_error_with_line_number(model_card, tmp_path, caps
     assert rc == 2
     assert needle in err and err.count("\n") == 1
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("bad_row", "needle"),
+    [
+        ("0.9,-0.3,2.0,0.9", "column 't_stance': -0.3 (a duration must be > 0)"),
+        ("0,0.3,2.0,0.9", "column 't_flight': 0 (a duration must be > 0)"),
+        ("0.9,0.3,3.2,0.9", "column 'phi_td': 3.2 (a touchdown angle lies in (0, pi) rad)"),
+        ("0.9,0.3,2.0,0", "column 'zeta_td': 0 (a leg length must be > 0)"),
+    ],
+)
+def test_values_no_stride_can_have_are_flagged_and_named(model_card, tmp_path, capsys, bad_row,
+                                                         needle):
+    # a mix-up of columns or units: the other rows are still estimated, the bad ones flagged
+    text = f"t_flight,t_stance,phi_td,zeta_td\n0.9,0.3,2.0,0.9\n{bad_row}\n{bad_row}\n"
+    out = tmp_path / "out.csv"
+    rc, err = run_estimate(model_card, write(tmp_path / "in.csv", text), out, capsys)
+    assert rc == 0, err
+    assert f"2 row(s) hold values no stride can have (first: line 3, {needle})" in err
+    status = [int(line.split(",")[-1]) for line in out.read_text().splitlines()[1:]]
+    assert status[0] == 0 and status[1] & 1 and status[2] & 1
 
 
 def test_missing_input_file(model_card, tmp_path, capsys):

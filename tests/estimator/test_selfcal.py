@@ -154,7 +154,6 @@ def _negative_first_duration(text: str) -> str:
 @pytest.mark.parametrize("edit, needle", [
     (lambda t: t.replace(",0\n", ",0.5\n", 1), "is not an integer run number"),
     (lambda t: t + t.splitlines()[1] + "\n", "continues here after other runs"),
-    (_negative_first_duration, "line 2: column 't_flight'"),
 ])
 def test_bad_run_column_is_a_one_line_error(default_model, biased, tmp_path, capsys, edit,
                                             needle, backend) -> None:
@@ -168,6 +167,23 @@ def test_bad_run_column_is_a_one_line_error(default_model, biased, tmp_path, cap
     err = capsys.readouterr().err
     assert needle in err and "line" in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("backend", ["float", "reference"])
+def test_a_run_with_an_impossible_row_is_estimated_flagged_and_named(default_model, biased,
+                                                                     tmp_path, capsys,
+                                                                     backend) -> None:
+    from slipsense.host.cli import main as slipsense
+
+    src, out = tmp_path / "runs.csv", tmp_path / "out.csv"
+    _runs_csv(src, default_model, biased, slice(0, 120))
+    src.write_text(_negative_first_duration(src.read_text()))
+    assert slipsense(["estimate", "--self-calibrate", "--in", str(src), "--out", str(out),
+                      "--backend", backend]) == 0
+    assert "1 row(s) hold values no stride can have (first: line 2, column 't_flight'" in \
+        capsys.readouterr().err
+    rows = out.read_text().splitlines()[1:]
+    assert len(rows) == 120 and int(rows[0].split(",")[4]) & 1
 
 
 def test_a_model_without_the_network_says_so(tmp_path, capsys) -> None:
