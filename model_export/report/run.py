@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import time
 from pathlib import Path
@@ -101,7 +102,6 @@ def _same_robot(card: dict, others: dict) -> None:
 def run_report(ctx: Context, results_md: Path | None, command: str,
                progress: bool = True) -> list[Section]:
     """Every evaluation in order; writes figures, and the results section if results_md."""
-    from slipsense.model_export.estimator.card import code_version
     from slipsense.progress import bar as progress_bar
 
     t0 = time.perf_counter()
@@ -114,9 +114,8 @@ def run_report(ctx: Context, results_md: Path | None, command: str,
     if results_md is not None:
         meta = {
             "command": command,
-            "machine": f"a 2-core {platform.machine()} dev VM (shared)",
+            "machine": f"a {os.cpu_count()}-core {platform.machine()} machine",
             "seconds": f"{time.perf_counter() - t0:.0f} s",
-            "code_version": code_version(),
             "models": ", ".join(f"{k}: `{v}`" for k, v in ctx.model_names.items()),
         }
         rel = Path("figures")
