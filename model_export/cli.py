@@ -286,7 +286,23 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     along = f" along {runs} run(s), self-calibrated" if runs is not None else ""
     print(f"{label}: {len(status)} rows{along} -> {args.out_path}{_status_counts(status)}",
           file=sys.stderr)
+    _hint_other_robot(status, args.model)
     return 0
+
+
+def _hint_other_robot(status: np.ndarray, model: str) -> None:
+    """Most rows inconsistent: the strides are not this model's robot's (or its switch is far
+    off): say so in words, the status alone is easy to misread."""
+    import numpy as np
+
+    from slipsense.host import protocol
+
+    inconsistent = int(np.count_nonzero(np.asarray(status) & protocol.status_bit("inconsistent")))
+    if len(status) >= 10 and inconsistent >= 0.5 * len(status):
+        _warn(f"{inconsistent} of {len(status)} rows do not fit one stride of the robot model "
+              f"{model!r} was made for: strides of another robot (leg, stiffness, damping) or a "
+              "switch far off? A robot of your own needs a model of its own (docs/robot.md: "
+              "slipsense build-model)")
 
 
 def _warn(message: str) -> None:

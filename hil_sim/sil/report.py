@@ -222,8 +222,9 @@ class SilSummary:
             f"(max {self.est_xdot_max:.4f}), y RMS {self.est_y_rms:.4f} m (max "
             f"{self.est_y_max:.4f}); prediction RMS x' {self.pred_xdot_rms:.4f} m/s, "
             f"y {self.pred_y_rms:.4f} m",
-            f"convergence: final apex x' = {self.final_xdot:.4f}, y = {self.final_y:.4f} "
-            f"(distance {self.final_distance:.4f} to the set-point), {conv}; commands from "
+            f"convergence (non-dimensional): final apex x' = {self.final_xdot:.4f}, "
+            f"y = {self.final_y:.4f} (distance {self.final_distance:.4f} to the set-point), "
+            f"{conv}; commands from "
             + ", ".join(f"{k} {v}" for k, v in sorted(self.controlled_on.items())),
             f"frames sent: {sent}",
             f"frames received: {recv}",
