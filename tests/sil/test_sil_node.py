@@ -91,12 +91,15 @@ def test_node_takes_only_foreign_classic_frames_and_survives_garbage():
             send(bus, "LEG_COMMAND", {"PhiTd": 1.95, "LegLengthTd": 0.9, "Stride": k,
                                       "BootId": 42}, counter=k)
         send(bus, "SIM_CLOCK", {"SimTime": 5_000_000}, raw=True)
+        # the heartbeat that follows the clock frame: the node has read every frame before it
+        # (one socket, in order), so the counts below are complete when it stops
         status = None
-        deadline = time.monotonic() + 3.0
+        deadline = time.monotonic() + 10.0
         while status is None and time.monotonic() < deadline:
             m = bus.recv(0.2)
             if m is not None and m.arbitration_id == protocol.message("NODE_STATUS").frame_id:
-                status = protocol.message("NODE_STATUS").decode(m.data)
+                beat = protocol.message("NODE_STATUS").decode(m.data)
+                status = beat if beat["Uptime"] >= 5.0 else None
         bus.shutdown()
         assert status is not None and status["BootId"] == 42
     stop_line = next(line for line in node.output if "stopped" in line)
