@@ -268,18 +268,16 @@ def _register_train_check(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_estimate(args: argparse.Namespace) -> int:
     from slipsense.model_export.estimator.card import ModelError
-    from slipsense.model_export.estimator.estimate import CsvError, estimate_csv
+    from slipsense.model_export.estimator.estimate import CsvError
 
     runs = None
-    args.scales = _robot(args)  # checked for every backend, used by the integer ones and --units
+    args.scales = _robot(args)  # every backend: the raw range, the integer models, --units
     args.si = _si_columns(args.scales) if args.units == "si" else None
     try:
         if args.self_calibrate:
             status, runs = _estimate_runs(args)
-        elif args.backend == "float":
-            status = estimate_csv(args.model, args.in_path, args.out_path, args.si, _warn)
         else:
-            status = _estimate_integer(args)
+            status = _estimate_rows(args)
     except (ModelError, CsvError) as exc:
         raise CliError(str(exc)) from None
     label = "estimate" if args.backend == "float" else f"estimate ({args.backend})"
@@ -379,7 +377,7 @@ def _si_columns(scales):
     return SiColumns(Units(scales.leg_length, scales.gravity))
 
 
-def _estimate_integer(args: argparse.Namespace) -> np.ndarray:
+def _estimate_rows(args: argparse.Namespace) -> np.ndarray:
     from slipsense.model_export.fixedpoint.backends import BackendError, estimate_csv
 
     try:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from slipsense.hil_sim.slip.stride_csv import csv_rows
-from slipsense.model_export.estimator.features import OUTPUTS
+from slipsense.model_export.estimator.features import OUTPUTS, TIMING_BIAS_SIGNS
 from slipsense.model_export.estimator.si_units import SiColumns
 
 
@@ -89,9 +89,10 @@ def read_columns(path: Path, columns: Sequence[str],
     return np.array(out, dtype=np.float64)
 
 
-# What a switch and a controller can produce: a phase lasts some time, a leg touches down at an
-# angle in (0, pi) (all LEG_COMMAND carries) and at a positive length.
-_DURATIONS = ("t_flight", "t_stance", "t_stance_prev")
+# What a switch and a controller can produce: a phase lasts some time (the durations are the
+# inputs a timing bias moves), a leg touches down at an angle in (0, pi) (all LEG_COMMAND
+# carries) and at a positive length.
+_DURATIONS = tuple(TIMING_BIAS_SIGNS)
 _ANGLES = ("phi_td", "phi_td_prev")
 _LENGTHS = ("zeta_td", "zeta_td_prev")
 
@@ -167,22 +168,3 @@ def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
         w.writerow([*OUTPUTS, "status", *extra])
         for k, (row, s) in enumerate(zip(estimates, status, strict=True)):
             w.writerow([f"{v:.6f}" for v in row] + [int(s)] + [f"{c[k]:.7f}" for c in columns])
-
-
-def estimate_csv(model: str | Path, in_path: Path, out_path: Path,
-                 si: SiColumns | None = None,
-                 warn: Callable[[str], None] | None = None) -> np.ndarray:
-    """Estimate every row of in_path with a model; returns each row's status.
-    `si`: the file is in SI units (estimator.si_units), and so are the estimates."""
-    from slipsense.model_export.estimator.card import load_model
-    from slipsense.model_export.fixedpoint.quantize import Robot
-    from slipsense.outputs import check_output
-
-    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
-    check_output(out_path, [in_path])
-    m = load_model(model)
-    X, _, _, impossible = read_measurements(in_path, m.inputs, Robot(), si, warn=warn)
-    est, status = m.predict(X), flag_impossible(m.status(X), impossible)
-    write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
-                    (Path(in_path),))
-    return status

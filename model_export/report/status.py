@@ -15,6 +15,8 @@ Flagged = any APEX_ESTIMATE.Status bit of the model: 1 (an input outside the tra
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from slipsense.model_export.report.common import Context, Row, Section
@@ -145,6 +147,15 @@ def evaluate(ctx: Context, progress=None) -> Section:
 IDEAL_QUANTILES = (0.97, 0.99)
 
 
+def residual_networks(model) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
+    """The model's networks that read the timing-bias direction, by name: the consistency check
+    and, where the model has one, the self-calibration network."""
+    nets = {"check": model.residual}
+    if model.selfcal is not None:
+        nets["self-calibration"] = model.bias_innovation
+    return nets
+
+
 def ideal_switch_limits(ctx: Context, model, n: int) -> dict[str, tuple[float, ...]]:
     """Limits an ideal switch would allow: the IDEAL_QUANTILES of |output| on n fresh noise-free
     windows per training family, for the consistency check and (where the model has one) the
@@ -156,11 +167,8 @@ def ideal_switch_limits(ctx: Context, model, n: int) -> dict[str, tuple[float, .
     X = np.concatenate([feature_matrix(held_out(ctx, fam, n, HELD_OUT_SEED + 50 + k).features(),
                                        model.inputs) for k, fam in enumerate(FAMILIES)])
     X = X[np.isfinite(X).all(axis=1)]
-    nets = {"check": model.residual}
-    if model.selfcal is not None:
-        nets["self-calibration"] = model.bias_innovation
     return {name: tuple(float(q) for q in np.quantile(np.abs(f(X)), IDEAL_QUANTILES))
-            for name, f in nets.items()}
+            for name, f in residual_networks(model).items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -191,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
                  for v, q in zip(qs, IDEAL_QUANTILES, strict=True)]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
-    nets = {"check": model.residual, "self-calibration": model.bias_innovation}
+    nets = residual_networks(model)
     for step in (float(v) for v in args.steps.split(",")):
         X = terrain_inputs(ctx, model, args.runners, SEED + 100, step)
         cells = [f"+-{step:g} L", str(len(X)), f"{100 * _flags(model, X).mean():.1f}%"]
