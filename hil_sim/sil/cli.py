@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -60,6 +61,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--clock", choices=("lockstep", "realtime"), default=None,
                    help="override the clock: lockstep (simulated time in the frames, "
                    "deterministic) or realtime (edges paced on the wall clock)")
+    p.add_argument("--filter", type=float, default=None, metavar="STD",
+                   help="override the scenario's [filter] process_std: the controller acts on "
+                   "the stride filter's prediction (the node's estimate fused over strides "
+                   "with the SLIP stride map; STD, non-dimensional, is what that map gets "
+                   "wrong per stride); 0 turns it off (docs/sil.md)")
     p.add_argument("--node", type=Path, default=None, metavar="PATH",
                    help="the node binary to start (default: slipsense_node in "
                    "$SLIPSENSE_BUILD_DIR, else in the checkout's build/host)")
@@ -96,7 +102,12 @@ def _scenario(args: argparse.Namespace):
     from dataclasses import replace
 
     from slipsense.hil_sim.sil.identity import Wanted, model_node
-    from slipsense.hil_sim.sil.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+    from slipsense.hil_sim.sil.scenario import (
+        DEFAULT_SCENARIO,
+        ScenarioError,
+        StrideFilterSettings,
+        load_scenario,
+    )
     from slipsense.hil_sim.slip.robotfile import load_robot
 
     try:
@@ -139,6 +150,10 @@ def _scenario(args: argparse.Namespace):
         scn = replace(scn, mode=args.mode)
     if args.clock is not None:
         scn = replace(scn, clock_mode=args.clock)
+    if args.filter is not None:
+        if not (math.isfinite(args.filter) and 0.0 <= args.filter <= 1.0):
+            raise CliError(f"--filter must lie in [0, 1] (0: off), got {args.filter}")
+        scn = replace(scn, stride_filter=StrideFilterSettings(args.filter) if args.filter else None)
     return scn, replace(wanted, robot=scn.robot)
 
 

@@ -20,6 +20,9 @@ from slipsense.host import protocol
 # 0.063 m/s and 0.02 m for L = 1 m), besides convergence and a healthy bus.
 MIN_STEERED = 0.95
 ERROR_BOUND = 0.02
+# control sources that are the node's answers: its prediction, or the stride filter's made from
+# its estimate
+STEERED_BY_NODE = ("prediction", "filtered")
 
 
 def _rms(v: np.ndarray) -> float:
@@ -105,6 +108,10 @@ class SilSummary:
     node_robot_hash: int | None = None
     node_firmware: str = ""
     robot_hash: int = 0
+    # the controller's stride filter (None: off) and its apex i against the true apex i (m/s, m)
+    filter_process_std: float | None = None
+    filtered_xdot_rms: float = math.nan
+    filtered_y_rms: float = math.nan
     extra: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -114,14 +121,15 @@ class SilSummary:
         if self.mode == "truth":
             return 1.0
         after = self.strides_run - self.controlled_on.get("warmup", 0)
-        return self.controlled_on.get("prediction", 0) / after if after > 0 else 0.0
+        steered = sum(self.controlled_on.get(k, 0) for k in STEERED_BY_NODE)
+        return steered / after if after > 0 else 0.0
 
     @property
     def fallbacks(self) -> int:
         """Strides after the warm-up the controller could not steer by a fresh prediction: the
         answer was lost, made with a stale command, or unusable."""
         return sum(v for k, v in self.controlled_on.items()
-                   if k not in ("prediction", "warmup", "truth"))
+                   if k not in (*STEERED_BY_NODE, "warmup", "truth"))
 
     @property
     def error_within_bound(self) -> bool:
@@ -215,13 +223,18 @@ class SilSummary:
         conv = (f"converged at stride {self.converged_at}" if self.converged
                 else "NOT converged")
         lines = [
-            f"scenario {self.scenario} on {self.bus} ({self.clock}, controller on {self.mode}): "
+            f"scenario {self.scenario} on {self.bus} ({self.clock}, controller on {self.mode}"
+            + ("" if self.filter_process_std is None else
+               f" through the stride filter, process std {self.filter_process_std:g}") + "): "
             f"{self.strides_run}/{self.strides_planned} strides in {self.wall_s:.2f} s "
             f"({self.strides_per_s:.0f} strides/s)",
             f"estimate error over {self.estimates} strides: x' RMS {self.est_xdot_rms:.4f} m/s "
             f"(max {self.est_xdot_max:.4f}), y RMS {self.est_y_rms:.4f} m (max "
             f"{self.est_y_max:.4f}); prediction RMS x' {self.pred_xdot_rms:.4f} m/s, "
-            f"y {self.pred_y_rms:.4f} m",
+            f"y {self.pred_y_rms:.4f} m"
+            + ("" if self.filter_process_std is None else
+               f"; the stride filter's apex RMS x' {self.filtered_xdot_rms:.4f} m/s, "
+               f"y {self.filtered_y_rms:.4f} m"),
             f"convergence (non-dimensional): final apex x' = {self.final_xdot:.4f}, "
             f"y = {self.final_y:.4f} (distance {self.final_distance:.4f} to the set-point), "
             f"{conv}; commands from "
@@ -250,8 +263,10 @@ class SilSummary:
         if self.failure:
             lines.append(f"SIMULATOR FAILURE: {self.failure}")
         if self.mode != "truth":
+            what = ("the node's predictions" if self.filter_process_std is None
+                    else "the node's estimates, through the stride filter,")
             lines.append(
-                f"steering: the node's predictions steered {100 * self.steered_fraction:.1f}% of "
+                f"steering: {what} steered {100 * self.steered_fraction:.1f}% of "
                 f"the strides after warm-up, {self.fallbacks} fallback(s)")
         problems = self.problems()
         lines.append("result: " + ("OK" if not problems else "CHECK: " + "; ".join(problems)))
@@ -277,6 +292,9 @@ def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
     have_p = np.isfinite(pr_x)
     dx_p = (pr_x - xd[1:])[have_p]
     dy_p = (pr_y - yd[1:])[have_p]
+    filt = [(r.filtered[0] * v - r.xdot * v, r.filtered[1] * L - r.y * L)
+            for r in recs if r.filtered is not None]
+    filt_err = np.array(filt).reshape(-1, 2)
     fail = next((Failure(r.failure).word for r in recs if r.failure), "")
     ok_recs = [r for r in recs if not r.failure]
     dist = np.array([math.hypot(r.xdot - scn.setpoint.xdot, r.y - scn.setpoint.y)
@@ -321,6 +339,9 @@ def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
         node_lost=run.node_lost, node_counters=dict(w.last_counters),
         flagged_estimates=sum(1 for s in status if s),
         **_timing_bias(run),
+        filter_process_std=(None if scn.stride_filter is None or scn.mode == "truth"
+                            else scn.stride_filter.process_std),
+        filtered_xdot_rms=_rms(filt_err[:, 0]), filtered_y_rms=_rms(filt_err[:, 1]),
         speed_scale=v, length_scale=L,
         node_frames_sent=account.node_sent, node_rx_lost=account.node_rx_lost,
         robot_kernel_dropped=account.robot_kernel_dropped,
@@ -352,14 +373,18 @@ STRIDE_COLUMNS = (
     "stride", "xdot", "y", "h", "control_source", "phi_td", "zeta_td", "phi_raw", "leg_raw",
     "t_td_us", "t_lo_us", "failure", "est_xdot", "est_y", "pred_xdot_next", "pred_y_next",
     "status", "t_flight", "t_stance", "estimate_hex", "prediction_hex", "timing_hex",
+    "filtered_xdot", "filtered_y",
 )
 
 
 def write_strides_csv(run: SilRun, path: Path) -> None:
     """One row per stride: the truth (non-dimensional), the command, the edges sent, and the
-    node's answer in SI units and as the raw frame bytes (comparable across buses)."""
+    node's answer in SI units and as the raw frame bytes (comparable across buses), and the
+    stride filter's apex in SI units when the run had one."""
     from slipsense.outputs import output_file
 
+    L = run.scenario.robot.leg_length_m
+    v = math.sqrt(run.scenario.robot.gravity * L)
     path.parent.mkdir(parents=True, exist_ok=True)
     with output_file(path, "w", newline="") as f:
         w = csv.writer(f)
@@ -382,4 +407,6 @@ def write_strides_csv(run: SilRun, path: Path) -> None:
                 *(f"{v:.6f}" if math.isfinite(v) else "" for v in (
                     r.est("PHASE_TIMING", "TFlight"), r.est("PHASE_TIMING", "TStance"))),
                 hexdata("APEX_ESTIMATE"), hexdata("APEX_PREDICTION"), hexdata("PHASE_TIMING"),
+                *(("", "") if r.filtered is None else
+                  (f"{r.filtered[0] * v:.6g}", f"{r.filtered[1] * L:.6g}")),
             ])

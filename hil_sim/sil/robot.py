@@ -4,7 +4,9 @@ Per stride i (docs/architecture.md: apex i, touchdown i with command i, stance i
 
 1. the test controller picks touchdown command i from the node's prediction of apex i (sent at
    liftoff i-1), or from the true apex in "truth" mode and for the first stride, which has no
-   prediction; it goes out as LEG_COMMAND;
+   prediction; it goes out as LEG_COMMAND. With the scenario's [filter], the prediction it acts
+   on is the stride filter's instead (hil_sim.slip.stride_filter: the node's estimate of apex
+   i-1 fused with the stride map's prior, carried forward with command i-1);
 2. hil_sim.slip.batch.stride_batch (N = 1) advances the true SLIP by one stride with that command;
 3. the switch edges (slip.sensor: noise, bias) go out as SIM_CONTACT_EDGE, with SIM_CLOCK ticks
    in between in lockstep so the node's heartbeat runs on simulated time;
@@ -32,6 +34,7 @@ from slipsense.hil_sim.slip import sensor as sensor_mod
 from slipsense.hil_sim.slip.batch import stride_batch
 from slipsense.hil_sim.slip.controller import ApexController
 from slipsense.hil_sim.slip.model import Failure
+from slipsense.hil_sim.slip.stride_filter import StrideFilter, estimate_covariance
 from slipsense.host import protocol
 
 TIMER_MODULO = 1 << 32  # the node's microsecond timer
@@ -54,7 +57,8 @@ class StrideRecord:
     xdot: float  # true apex i, non-dimensional
     y: float
     h: float  # ground under touchdown i
-    # "prediction", "truth" (truth mode), "warmup" (no prediction yet: the true state),
+    # "prediction", "filtered" (the stride filter's prediction), "truth" (truth mode), "warmup"
+    # (no prediction yet: the true state),
     # "no_prediction" (the answer to the last liftoff was lost: the true state), "stale_command"
     # (the prediction carries STALE_COMMAND_BITS: the true state) or "fallback" (a prediction the
     # controller could not use: the set-point's dead-beat command)
@@ -67,6 +71,7 @@ class StrideRecord:
     failure: int = 0
     response: dict[str, Received] = field(default_factory=dict)
     lo_sent_wall: float = math.nan  # time.time() just before the liftoff edge went out
+    filtered: tuple[float, float] | None = None  # the stride filter's apex i (non-dimensional)
 
     def est(self, name: str, signal: str) -> float:
         r = self.response.get(name)
@@ -123,6 +128,13 @@ class SilRobot:
         s = scenario.sensor
         self.sensor = sensor_mod.SensorModel(**s.non_dimensional(u), seed=s.seed)
         self.controller = ApexController(self.params, scenario.setpoint.xdot, scenario.setpoint.y)
+        self.filter = None
+        if scenario.stride_filter is not None and scenario.mode != "truth":
+            # the switch's edge noise: its jitter and the timer's rounding (uniform in a quantum)
+            edge_std = math.hypot(s.noise_std_s, s.quantum_s / math.sqrt(12.0)) / self.t_unit
+            cov = estimate_covariance(self.params, scenario.setpoint.xdot, scenario.setpoint.y,
+                                      edge_std)
+            self.filter = StrideFilter(self.params, cov, scenario.stride_filter.process_std)
         lk = scenario.link
         self.injector = FaultInjector(lk.drop, lk.duplicate, lk.reorder, lk.seed)
         self.watch = NodeWatch()
@@ -328,7 +340,8 @@ class SilRobot:
                 self._play_edges(rec, td_s, lo_s, t_lo_prev)
                 if i >= 1:  # stride 0 has no flight before it: the node cannot estimate it
                     rec.response = self._response(i, self._expect(rec, records[-1]))
-                pred, flagged = self._prediction(rec)
+                pred, flagged = (self._prediction(rec) if self.filter is None
+                                 else self._filtered(rec))
                 had_pred = had_pred or pred is not None
                 self._truth(rec, i)
                 records.append(rec)
@@ -355,7 +368,7 @@ class SilRobot:
         if pred is None:  # none yet, lost, or made with a stale command
             src = "stale_command" if flagged else ("no_prediction" if had_pred else "warmup")
             return src, xdot, y
-        return "prediction", pred[0], pred[1]
+        return ("prediction" if self.filter is None else "filtered"), pred[0], pred[1]
 
     def _play_edges(self, rec: StrideRecord, td_s: float, lo_s: float, t_lo_prev: float) -> None:
         """The measured touchdown and liftoff on the bus, each at its time (lockstep: the clock
@@ -379,6 +392,24 @@ class SilRobot:
         if p is None or flagged:
             return None, flagged
         return (p.phys["XdotNext"] / self.v_unit, p.phys["YNext"] / self.L), flagged
+
+    def _filtered(self, rec: StrideRecord) -> tuple[tuple[float, float] | None, bool]:
+        """The stride filter's prediction of the next apex from the node's estimate of this one,
+        None (and the filter restarts) when the node sent none or made it with a stale or default
+        command; and whether it was flagged so."""
+        assert self.filter is not None
+        e = rec.response.get("APEX_ESTIMATE")
+        flagged = e is not None and bool(e.raw["Status"] & STALE_COMMAND_BITS)
+        if e is None or flagged:
+            self.filter.reset()
+            return None, flagged
+        t0 = time.perf_counter()
+        pred = self.filter.step(rec.index, (e.phys["Xdot"] / self.v_unit, e.phys["Y"] / self.L),
+                                (rec.phi_td, rec.zeta_td))
+        self.physics_s += time.perf_counter() - t0
+        apex = self.filter.apex
+        rec.filtered = None if apex is None else (float(apex[0]), float(apex[1]))
+        return pred, flagged
 
     @staticmethod
     def _expect(rec: StrideRecord, prev: StrideRecord) -> tuple[int, int]:

@@ -75,6 +75,14 @@ class Link:
 
 
 @dataclass(frozen=True)
+class StrideFilterSettings:
+    """The controller's stride filter (hil_sim.slip.stride_filter): what the stride map gets wrong
+    per stride, non-dimensional, in each of x' and y."""
+
+    process_std: float
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     strides: int
@@ -87,6 +95,8 @@ class Scenario:
     sensor: Sensor = field(default_factory=Sensor)
     clock: Clock = field(default_factory=Clock)
     link: Link = field(default_factory=Link)
+    # None: the controller acts on the node's own prediction
+    stride_filter: StrideFilterSettings | None = None
     # Convergence: the true apex within this distance (units of the state) of the set-point and
     # staying there until the end.
     tolerance: float = 0.02
@@ -148,8 +158,18 @@ def _link(path: Path, raw: dict[str, Any]) -> Link:
     )
 
 
+def _stride_filter(path: Path, raw: dict[str, Any]) -> StrideFilterSettings | None:
+    if "filter" not in raw:
+        return None
+    t = _table(path, raw, "filter", StrideFilterSettings)
+    if "process_std" not in t:
+        raise fail(path, "filter.process_std", "missing")
+    std = number(path, "filter.process_std", t["process_std"], lo=0.0, hi=1.0)
+    return None if std == 0 else StrideFilterSettings(std)
+
+
 _TOP_KEYS = {"name", "strides", "mode", "clock_mode", "tolerance", "robot", "start", "setpoint",
-             "terrain", "sensor", "clock", "link"}
+             "terrain", "sensor", "clock", "link", "filter"}
 
 
 def parse_scenario(raw: dict[str, Any], path: Path) -> Scenario:
@@ -169,6 +189,7 @@ def parse_scenario(raw: dict[str, Any], path: Path) -> Scenario:
         sensor=parse_sensor(path, raw),
         clock=_clock(path, raw),
         link=_link(path, raw),
+        stride_filter=_stride_filter(path, raw),
         tolerance=number(path, "tolerance", raw.get("tolerance", 0.02), lo=0.0, lo_open=True,
                           hi=1.0),
     )

@@ -29,7 +29,7 @@ def test_help_explains_every_option(capsys):
         main(["sil", "--help"])
     out = capsys.readouterr().out
     for opt in ("--bus", "--scenario", "--strides", "--mode", "--clock", "--node", "--no-node",
-                "--boot-id", "--record", "--plot", "--json", "--quiet"):
+                "--boot-id", "--record", "--plot", "--json", "--quiet", "--filter"):
         assert opt in out
 
 
@@ -39,6 +39,8 @@ def test_help_explains_every_option(capsys):
     (["--plot", "x.png"], "--plot needs --record"),
     (["--bus", "pcan:1"], "--bus: bad bus spec 'pcan:1'"),
     (["--boot-id", "300"], "--boot-id must be 0..255"),
+    (["--filter", "-0.01"], "--filter must lie in [0, 1] (0: off)"),
+    (["--filter", "nan"], "--filter must lie in [0, 1] (0: off)"),
     (["--node", "/nonexistent/node", "--bus", f"udp_multicast:[{GROUP}]:40001"],
      "SIL node not built"),
 ])

@@ -128,6 +128,20 @@ def test_a_biased_switch_is_learned_and_the_loop_converges():
     assert s.final_distance < 0.02
 
 
+def test_a_jittery_switch_converges_through_the_stride_filter():
+    # 0.2 ms of jitter: the node's prediction alone leaves the loop 0.03 from the set-point; the
+    # controller's stride filter, fed the node's estimates, keeps it within the tolerance
+    scn = load_scenario(REPO / "hil_sim" / "sil" / "scenarios" / "noisy.toml")
+    assert scn.stride_filter is not None
+    run = run_loop(scn)
+    s = summarize(run)
+    assert s.ok, s.text()
+    assert s.controlled_on.get("filtered", 0) >= 95 and s.steered_fraction == 1.0
+    # the filter's apex is closer to the truth than the node's estimate it was made from
+    assert s.filtered_xdot_rms < 0.7 * s.est_xdot_rms, s.text()
+    assert sum(r.filtered is not None for r in run.records) >= 95
+
+
 def test_a_run_the_estimator_did_not_steer_is_not_ok():
     # a robot with a 1.2 m leg against a node for a 1.0 m leg: the node refuses every command
     # (longer than its leg), its estimates carry the default command, the controller falls back

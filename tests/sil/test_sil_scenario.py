@@ -59,6 +59,9 @@ y = 1.4
     (GOOD + '[robot]\nleg_length_m = 6.5535\n',
      "robot.leg_length_m: must be finite, > 0 and <= 6.5"),
     (GOOD + '[robot]\ngravity = 1e-300\n', "robot.gravity: must be finite, >= 0.1"),
+    (GOOD + '[filter]\n', "filter.process_std: missing"),
+    (GOOD + '[filter]\nprocess_std = -0.1\n', "filter.process_std: must be finite, >= 0"),
+    (GOOD + '[filter]\nprocess_std = 0.01\ngain = 1\n', "filter.gain: unknown key"),
     ("x = " + "[" * 100_000 + "]" * 100_000 + "\n" + GOOD, "nest too deep"),
 ])
 def test_bad_scenarios_name_the_file_and_key(tmp_path: Path, text, message):
@@ -111,3 +114,14 @@ def test_defaults_live_in_the_code_not_in_the_default_file():
     assert (s.robot.beta, s.robot.c_zeta, s.robot.c_phi) == (p.beta, p.c_zeta, p.c_phi)
     text = DEFAULT_SCENARIO.read_text()
     assert "[robot]\n" not in text and "[start]\n" not in text and "[setpoint]\n" not in text
+
+
+def test_the_filter_table_sets_the_stride_filter_and_zero_turns_it_off(tmp_path: Path):
+    p = tmp_path / "f.toml"
+    p.write_text(GOOD + "[filter]\nprocess_std = 0.004\n")
+    assert load_scenario(p).stride_filter.process_std == 0.004
+    off = tmp_path / "off.toml"
+    off.write_text('based_on = "noisy"\n[filter]\nprocess_std = 0\n')
+    assert load_scenario(off).stride_filter is None
+    p.write_text(GOOD)
+    assert load_scenario(p).stride_filter is None
