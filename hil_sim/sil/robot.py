@@ -57,8 +57,9 @@ class StrideRecord:
     xdot: float  # true apex i, non-dimensional
     y: float
     h: float  # ground under touchdown i
-    # "prediction", "filtered" (the stride filter's prediction), "truth" (truth mode), "warmup"
-    # (no prediction yet: the true state),
+    # "prediction", "filtered" (the stride filter's prediction), "filter_only" (the filter's
+    # prediction from its prior alone: the estimate was lost or stale), "truth" (truth mode),
+    # "warmup" (no prediction yet: the true state),
     # "no_prediction" (the answer to the last liftoff was lost: the true state), "stale_command"
     # (the prediction carries STALE_COMMAND_BITS: the true state) or "fallback" (a prediction the
     # controller could not use: the set-point's dead-beat command)
@@ -135,6 +136,7 @@ class SilRobot:
             cov = estimate_covariance(self.params, scenario.setpoint.xdot, scenario.setpoint.y,
                                       edge_std)
             self.filter = StrideFilter(self.params, cov, scenario.stride_filter.process_std)
+        self._filter_source = "filtered"  # the last filter step had a fresh estimate
         lk = scenario.link
         self.injector = FaultInjector(lk.drop, lk.duplicate, lk.reorder, lk.seed)
         self.watch = NodeWatch()
@@ -368,7 +370,7 @@ class SilRobot:
         if pred is None:  # none yet, lost, or made with a stale command
             src = "stale_command" if flagged else ("no_prediction" if had_pred else "warmup")
             return src, xdot, y
-        return ("prediction" if self.filter is None else "filtered"), pred[0], pred[1]
+        return ("prediction" if self.filter is None else self._filter_source), pred[0], pred[1]
 
     def _play_edges(self, rec: StrideRecord, td_s: float, lo_s: float, t_lo_prev: float) -> None:
         """The measured touchdown and liftoff on the bus, each at its time (lockstep: the clock
@@ -394,19 +396,17 @@ class SilRobot:
         return (p.phys["XdotNext"] / self.v_unit, p.phys["YNext"] / self.L), flagged
 
     def _filtered(self, rec: StrideRecord) -> tuple[tuple[float, float] | None, bool]:
-        """The stride filter's prediction of the next apex from the node's estimate of this one,
-        None (and the filter restarts) when the node sent none or made it with a stale or default
-        command; and whether it was flagged so."""
+        """The stride filter's prediction of the next apex from the node's estimate of this one;
+        without a usable estimate (none came, or it was made with a stale or default command)
+        from the filter's prior alone, labelled "filter_only"; and whether it was flagged so."""
         assert self.filter is not None
         e = rec.response.get("APEX_ESTIMATE")
         flagged = e is not None and bool(e.raw["Status"] & STALE_COMMAND_BITS)
-        if e is None or flagged:
-            self.filter.reset()
-            return None, flagged
+        z = None if e is None or flagged else (e.phys["Xdot"] / self.v_unit, e.phys["Y"] / self.L)
         t0 = time.perf_counter()
-        pred = self.filter.step(rec.index, (e.phys["Xdot"] / self.v_unit, e.phys["Y"] / self.L),
-                                (rec.phi_td, rec.zeta_td))
+        pred = self.filter.step(rec.index, z, (rec.phi_td, rec.zeta_td))
         self.physics_s += time.perf_counter() - t0
+        self._filter_source = "filtered" if z is not None else "filter_only"
         apex = self.filter.apex
         rec.filtered = None if apex is None else (float(apex[0]), float(apex[1]))
         return pred, flagged

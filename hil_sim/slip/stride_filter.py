@@ -6,7 +6,8 @@ the measurement), so what is left to gain lies across strides: the controller kn
 gave, and the SLIP stride map carries the filtered apex i-1 forward to a prior for apex i. The
 filter fuses that prior with the node's estimate of apex i, then carries the result forward with
 command i to the coming apex i+1, which the controller acts on instead of the node's own
-prediction.
+prediction. A stride without a usable estimate (lost, or made with a command the robot did not
+apply) is carried by the prior alone.
 
 Everything is non-dimensional (hil_sim.slip.units). ``process_std`` is what the stride map gets
 wrong per stride, in each of x' and y: the filter's one tuning knob. On a robot the model matches
@@ -82,7 +83,8 @@ class StrideFilter:
 
     measurement_cov: (2, 2) covariance of the node's estimate (``estimate_covariance``);
     process_std: the stride map's error per stride in x' and y (> 0). Call ``step`` once per
-    stride, in order; ``reset`` forgets the state (a lost or stale estimate)."""
+    stride, in order, with None for a stride whose estimate is lost or unusable; ``reset``
+    forgets the state."""
 
     def __init__(self, params: SlipParams, measurement_cov: np.ndarray, process_std: float) -> None:
         self.params = params
@@ -113,29 +115,35 @@ class StrideFilter:
         """The learned per-stride offset of the stride map (x', y), None before the first step."""
         return None if self.state is None else self.state[2:]
 
-    def step(self, index: int, estimate: tuple[float, float], command: tuple[float, float]
-             ) -> tuple[float, float] | None:
-        """Take the node's estimate of apex `index` and the command given after it; return the
-        filter's prediction of apex index + 1, or None when the stride map fails there."""
-        z = np.asarray(estimate, dtype=float)
+    def step(self, index: int, estimate: tuple[float, float] | None,
+             command: tuple[float, float]) -> tuple[float, float] | None:
+        """Take the node's estimate of apex `index` (None: none usable, the prior carries on
+        alone) and the command given after it; return the filter's prediction of apex index + 1,
+        or None when it has nothing to predict from or the stride map fails there."""
         q = np.diag([self.process_std**2] * 2 + [self.offset_std**2] * 2)
         prior = None
         if self.index == index - 1 and self.state is not None and self.command is not None:
             prior = stride_jacobian(self.params, self.state[:2], self.command)
+        if prior is None and estimate is None:
+            self.reset()
+            return None
         if prior is None:  # no state for the apex before: start from the measurement
-            state = np.concatenate((z, np.zeros(2)))
+            state = np.concatenate((np.asarray(estimate, dtype=float), np.zeros(2)))
             cov = np.zeros((4, 4))
             cov[:2, :2] = self.measurement_cov
             cov += q + np.diag([0.0, 0.0, self.offset_start_std**2, self.offset_start_std**2])
         else:
+            assert self.state is not None
             mean, jac = prior
             f = np.eye(4)
             f[:2, :2] = jac
             f[:2, 2:] = np.eye(2)
-            pred = np.concatenate((mean + self.state[2:], self.state[2:]))
-            p = f @ self.cov @ f.T + q
-            gain = p[:, :2] @ np.linalg.inv(p[:2, :2] + self.measurement_cov)
-            state, cov = pred + gain @ (z - pred[:2]), p - gain @ p[:2, :]
+            state = np.concatenate((mean + self.state[2:], self.state[2:]))
+            cov = f @ self.cov @ f.T + q
+            if estimate is not None:
+                z = np.asarray(estimate, dtype=float)
+                gain = cov[:, :2] @ np.linalg.inv(cov[:2, :2] + self.measurement_cov)
+                state, cov = state + gain @ (z - state[:2]), cov - gain @ cov[:2, :]
         self.index, self.state, self.cov, self.command = index, state, cov, command
         ahead = stride_jacobian(self.params, state[:2], command)
         if ahead is None:

@@ -142,6 +142,17 @@ def test_a_jittery_switch_converges_through_the_stride_filter():
     assert sum(r.filtered is not None for r in run.records) >= 95
 
 
+def test_the_stride_filter_carries_a_lost_estimate_on_its_prior():
+    scn = load_scenario(REPO / "hil_sim" / "sil" / "scenarios" / "noisy.toml")
+    scn = dataclasses.replace(scn, link=Link(drop=0.05, seed=3))
+    s = summarize(run_loop(scn))
+    # the strides after a lost answer are steered by the filter alone, and counted as fallbacks
+    assert s.controlled_on.get("filter_only", 0) > 0, s.text()
+    assert "no_prediction" not in s.controlled_on, s.text()
+    assert s.fallbacks == s.controlled_on["filter_only"]
+    assert not s.ok and s.final_distance < 0.02, s.text()
+
+
 def test_a_run_the_estimator_did_not_steer_is_not_ok():
     # a robot with a 1.2 m leg against a node for a 1.0 m leg: the node refuses every command
     # (longer than its leg), its estimates carry the default command, the controller falls back

@@ -108,6 +108,25 @@ def test_a_gap_restarts_from_the_measurement():
     assert filt.apex is None and filt.offset is None
 
 
+def test_a_lost_estimate_is_carried_by_the_prior():
+    cov = estimate_covariance(ROBOT, *SETPOINT, EDGE_STD)
+    filt = StrideFilter(ROBOT, cov, process_std=0.003)
+    db = deadbeat(ROBOT, *SETPOINT)
+    u = (float(db.phi_td[0]), float(db.zeta_td[0]))
+    first = filt.step(0, (1.79, 1.41), u)
+    spread = np.trace(filt.cov[:2, :2])
+    got = filt.step(1, None, u)  # no estimate of apex 1: apex 1 is the prior, and it is less sure
+    assert first is not None and got is not None
+    np.testing.assert_allclose(filt.apex, first, atol=1e-12)
+    assert np.trace(filt.cov[:2, :2]) > spread
+    want = stride_jacobian(ROBOT, np.array(first), u)
+    assert want is not None
+    assert got == pytest.approx(tuple(want[0] + filt.offset), abs=1e-12)
+    # nothing to carry: no state and no estimate
+    filt.reset()
+    assert filt.step(7, None, u) is None and filt.apex is None
+
+
 @pytest.mark.parametrize(("cov", "std", "message"), [
     (np.eye(3), 0.01, "measurement_cov: need a finite 2x2 matrix"),
     (np.full((2, 2), np.nan), 0.01, "measurement_cov: need a finite 2x2 matrix"),
