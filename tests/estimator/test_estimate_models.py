@@ -1,5 +1,6 @@
-"""The committed models meet the issue's accuracy targets on a fresh dataset (a seed the models
-were not trained on), fit the MCU budget, and flag inputs outside their trained region."""
+"""The committed models meet their accuracy targets (docs/results.md) on a fresh dataset (a seed
+the models were not trained on), fit the MCU budget, and flag inputs outside their trained
+region."""
 
 from __future__ import annotations
 

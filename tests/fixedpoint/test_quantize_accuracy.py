@@ -1,4 +1,4 @@
-"""Issue 5: the quantized committed models lose at most max(10% of the float MAE, 0.0002) per
+"""The quantized committed models lose at most max(10% of the float MAE, 0.0002) per
 output against the true apex. Measured on a fresh dataset (a seed the training set does not use,
 so every runner is held out); docs/results.md has the figures on the training run's test split."""
 

@@ -200,7 +200,7 @@ def test_estimate_mode_commands_come_from_the_nodes_predictions():
 
 
 def test_closed_loop_converges_with_the_estimator_in_the_loop():
-    """The issue's must-show: 100 strides from (1.6, 1.3) to the set-point on the node's
+    """What the SIL must show: 100 strides from (1.6, 1.3) to the set-point on the node's
     predictions (the trained model exported as ss_model_default)."""
     s = summarize(run_loop(scenario()))
     assert s.controlled_on.get("prediction", 0) >= 95, s.text()
@@ -226,8 +226,8 @@ def test_killed_node_is_reported_lost_within_a_second():
         node.stop()
     assert run.node_lost is not None and "no frame from the node" in run.node_lost
     assert 10 < len(run.records) < 200
-    # the report comes from the silence limit (0.6 s in the default scenario, under the 1 s the
-    # issue asks for), not from a hang; the measured latency is in bench/bench_sil.py
+    # the report comes from the silence limit (0.6 s in the default scenario, under the 1 s a
+    # controller can wait), not from a hang; the measured latency is in bench/bench_sil.py
     assert scn.link.node_lost_s < 1.0
     assert noticed - killed["t"] < 5.0
 
