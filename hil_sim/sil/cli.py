@@ -104,6 +104,7 @@ def _scenario(args: argparse.Namespace):
     from slipsense.hil_sim.sil.identity import Wanted, model_node
     from slipsense.hil_sim.sil.scenario import (
         DEFAULT_SCENARIO,
+        MIN_PROCESS_STD,
         ScenarioError,
         StrideFilterSettings,
         load_scenario,
@@ -151,8 +152,13 @@ def _scenario(args: argparse.Namespace):
     if args.clock is not None:
         scn = replace(scn, clock_mode=args.clock)
     if args.filter is not None:
-        if not (math.isfinite(args.filter) and 0.0 <= args.filter <= 1.0):
-            raise CliError(f"--filter must lie in [0, 1] (0: off), got {args.filter}")
+        if not (math.isfinite(args.filter) and (args.filter == 0.0
+                                                or MIN_PROCESS_STD <= args.filter <= 1.0)):
+            raise CliError(f"--filter must be 0 (off) or lie in [{MIN_PROCESS_STD:g}, 1], "
+                           f"got {args.filter}")
+        if args.filter and scn.mode == "truth":
+            raise CliError("--filter: in truth mode the controller acts on the true state, so "
+                           "there is nothing to filter (use --mode estimate)")
         scn = replace(scn, stride_filter=StrideFilterSettings(args.filter) if args.filter else None)
     return scn, replace(wanted, robot=scn.robot)
 

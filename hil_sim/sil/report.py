@@ -143,6 +143,10 @@ class SilSummary:
         return (f"model made for robot 0x{self.node_robot_hash:04x} (this run's robot "
                 f"0x{self.robot_hash:04x}), firmware {self.node_firmware}")
 
+    def _steered_by(self) -> str:
+        return ("the node's predictions" if self.filter_process_std is None
+                else "the node's estimates, through the stride filter,")
+
     def problems(self) -> list[str]:
         """Why the run is not OK, one phrase each (empty when it is)."""
         checks = [
@@ -152,7 +156,7 @@ class SilSummary:
             (not self.second_node, "a second node on the bus"),
             (self.missing_responses == 0, f"{self.missing_responses} liftoffs unanswered"),
             (self.steered_fraction >= MIN_STEERED,
-             f"the node's predictions steered {100 * self.steered_fraction:.0f}% of the strides "
+             f"{self._steered_by()} steered {100 * self.steered_fraction:.0f}% of the strides "
              f"after warm-up (at least {100 * MIN_STEERED:.0f}% needed)"),
             (self.fallbacks == 0, f"{self.fallbacks} strides on a fallback after warm-up"),
             (self.error_within_bound,
@@ -263,10 +267,8 @@ class SilSummary:
         if self.failure:
             lines.append(f"SIMULATOR FAILURE: {self.failure}")
         if self.mode != "truth":
-            what = ("the node's predictions" if self.filter_process_std is None
-                    else "the node's estimates, through the stride filter,")
             lines.append(
-                f"steering: {what} steered {100 * self.steered_fraction:.1f}% of "
+                f"steering: {self._steered_by()} steered {100 * self.steered_fraction:.1f}% of "
                 f"the strides after warm-up, {self.fallbacks} fallback(s)")
         problems = self.problems()
         lines.append("result: " + ("OK" if not problems else "CHECK: " + "; ".join(problems)))

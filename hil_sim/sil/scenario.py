@@ -74,6 +74,11 @@ class Link:
     seed: int = 0
 
 
+# Below this the filter's process noise would vanish against rounding: it would trust its stride
+# map without limit.
+MIN_PROCESS_STD = 1e-6
+
+
 @dataclass(frozen=True)
 class StrideFilterSettings:
     """The controller's stride filter (hil_sim.slip.stride_filter): what the stride map gets wrong
@@ -165,7 +170,12 @@ def _stride_filter(path: Path, raw: dict[str, Any]) -> StrideFilterSettings | No
     if "process_std" not in t:
         raise fail(path, "filter.process_std", "missing")
     std = number(path, "filter.process_std", t["process_std"], lo=0.0, hi=1.0)
-    return None if std == 0 else StrideFilterSettings(std)
+    if std == 0:
+        return None
+    if std < MIN_PROCESS_STD:
+        raise fail(path, "filter.process_std",
+                   f"must be 0 (off) or >= {MIN_PROCESS_STD:g}, got {std!r}")
+    return StrideFilterSettings(std)
 
 
 _TOP_KEYS = {"name", "strides", "mode", "clock_mode", "tolerance", "robot", "start", "setpoint",

@@ -39,8 +39,10 @@ def test_help_explains_every_option(capsys):
     (["--plot", "x.png"], "--plot needs --record"),
     (["--bus", "pcan:1"], "--bus: bad bus spec 'pcan:1'"),
     (["--boot-id", "300"], "--boot-id must be 0..255"),
-    (["--filter", "-0.01"], "--filter must lie in [0, 1] (0: off)"),
-    (["--filter", "nan"], "--filter must lie in [0, 1] (0: off)"),
+    (["--filter", "-0.01"], "--filter must be 0 (off) or lie in [1e-06, 1]"),
+    (["--filter", "nan"], "--filter must be 0 (off) or lie in [1e-06, 1]"),
+    (["--filter", "1e-300"], "--filter must be 0 (off) or lie in [1e-06, 1]"),
+    (["--filter", "0.003", "--mode", "truth"], "--filter: in truth mode the controller acts"),
     (["--node", "/nonexistent/node", "--bus", f"udp_multicast:[{GROUP}]:40001"],
      "SIL node not built"),
 ])

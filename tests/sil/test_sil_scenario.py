@@ -62,6 +62,7 @@ y = 1.4
     (GOOD + '[filter]\n', "filter.process_std: missing"),
     (GOOD + '[filter]\nprocess_std = -0.1\n', "filter.process_std: must be finite, >= 0"),
     (GOOD + '[filter]\nprocess_std = 0.01\ngain = 1\n', "filter.gain: unknown key"),
+    (GOOD + '[filter]\nprocess_std = 1e-300\n', "filter.process_std: must be 0 (off) or >= 1e-06"),
     ("x = " + "[" * 100_000 + "]" * 100_000 + "\n" + GOOD, "nest too deep"),
 ])
 def test_bad_scenarios_name_the_file_and_key(tmp_path: Path, text, message):
