@@ -65,6 +65,7 @@ class Context:
     quick: bool = False
     seed: int = 0
     wide: Estimator | None = None  # the training-range ablation's model (report.wide)
+    terrain: Any = None  # the history model's terrain network (estimator.terrain), if it has one
 
     def figure_path(self, name: str) -> Path:
         self.figures_dir.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,9 @@ class ClosedLoopPolicy:
 
     controller: policy-like callable (i, xdot, y) -> (phi, zeta) (slip.controller.ApexController)
     start_phi, start_zeta: (M,) commands of the warm-up strides; ground: (M, n) heights or None;
-    sensor: slipsense.hil_sim.slip.sensor.SensorModel for the switch edges (None: ideal).
+    sensor: slipsense.hil_sim.slip.sensor.SensorModel for the switch edges (None: ideal);
+    terrain: a terrain model (estimator.terrain): the estimate is then its apex on the ground
+    datum, the ground under the last stance tracked from its steps (the warm-up's ground is 0).
     """
 
     def __init__(
@@ -40,6 +42,7 @@ class ClosedLoopPolicy:
         sensor=None,
         ground: np.ndarray | None = None,
         warmup: int = WARMUP,
+        terrain=None,
     ) -> None:
         self.params = params
         self.controller = controller
@@ -54,6 +57,12 @@ class ClosedLoopPolicy:
         self.edges: list[tuple[np.ndarray, np.ndarray]] = []  # measured (t_td, t_lo) per stride
         self.commands: list[tuple[np.ndarray, np.ndarray]] = []
         self.estimates: list[np.ndarray] = []  # (M, 2) estimate of apex i used at touchdown i
+        self.terrain = terrain
+        self.tracker = None
+        if terrain is not None:
+            from slipsense.model_export.estimator.terrain import GroundTracker
+
+            self.tracker = GroundTracker(np.zeros(m))
 
     def _record_last_stride(self, i: int, xdot: np.ndarray, y: np.ndarray) -> None:
         from slipsense.hil_sim.slip.batch import stride_batch
@@ -77,6 +86,10 @@ class ClosedLoopPolicy:
             np.column_stack([td0, td1]), np.column_stack([lo0, lo1]),
             np.column_stack([p0, p1]), np.column_stack([z0, z1]),
         )
+        if self.tracker is not None:
+            from slipsense.model_export.estimator.features import HISTORY_INPUTS, feature_matrix
+
+            return self.tracker.step(self.terrain, feature_matrix(cols, HISTORY_INPUTS))
         return predict(self.estimator, cols)[:, 2:4]  # apex i, predicted at liftoff i-1
 
     def __call__(self, i: int, xdot: np.ndarray, y: np.ndarray):
@@ -116,6 +129,7 @@ def run_loop(
     sensor=None,
     ground: np.ndarray | None = None,
     start=None,
+    terrain=None,
 ) -> LoopRun:
     """Closed loop from steady gaits at (xdot0, y0): WARMUP dead-beat strides, then control.
 
@@ -129,7 +143,8 @@ def run_loop(
     y0 = np.atleast_1d(np.asarray(y0, float))
     db = deadbeat(params, xdot0, y0) if start is None else start
     ok = np.asarray(db.ok)
-    pol = ClosedLoopPolicy(params, controller, db.phi_td, db.zeta_td, estimator, sensor, ground)
+    pol = ClosedLoopPolicy(params, controller, db.phi_td, db.zeta_td, estimator, sensor, ground,
+                           terrain=terrain)
     ro = rollout(params, np.where(ok, xdot0, np.nan), np.where(ok, y0, np.nan), pol,
                  n_strides + WARMUP, ground)
     return LoopRun(ro, np.stack(pol.estimates, axis=1), ok)

@@ -70,7 +70,21 @@ def make_context(
     if card:  # every model is run under the history model's physics: they must share it
         _same_robot(card, {"--four-model": models["four_input"], "--wide-model": wide_model})
     return Context(params, models, names, state, typical, Path(out) / "figures", quick, seed,
-                   wide_model)
+                   wide_model, _terrain_of(names["history"], params))
+
+
+def _terrain_of(name: str, params):
+    """The committed terrain network of the history model (MODEL_terrain.json), when there is
+    one made for the same physics; else None."""
+    from slipsense.model_export.estimator.terrain import load_terrain_model, terrain_card_path
+
+    path = terrain_card_path(name)
+    if not path.is_file():
+        return None
+    model = load_terrain_model(path)
+    p = model.card["params"]
+    same = (p["beta"], p["c_zeta"], p["c_phi"]) == (params.beta, params.c_zeta, params.c_phi)
+    return model if same else None
 
 
 def _shares_physics(card: dict, model) -> bool:

@@ -34,14 +34,18 @@ def evaluate(ctx: Context, progress=None) -> Section:
     n = N_STRIDES + WARMUP
     x0, y0 = np.full(m, TEST_POINT[0]), np.full(m, TEST_POINT[1])
     start = deadbeat(ctx.params, x0, y0)
-    variants = {"full state": None, ctx.model_names["history"]: ctx.models["history"],
-                ctx.model_names["four_input"]: ctx.models["four_input"]}
+    history = ctx.model_names["history"]
+    variants = {"full state": (None, None), history: (ctx.models["history"], None),
+                ctx.model_names["four_input"]: (ctx.models["four_input"], None)}
+    if ctx.terrain is not None:
+        variants[f"{history} + ground steps"] = (ctx.models["history"], ctx.terrain)
     kept: dict[str, list[float]] = {k: [] for k in variants}
     for s in steps:
         ground = rng.uniform(-s, s, (m, n))
         ground[:, :WARMUP] = 0.0
-        for label, est in variants.items():
-            run = run_loop(ctx.params, ctrl, x0, y0, N_STRIDES, est, ground=ground, start=start)
+        for label, (est, terrain) in variants.items():
+            run = run_loop(ctx.params, ctrl, x0, y0, N_STRIDES, est, ground=ground, start=start,
+                           terrain=terrain)
             kept[label].append(float(run.rollout.ok.mean()))
         if progress:
             progress()
@@ -60,6 +64,10 @@ def evaluate(ctx: Context, progress=None) -> Section:
                             "terrain.png"))
     sec.text = (f"{m} runners per step size, {N_STRIDES} controlled strides after a flat "
                 f"warm-up of {WARMUP}; set-point x' = {TEST_POINT[0]}, y = {TEST_POINT[1]} (y "
-                f"absolute, ground datum 0). The estimators were trained on flat ground.")
+                f"absolute, ground datum 0). The estimators were trained on flat ground"
+                + ("." if ctx.terrain is None else
+                   f"; \"{history} + ground steps\" acts on the terrain network "
+                   f"({ctx.terrain.card['name']}, trained on stepped ground), its steps summed "
+                   "from the flat warm-up (docs/estimator.md, \"Ground steps\")."))
     sec.data = {"kept": kept, "steps": steps}
     return sec

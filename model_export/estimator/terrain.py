@@ -1,0 +1,221 @@
+"""Ground steps from the history inputs: a network that gives the coming apex above the ground of
+the last stance and the step between the last two stances, and a tracker that sums the steps.
+
+On flat ground the seven history inputs over-determine apex i; a step between stance i-1 and
+stance i uses that redundancy up (three durations, three unknowns), so the step can be solved for,
+but only just: few of its effects on the durations differ from those of another apex. Noise-free
+that is enough. The estimator's own network, trained on flat ground, reads a stepped window as
+another apex; this one is trained on windows with a random step at every touchdown. Its apex
+height is above the ground it last stood on; `GroundTracker` adds the sum of the steps since
+flat ground of known height, so a controller gets heights on the ground datum, as on flat
+ground.
+
+Float only (not in the firmware). Its card is a small JSON of its own beside the estimator's
+(NAME_terrain.json, NAME_terrain.npz in model_export/models).
+
+    python -m slipsense.model_export.estimator.terrain [--runners N] [--epochs N] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slipsense.model_export.estimator.features import HISTORY_INPUTS, feature_matrix
+
+# apex i+1 (x', and y above the ground of stance i), the ground step h_i - h_(i-1)
+TERRAIN_OUTPUTS = ("xdot_next", "y_next_above_ground", "ground_step")
+STEP_MAX = 0.35  # per runner the steps are uniform in [-s, s], s uniform in [0, STEP_MAX] (L)
+STRIDES = 8  # strides per training runner
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+
+
+class TerrainModelError(ValueError):
+    """A terrain card or its weights that cannot be used; names the file."""
+
+
+def stepped_windows(params, runners: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(X (N, 7) history inputs, Y (N, 3) TERRAIN_OUTPUTS) from rollouts of every controller
+    family of the estimator's dataset, with ground at a random height under every touchdown."""
+    from slipsense.hil_sim.slip.rollout import rollout
+    from slipsense.model_export.estimator.dataset import RANGES
+    from slipsense.model_export.estimator.families import FAMILIES
+    from slipsense.model_export.report.common import measured_features
+
+    rng = np.random.default_rng(seed)
+    xs, ys = [], []
+    state = RANGES["state"]
+    for family in FAMILIES:
+        s = rng.uniform(0.0, STEP_MAX, (runners, 1))
+        ground = rng.uniform(-1.0, 1.0, (runners, STRIDES)) * s
+        policy = FAMILIES[family](params, RANGES, rng)
+        ro = rollout(params, rng.uniform(*state["xdot"], runners),
+                     rng.uniform(*state["y"], runners), policy, STRIDES, ground=ground)
+        for i in range(1, STRIDES):
+            x = feature_matrix(measured_features(ro, i), HISTORY_INPUTS)
+            y = np.stack((ro.xdot_next[:, i], ro.y_next[:, i] - ro.h[:, i],
+                          ro.h[:, i] - ro.h[:, i - 1]), axis=1)
+            ok = (np.isfinite(x).all(axis=1) & np.isfinite(y).all(axis=1)
+                  & (ro.failure[:, i] == 0))
+            xs.append(x[ok])
+            ys.append(y[ok])
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+@dataclass
+class TerrainModel:
+    """The terrain network with its card; ``predict`` maps history inputs (card order,
+    non-dimensional) to TERRAIN_OUTPUTS."""
+
+    card: dict[str, Any]
+    state: dict[str, np.ndarray]
+    _net: Any = field(default=None, repr=False, compare=False)
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        import torch
+
+        from slipsense.model_export.estimator.card import build_mlp
+
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != len(HISTORY_INPUTS):
+            raise ValueError(f"the terrain model takes {len(HISTORY_INPUTS)} inputs "
+                             f"{list(HISTORY_INPUTS)}, got an array of shape {X.shape}")
+        if self._net is None:
+            net = build_mlp(len(HISTORY_INPUTS), list(self.card["hidden"]),
+                            len(TERRAIN_OUTPUTS))
+            net.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in self.state.items()})
+            net.eval()
+            self._net = net
+        c = self.card
+        xn = (X - np.asarray(c["input_mean"])) / np.asarray(c["input_std"])
+        with torch.no_grad():
+            yn = self._net(torch.from_numpy(xn.astype(np.float32))).numpy().astype(np.float64)
+        return yn * np.asarray(c["output_std"]) + np.asarray(c["output_mean"])
+
+
+def terrain_card_path(model_name: str) -> Path:
+    """The committed terrain card of an estimator: model_export/models/NAME_terrain.json."""
+    return MODELS_DIR / f"{model_name}_terrain.json"
+
+
+def load_terrain_model(path: Path) -> TerrainModel:
+    """Read a terrain card and its weights (checked against the card's sha256)."""
+    try:
+        card = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise TerrainModelError(f"{path}: not a terrain card ({exc})") from None
+    need = ("name", "inputs", "outputs", "hidden", "input_mean", "input_std", "output_mean",
+            "output_std", "weights_file", "weights_sha256", "params")
+    missing = [k for k in need if k not in card]
+    if missing:
+        raise TerrainModelError(f"{path}: not a terrain card: missing key(s) {missing}")
+    if card["inputs"] != list(HISTORY_INPUTS) or card["outputs"] != list(TERRAIN_OUTPUTS):
+        raise TerrainModelError(f"{path}: inputs must be {list(HISTORY_INPUTS)} and outputs "
+                                f"{list(TERRAIN_OUTPUTS)}")
+    weights = Path(path).with_name(card["weights_file"])
+    try:
+        data = weights.read_bytes()
+    except OSError as exc:
+        raise TerrainModelError(f"{weights}: cannot read the terrain weights ({exc})") from None
+    if hashlib.sha256(data).hexdigest() != card["weights_sha256"]:
+        raise TerrainModelError(f"{weights}: does not match its card's weights_sha256")
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        state = {k: z[k] for k in z.files}
+    return TerrainModel(card, state)
+
+
+class GroundTracker:
+    """The height of the ground under the last stance, per runner: the sum of the network's
+    steps since ground of known height (each runner's start)."""
+
+    def __init__(self, start_height: np.ndarray) -> None:
+        self.height = np.asarray(start_height, dtype=float).copy()
+
+    def step(self, model: TerrainModel, X: np.ndarray) -> np.ndarray:
+        """Take stride i's history inputs (M, 7) (non-finite rows: no step taken); return the
+        coming apex (M, 2): x' and y on the ground datum."""
+        out = np.full((len(X), len(TERRAIN_OUTPUTS)), np.nan)
+        ok = np.isfinite(X).all(axis=1)
+        if ok.any():
+            out[ok] = model.predict(X[ok])
+        self.height = self.height + np.where(ok, out[:, 2], 0.0)
+        return np.column_stack((out[:, 0], out[:, 1] + self.height))
+
+
+def train_terrain(params, runners: int, epochs: int, seed: int, name: str,
+                  progress: bool = True) -> tuple[TerrainModel, bytes, dict[str, Any]]:
+    """Train the terrain network on fresh stepped windows: (model, weights bytes, card)."""
+    from slipsense.model_export.estimator.card import code_version, weights_bytes
+    from slipsense.model_export.estimator.train import TrainConfig, fit
+
+    X, Y = stepped_windows(params, runners, seed)
+    Xv, Yv = stepped_windows(params, max(runners // 8, 50), seed + 1)
+    Xt, Yt = stepped_windows(params, max(runners // 8, 50), seed + 2)
+    config = TrainConfig(hidden=[128, 128], batch_size=2048, max_epochs=epochs,
+                         schedule="cosine", seed=seed)
+    res = fit(X, Y, Xv, Yv, config, progress=progress)
+    err = np.abs(res.predict(Xt) - Yt)
+    data = weights_bytes(res.net)
+    card = {
+        "name": name, "inputs": list(HISTORY_INPUTS), "outputs": list(TERRAIN_OUTPUTS),
+        "hidden": list(config.hidden), "activation": "relu",
+        "input_mean": res.input_mean.tolist(), "input_std": res.input_std.tolist(),
+        "output_mean": res.output_mean.tolist(), "output_std": res.output_std.tolist(),
+        "params": {"beta": params.beta, "c_zeta": params.c_zeta, "c_phi": params.c_phi},
+        "code_version": code_version(),
+        "training": {"runners_per_family": runners, "strides": STRIDES, "step_max": STEP_MAX,
+                     "samples": len(X), "epochs": res.epochs, "seconds": round(res.seconds, 1),
+                     "seed": seed},
+        "metrics": {"test_samples": len(Xt), "noise_free": {
+            k: {"mae": float(err[:, j].mean()), "p95": float(np.percentile(err[:, j], 95))}
+            for j, k in enumerate(TERRAIN_OUTPUTS)}},
+        "weights_file": f"{name}.npz", "weights_sha256": hashlib.sha256(data).hexdigest(),
+    }
+    state = {k: v.detach().cpu().float().numpy() for k, v in res.net.state_dict().items()}
+    return TerrainModel(card, state), data, card
+
+
+def main(argv: list[str] | None = None) -> int:
+    from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.outputs import output_set
+
+    ap = argparse.ArgumentParser(
+        prog="python -m slipsense.model_export.estimator.terrain",
+        description="Train the terrain network of a committed model's robot on stepped ground "
+        "and write MODEL_terrain.json/.npz (float only; docs/estimator.md, 'Ground steps').")
+    ap.add_argument("--model", default="default", help="the estimator whose robot it is for")
+    ap.add_argument("--runners", type=int, default=20000, help="runners per family (8 strides)")
+    ap.add_argument("--epochs", type=int, default=150)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=MODELS_DIR, help="folder for the two files")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    p = load_model(args.model).card["params"]
+    params = SlipParams(beta=p["beta"], c_zeta=p["c_zeta"], c_phi=p["c_phi"])
+    name = f"{args.model}_terrain"
+    model, data, card = train_terrain(params, args.runners, args.epochs, args.seed, name,
+                                      progress=not args.quiet)
+    card["created_with"] = ("python -m slipsense.model_export.estimator.terrain "
+                            + " ".join(sys.argv[1:] if argv is None else argv)).strip()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    output_set({out / f"{name}.npz": data,
+                out / f"{name}.json": (json.dumps(card, indent=2) + "\n").encode()})
+    m = card["metrics"]["noise_free"]
+    print(f"{name}: {card['training']['samples']} windows, {card['training']['seconds']} s; "
+          "held-out MAE / p95 " + ", ".join(f"{k} {v['mae']:.4f} / {v['p95']:.4f}"
+                                            for k, v in m.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

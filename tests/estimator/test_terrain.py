@@ -1,0 +1,78 @@
+"""The terrain network: it reads ground steps from the history inputs on runs it never saw, and
+with its steps summed a closed loop on stepped ground keeps going about as often as with the
+true state, where the flat-ground estimator falls."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from slipsense.hil_sim.slip.controller import ApexController
+from slipsense.hil_sim.slip.model import SlipParams
+from slipsense.model_export.estimator.card import load_model
+from slipsense.model_export.estimator.terrain import (
+    TerrainModelError,
+    load_terrain_model,
+    stepped_windows,
+    terrain_card_path,
+)
+from slipsense.model_export.report.common import TEST_POINT
+from slipsense.model_export.report.loop import WARMUP, run_loop
+
+
+@pytest.fixture(scope="module")
+def terrain():
+    return load_terrain_model(terrain_card_path("default"))
+
+
+@pytest.fixture(scope="module")
+def params(terrain):
+    p = terrain.card["params"]
+    return SlipParams(beta=p["beta"], c_zeta=p["c_zeta"], c_phi=p["c_phi"])
+
+
+def test_the_step_is_read_on_runs_it_never_saw(terrain, params):
+    X, Y = stepped_windows(params, 300, seed=424242)  # a seed no training run uses
+    err = np.abs(terrain.predict(X) - Y)
+    step_spread = np.mean(np.abs(Y[:, 2]))
+    # the step to a few hundredths of L, against steps of about a tenth on average
+    assert np.mean(err[:, 2]) < 0.25 * step_spread, (np.mean(err[:, 2]), step_spread)
+    assert np.mean(err[:, 1]) < 0.04 and np.mean(err[:, 0]) < 0.04, err.mean(axis=0)
+
+
+def test_summed_steps_keep_runners_going_on_stepped_ground(terrain, params):
+    m, n, s = 120, 30, 0.3
+    rng = np.random.default_rng(7)
+    ground = rng.uniform(-s, s, (m, n + WARMUP))
+    ground[:, :WARMUP] = 0.0
+    ctrl = ApexController(params, *TEST_POINT)
+    x0, y0 = np.full(m, TEST_POINT[0]), np.full(m, TEST_POINT[1])
+    default = load_model("default")
+
+    def kept(est, terr) -> float:
+        return float(run_loop(params, ctrl, x0, y0, n, est, ground=ground,
+                              terrain=terr).rollout.ok.mean())
+
+    full, flat, tracked = kept(None, None), kept(default, None), kept(default, terrain)
+    assert tracked >= full - 0.10, (full, flat, tracked)
+    assert flat < full - 0.25, (full, flat, tracked)  # what the flat-ground estimator does
+
+
+def test_a_card_that_does_not_match_its_weights_is_refused(tmp_path, terrain):
+    src = terrain_card_path("default")
+    card = json.loads(src.read_text())
+    (tmp_path / card["weights_file"]).write_bytes(
+        src.with_name(card["weights_file"]).read_bytes() + b"x")
+    bad = tmp_path / src.name
+    bad.write_text(json.dumps(card))
+    with pytest.raises(TerrainModelError, match="does not match its card's weights_sha256"):
+        load_terrain_model(bad)
+    del card["outputs"]
+    bad.write_text(json.dumps(card))
+    with pytest.raises(TerrainModelError, match=r"missing key\(s\) \['outputs'\]"):
+        load_terrain_model(bad)
+    bad.write_text("{")
+    with pytest.raises(TerrainModelError, match="not a terrain card"):
+        load_terrain_model(bad)
