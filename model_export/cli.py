@@ -274,14 +274,18 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     args.scales = _robot(args)  # every backend: the raw range, the integer models, --units
     args.si = _si_columns(args.scales) if args.units == "si" else None
     try:
-        if args.self_calibrate:
+        if args.terrain:
+            status, runs = _estimate_terrain(args)
+        elif args.self_calibrate:
             status, runs = _estimate_runs(args)
         else:
             status = _estimate_rows(args)
     except (ModelError, CsvError) as exc:
         raise CliError(str(exc)) from None
     label = "estimate" if args.backend == "float" else f"estimate ({args.backend})"
-    along = f" along {runs} run(s), self-calibrated" if runs is not None else ""
+    along = ("" if runs is None else
+             f" along {runs} run(s), " + ("ground steps summed" if args.terrain
+                                          else "self-calibrated"))
     print(f"{label}: {len(status)} rows{along} -> {args.out_path}{_status_counts(status)}",
           file=sys.stderr)
     _hint_other_robot(status, args.model)
@@ -322,6 +326,19 @@ def _status_counts(status: np.ndarray) -> str:
                                     key=lambda item: item[1])
             if np.any(status & bit)]
     return f" ({flagged} with a nonzero status: {', '.join(bits)})"
+
+
+def _estimate_terrain(args: argparse.Namespace) -> tuple[np.ndarray, int]:
+    from slipsense.model_export.estimator.terrain import estimate_terrain_csv
+
+    if args.backend != "float":
+        raise CliError("--terrain: the terrain network runs on the float backend only "
+                       "(not in the firmware)")
+    if args.self_calibrate:
+        raise CliError("--terrain and --self-calibrate cannot be combined (the terrain network "
+                       "was trained on an ideal switch)")
+    return estimate_terrain_csv(args.model, args.in_path, args.out_path, args.scales, args.si,
+                                _warn)
 
 
 def _estimate_runs(args: argparse.Namespace) -> tuple[np.ndarray, int]:
@@ -632,6 +649,18 @@ def _register_estimate(subparsers: argparse._SubParsersAction) -> None:
         "once the row's stride has been learned from, as the node's TIMING_BIAS frame after "
         "that stride (the row's own estimate used the row before's; a run's first row used 0). "
         "Needs a model whose check has target timing_bias",
+    )
+    p.add_argument(
+        "--terrain",
+        action="store_true",
+        help="on stepped ground: IN.csv needs the integer column 'run' (as for --self-calibrate) "
+        "and the model a terrain network (NAME_terrain.json beside its card; the committed "
+        "default has one). OUT.csv gains ground_step (the step from the row's stance before to "
+        "its stance), ground_height (the ground under the row's stance: the run's steps summed, "
+        "0 under the stance before its first row) and terrain_xdot_next, terrain_y_next (the "
+        "terrain network's coming apex, its height on the run's datum); the four estimate "
+        "columns stay the flat-ground model's. Float backend, noise-free training "
+        "(docs/estimator.md, 'Ground steps')",
     )
     _robot_args(p)
     p.set_defaults(func=cmd_estimate)

@@ -145,6 +145,39 @@ def read_measurements(path: Path, inputs: Sequence[str], robot, si: SiColumns | 
     return X, more, lines, impossible
 
 
+def runs_of(run: np.ndarray, lines: Sequence[int], path: Path):
+    """The rows' runs (estimator.selfcal.Runs) from a file's `run` column: integer run numbers,
+    each run's rows together; else a CsvError naming the line."""
+    from slipsense.model_export.estimator.selfcal import Runs
+
+    bad = np.flatnonzero((run != np.round(run)) | (np.abs(run) > 2**53))
+    if bad.size:
+        raise CsvError(f"{path}: line {lines[bad[0]]}: column 'run': "
+                       f"{float(run[bad[0]]):g} is not an integer run number")
+    try:
+        return Runs.from_ids(run.astype(np.int64), lambda r: f"{path}: line {lines[r]}")
+    except ValueError as exc:
+        raise CsvError(str(exc)) from None
+
+
+def model_for(model_arg: str | Path, in_path: Path, out_path: Path):
+    """The model an estimate runs, after checking that OUT can be written without touching IN
+    (its folder made)."""
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.outputs import check_output
+
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+    check_output(out_path, [in_path])
+    return load_model(model_arg)
+
+
+def read_runs(path: Path, inputs: Sequence[str], robot, si: SiColumns | None = None,
+              warn: Callable[[str], None] | None = None):
+    """read_measurements of a file with a `run` column: (X, its runs, the impossible rows)."""
+    X, more, lines, impossible = read_measurements(path, inputs, robot, si, ["run"], warn)
+    return X, runs_of(more[:, 0], lines, path), impossible
+
+
 def flag_impossible(status: np.ndarray, impossible: np.ndarray) -> np.ndarray:
     """Status with OUT_OF_REGION set on the impossible rows (whatever the model's region)."""
     from slipsense.model_export.estimator.card import STATUS_OUT_OF_REGION

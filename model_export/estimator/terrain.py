@@ -101,9 +101,11 @@ class TerrainModel:
         return yn * np.asarray(c["output_std"]) + np.asarray(c["output_mean"])
 
 
-def terrain_card_path(model_name: str) -> Path:
-    """The committed terrain card of an estimator: model_export/models/NAME_terrain.json."""
-    return MODELS_DIR / f"{model_name}_terrain.json"
+def terrain_card_path(model_name: str, beside: Path | None = None) -> Path:
+    """An estimator's terrain card: NAME_terrain.json beside its card (default: the committed
+    models, model_export/models)."""
+    folder = MODELS_DIR if beside is None else Path(beside).parent
+    return folder / f"{model_name}_terrain.json"
 
 
 def load_terrain_model(path: Path) -> TerrainModel:
@@ -148,6 +150,58 @@ class GroundTracker:
             out[ok] = model.predict(X[ok])
         self.height = self.height + np.where(ok, out[:, 2], 0.0)
         return np.column_stack((out[:, 0], out[:, 1] + self.height))
+
+
+TERRAIN_COLUMNS = ("ground_step", "ground_height", "terrain_xdot_next", "terrain_y_next")
+
+
+def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, robot=None,
+                         si=None, warn=None) -> tuple[np.ndarray, int]:
+    """`slipsense estimate --terrain`: the estimator's table along each run of the file's `run`
+    column, plus the terrain network's columns (TERRAIN_COLUMNS): the step of the row's stance
+    from the one before, the ground under the row's stance (the sum of the run's steps, 0 under
+    the stance before its first row), and the coming apex on that ground's datum. Returns (each
+    row's status, the number of runs)."""
+    from slipsense.model_export.estimator.card import ModelError
+    from slipsense.model_export.estimator.estimate import (
+        flag_impossible,
+        model_for,
+        read_runs,
+        write_estimates,
+    )
+    from slipsense.model_export.fixedpoint.quantize import Robot
+
+    model = model_for(model_arg, in_path, out_path)
+    if model.inputs != HISTORY_INPUTS:
+        raise ModelError(f"--terrain needs a history model (inputs {list(HISTORY_INPUTS)}), "
+                         f"{model.name!r} takes {list(model.inputs)}")
+    path = terrain_card_path(model.name, model.card_path)
+    if not path.is_file():
+        raise ModelError(f"{path}: model {model.name!r} has no terrain network (make one with "
+                         f"`python -m slipsense.model_export.estimator.terrain --model "
+                         f"{model_arg} --out {path.parent}`)")
+    terrain = load_terrain_model(path)
+    if terrain.card["params"] != model.card["params"]:
+        raise ModelError(f"{path}: made for other SLIP parameters ({terrain.card['params']}) "
+                         f"than {model.name!r} ({model.card['params']})")
+    robot = robot or Robot()
+    X, runs, impossible = read_runs(in_path, model.inputs, robot, si, warn)
+    est, status = model.predict(X), model.status(X)
+    t = terrain.predict(X)  # the model's inputs are HISTORY_INPUTS, in order
+    step = np.where(np.isfinite(t[:, 2]), t[:, 2], 0.0)
+    summed = np.cumsum(step)
+    before = np.r_[0.0, summed[:-1]]  # the sum up to the row before
+    first = np.flatnonzero(runs.position == 0)
+    height = summed - before[first][runs.run]
+    extra = np.column_stack((t[:, 2], height, t[:, 0], t[:, 1] + height))
+    if si is not None:
+        est = si.estimates_to_si(est)
+        u = si.units
+        extra = extra * np.array([u.leg_length, u.leg_length, u.speed_scale, u.leg_length])
+    status = flag_impossible(status, impossible)
+    write_estimates(out_path, est, status, (Path(in_path),),
+                    dict(zip(TERRAIN_COLUMNS, extra.T, strict=True)))
+    return status, runs.n_runs
 
 
 def train_terrain(params, runners: int, epochs: int, seed: int, name: str,

@@ -208,17 +208,14 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
                  warn: Callable[[str], None] | None = None) -> np.ndarray:
     """`slipsense estimate --backend KIND`: each row's status (`si`: the file and the estimates
     in SI units, estimator.si_units; `warn`: gets a line about rows no stride can have)."""
-    from slipsense.model_export.estimator.card import load_model
     from slipsense.model_export.estimator.estimate import (
         flag_impossible,
+        model_for,
         read_measurements,
         write_estimates,
     )
-    from slipsense.outputs import check_output
 
-    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
-    check_output(out_path, [in_path])
-    model = load_model(model_arg)
+    model = model_for(model_arg, in_path, out_path)
     backend = make_backend(kind, model, robot, binary)
     X, _, _, impossible = read_measurements(in_path, model.inputs, robot or Robot(), si,
                                             warn=warn)
@@ -236,35 +233,21 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     """`slipsense estimate --self-calibrate`: the estimate along each run of the file's `run`
     column, with the timing-bias estimate in an extra column. Returns (each row's status, the
     number of runs)."""
-    from slipsense.model_export.estimator.card import load_model
     from slipsense.model_export.estimator.estimate import (
-        CsvError,
         flag_impossible,
-        read_measurements,
+        model_for,
+        read_runs,
         write_estimates,
     )
     from slipsense.model_export.estimator.selfcal import SelfCalibration, selfcal_predict
-    from slipsense.outputs import check_output
 
-    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
-    check_output(out_path, [in_path])
-    model = load_model(model_arg)
+    model = model_for(model_arg, in_path, out_path)
     try:
         SelfCalibration.from_model(model)
     except ValueError as exc:
         raise BackendError(str(exc)) from None
     robot = robot or Robot()
-    X, more, lines, impossible = read_measurements(in_path, model.inputs, robot, si, ["run"],
-                                                   warn)
-    run = more[:, 0]
-    bad = np.flatnonzero((run != np.round(run)) | (np.abs(run) > 2**53))
-    if bad.size:
-        raise CsvError(f"{in_path}: line {lines[bad[0]]}: column 'run': "
-                       f"{float(run[bad[0]]):g} is not an integer run number")
-    try:
-        runs = Runs.from_ids(run.astype(np.int64), lambda r: f"{in_path}: line {lines[r]}")
-    except ValueError as exc:
-        raise CsvError(str(exc)) from None
+    X, runs, impossible = read_runs(in_path, model.inputs, robot, si, warn)
     if kind == "float":
         est, status, bias = selfcal_predict(model, X, runs)
     else:

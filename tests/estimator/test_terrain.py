@@ -76,3 +76,62 @@ def test_a_card_that_does_not_match_its_weights_is_refused(tmp_path, terrain):
     bad.write_text("{")
     with pytest.raises(TerrainModelError, match="not a terrain card"):
         load_terrain_model(bad)
+
+
+def stepped_run_csv(path, params, runners: int = 60, strides: int = 12, s: float = 0.2):
+    """A CSV of consecutive strides per runner on stepped ground (ground 0 under stance 0) and
+    the truth: per row, the ground under its stance and the coming apex's height on the datum."""
+    from slipsense.hil_sim.slip.rollout import rollout
+    from slipsense.model_export.estimator.dataset import RANGES
+    from slipsense.model_export.estimator.families import FAMILIES
+    from slipsense.model_export.estimator.features import HISTORY_INPUTS, feature_matrix
+    from slipsense.model_export.report.common import measured_features
+
+    rng = np.random.default_rng(99)
+    ground = rng.uniform(-s, s, (runners, strides))
+    ground[:, 0] = 0.0
+    policy = FAMILIES["er"](params, RANGES, rng)
+    ro = rollout(params, rng.uniform(1.4, 2.0, runners), rng.uniform(1.3, 1.8, runners), policy,
+                 strides, ground=ground)
+    kept = np.flatnonzero(ro.ok)  # runners that fell on the steps have no strides to give
+    assert kept.size >= runners // 3
+    rows, truth = [], []
+    for r in kept:
+        for i in range(1, strides):
+            x = feature_matrix(measured_features(ro, i), HISTORY_INPUTS)[r]
+            rows.append(",".join(f"{v:.12g}" for v in x) + f",{r}")
+            truth.append((ro.h[r, i], ro.y_next[r, i]))
+    path.write_text(",".join((*HISTORY_INPUTS, "run")) + "\n" + "\n".join(rows) + "\n")
+    return np.array(truth)
+
+
+def test_estimate_terrain_sums_each_runs_steps(tmp_path, params):
+    from slipsense.host.cli import main
+
+    src, out = tmp_path / "stepped.csv", tmp_path / "out.csv"
+    truth = stepped_run_csv(src, params)
+    assert main(["estimate", "--in", str(src), "--out", str(out), "--terrain", "--quiet"]) == 0
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[-4:] == ["ground_step", "ground_height", "terrain_xdot_next", "terrain_y_next"]
+    got = np.loadtxt(out, delimiter=",", skiprows=1)
+    height, y_next = got[:, header.index("ground_height")], got[:, header.index("terrain_y_next")]
+    assert np.mean(np.abs(height - truth[:, 0])) < 0.05, np.mean(np.abs(height - truth[:, 0]))
+    assert np.mean(np.abs(y_next - truth[:, 1])) < 0.06
+    # the flat-ground network alone misses the datum by about the ground under the stance
+    flat = got[:, header.index("y_next")]
+    assert np.mean(np.abs(flat - truth[:, 1])) > 2 * np.mean(np.abs(y_next - truth[:, 1]))
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--backend", "reference"], "--terrain: the terrain network runs on the float backend only"),
+    (["--self-calibrate"], "--terrain and --self-calibrate cannot be combined"),
+    (["--model", "four_input"], "--terrain needs a history model"),
+])
+def test_estimate_terrain_refuses_what_it_cannot_do(tmp_path, params, capsys, extra, message):
+    from slipsense.host.cli import main
+
+    src, out = tmp_path / "stepped.csv", tmp_path / "out.csv"
+    stepped_run_csv(src, params, runners=2, strides=4)
+    assert main(["estimate", "--in", str(src), "--out", str(out), "--terrain", *extra]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
