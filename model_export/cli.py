@@ -288,23 +288,26 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                                           else "self-calibrated"))
     print(f"{label}: {len(status)} rows{along} -> {args.out_path}{_status_counts(status)}",
           file=sys.stderr)
-    _hint_other_robot(status, args.model)
+    _hint_other_robot(status, args.model, args.terrain)
     return 0
 
 
-def _hint_other_robot(status: np.ndarray, model: str) -> None:
+def _hint_other_robot(status: np.ndarray, model: str, terrain: bool = False) -> None:
     """Most rows inconsistent: the strides are not this model's robot's (or its switch is far
-    off): say so in words, the status alone is easy to misread."""
+    off, or, with --terrain, the ground steps): say so in words, the status alone is easy to
+    misread."""
     import numpy as np
 
     from slipsense.host import protocol
 
     inconsistent = int(np.count_nonzero(np.asarray(status) & protocol.status_bit("inconsistent")))
     if len(status) >= 10 and inconsistent >= 0.5 * len(status):
-        _warn(f"{inconsistent} of {len(status)} rows do not fit one stride of the robot model "
-              f"{model!r} was made for: strides of another robot (leg, stiffness, damping) or a "
-              "switch far off? A robot of your own needs a model of its own (docs/robot.md: "
-              "slipsense build-model)")
+        why = ("ground steps (what --terrain reads), or strides of another robot (leg, "
+               "stiffness, damping)?" if terrain else
+               "strides of another robot (leg, stiffness, damping) or a switch far off?")
+        _warn(f"{inconsistent} of {len(status)} rows do not fit one flat-ground stride of the "
+              f"robot model {model!r} was made for: {why} A robot of your own needs a model of "
+              "its own (docs/robot.md: slipsense build-model)")
 
 
 def _warn(message: str) -> None:
@@ -656,11 +659,11 @@ def _register_estimate(subparsers: argparse._SubParsersAction) -> None:
         help="on stepped ground: IN.csv needs the integer column 'run' (as for --self-calibrate) "
         "and the model a terrain network (NAME_terrain.json beside its card; the committed "
         "default has one). OUT.csv gains ground_step (the step from the row's stance before to "
-        "its stance), ground_height (the ground under the row's stance: the run's steps summed, "
-        "0 under the stance before its first row) and terrain_xdot_next, terrain_y_next (the "
-        "terrain network's coming apex, its height on the run's datum); the four estimate "
-        "columns stay the flat-ground model's. Float backend, noise-free training "
-        "(docs/estimator.md, 'Ground steps')",
+        "its stance; 0 on a stride the status passes with a step under 0.03 L: flat ground), "
+        "ground_height (the ground under the row's stance: the run's steps summed, 0 under the "
+        "stance before its first row) and terrain_xdot_next, terrain_y_next (the coming apex, "
+        "its height on the run's datum); the four estimate columns stay the flat-ground "
+        "model's. Float backend, noise-free training (docs/estimator.md, 'Ground steps')",
     )
     _robot_args(p)
     p.set_defaults(func=cmd_estimate)

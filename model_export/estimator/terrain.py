@@ -36,15 +36,21 @@ TERRAIN_OUTPUTS = ("xdot_next", "y_next_above_ground", "ground_step")
 STEP_MAX = 0.35  # per runner the steps are uniform in [-s, s], s uniform in [0, STEP_MAX] (L)
 STRIDES = 8  # strides per training runner
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+# A step the terrain network gives below this (L) on a stride the status passes is taken as flat
+# ground: its bias at steady gaits reaches about 0.012 L, and summed over every stride that
+# would walk the tracked ground away.
+STEP_SEEN = 0.03
 
 
 class TerrainModelError(ValueError):
     """A terrain card or its weights that cannot be used; names the file."""
 
 
-def stepped_windows(params, runners: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def stepped_windows(params, runners: int, seed: int, sensor=None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """(X (N, 7) history inputs, Y (N, 3) TERRAIN_OUTPUTS) from rollouts of every controller
-    family of the estimator's dataset, with ground at a random height under every touchdown."""
+    family of the estimator's dataset, with ground at a random height under every touchdown;
+    `sensor` (hil_sim.slip.sensor.SensorModel) measures the edges (None: ideal)."""
     from slipsense.hil_sim.slip.rollout import rollout
     from slipsense.model_export.estimator.dataset import RANGES
     from slipsense.model_export.estimator.families import FAMILIES
@@ -60,7 +66,7 @@ def stepped_windows(params, runners: int, seed: int) -> tuple[np.ndarray, np.nda
         ro = rollout(params, rng.uniform(*state["xdot"], runners),
                      rng.uniform(*state["y"], runners), policy, STRIDES, ground=ground)
         for i in range(1, STRIDES):
-            x = feature_matrix(measured_features(ro, i), HISTORY_INPUTS)
+            x = feature_matrix(measured_features(ro, i, sensor), HISTORY_INPUTS)
             y = np.stack((ro.xdot_next[:, i], ro.y_next[:, i] - ro.h[:, i],
                           ro.h[:, i] - ro.h[:, i - 1]), axis=1)
             ok = (np.isfinite(x).all(axis=1) & np.isfinite(y).all(axis=1)
@@ -134,22 +140,39 @@ def load_terrain_model(path: Path) -> TerrainModel:
     return TerrainModel(card, state)
 
 
+def gated(terrain: TerrainModel, estimator, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(step (N,), coming apex (N, 2) with y above the ground of the row's stance) for finite
+    history inputs X. A stride the estimator's status passes (consistent with one flat-ground
+    stride, inside its trained region) and whose step the terrain network puts below STEP_SEEN is
+    taken as flat: step 0 and the estimator's own apex, 10 times more accurate there. Any other
+    stride takes the terrain network's step and apex. So on flat ground a summed height does not
+    drift with the terrain network's bias; a step below STEP_SEEN that the status passes is
+    missed."""
+    t = terrain.predict(X)
+    flat = estimator.predict(X)[:, 2:4]
+    stepped = (estimator.status(X) != 0) | (np.abs(t[:, 2]) > STEP_SEEN)
+    step = np.where(stepped, t[:, 2], 0.0)
+    return step, np.where(stepped[:, None], t[:, :2], flat)
+
+
 class GroundTracker:
-    """The height of the ground under the last stance, per runner: the sum of the network's
-    steps since ground of known height (each runner's start)."""
+    """The height of the ground under the last stance, per runner (the gated steps summed from
+    ground of known height), and the coming apex on the ground datum."""
 
     def __init__(self, start_height: np.ndarray) -> None:
         self.height = np.asarray(start_height, dtype=float).copy()
 
-    def step(self, model: TerrainModel, X: np.ndarray) -> np.ndarray:
-        """Take stride i's history inputs (M, 7) (non-finite rows: no step taken); return the
-        coming apex (M, 2): x' and y on the ground datum."""
-        out = np.full((len(X), len(TERRAIN_OUTPUTS)), np.nan)
+    def step(self, terrain: TerrainModel, estimator, X: np.ndarray) -> np.ndarray:
+        """Take stride i's history inputs (M, 7) (non-finite rows: no step taken) and return the
+        coming apex (M, 2): x' and y on the ground datum. `estimator`: the flat-ground model
+        (card.LoadedModel) whose status gates the steps."""
+        out = np.full((len(X), 2), np.nan)
         ok = np.isfinite(X).all(axis=1)
         if ok.any():
-            out[ok] = model.predict(X[ok])
-        self.height = self.height + np.where(ok, out[:, 2], 0.0)
-        return np.column_stack((out[:, 0], out[:, 1] + self.height))
+            step, apex = gated(terrain, estimator, X[ok])
+            self.height[ok] += step
+            out[ok] = apex + np.column_stack((np.zeros(len(apex)), self.height[ok]))
+        return out
 
 
 TERRAIN_COLUMNS = ("ground_step", "ground_height", "terrain_xdot_next", "terrain_y_next")
@@ -158,9 +181,10 @@ TERRAIN_COLUMNS = ("ground_step", "ground_height", "terrain_xdot_next", "terrain
 def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, robot=None,
                          si=None, warn=None) -> tuple[np.ndarray, int]:
     """`slipsense estimate --terrain`: the estimator's table along each run of the file's `run`
-    column, plus the terrain network's columns (TERRAIN_COLUMNS): the step of the row's stance
-    from the one before, the ground under the row's stance (the sum of the run's steps, 0 under
-    the stance before its first row), and the coming apex on that ground's datum. Returns (each
+    column, plus the terrain columns (TERRAIN_COLUMNS, `gated`): the step of the row's stance
+    from the one before (0 on a stride the status passes), the ground under the row's stance (the
+    run's steps summed, 0 under the stance before its first row), and the coming apex on that
+    ground's datum. Returns (each
     row's status, the number of runs)."""
     from slipsense.model_export.estimator.card import ModelError
     from slipsense.model_export.estimator.estimate import (
@@ -187,13 +211,15 @@ def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, r
     robot = robot or Robot()
     X, runs, impossible = read_runs(in_path, model.inputs, robot, si, warn)
     est, status = model.predict(X), model.status(X)
-    t = terrain.predict(X)  # the model's inputs are HISTORY_INPUTS, in order
-    step = np.where(np.isfinite(t[:, 2]), t[:, 2], 0.0)
-    summed = np.cumsum(step)
+    step, apex = np.full(len(X), np.nan), np.full((len(X), 2), np.nan)
+    ok = np.isfinite(X).all(axis=1)
+    if ok.any():  # the model's inputs are HISTORY_INPUTS, in order
+        step[ok], apex[ok] = gated(terrain, model, X[ok])
+    summed = np.cumsum(np.nan_to_num(step))
     before = np.r_[0.0, summed[:-1]]  # the sum up to the row before
     first = np.flatnonzero(runs.position == 0)
     height = summed - before[first][runs.run]
-    extra = np.column_stack((t[:, 2], height, t[:, 0], t[:, 1] + height))
+    extra = np.column_stack((step, height, apex[:, 0], apex[:, 1] + height))
     if si is not None:
         est = si.estimates_to_si(est)
         u = si.units
@@ -237,6 +263,19 @@ def train_terrain(params, runners: int, epochs: int, seed: int, name: str,
     return TerrainModel(card, state), data, card
 
 
+def _evaluate(params, model: TerrainModel, runners: int, jitter_ms: float) -> None:
+    from slipsense.hil_sim.slip.sensor import SensorModel
+
+    jitter = jitter_ms * 1e-3 * 9.81**0.5  # non-dimensional time on a 1 m leg
+    for label, sensor in (("ideal switch", None),
+                          (f"{jitter_ms:g} ms jitter", SensorModel(noise_std=jitter, seed=1))):
+        X, Y = stepped_windows(params, runners, 1000, sensor)
+        err = np.abs(model.predict(X) - Y)
+        print(f"{model.card['name']}, {label}, {len(X)} windows: MAE / p95 " + ", ".join(
+            f"{k} {err[:, j].mean():.4f} / {np.percentile(err[:, j], 95):.4f}"
+            for j, k in enumerate(TERRAIN_OUTPUTS)))
+
+
 def main(argv: list[str] | None = None) -> int:
     from slipsense.hil_sim.slip.model import SlipParams
     from slipsense.model_export.estimator.card import load_model
@@ -252,10 +291,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=MODELS_DIR, help="folder for the two files")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--evaluate", action="store_true",
+                    help="train nothing: measure the model's terrain network on fresh stepped "
+                    "windows (--runners per family, seed 1000), ideal switch and with --jitter-ms")
+    ap.add_argument("--jitter-ms", type=float, default=0.15,
+                    help="edge jitter for --evaluate, ms on a 1 m leg (default 0.15)")
     args = ap.parse_args(argv)
     p = load_model(args.model).card["params"]
     params = SlipParams(beta=p["beta"], c_zeta=p["c_zeta"], c_phi=p["c_phi"])
     name = f"{args.model}_terrain"
+    if args.evaluate:
+        _evaluate(params, load_terrain_model(terrain_card_path(args.model)), args.runners,
+                  args.jitter_ms)
+        return 0
     model, data, card = train_terrain(params, args.runners, args.epochs, args.seed, name,
                                       progress=not args.quiet)
     card["created_with"] = ("python -m slipsense.model_export.estimator.terrain "

@@ -89,7 +89,8 @@ class ClosedLoopPolicy:
         if self.tracker is not None:
             from slipsense.model_export.estimator.features import HISTORY_INPUTS, feature_matrix
 
-            return self.tracker.step(self.terrain, feature_matrix(cols, HISTORY_INPUTS))
+            return self.tracker.step(self.terrain, self.estimator,
+                                     feature_matrix(cols, HISTORY_INPUTS))
         return predict(self.estimator, cols)[:, 2:4]  # apex i, predicted at liftoff i-1
 
     def __call__(self, i: int, xdot: np.ndarray, y: np.ndarray):

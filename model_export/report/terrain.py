@@ -7,6 +7,8 @@ every stride). Kept going = no hil_sim failure in N_STRIDES strides.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from slipsense.model_export.report.common import (
@@ -71,3 +73,56 @@ def evaluate(ctx: Context, progress=None) -> Section:
                    "from the flat warm-up (docs/estimator.md, \"Ground steps\")."))
     sec.data = {"kept": kept, "steps": steps}
     return sec
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m slipsense.model_export.report.terrain`: section (f)'s loop with another
+    controller: the share of runners kept going with the true state, the estimator, and the
+    estimator with its ground steps."""
+    import argparse
+
+    from slipsense.hil_sim.slip.controller import ApexController
+    from slipsense.hil_sim.slip.deadbeat import deadbeat
+    from slipsense.model_export.report.run import make_context
+
+    ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.report.terrain",
+                                 description=main.__doc__.split("\n\n")[0] if main.__doc__
+                                 else None)
+    ap.add_argument("--setpoint", default=f"{TEST_POINT[0]},{TEST_POINT[1]}", metavar="XDOT,Y",
+                    help="the controller's set-point and the runners' start (default the "
+                    "paper's test point)")
+    ap.add_argument("--rate", type=float, default=0.3,
+                    help="the E/R controller's closed-loop eigenvalue (default 0.3, the report's)")
+    ap.add_argument("--deadbeat-hold", action="store_true",
+                    help="instead: the dead-beat command that holds the (estimated) apex")
+    ap.add_argument("--steps", default="0.2,0.3", help="step sizes s, comma separated")
+    ap.add_argument("--runners", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    ctx = make_context("default", "four_input", Path("build/report_terrain"), quick=True)
+    xd, yd = (float(v) for v in args.setpoint.split(","))
+    if args.deadbeat_hold:
+        def ctrl(i, x, y):
+            d = deadbeat(ctx.params, x, y)
+            return d.phi_td, d.zeta_td
+    else:
+        ctrl = ApexController(ctx.params, xd, yd, rate=args.rate)
+    m = args.runners
+    x0, y0 = np.full(m, xd), np.full(m, yd)
+    start = deadbeat(ctx.params, x0, y0)
+    rng = np.random.default_rng(args.seed)
+    for s in (float(v) for v in args.steps.split(",")):
+        ground = rng.uniform(-s, s, (m, N_STRIDES + WARMUP))
+        ground[:, :WARMUP] = 0.0
+        kept = {label: float(run_loop(ctx.params, ctrl, x0, y0, N_STRIDES, est, ground=ground,
+                                      start=start, terrain=terr).rollout.ok.mean())
+                for label, est, terr in (("full state", None, None),
+                                         ("default", ctx.models["history"], None),
+                                         ("default + ground steps", ctx.models["history"],
+                                          ctx.terrain))}
+        print(f"s={s:g}: " + ", ".join(f"{k} {100 * v:.0f}%" for k, v in kept.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -91,7 +91,7 @@ def test_estimate_cli_end_to_end_with_default(fresh, tmp_path, capsys):
     assert slipsense(["estimate", "--in", str(inp), "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert "with a nonzero status" in err
-    assert "do not fit one stride" not in err  # its own robot's strides: no hint
+    assert "do not fit one flat-ground stride" not in err  # its own robot's strides: no hint
     got = np.loadtxt(out, delimiter=",", skiprows=1)
     assert got.shape == (50, 5)
     np.testing.assert_allclose(got[:-1, :2], fresh.targets[:49, :2], atol=0.02)
@@ -111,5 +111,5 @@ def test_strides_of_another_robot_are_named_as_such(tmp_path, capsys):
                    + "".join(",".join(f"{v:.9f}" for v in row) + "\n" for row in X))
     assert slipsense(["estimate", "--in", str(inp), "--out", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "rows do not fit one stride of the robot model 'default' was made for" in err
+    assert "rows do not fit one flat-ground stride of the robot model 'default' was made for" in err
     assert "slipsense build-model" in err

@@ -60,6 +60,26 @@ def test_summed_steps_keep_runners_going_on_stepped_ground(terrain, params):
     assert flat < full - 0.25, (full, flat, tracked)  # what the flat-ground estimator does
 
 
+def test_the_tracked_ground_does_not_drift_on_flat_ground(terrain, params):
+    """The terrain network's step is off by about 0.01 L a stride at some steady gaits; summed
+    over every stride that would walk the tracked ground away on flat ground. Strides the status
+    passes count as flat."""
+    from slipsense.hil_sim.slip.deadbeat import deadbeat
+    from slipsense.hil_sim.slip.rollout import rollout
+    from slipsense.model_export.report.loop import ClosedLoopPolicy
+
+    m, n = 20, 100
+    ground = np.zeros((m, n + WARMUP))
+    x0, y0 = np.full(m, TEST_POINT[0]), np.full(m, TEST_POINT[1])
+    db = deadbeat(params, x0, y0)
+    policy = ClosedLoopPolicy(params, ApexController(params, *TEST_POINT), db.phi_td,
+                              db.zeta_td, load_model("default"), ground=ground, terrain=terrain)
+    ro = rollout(params, x0, y0, policy, n + WARMUP, ground)
+    assert ro.ok.all()
+    assert np.max(np.abs(policy.tracker.height)) < 0.01
+    assert np.max(np.abs(ro.y_next[:, -1] - TEST_POINT[1])) < 0.01
+
+
 def test_a_card_that_does_not_match_its_weights_is_refused(tmp_path, terrain):
     src = terrain_card_path("default")
     card = json.loads(src.read_text())
