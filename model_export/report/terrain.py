@@ -99,19 +99,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runners", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
+    try:
+        xd, yd = (float(v) for v in args.setpoint.split(","))
+        steps = [float(v) for v in args.steps.split(",")]
+    except ValueError:
+        ap.error(f"--setpoint takes XDOT,Y and --steps numbers, comma separated; got "
+                 f"{args.setpoint!r}, {args.steps!r}")
+    if args.runners < 1:
+        ap.error(f"--runners must be >= 1, got {args.runners}")
     ctx = make_context("default", "four_input", Path("build/report_terrain"), quick=True)
-    xd, yd = (float(v) for v in args.setpoint.split(","))
+    if ctx.terrain is None:
+        ap.error("the default model has no terrain network (model_export/models/"
+                 "default_terrain.json): `python -m slipsense.model_export.estimator.terrain`")
     if args.deadbeat_hold:
         def ctrl(i, x, y):
             d = deadbeat(ctx.params, x, y)
             return d.phi_td, d.zeta_td
     else:
-        ctrl = ApexController(ctx.params, xd, yd, rate=args.rate)
+        try:
+            ctrl = ApexController(ctx.params, xd, yd, rate=args.rate)
+        except ValueError as exc:
+            ap.error(str(exc))
     m = args.runners
     x0, y0 = np.full(m, xd), np.full(m, yd)
     start = deadbeat(ctx.params, x0, y0)
     rng = np.random.default_rng(args.seed)
-    for s in (float(v) for v in args.steps.split(",")):
+    for s in steps:
         ground = rng.uniform(-s, s, (m, N_STRIDES + WARMUP))
         ground[:, :WARMUP] = 0.0
         kept = {label: float(run_loop(ctx.params, ctrl, x0, y0, N_STRIDES, est, ground=ground,
