@@ -20,15 +20,14 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import io
 import json
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from slipsense.model_export.estimator.card import LoadedModel, ModelError
 from slipsense.model_export.estimator.features import HISTORY_INPUTS, feature_matrix
 
 # apex i+1 (x', and y above the ground of stance i), the ground step h_i - h_(i-1)
@@ -42,7 +41,7 @@ MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 STEP_SEEN = 0.03
 
 
-class TerrainModelError(ValueError):
+class TerrainModelError(ModelError):
     """A terrain card or its weights that cannot be used; names the file."""
 
 
@@ -76,37 +75,6 @@ def stepped_windows(params, runners: int, seed: int, sensor=None
     return np.concatenate(xs), np.concatenate(ys)
 
 
-@dataclass
-class TerrainModel:
-    """The terrain network with its card; ``predict`` maps history inputs (card order,
-    non-dimensional) to TERRAIN_OUTPUTS."""
-
-    card: dict[str, Any]
-    state: dict[str, np.ndarray]
-    _net: Any = field(default=None, repr=False, compare=False)
-
-    def predict(self, X: np.ndarray) -> np.ndarray:
-        import torch
-
-        from slipsense.model_export.estimator.card import build_mlp
-
-        X = np.asarray(X, dtype=np.float64)
-        if X.ndim != 2 or X.shape[1] != len(HISTORY_INPUTS):
-            raise ValueError(f"the terrain model takes {len(HISTORY_INPUTS)} inputs "
-                             f"{list(HISTORY_INPUTS)}, got an array of shape {X.shape}")
-        if self._net is None:
-            net = build_mlp(len(HISTORY_INPUTS), list(self.card["hidden"]),
-                            len(TERRAIN_OUTPUTS))
-            net.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in self.state.items()})
-            net.eval()
-            self._net = net
-        c = self.card
-        xn = (X - np.asarray(c["input_mean"])) / np.asarray(c["input_std"])
-        with torch.no_grad():
-            yn = self._net(torch.from_numpy(xn.astype(np.float32))).numpy().astype(np.float64)
-        return yn * np.asarray(c["output_std"]) + np.asarray(c["output_mean"])
-
-
 def terrain_card_path(model_name: str, beside: Path | None = None) -> Path:
     """An estimator's terrain card: NAME_terrain.json beside its card (default: the committed
     models, model_export/models)."""
@@ -114,8 +82,12 @@ def terrain_card_path(model_name: str, beside: Path | None = None) -> Path:
     return folder / f"{model_name}_terrain.json"
 
 
-def load_terrain_model(path: Path) -> TerrainModel:
-    """Read a terrain card and its weights (checked against the card's sha256)."""
+def load_terrain_model(path: Path) -> LoadedModel:
+    """Read a terrain card and its weights: a card.LoadedModel whose ``predict`` maps history
+    inputs to TERRAIN_OUTPUTS (the weights checked as an estimator's: sha256, layer shapes)."""
+    from slipsense.model_export.estimator.card import _check_hidden
+    from slipsense.model_export.estimator.card import _load_net as load_net
+
     try:
         card = json.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -128,19 +100,15 @@ def load_terrain_model(path: Path) -> TerrainModel:
     if card["inputs"] != list(HISTORY_INPUTS) or card["outputs"] != list(TERRAIN_OUTPUTS):
         raise TerrainModelError(f"{path}: inputs must be {list(HISTORY_INPUTS)} and outputs "
                                 f"{list(TERRAIN_OUTPUTS)}")
-    weights = Path(path).with_name(card["weights_file"])
     try:
-        data = weights.read_bytes()
-    except OSError as exc:
-        raise TerrainModelError(f"{weights}: cannot read the terrain weights ({exc})") from None
-    if hashlib.sha256(data).hexdigest() != card["weights_sha256"]:
-        raise TerrainModelError(f"{weights}: does not match its card's weights_sha256")
-    with np.load(io.BytesIO(data), allow_pickle=False) as z:
-        state = {k: z[k] for k in z.files}
-    return TerrainModel(card, state)
+        _check_hidden(card["hidden"], f"{path}: field 'hidden'")
+        state = load_net(Path(path), card, len(TERRAIN_OUTPUTS))
+    except ModelError as exc:
+        raise TerrainModelError(str(exc)) from None
+    return LoadedModel(card=card, state=state, card_path=Path(path))
 
 
-def gated(terrain: TerrainModel, estimator, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def gated(terrain: LoadedModel, estimator, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(step (N,), coming apex (N, 2) with y above the ground of the row's stance) for finite
     history inputs X. A stride the estimator's status passes (consistent with one flat-ground
     stride, inside its trained region) and whose step the terrain network puts below STEP_SEEN is
@@ -162,7 +130,7 @@ class GroundTracker:
     def __init__(self, start_height: np.ndarray) -> None:
         self.height = np.asarray(start_height, dtype=float).copy()
 
-    def step(self, terrain: TerrainModel, estimator, X: np.ndarray) -> np.ndarray:
+    def step(self, terrain: LoadedModel, estimator, X: np.ndarray) -> np.ndarray:
         """Take stride i's history inputs (M, 7) (non-finite rows: no step taken) and return the
         coming apex (M, 2): x' and y on the ground datum. `estimator`: the flat-ground model
         (card.LoadedModel) whose status gates the steps."""
@@ -184,9 +152,7 @@ def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, r
     column, plus the terrain columns (TERRAIN_COLUMNS, `gated`): the step of the row's stance
     from the one before (0 on a stride the status passes), the ground under the row's stance (the
     run's steps summed, 0 under the stance before its first row), and the coming apex on that
-    ground's datum. Returns (each
-    row's status, the number of runs)."""
-    from slipsense.model_export.estimator.card import ModelError
+    ground's datum. Returns (each row's status, the number of runs)."""
     from slipsense.model_export.estimator.estimate import (
         flag_impossible,
         model_for,
@@ -231,8 +197,8 @@ def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, r
 
 
 def train_terrain(params, runners: int, epochs: int, seed: int, name: str,
-                  progress: bool = True) -> tuple[TerrainModel, bytes, dict[str, Any]]:
-    """Train the terrain network on fresh stepped windows: (model, weights bytes, card)."""
+                  progress: bool = True) -> tuple[bytes, dict[str, Any]]:
+    """Train the terrain network on fresh stepped windows: (weights as .npz bytes, card)."""
     from slipsense.model_export.estimator.card import code_version, weights_bytes
     from slipsense.model_export.estimator.train import TrainConfig, fit
 
@@ -259,11 +225,10 @@ def train_terrain(params, runners: int, epochs: int, seed: int, name: str,
             for j, k in enumerate(TERRAIN_OUTPUTS)}},
         "weights_file": f"{name}.npz", "weights_sha256": hashlib.sha256(data).hexdigest(),
     }
-    state = {k: v.detach().cpu().float().numpy() for k, v in res.net.state_dict().items()}
-    return TerrainModel(card, state), data, card
+    return data, card
 
 
-def _evaluate(params, model: TerrainModel, runners: int, jitter_ms: float) -> None:
+def _evaluate(params, model: LoadedModel, runners: int, jitter_ms: float) -> None:
     from slipsense.hil_sim.slip.sensor import SensorModel
 
     jitter = jitter_ms * 1e-3 * 9.81**0.5  # non-dimensional time on a 1 m leg
@@ -304,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         _evaluate(params, load_terrain_model(terrain_card_path(args.model)), args.runners,
                   args.jitter_ms)
         return 0
-    model, data, card = train_terrain(params, args.runners, args.epochs, args.seed, name,
+    data, card = train_terrain(params, args.runners, args.epochs, args.seed, name,
                                       progress=not args.quiet)
     card["created_with"] = ("python -m slipsense.model_export.estimator.terrain "
                             + " ".join(sys.argv[1:] if argv is None else argv)).strip()

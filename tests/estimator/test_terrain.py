@@ -87,7 +87,8 @@ def test_a_card_that_does_not_match_its_weights_is_refused(tmp_path, terrain):
         src.with_name(card["weights_file"]).read_bytes() + b"x")
     bad = tmp_path / src.name
     bad.write_text(json.dumps(card))
-    with pytest.raises(TerrainModelError, match="does not match its card's weights_sha256"):
+    with pytest.raises(TerrainModelError,
+                       match="sha256 does not match the card's 'weights_sha256'"):
         load_terrain_model(bad)
     del card["outputs"]
     bad.write_text(json.dumps(card))
