@@ -108,19 +108,20 @@ def load_terrain_model(path: Path) -> LoadedModel:
     return LoadedModel(card=card, state=state, card_path=Path(path))
 
 
-def gated(terrain: LoadedModel, estimator, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def gated(terrain: LoadedModel, X: np.ndarray, estimate: np.ndarray, status: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray]:
     """(step (N,), coming apex (N, 2) with y above the ground of the row's stance) for finite
-    history inputs X. A stride the estimator's status passes (consistent with one flat-ground
+    history inputs X, given the flat-ground estimator's outputs (N, 4) and status on them. A
+    stride the estimator's status passes (consistent with one flat-ground
     stride, inside its trained region) and whose step the terrain network puts below STEP_SEEN is
     taken as flat: step 0 and the estimator's own apex, 10 times more accurate there. Any other
     stride takes the terrain network's step and apex. So on flat ground a summed height does not
     drift with the terrain network's bias; a step below STEP_SEEN that the status passes is
     missed."""
     t = terrain.predict(X)
-    flat = estimator.predict(X)[:, 2:4]
-    stepped = (estimator.status(X) != 0) | (np.abs(t[:, 2]) > STEP_SEEN)
+    stepped = (np.asarray(status) != 0) | (np.abs(t[:, 2]) > STEP_SEEN)
     step = np.where(stepped, t[:, 2], 0.0)
-    return step, np.where(stepped[:, None], t[:, :2], flat)
+    return step, np.where(stepped[:, None], t[:, :2], estimate[:, 2:4])
 
 
 class GroundTracker:
@@ -137,7 +138,8 @@ class GroundTracker:
         out = np.full((len(X), 2), np.nan)
         ok = np.isfinite(X).all(axis=1)
         if ok.any():
-            step, apex = gated(terrain, estimator, X[ok])
+            x = X[ok]
+            step, apex = gated(terrain, x, estimator.predict(x), estimator.status(x))
             self.height[ok] += step
             out[ok] = apex + np.column_stack((np.zeros(len(apex)), self.height[ok]))
         return out
@@ -180,7 +182,7 @@ def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, r
     step, apex = np.full(len(X), np.nan), np.full((len(X), 2), np.nan)
     ok = np.isfinite(X).all(axis=1)
     if ok.any():  # the model's inputs are HISTORY_INPUTS, in order
-        step[ok], apex[ok] = gated(terrain, model, X[ok])
+        step[ok], apex[ok] = gated(terrain, X[ok], est[ok], status[ok])
     summed = np.cumsum(np.nan_to_num(step))
     before = np.r_[0.0, summed[:-1]]  # the sum up to the row before
     first = np.flatnonzero(runs.position == 0)
