@@ -56,18 +56,18 @@ def _rows(ro, i: int) -> np.ndarray:
     return np.flatnonzero((ro.failure[:, i] == 0) & np.isfinite(ro.t_lo[:, i]))
 
 
-def terrain_inputs(ctx: Context, model, m: int, seed: int, step: float = STEP) -> np.ndarray:
-    """History inputs of strides i >= 1 landing `step` above or below the touchdown before."""
-    from slipsense.model_export.estimator.features import feature_matrix, window_features
+def terrain_inputs(ctx: Context, model, m: int, seed: int, step: float = STEP,
+                   sensor=None) -> np.ndarray:
+    """History inputs of strides i >= 1 landing `step` above or below the touchdown before, their
+    edges measured through `sensor` (hil_sim.slip.sensor.SensorModel; None: ideal)."""
+    from slipsense.model_export.estimator.features import feature_matrix
+    from slipsense.model_export.report.common import measured_features
 
     out = []
     for _, ro in _rollouts(ctx, m, seed, step):
         for i in range(2, N_STRIDES):
             k = _rows(ro, i)
-            w = slice(i - 1, i + 1)
-            cols = window_features(ro.t_td[k, w], ro.t_lo[k, w], ro.phi_td[k, w],
-                                   ro.zeta_td[k, w])
-            out.append(feature_matrix(cols, model.inputs))
+            out.append(feature_matrix(measured_features(ro, i, sensor), model.inputs)[k])
     return np.concatenate(out)
 
 
@@ -144,37 +144,46 @@ def evaluate(ctx: Context, progress=None) -> Section:
     return sec
 
 
-IDEAL_QUANTILES = (0.97, 0.99)
+LIMIT_QUANTILES = (0.97, 0.99)
 
 
-def residual_networks(model) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
-    """The model's networks that read the timing-bias direction, by name: the consistency check
-    and, where the model has one, the self-calibration network."""
+def residual_networks(model, terrain=None) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
+    """The model's networks whose output a step moves, by name: the consistency check and,
+    where the model has one, the self-calibration network (both read the timing-bias
+    direction); with `terrain` (estimator.terrain) also its ground step, the network trained
+    to read steps."""
     nets = {"check": model.residual}
     if model.selfcal is not None:
         nets["self-calibration"] = model.bias_innovation
+    if terrain is not None:
+        nets["terrain step"] = lambda X: terrain.predict(X)[:, 2]
     return nets
 
 
-def ideal_switch_limits(ctx: Context, model, n: int) -> dict[str, tuple[float, ...]]:
-    """Limits an ideal switch would allow: the IDEAL_QUANTILES of |output| on n fresh noise-free
-    windows per training family, for the consistency check and (where the model has one) the
-    self-calibration network, which read the same timing-bias direction."""
+def clean_stride_limits(ctx: Context, model, n: int, terrain=None, typical: bool = False
+                        ) -> dict[str, tuple[float, ...]]:
+    """Limits a switch would allow on flat ground: the LIMIT_QUANTILES of |output| on n fresh
+    held-out windows per training family, for each of residual_networks(model, terrain);
+    measured noise-free, or with the typical sensor when `typical`."""
+    from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR
     from slipsense.model_export.estimator.families import FAMILIES
     from slipsense.model_export.estimator.features import feature_matrix
     from slipsense.model_export.report.families import HELD_OUT_SEED, held_out
 
-    X = np.concatenate([feature_matrix(held_out(ctx, fam, n, HELD_OUT_SEED + 50 + k).features(),
+    def features(ds):
+        return ds.features(TYPICAL_SENSOR, seed=ctx.seed) if typical else ds.features()
+
+    X = np.concatenate([feature_matrix(features(held_out(ctx, fam, n, HELD_OUT_SEED + 50 + k)),
                                        model.inputs) for k, fam in enumerate(FAMILIES)])
     X = X[np.isfinite(X).all(axis=1)]
-    return {name: tuple(float(q) for q in np.quantile(np.abs(f(X)), IDEAL_QUANTILES))
-            for name, f in residual_networks(model).items()}
+    return {name: tuple(float(q) for q in np.quantile(np.abs(f(X)), LIMIT_QUANTILES))
+            for name, f in residual_networks(model, terrain).items()}
 
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m slipsense.model_export.report.status`: the share of terrain-step strides the
-    model flags, by step size; with --ideal-limits also the share a limit set for an ideal switch
-    would flag (a bound on what the one residual direction can see)."""
+    model flags, by step size; with --limits also the share flagged by limits set on flat-ground
+    strides of the same switch (a bound on what the networks a step moves can see)."""
     import argparse
     from pathlib import Path
 
@@ -186,22 +195,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", default="0.02,0.05,0.1,0.15,0.2",
                     help="ground steps in units of L, comma separated")
     ap.add_argument("--runners", type=int, default=200, help="runners per family (default 200)")
-    ap.add_argument("--ideal-limits", action="store_true",
-                    help="also flag with limits at the 97th and 99th percentile of |residual| on "
-                         "noise-free held-out strides of every family (3,000 each)")
+    ap.add_argument("--limits", action="store_true",
+                    help="also flag with limits at the 97th and 99th percentile of |output| on "
+                         "flat-ground held-out strides of every family (3,000 each), for the "
+                         "consistency check, the self-calibration network and the model's "
+                         "terrain network where it has them")
+    ap.add_argument("--sensor", choices=("ideal", "typical"), default="ideal",
+                    help="the switch that measures the steps and the flat-ground strides the "
+                         "limits come from (default ideal)")
     args = ap.parse_args(argv)
     ctx = make_context(args.model, args.model, Path("build/report"), quick=True)
     model = ctx.models["history"]
-    limits = ideal_switch_limits(ctx, model, 3000) if args.ideal_limits else {}
+    typical = args.sensor == "typical"
+    limits = clean_stride_limits(ctx, model, 3000, ctx.terrain, typical) if args.limits else {}
     head = ["ground step per touchdown", "strides", "flagged"]
     for name, qs in limits.items():
-        head += [f"{name} > {v:.5f} (ideal q{100 * q:g})"
-                 for v, q in zip(qs, IDEAL_QUANTILES, strict=True)]
+        head += [f"{name} > {v:.5f} (q{100 * q:g})"
+                 for v, q in zip(qs, LIMIT_QUANTILES, strict=True)]
+    print(f"{args.sensor} switch")
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
-    nets = residual_networks(model)
+    nets = residual_networks(model, ctx.terrain)
     for step in (float(v) for v in args.steps.split(",")):
-        X = terrain_inputs(ctx, model, args.runners, SEED + 100, step)
+        X = terrain_inputs(ctx, model, args.runners, SEED + 100, step,
+                           ctx.typical if typical else None)
+        X = X[np.isfinite(X).all(axis=1)]
         cells = [f"+-{step:g} L", str(len(X)), f"{100 * _flags(model, X).mean():.1f}%"]
         for name, qs in limits.items():
             r = np.abs(nets[name](X))

@@ -169,11 +169,24 @@ def test_splice_replaces_only_its_block(tmp_path):
 
 
 def test_ideal_switch_limits_are_tighter_than_the_cards_limit_for_a_real_switch(ctx):
-    from slipsense.model_export.report.status import ideal_switch_limits
+    from slipsense.model_export.report.status import clean_stride_limits
 
     model = ctx.models["history"]
-    limits = ideal_switch_limits(ctx, model, 300)
+    limits = clean_stride_limits(ctx, model, 300)
     assert set(limits) == {"check", "self-calibration"}
     for q97, q99 in limits.values():
         # the card's limit tolerates the typical sensor's jitter: an ideal switch needs far less
         assert 0.0 < q97 < q99 < model.check.card["limit"], limits
+
+
+def test_a_real_switch_needs_wider_limits_on_every_network_a_step_moves(ctx):
+    from slipsense.model_export.report.status import clean_stride_limits
+
+    model = ctx.models["history"]
+    ideal = clean_stride_limits(ctx, model, 300, ctx.terrain)
+    typical = clean_stride_limits(ctx, model, 300, ctx.terrain, typical=True)
+    names = {"check", "self-calibration"} | ({"terrain step"} if ctx.terrain else set())
+    assert set(ideal) == set(typical) == names
+    for name in names:
+        # the jitter and the bias widen every network's output on flat ground
+        assert 0.0 < ideal[name][0] < typical[name][0], (name, ideal[name], typical[name])
