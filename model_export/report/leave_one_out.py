@@ -6,12 +6,47 @@ others (report.families).
         --epochs 150 --limit 350000
 
 Prints one markdown row per left-out family; the models go to --out-dir (default build/lofo).
+With --coverage it trains nothing and prints how far each family's samples lie from the
+nearest sample of the others, in what a stride's map reads: (apex i, command i) for stance i
+and (apex i, commands i-1 and i) for the window. A family far from the rest is one the rest
+cannot stand in for.
 """
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+import numpy as np
+
+COVERAGE_QUERIES = 3000  # samples per family whose nearest other-family sample is looked up
+COVERAGE_POOL = 400_000  # other-family samples searched (a random subset)
+
+
+def coverage_rows(ds, names: list[str], seed: int = 0) -> list[str]:
+    """Markdown rows: per family, the median and 95th percentile distance from its samples to
+    the nearest sample of every other family, in standardized (apex i, command i) and
+    (apex i, command i-1, command i)."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    stance = np.column_stack([ds.targets[:, :2], ds.phi_td[:, 1], ds.zeta_td[:, 1]])
+    window = np.column_stack([stance, ds.phi_td[:, 0], ds.zeta_td[:, 0]])
+    spaces = [(z - z.mean(0)) / z.std(0) for z in (stance, window)]
+    rows = ["| family | stance: median / p95 distance | window: median / p95 distance |",
+            "|---|---|---|"]
+    for k, name in enumerate(names):
+        own, rest = np.flatnonzero(ds.family == k), np.flatnonzero(ds.family != k)
+        if len(own) == 0 or len(rest) == 0:
+            continue
+        q = rng.choice(own, min(COVERAGE_QUERIES, len(own)), replace=False)
+        pool = rng.choice(rest, min(COVERAGE_POOL, len(rest)), replace=False)
+        cells = []
+        for z in spaces:
+            dist, _ = cKDTree(z[pool]).query(z[q])
+            cells.append(f"{np.median(dist):.3f} / {np.quantile(dist, 0.95):.3f}")
+        rows.append(f"| {name} | {cells[0]} | {cells[1]} |")
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,11 +69,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out-dir", type=Path, default=Path("build/lofo"))
     ap.add_argument("--families", default=None,
                     help="comma-separated families to leave out, one model each (default all)")
+    ap.add_argument("--coverage", action="store_true",
+                    help="train nothing: print each family's distance to the others' samples")
     args = ap.parse_args(argv)
 
     hidden = [int(h) for h in args.hidden.split(",")]
     full = load_dataset(args.dataset)
     names = full.meta["family_names"]
+    if args.coverage:
+        print("\n".join(coverage_rows(full, names)))
+        return 0
     rows = ["| left out | epochs | on the left-out family: x' MAE / p95 | y MAE / p95 "
             "| worst other family: x' MAE / p95 |", "|---|---|---|---|---|"]
     families.SAMPLES[True] = args.samples
