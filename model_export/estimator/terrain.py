@@ -198,14 +198,26 @@ def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, r
     return status, runs.n_runs
 
 
+def jitter_sensor(jitter_ms: float, seed: int):
+    """A switch with `jitter_ms` of white jitter per edge (ms on a 1 m leg), no bias; None for 0."""
+    from slipsense.hil_sim.slip.sensor import SensorModel
+
+    if jitter_ms == 0:
+        return None
+    return SensorModel(noise_std=jitter_ms * 1e-3 * 9.81**0.5, seed=seed)
+
+
 def train_terrain(params, runners: int, epochs: int, seed: int, name: str,
-                  progress: bool = True) -> tuple[bytes, dict[str, Any]]:
-    """Train the terrain network on fresh stepped windows: (weights as .npz bytes, card)."""
+                  progress: bool = True, jitter_ms: float = 0.0) -> tuple[bytes, dict[str, Any]]:
+    """Train the terrain network on fresh stepped windows measured with `jitter_ms` of edge
+    jitter (0: an ideal switch; the held-out metrics are noise-free either way): (weights as
+    .npz bytes, card)."""
     from slipsense.model_export.estimator.card import code_version, weights_bytes
     from slipsense.model_export.estimator.train import TrainConfig, fit
 
-    X, Y = stepped_windows(params, runners, seed)
-    Xv, Yv = stepped_windows(params, max(runners // 8, 50), seed + 1)
+    X, Y = stepped_windows(params, runners, seed, jitter_sensor(jitter_ms, seed))
+    Xv, Yv = stepped_windows(params, max(runners // 8, 50), seed + 1,
+                             jitter_sensor(jitter_ms, seed + 1))
     Xt, Yt = stepped_windows(params, max(runners // 8, 50), seed + 2)
     config = TrainConfig(hidden=[128, 128], batch_size=2048, max_epochs=epochs,
                          schedule="cosine", seed=seed)
@@ -220,8 +232,8 @@ def train_terrain(params, runners: int, epochs: int, seed: int, name: str,
         "params": {"beta": params.beta, "c_zeta": params.c_zeta, "c_phi": params.c_phi},
         "code_version": code_version(),
         "training": {"runners_per_family": runners, "strides": STRIDES, "step_max": STEP_MAX,
-                     "samples": len(X), "epochs": res.epochs, "seconds": round(res.seconds, 1),
-                     "seed": seed},
+                     "jitter_ms": jitter_ms, "samples": len(X), "epochs": res.epochs,
+                     "seconds": round(res.seconds, 1), "seed": seed},
         "metrics": {"test_samples": len(Xt), "noise_free": {
             k: {"mae": float(err[:, j].mean()), "p95": float(np.percentile(err[:, j], 95))}
             for j, k in enumerate(TERRAIN_OUTPUTS)}},
@@ -230,17 +242,53 @@ def train_terrain(params, runners: int, epochs: int, seed: int, name: str,
     return data, card
 
 
-def _evaluate(params, model: LoadedModel, runners: int, jitter_ms: float) -> None:
-    from slipsense.hil_sim.slip.sensor import SensorModel
+# Steady gaits for the flat-ground drift: apex states uniform in this box (around the report's
+# test point), each held at its dead-beat command.
+DRIFT_STATES = {"xdot": (1.4, 2.0), "y": (1.2, 1.6)}
 
-    jitter = jitter_ms * 1e-3 * 9.81**0.5  # non-dimensional time on a 1 m leg
+
+def flat_ground_drift(params, estimator, terrain: LoadedModel, runners: int, strides: int,
+                      sensor=None, seed: int = 0) -> tuple[np.ndarray, float]:
+    """What `GroundTracker` makes of flat ground: steady gaits (DRIFT_STATES, each runner at its
+    dead-beat command) run `strides` strides with their edges measured through `sensor` (None:
+    ideal). Returns (the tracked height after the last stride of every runner that ran them
+    all, the share of strides the gate took as a step)."""
+    from dataclasses import replace
+
+    from slipsense.model_export.report.common import measured_features, steady_rollout
+
+    rng = np.random.default_rng(seed)
+    xdot = rng.uniform(*DRIFT_STATES["xdot"], runners)
+    y = rng.uniform(*DRIFT_STATES["y"], runners)
+    ro, _ = steady_rollout(params, xdot, y, strides + 1)
+    if sensor is not None:  # one measurement of the run's edges, shared by its windows
+        t_td, t_lo = sensor.edge_times(ro)
+        ro = replace(ro, t_td=t_td, t_lo=t_lo)
+    ran = ro.ok
+    tracker, taken, seen = GroundTracker(np.zeros(int(ran.sum()))), 0, 0
+    for i in range(1, strides + 1):
+        X = feature_matrix(measured_features(ro, i), HISTORY_INPUTS)[ran]
+        before = tracker.height.copy()
+        tracker.step(terrain, estimator, X)
+        taken += int(np.count_nonzero(tracker.height != before))
+        seen += int(np.isfinite(X).all(axis=1).sum())
+    return tracker.height, taken / max(seen, 1)
+
+
+def _evaluate(params, model: LoadedModel, estimator: LoadedModel, runners: int,
+              jitter_ms: float) -> None:
     for label, sensor in (("ideal switch", None),
-                          (f"{jitter_ms:g} ms jitter", SensorModel(noise_std=jitter, seed=1))):
+                          (f"{jitter_ms:g} ms jitter", jitter_sensor(jitter_ms, 1))):
         X, Y = stepped_windows(params, runners, 1000, sensor)
         err = np.abs(model.predict(X) - Y)
         print(f"{model.card['name']}, {label}, {len(X)} windows: MAE / p95 " + ", ".join(
             f"{k} {err[:, j].mean():.4f} / {np.percentile(err[:, j], 95):.4f}"
             for j, k in enumerate(TERRAIN_OUTPUTS)))
+        h, taken = flat_ground_drift(params, estimator, model, 200, 100, sensor)
+        h = np.abs(h)
+        print(f"  flat ground, {len(h)} steady gaits x 100 strides: {100 * taken:.1f}% of strides "
+              f"taken as a step; tracked height after them median {np.median(h):.3f}, 90th "
+              f"percentile {np.percentile(h, 90):.3f}, max {h.max():.3f} L")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -260,19 +308,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--evaluate", action="store_true",
                     help="train nothing: measure the model's terrain network on fresh stepped "
-                    "windows (--runners per family, seed 1000), ideal switch and with --jitter-ms")
+                    "windows (--runners per family, seed 1000) and the tracked height on flat "
+                    "ground (200 steady gaits, 100 strides), ideal switch and with --jitter-ms")
     ap.add_argument("--jitter-ms", type=float, default=0.15,
                     help="edge jitter for --evaluate, ms on a 1 m leg (default 0.15)")
+    ap.add_argument("--train-jitter-ms", type=float, default=0.0,
+                    help="edge jitter of the training windows, ms on a 1 m leg (default 0: an "
+                    "ideal switch)")
+    ap.add_argument("--terrain-card", type=Path, default=None,
+                    help="with --evaluate: this terrain card instead of the model's")
     args = ap.parse_args(argv)
-    p = load_model(args.model).card["params"]
+    if min(args.jitter_ms, args.train_jitter_ms) < 0:
+        ap.error("--jitter-ms and --train-jitter-ms must be >= 0")
+    estimator = load_model(args.model)
+    p = estimator.card["params"]
     params = SlipParams(beta=p["beta"], c_zeta=p["c_zeta"], c_phi=p["c_phi"])
     name = f"{args.model}_terrain"
     if args.evaluate:
-        _evaluate(params, load_terrain_model(terrain_card_path(args.model)), args.runners,
-                  args.jitter_ms)
+        card_path = args.terrain_card or terrain_card_path(args.model)
+        _evaluate(params, load_terrain_model(card_path), estimator, args.runners, args.jitter_ms)
         return 0
     data, card = train_terrain(params, args.runners, args.epochs, args.seed, name,
-                                      progress=not args.quiet)
+                               progress=not args.quiet, jitter_ms=args.train_jitter_ms)
     card["created_with"] = ("python -m slipsense.model_export.estimator.terrain "
                             + " ".join(sys.argv[1:] if argv is None else argv)).strip()
     out = Path(args.out)
