@@ -9,7 +9,12 @@ user's controller is none of them. These four policies are not used by any datas
 - ``bang_bang``: two random set-points' dead-beat commands, switched every 1 to 4 strides;
 - ``pd_velocity``: a set-point's dead-beat command plus proportional and derivative feedback on
   the apex speed (gains up to 0.3 and 0.2 rad per unit of x'), the leg length held;
-- ``delayed_deadbeat``: the dead-beat command of the previous apex (a controller one stride late).
+- ``delayed_deadbeat``: the dead-beat command of the previous apex (a controller one stride late);
+- ``saturating``: a set-point's dead-beat command plus high-gain proportional feedback on both
+  apex errors (0.5 to 2 rad per unit of x', 0.2 to 1 per unit of y), clipped at the command
+  limits, so that the commands often sit on the edges of the command box;
+- ``no_preload``: foot placement from a neutral angle plus a gain on the speed error (0.05 to
+  0.3 rad per unit of x'), the leg held at its full length (zeta_td = 1).
 
     python -m slipsense.model_export.report.unseen [--model default] [--samples 4000]
 
@@ -99,11 +104,51 @@ def delayed_deadbeat(params: SlipParams, ranges: dict[str, Any],
     return policy
 
 
+def saturating(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator) -> Policy:
+    command, _ = fam.deadbeat_map(params, ranges)
+    st: dict[str, np.ndarray] = {}
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        x, h = np.nan_to_num(xdot, nan=1.5), np.nan_to_num(y, nan=1.5)
+        if not st:
+            xd, yd = fam._setpoints(ranges, rng, m)
+            p, z = command(xd, yd)
+            st.update(xd=xd, yd=yd, p=p, z=z, kx=rng.uniform(0.5, 2.0, m),
+                      ky=rng.uniform(0.2, 1.0, m))
+        return fam._clip(ranges, st["p"] + st["kx"] * (x - st["xd"]),
+                         st["z"] + st["ky"] * (h - st["yd"]))
+
+    return policy
+
+
+def no_preload(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator) -> Policy:
+    st: dict[str, np.ndarray] = {}
+    box = ranges["command_box"]
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        x = np.nan_to_num(xdot, nan=1.5)
+        if not st:
+            st.update(xd=rng.uniform(1.0, 2.2, m), k=rng.uniform(0.05, 0.3, m),
+                      neutral=rng.uniform(1.75, 2.05, m))
+        phi = st["neutral"] + st["k"] * (x - st["xd"])
+        return fam._clip(ranges, phi, np.full(m, box["zeta_td"][1]))
+
+    return policy
+
+
+# The families whose commands sit on the command box's edges most strides (a controller that
+# saturates): the edges are sampled thinly by every training family.
+AT_THE_LIMITS = ("saturating", "no_preload")
+
 UNSEEN: dict[str, fam.PolicyFactory] = {
     "sinusoid": sinusoid,
     "bang_bang": bang_bang,
     "pd_velocity": pd_velocity,
     "delayed_deadbeat": delayed_deadbeat,
+    "saturating": saturating,
+    "no_preload": no_preload,
 }
 
 
@@ -119,7 +164,9 @@ def windows(name: str, params: SlipParams, n: int, seed: int):
 
 
 def scores(model: Any, name: str, n: int, seed: int) -> dict[str, float]:
-    """Apex i, noise-free: MAE and p95 per output, the flagged share, unflagged p99."""
+    """Apex i, noise-free: MAE and p95 per output, the flagged share, unflagged p99; and x' MAE
+    and p95 apart for the windows whose command i (phi_td or zeta_td) sits on a command limit
+    (`on_limit`, their share) and the others (NaN where there are none)."""
     from slipsense.model_export.estimator.features import feature_matrix
 
     ds = windows(name, SlipParams(**model.card["params"]), n, seed)
@@ -131,7 +178,22 @@ def scores(model: Any, name: str, n: int, seed: int) -> dict[str, float]:
         out[f"{o}_mae"] = float(err[:, k].mean())
         out[f"{o}_p95"] = float(np.percentile(err[:, k], 95))
         out[f"{o}_p99_unflagged"] = float(np.percentile(err[ok, k], 99))
+    box = model.card.get("ranges", {}).get("command_box", {})
+    on = np.zeros(len(ds), dtype=bool)
+    for values, name_ in ((ds.phi_td[:, 1], "phi_td"), (ds.zeta_td[:, 1], "zeta_td")):
+        for v in box.get(name_, ()):
+            on |= np.isclose(values, v)
+    out["on_limit"] = float(on.mean())
+    for key, rows in (("on_limit", on), ("inside", ~on)):
+        e = err[rows, 0]
+        out[f"xdot_mae_{key}"] = float(e.mean()) if len(e) else float("nan")
+        out[f"xdot_p95_{key}"] = float(np.percentile(e, 95)) if len(e) else float("nan")
     return out
+
+
+def _pair(s: dict[str, float], key: str) -> str:
+    mae, p95 = s[f"xdot_mae_{key}"], s[f"xdot_p95_{key}"]
+    return "-" if np.isnan(mae) else f"{mae:.4f} / {p95:.4f}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,13 +206,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=4000, help="windows per family (4000)")
     args = ap.parse_args(argv)
     model = load_model(args.model)
-    print("| family | x' MAE / p95 | y MAE / p95 | status != 0 | unflagged p99 x' / y |")
-    print("|---|---|---|---|---|")
+    print("| family | x' MAE / p95 | y MAE / p95 | status != 0 | unflagged p99 x' / y | command i "
+          "on a limit: share, x' MAE / p95 | command i inside: x' MAE / p95 |")
+    print("|---|---|---|---|---|---|---|")
     for k, name in enumerate(UNSEEN):
         s = scores(model, name, args.samples, UNSEEN_SEED + k)
         print(f"| {name} | {s['xdot_mae']:.4f} / {s['xdot_p95']:.4f} | {s['y_mae']:.4f} / "
               f"{s['y_p95']:.4f} | {100 * s['flagged']:.1f}% | {s['xdot_p99_unflagged']:.4f} / "
-              f"{s['y_p99_unflagged']:.4f} |")
+              f"{s['y_p99_unflagged']:.4f} | {100 * s['on_limit']:.0f}%, "
+              f"{_pair(s, 'on_limit')} | {_pair(s, 'inside')} |")
     return 0
 
 
