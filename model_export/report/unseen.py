@@ -2,7 +2,7 @@
 estimator.families, made only for this evaluation.
 
 The training set's six families (estimator.families) are what the models learned from; a
-user's controller is none of them. These four policies are not used by any dataset:
+user's controller is none of them. These six policies are not used by any dataset:
 
 - ``sinusoid``: the dead-beat command of a random set-point, swept by a sine of random amplitude
   (up to 0.12 rad and 0.05 in zeta) and period (3 to 12 strides);
@@ -19,7 +19,8 @@ user's controller is none of them. These four policies are not used by any datas
     python -m slipsense.model_export.report.unseen [--model default] [--samples 4000]
 
 prints one markdown row per family: apex i, noise-free, MAE / p95 in x' and y, the share of rows
-with a status bit, and the unflagged rows' p99.
+with a status bit, the unflagged rows' p99, and x' apart for the windows whose command i sits on
+a command limit and the others.
 """
 
 from __future__ import annotations
