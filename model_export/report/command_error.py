@@ -36,15 +36,11 @@ def logged_inputs(columns: dict[str, np.ndarray], command: str, kind: str, size:
 
 
 def scores(model: Any, columns: dict[str, np.ndarray], targets: np.ndarray) -> dict[str, float]:
+    """The flagged share and apex i's x' and y MAE and p95 (report.unseen.apex_errors)."""
     from slipsense.model_export.estimator.features import feature_matrix
+    from slipsense.model_export.report.unseen import apex_errors
 
-    X = feature_matrix(columns, model.inputs)
-    err = np.abs(model.predict(X)[:, :2] - targets[:, :2])
-    out = {"flagged": float(np.mean(model.status(X) != 0))}
-    for k, o in enumerate(("xdot", "y")):
-        out[f"{o}_mae"] = float(err[:, k].mean())
-        out[f"{o}_p95"] = float(np.percentile(err[:, k], 95))
-    return out
+    return apex_errors(model, feature_matrix(columns, model.inputs), targets)[2]
 
 
 def main(argv: list[str] | None = None) -> int:

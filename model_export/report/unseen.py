@@ -164,6 +164,18 @@ def windows(name: str, params: SlipParams, n: int, seed: int):
                     policies={name: UNSEEN[name]})
 
 
+def apex_errors(model: Any, X: np.ndarray, targets: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """(|error| of apex i (N, 2), status == 0 per row, {flagged share, x' and y MAE and p95})."""
+    err = np.abs(model.predict(X)[:, :2] - targets[:, :2])
+    ok = model.status(X) == 0
+    out = {"flagged": float(np.mean(~ok))}
+    for k, o in enumerate(("xdot", "y")):
+        out[f"{o}_mae"] = float(err[:, k].mean())
+        out[f"{o}_p95"] = float(np.percentile(err[:, k], 95))
+    return err, ok, out
+
+
 def scores(model: Any, name: str, n: int, seed: int) -> dict[str, float]:
     """Apex i, noise-free: MAE and p95 per output, the flagged share, unflagged p99; and x' MAE
     and p95 apart for the windows whose command i (phi_td or zeta_td) sits on a command limit
@@ -172,12 +184,9 @@ def scores(model: Any, name: str, n: int, seed: int) -> dict[str, float]:
 
     ds = windows(name, SlipParams(**model.card["params"]), n, seed)
     X = feature_matrix(ds.features(), model.inputs)
-    err = np.abs(model.predict(X)[:, :2] - ds.targets[:, :2])
-    ok = model.status(X) == 0
-    out = {"n": float(len(ds)), "flagged": float(np.mean(~ok))}
+    err, ok, out = apex_errors(model, X, ds.targets)
+    out["n"] = float(len(ds))
     for k, o in enumerate(("xdot", "y")):
-        out[f"{o}_mae"] = float(err[:, k].mean())
-        out[f"{o}_p95"] = float(np.percentile(err[:, k], 95))
         out[f"{o}_p99_unflagged"] = float(np.percentile(err[ok, k], 99))
     box = model.card.get("ranges", {}).get("command_box", {})
     on = np.zeros(len(ds), dtype=bool)
