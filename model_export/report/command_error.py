@@ -58,14 +58,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--zeta", default="0.001,0.002,0.005",
                     help="zeta_td errors, comma separated (default 0.001,0.002,0.005)")
     args = ap.parse_args(argv)
+    sizes = {}
+    for command, option, text in (("phi_td", "--phi-rad", args.phi_rad),
+                                  ("zeta_td", "--zeta", args.zeta)):
+        try:
+            sizes[command] = [float(v) for v in text.split(",")]
+        except ValueError:
+            ap.error(f"{option}: not a comma-separated list of numbers: {text!r}")
+        if not all(v > 0 for v in sizes[command]):
+            ap.error(f"{option}: every error must be > 0, got {text!r}")
     model = load_model(args.model)
     ds = generate(args.samples, SlipParams(**model.card["params"]), seed=SEED, progress=False)
     columns, rng = ds.features(), np.random.default_rng(SEED)
     print("| logged command | error | x' MAE / p95 | y MAE / p95 | status != 0 |")
     print("|---|---|---|---|---|")
     rows = [("as applied", "bias", 0.0, "phi_td")]
-    for command, sizes in (("phi_td", args.phi_rad), ("zeta_td", args.zeta)):
-        for size in (float(v) for v in sizes.split(",")):
+    for command, values in sizes.items():
+        for size in values:
             rows += [(command, "bias", size, command), (command, "noise", size, command)]
     for label, kind, size, command in rows:
         s = scores(model, logged_inputs(columns, command, kind, size, rng), ds.targets)

@@ -48,3 +48,13 @@ def test_unknown_commands_and_kinds_are_refused(windows):
         logged_inputs(cols, "t_stance", "bias", 0.1, np.random.default_rng(0))
     with pytest.raises(ValueError, match="kind 'bias' or 'noise'"):
         logged_inputs(cols, "phi_td", "drift", 0.1, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("argv, message", [(["--phi-rad", "x"], "not a comma-separated list"),
+                                           (["--zeta", "0.001,-1"], "must be > 0")])
+def test_bad_error_sizes_are_one_line_errors(argv, message, capsys):
+    from slipsense.model_export.report.command_error import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and message in capsys.readouterr().err
