@@ -185,6 +185,30 @@ def flag_impossible(status: np.ndarray, impossible: np.ndarray) -> np.ndarray:
     return np.where(impossible, status | STATUS_OUT_OF_REGION, status).astype(np.uint8)
 
 
+# An estimate this far (non-dimensional) beyond the trained state range counts as outside it:
+# the estimator's own error near the range's edges must not trip the warning.
+STATE_MARGIN = 0.02
+
+
+def warn_outside_states(model, estimates: np.ndarray, warn: Callable[[str], None] | None
+                        ) -> int:
+    """Count the rows whose apex i estimate (non-dimensional, estimates[:, :2]) lies more than
+    STATE_MARGIN outside the state range the model was trained on (the card's ranges.state) and
+    tell `warn` so: no status bit checks that. Returns the count."""
+    state = getattr(model, "card", {}).get("ranges", {}).get("state")
+    if state is None or len(estimates) == 0:
+        return 0
+    (x0, x1), (y0, y1) = state["xdot"], state["y"]
+    x, y, m = estimates[:, 0], estimates[:, 1], STATE_MARGIN
+    outside = int(np.count_nonzero((x < x0 - m) | (x > x1 + m) | (y < y0 - m) | (y > y1 + m)))
+    if outside and warn is not None:
+        warn(f"{outside} of {len(estimates)} rows have an apex estimate outside the state range "
+             f"model {model.name!r} was trained on (x' {x0:g} to {x1:g}, y {y0:g} to {y1:g}, "
+             "non-dimensional); their status does not check them: treat them as unchecked "
+             "(docs/estimator.md, 'Status')")
+    return outside
+
+
 def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
                     inputs: tuple[Path, ...] = (),
                     extra: dict[str, np.ndarray] | None = None) -> None:

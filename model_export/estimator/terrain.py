@@ -159,6 +159,7 @@ def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, r
         flag_impossible,
         model_for,
         read_runs,
+        warn_outside_states,
         write_estimates,
     )
     from slipsense.model_export.fixedpoint.quantize import Robot
@@ -179,6 +180,7 @@ def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, r
     robot = robot or Robot()
     X, runs, impossible = read_runs(in_path, model.inputs, robot, si, warn)
     est, status = model.predict(X), model.status(X)
+    warn_outside_states(model, est, warn)
     step, apex = np.full(len(X), np.nan), np.full((len(X), 2), np.nan)
     ok = np.isfinite(X).all(axis=1)
     if ok.any():  # the model's inputs are HISTORY_INPUTS, in order

@@ -212,6 +212,7 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
         flag_impossible,
         model_for,
         read_measurements,
+        warn_outside_states,
         write_estimates,
     )
 
@@ -221,6 +222,7 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
                                             warn=warn)
     est, status = backend.estimate(X)
     status = flag_impossible(status, impossible)
+    warn_outside_states(model, est, warn)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
                     (Path(in_path),))
     return status
@@ -237,6 +239,7 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         flag_impossible,
         model_for,
         read_runs,
+        warn_outside_states,
         write_estimates,
     )
     from slipsense.model_export.estimator.selfcal import SelfCalibration, selfcal_predict
@@ -253,6 +256,7 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     else:
         backend = make_backend(kind, model, robot, binary)
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
+    warn_outside_states(model, est, warn)
     if si is not None:
         est, bias = si.estimates_to_si(est), si.time_to_si(bias)
     status = flag_impossible(status, impossible)

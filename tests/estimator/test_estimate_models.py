@@ -113,3 +113,30 @@ def test_strides_of_another_robot_are_named_as_such(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "rows do not fit one flat-ground stride of the robot model 'default' was made for" in err
     assert "slipsense build-model" in err
+
+
+def _csv(path, X):
+    path.write_text(",".join(HISTORY_INPUTS) + "\n"
+                    + "".join(",".join(f"{v:.9f}" for v in row) + "\n" for row in X))
+    return path
+
+
+@pytest.mark.parametrize("backend", ["float", "reference"])
+def test_estimates_outside_the_trained_state_range_are_named(fresh, tmp_path, capsys, backend):
+    """A gait faster than the trained range keeps its inputs inside their box; no status bit
+    catches it, so the command says it in words."""
+    card_ranges = load_model("default").card["ranges"]
+    fast = generate(300, seed=31, progress=False,
+                    ranges={**card_ranges, "state": {"xdot": [2.8, 3.2], "y": [1.2, 2.0]}})
+    out = tmp_path / "out.csv"
+    inp = _csv(tmp_path / "fast.csv", feature_matrix(fast.features(), HISTORY_INPUTS)[:100])
+    argv = ["estimate", "--in", str(inp), "--out", str(out), "--backend", backend]
+    assert slipsense(argv) == 0
+    err = capsys.readouterr().err
+    assert "rows have an apex estimate outside the state range model 'default' was trained on" \
+        in err, err
+    n = int(err.split(" of 100 rows have an apex estimate")[0].rsplit("warning: ", 1)[1])
+    assert n >= 50, err
+    own = _csv(tmp_path / "own.csv", feature_matrix(fresh.features(), HISTORY_INPUTS)[:100])
+    assert slipsense(["estimate", "--in", str(own), "--out", str(out), "--backend", backend]) == 0
+    assert "outside the state range" not in capsys.readouterr().err
