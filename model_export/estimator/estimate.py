@@ -195,7 +195,7 @@ def warn_outside_states(model, estimates: np.ndarray, warn: Callable[[str], None
     """Count the rows whose apex i estimate (non-dimensional, estimates[:, :2]) lies more than
     STATE_MARGIN outside the state range the model was trained on (the card's ranges.state) and
     tell `warn` so: no status bit checks that. Returns the count."""
-    state = getattr(model, "card", {}).get("ranges", {}).get("state")
+    state = model.card.get("ranges", {}).get("state")
     if state is None or len(estimates) == 0:
         return 0
     (x0, x1), (y0, y1) = state["xdot"], state["y"]

@@ -203,10 +203,12 @@ def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, r
 def jitter_sensor(jitter_ms: float, seed: int):
     """A switch with `jitter_ms` of white jitter per edge (ms on a 1 m leg), no bias; None for 0."""
     from slipsense.hil_sim.slip.sensor import SensorModel
+    from slipsense.hil_sim.slip.units import Units
 
     if jitter_ms == 0:
         return None
-    return SensorModel(noise_std=jitter_ms * 1e-3 * 9.81**0.5, seed=seed)
+    return SensorModel(noise_std=float(Units(leg_length=1.0).time_from_si(jitter_ms * 1e-3)),
+                       seed=seed)
 
 
 def train_terrain(params, runners: int, epochs: int, seed: int, name: str,

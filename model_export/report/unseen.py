@@ -190,8 +190,8 @@ def scores(model: Any, name: str, n: int, seed: int) -> dict[str, float]:
         out[f"{o}_p99_unflagged"] = float(np.percentile(err[ok, k], 99))
     box = model.card.get("ranges", {}).get("command_box", {})
     on = np.zeros(len(ds), dtype=bool)
-    for values, name_ in ((ds.phi_td[:, 1], "phi_td"), (ds.zeta_td[:, 1], "zeta_td")):
-        for v in box.get(name_, ()):
+    for values, command in ((ds.phi_td[:, 1], "phi_td"), (ds.zeta_td[:, 1], "zeta_td")):
+        for v in box.get(command, ()):
             on |= np.isclose(values, v)
     out["on_limit"] = float(on.mean())
     for key, rows in (("on_limit", on), ("inside", ~on)):

@@ -101,24 +101,22 @@ def test_estimate_cli_end_to_end_with_default(fresh, tmp_path, capsys):
     assert np.mean(got[:-1, 4] == 0) >= 0.95 and int(got[-1, 4]) & 1
 
 
-def test_strides_of_another_robot_are_named_as_such(tmp_path, capsys):
-    from slipsense.hil_sim.slip.model import SlipParams
-
-    other = generate(400, SlipParams(beta=18.0, c_zeta=0.35, c_phi=0.01), seed=7, progress=False)
-    X = feature_matrix(other.features(), HISTORY_INPUTS)[:200]
-    inp, out = tmp_path / "other.csv", tmp_path / "out.csv"
-    inp.write_text(",".join(HISTORY_INPUTS) + "\n"
-                   + "".join(",".join(f"{v:.9f}" for v in row) + "\n" for row in X))
-    assert slipsense(["estimate", "--in", str(inp), "--out", str(out)]) == 0
-    err = capsys.readouterr().err
-    assert "rows do not fit one flat-ground stride of the robot model 'default' was made for" in err
-    assert "slipsense build-model" in err
-
-
 def _csv(path, X):
     path.write_text(",".join(HISTORY_INPUTS) + "\n"
                     + "".join(",".join(f"{v:.9f}" for v in row) + "\n" for row in X))
     return path
+
+
+def test_strides_of_another_robot_are_named_as_such(tmp_path, capsys):
+    from slipsense.hil_sim.slip.model import SlipParams
+
+    other = generate(400, SlipParams(beta=18.0, c_zeta=0.35, c_phi=0.01), seed=7, progress=False)
+    inp = _csv(tmp_path / "other.csv", feature_matrix(other.features(), HISTORY_INPUTS)[:200])
+    out = tmp_path / "out.csv"
+    assert slipsense(["estimate", "--in", str(inp), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "rows do not fit one flat-ground stride of the robot model 'default' was made for" in err
+    assert "slipsense build-model" in err
 
 
 @pytest.mark.parametrize("backend", ["float", "reference"])

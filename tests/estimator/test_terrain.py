@@ -15,6 +15,7 @@ from slipsense.model_export.estimator.card import load_model
 from slipsense.model_export.estimator.terrain import (
     TerrainModelError,
     flat_ground_drift,
+    jitter_sensor,
     load_terrain_model,
     stepped_windows,
     terrain_card_path,
@@ -83,14 +84,11 @@ def test_the_tracked_ground_does_not_drift_on_flat_ground(terrain, params):
 
 def test_flat_ground_stays_flat_on_an_ideal_switch_and_jitter_shows_as_false_steps(terrain,
                                                                                    params):
-    from slipsense.hil_sim.slip.sensor import SensorModel
-
     default = load_model("default")
     h, taken = flat_ground_drift(params, default, terrain, 40, 40)
     assert len(h) >= 30 and np.max(np.abs(h)) < 0.01 and taken < 0.01, (h, taken)
     # 0.3 ms of jitter on a 1 m leg: the gate lets some strides through as steps
-    noisy = SensorModel(noise_std=0.3e-3 * 9.81**0.5, seed=5)
-    h, taken = flat_ground_drift(params, default, terrain, 40, 40, noisy)
+    h, taken = flat_ground_drift(params, default, terrain, 40, 40, jitter_sensor(0.3, 5))
     assert taken > 0.01 and np.max(np.abs(h)) > 0.01, (h, taken)
 
 
