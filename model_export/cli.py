@@ -499,8 +499,9 @@ def _register_dataset(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "dataset",
         help="simulate the estimator's training set (.npz)",
-        description="Run multi-stride SLIP rollouts under six controller families (dead-beat "
-        "plus noise, E/R, Raibert, fixed, uniform, random walk; docs/estimator.md) and save true "
+        description="Run multi-stride SLIP rollouts under seven controller families (dead-beat "
+        "plus noise, E/R, Raibert, fixed, uniform, random walk, commands at the limits; "
+        "docs/estimator.md) and save true "
         "switch edges, commands, apex targets and each stride's family as .npz.",
     )
     p.add_argument(

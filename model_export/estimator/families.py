@@ -2,7 +2,8 @@
 
 A user's controller is not ours, so the dataset covers what controllers do: dead-beat commands with
 noise, the paper's E/R test controller, Raibert foot placement with an energy-based preload,
-open-loop fixed commands, commands uniform in a command box and correlated random walks. Each
+open-loop fixed commands, commands uniform in a command box, commands that often sit on the box's
+limits (where a saturating controller lives) and correlated random walks. Each
 factory takes (params, ranges, rng) and returns a policy for hil_sim.slip.rollout.rollout:
 policy(stride_index, xdot, y) -> (phi_td, zeta_td) on arrays of one value per runner. Per-runner
 choices (set-points, gains, held commands) are drawn on the first call, so one policy object
@@ -190,6 +191,22 @@ def uniform(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator
     return policy
 
 
+def at_limits(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator,
+              widen: tuple[float, float] = (0.12, 0.05)) -> Policy:
+    """Commands uniform in the command box widened by `widen` (phi_td, zeta_td) on each side and
+    clipped back into it, drawn afresh every stride: a quarter of the angles and of the lengths sit
+    on a limit, as a high-gain controller's saturated commands do."""
+    box = ranges["command_box"]
+    (p0, p1), (z0, z1) = box["phi_td"], box["zeta_td"]
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        return _clip(ranges, rng.uniform(p0 - widen[0], p1 + widen[0], m),
+                     rng.uniform(z0 - widen[1], z1 + widen[1], m))
+
+    return policy
+
+
 def random_walk(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator,
                 phi_step: float = 0.04, zeta_step: float = 0.02, pull: float = 0.15) -> Policy:
     """Correlated commands: the previous command plus a Gaussian step (scaled per runner by
@@ -222,4 +239,5 @@ FAMILIES: dict[str, PolicyFactory] = {
     "fixed": fixed,
     "uniform": uniform,
     "random_walk": random_walk,
+    "at_limits": at_limits,
 }

@@ -1,7 +1,7 @@
 """Controllers no model was trained on: the committed models on families outside
 estimator.families, made only for this evaluation.
 
-The training set's six families (estimator.families) are what the models learned from; a
+The training set's seven families (estimator.families) are what the models learned from; a
 user's controller is none of them. These six policies are not used by any dataset:
 
 - ``sinusoid``: the dead-beat command of a random set-point, swept by a sine of random amplitude

@@ -51,6 +51,16 @@ def test_raibert_uses_no_preload_when_energy_is_to_spare():
     assert np.mean(zeta < 1.0) > 0.1
 
 
+def test_at_limits_puts_a_quarter_of_each_command_on_a_limit_and_the_rest_inside():
+    ro = _roll("at_limits", m=2000, n=2)
+    phi, zeta = ro.phi_td[:, 0], ro.zeta_td[:, 0]
+    on_phi = np.isin(phi, BOX["phi_td"])
+    on_zeta = np.isin(zeta, BOX["zeta_td"])
+    # widened by 0.12 rad of 0.73 and 0.05 of 0.30 on each side: 0.248 and 0.25 expected
+    assert 0.2 < on_phi.mean() < 0.3 and 0.2 < on_zeta.mean() < 0.3
+    assert np.ptp(phi[~on_phi]) > 0.6 and np.ptp(zeta[~on_zeta]) > 0.25
+
+
 def test_deadbeat_noise_scatters_around_the_deadbeat_command():
     ro = _roll("deadbeat_noise")
     command, _ = deadbeat_map(PARAMS, RANGES)
