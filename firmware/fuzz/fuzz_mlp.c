@@ -6,8 +6,9 @@
  * Checks against docs/fixedpoint.md, evaluated here independently in 128-bit arithmetic (so no
  * intermediate can overflow, unlike the firmware's int64 with its add-free rounding):
  * every output equal to the oracle's, inside the DBC raw ranges (Xdot int16, Y uint16), Status
- * only 1 and 32, OUT_OF_REGION exactly when a used input is outside [in_min, in_max], SATURATED
- * exactly when some sat16 or the output clamp changed a value. (A state kept between calls in
+ * only 1, 32 and 128, OUT_OF_REGION exactly when a used input is outside [in_min, in_max] or
+ * the apex estimate outside [state_min, state_max], SATURATED exactly when some sat16 or the
+ * output clamp changed a value. (A state kept between calls in
  * the engine's static buffers would show as a mismatch in a later run.) */
 #include <string.h>
 
@@ -74,6 +75,11 @@ oracle_net(const ss_model_t *m, const int32_t raw[7], int64_t out[4], uint8_t *s
             n_sat++;
         }
         out[k] = (int64_t)v;
+    }
+    for (unsigned k = 0; m->state_check != 0u && k < 2u; k++) {
+        if (out[k] < m->state_min[k] || out[k] > m->state_max[k]) {
+            st |= SS_MLP_STATUS_OUT_OF_REGION;
+        }
     }
     *status = (uint8_t)(st | (n_sat ? SS_MLP_STATUS_SATURATED : 0u));
 }

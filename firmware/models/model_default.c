@@ -3856,7 +3856,7 @@ static const ss_dense_t ss_model_default_layers[3] = {
 /* Raw inputs t_flight, t_stance, phi_td, zeta_td, t_stance_prev, phi_td_prev, zeta_td_prev
  * (us, 1e-4 rad, 1e-4 m); L = 1.0 m, g = 9.81 m/s^2 folded into in_mult/in_shift. */
 const ss_model_t ss_model_default = {
-    .model_id = 0x4D74u,
+    .model_id = 0x9A41u,
     .n_inputs = 7u,
     .n_layers = 3u,
     .layers = ss_model_default_layers,
@@ -3868,6 +3868,10 @@ const ss_model_t ss_model_default = {
     .out_offset = {5339, 17958, 5284, 18117},
     .out_mult = {2098107793, 1696959238, 1300785044, 1236309982},
     .out_shift = {30, 28, 29, 27},
+    /* the apex estimate's trained state range (Xdot 0.001 m/s, Y 0.0001 m) */
+    .state_check = 1u,
+    .state_min = {1503, 9800},
+    .state_max = {8207, 30200},
     .check = &ss_model_default_check,
     .check_limit_us = 1386,
     .selfcal_net = &ss_model_default_selfcal,

@@ -2308,7 +2308,7 @@ static const ss_dense_t ss_model_four_input_layers[3] = {
 /* Raw inputs t_flight, t_stance, phi_td, zeta_td
  * (us, 1e-4 rad, 1e-4 m); L = 1.0 m, g = 9.81 m/s^2 folded into in_mult/in_shift. */
 const ss_model_t ss_model_four_input = {
-    .model_id = 0xEFFAu,
+    .model_id = 0x09DAu,
     .n_inputs = 4u,
     .n_layers = 3u,
     .layers = ss_model_four_input_layers,
@@ -2320,4 +2320,8 @@ const ss_model_t ss_model_four_input = {
     .out_offset = {5339, 17958, 5284, 18117},
     .out_mult = {1952805152, 1579437794, 1210700300, 1150690403},
     .out_shift = {30, 28, 29, 27},
+    /* the apex estimate's trained state range (Xdot 0.001 m/s, Y 0.0001 m) */
+    .state_check = 1u,
+    .state_min = {1503, 9800},
+    .state_max = {8207, 30200},
 };

@@ -7,7 +7,7 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_FOUR_INPUT_ID 0xEFFAu
+#define SS_MODEL_FOUR_INPUT_ID 0x09DAu
 #define SS_MODEL_FOUR_INPUT_N_INPUTS 4u
 #define SS_MODEL_FOUR_INPUT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_FOUR_INPUT_GRAVITY_MPS2 9.81

@@ -63,6 +63,11 @@ static void ref_infer(const ss_model_t *m, const int32_t *raw, int32_t out[4], u
         v = (k % 2u == 0u) ? ref_sat(v, -32768, 32767, &sat) : ref_sat(v, 0, 65535, &sat);
         out[k] = (int32_t)v;
     }
+    for (unsigned k = 0; m->state_check != 0u && k < 2u; k++) { /* the estimate's state range */
+        if (out[k] < m->state_min[k] || out[k] > m->state_max[k]) {
+            st |= 1u;
+        }
+    }
     *status = (uint8_t)(st | (sat ? 32u : 0u));
     if (m->check != NULL) { /* the consistency check: one output, its status bits dropped */
         int32_t r[4];
@@ -283,6 +288,40 @@ static void test_out_of_region_still_estimates(void **state)
     assert_int_equal(out[1], 501); /* 1001 / 2 = 500.5 -> 501 */
 }
 
+static void test_estimate_outside_the_state_range_is_out_of_region(void **state)
+{
+    (void)state;
+    tiny.state_check = 1u; /* outputs 0 and 1 (50 and 100 below) must lie in [40, 60] x [90, 100] */
+    tiny.state_min[0] = 40;
+    tiny.state_max[0] = 60;
+    tiny.state_min[1] = 90;
+    tiny.state_max[1] = 100;
+    assert_int_equal(ss_model_check(&tiny), SS_MODEL_OK);
+    int32_t raw[4] = {100, 200, 300, 400};
+    int32_t out[4];
+    uint8_t st = 0xFF;
+    ss_mlp_infer(&tiny, raw, out, &st);
+    assert_int_equal(st, 0); /* 50 and 100: on the edges, inside */
+    raw[1] = 202;            /* y 101 */
+    ss_mlp_infer(&tiny, raw, out, &st);
+    assert_int_equal(out[1], 101);
+    assert_int_equal(st, SS_MLP_STATUS_OUT_OF_REGION);
+    raw[1] = 200;
+    raw[0] = 78; /* xdot 39 */
+    ss_mlp_infer(&tiny, raw, out, &st);
+    assert_int_equal(out[0], 39);
+    assert_int_equal(st, SS_MLP_STATUS_OUT_OF_REGION);
+    raw[0] = 100;
+    raw[2] = 1000; /* the prediction (outputs 2 and 3) is not checked */
+    ss_mlp_infer(&tiny, raw, out, &st);
+    assert_int_equal(out[2], 500);
+    assert_int_equal(st, 0);
+    tiny.state_check = 0u; /* no check: the same estimate passes */
+    raw[1] = 202;
+    ss_mlp_infer(&tiny, raw, out, &st);
+    assert_int_equal(st, 0);
+}
+
 static void test_output_clamp_sets_saturated(void **state)
 {
     (void)state;
@@ -425,6 +464,18 @@ static void test_check_rejects_bad_descriptors(void **state)
     RESET();
     m.out_shift[3] = 63;
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_OUT_SCALING);
+    RESET();
+    m.state_check = 2u;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_STATE_RANGE);
+    RESET();
+    m.state_check = 1u;
+    m.state_min[1] = 5;
+    m.state_max[1] = 4;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_STATE_RANGE);
+    RESET();
+    m.state_check = 1u;
+    m.state_max[0] = m.state_max[1] = 10;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
 #undef RESET
 }
 
@@ -433,6 +484,11 @@ static void test_check_selfcal_fields(void **state)
     (void)state;
     ss_model_t m = ss_model_default;
     assert_non_null(m.check);
+    ss_model_t with_state = *m.check;
+    with_state.state_check = 1u; /* a one-output network has no apex estimate to check */
+    m.check = &with_state;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_STATE_RANGE);
+    m.check = ss_model_default.check;
     m.selfcal_net = m.check; /* any 7-input, 1-output network, whatever the linked model has */
     m.selfcal_window = 0;
     m.selfcal_clip_us = -5; /* unused at window 0 */
@@ -592,6 +648,7 @@ int main(void)
         cmocka_unit_test(test_default_model_matches_reference),
         cmocka_unit_test_setup(test_tiny_model_by_hand, tiny_setup),
         cmocka_unit_test_setup(test_out_of_region_still_estimates, tiny_setup),
+        cmocka_unit_test_setup(test_estimate_outside_the_state_range_is_out_of_region, tiny_setup),
         cmocka_unit_test_setup(test_output_clamp_sets_saturated, tiny_setup),
         cmocka_unit_test_setup(test_input_saturation_sets_saturated, tiny_setup),
         cmocka_unit_test_setup(test_extreme_inputs_do_not_overflow, tiny_setup),

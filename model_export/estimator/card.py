@@ -45,6 +45,9 @@ if TYPE_CHECKING:
     import torch
 
 CARD_VERSION = 1
+# How far (non-dimensional) an apex estimate may lie outside the card's ranges.state before the
+# status says STATUS_OUT_OF_REGION: the network was never taught there.
+STATE_MARGIN = 0.02
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # the committed models
 DEFAULT_MODEL = "default"
 
@@ -182,12 +185,18 @@ class LoadedModel:
             yn = self.net(torch.from_numpy(xn.astype(np.float32))).numpy().astype(np.float64)
         return yn * np.asarray(c["output_std"]) + np.asarray(c["output_mean"])
 
-    def status(self, X: np.ndarray) -> np.ndarray:
+    def status(self, X: np.ndarray, estimates: np.ndarray | None = None) -> np.ndarray:
         """uint8 status per row: STATUS_OUT_OF_REGION where any input lies outside the trained
-        region [input_min, input_max] (or is not finite), else 0."""
+        region [input_min, input_max] (or is not finite) or the apex estimate outside the
+        trained state range (state_box; `estimates`: predict(X), computed when not given), and
+        STATUS_INCONSISTENT where the consistency check fires; else 0."""
         X = np.asarray(X, dtype=np.float64)
         lo, hi = np.asarray(self.card["input_min"]), np.asarray(self.card["input_max"])
         inside = np.all((X >= lo) & (X <= hi), axis=1)
+        box = state_box(self.card)
+        if box is not None and len(X):
+            apex = np.asarray(self.predict(X) if estimates is None else estimates)[:, :2]
+            inside &= np.all((apex >= box[0]) & (apex <= box[1]), axis=1)
         status = np.where(inside, 0, STATUS_OUT_OF_REGION).astype(np.uint8)
         if self.check is not None:
             flagged = ~(np.abs(self.residual(X)) <= self.check.card["limit"])  # NaN flags too
@@ -209,6 +218,17 @@ class LoadedModel:
             raise ModelError(f"model {self.name!r} has no self-calibration network")
         cols = [list(self.inputs).index(n) for n in self.selfcal.inputs]
         return self.selfcal.predict(np.asarray(X, dtype=np.float64)[:, cols])[:, 0]
+
+
+def state_box(card: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(low, high) of the apex estimate (x', y) the status accepts: the card's ranges.state
+    widened by STATE_MARGIN; None for a network without that range (a check's)."""
+    state = card.get("ranges", {}).get("state")
+    if state is None or list(card.get("outputs", [])) != list(OUTPUTS):
+        return None
+    lo = np.array([state["xdot"][0], state["y"][0]], dtype=np.float64) - STATE_MARGIN
+    hi = np.array([state["xdot"][1], state["y"][1]], dtype=np.float64) + STATE_MARGIN
+    return lo, hi
 
 
 def resolve_card_path(model: str | Path) -> Path:

@@ -185,27 +185,25 @@ def flag_impossible(status: np.ndarray, impossible: np.ndarray) -> np.ndarray:
     return np.where(impossible, status | STATUS_OUT_OF_REGION, status).astype(np.uint8)
 
 
-# An estimate this far (non-dimensional) beyond the trained state range counts as outside it:
-# the estimator's own error near the range's edges must not trip the warning.
-STATE_MARGIN = 0.02
-
-
 def warn_outside_states(model, estimates: np.ndarray, warn: Callable[[str], None] | None
                         ) -> int:
-    """Count the rows whose apex i estimate (non-dimensional, estimates[:, :2]) lies more than
-    STATE_MARGIN outside the state range the model was trained on (the card's ranges.state) and
-    tell `warn` so: no status bit checks that. Returns the count."""
-    state = model.card.get("ranges", {}).get("state")
-    if state is None or len(estimates) == 0:
+    """Count the rows whose apex i estimate (non-dimensional, estimates[:, :2]) lies outside the
+    state range the model was trained on (card.state_box: ranges.state plus STATE_MARGIN) and
+    tell `warn` so; their status carries OUT_OF_REGION. Returns the count."""
+    from slipsense.model_export.estimator.card import state_box
+
+    box = state_box(model.card)
+    if box is None or len(estimates) == 0:
         return 0
-    (x0, x1), (y0, y1) = state["xdot"], state["y"]
-    x, y, m = estimates[:, 0], estimates[:, 1], STATE_MARGIN
-    outside = int(np.count_nonzero((x < x0 - m) | (x > x1 + m) | (y < y0 - m) | (y > y1 + m)))
+    apex = np.asarray(estimates)[:, :2]
+    outside = int(np.count_nonzero(np.any((apex < box[0]) | (apex > box[1]), axis=1)))
     if outside and warn is not None:
+        state = model.card["ranges"]["state"]
+        (x0, x1), (y0, y1) = state["xdot"], state["y"]
         warn(f"{outside} of {len(estimates)} rows have an apex estimate outside the state range "
              f"model {model.name!r} was trained on (x' {x0:g} to {x1:g}, y {y0:g} to {y1:g}, "
-             "non-dimensional); their status does not check them: treat them as unchecked "
-             "(docs/estimator.md, 'Status')")
+             "non-dimensional): their status says out_of_region, the network was never taught "
+             "there (docs/estimator.md, 'Status')")
     return outside
 
 

@@ -6,7 +6,9 @@ card's normalization included, and says whether each row lies inside the trained
 
     inputs        float32 (N, n_in)  the card's inputs, in card order
     outputs       float32 (N, 4)     xdot, y, xdot_next, y_next (non-dimensional)
-    in_region     bool    (N,)       every input within [input_min, input_max] (else: status 1)
+    in_region     bool    (N,)       every input within [input_min, input_max] and the apex
+                                     estimate (xdot, y) within the trained state range
+                                     (card.state_box) (else: status 1)
 
 Built from the stored weights with the onnx package's graph builders (no torch needed); tests
 compare it with the torch network through onnxruntime.
@@ -35,8 +37,11 @@ def onnx_bytes(model: Any) -> bytes:
     except ImportError:
         raise OnnxExportError("--onnx needs the onnx package (pip install onnx), which is not "
                               "installed") from None
+    from slipsense.model_export.estimator.card import state_box
+
     card = model.card
     n_in, n_out = len(card["inputs"]), len(card["outputs"])
+    box = state_box(card)
 
     def const(name: str, value: np.ndarray) -> Any:
         return numpy_helper.from_array(np.asarray(value, dtype=np.float32), name)
@@ -59,9 +64,24 @@ def onnx_bytes(model: Any) -> bytes:
               onnx.helper.make_node("GreaterOrEqual", [INPUT_NAME, "input_min"], ["above_min"]),
               onnx.helper.make_node("LessOrEqual", [INPUT_NAME, "input_max"], ["below_max"]),
               onnx.helper.make_node("And", ["above_min", "below_max"], ["inside"]),
-              onnx.helper.make_node("Cast", ["inside"], ["inside_i"], to=TensorProto.INT32),
-              onnx.helper.make_node("ReduceMin", ["inside_i"], ["inside_row"], axes=[1],
-                               keepdims=0),
+              onnx.helper.make_node("Cast", ["inside"], ["inside_i"], to=TensorProto.INT32)]
+    checks = ["inside_i"]
+    if box is not None:  # the apex estimate inside the trained state range
+        inits += [const("state_min", box[0]), const("state_max", box[1]),
+                  numpy_helper.from_array(np.array([0], np.int64), "apex_start"),
+                  numpy_helper.from_array(np.array([2], np.int64), "apex_end"),
+                  numpy_helper.from_array(np.array([1], np.int64), "apex_axis")]
+        nodes += [onnx.helper.make_node("Slice", [OUTPUT_NAME, "apex_start", "apex_end",
+                                                  "apex_axis"], ["apex"]),
+                  onnx.helper.make_node("GreaterOrEqual", ["apex", "state_min"], ["apex_above"]),
+                  onnx.helper.make_node("LessOrEqual", ["apex", "state_max"], ["apex_below"]),
+                  onnx.helper.make_node("And", ["apex_above", "apex_below"], ["apex_inside"]),
+                  onnx.helper.make_node("Cast", ["apex_inside"], ["apex_i"],
+                                        to=TensorProto.INT32)]
+        checks.append("apex_i")
+    nodes += [onnx.helper.make_node("Concat", checks, ["checks"], axis=1),
+              onnx.helper.make_node("ReduceMin", ["checks"], ["inside_row"], axes=[1],
+                                    keepdims=0),
               onnx.helper.make_node("Cast", ["inside_row"], [REGION_NAME], to=TensorProto.BOOL)]
     graph = onnx.helper.make_graph(
         nodes, f"slipsense_{card['name']}",

@@ -185,7 +185,7 @@ def selfcal_predict(model: Any, X: np.ndarray, runs: Runs,
         r = runs.run[rows]
         corrected = with_timing_bias(X[rows], names, -filt.applied(r))
         est[rows] = model.predict(corrected)
-        status[rows] = model.status(corrected)
+        status[rows] = model.status(corrected, est[rows])
         e = model.bias_innovation(corrected)
         inside = np.all((corrected[:, cols] >= lo) & (corrected[:, cols] <= hi), axis=1)
         filt.update(r, e, inside)

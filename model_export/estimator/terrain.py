@@ -139,7 +139,8 @@ class GroundTracker:
         ok = np.isfinite(X).all(axis=1)
         if ok.any():
             x = X[ok]
-            step, apex = gated(terrain, x, estimator.predict(x), estimator.status(x))
+            est = estimator.predict(x)
+            step, apex = gated(terrain, x, est, estimator.status(x, est))
             self.height[ok] += step
             out[ok] = apex + np.column_stack((np.zeros(len(apex)), self.height[ok]))
         return out
@@ -179,7 +180,8 @@ def estimate_terrain_csv(model_arg: str | Path, in_path: Path, out_path: Path, r
                          f"than {model.name!r} ({model.card['params']})")
     robot = robot or Robot()
     X, runs, impossible = read_runs(in_path, model.inputs, robot, si, warn)
-    est, status = model.predict(X), model.status(X)
+    est = model.predict(X)
+    status = model.status(X, est)
     warn_outside_states(model, est, warn)
     step, apex = np.full(len(X), np.nan), np.full((len(X), 2), np.nan)
     ok = np.isfinite(X).all(axis=1)

@@ -49,7 +49,8 @@ class Backend(Protocol):
 
 
 class FloatBackend:
-    """The trained network in float (torch), status bit 1 from the card's region."""
+    """The trained network in float (torch), status bit 1 from the card's region and state
+    range."""
 
     name = "float"
 
@@ -57,7 +58,8 @@ class FloatBackend:
         self.model = model
 
     def estimate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self.model.predict(X), self.model.status(X)
+        est = self.model.predict(X)
+        return est, self.model.status(X, est)
 
 
 class ReferenceBackend:

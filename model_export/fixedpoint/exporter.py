@@ -238,6 +238,11 @@ def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
         f"    .out_mult = {_init(q.out_mult)},",
         f"    .out_shift = {_init(q.out_shift)},",
     ]
+    if q.state_check:
+        body += ["    /* the apex estimate's trained state range (Xdot 0.001 m/s, Y 0.0001 m) */",
+                 "    .state_check = 1u,",
+                 f"    .state_min = {_init(np.asarray(q.state_min))},",
+                 f"    .state_max = {_init(np.asarray(q.state_max))},"]
     if check is not None:
         body += [f"    .check = &{check[0]},", f"    .check_limit_us = {check[1]},"]
     if selfcal is not None:

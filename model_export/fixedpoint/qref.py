@@ -88,6 +88,11 @@ class QModel:
     out_offset: np.ndarray  # int32 (4,)
     out_mult: np.ndarray  # int32 (4,)
     out_shift: np.ndarray  # uint8 (4,)
+    # the apex estimate's trained state range (outputs 0 and 1, raw CAN units, margin included):
+    # outside it STATUS_OUT_OF_REGION; state_check False: no such check
+    state_check: bool = False
+    state_min: tuple[int, int] = (0, 0)
+    state_max: tuple[int, int] = (0, 0)
     check: QModel | None = None  # the consistency check, run after the estimate
     check_limit_us: int = 0  # |residual| above this sets STATUS_INCONSISTENT
     # self-calibration (fixedpoint.qselfcal): the bias network, run after the estimate
@@ -117,6 +122,9 @@ class QModel:
                         (self.in_min, "<i4"), (self.in_max, "<i4"), (self.out_offset, "<i4"),
                         (self.out_mult, "<i4"), (self.out_shift, "u1")):
             parts.append(np.ascontiguousarray(arr, dtype=dt).tobytes())
+        if self.state_check:  # a model without the state check keeps the bytes it always had
+            parts += [np.uint8(1).tobytes(),
+                      np.array([*self.state_min, *self.state_max], "<i4").tobytes()]
         if self.check is not None:  # a model without a check keeps the bytes it always had
             parts += [self.check.descriptor_bytes(), np.int32(self.check_limit_us).tobytes()]
         if self.selfcal is not None:  # likewise a model that does not self-calibrate
@@ -157,6 +165,15 @@ def check_model(q: QModel, max_width: int | None = None, n_outputs: int = N_OUTP
     if width != n_outputs:
         raise ValueError(f"the last layer has {width} outputs, the format has {n_outputs}")
     _check_io_ranges(q, n_outputs)
+    if q.state_check:
+        if n_outputs != N_OUTPUTS:
+            raise ValueError("a state range check needs an estimator's 4 outputs")
+        lo, hi = np.asarray(q.state_min, np.int64), np.asarray(q.state_max, np.int64)
+        if lo.shape != (2,) or hi.shape != (2,) or np.any(lo > hi):
+            raise ValueError(f"state_min {list(q.state_min)} / state_max {list(q.state_max)}: "
+                             "two entries each, min <= max")
+        if min(lo.min(), hi.min()) < INT32_MIN or max(lo.max(), hi.max()) > INT32_MAX:
+            raise ValueError("state_min / state_max must fit int32")
 
 
 def _check_sub_networks(q: QModel, max_width: int | None) -> None:
@@ -317,4 +334,8 @@ def infer_network(q: QModel, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     clamped = np.clip(out, ranges[:, 0], ranges[:, 1])
     saturated |= np.any(clamped != out, axis=1)
     status |= np.where(saturated, STATUS_SATURATED, 0).astype(np.uint8)
+    if q.state_check:
+        lo, hi = np.asarray(q.state_min, np.int64), np.asarray(q.state_max, np.int64)
+        outside = np.any((clamped[:, :2] < lo) | (clamped[:, :2] > hi), axis=1)
+        status |= np.where(outside, STATUS_OUT_OF_REGION, 0).astype(np.uint8)
     return clamped, status

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from slipsense.hil_sim.slip.units import G_STANDARD
+from slipsense.model_export.estimator.card import state_box
 from slipsense.model_export.estimator.features import CHECK_OUTPUTS, FEATURES, OUTPUTS
 from slipsense.model_export.fixedpoint.qref import (
     INT16_MAX,
@@ -321,6 +322,11 @@ def quantize(
         out_mult=out_mult.astype(np.int32),
         out_shift=out_shift.astype(np.uint8),
     )
+    box = state_box(dict(card))
+    if box is not None:  # the apex estimate's raw range: outward rounding, as for the inputs
+        lo, hi = np.floor(box[0] * U[:2]), np.ceil(box[1] * U[:2])
+        qm = replace(qm, state_check=True, state_min=(int(lo[0]), int(lo[1])),
+                     state_max=(int(hi[0]), int(hi[1])))
     check_model(qm, n_outputs=len(outputs))
     return qm
 

@@ -167,8 +167,9 @@ def windows(name: str, params: SlipParams, n: int, seed: int):
 def apex_errors(model: Any, X: np.ndarray, targets: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """(|error| of apex i (N, 2), status == 0 per row, {flagged share, x' and y MAE and p95})."""
-    err = np.abs(model.predict(X)[:, :2] - targets[:, :2])
-    ok = model.status(X) == 0
+    est = model.predict(X)
+    err = np.abs(est[:, :2] - targets[:, :2])
+    ok = model.status(X, est) == 0
     out = {"flagged": float(np.mean(~ok))}
     for k, o in enumerate(("xdot", "y")):
         out[f"{o}_mae"] = float(err[:, k].mean())

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from slipsense.host.cli import main as slipsense
-from slipsense.model_export.estimator.card import MODELS_DIR, REQUIRED_KEYS, load_model
+from slipsense.model_export.estimator.card import MODELS_DIR, REQUIRED_KEYS, load_model, state_box
 from slipsense.model_export.estimator.dataset import generate
 from slipsense.model_export.estimator.features import FOUR_INPUTS, HISTORY_INPUTS, feature_matrix
 from slipsense.model_export.estimator.train import MAX_HIDDEN_LAYERS, MAX_HIDDEN_WIDTH
@@ -121,8 +121,9 @@ def test_strides_of_another_robot_are_named_as_such(tmp_path, capsys):
 
 @pytest.mark.parametrize("backend", ["float", "reference"])
 def test_estimates_outside_the_trained_state_range_are_named(fresh, tmp_path, capsys, backend):
-    """A gait faster than the trained range keeps its inputs inside their box; no status bit
-    catches it, so the command says it in words."""
+    """A gait faster than the trained range keeps its inputs inside their box and passes the
+    consistency check; the estimate's state range sets bit 1 on every backend, and the command
+    says it in words."""
     card_ranges = load_model("default").card["ranges"]
     fast = generate(300, seed=31, progress=False,
                     ranges={**card_ranges, "state": {"xdot": [2.8, 3.2], "y": [1.2, 2.0]}})
@@ -135,6 +136,11 @@ def test_estimates_outside_the_trained_state_range_are_named(fresh, tmp_path, ca
         in err, err
     n = int(err.split(" of 100 rows have an apex estimate")[0].rsplit("warning: ", 1)[1])
     assert n >= 50, err
+    got = np.loadtxt(out, delimiter=",", skiprows=1)
+    lo, hi = state_box(load_model("default").card)
+    apex_outside = np.any((got[:, :2] < lo) | (got[:, :2] > hi), axis=1)
+    assert apex_outside.sum() == n
+    assert np.all(got[apex_outside, 4].astype(int) & 1)  # each of them out_of_region
     own = _csv(tmp_path / "own.csv", feature_matrix(fresh.features(), HISTORY_INPUTS)[:100])
     assert slipsense(["estimate", "--in", str(own), "--out", str(out), "--backend", backend]) == 0
     assert "outside the state range" not in capsys.readouterr().err

@@ -11,7 +11,7 @@ import onnxruntime
 import pytest
 
 from slipsense.host.cli import main
-from slipsense.model_export.estimator.card import load_model
+from slipsense.model_export.estimator.card import load_model, state_box
 
 
 @pytest.mark.parametrize("name", ["default", "four_input"])
@@ -27,7 +27,10 @@ def test_the_onnx_graph_gives_the_torch_networks_outputs_and_region(tmp_path, na
     inside = np.all((X >= lo) & (X <= hi), axis=1)
     assert 0.2 < inside.mean() < 0.9  # both kinds of rows are there
     assert np.abs(outputs - model.predict(X)).max() < 1e-4  # float32 inputs, same network
-    assert np.array_equal(in_region, inside)
+    box_lo, box_hi = state_box(model.card)
+    apex_inside = np.all((outputs[:, :2] >= box_lo) & (outputs[:, :2] <= box_hi), axis=1)
+    assert np.mean(inside & ~apex_inside) > 0.01  # inputs in the box, the estimate outside
+    assert np.array_equal(in_region, inside & apex_inside)
     assert np.array_equal(~in_region, (model.status(X) & 1) == 1)
 
 

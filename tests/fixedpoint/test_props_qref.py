@@ -63,6 +63,8 @@ def big_int_infer(q: QModel, raw: list[int]) -> tuple[list[int], int]:
         v = rr(x[k] * int(q.out_mult[k]), int(q.out_shift[k])) + int(q.out_offset[k])
         saturated |= not lo <= v <= hi
         out.append(min(max(v, lo), hi))
+    if q.state_check:  # the apex estimate against the trained state range
+        region |= any(not q.state_min[k] <= out[k] <= q.state_max[k] for k in range(2))
     status = (qref.STATUS_OUT_OF_REGION if region else 0) | \
         (qref.STATUS_SATURATED if saturated else 0)
     if q.check is not None:  # the check's residual against its limit; its own bits dropped
@@ -132,7 +134,10 @@ def test_committed_models_on_arbitrary_int32_inputs(committed, data):
     _check_infer(committed, raw)
     lo, hi = committed.in_min[: committed.n_inputs], committed.in_max[: committed.n_inputs]
     inside = ((raw >= lo) & (raw <= hi)).all(axis=1)
-    _, status = infer(committed, raw)
+    out, status = infer(committed, raw)
+    assert committed.state_check  # every committed estimator checks its estimate's range
+    apex = out[:, :2]
+    inside &= ((apex >= committed.state_min) & (apex <= committed.state_max)).all(axis=1)
     assert ((status & qref.STATUS_OUT_OF_REGION) == 0).tolist() == inside.tolist()
 
 
@@ -161,7 +166,11 @@ def models(draw) -> QModel:
         return np.array(draw(st.lists(elem, min_size=n, max_size=n)), dtype=np.int64)
 
     lo, hi = vec(8, I32), vec(8, I32)
-    return QModel(n_inputs=n_inputs, layers=tuple(layers),
+    s_lo, s_hi = vec(2, st.integers(-40000, 70000)), vec(2, st.integers(-40000, 70000))
+    return QModel(state_check=draw(st.booleans()),
+                  state_min=tuple(np.minimum(s_lo, s_hi).tolist()),
+                  state_max=tuple(np.maximum(s_lo, s_hi).tolist()),
+                  n_inputs=n_inputs, layers=tuple(layers),
                   in_offset=vec(8, I32).astype(np.int32), in_mult=vec(8, I32).astype(np.int32),
                   in_shift=vec(8, SHIFT).astype(np.uint8),
                   in_min=np.minimum(lo, hi).astype(np.int32),

@@ -20,6 +20,11 @@ GROUP = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
 LONG_LEG = 'based_on = "default"\nname = "long_leg"\n[robot]\nleg_length_m = 1.2\n'
 
 
+def default_id() -> int:
+    """The id of the committed default the node is built with, from its card."""
+    return quantize_loaded(load_model("default"), ExportRobot(1.0, 9.81)).model_id
+
+
 def sil(*args: str) -> subprocess.CompletedProcess:
     spec = f"udp_multicast:[{GROUP}]:{random.randint(20000, 60000)}"
     return subprocess.run([str(SLIPSENSE), "sil", "--bus", spec, "--quiet", *args],
@@ -58,8 +63,8 @@ def test_a_robot_the_node_was_not_built_for_exits_2(node_binary, tmp_path: Path)
     r = sil("--scenario", str(scn), "--strides", "10")
     assert r.returncode == 2, r.stdout + r.stderr
     err = r.stderr.strip()
-    assert err.startswith("slipsense sil: error: refused: the node's model (0x4D74) was made for "
-                          f"robot 0x{Robot().robot_hash():04X}")
+    assert err.startswith(f"slipsense sil: error: refused: the node's model (0x{default_id():04X})"
+                          f" was made for robot 0x{Robot().robot_hash():04X}")
     assert f"0x{Robot(leg_length_m=1.2).robot_hash():04X}" in err and "L = 1.2 m" in err
     assert "strides" not in r.stdout  # refused before the run
 
@@ -84,7 +89,8 @@ def test_a_node_that_runs_another_model_than_model_exits_2(node_binary, tmp_path
     wanted_id = quantize_loaded(load_model(out), ExportRobot(1.0, 9.81)).model_id
     r = sil("--model", str(out), "--node", str(node_binary), "--strides", "10")
     assert r.returncode == 2, r.stdout + r.stderr
-    assert f"the node runs model 0x4D74, not --model {out} (0x{wanted_id:04X})" in r.stderr
+    assert (f"the node runs model 0x{default_id():04X}, not --model {out} (0x{wanted_id:04X})"
+            in r.stderr)
     assert f"make firmware-host MODEL={out.resolve()}" in r.stderr
 
 

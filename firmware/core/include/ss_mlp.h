@@ -52,6 +52,12 @@ typedef struct ss_model_s {
     int32_t in_min[8], in_max[8];
     int32_t out_offset[4], out_mult[4];
     uint8_t out_shift[4];
+    /* The trained state range of the apex estimate (outputs 0 and 1, xdot_i and y_i, in CAN raw
+     * units, a margin included): an estimate outside it sets SS_MLP_STATUS_OUT_OF_REGION, as an
+     * input outside [in_min, in_max] does, because the network was never taught there.
+     * state_check 0: no such check (a check or self-calibration network, a hand-made model). */
+    uint8_t state_check;
+    int32_t state_min[2], state_max[2];
     /* Optional consistency check (NULL: none): a 7-input, 1-output model whose output is the
      * residual of the over-determined history inputs in microseconds (0 on every input the SLIP
      * can produce). |residual| > check_limit_us sets SS_MLP_STATUS_INCONSISTENT; the check's
@@ -92,6 +98,8 @@ typedef enum {
     SS_MODEL_ERR_CHECK = -13,       /* check: not 7 inputs, nested, or check_limit_us < 0 */
     SS_MODEL_ERR_SELFCAL = -14,     /* selfcal_window > 0 without a selfcal_net, window above 1024,
                                        clip outside 1..32767 or noise outside 0..32767 */
+    SS_MODEL_ERR_STATE_RANGE = -15, /* state_check not 0/1, or set with state_min > state_max or
+                                       on a network without 4 outputs */
 } ss_model_status_t;
 
 /* Validate a descriptor once at start-up (the firmware refuses to run a model that fails). */
@@ -136,8 +144,9 @@ uint32_t ss_dense_q15_portable(const ss_dense_t *layer, const int16_t *x, int16_
  *                     1e-4 m); any int32 value is safe.
  * @param[out] out_raw int32 [4]: xdot_i, y_i (apex i), xdot_next, y_next, in CAN raw units
  *                     (0.001 m/s, 0.0001 m), clamped to the DBC signal ranges.
- * @param[out] status  SS_MLP_STATUS_* bits (OUT_OF_REGION, SATURATED, and INCONSISTENT when the
- *                     model has a check that fires); 0 when clean.
+ * @param[out] status  SS_MLP_STATUS_* bits (OUT_OF_REGION: an input outside the trained box or
+ *                     the apex estimate outside the trained state range; SATURATED; and
+ *                     INCONSISTENT when the model has a check that fires); 0 when clean.
  * @return 0, or -1 when a pointer is NULL (nothing written).
  *
  * A model with a check runs it after the estimate, on the same raw inputs. A check model run on

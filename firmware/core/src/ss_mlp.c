@@ -331,6 +331,13 @@ static void infer_network(const ss_model_t *model, const int32_t raw_in[], int32
     if (n_sat != 0u) {
         st |= SS_MLP_STATUS_SATURATED;
     }
+    if (model->state_check != 0u) { /* ss_model_check: only on a 4-output network */
+        for (unsigned k = 0; k < 2u; k++) {
+            if (out_raw[k] < model->state_min[k] || out_raw[k] > model->state_max[k]) {
+                st |= SS_MLP_STATUS_OUT_OF_REGION;
+            }
+        }
+    }
     *status = st;
 }
 
@@ -473,6 +480,12 @@ static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outpu
             return SS_MODEL_ERR_OUT_SCALING;
         }
     }
+    if (model->state_check > 1u ||
+        (model->state_check == 1u &&
+         (n_outputs != SS_MLP_N_OUTPUTS || model->state_min[0] > model->state_max[0] ||
+          model->state_min[1] > model->state_max[1]))) {
+        return SS_MODEL_ERR_STATE_RANGE;
+    }
     for (uint8_t l = 0; l < model->n_layers; l++) {
         const ss_dense_t *layer = &model->layers[l];
         const ss_model_status_t st = check_layer(layer);
@@ -516,6 +529,8 @@ const char *ss_model_status_str(ss_model_status_t status)
     case SS_MODEL_ERR_SELFCAL:
         return "selfcal_window without a selfcal_net or above 1024, clip or noise out of range, "
                "or a selfcal_net not 7 inputs or nested";
+    case SS_MODEL_ERR_STATE_RANGE:
+        return "state_check not 0/1, or set with state_min > state_max or without 4 outputs";
     }
     return "unknown model status";
 }
