@@ -604,7 +604,8 @@ def _register_estimate(subparsers: argparse._SubParsersAction) -> None:
         description="Read IN.csv (columns t_flight,t_stance,phi_td,zeta_td, plus t_stance_prev,"
         "phi_td_prev,zeta_td_prev for a history model; non-dimensional time, rad, leg length/L) "
         "and write OUT.csv with xdot,y,xdot_next,y_next,status. status: 0 when the estimate can "
-        "be trusted; bit 1 (value 1) when an input lies outside the trained region, bit 8 "
+        "be trusted; bit 1 (value 1) when an input or the apex estimate lies outside the "
+        "trained region, bit 8 "
         "(value 128) when the model's consistency check finds the inputs inconsistent with a "
         "flat-ground SLIP stride (the estimate is still given).",
     )

@@ -7,27 +7,27 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_DEFAULT_ID 0x9A41u
+#define SS_MODEL_DEFAULT_ID 0xE15Fu
 #define SS_MODEL_DEFAULT_N_INPUTS 7u
 #define SS_MODEL_DEFAULT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_DEFAULT_GRAVITY_MPS2 9.81
 #define SS_MODEL_DEFAULT_ROBOT_HASH 0xD956u /* NODE_IDENTITY.RobotHash: L = 1 m, g = 9.81 m/s^2, beta = 25, c_zeta = 0.2, c_phi = 0.02 */
-#define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1386 /* consistency check on timing_bias */
+#define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1396 /* consistency check on timing_bias */
 #define SS_MODEL_DEFAULT_BETA 25.0 /* SLIP params.beta */
 #define SS_MODEL_DEFAULT_C_PHI 0.02 /* SLIP params.c_phi */
 #define SS_MODEL_DEFAULT_C_ZETA 0.2 /* SLIP params.c_zeta */
 
 /* Inputs (card order):
- *   t_flight in [0.466213881364149, 4.313362390116588]: T_f,i = t_td,i - t_lo,i-1: measured
+ *   t_flight in [0.46621388136414854, 4.291265583834587]: T_f,i = t_td,i - t_lo,i-1: measured
  *       flight that holds apex i (ascent after stance i-1 plus descent), non-dimensional time
  *       (t * sqrt(g/L))
- *   t_stance in [0.2465645597149262, 0.7962098952308894]: T_s,i = t_lo,i - t_td,i: measured
+ *   t_stance in [0.24434870616642357, 0.7640203230768101]: T_s,i = t_lo,i - t_td,i: measured
  *       stance i, non-dimensional time
  *   phi_td in [1.5707963267948966, 2.3]: phi_i: commanded leg angle at touchdown i, rad, from
  *       the ground's +x axis, CCW
  *   zeta_td in [0.7, 1.0]: zeta_i: commanded (preloaded) leg length at touchdown i, leg length
  *       / L
- *   t_stance_prev in [0.23375243658949163, 0.754285977187485]: T_s,i-1 = t_lo,i-1 - t_td,i-1:
+ *   t_stance_prev in [0.22477367855701624, 0.7827196340320668]: T_s,i-1 = t_lo,i-1 - t_td,i-1:
  *       measured stance i-1, non-dimensional time
  *   phi_td_prev in [1.5707963267948966, 2.3]: phi_i-1: commanded leg angle at touchdown i-1,
  *       rad
@@ -41,8 +41,8 @@
  *   command_box = {"phi_td": [1.5707963267948966, 2.3], "zeta_td": [0.7, 1.0]}
  *   command_noise = {"phi_td_std": 0.04, "zeta_td_std": 0.015}
  *   deadbeat_grid = {"margin": 0.0, "n_xdot": 16, "n_y": 13}
- *   families = {"deadbeat_noise": 1.0, "er": 1.0, "fixed": 1.0, "raibert": 1.0, "random_walk":
- *       1.0, "uniform": 2.0}
+ *   families = {"at_limits": 1.0, "deadbeat_noise": 1.0, "er": 1.0, "fixed": 1.0, "raibert":
+ *       1.0, "random_walk": 1.0, "uniform": 2.0}
  *   n_strides = 8
  *   state = {"xdot": [0.5, 2.6], "y": [1.0, 3.0]}
  */

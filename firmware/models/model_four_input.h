@@ -7,7 +7,7 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_FOUR_INPUT_ID 0x09DAu
+#define SS_MODEL_FOUR_INPUT_ID 0x08A1u
 #define SS_MODEL_FOUR_INPUT_N_INPUTS 4u
 #define SS_MODEL_FOUR_INPUT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_FOUR_INPUT_GRAVITY_MPS2 9.81
@@ -17,10 +17,10 @@
 #define SS_MODEL_FOUR_INPUT_C_ZETA 0.2 /* SLIP params.c_zeta */
 
 /* Inputs (card order):
- *   t_flight in [0.466213881364149, 4.313362390116588]: T_f,i = t_td,i - t_lo,i-1: measured
+ *   t_flight in [0.46621388136414854, 4.291265583834587]: T_f,i = t_td,i - t_lo,i-1: measured
  *       flight that holds apex i (ascent after stance i-1 plus descent), non-dimensional time
  *       (t * sqrt(g/L))
- *   t_stance in [0.2465645597149262, 0.7962098952308894]: T_s,i = t_lo,i - t_td,i: measured
+ *   t_stance in [0.24434870616642357, 0.7640203230768101]: T_s,i = t_lo,i - t_td,i: measured
  *       stance i, non-dimensional time
  *   phi_td in [1.5707963267948966, 2.3]: phi_i: commanded leg angle at touchdown i, rad, from
  *       the ground's +x axis, CCW
@@ -35,8 +35,8 @@
  *   command_box = {"phi_td": [1.5707963267948966, 2.3], "zeta_td": [0.7, 1.0]}
  *   command_noise = {"phi_td_std": 0.04, "zeta_td_std": 0.015}
  *   deadbeat_grid = {"margin": 0.0, "n_xdot": 16, "n_y": 13}
- *   families = {"deadbeat_noise": 1.0, "er": 1.0, "fixed": 1.0, "raibert": 1.0, "random_walk":
- *       1.0, "uniform": 2.0}
+ *   families = {"at_limits": 1.0, "deadbeat_noise": 1.0, "er": 1.0, "fixed": 1.0, "raibert":
+ *       1.0, "random_walk": 1.0, "uniform": 2.0}
  *   n_strides = 8
  *   state = {"xdot": [0.5, 2.6], "y": [1.0, 3.0]}
  */

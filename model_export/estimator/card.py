@@ -77,8 +77,8 @@ MAX_CARD_WIDTH = 4096
 MAX_CARD_LAYERS = 16
 OUTPUT_VECTORS = ("output_mean", "output_std")
 
-# The firmware's status bit for "input outside the trained region" (host/protocol/slipsense.dbc,
-# APEX_ESTIMATE.Status comment); the host estimator sets the same bit.
+# The firmware's status bit for "input or apex estimate outside the trained region"
+# (host/protocol/slipsense.dbc, APEX_ESTIMATE.Status comment); the host estimator sets the same bit.
 STATUS_OUT_OF_REGION = status_bit("out_of_region")
 # The consistency check's bit (APEX_ESTIMATE.Status): |residual| above the card's limit.
 STATUS_INCONSISTENT = status_bit("inconsistent")

@@ -2,7 +2,8 @@
 estimates are worth, and whether it flags the strides it cannot know (a terrain step, a missed
 pair of switch edges).
 
-Flagged = any APEX_ESTIMATE.Status bit of the model: 1 (an input outside the trained region) or
+Flagged = any APEX_ESTIMATE.Status bit of the model: 1 (an input or the estimate outside the
+trained region) or
 128 (the consistency check: the history inputs do not fit one flat-ground SLIP stride).
 - Held-out rollouts of every controller family (report.families), ideal switch and typical sensor.
 - Terrain: each touchdown meets ground STEP above or below the one before (a random walk), so
@@ -138,7 +139,8 @@ def evaluate(ctx: Context, progress=None) -> Section:
                             f"{100 * data[key]['flagged']:.1f}%", "(not in the paper)"))
     sec.text = (f"{n} windows per family (seed {SEED} + family index), {m} runners x "
                 f"{N_STRIDES} strides per family for the terrain and missed-edge cases. Flagged "
-                "= status bit 1 (outside the trained region) or 128 (inconsistent).\n\n"
+                "= status bit 1 (an input or the estimate outside the trained region) or 128 "
+                "(inconsistent).\n\n"
                 + "\n".join(lines))
     sec.data = data
     return sec

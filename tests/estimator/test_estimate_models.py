@@ -24,11 +24,13 @@ FLASH_BYTES_MAX = 64 * 1024
 
 def _fresh(name: str):
     """Strides of every controller family over the model's own ranges. The four-input model
-    cannot know stride i-1, so commands drawn afresh every stride (the `uniform` family) are
-    outside what it promises (docs/estimator.md): its targets hold on the other families."""
+    cannot know stride i-1, so commands drawn afresh every stride (the `uniform` and
+    `at_limits` families) are outside what it promises (docs/estimator.md): its targets hold on
+    the other families."""
     ranges = dict(json.loads((MODELS_DIR / f"{name}.json").read_text())["ranges"])
     if name == "four_input":
-        ranges["families"] = {f: w for f, w in ranges["families"].items() if f != "uniform"}
+        ranges["families"] = {f: w for f, w in ranges["families"].items()
+                              if f not in ("uniform", "at_limits")}
     return generate(4000, seed=2024, ranges=ranges, chunk_runners=2000, progress=False)
 
 
