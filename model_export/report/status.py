@@ -3,8 +3,8 @@ estimates are worth, and whether it flags the strides it cannot know (a terrain 
 pair of switch edges).
 
 Flagged = any APEX_ESTIMATE.Status bit of the model: 1 (an input or the estimate outside the
-trained region) or
-128 (the consistency check: the history inputs do not fit one flat-ground SLIP stride).
+trained region) or 128 (the consistency check: the history inputs do not fit one flat-ground SLIP
+stride).
 - Held-out rollouts of every controller family (report.families), ideal switch and typical sensor.
 - Terrain: each touchdown meets ground STEP above or below the one before (a random walk), so
   stride i lands at h_i = h_i-1 +- STEP; apex i is measured from the ground under touchdown i-1.
@@ -182,6 +182,37 @@ def clean_stride_limits(ctx: Context, model, n: int, terrain=None, typical: bool
             for name, f in residual_networks(model, terrain).items()}
 
 
+# Gaits faster, slower and higher than the default ranges (x' 0.5 to 2.6, y 1 to 3) train on.
+OUTSIDE_STATES = {
+    "x' 2.6 to 3.0": {"xdot": [2.6, 3.0], "y": [1.2, 2.8]},
+    "x' 0.3 to 0.5": {"xdot": [0.3, 0.5], "y": [1.2, 2.8]},
+    "y 3.0 to 3.5": {"xdot": [0.8, 2.2], "y": [3.0, 3.5]},
+}
+
+
+def outside_rows(model, n: int, seed: int = 980_001) -> list[str]:
+    """Markdown rows: windows of the training families with apex i drawn from each of
+    OUTSIDE_STATES and from the model's own state range: how many inputs stay inside their box,
+    the share flagged, and the unflagged windows' x' and y p99."""
+    from slipsense.model_export.estimator.dataset import generate
+    from slipsense.model_export.estimator.features import feature_matrix
+
+    ranges = model.card["ranges"]
+    rows = []
+    for label, state in {**OUTSIDE_STATES, "the trained range": ranges["state"]}.items():
+        ds = generate(n, seed=seed, ranges={**ranges, "state": state}, progress=False)
+        X = feature_matrix(ds.features(), model.inputs)
+        est = model.predict(X)
+        ok = model.status(X, est) == 0
+        boxed = np.all((X >= model.card["input_min"]) & (X <= model.card["input_max"]), axis=1)
+        err = np.abs(est[ok, :2] - ds.targets[ok, :2])
+        p99 = (" / ".join(f"{v:.4f}" for v in np.percentile(err, 99, axis=0)) if ok.sum() > 1
+               else "-")
+        rows.append(f"| {label} | {len(X)} | {100 * boxed.mean():.1f}% | "
+                    f"{100 * (1 - ok.mean()):.1f}% | {p99} |")
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m slipsense.model_export.report.status`: the share of terrain-step strides the
     model flags, by step size; with --limits also the share flagged by limits set on flat-ground
@@ -205,7 +236,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sensor", choices=("ideal", "typical"), default="ideal",
                     help="the switch that measures the steps and the flat-ground strides the "
                          "limits come from (default ideal)")
+    ap.add_argument("--outside", action="store_true",
+                    help="instead: gaits outside the trained state range (4,000 windows each), "
+                         "the share flagged and what the unflagged are worth")
     args = ap.parse_args(argv)
+    if args.outside:
+        from slipsense.model_export.estimator.card import load_model
+
+        print("| apex i drawn from | windows | inputs inside their box | flagged | unflagged "
+              "p99 x' / y |")
+        print("|---|---|---|---|---|")
+        print("\n".join(outside_rows(load_model(args.model), 4000)))
+        return 0
     ctx = make_context(args.model, args.model, Path("build/report"), quick=True)
     model = ctx.models["history"]
     typical = args.sensor == "typical"

@@ -1,6 +1,6 @@
 """The committed default says when not to trust it: held-out strides of every controller family
-are rarely flagged, strides with a missed pair of switch edges nearly always, and the float and
-firmware arithmetic agree on the flag."""
+are rarely flagged; strides with a missed pair of switch edges, and gaits outside the trained
+state range, nearly always; the float and firmware arithmetic agree on the flag."""
 
 from __future__ import annotations
 
@@ -52,3 +52,25 @@ def test_float_and_integer_agree_on_the_inconsistent_flag(ctx):
     i = (make_backend("reference", m).estimate(X)[1] & STATUS_INCONSISTENT) != 0
     assert f.sum() > 100 and (~f).sum() > 100
     assert np.mean(f != i) < 0.01  # only rows within a few microseconds of the limit differ
+
+
+@pytest.mark.parametrize("state", [{"xdot": [2.6, 3.0], "y": [1.2, 2.8]},
+                                   {"xdot": [0.3, 0.5], "y": [1.2, 2.8]}])
+@pytest.mark.parametrize("backend", ["float", "reference"])
+def test_a_gait_outside_the_trained_state_range_is_flagged(state, backend):
+    """Faster or slower than trained, the inputs stay inside their box and the check passes;
+    the estimate's state range flags most strides, and what it leaves unflagged (apexes within
+    the margin of the range) stays within the status targets."""
+    from slipsense.model_export.estimator.dataset import generate
+
+    m = load_model("default")
+    ranges = {**m.card["ranges"], "state": state}
+    ds = generate(1000, seed=981_001, ranges=ranges, chunk_runners=1000, progress=False)
+    X = feature_matrix(ds.features(), m.inputs)
+    est, st = make_backend(backend, m).estimate(X)
+    inputs_inside = np.all((X >= m.card["input_min"]) & (X <= m.card["input_max"]), axis=1)
+    assert inputs_inside.mean() > 0.8  # the box alone would pass these
+    ok = st == 0
+    assert 1 - ok.mean() >= 0.8, 1 - ok.mean()
+    err = np.abs(est[ok, :2] - ds.targets[ok, :2])
+    assert np.percentile(err, 99, axis=0).max() <= 0.02
