@@ -142,7 +142,9 @@ class _Receiver(threading.Thread):
     def __init__(self, bus: can.BusABC) -> None:
         super().__init__(name="slipsense-recorder-rx", daemon=True)
         self.bus = bus
-        self.frames: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        # queue.Queue, not SimpleQueue: a signal (SIGTERM, SIGHUP) landing in a timed
+        # SimpleQueue.get can leave it a negative time left, which CPython 3.11 waits out forever
+        self.frames: queue.Queue[can.Message] = queue.Queue()
         self.bus_errors = 0
         self.failure: BaseException | None = None
         self._stop_after_drain = threading.Event()
