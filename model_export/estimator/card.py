@@ -193,10 +193,9 @@ class LoadedModel:
         X = np.asarray(X, dtype=np.float64)
         lo, hi = np.asarray(self.card["input_min"]), np.asarray(self.card["input_max"])
         inside = np.all((X >= lo) & (X <= hi), axis=1)
-        box = state_box(self.card)
-        if box is not None and len(X):
-            apex = np.asarray(self.predict(X) if estimates is None else estimates)[:, :2]
-            inside &= np.all((apex >= box[0]) & (apex <= box[1]), axis=1)
+        if state_box(self.card) is not None and len(X):
+            inside &= ~outside_state_box(self.card,
+                                         self.predict(X) if estimates is None else estimates)
         status = np.where(inside, 0, STATUS_OUT_OF_REGION).astype(np.uint8)
         if self.check is not None:
             flagged = ~(np.abs(self.residual(X)) <= self.check.card["limit"])  # NaN flags too
@@ -229,6 +228,16 @@ def state_box(card: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
     lo = np.array([state["xdot"][0], state["y"][0]], dtype=np.float64) - STATE_MARGIN
     hi = np.array([state["xdot"][1], state["y"][1]], dtype=np.float64) + STATE_MARGIN
     return lo, hi
+
+
+def outside_state_box(card: dict[str, Any], estimates: np.ndarray) -> np.ndarray:
+    """(N,) True where the apex estimate (estimates[:, :2], non-dimensional) lies outside
+    state_box(card); all False for a network without that range."""
+    apex = np.asarray(estimates)[:, :2]
+    box = state_box(card)
+    if box is None:
+        return np.zeros(len(apex), dtype=bool)
+    return np.any((apex < box[0]) | (apex > box[1]), axis=1)
 
 
 def resolve_card_path(model: str | Path) -> Path:

@@ -190,13 +190,9 @@ def warn_outside_states(model, estimates: np.ndarray, warn: Callable[[str], None
     """Count the rows whose apex i estimate (non-dimensional, estimates[:, :2]) lies outside the
     state range the model was trained on (card.state_box: ranges.state plus STATE_MARGIN) and
     tell `warn` so; their status carries OUT_OF_REGION. Returns the count."""
-    from slipsense.model_export.estimator.card import state_box
+    from slipsense.model_export.estimator.card import outside_state_box
 
-    box = state_box(model.card)
-    if box is None or len(estimates) == 0:
-        return 0
-    apex = np.asarray(estimates)[:, :2]
-    outside = int(np.count_nonzero(np.any((apex < box[0]) | (apex > box[1]), axis=1)))
+    outside = int(np.count_nonzero(outside_state_box(model.card, estimates)))
     if outside and warn is not None:
         state = model.card["ranges"]["state"]
         (x0, x1), (y0, y1) = state["xdot"], state["y"]

@@ -196,20 +196,19 @@ def outside_rows(model, n: int, seed: int = 980_001) -> list[str]:
     the share flagged, and the unflagged windows' x' and y p99."""
     from slipsense.model_export.estimator.dataset import generate
     from slipsense.model_export.estimator.features import feature_matrix
+    from slipsense.model_export.report.unseen import apex_errors
 
     ranges = model.card["ranges"]
     rows = []
     for label, state in {**OUTSIDE_STATES, "the trained range": ranges["state"]}.items():
         ds = generate(n, seed=seed, ranges={**ranges, "state": state}, progress=False)
         X = feature_matrix(ds.features(), model.inputs)
-        est = model.predict(X)
-        ok = model.status(X, est) == 0
+        err, ok, s = apex_errors(model, X, ds.targets)
         boxed = np.all((X >= model.card["input_min"]) & (X <= model.card["input_max"]), axis=1)
-        err = np.abs(est[ok, :2] - ds.targets[ok, :2])
-        p99 = (" / ".join(f"{v:.4f}" for v in np.percentile(err, 99, axis=0)) if ok.sum() > 1
-               else "-")
+        p99 = (" / ".join(f"{v:.4f}" for v in np.percentile(err[ok], 99, axis=0))
+               if ok.sum() > 1 else "-")
         rows.append(f"| {label} | {len(X)} | {100 * boxed.mean():.1f}% | "
-                    f"{100 * (1 - ok.mean()):.1f}% | {p99} |")
+                    f"{100 * s['flagged']:.1f}% | {p99} |")
     return rows
 
 
