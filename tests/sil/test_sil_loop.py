@@ -167,7 +167,11 @@ def test_a_run_the_estimator_did_not_steer_is_not_ok():
 
 
 def test_lockstep_runs_repeat_exactly():
-    scn = scenario(strides=15, mode="truth")
+    # a loaded machine must not turn a late answer into a missing one: only the node's
+    # arithmetic is under test here, so the robot waits up to 5 s for each
+    base = scenario(strides=15, mode="truth")
+    scn = scenario(strides=15, mode="truth",
+                   link=dataclasses.replace(base.link, response_timeout_s=5.0))
     a, b = run_loop(scn), run_loop(scn, boot_id=99)
     frames = [[(n, tuple(sorted(r.response[n].raw.items()))) for n in sorted(r.response)]
               for r in a.records], \
