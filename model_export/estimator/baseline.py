@@ -39,6 +39,9 @@ class Inversion:
     converged: np.ndarray  # (N,) residual < 1e-8: an exact fit (noisy durations fit inexactly)
     sensitivity: np.ndarray  # (N,) largest singular value of d(apex)/d(measured durations)
     iterations: int
+    # (N,) history only: the measured durations' offset from the flat-ground strides, along the
+    # one direction no apex i-1 explains, in units of edge time (history_inconsistency)
+    inconsistency: np.ndarray | None = None
 
 
 def _jacobian(F: Residual, u: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -216,7 +219,34 @@ def invert_history(params, X: np.ndarray) -> Inversion:
     est = np.column_stack([b0.xdot_next, b0.y_next, b1.xdot_next, b1.y_next])
     conv = res < 1e-8
     est[~np.isfinite(res)] = np.nan  # with noisy durations the least-squares residual is > 0
-    return Inversion(est, res, conv, _sensitivity(make_durations(X), u, apex_i), it)
+    return Inversion(est, res, conv, _sensitivity(make_durations(X), u, apex_i), it,
+                     history_inconsistency(make_durations(X), u, meas))
+
+
+# The history durations (T_s,i-1, T_f,i, T_s,i) are differences of four switch edges
+# (td i-1, lo i-1, td i, lo i): durations = _EDGES_TO_DURATIONS @ edges, so independent edge
+# jitter of std s gives them the covariance s^2 * _EDGES_TO_DURATIONS @ _EDGES_TO_DURATIONS.T.
+_EDGES_TO_DURATIONS = np.array([[-1.0, 1.0, 0.0, 0.0], [0.0, -1.0, 1.0, 0.0],
+                                [0.0, 0.0, -1.0, 1.0]])
+_DURATION_COV = _EDGES_TO_DURATIONS @ _EDGES_TO_DURATIONS.T
+
+
+def history_inconsistency(durations: Residual, u: np.ndarray, meas: np.ndarray) -> np.ndarray:
+    """Signed distance of the measured history durations from the flat-ground strides, along
+    the normal n of the two-dimensional surface of consistent durations at the solved apex i-1,
+    scaled by the edge jitter that direction carries: n.(meas - durations(u)) / sqrt(n' C n).
+
+    With independent Gaussian edge jitter of std s it is N(0, s^2) on flat ground (to first
+    order), whatever the stride, so one limit in edge time serves every stride. It is the
+    likelihood-ratio statistic of "one flat-ground stride" against any other durations: the
+    reference a learned consistency check is measured against. NaN where no stride solved.
+    """
+    f = durations(u)
+    J = _jacobian(durations, u, f)  # (N, 3, 2)
+    n = np.cross(J[:, :, 0], J[:, :, 1])
+    scale = np.sqrt(np.einsum("ni,ij,nj->n", n, _DURATION_COV, n))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.einsum("ni,ni->n", n, meas - f) / scale
 
 
 def _mae_p95(est: np.ndarray, truth: np.ndarray) -> str:

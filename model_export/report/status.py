@@ -149,37 +149,50 @@ def evaluate(ctx: Context, progress=None) -> Section:
 LIMIT_QUANTILES = (0.97, 0.99)
 
 
-def residual_networks(model, terrain=None) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
+def residual_networks(model, terrain=None, params=None
+                      ) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
     """The model's networks whose output a step moves, by name: the consistency check and,
     where the model has one, the self-calibration network (both read the timing-bias
     direction); with `terrain` (estimator.terrain) also its ground step, the network trained
-    to read steps."""
+    to read steps; with `params` (hil_sim.slip.model.SlipParams) also the exact inversion's
+    inconsistency (estimator.baseline.history_inconsistency), the reference no check on these
+    inputs can beat. A stride the inversion cannot solve gives inf: flagged at any limit."""
     nets = {"check": model.residual}
     if model.selfcal is not None:
         nets["self-calibration"] = model.bias_innovation
     if terrain is not None:
         nets["terrain step"] = lambda X: terrain.predict(X)[:, 2]
+    if params is not None:
+        nets["exact inversion"] = lambda X: _inversion_inconsistency(params, model, X)
     return nets
 
 
-def clean_stride_limits(ctx: Context, model, n: int, terrain=None, typical: bool = False
+def _inversion_inconsistency(params, model, X: np.ndarray) -> np.ndarray:
+    from slipsense.model_export.estimator.baseline import invert_history
+    from slipsense.model_export.estimator.features import HISTORY_INPUTS
+
+    cols = [list(model.inputs).index(n) for n in HISTORY_INPUTS]
+    z = invert_history(params, X[:, cols]).inconsistency
+    return np.where(np.isfinite(z), z, np.inf)
+
+
+def clean_stride_limits(ctx: Context, model, n: int, terrain=None, sensor=None, params=None
                         ) -> dict[str, tuple[float, ...]]:
     """Limits a switch would allow on flat ground: the LIMIT_QUANTILES of |output| on n fresh
-    held-out windows per training family, for each of residual_networks(model, terrain);
-    measured noise-free, or with the typical sensor when `typical`."""
-    from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR
+    held-out windows per training family, for each of residual_networks(model, terrain, params);
+    measured noise-free, or through `sensor` (estimator.dataset.SensorSpec)."""
     from slipsense.model_export.estimator.families import FAMILIES
     from slipsense.model_export.estimator.features import feature_matrix
     from slipsense.model_export.report.families import HELD_OUT_SEED, held_out
 
     def features(ds):
-        return ds.features(TYPICAL_SENSOR, seed=ctx.seed) if typical else ds.features()
+        return ds.features(sensor, seed=ctx.seed)
 
     X = np.concatenate([feature_matrix(features(held_out(ctx, fam, n, HELD_OUT_SEED + 50 + k)),
                                        model.inputs) for k, fam in enumerate(FAMILIES)])
     X = X[np.isfinite(X).all(axis=1)]
     return {name: tuple(float(q) for q in np.quantile(np.abs(f(X)), LIMIT_QUANTILES))
-            for name, f in residual_networks(model, terrain).items()}
+            for name, f in residual_networks(model, terrain, params).items()}
 
 
 # Gaits faster, slower and higher than the default ranges (x' 0.5 to 2.6, y 1 to 3) train on.
@@ -212,10 +225,35 @@ def outside_rows(model, n: int, seed: int = 980_001) -> list[str]:
     return rows
 
 
+SENSORS = {
+    "ideal": "no timing error",
+    "typical": "the model's typical switch (jitter and threshold bias)",
+    "jitter": "the typical switch with its bias removed, as the self-calibration leaves it",
+}
+
+
+def switch_of(ctx: Context, name: str):
+    """(estimator.dataset.SensorSpec, hil_sim.slip.sensor.SensorModel) of SENSORS[name], both
+    from the context's typical switch; (None, None) for the ideal one."""
+    from slipsense.hil_sim.slip.sensor import SensorModel
+    from slipsense.model_export.estimator.dataset import SensorSpec
+
+    if name not in SENSORS:
+        raise ValueError(f"sensor: one of {', '.join(SENSORS)}, got {name!r}")
+    if name == "ideal":
+        return None, None
+    t = ctx.typical
+    bias = (0.0, 0.0) if name == "jitter" else (t.bias_td, t.bias_lo)
+    spec = SensorSpec(t.noise_std, *bias, t.quantum)
+    return spec, SensorModel(t.noise_std, *bias, t.quantum, seed=ctx.seed)
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m slipsense.model_export.report.status`: the share of terrain-step strides the
     model flags, by step size; with --limits also the share flagged by limits set on flat-ground
-    strides of the same switch (a bound on what the networks a step moves can see)."""
+    strides of the same switch (a bound on what the networks a step moves can see), and with
+    --inversion by the exact inversion's inconsistency, the bound on what any check of these
+    inputs can see."""
     import argparse
     from pathlib import Path
 
@@ -232,9 +270,13 @@ def main(argv: list[str] | None = None) -> int:
                          "flat-ground held-out strides of every family (3,000 each), for the "
                          "consistency check, the self-calibration network and the model's "
                          "terrain network where it has them")
-    ap.add_argument("--sensor", choices=("ideal", "typical"), default="ideal",
+    ap.add_argument("--inversion", action="store_true",
+                    help="with --limits: also the exact inversion's inconsistency, the best any "
+                         "check on these inputs can do (about 15 ms a stride: ~10 minutes)")
+    ap.add_argument("--sensor", choices=tuple(SENSORS), default="ideal",
                     help="the switch that measures the steps and the flat-ground strides the "
-                         "limits come from (default ideal)")
+                         "limits come from: " + "; ".join(f"{k}: {v}" for k, v in SENSORS.items())
+                         + " (default ideal)")
     ap.add_argument("--outside", action="store_true",
                     help="instead: gaits outside the trained state range (4,000 windows each), "
                          "the share flagged and what the unflagged are worth")
@@ -249,8 +291,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     ctx = make_context(args.model, args.model, Path("build/report"), quick=True)
     model = ctx.models["history"]
-    typical = args.sensor == "typical"
-    limits = clean_stride_limits(ctx, model, 3000, ctx.terrain, typical) if args.limits else {}
+    spec, switch = switch_of(ctx, args.sensor)
+    params = ctx.params if args.inversion else None
+    limits = (clean_stride_limits(ctx, model, 3000, ctx.terrain, spec, params)
+              if args.limits else {})
     head = ["ground step per touchdown", "strides", "flagged"]
     for name, qs in limits.items():
         head += [f"{name} > {v:.5f} (q{100 * q:g})"
@@ -258,16 +302,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.sensor} switch")
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
-    nets = residual_networks(model, ctx.terrain)
+    nets = residual_networks(model, ctx.terrain, params)
     for step in (float(v) for v in args.steps.split(",")):
-        X = terrain_inputs(ctx, model, args.runners, SEED + 100, step,
-                           ctx.typical if typical else None)
+        X = terrain_inputs(ctx, model, args.runners, SEED + 100, step, switch)
         X = X[np.isfinite(X).all(axis=1)]
         cells = [f"+-{step:g} L", str(len(X)), f"{100 * _flags(model, X).mean():.1f}%"]
         for name, qs in limits.items():
             r = np.abs(nets[name](X))
             cells += [f"{100 * np.mean(~(r <= v)):.1f}%" for v in qs]
-        print("| " + " | ".join(cells) + " |")
+        print("| " + " | ".join(cells) + " |", flush=True)
     return 0
 
 

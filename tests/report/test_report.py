@@ -180,11 +180,11 @@ def test_ideal_switch_limits_are_tighter_than_the_cards_limit_for_a_real_switch(
 
 
 def test_a_real_switch_needs_wider_limits_on_every_network_a_step_moves(ctx):
-    from slipsense.model_export.report.status import clean_stride_limits
+    from slipsense.model_export.report.status import clean_stride_limits, switch_of
 
     model = ctx.models["history"]
     ideal = clean_stride_limits(ctx, model, 300, ctx.terrain)
-    typical = clean_stride_limits(ctx, model, 300, ctx.terrain, typical=True)
+    typical = clean_stride_limits(ctx, model, 300, ctx.terrain, switch_of(ctx, "typical")[0])
     names = {"check", "self-calibration"} | ({"terrain step"} if ctx.terrain else set())
     assert set(ideal) == set(typical) == names
     for name in names:
