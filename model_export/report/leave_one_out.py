@@ -10,6 +10,13 @@ With --coverage it trains nothing and prints how far each family's samples lie f
 nearest sample of the others, in what a stride's map reads: (apex i, command i) for stance i
 and (apex i, commands i-1 and i) for the window. A family far from the rest is one the rest
 cannot stand in for.
+
+With --alone each chosen family trains its own network on its samples only and is scored on
+held-out rollouts of that family: a specialist for one controller, the best a network of those
+inputs does for it. With --inputs four that bounds the four-input model family by family:
+
+    python -m slipsense.model_export.report.leave_one_out --dataset build/dataset/families.npz \
+        --alone --inputs four --families uniform,at_limits --epochs 300
 """
 
 from __future__ import annotations
@@ -19,6 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from slipsense.model_export.estimator.features import FOUR_INPUTS, HISTORY_INPUTS
+
+INPUTS = {"history": HISTORY_INPUTS, "four": FOUR_INPUTS}
 COVERAGE_QUERIES = 3000  # samples per family whose nearest other-family sample is looked up
 COVERAGE_POOL = 400_000  # other-family samples searched (a random subset)
 
@@ -49,11 +59,16 @@ def coverage_rows(ds, names: list[str], seed: int = 0) -> list[str]:
     return rows
 
 
+def training_set(ds, names: list[str], family: str, alone: bool):
+    """The samples a model of `family` trains on: that family's alone, or every other's."""
+    own = ds.family == names.index(family)
+    return ds.subset(own if alone else ~own)
+
+
 def main(argv: list[str] | None = None) -> int:
     from slipsense.model_export.estimator.card import load_model
     from slipsense.model_export.estimator.dataset import TYPICAL_SENSOR, load_dataset
     from slipsense.model_export.estimator.families import FAMILIES
-    from slipsense.model_export.estimator.features import HISTORY_INPUTS
     from slipsense.model_export.estimator.train import TrainConfig, train_on_dataset
     from slipsense.model_export.report import families
     from slipsense.model_export.report.run import make_context
@@ -71,6 +86,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated families to leave out, one model each (default all)")
     ap.add_argument("--coverage", action="store_true",
                     help="train nothing: print each family's distance to the others' samples")
+    ap.add_argument("--alone", action="store_true",
+                    help="instead of leaving a family out, train on that family's samples alone "
+                         "and score on it: the best a network of these inputs does for it")
+    ap.add_argument("--inputs", choices=tuple(INPUTS), default="history",
+                    help="the inputs of the networks trained (default history)")
     args = ap.parse_args(argv)
 
     hidden = [int(h) for h in args.hidden.split(",")]
@@ -79,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.coverage:
         print("\n".join(coverage_rows(full, names)))
         return 0
-    rows = ["| left out | epochs | on the left-out family: x' MAE / p95 | y MAE / p95 "
+    role = "trained on alone" if args.alone else "left out"
+    rows = [f"| {role} | epochs | on that family: x' MAE / p95 | y MAE / p95 "
             "| worst other family: x' MAE / p95 |", "|---|---|---|---|---|"]
     families.SAMPLES[True] = args.samples
     chosen = list(FAMILIES) if args.families is None else args.families.split(",")
@@ -87,13 +108,14 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"--families: unknown {unknown}; known: {list(FAMILIES)}")
     for fam in chosen:
-        ds = full.subset(full.family != names.index(fam))
+        ds = training_set(full, names, fam, args.alone)
         if args.limit is not None:
             ds = ds.spread(args.limit)
         cfg = TrainConfig(hidden=hidden, batch_size=2048, max_epochs=args.epochs,
                           schedule="cosine")
-        card = train_on_dataset(ds, f"lofo_{fam}", HISTORY_INPUTS, cfg, args.out_dir,
-                                TYPICAL_SENSOR, progress=False,
+        prefix = "alone" if args.alone else "lofo"
+        card = train_on_dataset(ds, f"{prefix}_{args.inputs}_{fam}", INPUTS[args.inputs], cfg,
+                                args.out_dir, TYPICAL_SENSOR, progress=False,
                                 created_with=f"report.leave_one_out --epochs {args.epochs}")
         model = load_model(card)
         ctx = make_context(model, model, args.out_dir, quick=True)

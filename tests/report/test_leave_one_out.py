@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from slipsense.model_export.estimator.dataset import Dataset
-from slipsense.model_export.report.leave_one_out import coverage_rows
+from slipsense.model_export.report.leave_one_out import coverage_rows, training_set
 
 
 def _dataset(n_per_family: int, far: int) -> Dataset:
@@ -43,3 +43,13 @@ def test_families_from_one_distribution_are_equally_covered():
     med = _medians(coverage_rows(_dataset(2000, far=-1), ["a", "b", "c"]))
     stance = [m[0] for m in med.values()]
     assert max(stance) < 1.5 * min(stance), med
+
+
+def test_left_out_means_none_of_its_samples_and_alone_only_its_own():
+    ds = _dataset(50, far=-1)
+    names = ["a", "b", "c"]
+    out = training_set(ds, names, "b", alone=False)
+    alone = training_set(ds, names, "b", alone=True)
+    assert len(out) == 100 and not np.any(out.family == 1)
+    assert len(alone) == 50 and np.all(alone.family == 1)
+    np.testing.assert_array_equal(alone.targets, ds.targets[ds.family == 1])
