@@ -1,0 +1,98 @@
+"""A leg that is not the model's: the committed model on strides of a leg whose stiffness or
+damping differs from its card's, as on a robot whose parameters were identified imperfectly.
+
+    python -m slipsense.model_export.report.plant_error [--model default] [--samples 1000]
+        [--changes beta=24,c_zeta=0.25,...]
+
+For each change (one parameter of the card's `params` replaced), windows of every training family
+(estimator.families; `--samples` each, noise-free) are rolled out on the changed leg and scored
+as the model sees them: apex i MAE / p95 in x' and y, the share of rows with a status bit, and
+the unflagged rows' p99. The first row is the card's own leg. A change the status flags is one
+the robot hears about; a change it passes is an error the robot does not see.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+
+import numpy as np
+
+from slipsense.hil_sim.slip.model import SlipParams
+
+PLANT_SEED = 960_001  # no training or test set uses seeds this large
+# Stiffness off by 2%, 4% and 12%; damping off by 10% to 50%; angular damping off or doubled.
+CHANGES = ("beta=24.5,beta=25.5,beta=24,beta=26,beta=22,beta=28,"
+           "c_zeta=0.18,c_zeta=0.22,c_zeta=0.15,c_zeta=0.25,c_zeta=0.3,c_phi=0,c_phi=0.05")
+
+
+def parse_changes(text: str, params: SlipParams) -> list[tuple[str, float]]:
+    """'beta=24,c_zeta=0.25' -> [('beta', 24.0), ('c_zeta', 0.25)]; a clear error for a field
+    SlipParams does not have or a value that is not a number."""
+    fields = {f.name for f in dataclasses.fields(params)}
+    out = []
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or name not in fields:
+            raise ValueError(f"change {item!r}: expected FIELD=VALUE with FIELD one of "
+                             f"{sorted(fields)}")
+        try:
+            out.append((name, float(value)))
+        except ValueError:
+            raise ValueError(f"change {item!r}: {value!r} is not a number") from None
+    return out
+
+
+def score(model, params: SlipParams, n: int, seed: int) -> dict[str, float]:
+    """The model on n windows of each training family rolled out on `params`: MAE / p95 of apex
+    i, the flagged share, and the unflagged rows' p99 (NaN when every row is flagged)."""
+    from slipsense.model_export.estimator.dataset import generate
+    from slipsense.model_export.estimator.families import FAMILIES
+    from slipsense.model_export.estimator.features import feature_matrix
+    from slipsense.model_export.report.unseen import apex_errors
+
+    ranges = copy.deepcopy(model.card["ranges"])
+    ranges["families"] = {name: 1.0 for name in FAMILIES}
+    ds = generate(n * len(FAMILIES), params, seed=seed, ranges=ranges, progress=False)
+    X = feature_matrix(ds.features(), model.inputs)
+    err, ok, out = apex_errors(model, X, ds.targets)
+    out["n"] = float(len(ds))
+    for k, o in enumerate(("xdot", "y")):
+        out[f"{o}_p99_unflagged"] = (float(np.percentile(err[ok, k], 99)) if ok.sum() > 1
+                                     else float("nan"))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from slipsense.model_export.estimator.card import load_model
+
+    ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.report.plant_error",
+                                 description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", default="default", help="model (default 'default')")
+    ap.add_argument("--samples", type=int, default=1000,
+                    help="windows per training family and change (default 1000)")
+    ap.add_argument("--changes", default=CHANGES,
+                    help="comma-separated FIELD=VALUE changes of the card's params, one row each")
+    args = ap.parse_args(argv)
+    model = load_model(args.model)
+    card_params = SlipParams(**model.card["params"])
+    try:
+        changes = parse_changes(args.changes, card_params)
+    except ValueError as e:
+        ap.error(str(e))
+    print("| leg | windows | x' MAE / p95 | y MAE / p95 | status != 0 | unflagged p99 x' / y |")
+    print("|---|---|---|---|---|---|")
+    for label, change in [("the card's", None), *((f"{k} = {v:g}", (k, v)) for k, v in changes)]:
+        params = card_params if change is None else dataclasses.replace(card_params,
+                                                                        **{change[0]: change[1]})
+        s = score(model, params, args.samples, PLANT_SEED)
+        print(f"| {label} | {s['n']:.0f} | {s['xdot_mae']:.4f} / {s['xdot_p95']:.4f} | "
+              f"{s['y_mae']:.4f} / {s['y_p95']:.4f} | {100 * s['flagged']:.1f}% | "
+              f"{s['xdot_p99_unflagged']:.4f} / {s['y_p99_unflagged']:.4f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,38 @@
+"""report.plant_error: the committed default on a leg that is not its card's. A stiffness error
+shows in the durations (the status flags it); a damping error moves x' and is not flagged."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from slipsense.hil_sim.slip.model import SlipParams
+from slipsense.model_export.estimator.card import load_model
+from slipsense.model_export.report.plant_error import parse_changes, score
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model("default")
+
+
+def test_changes_are_parsed_and_bad_ones_named():
+    p = SlipParams()
+    assert parse_changes("beta=24, c_zeta=0.25,", p) == [("beta", 24.0), ("c_zeta", 0.25)]
+    with pytest.raises(ValueError, match="FIELD one of"):
+        parse_changes("gamma=1", p)
+    with pytest.raises(ValueError, match="not a number"):
+        parse_changes("beta=soft", p)
+    with pytest.raises(ValueError, match="FIELD=VALUE"):
+        parse_changes("beta", p)
+
+
+def test_a_stiffer_leg_is_flagged_and_a_more_damped_one_costs_x_speed(model):
+    own = SlipParams(**model.card["params"])
+    card = score(model, own, 80, 1)
+    stiff = score(model, dataclasses.replace(own, beta=own.beta * 1.12), 80, 1)
+    damped = score(model, dataclasses.replace(own, c_zeta=own.c_zeta * 1.5), 80, 1)
+    assert card["flagged"] < 0.03 and card["xdot_mae"] < 0.0015
+    assert stiff["flagged"] > 0.9
+    assert damped["xdot_mae"] > 5 * card["xdot_mae"]
