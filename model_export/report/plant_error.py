@@ -9,6 +9,11 @@ For each change (one parameter of the card's `params` replaced), windows of ever
 as the model sees them: apex i MAE / p95 in x' and y, the share of rows with a status bit, and
 the unflagged rows' p99. The first row is the card's own leg. A change the status flags is one
 the robot hears about; a change it passes is an error the robot does not see.
+
+With --self-calibrate the same changes on long runs of the E/R controller through switches of
+unknown bias (report.selfcal: each edge 0 to 1 ms, 0.15 ms jitter, L = 1 m), the timing bias
+learned along each run: x' MAE with and without the self-calibration, how far the learned bias
+sum lies from the switch's, and the share flagged, after the first 30 strides of each run.
 """
 
 from __future__ import annotations
@@ -22,8 +27,8 @@ import numpy as np
 from slipsense.hil_sim.slip.model import SlipParams
 
 PLANT_SEED = 960_001  # no training or test set uses seeds this large
-# Stiffness off by 2%, 4% and 12%; damping off by 10% to 50%; angular damping off or doubled.
-CHANGES = ("beta=24.5,beta=25.5,beta=24,beta=26,beta=22,beta=28,"
+# Stiffness off by 1%, 2%, 4% and 12%; damping off by 10% to 50%; angular damping off or doubled.
+CHANGES = ("beta=24.75,beta=25.25,beta=24.5,beta=25.5,beta=24,beta=26,beta=22,beta=28,"
            "c_zeta=0.18,c_zeta=0.22,c_zeta=0.15,c_zeta=0.25,c_zeta=0.3,c_phi=0,c_phi=0.05")
 
 
@@ -64,6 +69,27 @@ def score(model, params: SlipParams, n: int, seed: int) -> dict[str, float]:
     return out
 
 
+SETTLE = 30  # strides of each run not scored
+SELFCAL_FAMILY = "er"  # its runs last: most runners of the other families fall before 80 strides
+
+
+def selfcal_score(model, params: SlipParams, runs: int, seed: int) -> dict[str, float]:
+    """report.selfcal.score of `runs` long biased runs of SELFCAL_FAMILY on `params` (float),
+    plus `bias_error_ms`: the median of learned minus true bias sum over the scored strides."""
+    from slipsense.hil_sim.slip.units import Units
+    from slipsense.model_export.estimator.selfcal import selfcal_predict
+    from slipsense.model_export.report import selfcal
+
+    data = selfcal.biased_runs(params, SELFCAL_FAMILY, runs, 80, seed)
+    out = selfcal.score(model, data, "float", SETTLE)
+    _, _, learned = selfcal_predict(model, data.X, data.runs)
+    keep = data.runs.position >= SETTLE
+    ms = 1e-3 / Units(selfcal.LEG_LENGTH_M).time_scale
+    out["bias_error_ms"] = (float(np.median(learned[keep] - data.bias[keep]) / ms) if keep.any()
+                            else float("nan"))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     from slipsense.model_export.estimator.card import load_model
 
@@ -75,6 +101,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="windows per training family and change (default 1000)")
     ap.add_argument("--changes", default=CHANGES,
                     help="comma-separated FIELD=VALUE changes of the card's params, one row each")
+    ap.add_argument("--self-calibrate", action="store_true",
+                    help="instead: long runs through biased switches, the timing bias learned "
+                         "along each run (150 runs of 80 strides per change)")
     args = ap.parse_args(argv)
     model = load_model(args.model)
     card_params = SlipParams(**model.card["params"])
@@ -82,11 +111,22 @@ def main(argv: list[str] | None = None) -> int:
         changes = parse_changes(args.changes, card_params)
     except ValueError as e:
         ap.error(str(e))
-    print("| leg | windows | x' MAE / p95 | y MAE / p95 | status != 0 | unflagged p99 x' / y |")
-    print("|---|---|---|---|---|---|")
+    if args.self_calibrate:
+        print("| leg | scored strides | x' MAE: self-calibrated / not | learned bias sum: "
+              "median error / MAE (ms) | status != 0, self-calibrated |")
+        print("|---|---|---|---|---|")
+    else:
+        print("| leg | windows | x' MAE / p95 | y MAE / p95 | status != 0 | unflagged p99 x' / y |")
+        print("|---|---|---|---|---|---|")
     for label, change in [("the card's", None), *((f"{k} = {v:g}", (k, v)) for k, v in changes)]:
         params = card_params if change is None else dataclasses.replace(card_params,
                                                                         **{change[0]: change[1]})
+        if args.self_calibrate:
+            c = selfcal_score(model, params, 150, PLANT_SEED)
+            print(f"| {label} | {c['rows']} | {c['xdot']:.4f} / {c['xdot_plain']:.4f} | "
+                  f"{c['bias_error_ms']:+.3f} / {c['bias_mae_ms']:.3f} | "
+                  f"{100 * c['flagged']:.1f}% |", flush=True)
+            continue
         s = score(model, params, args.samples, PLANT_SEED)
         print(f"| {label} | {s['n']:.0f} | {s['xdot_mae']:.4f} / {s['xdot_p95']:.4f} | "
               f"{s['y_mae']:.4f} / {s['y_p95']:.4f} | {100 * s['flagged']:.1f}% | "

@@ -248,6 +248,10 @@ def switch_of(ctx: Context, name: str):
     return spec, SensorModel(t.noise_std, *bias, t.quantum, seed=ctx.seed)
 
 
+def _limit(v: float) -> str:
+    return f"{v:.5f}" if v >= 1e-4 else f"{v:.1e}"  # the exact inversion's is ~1e-11 noise-free
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m slipsense.model_export.report.status`: the share of terrain-step strides the
     model flags, by step size; with --limits also the share flagged by limits set on flat-ground
@@ -297,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
               if args.limits else {})
     head = ["ground step per touchdown", "strides", "flagged"]
     for name, qs in limits.items():
-        head += [f"{name} > {v:.5f} (q{100 * q:g})"
+        head += [f"{name} > {_limit(v)} (q{100 * q:g})"
                  for v, q in zip(qs, LIMIT_QUANTILES, strict=True)]
     print(f"{args.sensor} switch")
     print("| " + " | ".join(head) + " |")
