@@ -52,24 +52,54 @@ def _rollouts(ctx: Context, m: int, seed: int, ground_step: float):
                               policy, N_STRIDES, ground=ground)
 
 
-def _rows(ro, i: int) -> np.ndarray:
-    """Runners that completed strides i-2..i with apex i-1 and i inside nothing in particular."""
-    return np.flatnonzero((ro.failure[:, i] == 0) & np.isfinite(ro.t_lo[:, i]))
+def _rows(ro, i: int, state: dict) -> np.ndarray:
+    """Runners that completed stride i with apex i-1 and i inside the state range: a runner
+    whose gait has left the trained range is flagged for that, and would count as a flagged
+    step (or edge) it says nothing about."""
+    ok = (ro.failure[:, i] == 0) & np.isfinite(ro.t_lo[:, i])
+    for j in (i - 1, i):
+        for k, v in (("xdot", ro.xdot[:, j]), ("y", ro.y[:, j])):
+            ok &= (v >= state[k][0]) & (v <= state[k][1])
+    return np.flatnonzero(ok)
+
+
+def terrain_windows(ctx: Context, model, m: int, seed: int, step: float = STEP, sensor=None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(history inputs of window i-1, of window i) for strides i >= 2 of the same runners, each
+    touchdown landing `step` above or below the one before (0: flat ground), every rollout's
+    edges measured once through `sensor` (hil_sim.slip.sensor.SensorModel; None: ideal), so the
+    two windows share their edges as on the node."""
+    from slipsense.model_export.estimator.features import feature_matrix, window_features
+
+    prev, cur = [], []
+    for _, ro in _rollouts(ctx, m, seed, step):
+        edges = (ro.t_td, ro.t_lo) if sensor is None else sensor.edge_times(ro)
+        cols = (*edges, ro.phi_td, ro.zeta_td)
+        for i in range(2, N_STRIDES):
+            k = _rows(ro, i, ctx.state_range)
+            for out, j in ((prev, i - 1), (cur, i)):
+                w = slice(j - 1, j + 1)
+                out.append(feature_matrix(window_features(*(c[k, w] for c in cols)),
+                                          model.inputs))
+    return np.concatenate(prev), np.concatenate(cur)
 
 
 def terrain_inputs(ctx: Context, model, m: int, seed: int, step: float = STEP,
                    sensor=None) -> np.ndarray:
-    """History inputs of strides i >= 1 landing `step` above or below the touchdown before, their
-    edges measured through `sensor` (hil_sim.slip.sensor.SensorModel; None: ideal)."""
-    from slipsense.model_export.estimator.features import feature_matrix
-    from slipsense.model_export.report.common import measured_features
+    """History inputs of strides i >= 2 landing `step` above or below the touchdown before
+    (terrain_windows' window i)."""
+    return terrain_windows(ctx, model, m, seed, step, sensor)[1]
 
-    out = []
-    for _, ro in _rollouts(ctx, m, seed, step):
-        for i in range(2, N_STRIDES):
-            k = _rows(ro, i)
-            out.append(feature_matrix(measured_features(ro, i, sensor), model.inputs)[k])
-    return np.concatenate(out)
+
+def prediction_innovation(model, X_prev: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Window i's estimate of y_i less window i-1's prediction of it. Both are flat-ground
+    answers from different strides: a step of the ground between stance i-1 and stance i moves
+    the first and not the second. NaN where a window has a non-finite input."""
+    out = np.full(len(X), np.nan)
+    ok = np.isfinite(X).all(axis=1) & np.isfinite(X_prev).all(axis=1)
+    if ok.any():
+        out[ok] = model.predict(X[ok])[:, 1] - model.predict(X_prev[ok])[:, 3]
+    return out
 
 
 def missed_edge_inputs(ctx: Context, model, m: int, seed: int) -> dict[str, np.ndarray]:
@@ -80,7 +110,7 @@ def missed_edge_inputs(ctx: Context, model, m: int, seed: int) -> dict[str, np.n
     for _, ro in _rollouts(ctx, m, seed, 0.0):
         td, lo, phi, zeta = ro.t_td, ro.t_lo, ro.phi_td, ro.zeta_td
         for i in range(2, N_STRIDES):
-            k = _rows(ro, i)
+            k = _rows(ro, i, ctx.state_range)
             # (a) lo_i-1 and td_i missed: stance td_i-1 .. lo_i after the flight lo_i-2 .. td_i-1
             a.append(np.column_stack([td[k, i - 1] - lo[k, i - 2], lo[k, i] - td[k, i - 1],
                                       phi[k, i - 1], zeta[k, i - 1], lo[k, i - 2] - td[k, i - 2],
@@ -147,6 +177,7 @@ def evaluate(ctx: Context, progress=None) -> Section:
 
 
 LIMIT_QUANTILES = (0.97, 0.99)
+INNOVATION = "y innovation"  # prediction_innovation's column in main's table
 
 
 def residual_networks(model, terrain=None, params=None
@@ -273,7 +304,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="also flag with limits at the 97th and 99th percentile of |output| on "
                          "flat-ground held-out strides of every family (3,000 each), for the "
                          "consistency check, the self-calibration network and the model's "
-                         "terrain network where it has them")
+                         "terrain network where it has them; and of |y innovation| (the "
+                         "estimate of y_i less the window before's prediction of it) on "
+                         "flat-ground runs of 3 x --runners runners per family")
     ap.add_argument("--inversion", action="store_true",
                     help="with --limits: also the exact inversion's inconsistency, the best any "
                          "check on these inputs can do (about 15 ms a stride: ~10 minutes)")
@@ -299,6 +332,11 @@ def main(argv: list[str] | None = None) -> int:
     params = ctx.params if args.inversion else None
     limits = (clean_stride_limits(ctx, model, 3000, ctx.terrain, spec, params)
               if args.limits else {})
+    if args.limits:  # from flat-ground runs of the same switch: the innovation needs two windows
+        flat = prediction_innovation(model, *terrain_windows(ctx, model, 3 * args.runners,
+                                                             SEED + 7, 0.0, switch))
+        flat = np.abs(np.where(np.isfinite(flat), flat, np.inf))
+        limits[INNOVATION] = tuple(float(q) for q in np.quantile(flat, LIMIT_QUANTILES))
     head = ["ground step per touchdown", "strides", "flagged"]
     for name, qs in limits.items():
         head += [f"{name} > {_limit(v)} (q{100 * q:g})"
@@ -308,11 +346,13 @@ def main(argv: list[str] | None = None) -> int:
     print("|" + "---|" * len(head))
     nets = residual_networks(model, ctx.terrain, params)
     for step in (float(v) for v in args.steps.split(",")):
-        X = terrain_inputs(ctx, model, args.runners, SEED + 100, step, switch)
-        X = X[np.isfinite(X).all(axis=1)]
+        X_prev, X = terrain_windows(ctx, model, args.runners, SEED + 100, step, switch)
+        keep = np.isfinite(X).all(axis=1)
+        X_prev, X = X_prev[keep], X[keep]
         cells = [f"+-{step:g} L", str(len(X)), f"{100 * _flags(model, X).mean():.1f}%"]
         for name, qs in limits.items():
-            r = np.abs(nets[name](X))
+            f = nets.get(name)
+            r = np.abs(f(X) if f is not None else prediction_innovation(model, X_prev, X))
             cells += [f"{100 * np.mean(~(r <= v)):.1f}%" for v in qs]
         print("| " + " | ".join(cells) + " |", flush=True)
     return 0

@@ -74,3 +74,25 @@ def test_a_gait_outside_the_trained_state_range_is_flagged(state, backend):
     assert 1 - ok.mean() >= 0.8, 1 - ok.mean()
     err = np.abs(est[ok, :2] - ds.targets[ok, :2])
     assert np.percentile(err, 99, axis=0).max() <= 0.02
+
+
+def test_steps_are_measured_on_gaits_inside_the_trained_range(ctx):
+    """A runner that drifted out of the state range is flagged for that: the step and missed-edge
+    strides are taken only where apex i-1 and i are inside, so flat ground flags almost none."""
+    m = ctx.models["history"]
+    X_prev, X = status.terrain_windows(ctx, m, 60, seed=21, step=0.0)
+    assert len(X) > 500 and X_prev.shape == X.shape
+    assert (m.status(X) != 0).mean() < 0.02
+
+
+def test_the_window_before_sees_a_step_the_estimate_absorbs(ctx):
+    """Window i's estimate of y_i and window i-1's prediction of it agree on flat ground and
+    part by about the step on stepped ground (noise-free)."""
+    m = ctx.models["history"]
+    flat = np.abs(status.prediction_innovation(m, *status.terrain_windows(ctx, m, 40, 22, 0.0)))
+    limit = np.nanquantile(flat, 0.97)
+    assert limit < 0.01
+    stepped = np.abs(status.prediction_innovation(m, *status.terrain_windows(ctx, m, 40, 23,
+                                                                             0.05)))
+    assert np.mean(stepped > limit) > 0.9
+    assert 0.5 * 0.05 < np.nanmedian(stepped) < 1.5 * 0.05
