@@ -2,7 +2,7 @@
 estimator.families, made only for this evaluation.
 
 The training set's seven families (estimator.families) are what the models learned from; a
-user's controller is none of them. These six policies are not used by any dataset:
+user's controller is none of them. These eleven policies are not used by any dataset:
 
 - ``sinusoid``: the dead-beat command of a random set-point, swept by a sine of random amplitude
   (up to 0.12 rad and 0.05 in zeta) and period (3 to 12 strides);
@@ -14,7 +14,18 @@ user's controller is none of them. These six policies are not used by any datase
   apex errors (0.5 to 2 rad per unit of x', 0.2 to 1 per unit of y), clipped at the command
   limits, so that the commands often sit on the edges of the command box;
 - ``no_preload``: foot placement from a neutral angle plus a gain on the speed error (0.05 to
-  0.3 rad per unit of x'), the leg held at its full length (zeta_td = 1).
+  0.3 rad per unit of x'), the leg held at its full length (zeta_td = 1);
+- ``raibert_high_gain``: Raibert foot placement with gains beyond the training family's (0.3 to
+  0.8), a stance-time guess of 0.3 to 0.8, and the leg length from a proportional law on the
+  height error instead of an energy preload;
+- ``hold_and_jump``: a command uniform in the command box, held, jumping to a new one with
+  probability 0.3 each stride;
+- ``wide_noise``: the dead-beat command of the current apex plus noise 2.5 times the training
+  family's (0.1 rad, 0.04);
+- ``chirp``: a set-point's dead-beat command swept by sines of 0.1 to 0.3 rad and 0.05 to 0.15
+  in zeta whose frequency rises every stride;
+- ``edge_setpoints``: half-way between the dead-beat command of the current apex and that of a
+  set-point 0.05 inside an edge of the state range (each edge for a quarter of the runners).
 
     python -m slipsense.model_export.report.unseen [--model default] [--samples 4000]
 
@@ -139,6 +150,94 @@ def no_preload(params: SlipParams, ranges: dict[str, Any], rng: np.random.Genera
     return policy
 
 
+def raibert_high_gain(params: SlipParams, ranges: dict[str, Any],
+                      rng: np.random.Generator) -> Policy:
+    st: dict[str, np.ndarray] = {}
+    box = ranges["command_box"]
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        x, h = np.nan_to_num(xdot, nan=1.5), np.nan_to_num(y, nan=1.5)
+        if not st:
+            st.update(xd=rng.uniform(0.8, 2.3, m), yd=rng.uniform(1.3, 2.6, m),
+                      k=rng.uniform(0.3, 0.8, m), ts=rng.uniform(0.3, 0.8, m),
+                      ky=rng.uniform(0.05, 0.3, m))
+        zeta = np.clip(0.9 + st["ky"] * (st["yd"] - h), *box["zeta_td"])
+        foot = x * st["ts"] / 2 + st["k"] * (x - st["xd"])
+        return fam._clip(ranges, math.pi / 2 + np.arcsin(np.clip(foot / zeta, -0.99, 0.99)),
+                         zeta)
+
+    return policy
+
+
+def hold_and_jump(params: SlipParams, ranges: dict[str, Any],
+                  rng: np.random.Generator) -> Policy:
+    st: dict[str, np.ndarray] = {}
+    box = ranges["command_box"]
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        if not st:
+            st.update(p=rng.uniform(*box["phi_td"], m), z=rng.uniform(*box["zeta_td"], m))
+        jump = rng.random(m) < 0.3
+        st["p"] = np.where(jump, rng.uniform(*box["phi_td"], m), st["p"])
+        st["z"] = np.where(jump, rng.uniform(*box["zeta_td"], m), st["z"])
+        return st["p"].copy(), st["z"].copy()
+
+    return policy
+
+
+def wide_noise(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator) -> Policy:
+    command, _ = fam.deadbeat_map(params, ranges)
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        p, z = command(xdot, y)
+        return fam._clip(ranges, p + rng.normal(0.0, 0.1, len(p)),
+                         z + rng.normal(0.0, 0.04, len(z)))
+
+    return policy
+
+
+def chirp(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator) -> Policy:
+    command, _ = fam.deadbeat_map(params, ranges)
+    st: dict[str, np.ndarray] = {}
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        if not st:
+            p, z = command(*fam._setpoints(ranges, rng, m))
+            st.update(p=p, z=z, a=rng.uniform(0.1, 0.3, m), b=rng.uniform(0.05, 0.15, m),
+                      w0=rng.uniform(0.2, 1.0, m), w1=rng.uniform(0.05, 0.3, m),
+                      phase=rng.uniform(0, 2 * math.pi, m))
+        w = st["w0"] * i + st["w1"] * i * i / 2 + st["phase"]
+        return fam._clip(ranges, st["p"] + st["a"] * np.sin(w),
+                         st["z"] + st["b"] * np.sin(1.3 * w))
+
+    return policy
+
+
+def edge_setpoints(params: SlipParams, ranges: dict[str, Any],
+                   rng: np.random.Generator) -> Policy:
+    command, _ = fam.deadbeat_map(params, ranges)
+    st: dict[str, np.ndarray] = {}
+    s = ranges["state"]
+
+    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
+        m = len(xdot)
+        if not st:
+            edge = rng.integers(0, 4, m)
+            xd = np.where(edge == 0, s["xdot"][0] + 0.05,
+                          np.where(edge == 1, s["xdot"][1] - 0.05, rng.uniform(*s["xdot"], m)))
+            yd = np.where(edge == 2, s["y"][0] + 0.05,
+                          np.where(edge == 3, s["y"][1] - 0.05, rng.uniform(*s["y"], m)))
+            st["p"], st["z"] = command(xd, yd)
+        p, z = command(xdot, y)
+        return fam._clip(ranges, 0.5 * (p + st["p"]) + rng.normal(0.0, 0.01, m),
+                         0.5 * (z + st["z"]) + rng.normal(0.0, 0.005, m))
+
+    return policy
+
+
 # The families whose commands sit on the command box's edges most strides (a controller that
 # saturates): the edges are sampled thinly by every training family.
 AT_THE_LIMITS = ("saturating", "no_preload")
@@ -150,6 +249,11 @@ UNSEEN: dict[str, fam.PolicyFactory] = {
     "delayed_deadbeat": delayed_deadbeat,
     "saturating": saturating,
     "no_preload": no_preload,
+    "raibert_high_gain": raibert_high_gain,
+    "hold_and_jump": hold_and_jump,
+    "wide_noise": wide_noise,
+    "chirp": chirp,
+    "edge_setpoints": edge_setpoints,
 }
 
 
