@@ -203,6 +203,33 @@ def warn_outside_states(model, estimates: np.ndarray, warn: Callable[[str], None
     return outside
 
 
+# A force-threshold switch sees touchdown late and liftoff early: its bias sum is never negative.
+# On a leg of the model's stiffness the learned sum of a switch without bias stays within 0.1 ms
+# of 0 at L = 1 m; a leg 1% softer than the model's is learned as 1.1 ms less (docs/robot.md).
+# Non-dimensional: 0.2 ms at L = 1 m.
+LEARNED_BIAS_FLOOR = -0.2e-3 / math.sqrt(1.0 / 9.81)
+
+
+def warn_negative_bias(bias: np.ndarray, runs, time_unit_s: float,
+                       warn: Callable[[str], None] | None) -> int:
+    """Count the runs whose learned timing-bias sum (non-dimensional, after each row's update)
+    ends below LEARNED_BIAS_FLOOR and tell `warn` so, in ms of this robot's time: no switch
+    learns such a sum, a leg softer than the model's does. Returns the count."""
+    if runs.n_runs == 0:
+        return 0
+    last = np.flatnonzero(np.r_[runs.run[1:] != runs.run[:-1], True])
+    final = np.asarray(bias)[last]
+    low = int(np.count_nonzero(final < LEARNED_BIAS_FLOOR))
+    if low and warn is not None:
+        warn(f"{low} of {runs.n_runs} run(s) end with a negative learned timing-bias sum "
+             f"(lowest {final.min() * time_unit_s * 1e3:.2f} ms): a contact switch sees "
+             "touchdown late and liftoff early, so its sum is not negative; a leg softer than "
+             "the model's reads this way, about 1.1 ms per 1% of stiffness at L = 1 m, and "
+             "once it is learned the status does not flag it (docs/robot.md, 'How well the leg "
+             "must be known')")
+    return low
+
+
 def write_estimates(path: Path, estimates: np.ndarray, status: np.ndarray,
                     inputs: tuple[Path, ...] = (),
                     extra: dict[str, np.ndarray] | None = None) -> None:

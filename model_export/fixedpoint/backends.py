@@ -9,6 +9,7 @@ compared bit for bit.
 
 from __future__ import annotations
 
+import math
 import re
 import subprocess
 from collections.abc import Callable
@@ -241,6 +242,7 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         flag_impossible,
         model_for,
         read_runs,
+        warn_negative_bias,
         warn_outside_states,
         write_estimates,
     )
@@ -259,6 +261,7 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         backend = make_backend(kind, model, robot, binary)
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
     warn_outside_states(model, est, warn)
+    warn_negative_bias(bias, runs, math.sqrt(robot.leg_length / robot.gravity), warn)
     if si is not None:
         est, bias = si.estimates_to_si(est), si.time_to_si(bias)
     status = flag_impossible(status, impossible)

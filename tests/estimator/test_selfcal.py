@@ -145,6 +145,31 @@ def test_estimate_self_calibrate_writes_the_bias_column(default_model, biased, t
     assert np.allclose(table[:, :4], est, atol=1e-6)
 
 
+@pytest.mark.parametrize("backend", ["float", "reference"])
+def test_a_leg_softer_than_the_models_is_named_by_its_negative_bias(default_model, biased,
+                                                                    tmp_path, capsys, backend):
+    """A leg 2% softer is learned as about -2.3 ms of bias (docs/robot.md), which no contact
+    switch has; a leg of the model's stiffness under the same switches is not named."""
+    import dataclasses
+
+    from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.host.cli import main as slipsense
+    from slipsense.model_export.report.selfcal import biased_runs
+
+    own = SlipParams(**default_model.card["params"])
+    soft = biased_runs(dataclasses.replace(own, beta=own.beta * 0.98), "er", 30, 60, seed=3,
+                       edge_bias_max_s=0.0)
+    for data, named in ((biased, False), (soft, True)):
+        src, out = tmp_path / "runs.csv", tmp_path / "out.csv"
+        _runs_csv(src, default_model, data)
+        assert slipsense(["estimate", "--self-calibrate", "--backend", backend, "--in", str(src),
+                          "--out", str(out)]) == 0
+        err = capsys.readouterr().err
+        assert ("negative learned timing-bias sum" in err) is named, err
+        if named:
+            assert "softer than the model's" in err and f"of {data.runs.n_runs} run(s)" in err
+
+
 def _negative_first_duration(text: str) -> str:
     head, first, *rest = text.splitlines()
     return "\n".join([head, "-" + first, *rest]) + "\n"
