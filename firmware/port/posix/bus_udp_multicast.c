@@ -25,6 +25,8 @@ typedef union {
     struct sockaddr_storage ss;
 } any_addr_t;
 
+#define SEND_WAIT_MS 50 /* the longest a frame waits for room in the send buffer */
+
 /* One destination per process: the node opens one bus. */
 static any_addr_t g_dest;
 static socklen_t g_dest_len;
@@ -40,8 +42,22 @@ static bool udp_send(ss_bus_t *bus, const ss_can_frame_t *frame)
     if (n == 0) {
         return false;
     }
-    ssize_t sent = sendto(bus->tx_fd, buf, n, MSG_DONTWAIT, &g_dest.sa, g_dest_len);
-    return sent == (ssize_t)n;
+    /* On a loaded host the loopback delivery of earlier datagrams can run late and leave the
+     * send buffer full for a moment (EAGAIN, ENOBUFS): wait for room, up to SEND_WAIT_MS, rather
+     * than drop a frame of a stride. */
+    for (int waited_ms = 0;; waited_ms++) {
+        ssize_t sent = sendto(bus->tx_fd, buf, n, MSG_DONTWAIT, &g_dest.sa, g_dest_len);
+        if (sent == (ssize_t)n) {
+            return true;
+        }
+        const bool full = sent < 0 && (errno == EAGAIN || errno == EWOULDBLOCK ||
+                                       errno == ENOBUFS || errno == EINTR);
+        if (!full || waited_ms >= SEND_WAIT_MS) {
+            return false;
+        }
+        struct pollfd pfd = {.fd = bus->tx_fd, .events = POLLOUT, .revents = 0};
+        (void)poll(&pfd, 1, 1); /* 1 ms, or sooner when there is room */
+    }
 }
 
 static uint16_t source_port(const any_addr_t *from)
