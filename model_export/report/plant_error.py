@@ -27,9 +27,15 @@ import numpy as np
 from slipsense.hil_sim.slip.model import SlipParams
 
 PLANT_SEED = 960_001  # no training or test set uses seeds this large
-# Stiffness off by 1%, 2%, 4% and 12%; damping off by 10% to 50%; angular damping off or doubled.
-CHANGES = ("beta=24.75,beta=25.25,beta=24.5,beta=25.5,beta=24,beta=26,beta=22,beta=28,"
-           "c_zeta=0.18,c_zeta=0.22,c_zeta=0.15,c_zeta=0.25,c_zeta=0.3,c_phi=0,c_phi=0.05")
+# Stiffness off by 1%, 2%, 4% and 12%; radial damping off by 10%, 25% and 50%; angular damping
+# off or 2.5 times: factors on the card's own parameters.
+CHANGES = {"beta": (0.99, 1.01, 0.98, 1.02, 0.96, 1.04, 0.88, 1.12),
+           "c_zeta": (0.9, 1.1, 0.75, 1.25, 1.5), "c_phi": (0.0, 2.5)}
+
+
+def default_changes(params: SlipParams) -> str:
+    """CHANGES on `params`, as --changes text (the default robot: beta=24.75,... c_phi=0.05)."""
+    return ",".join(f"{k}={getattr(params, k) * f:.6g}" for k, fs in CHANGES.items() for f in fs)
 
 
 def parse_changes(text: str, params: SlipParams) -> list[tuple[str, float]]:
@@ -99,8 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default="default", help="model (default 'default')")
     ap.add_argument("--samples", type=int, default=1000,
                     help="windows per training family and change (default 1000)")
-    ap.add_argument("--changes", default=CHANGES,
-                    help="comma-separated FIELD=VALUE changes of the card's params, one row each")
+    ap.add_argument("--changes", default=None,
+                    help="comma-separated FIELD=VALUE changes of the card's params, one row each "
+                         "(default: beta times 0.99, 1.01, 0.98, 1.02, 0.96, 1.04, 0.88, 1.12; "
+                         "c_zeta times 0.9, 1.1, 0.75, 1.25, 1.5; c_phi times 0 and 2.5)")
     ap.add_argument("--self-calibrate", action="store_true",
                     help="instead: long runs through biased switches, the timing bias learned "
                          "along each run (150 runs of 80 strides per change)")
@@ -108,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     model = load_model(args.model)
     card_params = SlipParams(**model.card["params"])
     try:
-        changes = parse_changes(args.changes, card_params)
+        changes = parse_changes(args.changes or default_changes(card_params), card_params)
     except ValueError as e:
         ap.error(str(e))
     if args.self_calibrate:

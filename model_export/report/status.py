@@ -186,8 +186,8 @@ def residual_networks(model, terrain=None, params=None
     where the model has one, the self-calibration network (both read the timing-bias
     direction); with `terrain` (estimator.terrain) also its ground step, the network trained
     to read steps; with `params` (hil_sim.slip.model.SlipParams) also the exact inversion's
-    inconsistency (estimator.baseline.history_inconsistency), the reference no check on these
-    inputs can beat. A stride the inversion cannot solve gives inf: flagged at any limit."""
+    inconsistency (estimator.baseline.history_inconsistency), the reference for what one
+    window holds. A stride the inversion cannot solve gives inf: flagged at any limit."""
     nets = {"check": model.residual}
     if model.selfcal is not None:
         nets["self-calibration"] = model.bias_innovation
@@ -280,15 +280,15 @@ def switch_of(ctx: Context, name: str):
 
 
 def _limit(v: float) -> str:
-    return f"{v:.5f}" if v >= 1e-4 else f"{v:.1e}"  # the exact inversion's is ~1e-11 noise-free
+    return f"{v:.5f}" if v >= 1e-4 else f"{v:.1e}"  # the exact inversion's is ~1e-15 noise-free
 
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m slipsense.model_export.report.status`: the share of terrain-step strides the
     model flags, by step size; with --limits also the share flagged by limits set on flat-ground
     strides of the same switch (a bound on what the networks a step moves can see), and with
-    --inversion by the exact inversion's inconsistency, the bound on what any check of these
-    inputs can see."""
+    --inversion by the exact inversion's inconsistency, the reference for what one window's
+    inputs hold of a step."""
     import argparse
     from pathlib import Path
 
@@ -308,8 +308,8 @@ def main(argv: list[str] | None = None) -> int:
                          "estimate of y_i less the window before's prediction of it) on "
                          "flat-ground runs of 3 x --runners runners per family")
     ap.add_argument("--inversion", action="store_true",
-                    help="with --limits: also the exact inversion's inconsistency, the best any "
-                         "check on these inputs can do (about 15 ms a stride: ~10 minutes)")
+                    help="with --limits: also the exact inversion's inconsistency, what one "
+                         "window holds of a step (about 15 ms a stride: ~10 minutes)")
     ap.add_argument("--sensor", choices=tuple(SENSORS), default="ideal",
                     help="the switch that measures the steps and the flat-ground strides the "
                          "limits come from: " + "; ".join(f"{k}: {v}" for k, v in SENSORS.items())

@@ -36,3 +36,16 @@ def test_a_stiffer_leg_is_flagged_and_a_more_damped_one_costs_x_speed(model):
     assert card["flagged"] < 0.03 and card["xdot_mae"] < 0.0015
     assert stiff["flagged"] > 0.9
     assert damped["xdot_mae"] > 5 * card["xdot_mae"]
+
+
+def test_the_default_changes_are_factors_on_the_cards_own_leg():
+    from slipsense.model_export.report.plant_error import default_changes
+
+    own = parse_changes(default_changes(SlipParams(beta=18.0, c_zeta=0.35, c_phi=0.01)),
+                        SlipParams())
+    values = {k: [v for name, v in own if name == k] for k in ("beta", "c_zeta", "c_phi")}
+    assert values["beta"] == pytest.approx([18.0 * f for f in (0.99, 1.01, 0.98, 1.02, 0.96,
+                                                                 1.04, 0.88, 1.12)])
+    assert values["c_zeta"] == pytest.approx([0.35 * f for f in (0.9, 1.1, 0.75, 1.25, 1.5)])
+    assert values["c_phi"] == pytest.approx([0.0, 0.025])
+    assert len(own) == 15
