@@ -93,11 +93,11 @@ def _batch(params, xdot, y, phi, zeta):
     return stride_batch(params, xdot, y, phi, zeta)
 
 
-def _sensitivity(durations: Residual, u: np.ndarray, apex: Residual | None = None) -> np.ndarray:
+def _sensitivity(J: np.ndarray, u: np.ndarray, apex: Residual | None = None) -> np.ndarray:
     """Largest singular value of d(apex i)/d(durations) = d(apex i)/du * pinv(d(durations)/du).
 
-    apex maps the unknowns u to apex i (None: u is apex i)."""
-    J = _jacobian(durations, u, durations(u))
+    J is d(durations)/du at u (N, n_durations, 2); apex maps the unknowns u to apex i (None: u
+    is apex i)."""
     if apex is not None:
         J_a = _jacobian(apex, u, apex(u))
     else:
@@ -187,7 +187,8 @@ def invert_steady(params, X: np.ndarray) -> Inversion:
     est = np.column_stack([u, b.xdot_next, b.y_next])
     conv = res < 1e-8
     est[~np.isfinite(res)] = np.nan  # with noisy durations the least-squares residual is > 0
-    return Inversion(est, res, conv, _sensitivity(make_durations(X), u), it)
+    F = make_durations(X)
+    return Inversion(est, res, conv, _sensitivity(_jacobian(F, u, F(u)), u), it)
 
 
 def invert_history(params, X: np.ndarray) -> Inversion:
@@ -219,8 +220,11 @@ def invert_history(params, X: np.ndarray) -> Inversion:
     est = np.column_stack([b0.xdot_next, b0.y_next, b1.xdot_next, b1.y_next])
     conv = res < 1e-8
     est[~np.isfinite(res)] = np.nan  # with noisy durations the least-squares residual is > 0
-    return Inversion(est, res, conv, _sensitivity(make_durations(X), u, apex_i), it,
-                     history_inconsistency(make_durations(X), u, meas))
+    F = make_durations(X)
+    f = F(u)
+    J = _jacobian(F, u, f)  # one Jacobian at the solution serves both
+    return Inversion(est, res, conv, _sensitivity(J, u, apex_i), it,
+                     history_inconsistency(J, f, meas))
 
 
 # The history durations (T_s,i-1, T_f,i, T_s,i) are differences of four switch edges
@@ -231,18 +235,17 @@ _EDGES_TO_DURATIONS = np.array([[-1.0, 1.0, 0.0, 0.0], [0.0, -1.0, 1.0, 0.0],
 _DURATION_COV = _EDGES_TO_DURATIONS @ _EDGES_TO_DURATIONS.T
 
 
-def history_inconsistency(durations: Residual, u: np.ndarray, meas: np.ndarray) -> np.ndarray:
+def history_inconsistency(J: np.ndarray, f: np.ndarray, meas: np.ndarray) -> np.ndarray:
     """Signed distance of the measured history durations from the flat-ground strides, along
     the normal n of the two-dimensional surface of consistent durations at the solved apex i-1,
-    scaled by the edge jitter that direction carries: n.(meas - durations(u)) / sqrt(n' C n).
+    scaled by the edge jitter that direction carries: n.(meas - f) / sqrt(n' C n), with f the
+    durations the solution gives and J (N, 3, 2) their derivative there.
 
     With independent Gaussian edge jitter of std s it is N(0, s^2) on flat ground (to first
     order), whatever the stride, so one limit in edge time serves every stride. It is the
     likelihood-ratio statistic of "one flat-ground stride" against any other durations: the
     reference a learned consistency check is measured against. NaN where no stride solved.
     """
-    f = durations(u)
-    J = _jacobian(durations, u, f)  # (N, 3, 2)
     n = np.cross(J[:, :, 0], J[:, :, 1])
     scale = np.sqrt(np.einsum("ni,ij,nj->n", n, _DURATION_COV, n))
     with np.errstate(invalid="ignore", divide="ignore"):
