@@ -21,7 +21,7 @@ user's controller is none of them. These eleven policies are not used by any dat
 - ``hold_and_jump``: a command uniform in the command box, held, jumping to a new one with
   probability 0.3 each stride;
 - ``wide_noise``: the dead-beat command of the current apex plus noise 2.5 times the training
-  family's (0.1 rad, 0.04);
+  family's (0.1 rad, 0.0375);
 - ``chirp``: a set-point's dead-beat command swept by sines of 0.1 to 0.3 rad and 0.05 to 0.15
   in zeta whose frequency rises every stride;
 - ``edge_setpoints``: half-way between the dead-beat command of the current apex and that of a
@@ -187,15 +187,13 @@ def hold_and_jump(params: SlipParams, ranges: dict[str, Any],
     return policy
 
 
+WIDE_NOISE = 2.5  # wide_noise's command noise, in units of the training family's
+
+
 def wide_noise(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator) -> Policy:
-    command, _ = fam.deadbeat_map(params, ranges)
-
-    def policy(i: int, xdot: np.ndarray, y: np.ndarray):
-        p, z = command(xdot, y)
-        return fam._clip(ranges, p + rng.normal(0.0, 0.1, len(p)),
-                         z + rng.normal(0.0, 0.04, len(z)))
-
-    return policy
+    """The training family deadbeat_noise with WIDE_NOISE times its command noise."""
+    noise = {k: WIDE_NOISE * v for k, v in ranges["command_noise"].items()}
+    return fam.deadbeat_noise(params, {**ranges, "command_noise": noise}, rng)
 
 
 def chirp(params: SlipParams, ranges: dict[str, Any], rng: np.random.Generator) -> Policy:
