@@ -127,6 +127,7 @@ def build_model(args: argparse.Namespace) -> int:
     from slipsense.model_export.cli import created_with_line, robot_dataset
     from slipsense.model_export.estimator.card import attach_check, load_model
     from slipsense.model_export.estimator.features import HISTORY_INPUTS
+    from slipsense.model_export.estimator.innovation import attach_innovation, switch_of
     from slipsense.model_export.estimator.robot import typical_of
     from slipsense.model_export.estimator.train import TrainConfig, train_on_dataset
     from slipsense.model_export.fixedpoint.exporter import ExportError, export_model
@@ -175,6 +176,11 @@ def build_model(args: argparse.Namespace) -> int:
     for role, net, entry, summary in nets:
         attach_check(card_path, net, entry, key=role)
         say(f"{role.replace('_', '-')}: {summary}")
+
+    trained = load_model(card_path)
+    entry = attach_innovation(trained, switch_of(trained.card, "robot"))
+    say(f"two-window check: limit {entry['limit']:.5f} (q{entry['quantile']:g} of |y - previous "
+        f"y_next| on {entry['pairs']} flat-ground strides, the robot's switch)")
 
     if rf.path is not None:  # the folder says which robot it is for
         shutil.copyfile(rf.path, out / "robot.toml")

@@ -7,12 +7,13 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_DEFAULT_ID 0xE15Fu
+#define SS_MODEL_DEFAULT_ID 0x663Cu
 #define SS_MODEL_DEFAULT_N_INPUTS 7u
 #define SS_MODEL_DEFAULT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_DEFAULT_GRAVITY_MPS2 9.81
 #define SS_MODEL_DEFAULT_ROBOT_HASH 0xD956u /* NODE_IDENTITY.RobotHash: L = 1 m, g = 9.81 m/s^2, beta = 25, c_zeta = 0.2, c_phi = 0.02 */
 #define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1396 /* consistency check on timing_bias */
+#define SS_MODEL_DEFAULT_INNOVATION_LIMIT_RAW 778 /* two-window check: |y - previous y_next|, Y raw units (0.0001 m) */
 #define SS_MODEL_DEFAULT_BETA 25.0 /* SLIP params.beta */
 #define SS_MODEL_DEFAULT_C_PHI 0.02 /* SLIP params.c_phi */
 #define SS_MODEL_DEFAULT_C_ZETA 0.2 /* SLIP params.c_zeta */

@@ -678,6 +678,189 @@ static void test_bad_config_refused(void **state)
     assert_int_equal(bus.n, 0);
 }
 
+/* ---- two-window check ---- */
+
+/* A hand-made network, one layer, whose outputs the stride's durations set exactly (raw units):
+ * y = 10000 + (T_f - 400000) / 2 and y_next = 10000 + (T_s - 200000) / 2, xdot and xdot_next
+ * 0. The layer takes 8 inputs, so the same weights serve a 4-input and a 7-input model. */
+static _Alignas(4) int16_t innov_w[4 * 8];
+static const int32_t innov_b[4] = {0, 0, 0, 0};
+static ss_dense_t innov_layer;
+static ss_model_t innov_model;
+
+static void innov_model_init(uint8_t n_inputs, int32_t limit)
+{
+    memset(innov_w, 0, sizeof innov_w);
+    innov_w[1 * 8 + 0] = 1; /* y <- T_f */
+    innov_w[3 * 8 + 1] = 1; /* y_next <- T_s */
+    /* mult 2, shift 1: (2 acc + 1) >> 1 = acc, a copy */
+    innov_layer = (ss_dense_t){8, 4, innov_w, innov_b, 2, 1, 0};
+    memset(&innov_model, 0, sizeof innov_model);
+    innov_model.model_id = 0x1234u;
+    innov_model.n_inputs = n_inputs;
+    innov_model.n_layers = 1;
+    innov_model.layers = &innov_layer;
+    static const int32_t offset[7] = {400000, 200000, 19000, 10000, 200000, 19000, 10000};
+    for (unsigned k = 0; k < 7u; k++) {
+        innov_model.in_offset[k] = offset[k];
+        innov_model.in_mult[k] = 1; /* shift 1: (raw - offset) / 2, exact for even differences */
+        innov_model.in_shift[k] = 1;
+        innov_model.in_min[k] = INT32_MIN;
+        innov_model.in_max[k] = INT32_MAX;
+    }
+    for (unsigned k = 0; k < 4u; k++) {
+        innov_model.out_mult[k] = 2;
+        innov_model.out_shift[k] = 1;
+        innov_model.out_offset[k] = (k % 2u == 1u) ? 10000 : 0;
+    }
+    innov_model.innovation_limit_raw = limit;
+    const ss_app_config_t cfg = config();
+    assert_true(ss_app_init(&app, &innov_model, &cfg));
+    assert_false(app.prev_estimated);
+}
+
+static uint32_t innov_t; /* the last liftoff */
+
+static void innov_start(void)
+{
+    innov_t = 1000;
+    assert_true(ss_app_on_edge(&app, innov_t, false));
+    poll(innov_t);
+}
+
+/* One stride after the last liftoff: flight t_f, stance t_s. */
+static void innov_stride(uint32_t t_f, uint32_t t_s)
+{
+    run_stride(innov_t + t_f, innov_t + t_f + t_s);
+    innov_t += t_f + t_s;
+}
+
+/* A lost touchdown: the liftoff repeats the open state 600 ms after the last one, so the next
+ * stride does not follow the last one. */
+static void innov_gap(void)
+{
+    innov_t += 600000u;
+    assert_true(ss_app_on_edge(&app, innov_t, false));
+    poll(innov_t);
+}
+
+/* The last estimate: its y and y_next (checked against want), and whether it is flagged. */
+static bool innov_flagged(uint16_t want_y, uint16_t want_y_next)
+{
+    struct slipsense_apex_estimate_t est;
+    struct slipsense_apex_prediction_t pred;
+    const ss_can_frame_t *f = last_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID);
+    assert_non_null(f);
+    assert_int_equal(slipsense_apex_estimate_unpack(&est, f->data, f->len), 0);
+    f = last_id(SLIPSENSE_APEX_PREDICTION_FRAME_ID);
+    assert_non_null(f);
+    assert_int_equal(slipsense_apex_prediction_unpack(&pred, f->data, f->len), 0);
+    assert_int_equal(est.y, want_y);
+    assert_int_equal(pred.y_next, want_y_next);
+    assert_int_equal(est.stride, pred.stride);
+    assert_int_equal(est.status, pred.status); /* the same status in both frames */
+    /* the hand-made network alone never sets the bit: only the two-window check does */
+    return (est.status & SS_MLP_STATUS_INCONSISTENT) != 0;
+}
+
+static void test_innovation_flags_a_jump_from_the_prediction(void **state)
+{
+    (void)state;
+    innov_model_init(4, 50);
+    assert_int_equal(ss_model_check(&innov_model), SS_MODEL_OK);
+    innov_start();
+    innov_stride(400000, 200000); /* stride 0: nothing before it */
+    assert_false(innov_flagged(10000, 10000));
+    innov_stride(400100, 200000); /* y 10050: 50 above the prediction 10000, at the limit */
+    assert_false(innov_flagged(10050, 10000));
+    innov_stride(400000, 200204); /* y 10000 as predicted; predicts 10102 */
+    assert_false(innov_flagged(10000, 10102));
+    innov_stride(400000, 200000); /* y 10000: 102 below the prediction */
+    assert_true(innov_flagged(10000, 10000));
+    innov_stride(400102, 200000); /* y 10051: 51 above */
+    assert_true(innov_flagged(10051, 10000));
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 5);
+
+    /* a gap: the stride after it is estimated (4 inputs need no history) but not compared */
+    innov_gap();
+    innov_stride(401000, 200000); /* y 10500: 500 above the last prediction */
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 6);
+    assert_false(innov_flagged(10500, 10000));
+    innov_stride(400000, 200400); /* consecutive again: compared, y as predicted */
+    assert_false(innov_flagged(10000, 10200));
+    innov_stride(400000, 200000); /* 200 below */
+    assert_true(innov_flagged(10000, 10000));
+}
+
+static void test_innovation_off_or_within_the_limit(void **state)
+{
+    (void)state;
+    /* limit 0: no check, whatever the jump */
+    innov_model_init(4, 0);
+    innov_start();
+    innov_stride(400000, 200000);
+    assert_false(innov_flagged(10000, 10000));
+    innov_stride(420000, 200000); /* y 20000: 10000 above */
+    assert_false(innov_flagged(20000, 10000));
+    innov_stride(400000, 260000); /* 10000 below, predicts 40000 */
+    assert_false(innov_flagged(10000, 40000));
+    innov_stride(400000, 200000); /* 30000 below */
+    assert_false(innov_flagged(10000, 10000));
+
+    /* a large limit: the same strides stay inside it */
+    memset(&bus, 0, sizeof bus);
+    innov_model_init(4, 30000);
+    innov_start();
+    innov_stride(400000, 200000);
+    innov_stride(420000, 200000);
+    assert_false(innov_flagged(20000, 10000));
+    innov_stride(400000, 260000);
+    assert_false(innov_flagged(10000, 40000));
+    innov_stride(400000, 200000);
+    assert_false(innov_flagged(10000, 10000)); /* 30000 below: at the limit */
+    innov_stride(400000, 200000);
+    assert_false(innov_flagged(10000, 10000));
+
+    /* a negative limit is refused: the node runs in FAULT */
+    memset(&bus, 0, sizeof bus);
+    innov_model_init(4, 0);
+    innov_model.innovation_limit_raw = -1;
+    const ss_app_config_t cfg = config();
+    assert_false(ss_app_init(&app, &innov_model, &cfg));
+    assert_int_equal(app.init_status, SS_MODEL_ERR_INNOVATION);
+}
+
+static void test_innovation_needs_an_estimated_stride_before(void **state)
+{
+    (void)state;
+    /* 7 inputs: a stride without history gets no estimate, and the stride after it has nothing
+     * to compare with */
+    innov_model_init(7, 50);
+    innov_start();
+    innov_stride(400000, 200000); /* stride 0: no history, timing only */
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 0);
+    innov_stride(401000, 200000); /* y 10500; stride 0 predicted nothing */
+    assert_false(innov_flagged(10500, 10000));
+    innov_stride(400000, 200000);
+    assert_false(innov_flagged(10000, 10000));
+    innov_stride(400200, 200000); /* 100 above */
+    assert_true(innov_flagged(10100, 10000));
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 3);
+
+    innov_gap();
+    innov_stride(400000, 200000); /* no history: timing only */
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 3);
+    /* consecutive with the stride before, which was not estimated: the prediction of the stride
+     * before the gap (10000) is not used */
+    innov_stride(400600, 200000); /* y 10300 */
+    assert_int_equal(count_id(SLIPSENSE_APEX_ESTIMATE_FRAME_ID), 4);
+    assert_false(innov_flagged(10300, 10000));
+    innov_stride(400000, 200000);
+    assert_false(innov_flagged(10000, 10000));
+    innov_stride(400104, 200000); /* 52 above */
+    assert_true(innov_flagged(10052, 10000));
+}
+
 /* ---- timing bias ---- */
 
 /* The linked model with self-calibration on and known settings, its check standing in as the
@@ -1097,6 +1280,9 @@ int main(void)
         cmocka_unit_test_setup(test_missing_edge_gap_gets_no_false_history, setup),
         cmocka_unit_test_setup(test_bad_model_runs_in_fault, setup),
         cmocka_unit_test_setup(test_bad_config_refused, setup),
+        cmocka_unit_test_setup(test_innovation_flags_a_jump_from_the_prediction, setup),
+        cmocka_unit_test_setup(test_innovation_off_or_within_the_limit, setup),
+        cmocka_unit_test_setup(test_innovation_needs_an_estimated_stride_before, setup),
         cmocka_unit_test_setup(test_timing_bias_after_each_estimate, setup),
         cmocka_unit_test_setup(test_selfcal_learns_from_clean_strides_only, setup_selfcal),
         cmocka_unit_test_setup(test_bias_commands_accepted, setup_selfcal),

@@ -592,6 +592,72 @@ static void test_infer_network(void **state)
     assert_int_equal(st, 9);
 }
 
+/* The two-window limit: an estimator's field, never negative, never on a network under it. */
+static void test_check_innovation_limit(void **state)
+{
+    (void)state;
+    tiny_setup(NULL);
+    ss_model_t m = tiny;
+    assert_int_equal(m.innovation_limit_raw, 0); /* zero-initialised: no check */
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.innovation_limit_raw = 1;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.innovation_limit_raw = INT32_MAX;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.innovation_limit_raw = -1;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_INNOVATION);
+    m.innovation_limit_raw = INT32_MIN;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_INNOVATION);
+
+    /* on the committed estimator; its check and self-calibration network may not have one */
+    m = ss_model_default;
+    m.innovation_limit_raw = 200;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    assert_non_null(ss_model_default.check);
+    ss_model_t sub = *ss_model_default.check;
+    sub.innovation_limit_raw = 200;
+    m.check = &sub;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_INNOVATION);
+    m.check = ss_model_default.check;
+    m.selfcal_net = &sub; /* window 0: the network is still checked */
+    m.selfcal_window = 0;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_INNOVATION);
+    sub.innovation_limit_raw = 0;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    assert_string_equal(ss_model_status_str(SS_MODEL_ERR_INNOVATION),
+                        "innovation_limit_raw negative, or set on a network without 4 outputs");
+}
+
+/* |y - y_prev_next| > limit, exact at the limit, both signs, every int32 pair. */
+static void test_innovation_status(void **state)
+{
+    (void)state;
+    tiny_setup(NULL);
+    ss_model_t m = tiny;
+    /* limit 0: never */
+    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 10000), 0);
+    assert_int_equal(ss_mlp_innovation_status(&m, 0, 65535), 0);
+    assert_int_equal(ss_mlp_innovation_status(&m, INT32_MIN, INT32_MAX), 0);
+    assert_int_equal(ss_mlp_innovation_status(NULL, 0, 65535), 0);
+    m.innovation_limit_raw = 50;
+    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 10000), 0);
+    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 10050), 0);
+    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 9950), 0);
+    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 10051), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 9949), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_mlp_innovation_status(&m, 0, 65535), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_mlp_innovation_status(&m, 65535, 0), SS_MLP_STATUS_INCONSISTENT);
+    /* the difference of any two int32 does not wrap (UBSan watches) */
+    assert_int_equal(ss_mlp_innovation_status(&m, INT32_MIN, INT32_MAX),
+                     SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_mlp_innovation_status(&m, INT32_MAX, INT32_MIN),
+                     SS_MLP_STATUS_INCONSISTENT);
+    m.innovation_limit_raw = INT32_MAX;
+    assert_int_equal(ss_mlp_innovation_status(&m, 0, INT32_MAX), 0);
+    assert_int_equal(ss_mlp_innovation_status(&m, -1, INT32_MAX), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_mlp_innovation_status(&m, INT32_MAX, -1), SS_MLP_STATUS_INCONSISTENT);
+}
+
 static void test_check_overflow_bound_exact(void **state)
 {
     (void)state;
@@ -656,6 +722,8 @@ int main(void)
         cmocka_unit_test(test_check_rejects_bad_descriptors),
         cmocka_unit_test(test_check_selfcal_fields),
         cmocka_unit_test(test_infer_network),
+        cmocka_unit_test(test_check_innovation_limit),
+        cmocka_unit_test(test_innovation_status),
         cmocka_unit_test_setup(test_check_overflow_bound_exact, tiny_setup),
         cmocka_unit_test(test_status_strings),
         cmocka_unit_test(test_macs),

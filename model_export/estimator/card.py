@@ -202,6 +202,13 @@ class LoadedModel:
             status |= np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
         return status
 
+    @property
+    def innovation_limit(self) -> float | None:
+        """The two-window check's limit on |y_i - previous y_next| (estimator.innovation),
+        non-dimensional; None: the model has no such check."""
+        entry = self.card.get("innovation")
+        return float(entry["limit"]) if entry else None
+
     def residual(self, X: np.ndarray) -> np.ndarray:
         """(N,) consistency residuals (non-dimensional time) of features in card order."""
         if self.check is None:
@@ -263,7 +270,8 @@ def resolve_card_path(model: str | Path) -> Path:
     return p
 
 
-def _check_card(card: Any, path: Path) -> dict[str, Any]:
+def check_card(card: Any, path: Path) -> dict[str, Any]:
+    """The card, if it would load; else ModelError naming the file and field."""
     if not isinstance(card, dict):
         raise ModelError(f"{path}: not a model card (top level is not a JSON object)")
     missing = [k for k in REQUIRED_KEYS if k not in card]
@@ -288,7 +296,18 @@ def _check_card(card: Any, path: Path) -> dict[str, Any]:
         _check_consistency(card["consistency"], path)
     if "self_calibration" in card:
         _check_selfcal(card["self_calibration"], path)
+    if "innovation" in card:
+        _check_innovation(card["innovation"], path)
     return card
+
+
+def _check_innovation(c: Any, path: Path) -> None:
+    """The "innovation" entry (estimator.innovation): the two-window check's limit."""
+    lim = c.get("limit") if isinstance(c, dict) else None
+    if not (isinstance(lim, int | float) and not isinstance(lim, bool) and _finite(lim)
+            and lim > 0):
+        raise ModelError(f"{path}: field 'innovation' must be an object with a positive "
+                         f"'limit', got {c!r}")
 
 
 def _check_hidden(hidden: Any, where: str) -> None:
@@ -399,7 +418,7 @@ def load_model(model: str | Path) -> LoadedModel:
         raise ModelError(
             f"{path}: not a model card (invalid JSON at line {exc.lineno}: {exc.msg})"
         ) from None
-    card = _check_card(card, path)
+    card = check_card(card, path)
     net = _load_net(path, card, len(OUTPUTS))
     sub: dict[str, LoadedModel | None] = {}
     for key, suffix in (("consistency", "check"), ("self_calibration", "selfcal")):
@@ -495,7 +514,7 @@ def save_model(net: torch.nn.Sequential, card: dict[str, Any], directory: Path) 
         weights_sha256=hashlib.sha256(data).hexdigest(),
     )
     path = directory / f"{name}.json"
-    _check_card(card, path)  # a card that would not load is refused before anything is written
+    check_card(card, path)  # a card that would not load is refused before anything is written
     output_set({weights: data, path: (json.dumps(card, indent=2) + "\n").encode()})
     return path
 
@@ -517,6 +536,6 @@ def attach_check(card_path: Path, net: torch.nn.Sequential, entry: dict[str, Any
     data = weights_bytes(net)
     card[key] = dict(entry, weights_file=weights.name,
                      weights_sha256=hashlib.sha256(data).hexdigest())
-    _check_card(card, card_path)  # refused before anything is written
+    check_card(card, card_path)  # refused before anything is written
     output_set({weights: data, card_path: (json.dumps(card, indent=2) + "\n").encode()})
     return card_path

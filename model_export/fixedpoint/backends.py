@@ -4,7 +4,9 @@
 Every backend takes physical non-dimensional features in the model card's input order and returns
 non-dimensional (xdot, y, xdot_next, y_next) plus the APEX_ESTIMATE.Status bits it can set. The
 integer backends also take raw firmware inputs directly (``estimate_raw``), which is how they are
-compared bit for bit.
+compared bit for bit. ``innovation_status`` adds the two-window check (estimator.innovation) on
+consecutive strides, in the backend's own arithmetic: float in the model's units, the integer
+backends in raw units as the node compares.
 """
 
 from __future__ import annotations
@@ -19,15 +21,18 @@ from typing import Any, Protocol
 import numpy as np
 
 from slipsense.binaries import model_build, ss_infer_binary
+from slipsense.model_export.estimator.innovation import innovation_status, previous_rows
 from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.estimator.si_units import SiColumns
 from slipsense.model_export.fixedpoint.qref import MAX_RAW_INPUTS, QModel, infer
+from slipsense.model_export.fixedpoint.qref import innovation_status as raw_innovation_status
 from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
 from slipsense.model_export.fixedpoint.quantize import (
     QuantizeError,
     Robot,
     features_to_raw,
     input_units,
+    output_units,
     quantize_loaded,
     raw_to_outputs,
 )
@@ -48,6 +53,11 @@ class Backend(Protocol):
         """(N, n_inputs) features, card order -> ((N, 4) float64 outputs, (N,) uint8 status)."""
         ...
 
+    def innovation_status(self, estimates: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        """(N,) uint8: STATUS_INCONSISTENT where a row's y differs from its previous stride's
+        y_next (row prev[k], -1: none) by more than the model's limit."""
+        ...
+
 
 class FloatBackend:
     """The trained network in float (torch), status bit 1 from the card's region and state
@@ -61,6 +71,9 @@ class FloatBackend:
     def estimate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         est = self.model.predict(X)
         return est, self.model.status(X, est)
+
+    def innovation_status(self, estimates: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        return innovation_status(self.model.innovation_limit, estimates, prev)
 
 
 class ReferenceBackend:
@@ -87,6 +100,13 @@ class ReferenceBackend:
     def estimate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         out, status = self.estimate_raw(self.to_raw(X))
         return raw_to_outputs(out, self.robot), status
+
+    def innovation_status(self, estimates: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        raw = np.rint(np.asarray(estimates) * output_units(self.robot)).astype(np.int64)
+        status = np.zeros(len(raw), dtype=np.uint8)
+        k = np.flatnonzero(prev >= 0)
+        status[k] = raw_innovation_status(self.q, raw[prev[k], 3], raw[k, 1])
+        return status
 
     def estimate_runs_raw(self, raw: np.ndarray,
                           runs: Runs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -224,6 +244,7 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
     X, _, _, impossible = read_measurements(in_path, model.inputs, robot or Robot(), si,
                                             warn=warn)
     est, status = backend.estimate(X)
+    status |= backend.innovation_status(est, previous_rows(X, model.inputs))
     status = flag_impossible(status, impossible)
     warn_outside_states(model, est, warn)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
@@ -255,11 +276,12 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         raise BackendError(str(exc)) from None
     robot = robot or Robot()
     X, runs, impossible = read_runs(in_path, model.inputs, robot, si, warn)
+    backend = make_backend(kind, model, robot, binary)
     if kind == "float":
         est, status, bias = selfcal_predict(model, X, runs)
     else:
-        backend = make_backend(kind, model, robot, binary)
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
+    status |= backend.innovation_status(est, previous_rows(X, model.inputs, runs.run))
     warn_outside_states(model, est, warn)
     warn_negative_bias(bias, runs, math.sqrt(robot.leg_length / robot.gravity), warn)
     if si is not None:

@@ -245,6 +245,10 @@ def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
                  f"    .state_max = {_init(np.asarray(q.state_max))},"]
     if check is not None:
         body += [f"    .check = &{check[0]},", f"    .check_limit_us = {check[1]},"]
+    if q.innovation_limit_raw > 0:
+        body += ["    /* two-window check: |y - previous y_next| above this (Y 0.0001 m) sets "
+                 "INCONSISTENT */",
+                 f"    .innovation_limit_raw = {q.innovation_limit_raw},"]
     if selfcal is not None:
         body += [f"    .selfcal_net = &{selfcal},",
                  f"    .selfcal_window = {q.selfcal_window}u,",
@@ -313,6 +317,9 @@ def render_h(q: QModel, name: str, card: Mapping[str, Any], robot: Robot) -> str
         target = card.get("consistency", {}).get("target", "?")
         lines.append(f"#define {up}_CHECK_LIMIT_US {q.check_limit_us} /* consistency check on "
                      f"{_comment_safe(target)} */")
+    if q.innovation_limit_raw > 0:
+        lines.append(f"#define {up}_INNOVATION_LIMIT_RAW {q.innovation_limit_raw} /* two-window "
+                     "check: |y - previous y_next|, Y raw units (0.0001 m) */")
     for key in sorted(params):
         value = params[key]
         if isinstance(value, int | float) and not isinstance(value, bool):

@@ -95,6 +95,8 @@ class QModel:
     state_max: tuple[int, int] = (0, 0)
     check: QModel | None = None  # the consistency check, run after the estimate
     check_limit_us: int = 0  # |residual| above this sets STATUS_INCONSISTENT
+    # |y_i - previous y_next| above this (y raw units) sets STATUS_INCONSISTENT in the node; 0: none
+    innovation_limit_raw: int = 0
     # self-calibration (fixedpoint.qselfcal): the bias network, run after the estimate
     selfcal: QModel | None = None
     selfcal_window: int = 0  # most strides averaged; 0: no self-calibration
@@ -127,6 +129,8 @@ class QModel:
                       np.array([*self.state_min, *self.state_max], "<i4").tobytes()]
         if self.check is not None:  # a model without a check keeps the bytes it always had
             parts += [self.check.descriptor_bytes(), np.int32(self.check_limit_us).tobytes()]
+        if self.innovation_limit_raw > 0:  # likewise a model without the two-window check
+            parts.append(np.int32(self.innovation_limit_raw).tobytes())
         if self.selfcal is not None:  # likewise a model that does not self-calibrate
             parts += [self.selfcal.descriptor_bytes(), np.uint16(self.selfcal_window).tobytes(),
                       np.array([self.selfcal_clip_us, self.selfcal_noise_us], "<i4").tobytes()]
@@ -145,6 +149,10 @@ def check_model(q: QModel, max_width: int | None = None, n_outputs: int = N_OUTP
     the check's shape), plus the ranges this reference relies on to stay inside int64.
     """
     _check_sub_networks(q, max_width)
+    if not 0 <= q.innovation_limit_raw <= INT32_MAX:
+        raise ValueError(f"innovation_limit_raw must be in 0..2^31-1, got {q.innovation_limit_raw}")
+    if q.innovation_limit_raw and n_outputs != N_OUTPUTS:
+        raise ValueError("a two-window limit (innovation_limit_raw) needs an estimator's 4 outputs")
     if q.n_inputs not in (4, 7):
         raise ValueError(f"n_inputs must be 4 or 7 raw inputs, got {q.n_inputs}")
     if not q.layers:
@@ -288,6 +296,21 @@ def infer(q: QModel, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         flagged = np.abs(residual[:, 0]) > q.check_limit_us
         status = status | np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
     return out, status
+
+
+def innovation_status(q: QModel, y_prev_next: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The node's two-window check (``ss_mlp_innovation_status``), elementwise: uint8
+    STATUS_INCONSISTENT where |y - y_prev_next| > q.innovation_limit_raw and the limit is above 0,
+    else 0. ``y`` is stride i's output 1, ``y_prev_next`` the previous consecutive stride's
+    output 3, both in raw CAN units (int64 arrays of one shape)."""
+    y_prev_next = np.asarray(y_prev_next, dtype=np.int64)
+    y = np.asarray(y, dtype=np.int64)
+    if y.shape != y_prev_next.shape:
+        raise ValueError(f"y {y.shape} and y_prev_next {y_prev_next.shape} differ in shape")
+    if q.innovation_limit_raw <= 0:
+        return np.zeros(y.shape, dtype=np.uint8)
+    flagged = np.abs(y - y_prev_next) > q.innovation_limit_raw
+    return np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
 
 
 def check_residual(q: QModel, raw: np.ndarray) -> np.ndarray:

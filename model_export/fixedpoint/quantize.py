@@ -452,8 +452,9 @@ def loaded_layers(model: Any) -> list[FloatLayer]:
 
 def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
     """Quantize a ``slipsense.model_export.estimator.card.LoadedModel``, with its consistency
-    check (the limit in microseconds, rounded down: never looser) and its self-calibration
-    network when it has them."""
+    check (the limit in microseconds, rounded down: never looser), its self-calibration network
+    and its two-window limit (the card's "innovation" entry, in y raw units, rounded down) when
+    it has them."""
     q = quantize(model.card, loaded_layers(model), robot, **kwargs)
     kwargs.pop("calib", None)  # the main model's calibration inputs are not the others'
     per_us = input_units(robot, 2)[0][1]  # non-dimensional time per raw microsecond
@@ -469,8 +470,29 @@ def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
     if selfcal is not None:
         qs = quantize(selfcal.card, loaded_layers(selfcal), robot, **kwargs)
         q = replace(q, selfcal=qs, **_selfcal_fields(selfcal.card, per_us))
+    innovation = model.card.get("innovation")
+    if innovation is not None:
+        q = replace(q, innovation_limit_raw=innovation_limit_raw(innovation, robot))
     check_model(q)
     return q
+
+
+def innovation_limit_raw(entry: Mapping[str, Any], robot: Robot) -> int:
+    """The card's two-window limit (non-dimensional y = y / L) in the raw unit of the Y signals
+    (APEX_ESTIMATE.Y, APEX_PREDICTION.YNext: 0.0001 m), rounded down: never looser."""
+    try:
+        limit = float(entry["limit"])
+    except (KeyError, TypeError, ValueError):
+        raise QuantizeError(f"the two-window check ('innovation') has no numeric 'limit': "
+                            f"{entry!r}") from None
+    v = limit * float(output_units(robot)[1])  # output 1's raw units per non-dimensional y
+    if not (math.isfinite(v) and 0 <= v < INT32_MAX + 1):
+        raise QuantizeError(f"two-window limit {limit!r} does not fit the format (0..2^31-1 "
+                            "raw units of 0.0001 m)")
+    if v < 1:  # 0 would switch the check off
+        raise QuantizeError(f"two-window limit {limit!r} is below one raw unit (0.0001 m) at "
+                            f"L = {robot.leg_length!r} m: the node cannot hold it")
+    return math.floor(v)
 
 
 def _selfcal_fields(sc: Mapping[str, Any], per_us: float) -> dict[str, int]:

@@ -35,7 +35,7 @@ def _flags(model, X: np.ndarray) -> np.ndarray:
     return st
 
 
-def _rollouts(ctx: Context, m: int, seed: int, ground_step: float):
+def _rollouts(ctx: Context, m: int, seed: int):
     from slipsense.hil_sim.slip.rollout import rollout
     from slipsense.model_export.estimator.dataset import RANGES
     from slipsense.model_export.estimator.families import FAMILIES
@@ -43,24 +43,9 @@ def _rollouts(ctx: Context, m: int, seed: int, ground_step: float):
     rng = np.random.default_rng(seed)
     s = ctx.state_range
     for family in FAMILIES:
-        ground = None
-        if ground_step:
-            ground = np.cumsum(rng.choice([-ground_step, ground_step], (m, N_STRIDES)), axis=1)
-            ground -= ground[:, :1]
         policy = FAMILIES[family](ctx.params, {**RANGES, "state": s}, rng)
         yield family, rollout(ctx.params, rng.uniform(*s["xdot"], m), rng.uniform(*s["y"], m),
-                              policy, N_STRIDES, ground=ground)
-
-
-def _rows(ro, i: int, state: dict) -> np.ndarray:
-    """Runners that completed stride i with apex i-1 and i inside the state range: a runner
-    whose gait has left the trained range is flagged for that, and would count as a flagged
-    step (or edge) it says nothing about."""
-    ok = (ro.failure[:, i] == 0) & np.isfinite(ro.t_lo[:, i])
-    for j in (i - 1, i):
-        for k, v in (("xdot", ro.xdot[:, j]), ("y", ro.y[:, j])):
-            ok &= (v >= state[k][0]) & (v <= state[k][1])
-    return np.flatnonzero(ok)
+                              policy, N_STRIDES)
 
 
 def terrain_windows(ctx: Context, model, m: int, seed: int, step: float = STEP, sensor=None
@@ -68,20 +53,12 @@ def terrain_windows(ctx: Context, model, m: int, seed: int, step: float = STEP, 
     """(history inputs of window i-1, of window i) for strides i >= 2 of the same runners, each
     touchdown landing `step` above or below the one before (0: flat ground), every rollout's
     edges measured once through `sensor` (hil_sim.slip.sensor.SensorModel; None: ideal), so the
-    two windows share their edges as on the node."""
-    from slipsense.model_export.estimator.features import feature_matrix, window_features
+    two windows share their edges as on the node (estimator.innovation.window_pairs)."""
+    from slipsense.model_export.estimator.dataset import RANGES
+    from slipsense.model_export.estimator.innovation import window_pairs
 
-    prev, cur = [], []
-    for _, ro in _rollouts(ctx, m, seed, step):
-        edges = (ro.t_td, ro.t_lo) if sensor is None else sensor.edge_times(ro)
-        cols = (*edges, ro.phi_td, ro.zeta_td)
-        for i in range(2, N_STRIDES):
-            k = _rows(ro, i, ctx.state_range)
-            for out, j in ((prev, i - 1), (cur, i)):
-                w = slice(j - 1, j + 1)
-                out.append(feature_matrix(window_features(*(c[k, w] for c in cols)),
-                                          model.inputs))
-    return np.concatenate(prev), np.concatenate(cur)
+    return window_pairs(ctx.params, {**RANGES, "state": ctx.state_range}, model.inputs, m, seed,
+                        step, sensor, N_STRIDES)
 
 
 def terrain_inputs(ctx: Context, model, m: int, seed: int, step: float = STEP,
@@ -91,15 +68,17 @@ def terrain_inputs(ctx: Context, model, m: int, seed: int, step: float = STEP,
     return terrain_windows(ctx, model, m, seed, step, sensor)[1]
 
 
-def prediction_innovation(model, X_prev: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """Window i's estimate of y_i less window i-1's prediction of it. Both are flat-ground
-    answers from different strides: a step of the ground between stance i-1 and stance i moves
-    the first and not the second. NaN where a window has a non-finite input."""
-    out = np.full(len(X), np.nan)
-    ok = np.isfinite(X).all(axis=1) & np.isfinite(X_prev).all(axis=1)
-    if ok.any():
-        out[ok] = model.predict(X[ok])[:, 1] - model.predict(X_prev[ok])[:, 3]
-    return out
+def pair_flags(model, X_prev: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """The status the node gives window i of consecutive windows: the window's own bits
+    (_flags) or the two-window check (estimator.innovation) where the model has a limit."""
+    from slipsense.model_export.estimator.innovation import pair_innovation
+
+    flagged = _flags(model, X)
+    limit = getattr(model, "innovation_limit", None)
+    if limit is not None:
+        d = pair_innovation(model, X_prev, X)
+        flagged |= np.isfinite(d) & (np.abs(d) > limit)
+    return flagged
 
 
 def missed_edge_inputs(ctx: Context, model, m: int, seed: int) -> dict[str, np.ndarray]:
@@ -107,10 +86,12 @@ def missed_edge_inputs(ctx: Context, model, m: int, seed: int) -> dict[str, np.n
     from slipsense.model_export.estimator.features import FEATURES
 
     a, b = [], []
-    for _, ro in _rollouts(ctx, m, seed, 0.0):
+    from slipsense.model_export.estimator.innovation import inside_rows
+
+    for _, ro in _rollouts(ctx, m, seed):
         td, lo, phi, zeta = ro.t_td, ro.t_lo, ro.phi_td, ro.zeta_td
         for i in range(2, N_STRIDES):
-            k = _rows(ro, i, ctx.state_range)
+            k = inside_rows(ro, i, ctx.state_range)
             # (a) lo_i-1 and td_i missed: stance td_i-1 .. lo_i after the flight lo_i-2 .. td_i-1
             a.append(np.column_stack([td[k, i - 1] - lo[k, i - 2], lo[k, i] - td[k, i - 1],
                                       phi[k, i - 1], zeta[k, i - 1], lo[k, i - 2] - td[k, i - 2],
@@ -148,16 +129,22 @@ def evaluate(ctx: Context, progress=None) -> Section:
         if progress:
             progress()
     m = max(n // 20, 50)
-    cases = {"terrain": terrain_inputs(ctx, model, m, SEED + 100),
-             **{f"missed_{k}": v for k, v in
+    # consecutive windows, as the node sees them: the two-window check adds its bit
+    cases = {"flat": pair_flags(model, *terrain_windows(ctx, model, m, SEED + 100, 0.0)),
+             "flat_typical": pair_flags(model, *terrain_windows(ctx, model, m, SEED + 100, 0.0,
+                                                                switch_of(ctx, "typical")[1])),
+             "terrain": pair_flags(model, *terrain_windows(ctx, model, m, SEED + 100)),
+             **{f"missed_{k}": _flags(model, v) for k, v in
                 missed_edge_inputs(ctx, model, m, SEED + 200).items()}}
-    labels = {"terrain": f"terrain step +-{STEP} L per touchdown",
+    labels = {"flat": "flat ground, consecutive strides",
+              "flat_typical": "flat ground, consecutive strides, typical sensor",
+              "terrain": f"terrain step +-{STEP} L per touchdown",
               "missed_a": "missed edges (a): liftoff i-1 + touchdown i",
               "missed_b": "missed edges (b): a whole stance"}
-    for key, X in cases.items():
-        flagged = _flags(model, X)
-        data[key] = {"flagged": float(flagged.mean()), "rows": len(X)}
-        lines.append(f"| {labels[key]} | ideal | {100 * flagged.mean():.1f}% | | |")
+    for key, flagged in cases.items():
+        data[key] = {"flagged": float(flagged.mean()), "rows": len(flagged)}
+        sensor_name = "typical" if key.endswith("_typical") else "ideal"
+        lines.append(f"| {labels[key]} | {sensor_name} | {100 * flagged.mean():.1f}% | | |")
     if progress:
         progress()
     sec = Section("status", f"(h) Status: what {name} flags")
@@ -168,9 +155,10 @@ def evaluate(ctx: Context, progress=None) -> Section:
         sec.rows.append(Row("(h) status", f"flagged: {labels[key]}",
                             f"{100 * data[key]['flagged']:.1f}%", "(not in the paper)"))
     sec.text = (f"{n} windows per family (seed {SEED} + family index), {m} runners x "
-                f"{N_STRIDES} strides per family for the terrain and missed-edge cases. Flagged "
-                "= status bit 1 (an input or the estimate outside the trained region) or 128 "
-                "(inconsistent).\n\n"
+                f"{N_STRIDES} strides per family for the flat-ground, terrain and missed-edge "
+                "cases. Flagged = status bit 1 (an input or the estimate outside the trained "
+                "region) or 128 (inconsistent: the consistency check, or on consecutive strides "
+                "the two-window check).\n\n"
                 + "\n".join(lines))
     sec.data = data
     return sec
@@ -292,6 +280,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     from pathlib import Path
 
+    from slipsense.model_export.estimator.innovation import pair_innovation
     from slipsense.model_export.report.run import make_context
 
     ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.report.status",
@@ -333,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     limits = (clean_stride_limits(ctx, model, 3000, ctx.terrain, spec, params)
               if args.limits else {})
     if args.limits:  # from flat-ground runs of the same switch: the innovation needs two windows
-        flat = prediction_innovation(model, *terrain_windows(ctx, model, 3 * args.runners,
+        flat = pair_innovation(model, *terrain_windows(ctx, model, 3 * args.runners,
                                                              SEED + 7, 0.0, switch))
         flat = np.abs(np.where(np.isfinite(flat), flat, np.inf))
         limits[INNOVATION] = tuple(float(q) for q in np.quantile(flat, LIMIT_QUANTILES))
@@ -349,10 +338,11 @@ def main(argv: list[str] | None = None) -> int:
         X_prev, X = terrain_windows(ctx, model, args.runners, SEED + 100, step, switch)
         keep = np.isfinite(X).all(axis=1)
         X_prev, X = X_prev[keep], X[keep]
-        cells = [f"+-{step:g} L", str(len(X)), f"{100 * _flags(model, X).mean():.1f}%"]
+        cells = [f"+-{step:g} L", str(len(X)),
+                 f"{100 * pair_flags(model, X_prev, X).mean():.1f}%"]
         for name, qs in limits.items():
             f = nets.get(name)
-            r = np.abs(f(X) if f is not None else prediction_innovation(model, X_prev, X))
+            r = np.abs(f(X) if f is not None else pair_innovation(model, X_prev, X))
             cells += [f"{100 * np.mean(~(r <= v)):.1f}%" for v in qs]
         print("| " + " | ".join(cells) + " |", flush=True)
     return 0

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from slipsense.model_export.estimator import innovation
 from slipsense.model_export.estimator.card import STATUS_INCONSISTENT, load_model
 from slipsense.model_export.estimator.families import FAMILIES
 from slipsense.model_export.estimator.features import feature_matrix
@@ -89,10 +90,22 @@ def test_the_window_before_sees_a_step_the_estimate_absorbs(ctx):
     """Window i's estimate of y_i and window i-1's prediction of it agree on flat ground and
     part by about the step on stepped ground (noise-free)."""
     m = ctx.models["history"]
-    flat = np.abs(status.prediction_innovation(m, *status.terrain_windows(ctx, m, 40, 22, 0.0)))
+    flat = np.abs(innovation.pair_innovation(m, *status.terrain_windows(ctx, m, 40, 22, 0.0)))
     limit = np.nanquantile(flat, 0.97)
     assert limit < 0.01
-    stepped = np.abs(status.prediction_innovation(m, *status.terrain_windows(ctx, m, 40, 23,
+    stepped = np.abs(innovation.pair_innovation(m, *status.terrain_windows(ctx, m, 40, 23,
                                                                              0.05)))
     assert np.mean(stepped > limit) > 0.9
     assert 0.5 * 0.05 < np.nanmedian(stepped) < 1.5 * 0.05
+
+
+def test_the_two_window_check_flags_steps_and_leaves_flat_ground(ctx):
+    """The product status of consecutive strides (status.pair_flags, as the node sets it): the
+    two-window check adds 0.15 L steps one window lets through, and on flat ground measured
+    with the typical switch it stays within the status target."""
+    m = ctx.models["history"]
+    switch = status.switch_of(ctx, "typical")[1]
+    flat = status.pair_flags(m, *status.terrain_windows(ctx, m, 60, 31, 0.0, switch))
+    assert flat.mean() < 0.03
+    X_prev, X = status.terrain_windows(ctx, m, 60, 32, 0.15)
+    assert status.pair_flags(m, X_prev, X).mean() > status._flags(m, X).mean() + 0.1

@@ -133,6 +133,8 @@ typedef struct {
     ss_leg_cmd_t prev_cmd;
     uint8_t prev_cmd_status; /* td_cmd_status of the previous stride */
     uint8_t pending_status;  /* stride status bits of strides sent without an estimate */
+    bool prev_estimated;     /* the previous stride got estimate frames */
+    int32_t prev_y_next_raw; /* their y_next (output 3), for the two-window check */
 
     /* timing-bias self-calibration */
     ss_selfcal_t selfcal;

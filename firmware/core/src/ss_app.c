@@ -334,9 +334,10 @@ static void send_timing(ss_app_t *app, const ss_stride_t *s)
 /* Estimate from the stride and the command latched at its touchdown. A 7-input model also needs
  * stride i-1, the stride that ended at this one's starting liftoff; without it (first stride, or
  * a gap) no estimate is sent, only PHASE_TIMING, and the stride's status bits wait for the next
- * estimate so that none is lost. The timing-bias filter learns, after the estimate frames, only
- * from a clean stride whose commands (this one's and stride i-1's) were the controller's, not the
- * boot default. */
+ * estimate so that none is lost. When stride i-1 is known and was estimated, its y_next and this
+ * stride's y go through the model's two-window check (ss_mlp_innovation_status). The timing-bias
+ * filter learns, after the estimate frames, only from a clean stride whose commands (this one's
+ * and stride i-1's) were the controller's, not the boot default. */
 static void on_stride(ss_app_t *app, const ss_stride_t *s)
 {
     const uint32_t t_lo_before = s->t_td_us - s->t_flight_us;
@@ -361,10 +362,15 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
             app->counters.out_of_region++;
         }
         app->counters.estimates++;
+        if (history && app->prev_estimated) {
+            mlp_status |= ss_mlp_innovation_status(app->model, app->prev_y_next_raw, out[1]);
+        }
         const uint8_t status =
             (uint8_t)(mlp_status | stride_st | app->pending_status | app->td_cmd_status);
         app->pending_status = 0;
         send_estimate(app, s, out, status);
+        app->prev_estimated = true;
+        app->prev_y_next_raw = out[3];
         /* the estimate is out: the bias network's time is not part of its latency */
         if (history) {
             (void)ss_selfcal_observe(&app->selfcal, app->model, raw, usable);
@@ -373,6 +379,7 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
         send_bias(app, app->bias_stride);
     } else {
         app->pending_status |= stride_st;
+        app->prev_estimated = false;
     }
     send_timing(app, s);
     app->prev_valid = true;
@@ -390,6 +397,7 @@ static void drain_edges(ss_app_t *app)
          * wrong ones */
         ss_contact_resync(&app->contact, ov - app->ring_overflows_seen);
         app->ring_overflows_seen = ov;
+        app->prev_estimated = false; /* no two-window check across the lost edges */
     }
     ss_edge_t e;
     while (ss_ring_pop(&app->ring, &e)) {

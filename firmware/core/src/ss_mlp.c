@@ -369,6 +369,16 @@ int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_ra
     return 0;
 }
 
+uint8_t ss_mlp_innovation_status(const ss_model_t *model, int32_t y_prev_next_raw, int32_t y_raw)
+{
+    if (model == NULL || model->innovation_limit_raw <= 0) {
+        return 0u;
+    }
+    const int64_t d = (int64_t)y_raw - y_prev_next_raw; /* any int32 pair: no overflow */
+    const int64_t mag = (d < 0) ? -d : d;
+    return (mag > model->innovation_limit_raw) ? SS_MLP_STATUS_INCONSISTENT : 0u;
+}
+
 static bool shift_ok(uint8_t s)
 {
     return s >= 1u && s <= 62u;
@@ -458,7 +468,8 @@ ss_model_status_t ss_model_check(const ss_model_t *model)
     return check_network(b, 1u);
 }
 
-/* Everything but the check: sizes, scalings, the chain, n_outputs outputs. */
+/* Everything but the check: sizes, scalings, the state range and the two-window limit (an
+ * estimator's only), the chain, n_outputs outputs. */
 static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outputs)
 {
     if (model->layers == NULL) {
@@ -485,6 +496,10 @@ static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outpu
          (n_outputs != SS_MLP_N_OUTPUTS || model->state_min[0] > model->state_max[0] ||
           model->state_min[1] > model->state_max[1]))) {
         return SS_MODEL_ERR_STATE_RANGE;
+    }
+    if (model->innovation_limit_raw < 0 ||
+        (model->innovation_limit_raw != 0 && n_outputs != SS_MLP_N_OUTPUTS)) {
+        return SS_MODEL_ERR_INNOVATION;
     }
     for (uint8_t l = 0; l < model->n_layers; l++) {
         const ss_dense_t *layer = &model->layers[l];
@@ -531,6 +546,8 @@ const char *ss_model_status_str(ss_model_status_t status)
                "or a selfcal_net not 7 inputs or nested";
     case SS_MODEL_ERR_STATE_RANGE:
         return "state_check not 0/1, or set with state_min > state_max or without 4 outputs";
+    case SS_MODEL_ERR_INNOVATION:
+        return "innovation_limit_raw negative, or set on a network without 4 outputs";
     }
     return "unknown model status";
 }

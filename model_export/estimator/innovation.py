@@ -1,0 +1,240 @@
+"""The two-window check: stride i's estimate of its apex height against the previous stride's
+prediction of it.
+
+Window i-1 predicts apex i (output y_next) from stance i-1; window i estimates it (output y) from
+flight i, which ends on the ground under touchdown i. On flat ground the two agree to the
+network's precision; a step of the ground between stance i-1 and stance i moves the second and
+not the first. Where |y_i - y_next_i-1| exceeds the model's limit (the card's "innovation"
+entry), stride i's status carries STATUS_INCONSISTENT, on every backend and in the node.
+
+The limit is set for the robot's switch: a quantile of |y_i - y_next_i-1| on flat-ground runs of
+every training family whose edges go through that switch (an ideal switch allows a tight limit,
+a jittery one a loose one). `python -m slipsense.model_export.estimator.innovation --help`.
+
+Two rows of a CSV are consecutive strides when the later one's *_prev columns equal the earlier
+one's columns (and, with a `run` column, the run is the same): the rows the node would have seen
+in sequence.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+# (column of stride i, the same quantity of stride i-1 in the next row)
+PAIR_COLUMNS = (("t_stance_prev", "t_stance"), ("phi_td_prev", "phi_td"),
+                ("zeta_td_prev", "zeta_td"))
+QUANTILE = 0.99
+RUNNERS = 2000  # flat-ground runners per family the limit is measured on
+STRIDES = 8
+SEED = 910_007
+
+
+def previous_rows(X: np.ndarray, inputs: tuple[str, ...] | list[str],
+                  run: np.ndarray | None = None) -> np.ndarray:
+    """Each row's previous stride's row index, or -1: row k-1 when row k's *_prev inputs equal
+    row k-1's inputs (PAIR_COLUMNS) and `run` (if given) is the same. A model without history
+    inputs pairs rows only by `run` (consecutive rows of a run)."""
+    X = np.asarray(X, dtype=np.float64)
+    prev = np.full(len(X), -1, dtype=np.int64)
+    if len(X) < 2:
+        return prev
+    same = np.ones(len(X) - 1, dtype=bool)
+    names = list(inputs)
+    pairs = [(names.index(a), names.index(b)) for a, b in PAIR_COLUMNS
+             if a in names and b in names]
+    if not pairs and run is None:
+        return prev
+    for a, b in pairs:
+        same &= X[1:, a] == X[:-1, b]
+    if run is not None:
+        same &= np.asarray(run)[1:] == np.asarray(run)[:-1]
+    k = np.flatnonzero(same) + 1
+    prev[k] = k - 1
+    return prev
+
+
+def innovation(estimates: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    """(N,) y_i less the previous stride's y_next (estimates (N, 4) in OUTPUTS order), NaN where
+    a row has no previous stride."""
+    est = np.asarray(estimates, dtype=np.float64)
+    out = np.full(len(est), np.nan)
+    k = np.flatnonzero(prev >= 0)
+    out[k] = est[k, 1] - est[prev[k], 3]
+    return out
+
+
+def innovation_status(limit: float | None, estimates: np.ndarray, prev: np.ndarray
+                      ) -> np.ndarray:
+    """uint8 per row: STATUS_INCONSISTENT where |innovation| > limit (None: no check)."""
+    from slipsense.model_export.estimator.card import STATUS_INCONSISTENT
+
+    status = np.zeros(len(estimates), dtype=np.uint8)
+    if limit is None:
+        return status
+    d = innovation(estimates, prev)
+    status[np.isfinite(d) & (np.abs(d) > limit)] = STATUS_INCONSISTENT
+    return status
+
+
+def window_pairs(params, ranges: dict[str, Any], inputs: tuple[str, ...], m: int, seed: int,
+                 step: float = 0.0, switch=None, n_strides: int = STRIDES
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(inputs of window i-1, of window i) for strides i >= 2 of m runners per training family
+    (estimator.families), apex i-1 and i inside ranges["state"]; each touchdown lands `step` above
+    or below the one before (0: flat ground); every rollout's edges measured once through
+    `switch` (hil_sim.slip.sensor.SensorModel; None: ideal), so the two windows share edges as
+    they do on the node."""
+    from slipsense.hil_sim.slip.rollout import rollout
+    from slipsense.model_export.estimator.families import FAMILIES
+    from slipsense.model_export.estimator.features import feature_matrix, window_features
+
+    rng = np.random.default_rng(seed)
+    s = ranges["state"]
+    prev, cur = [], []
+    for family in FAMILIES:
+        ground = None
+        if step:
+            ground = np.cumsum(rng.choice([-step, step], (m, n_strides)), axis=1)
+            ground -= ground[:, :1]
+        policy = FAMILIES[family](params, ranges, rng)
+        ro = rollout(params, rng.uniform(*s["xdot"], m), rng.uniform(*s["y"], m), policy,
+                     n_strides, ground=ground)
+        edges = (ro.t_td, ro.t_lo) if switch is None else switch.edge_times(ro)
+        cols = (*edges, ro.phi_td, ro.zeta_td)
+        for i in range(2, n_strides):
+            k = inside_rows(ro, i, s)
+            for out, j in ((prev, i - 1), (cur, i)):
+                w = slice(j - 1, j + 1)
+                out.append(feature_matrix(window_features(*(c[k, w] for c in cols)), inputs))
+    return np.concatenate(prev), np.concatenate(cur)
+
+
+def inside_rows(ro, i: int, state: dict) -> np.ndarray:
+    """Runners that completed stride i with apex i-1 and i inside the state range: a runner
+    whose gait has left the trained range is flagged for that, whatever else happened."""
+    ok = (ro.failure[:, i] == 0) & np.isfinite(ro.t_lo[:, i])
+    for j in (i - 1, i):
+        for k, v in (("xdot", ro.xdot[:, j]), ("y", ro.y[:, j])):
+            ok &= (v >= state[k][0]) & (v <= state[k][1])
+    return np.flatnonzero(ok)
+
+
+def pair_innovation(model, X_prev: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """The float model's innovation of window pairs (window_pairs); NaN where a window has a
+    non-finite input."""
+    out = np.full(len(X), np.nan)
+    ok = np.isfinite(X).all(axis=1) & np.isfinite(X_prev).all(axis=1)
+    if ok.any():
+        out[ok] = model.predict(X[ok])[:, 1] - model.predict(X_prev[ok])[:, 3]
+    return out
+
+
+def measure_limit(model, switch, quantile: float = QUANTILE, runners: int = RUNNERS,
+                  seed: int = SEED) -> dict[str, Any]:
+    """The card's "innovation" entry for `switch` (SensorModel, None: ideal): the quantile of
+    |innovation| on flat-ground window pairs of every training family, with what it flags."""
+    from slipsense.hil_sim.slip.model import SlipParams
+
+    card = model.card
+    params = SlipParams(**card["params"])
+    X_prev, X = window_pairs(params, card["ranges"], model.inputs, runners, seed, 0.0, switch)
+    d = np.abs(pair_innovation(model, X_prev, X))
+    d = np.where(np.isfinite(d), d, np.inf)
+    limit = float(np.quantile(d, quantile))
+    return {"limit": limit, "quantile": quantile,
+            "rule": f"quantile {quantile} of |y - previous y_next| on flat ground, "
+                    f"{runners} runners x {STRIDES} strides per training family",
+            "switch": switch_entry(switch), "pairs": int(len(d))}
+
+
+def attach_innovation(model, switch, quantile: float = QUANTILE, runners: int = RUNNERS
+                      ) -> dict[str, Any]:
+    """measure_limit, stored as the card's "innovation" entry (the card replaced atomically)."""
+    import json
+
+    from slipsense.model_export.estimator.card import check_card
+    from slipsense.outputs import output_set
+
+    entry = measure_limit(model, switch, quantile, runners)
+    path = model.card_path
+    card = json.loads(path.read_text(encoding="utf-8"))
+    card["innovation"] = entry
+    check_card(card, path)
+    output_set({path: (json.dumps(card, indent=2) + "\n").encode()})
+    return entry
+
+
+def switch_entry(switch) -> dict[str, float]:
+    """A SensorModel as the card records it (model time units)."""
+    if switch is None:
+        return {"noise_std": 0.0, "bias_td": 0.0, "bias_lo": 0.0, "quantum": 0.0}
+    return {k: float(getattr(switch, k)) for k in ("noise_std", "bias_td", "bias_lo", "quantum")}
+
+
+SWITCHES = {
+    "robot": "the switch of the model's robot (its card), bias and jitter",
+    "jitter": "that switch with its bias removed, as the self-calibration leaves it",
+    "ideal": "no timing error",
+}
+
+
+def switch_of(card: dict[str, Any], name: str, seed: int = 0):
+    """SWITCHES[name] as a hil_sim.slip.sensor.SensorModel in the model's time (None: ideal)."""
+    from slipsense.hil_sim.slip.sensor import SensorModel
+    from slipsense.model_export.estimator.robot import robot_of, typical_of
+
+    if name not in SWITCHES:
+        raise ValueError(f"switch: one of {', '.join(SWITCHES)}, got {name!r}")
+    if name == "ideal":
+        return None
+    t = typical_of(robot_of(card))
+    bias = (0.0, 0.0) if name == "jitter" else (t.bias_td, t.bias_lo)
+    return SensorModel(t.noise_std, *bias, t.quantum, seed=seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m slipsense.model_export.estimator.innovation`: measure the two-window check's
+    limit of a model for a switch (the quantile of |y_i - previous y_next| on flat-ground runs
+    of every training family measured through that switch) and, with --write, store it in the
+    model's card as its "innovation" entry. Export the model again for the firmware to take it."""
+    import argparse
+
+    from slipsense.model_export.estimator.card import ModelError, load_model
+
+    ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.estimator.innovation",
+                                 description=main.__doc__)
+    ap.add_argument("--model", default="default", help="a history model (default 'default')")
+    ap.add_argument("--switch", choices=tuple(SWITCHES), default="robot",
+                    help="; ".join(f"{k}: {v}" for k, v in SWITCHES.items()) + " (default robot)")
+    ap.add_argument("--quantile", type=float, default=QUANTILE,
+                    help=f"share of flat-ground strides the limit passes (default {QUANTILE})")
+    ap.add_argument("--runners", type=int, default=RUNNERS,
+                    help=f"flat-ground runners per family (default {RUNNERS}, a few seconds)")
+    ap.add_argument("--write", action="store_true", help="store the limit in the model's card")
+    args = ap.parse_args(argv)
+    if not 0.5 <= args.quantile < 1.0:
+        ap.error(f"--quantile must lie in [0.5, 1), got {args.quantile}")
+    if args.runners < 10:
+        ap.error(f"--runners must be at least 10, got {args.runners}")
+    try:
+        model = load_model(args.model)
+    except ModelError as exc:
+        ap.exit(2, f"error: {exc}\n")
+    if "t_stance_prev" not in model.inputs:
+        ap.exit(2, f"error: model {model.name!r} has no history inputs: the node pairs strides "
+                "only for a history model\n")
+    switch = switch_of(model.card, args.switch)
+    measure = attach_innovation if args.write else measure_limit
+    entry = measure(model, switch, args.quantile, args.runners)
+    print(f"{model.name}: |y - previous y_next| limit {entry['limit']:.5f} (q{args.quantile:g} "
+          f"of {entry['pairs']} flat-ground strides, {args.switch} switch)")
+    if args.write:
+        print(f"wrote {model.card_path}: export the model again for the firmware "
+              "(`slipsense export`)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,145 @@
+"""The two-window check: a stride's apex height against the previous stride's prediction of it.
+Consecutive strides of a CSV pair by their *_prev columns; a step of the ground between them sets
+STATUS_INCONSISTENT on the float and integer backends alike; the limit follows the switch."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from slipsense.hil_sim.slip.model import SlipParams
+from slipsense.hil_sim.slip.rollout import rollout
+from slipsense.host.cli import main
+from slipsense.model_export.estimator import innovation
+from slipsense.model_export.estimator.card import STATUS_INCONSISTENT, ModelError, load_model
+from slipsense.model_export.estimator.families import FAMILIES
+from slipsense.model_export.estimator.features import (
+    HISTORY_INPUTS,
+    feature_matrix,
+    window_features,
+)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model("default")
+
+
+def _rows(n: int) -> np.ndarray:
+    """n consecutive strides' history inputs: row k's *_prev columns are row k-1's."""
+    rng = np.random.default_rng(3)
+    cur = rng.uniform(0.5, 1.5, (n + 1, 3))  # t_stance, phi_td, zeta_td of each stride
+    col = {name: k for k, name in enumerate(HISTORY_INPUTS)}
+    X = np.zeros((n, len(HISTORY_INPUTS)))
+    X[:, col["t_flight"]] = rng.uniform(0.5, 1.0, n)
+    for k, (name, prev) in enumerate((("t_stance", "t_stance_prev"), ("phi_td", "phi_td_prev"),
+                                      ("zeta_td", "zeta_td_prev"))):
+        X[:, col[name]] = cur[1:, k]
+        X[:, col[prev]] = cur[:-1, k]
+    return X
+
+
+def test_consecutive_rows_pair_and_nothing_else_does():
+    X = _rows(6)
+    assert innovation.previous_rows(X, HISTORY_INPUTS).tolist() == [-1, 0, 1, 2, 3, 4]
+    swapped = X[[0, 1, 3, 2, 4, 5]]
+    assert innovation.previous_rows(swapped, HISTORY_INPUTS).tolist() == [-1, 0, -1, -1, -1, 4]
+    run = np.array([1, 1, 1, 2, 2, 2])
+    assert innovation.previous_rows(X, HISTORY_INPUTS, run).tolist() == [-1, 0, 1, -1, 3, 4]
+    four = [0, 1, 2, 3]
+    assert innovation.previous_rows(X[:, four], [HISTORY_INPUTS[k] for k in four]).tolist() \
+        == [-1] * 6
+
+
+def test_the_status_is_set_beyond_the_limit_only():
+    est = np.zeros((4, 4))
+    est[:, 3] = 1.0  # every stride predicts y_next 1.0
+    est[:, 1] = [1.0, 1.04, 0.96, 1.2]
+    prev = np.array([-1, 0, 1, 2])
+    assert innovation.innovation_status(0.05, est, prev).tolist() == \
+        [0, 0, 0, STATUS_INCONSISTENT]
+    assert innovation.innovation_status(None, est, prev).tolist() == [0, 0, 0, 0]
+    assert innovation.innovation_status(0.05, est, np.full(4, -1)).tolist() == [0, 0, 0, 0]
+
+
+def _run_csv(path, model, ground_step: float, seed: int) -> tuple[np.ndarray, int]:
+    """One CSV of the consecutive strides of 30 runners (a step of ground_step at touchdown 4),
+    each runner's strides in order; returns the rows and the index of each runner's stepped
+    stride in them (as a mask)."""
+    params = SlipParams(**model.card["params"])
+    rng = np.random.default_rng(seed)
+    m, n = 30, 8
+    ground = np.zeros((m, n))
+    ground[:, 4:] = ground_step
+    s = model.card["ranges"]["state"]
+    ro = rollout(params, rng.uniform(1.0, 2.0, m), rng.uniform(1.5, 2.5, m),
+                 FAMILIES["deadbeat_noise"](params, model.card["ranges"], rng), n, ground=ground)
+    rows, stepped = [], []
+    for r in range(m):
+        ok = [i for i in range(1, n) if ro.failure[r, i] == 0 and np.isfinite(ro.t_lo[r, i])
+              and s["y"][0] <= ro.y[r, i] <= s["y"][1]]
+        if len(ok) < n - 1:
+            continue
+        for i in range(1, n):
+            w = slice(i - 1, i + 1)
+            f = window_features(*(a[r:r + 1, w] for a in (ro.t_td, ro.t_lo, ro.phi_td,
+                                                            ro.zeta_td)))
+            rows.append(feature_matrix(f, HISTORY_INPUTS)[0])
+            stepped.append(i == 4)
+    X = np.array(rows)
+    path.write_text(",".join(HISTORY_INPUTS) + "\n"
+                    + "".join(",".join(f"{v:.12g}" for v in row) + "\n" for row in X))
+    return X, np.array(stepped)
+
+
+def _status(path, out, backend: str) -> np.ndarray:
+    assert main(["estimate", "--in", str(path), "--out", str(out), "--backend", backend,
+                 "--quiet"]) == 0
+    return np.loadtxt(out, delimiter=",", skiprows=1)[:, 4].astype(int)
+
+
+def test_a_step_between_consecutive_strides_is_flagged_alike_on_every_backend(model, tmp_path):
+    X, stepped = _run_csv(tmp_path / "step.csv", model, 0.2, seed=12)
+    assert stepped.sum() >= 10
+    got = {b: _status(tmp_path / "step.csv", tmp_path / f"{b}.csv", b)
+           for b in ("float", "reference")}
+    # the same rows one by one: no stride has its previous one before it
+    alone = tmp_path / "alone.csv"
+    alone.write_text("\n".join((tmp_path / "step.csv").read_text().splitlines()[:1]
+                               + (tmp_path / "step.csv").read_text().splitlines()[1:][::-1])
+                     + "\n")
+    single = _status(alone, tmp_path / "single.csv", "float")[::-1]
+    paired, alone_flags = (got["float"] & STATUS_INCONSISTENT) != 0, \
+        (single & STATUS_INCONSISTENT) != 0
+    assert (~alone_flags[stepped]).sum() >= 2  # steps one window's check lets through ...
+    assert paired[stepped].all()  # ... the two windows flag
+    assert not (paired & ~alone_flags)[~stepped].any()  # and they add nothing on flat strides
+    # the integer backend compares raw units as the node does: the same flags here
+    assert (got["reference"][stepped] & STATUS_INCONSISTENT).all()
+    assert np.mean(got["float"] == got["reference"]) > 0.97
+
+
+def test_the_limit_follows_the_switch_and_a_clean_switch_sees_small_steps(model):
+    ideal = innovation.measure_limit(model, None, runners=60)
+    robot = innovation.measure_limit(model, innovation.switch_of(model.card, "robot"),
+                                     runners=60)
+    assert ideal["limit"] < 0.2 * robot["limit"]
+    params = SlipParams(**model.card["params"])
+    pairs = {step: innovation.window_pairs(params, model.card["ranges"], model.inputs, 40, 77,
+                                           step) for step in (0.0, 0.05)}
+    d = {step: np.abs(innovation.pair_innovation(model, *p)) for step, p in pairs.items()}
+    assert np.nanmean(d[0.0] > ideal["limit"]) < 0.03
+    assert np.nanmean(d[0.05] > ideal["limit"]) > 0.9
+
+
+def test_a_bad_limit_in_the_card_is_named(model, tmp_path):
+    card = json.loads(model.card_path.read_text())
+    for name in ("weights_file",):
+        (tmp_path / card[name]).write_bytes((model.card_path.parent / card[name]).read_bytes())
+    for bad in ({"limit": -1.0}, {"limit": "x"}, 3.0):
+        card["innovation"] = bad
+        (tmp_path / "m.json").write_text(json.dumps(card))
+        with pytest.raises(ModelError, match="'innovation'"):
+            load_model(tmp_path / "m.json")

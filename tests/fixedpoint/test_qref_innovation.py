@@ -1,0 +1,143 @@
+"""The two-window limit in the integer format: qref.innovation_status (the mirror of the node's
+ss_mlp_innovation_status), the descriptor bytes and model id, check_model's refusals, the
+quantizer's rounding of the card's "innovation" limit, and the exporter's C."""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from quantize_support import REPO, build_ss_infer, random_model
+
+from slipsense.model_export.estimator.card import load_model
+from slipsense.model_export.fixedpoint.exporter import export_model, render_c, render_h
+from slipsense.model_export.fixedpoint.qref import (
+    INT32_MAX,
+    STATUS_INCONSISTENT,
+    QDense,
+    QModel,
+    check_model,
+    innovation_status,
+)
+from slipsense.model_export.fixedpoint.quantize import QuantizeError, Robot, quantize_loaded
+
+I32 = np.int32
+
+
+def _net(n_inputs: int, n_outputs: int, **fields) -> QModel:
+    """A one-layer network: 8 inputs in, n_outputs out, zero weights."""
+    layer = QDense(np.zeros((n_outputs, 8), np.int16), np.zeros(n_outputs, np.int32), 1, 1, False)
+    return QModel(
+        n_inputs=n_inputs, layers=(layer,),
+        in_offset=np.zeros(8, I32), in_mult=np.ones(8, I32), in_shift=np.ones(8, np.uint8),
+        in_min=np.full(8, -(2**31), I32), in_max=np.full(8, 2**31 - 1, I32),
+        out_offset=np.zeros(4, I32), out_mult=np.ones(4, I32), out_shift=np.ones(4, np.uint8),
+        **fields,
+    )
+
+
+def test_innovation_status_by_hand():
+    prev = np.full(7, 10000, dtype=np.int64)
+    y = np.array([10000, 10050, 9950, 10051, 9949, 65535, 0], dtype=np.int64)
+    off = _net(4, 4)
+    assert off.innovation_limit_raw == 0
+    st = innovation_status(off, prev, y)
+    assert st.dtype == np.uint8 and st.shape == (7,) and not st.any()  # 0: no check
+    st = innovation_status(replace(off, innovation_limit_raw=50), prev, y)
+    assert st.dtype == np.uint8
+    i = STATUS_INCONSISTENT
+    assert st.tolist() == [0, 0, 0, i, i, i, i]  # above the limit, not at it, both signs
+    wide = replace(off, innovation_limit_raw=INT32_MAX)  # int64: no wrap at the int32 edges
+    a = np.array([0, -1, INT32_MAX], dtype=np.int64)
+    b = np.array([INT32_MAX, INT32_MAX, -1], dtype=np.int64)
+    assert innovation_status(wide, a, b).tolist() == [0, i, i]
+    with pytest.raises(ValueError, match="shape"):
+        innovation_status(off, prev, y[:3])
+
+
+def test_the_limit_enters_the_model_id_only_when_set():
+    base = _net(4, 4)
+    assert replace(base, innovation_limit_raw=0).descriptor_bytes() == base.descriptor_bytes()
+    with_limit = replace(base, innovation_limit_raw=778)
+    assert with_limit.descriptor_bytes() == base.descriptor_bytes() + (778).to_bytes(4, "little")
+    assert with_limit.model_id != base.model_id
+    assert replace(base, innovation_limit_raw=779).model_id != with_limit.model_id
+
+
+def test_committed_default_carries_the_cards_limit_in_the_firmware():
+    """The committed firmware model holds the card's limit rounded down to the Y raw unit; the
+    same card without it quantizes to no check and another id."""
+    header = (REPO / "firmware" / "models" / "model_default.h").read_text()
+    raw = int(re.search(r"SS_MODEL_DEFAULT_INNOVATION_LIMIT_RAW (\d+)", header).group(1))
+    m = load_model("default")
+    assert raw == math.floor(m.card["innovation"]["limit"] * 1.0 / 1e-4)
+    q = quantize_loaded(m, Robot())
+    bare = quantize_loaded(replace(m, card={k: v for k, v in m.card.items()
+                                            if k != "innovation"}), Robot())
+    assert (q.innovation_limit_raw, bare.innovation_limit_raw) == (raw, 0)
+    assert q.model_id != bare.model_id
+
+
+def test_check_model_refuses_a_limit_that_cannot_hold():
+    check_model(_net(4, 4, innovation_limit_raw=0))
+    check_model(_net(4, 4, innovation_limit_raw=1))
+    check_model(_net(4, 4, innovation_limit_raw=INT32_MAX))
+    for bad in (-1, -(2**31), INT32_MAX + 1):
+        with pytest.raises(ValueError, match="innovation_limit_raw"):
+            check_model(_net(4, 4, innovation_limit_raw=bad))
+    # only an estimator: not on its consistency check, not on its self-calibration network
+    sub = _net(7, 1, innovation_limit_raw=5)
+    with pytest.raises(ValueError, match="consistency check: .*4 outputs"):
+        check_model(_net(7, 4, check=sub, check_limit_us=100, innovation_limit_raw=5))
+    with pytest.raises(ValueError, match="self-calibration network: .*4 outputs"):
+        check_model(_net(7, 4, selfcal=sub))
+    check_model(_net(7, 4, check=replace(sub, innovation_limit_raw=0), check_limit_us=100,
+                     innovation_limit_raw=5))
+
+
+@pytest.mark.parametrize("limit,leg_length", [(0.01234, 1.0), (0.07786288438530287, 1.0),
+                                              (0.02015, 0.37), (0.0123456, 1.7)])
+def test_quantize_rounds_the_card_limit_down(tmp_path, limit, leg_length):
+    m = load_model(random_model(tmp_path, 7, (8,)))
+    robot = Robot(leg_length=leg_length)
+    assert quantize_loaded(m, robot).innovation_limit_raw == 0  # no entry: no check
+    m.card["innovation"] = {"limit": limit}
+    q = quantize_loaded(m, robot)
+    want = math.floor(limit * leg_length / 1e-4)  # Y: 0.0001 m per raw unit; none near an integer
+    assert q.innovation_limit_raw == want
+    assert q.innovation_limit_raw * 1e-4 / leg_length <= limit  # rounded down: never looser
+
+
+@pytest.mark.parametrize("entry,match", [
+    ({"limit": -0.01}, "does not fit"), ({"limit": 1e6}, "does not fit"),
+    ({"limit": float("nan")}, "does not fit"), ({"limit": 1e-6}, "below one raw unit"),
+    ({}, "no numeric"), ({"limit": "x"}, "no numeric"),
+])
+def test_quantize_refuses_a_limit_the_format_cannot_hold(tmp_path, entry, match):
+    m = load_model(random_model(tmp_path, 4, (8,)))
+    m.card["innovation"] = entry
+    with pytest.raises(QuantizeError, match=match):
+        quantize_loaded(m, Robot())
+
+
+def test_exporter_writes_the_limit_only_when_set(tmp_path):
+    m = load_model(random_model(tmp_path / "m", 7, (8,)))
+    q0 = quantize_loaded(m, Robot())
+    c0, h0 = render_c(q0, "x", m.card, Robot(), "cmd"), render_h(q0, "x", m.card, Robot())
+    assert "innovation_limit_raw" not in c0 and "INNOVATION" not in h0
+    m.card["innovation"] = {"limit": 0.0312}
+    out = tmp_path / "out"
+    export_model(m, out, "x", Robot())
+    c, h = (out / "model_x.c").read_text(), (out / "model_x.h").read_text()
+    q = quantize_loaded(m, Robot())
+    assert q.innovation_limit_raw == 312
+    assert c.count("    .innovation_limit_raw = 312,") == 1
+    assert "#define SS_MODEL_X_INNOVATION_LIMIT_RAW 312 " in h
+    assert f".model_id = 0x{q.model_id:04X}u" in c and q.model_id != q0.model_id
+    # the field lands in the model's own descriptor, after the check's limit when there is one
+    top = c[c.index("const ss_model_t ss_model_x = {"):]
+    assert ".innovation_limit_raw = 312," in top
+    build_ss_infer(out / "model_x.c", tmp_path / "build")  # the C compiles (-Werror)
