@@ -287,3 +287,33 @@ def test_realtime_mode_answers_each_liftoff():
     assert all(r.response["PHASE_TIMING"].t_bus > r.lo_sent_wall for r in answered)
     # the node timed the phases on its own clock: stance durations are positive and flagged clean
     assert all(r.response["PHASE_TIMING"].raw["TStance"] > 0 for r in answered)
+
+
+def test_the_node_flags_a_step_between_strides_as_the_reference_does():
+    """On ground that steps 0.2 L up and down, the node's Status 128 is the consistency check
+    of each window or the two-window check of consecutive strides, exactly as the integer
+    reference computes both from the same inputs; the two-window check flags the strides whose
+    touchdown met a step and no other. (Near this set-point the consistency check flags these
+    steps too; tests/estimator/test_innovation.py has steps only two windows see, and
+    firmware/tests/test_app.c the node's rule on a network whose outputs it sets.)"""
+    from slipsense.hil_sim.sil.scenario import Terrain
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.fixedpoint.qref import innovation_status
+    from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
+
+    q = quantize_loaded(load_model("default"), Robot())  # what the node links
+    assert q.innovation_limit_raw > 0
+    terrain = Terrain(kind="steps", heights=(0.0, 0.0, 0.0, 0.0, 0.2, 0.2, 0.2, 0.2))
+    run = run_loop(scenario(strides=40, mode="truth", terrain=terrain))
+    idx, want = offline_firmware(run)
+    got = bus_outputs(run, idx)
+    assert len(idx) >= 35
+    follows = np.array([k > 0 and idx[k] == idx[k - 1] + 1 for k in range(len(idx))])
+    k = np.flatnonzero(follows)
+    two_window = np.zeros(len(idx), dtype=bool)
+    two_window[k] = innovation_status(q, want[k - 1, 3], want[k, 1]) != 0
+    check = (want[:, 4] & 128) != 0
+    np.testing.assert_array_equal((got[:, 4] & 128) != 0, check | two_window)
+    stepped = np.array([run.records[i].h != run.records[i - 1].h for i in idx])
+    assert stepped.sum() >= 8 and two_window[stepped].all()
+    assert not two_window[~stepped].any(), "a flat-ground stride flagged by two windows"
