@@ -86,6 +86,10 @@ static void check_bias(ss_fuzz_node_t *n, const ss_can_frame_t *f)
     SS_FUZZ_CHECK(frac >= -128 && frac < 128, "bias %d us for %d/256", m.bias_sum, (int)applied);
     SS_FUZZ_CHECK(c->n <= c->window, "n %u above the window %u", c->n, c->window);
     SS_FUZZ_CHECK(m.strides == (c->n > 255u ? 255u : c->n), "strides %u, n %u", m.strides, c->n);
+    const int32_t floor_us = n->app.cfg.timing_bias_floor_us;
+    const bool below = floor_us < 0 && c->n > 0u && m.bias_sum < floor_us;
+    SS_FUZZ_CHECK(m.implausible == (below ? 1u : 0u), "implausible %u: bias %d, n %u, floor %d",
+                  m.implausible, m.bias_sum, c->n, (int)floor_us);
     if (c->n == 0u) {
         SS_FUZZ_CHECK(m.bias_std == 0xFFFFu, "std %u with nothing averaged", m.bias_std);
     } else {
@@ -233,6 +237,12 @@ void ss_fuzz_node_init(ss_fuzz_node_t *node, uint32_t cfg_bits, ss_fuzz_frame_ho
     if (cfg_bits & 0x8000u) {
         cfg.leg_length_max_raw = 0xFFFFu;
     }
+    /* the linked model's floor; one above 0 or below the bias range is refused */
+    cfg.timing_bias_floor_us = 1;
+    SS_FUZZ_CHECK(!ss_app_init(&node->app, &ss_model_default, &cfg), "floor 1 us taken");
+    cfg.timing_bias_floor_us = -SS_SELFCAL_MAX_BIAS_US - 1;
+    SS_FUZZ_CHECK(!ss_app_init(&node->app, &ss_model_default, &cfg), "floor -20001 us taken");
+    cfg.timing_bias_floor_us = SS_MODEL_DEFAULT_BIAS_FLOOR_US;
     SS_FUZZ_CHECK(ss_app_init(&node->app, &ss_model_default, &cfg), "init %d",
                   node->app.init_status);
 }

@@ -8,8 +8,9 @@
  *   stride;
  * - TIMING_BIAS: a valid check value, the filter's state as it is (BiasSum its estimate rounded,
  *   within +-20 ms; Strides min(n, 255) with n <= window; BiasStd unknown exactly when nothing is
- *   averaged, else floor(noise / sqrt(n))); from a poll the stride just estimated, in an answer
- *   the last one;
+ *   averaged, else floor(noise / sqrt(n)); Implausible exactly when something is averaged and
+ *   BiasSum lies below the model's floor, SS_MODEL_DEFAULT_BIAS_FLOOR_US); from a poll the stride
+ *   just estimated, in an answer the last one;
  * - NODE_STATUS: State 0..3, the model's id, the configured BootId, Uptime never going back,
  *   at most one heartbeat per poll; NODE_COUNTERS right after it, with CmdRejected, RxUnknown
  *   and TxDropped equal to the harness's own tallies modulo 256; NODE_RX right after that with

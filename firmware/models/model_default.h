@@ -13,6 +13,7 @@
 #define SS_MODEL_DEFAULT_GRAVITY_MPS2 9.81
 #define SS_MODEL_DEFAULT_ROBOT_HASH 0xD956u /* NODE_IDENTITY.RobotHash: L = 1 m, g = 9.81 m/s^2, beta = 25, c_zeta = 0.2, c_phi = 0.02 */
 #define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1396 /* consistency check on timing_bias */
+#define SS_MODEL_DEFAULT_BIAS_FLOOR_US -200 /* us, TIMING_BIAS.Implausible: a learned bias sum below this is no switch's (-0.2 ms at L = 1 m, scaled with sqrt(L/g)) */
 #define SS_MODEL_DEFAULT_INNOVATION_LIMIT_RAW 778 /* two-window check: |y - previous y_next|, Y raw units (0.0001 m) */
 #define SS_MODEL_DEFAULT_BETA 25.0 /* SLIP params.beta */
 #define SS_MODEL_DEFAULT_C_PHI 0.02 /* SLIP params.c_phi */

@@ -30,7 +30,11 @@ FRAMES: tuple[tuple[str, str, dict[str, float], int], ...] = (
     ("k_bias_set_py", "TIMING_BIAS_COMMAND", {"Action": 4, "BiasSum": 0.001234, "BootId": BOOT},
      3),
     ("k_bias_py", "TIMING_BIAS",
-     {"BiasSum": -0.00025, "BiasStd": 0.00012, "Strides": 16, "Stride": 7, "State": 1}, 5),
+     {"BiasSum": -0.00025, "BiasStd": 0.00012, "Strides": 16, "Stride": 7, "State": 1,
+      "Implausible": 1}, 5),
+    ("k_bias_plausible_py", "TIMING_BIAS",
+     {"BiasSum": 0.0014, "BiasStd": 0.0001, "Strides": 255, "Stride": 200, "State": 2,
+      "Implausible": 0}, 15),
 )
 
 

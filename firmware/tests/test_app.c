@@ -143,6 +143,15 @@ static void test_python_encoded_commands_accepted(void **state)
     assert_int_equal(app.counters.cmd_rejected, 0);
 }
 
+/* C packing plus the check value of one TIMING_BIAS: the bytes the Python encoder gave. */
+static void assert_bias_packs_to(const struct slipsense_timing_bias_t *b, const uint8_t want[8])
+{
+    uint8_t d[8];
+    assert_int_equal(slipsense_timing_bias_pack(d, b, sizeof d), 8);
+    d[7] = ss_frame_check_value(SLIPSENSE_TIMING_BIAS_FRAME_ID, d);
+    assert_memory_equal(d, want, 8);
+}
+
 static void test_c_packs_checked_frames_like_python(void **state)
 {
     (void)state;
@@ -155,16 +164,24 @@ static void test_c_packs_checked_frames_like_python(void **state)
     assert_memory_equal(d, k_est_py, 8);
     const ss_can_frame_t f = leg_cmd(19000, 9500, 1); /* Stride 0 */
     assert_memory_equal(f.data, k_cmd_py_0, 8);
-    struct slipsense_timing_bias_t b = {.bias_sum = -250,
-                                        .bias_std = 120,
-                                        .strides = 16,
-                                        .stride = 7,
-                                        .state = SS_SELFCAL_LEARNING,
-                                        .counter = 5,
-                                        .crc = 0};
-    assert_int_equal(slipsense_timing_bias_pack(d, &b, sizeof d), 8);
-    d[7] = ss_frame_check_value(SLIPSENSE_TIMING_BIAS_FRAME_ID, d);
-    assert_memory_equal(d, k_bias_py, 8);
+    const struct slipsense_timing_bias_t implausible = {.bias_sum = -250,
+                                                        .bias_std = 120,
+                                                        .strides = 16,
+                                                        .stride = 7,
+                                                        .state = SS_SELFCAL_LEARNING,
+                                                        .implausible = 1,
+                                                        .counter = 5,
+                                                        .crc = 0};
+    assert_bias_packs_to(&implausible, k_bias_py);
+    const struct slipsense_timing_bias_t plausible = {.bias_sum = 1400,
+                                                      .bias_std = 100,
+                                                      .strides = 255,
+                                                      .stride = 200,
+                                                      .state = SS_SELFCAL_FROZEN,
+                                                      .implausible = 0,
+                                                      .counter = 15,
+                                                      .crc = 0};
+    assert_bias_packs_to(&plausible, k_bias_plausible_py);
 }
 
 static void test_bad_crc_rejected(void **state)
@@ -1254,6 +1271,196 @@ static void test_bad_model_answers_unavailable(void **state)
     assert_int_equal(b.state, SS_SELFCAL_UNAVAILABLE);
 }
 
+/* ---- TIMING_BIAS.Implausible ---- */
+
+/* A hand-made self-calibrating model (as in test_selfcal.c): its bias network maps t_flight and
+ * t_stance to x = raw - offset exactly (offsets 400000 and 180000 us) and gives e = (x0 - x1) / 2,
+ * so a stride of T_f = 400000 + b, T_s = 180000 - b, corrected by c, measures the bias sum as
+ * c + e = b exactly. The estimator is one zero layer (its outputs are its offsets), no check. */
+#define FLOOR_FLIGHT_US 400000
+#define FLOOR_STANCE_US 180000
+static _Alignas(4) const int16_t floor_bias_w[8] = {1, -1, 0, 0, 0, 0, 0, 0};
+static const int32_t floor_bias_b[1] = {0};
+static const ss_dense_t floor_bias_layer = {8, 1, floor_bias_w, floor_bias_b, 1, 1, 0};
+static _Alignas(4) const int16_t floor_est_w[4 * 8] = {0};
+static const int32_t floor_est_b[4] = {0, 0, 0, 0};
+static const ss_dense_t floor_est_layer = {8, 4, floor_est_w, floor_est_b, 1, 1, 0};
+static ss_model_t floor_bias_net;
+static ss_model_t floor_model;
+static uint32_t floor_t;      /* the last liftoff */
+static uint8_t floor_counter; /* the last LEG_COMMAND counter */
+
+/* The node on the hand-made model, with this floor and start bias, at its first liftoff. */
+static void floor_node(int32_t floor_us, int32_t start_us)
+{
+    memset(&bus, 0, sizeof bus);
+    memset(&floor_bias_net, 0, sizeof floor_bias_net);
+    floor_bias_net.model_id = 0x0B1Au;
+    floor_bias_net.n_inputs = 7;
+    floor_bias_net.n_layers = 1;
+    floor_bias_net.layers = &floor_bias_layer;
+    for (unsigned k = 0; k < 7u; k++) {
+        floor_bias_net.in_offset[k] = k == 0u ? FLOOR_FLIGHT_US : k == 1u ? FLOOR_STANCE_US : 0;
+        floor_bias_net.in_mult[k] = k < 2u ? 2 : 0; /* shift 1: raw - offset exactly */
+        floor_bias_net.in_shift[k] = 1;
+        floor_bias_net.in_min[k] = INT32_MIN;
+        floor_bias_net.in_max[k] = INT32_MAX;
+    }
+    floor_bias_net.out_mult[0] = 2; /* out = y */
+    floor_bias_net.out_shift[0] = 1;
+    floor_model = floor_bias_net;
+    floor_model.model_id = 0x0B1Bu;
+    floor_model.layers = &floor_est_layer;
+    for (unsigned k = 0; k < 4u; k++) {
+        floor_model.out_mult[k] = 2;
+        floor_model.out_shift[k] = 1;
+        floor_model.out_offset[k] = 10000;
+    }
+    floor_model.selfcal_net = &floor_bias_net;
+    floor_model.selfcal_window = 16;
+    floor_model.selfcal_clip_us = 5000;
+    floor_model.selfcal_noise_us = 400;
+    assert_int_equal(ss_model_check(&floor_model), SS_MODEL_OK);
+    ss_app_config_t cfg = config();
+    cfg.timing_bias_floor_us = floor_us;
+    cfg.timing_bias_us = start_us;
+    assert_true(ss_app_init(&app, &floor_model, &cfg));
+    assert_int_equal(app.selfcal.state, SS_SELFCAL_LEARNING);
+    floor_t = 1000;
+    floor_counter = 0;
+    assert_true(ss_app_on_edge(&app, floor_t, false));
+    poll(floor_t);
+}
+
+/* One clean stride (a fresh command, never the boot default) through a switch of bias sum b;
+ * the bus holds only its frames. */
+static void floor_run(int32_t b_us)
+{
+    bus.n = 0;
+    floor_counter = (uint8_t)((floor_counter + 1u) & 0x0Fu);
+    assert_int_equal(rx(leg_cmd(19000, 9500, floor_counter)), SS_RX_ACCEPTED);
+    const uint32_t t_f = (uint32_t)(FLOOR_FLIGHT_US + b_us);
+    const uint32_t t_s = (uint32_t)(FLOOR_STANCE_US - b_us);
+    run_stride(floor_t + t_f, floor_t + t_f + t_s);
+    floor_t += t_f + t_s;
+}
+
+/* ... after the first: its TIMING_BIAS (the first stride, without history, has none). */
+static struct slipsense_timing_bias_t floor_stride(int32_t b_us)
+{
+    floor_run(b_us);
+    assert_int_equal(count_id(SLIPSENSE_TIMING_BIAS_FRAME_ID), 1);
+    const struct slipsense_timing_bias_t m = last_bias();
+    assert_int_equal(m.bias_sum, ss_selfcal_bias_us(&app.selfcal));
+    return m;
+}
+
+static void test_implausible_once_a_sum_below_the_floor_is_learned(void **state)
+{
+    (void)state;
+    floor_node(-200, 0);
+    floor_run(-150); /* no history: nothing estimated or learned */
+    assert_int_equal(count_id(SLIPSENSE_TIMING_BIAS_FRAME_ID), 0);
+    /* -0.15 ms learned: above the floor */
+    for (unsigned k = 1; k <= 20u; k++) {
+        const struct slipsense_timing_bias_t m = floor_stride(-150);
+        assert_int_equal(m.strides, k > 16u ? 16u : k);
+        assert_true(m.bias_sum <= 0 && m.bias_sum >= -150);
+        assert_int_equal(m.implausible, 0);
+    }
+    /* the switch moves to -0.6 ms: set once the learned sum is below -200 us, never before */
+    bool seen_below = false;
+    for (unsigned k = 0; k < 60u; k++) {
+        const struct slipsense_timing_bias_t m = floor_stride(-600);
+        assert_int_equal(m.implausible, m.bias_sum < -200 ? 1 : 0);
+        assert_true(!seen_below || m.implausible == 1); /* the average only falls */
+        seen_below = seen_below || m.implausible == 1;
+    }
+    assert_true(seen_below);
+    assert_true(last_bias().bias_sum < -550);
+    /* a query's answer says the same */
+    struct slipsense_timing_bias_t m =
+        command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_QUERY_CHOICE, 0, 1));
+    assert_int_equal(m.implausible, SLIPSENSE_TIMING_BIAS_IMPLAUSIBLE_BELOW_FLOOR_CHOICE);
+    /* set -1 ms: nothing learned (Strides 0), so not implausible, frozen strides included */
+    m = command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_SET_CHOICE, -1000, 2));
+    assert_int_equal(m.bias_sum, -1000);
+    assert_int_equal(m.strides, 0);
+    assert_int_equal(m.implausible, 0);
+    m = floor_stride(-1000);
+    assert_int_equal(m.state, SS_SELFCAL_FROZEN);
+    assert_int_equal(m.strides, 0);
+    assert_int_equal(m.implausible, 0);
+    /* learning again: the first stride it averages makes -1 ms a learned sum */
+    m = command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_LEARN_CHOICE, 0, 3));
+    assert_int_equal(m.implausible, 0);
+    m = floor_stride(-1000);
+    assert_int_equal(m.strides, 1);
+    assert_int_equal(m.bias_sum, -1000);
+    assert_int_equal(m.implausible, 1);
+    /* reset: back to the configured 0, nothing averaged */
+    m = command(bias_cmd(SLIPSENSE_TIMING_BIAS_COMMAND_ACTION_RESET_CHOICE, 0, 4));
+    assert_int_equal(m.strides, 0);
+    assert_int_equal(m.implausible, 0);
+}
+
+static void test_implausible_only_strictly_below_the_floor(void **state)
+{
+    (void)state;
+    /* a configured start of -200 us, learned as -200 us: on the floor, not below it */
+    floor_node(-200, -200);
+    assert_int_equal(command(bias_cmd(0, 0, 1)).implausible, 0); /* Strides 0 */
+    floor_run(-200);
+    for (unsigned k = 0; k < 5u; k++) {
+        const struct slipsense_timing_bias_t m = floor_stride(-200);
+        assert_int_equal(m.bias_sum, -200);
+        assert_true(m.strides > 0u);
+        assert_int_equal(m.implausible, 0);
+    }
+    /* one microsecond lower: below it, once a stride is averaged */
+    floor_node(-200, -201);
+    const struct slipsense_timing_bias_t before = command(bias_cmd(0, 0, 1));
+    assert_int_equal(before.bias_sum, -201);
+    assert_int_equal(before.strides, 0);
+    assert_int_equal(before.implausible, 0);
+    floor_run(-201);
+    const struct slipsense_timing_bias_t m = floor_stride(-201);
+    assert_int_equal(m.bias_sum, -201);
+    assert_int_equal(m.strides, 1);
+    assert_int_equal(m.implausible, 1);
+}
+
+static void test_implausible_never_without_a_floor(void **state)
+{
+    (void)state;
+    floor_node(0, 0);
+    floor_run(-600);
+    for (unsigned k = 0; k < 60u; k++) {
+        assert_int_equal(floor_stride(-600).implausible, 0);
+    }
+    assert_true(last_bias().bias_sum < -550); /* learned all the same */
+    assert_true(last_bias().strides > 0u);
+}
+
+static void test_bias_floor_config(void **state)
+{
+    (void)state;
+    ss_app_config_t cfg = config();
+    assert_int_equal(cfg.timing_bias_floor_us, 0); /* the default: no check */
+    cfg.timing_bias_floor_us = 1;
+    assert_false(ss_app_init(&app, &model, &cfg));
+    assert_int_equal(app.init_status, SS_APP_ERR_CONFIG);
+    cfg.timing_bias_floor_us = -SS_SELFCAL_MAX_BIAS_US - 1;
+    assert_false(ss_app_init(&app, &model, &cfg));
+    assert_int_equal(app.init_status, SS_APP_ERR_CONFIG);
+    cfg.timing_bias_floor_us = -SS_SELFCAL_MAX_BIAS_US;
+    assert_true(ss_app_init(&app, &model, &cfg));
+    cfg.timing_bias_floor_us = SS_MODEL_DEFAULT_BIAS_FLOOR_US; /* the exporter's, for L = 1 m */
+    assert_int_equal(cfg.timing_bias_floor_us, -200);
+    assert_true(ss_app_init(&app, &model, &cfg));
+    assert_int_equal(bus.n, 0);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -1290,6 +1497,10 @@ int main(void)
         cmocka_unit_test_setup(test_bias_commands_of_another_boot_change_nothing, setup_selfcal),
         cmocka_unit_test_setup(test_configured_bias, setup),
         cmocka_unit_test_setup(test_bad_model_answers_unavailable, setup),
+        cmocka_unit_test(test_implausible_once_a_sum_below_the_floor_is_learned),
+        cmocka_unit_test(test_implausible_only_strictly_below_the_floor),
+        cmocka_unit_test(test_implausible_never_without_a_floor),
+        cmocka_unit_test_setup(test_bias_floor_config, setup),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

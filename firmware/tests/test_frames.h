@@ -17,7 +17,9 @@ static const uint8_t k_est_py[8] = {0x25, 0x06, 0xCF, 0x2E, 0x01, 0x00, 0x00, 0x
 static const uint8_t k_bias_freeze_py[8] = {0x02, 0x00, 0x00, 0x00, 0x00, 0x2A, 0x01, 0x56};
 /* TIMING_BIAS_COMMAND {"Action": 4, "BiasSum": 0.001234, "BootId": 42} counter=3 */
 static const uint8_t k_bias_set_py[8] = {0x04, 0xD2, 0x04, 0x00, 0x00, 0x2A, 0x03, 0x62};
-/* TIMING_BIAS {"BiasSum": -0.00025, "BiasStd": 0.00012, "Strides": 16, "Stride": 7, "State": 1} counter=5 */
-static const uint8_t k_bias_py[8] = {0x06, 0xFF, 0x78, 0x00, 0x10, 0x07, 0x51, 0x97};
+/* TIMING_BIAS {"BiasSum": -0.00025, "BiasStd": 0.00012, "Strides": 16, "Stride": 7, "State": 1, "Implausible": 1} counter=5 */
+static const uint8_t k_bias_py[8] = {0x06, 0xFF, 0x78, 0x00, 0x10, 0x07, 0x55, 0xE3};
+/* TIMING_BIAS {"BiasSum": 0.0014, "BiasStd": 0.0001, "Strides": 255, "Stride": 200, "State": 2, "Implausible": 0} counter=15 */
+static const uint8_t k_bias_plausible_py[8] = {0x78, 0x05, 0x64, 0x00, 0xFF, 0xC8, 0xF2, 0xE8};
 
 #endif /* SS_TEST_FRAMES_H */

@@ -198,6 +198,9 @@ static int app_start(run_t *r, const char *p)
     cfg.send = sink_send;
     cfg.send_ctx = &s_sink;
     cfg.boot_id = (uint8_t)boot_id;
+#ifdef SS_MODEL_DEFAULT_BIAS_FLOOR_US
+    cfg.timing_bias_floor_us = SS_MODEL_DEFAULT_BIAS_FLOOR_US; /* as the node's */
+#endif
     s_app_started = true;
     out_str(r, "S");
     out_i64(r, ss_app_init(&s_app, &ss_model_default, &cfg) ? 1 : 0);

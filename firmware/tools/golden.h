@@ -9,7 +9,8 @@
  *   E t_us closed              feed one edge (closed 0/1) to ss_contact_on_edge
  *   P now_us                   ss_contact_poll
  *   I                          describe the linked model
- *   S boot_id                  (re)start the whole application (ss_app_init, core defaults)
+ *   S boot_id                  (re)start the whole application (ss_app_init, core defaults
+ *                              and the model's timing-bias floor)
  *   X t_us closed              ss_app_on_edge
  *   T now_us                   ss_app_poll
  *   R id len b0 .. b7          ss_app_on_can_rx (len data bytes given, 0..8, decimal)

@@ -95,6 +95,7 @@ class SilSummary:
     node_timing_bias_std_ms: float = math.nan
     node_timing_bias_state: str = "none heard"
     node_timing_bias_strides: int = 0
+    node_timing_bias_implausible: bool = False  # TIMING_BIAS.Implausible: below the model's floor
     speed_scale: float = 1.0  # sqrt(g L), m/s per non-dimensional speed
     length_scale: float = 1.0  # L, m
     # bus accounting (FrameAccount; recording_expected: node and robot frames sent, when known)
@@ -259,7 +260,8 @@ class SilSummary:
             f"self-calibration ({self.node_timing_bias_state}, {self.node_timing_bias_strides} "
             f"strides averaged): the node's timing-bias sum {self.node_timing_bias_ms:.3f} ms "
             f"(+- {self.node_timing_bias_std_ms:.3f}), the switch's true sum "
-            f"{self.true_timing_bias_ms:.3f} ms")
+            f"{self.true_timing_bias_ms:.3f} ms"
+            + (", implausible: below the floor" if self.node_timing_bias_implausible else ""))
         if self.second_node:
             lines.append(f"SECOND NODE on the bus: BootIds {self.boot_ids}")
         if self.node_lost:
@@ -367,6 +369,8 @@ def _timing_bias(run: SilRun) -> dict[str, Any]:
                 (k for k, v in protocol.choices("TIMING_BIAS", "State").items()
                  if v == rec.raw["State"]), str(rec.raw["State"])),
             node_timing_bias_strides=rec.raw["Strides"],
+            node_timing_bias_implausible=rec.raw["Implausible"]
+            == protocol.choices("TIMING_BIAS", "Implausible")["below_floor"],
         )
     return fields
 

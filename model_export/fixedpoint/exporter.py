@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import re
 import textwrap
 from collections.abc import Mapping
@@ -20,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from slipsense.binaries import checkout_root
+from slipsense.model_export.estimator.estimate import LEARNED_BIAS_FLOOR
 from slipsense.model_export.estimator.features import (
     FEATURE_DEFINITIONS,
     FEATURES,
@@ -290,6 +292,14 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
     return "\n".join(head + body) + "\n"
 
 
+def bias_floor_us(robot: Robot) -> int:
+    """The learned timing-bias sum below which no contact switch lies, in this robot's
+    microseconds (LEARNED_BIAS_FLOOR, non-dimensional, times sqrt(L/g)), to the nearest us:
+    -200 at L = 1 m, g = 9.81. The node's config takes it (ss_app_config_t.timing_bias_floor_us)
+    and sets TIMING_BIAS.Implausible below it."""
+    return round(LEARNED_BIAS_FLOOR * math.sqrt(robot.leg_length / robot.gravity) * 1e6)
+
+
 def render_h(q: QModel, name: str, card: Mapping[str, Any], robot: Robot) -> str:
     up = f"SS_MODEL_{name.upper()}"
     guard = f"MODEL_{name.upper()}_H"
@@ -317,6 +327,10 @@ def render_h(q: QModel, name: str, card: Mapping[str, Any], robot: Robot) -> str
         target = card.get("consistency", {}).get("target", "?")
         lines.append(f"#define {up}_CHECK_LIMIT_US {q.check_limit_us} /* consistency check on "
                      f"{_comment_safe(target)} */")
+    if q.selfcal is not None and q.selfcal_window > 0:
+        lines.append(f"#define {up}_BIAS_FLOOR_US {bias_floor_us(robot)} /* us, TIMING_BIAS."
+                     "Implausible: a learned bias sum below this is no switch's (-0.2 ms at "
+                     "L = 1 m, scaled with sqrt(L/g)) */")
     if q.innovation_limit_raw > 0:
         lines.append(f"#define {up}_INNOVATION_LIMIT_RAW {q.innovation_limit_raw} /* two-window "
                      "check: |y - previous y_next|, Y raw units (0.0001 m) */")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,12 +14,15 @@ from quantize_support import REPO, random_model
 
 from slipsense.host.cli import main
 from slipsense.model_export.estimator.card import load_model
+from slipsense.model_export.estimator.estimate import LEARNED_BIAS_FLOOR
 from slipsense.model_export.fixedpoint.exporter import (
     ExportError,
     check_runnable,
     export_model,
     header_limits,
     render,
+    render_c,
+    render_h,
 )
 from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
 
@@ -72,6 +76,36 @@ def test_committed_firmware_model_is_the_export_of_the_committed_model(tmp_path,
         committed = REPO / "firmware" / "models" / f
         fresh = (tmp_path / f).read_bytes()
         assert committed.read_bytes() == fresh, f"{committed} is not the export of {card}"
+
+
+@pytest.mark.parametrize("leg_length,floor_us", [(1.0, -200), (0.8, -179)])
+def test_a_self_calibrating_model_gets_the_bias_floor_in_its_robots_microseconds(
+        leg_length, floor_us):
+    """SS_MODEL_<NAME>_BIAS_FLOOR_US: estimate.LEARNED_BIAS_FLOOR (non-dimensional) times
+    sqrt(L/g), rounded to the us: -200 at L = 1 m, scaling with sqrt(L); nothing else moves."""
+    m = load_model("default")
+    robot = Robot(leg_length=leg_length)
+    q = quantize_loaded(m, robot)
+    assert q.selfcal is not None and q.selfcal_window > 0
+    assert round(LEARNED_BIAS_FLOOR * (leg_length / 9.81) ** 0.5 * 1e6) == floor_us
+    assert floor_us == round(-200 * leg_length ** 0.5)
+    h = render_h(q, "x", m.card, robot)
+    defines = re.findall(r"^#define SS_MODEL_X_BIAS_FLOOR_US (-?\d+) /\* .+ \*/$", h, re.MULTILINE)
+    assert defines == [str(floor_us)]
+    # in the header only: not in the descriptor, not in the model id (the committed default's)
+    assert "bias_floor" not in render_c(q, "x", m.card, robot, "cmd").lower()
+    assert f"#define SS_MODEL_X_ID 0x{q.model_id:04X}u\n" in h
+    if leg_length == 1.0:
+        assert q.model_id == 0x663C
+    # a bias network that is not used (window 0): the model cannot self-calibrate, no floor
+    assert "BIAS_FLOOR" not in render_h(replace(q, selfcal_window=0), "x", m.card, robot)
+
+
+def test_a_model_without_self_calibration_gets_no_bias_floor(tmp_path):
+    for m in (load_model("four_input"), load_model(random_model(tmp_path, 7, (8,)))):
+        q = quantize_loaded(m, Robot())
+        assert q.selfcal is None
+        assert "BIAS_FLOOR" not in render_h(q, "x", m.card, Robot())
 
 
 def _assert_nothing_written(out):

@@ -35,6 +35,9 @@ def test_the_frames_cover_both_directions_and_carry_right_check_values():
         decoded = msg.decode(data, decode_choices=False)
         for key, value in signals.items():
             assert abs(float(decoded[key]) - value) < 1e-3, (name, key)
+    # TIMING_BIAS both ways: a learned sum below the model's floor, and one above it
+    implausible = {f[2]["Implausible"] for f in make_test_frames.FRAMES if f[1] == "TIMING_BIAS"}
+    assert implausible == {0, 1}
 
 
 def test_the_c_test_uses_every_generated_frame():

@@ -39,6 +39,7 @@ def _core_define(macro: str) -> str:
                                                ("PHASE_TIMING", "Flags"),
                                                ("NODE_STATUS", "State"),
                                                ("TIMING_BIAS", "State"),
+                                               ("TIMING_BIAS", "Implausible"),
                                                ("TIMING_BIAS_COMMAND", "Action")])
 def test_generated_names_are_the_dbc_tables(frame, signal):
     table = protocol.choices(frame, signal)

@@ -45,6 +45,7 @@ def test_timing_bias_frames():
                 assert sig.comment and sig.comment.strip(), f"{name}.{sig.name} has no comment"
     assert protocol.choices("TIMING_BIAS", "State") == {"unavailable": 0, "learning": 1,
                                                         "frozen": 2}
+    assert protocol.choices("TIMING_BIAS", "Implausible") == {"plausible": 0, "below_floor": 1}
     assert protocol.choices("TIMING_BIAS_COMMAND", "Action") == {
         "query": 0, "learn": 1, "freeze": 2, "reset": 3, "set": 4}
     # BiasSum in microseconds on the wire, as the node's estimate
@@ -61,8 +62,19 @@ def test_timing_bias_frames():
     # BiasStd's top value is the "unknown" marker, inside the signal's range
     msg = protocol.message("TIMING_BIAS")
     unknown = msg.encode({"BiasSum": 0, "BiasStd": 0.065535, "Strides": 0, "Stride": 0,
-                          "State": 0, "Counter": 0, "Crc": 0}, strict=True)
+                          "State": 0, "Implausible": 0, "Counter": 0, "Crc": 0}, strict=True)
     assert msg.decode(unknown, scaling=False)["BiasStd"] == 0xFFFF
+    # the frame's layout: Implausible in bit 50, between State and Counter
+    layout = {s.name: (s.start, s.length, s.is_signed) for s in msg.signals}
+    assert layout == {"BiasSum": (0, 16, True), "BiasStd": (16, 16, False),
+                      "Strides": (32, 8, False), "Stride": (40, 8, False),
+                      "State": (48, 2, False), "Implausible": (50, 1, False),
+                      "Counter": (52, 4, False), "Crc": (56, 8, False)}
+    below = protocol.encode("TIMING_BIAS", {"BiasSum": -0.0011, "BiasStd": 0.0001, "Strides": 64,
+                                            "Stride": 9, "State": 1, "Implausible": 1},
+                            counter=3)
+    assert below[6] == 0x01 | 0x04 | 0x30  # State 1, Implausible (bit 2), Counter 3
+    assert msg.decode(below)["Implausible"] == "below_floor"
 
 
 def test_node_identity_frame():

@@ -79,6 +79,9 @@ typedef struct {
     bool timing_bias_frozen;         /* start frozen: apply timing_bias_us, learn only when told */
     uint16_t robot_hash;             /* the robot the linked model was exported for
                                 (NODE_IDENTITY.RobotHash), 0 unknown */
+    int32_t timing_bias_floor_us;    /* a learned bias sum below this sets
+                                TIMING_BIAS.Implausible (0: no check); within
+                                -SS_SELFCAL_MAX_BIAS_US..0 */
 } ss_app_config_t;
 
 /* Event counters since boot (sent modulo 256 in NODE_COUNTERS). */
@@ -158,11 +161,12 @@ typedef struct {
 
 /* Defaults: debounce 5 ms, stuck timeout 2 s, heartbeat 100 ms, boot id 0, default command
  * phi 1.9 rad / leg length 1.0 m, L = 1.0 m, timing bias 0 and learning, robot hash 0
- * (unknown); send must still be set. */
+ * (unknown), timing-bias floor 0 (no check); send must still be set. */
 void ss_app_config_defaults(ss_app_config_t *cfg);
 
 /* true: ready. false: the config is bad (NULL send, zero heartbeat period, stuck timeout > 2^30,
- * |timing_bias_us| > SS_SELFCAL_MAX_BIAS_US; the node stays silent) or the model fails
+ * |timing_bias_us| > SS_SELFCAL_MAX_BIAS_US, timing_bias_floor_us above 0 or below
+ * -SS_SELFCAL_MAX_BIAS_US; the node stays silent) or the model fails
  * ss_model_check (the node runs in FAULT state: heartbeats only, no estimates, TIMING_BIAS
  * answers in state unavailable); app->init_status says which. */
 bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *cfg);

@@ -53,7 +53,8 @@ bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *
     if (cfg == NULL || cfg->send == NULL || cfg->heartbeat_period_us == 0u ||
         cfg->stuck_timeout_us > SS_APP_MAX_STUCK_TIMEOUT_US ||
         cfg->timing_bias_us > SS_SELFCAL_MAX_BIAS_US ||
-        cfg->timing_bias_us < -SS_SELFCAL_MAX_BIAS_US) {
+        cfg->timing_bias_us < -SS_SELFCAL_MAX_BIAS_US || cfg->timing_bias_floor_us > 0 ||
+        cfg->timing_bias_floor_us < -SS_SELFCAL_MAX_BIAS_US) {
         app->state = SS_STATE_FAULT;
         app->init_status = SS_APP_ERR_CONFIG;
         return false;
@@ -109,17 +110,24 @@ static void send_checked(ss_app_t *app, uint32_t id, uint8_t data[8])
     send(app, id, data, 8u);
 }
 
-/* The self-calibration's state; stride is the stride whose update it includes. */
+/* The self-calibration's state; stride is the stride whose update it includes. Implausible: a
+ * learned bias sum below the configured floor, which no contact switch has (its touchdown is seen
+ * late, its liftoff early); a leg softer than the model's is learned this way. */
 static void send_bias(ss_app_t *app, uint8_t stride)
 {
     const ss_selfcal_t *c = &app->selfcal;
+    const int32_t bias_us = ss_selfcal_bias_us(c); /* within +-SS_SELFCAL_MAX_BIAS_US */
+    const int32_t floor_us = app->cfg.timing_bias_floor_us;
+    const bool implausible = floor_us < 0 && c->n > 0u && bias_us < floor_us;
     uint8_t data[8];
     struct slipsense_timing_bias_t m = {
-        .bias_sum = (int16_t)ss_selfcal_bias_us(c), /* within +-SS_SELFCAL_MAX_BIAS_US */
+        .bias_sum = (int16_t)bias_us,
         .bias_std = ss_selfcal_std_us(c),
         .strides = (uint8_t)(c->n > 0xFFu ? 0xFFu : c->n),
         .stride = stride,
         .state = c->state,
+        .implausible = implausible ? SLIPSENSE_TIMING_BIAS_IMPLAUSIBLE_BELOW_FLOOR_CHOICE
+                                   : SLIPSENSE_TIMING_BIAS_IMPLAUSIBLE_PLAUSIBLE_CHOICE,
         .counter = next_counter(app, TX_BIAS),
         .crc = 0,
     };

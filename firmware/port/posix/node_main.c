@@ -290,6 +290,7 @@ static void app_config_from_options(const node_options_t *o, ss_bus_t *bus, ss_a
     cfg->timing_bias_us = (int32_t)o->timing_bias_us;
     cfg->timing_bias_frozen = o->timing_bias_frozen;
     cfg->robot_hash = SS_LINKED_MODEL_ROBOT_HASH;
+    cfg->timing_bias_floor_us = SS_LINKED_MODEL_BIAS_FLOOR_US;
 }
 
 /* false when the application refuses its configuration. A model failing its check is only a

@@ -158,6 +158,7 @@ int main(void)
         cfg.default_leg_length_raw = cfg.leg_length_max_raw;
     }
     cfg.robot_hash = SS_LINKED_MODEL_ROBOT_HASH;
+    cfg.timing_bias_floor_us = SS_LINKED_MODEL_BIAS_FLOOR_US; /* TIMING_BIAS.Implausible */
     bool app_ok = ss_app_init(&g_app, &SS_LINKED_MODEL, &cfg);
 
     uint32_t can_status = ss_bxcan_init(&g_can, SS_CAN1, clk.pclk1_hz, SS_BOARD_CAN_BITRATE, rx_ids,
