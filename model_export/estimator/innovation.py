@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.estimator.innovation",
                                  description=main.__doc__)
-    ap.add_argument("--model", default="default", help="a history model (default 'default')")
+    ap.add_argument("--model", default="default", help="a model name or card (default 'default')")
     ap.add_argument("--switch", choices=tuple(SWITCHES), default="robot",
                     help="; ".join(f"{k}: {v}" for k, v in SWITCHES.items()) + " (default robot)")
     ap.add_argument("--quantile", type=float, default=QUANTILE,
@@ -222,9 +222,6 @@ def main(argv: list[str] | None = None) -> int:
         model = load_model(args.model)
     except ModelError as exc:
         ap.exit(2, f"error: {exc}\n")
-    if "t_stance_prev" not in model.inputs:
-        ap.exit(2, f"error: model {model.name!r} has no history inputs: the node pairs strides "
-                "only for a history model\n")
     switch = switch_of(model.card, args.switch)
     measure = attach_innovation if args.write else measure_limit
     entry = measure(model, switch, args.quantile, args.runners)

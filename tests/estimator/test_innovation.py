@@ -143,3 +143,27 @@ def test_a_bad_limit_in_the_card_is_named(model, tmp_path):
         (tmp_path / "m.json").write_text(json.dumps(card))
         with pytest.raises(ModelError, match="'innovation'"):
             load_model(tmp_path / "m.json")
+
+
+def test_the_command_writes_the_limit_into_a_card_and_refuses_bad_options(model, tmp_path,
+                                                                          capsys):
+    card = json.loads(model.card_path.read_text())
+    for key in ("weights_file",):
+        (tmp_path / card[key]).write_bytes((model.card_path.parent / card[key]).read_bytes())
+    for sub in ("consistency", "self_calibration"):
+        name = card[sub]["weights_file"]
+        (tmp_path / name).write_bytes((model.card_path.parent / name).read_bytes())
+    (tmp_path / "m.json").write_text(json.dumps({k: v for k, v in card.items()
+                                                 if k != "innovation"}))
+    assert load_model(tmp_path / "m.json").innovation_limit is None
+    assert innovation.main(["--model", str(tmp_path / "m.json"), "--switch", "ideal",
+                            "--runners", "20", "--write"]) == 0
+    written = load_model(tmp_path / "m.json")
+    assert 0 < written.innovation_limit < 0.2 * model.innovation_limit
+    assert written.card["innovation"]["switch"]["noise_std"] == 0.0
+    assert "wrote" in capsys.readouterr().out
+    for bad in (["--quantile", "1.5"], ["--runners", "3"]):
+        with pytest.raises(SystemExit) as exc:
+            innovation.main(["--model", str(tmp_path / "m.json"), *bad])
+        assert exc.value.code == 2
+    assert "--runners must be at least 10" in capsys.readouterr().err
