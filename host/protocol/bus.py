@@ -46,6 +46,10 @@ _MEMINFO_FIELDS = 9
 
 # Own datagrams not yet seen coming back; bounded so lost loopback copies cannot grow it.
 _MAX_PENDING_OWN = 4096
+# Receive queue asked of the kernel for a UDP bus socket (it grants up to net.core.rmem_max): a
+# SIL run in lockstep sends thousands of frames a second, and a reader the scheduler holds off
+# for a moment on a loaded machine must find them queued, not dropped.
+RECEIVE_BUFFER_BYTES = 4 << 20
 
 
 @dataclass(frozen=True)
@@ -133,6 +137,9 @@ class OwnFilteringUdpMulticastBus(UdpMulticastBus):
 
     def __init__(self, channel: str, port: int, *, receive_own_messages: bool = False) -> None:
         super().__init__(channel=channel, port=port)
+        sock = _receive_socket(self)
+        if sock is not None:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         self._receive_own = receive_own_messages
         self._pending_own: deque[bytes] = deque(maxlen=_MAX_PENDING_OWN)
 

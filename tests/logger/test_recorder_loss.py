@@ -8,6 +8,7 @@ import socket
 import threading
 import time
 import uuid
+from pathlib import Path
 
 import can
 
@@ -36,8 +37,10 @@ def _flood(spec: str, n: int, burst: int = 0) -> None:
 def test_kernel_drops_counts_what_an_unread_socket_lost():
     spec = _udp_spec()
     with bus.open_bus(spec) as rx:
+        # the kernel's default queue, not the one the bus asks for: 3000 frames overflow it
+        rx._multicast._socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 212992)
         assert bus.kernel_drops(rx) == 0
-        _flood(spec, 3000)  # far more than the default receive buffer holds
+        _flood(spec, 3000)
         time.sleep(0.2)
         dropped = bus.kernel_drops(rx)
         read = 0
@@ -112,3 +115,13 @@ def test_a_slow_writer_queues_frames_and_loses_none():
     assert stats.kernel_dropped == 0
     assert stats.most_queued > 100  # the queue, not the kernel, took the burst
     assert seen == list(range(2000))
+
+
+def test_a_udp_bus_asks_the_kernel_for_a_deep_receive_queue():
+    """A reader held off for a moment keeps what came meanwhile: the bus asks for
+    RECEIVE_BUFFER_BYTES, and the kernel grants it up to net.core.rmem_max (doubled for its
+    bookkeeping)."""
+    rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    with bus.open_bus(_udp_spec()) as rx:
+        got = rx._multicast._socket.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    assert got >= 2 * min(bus.RECEIVE_BUFFER_BYTES, rmem_max)
