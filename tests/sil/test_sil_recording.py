@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import random
+import socket
 import sys
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ from slipsense.hil_sim.sil.node import NODE_BINARY
 from slipsense.hil_sim.sil.report import SilSummary
 from slipsense.host.cli import main
 from slipsense.host.logger import recorder
+from slipsense.host.protocol import bus as bus_mod
 
 GROUP = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
 FORMATS = (".mf4", ".blf", ".asc", ".log", ".csv")
@@ -47,9 +49,13 @@ def test_a_recording_holds_exactly_the_frames_sent(tmp_path: Path, suffix: str, 
 
 
 class _LaggingReceiver(recorder._Receiver):
-    """A recorder's receiving thread that cannot keep up: its socket's queue overflows."""
+    """A recorder's receiving thread that cannot keep up: its socket's queue (cut to the
+    kernel's smallest, far below the deep one the bus asks for) overflows."""
 
     def run(self) -> None:
+        sock = bus_mod._receive_socket(self.bus)
+        assert sock is not None
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
         time.sleep(1.0)  # the lockstep run bursts thousands of frames meanwhile
         super().run()
 
