@@ -19,6 +19,7 @@ import numpy as np
 
 from slipsense.hil_sim.slip.stride_csv import csv_rows
 from slipsense.model_export.estimator.features import OUTPUTS, TIMING_BIAS_SIGNS
+from slipsense.model_export.estimator.selfcal import LEARNED_BIAS_FLOOR
 from slipsense.model_export.estimator.si_units import SiColumns
 
 
@@ -201,13 +202,6 @@ def warn_outside_states(model, estimates: np.ndarray, warn: Callable[[str], None
              "non-dimensional): their status says out_of_region, the network was never taught "
              "there (docs/estimator.md, 'Status')")
     return outside
-
-
-# A force-threshold switch sees touchdown late and liftoff early: its bias sum is never negative.
-# On a leg of the model's stiffness the learned sum of a switch without bias stays within 0.1 ms
-# of 0 at L = 1 m; a leg 1% softer than the model's is learned as 1.1 ms less (docs/robot.md).
-# Non-dimensional: 0.2 ms at L = 1 m.
-LEARNED_BIAS_FLOOR = -0.2e-3 / math.sqrt(1.0 / 9.81)
 
 
 def warn_negative_bias(bias: np.ndarray, runs, time_unit_s: float,

@@ -28,6 +28,7 @@ bookkeeping both share.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -42,6 +43,12 @@ from slipsense.model_export.estimator.features import with_timing_bias
 GATE_SIGMAS = 4
 REACQUIRE = 8
 SELFCAL_MAX_WINDOW = 1024  # the longest ss_model_check takes (firmware/core/include/ss_mlp.h)
+# A force-threshold switch sees touchdown late and liftoff early: its bias sum is never negative.
+# On a leg of the model's stiffness the learned sum of a switch without bias stays within 0.1 ms
+# of 0 at L = 1 m; a leg 1% softer than the model's is learned as 1.1 ms less (docs/robot.md).
+# Non-dimensional: 0.2 ms at L = 1 m. `slipsense estimate` warns below it, the node's
+# TIMING_BIAS.Implausible says it (the exporter writes it into the model header).
+LEARNED_BIAS_FLOOR = -0.2e-3 / math.sqrt(1.0 / 9.81)
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from slipsense.binaries import checkout_root
-from slipsense.model_export.estimator.estimate import LEARNED_BIAS_FLOOR
 from slipsense.model_export.estimator.features import (
     FEATURE_DEFINITIONS,
     FEATURES,
@@ -29,6 +28,7 @@ from slipsense.model_export.estimator.features import (
     OUTPUTS,
 )
 from slipsense.model_export.estimator.robot import robot_of
+from slipsense.model_export.estimator.selfcal import LEARNED_BIAS_FLOOR
 from slipsense.model_export.fixedpoint.qref import (
     INT32_MAX,
     INT32_MIN,

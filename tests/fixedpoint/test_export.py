@@ -14,7 +14,7 @@ from quantize_support import REPO, random_model
 
 from slipsense.host.cli import main
 from slipsense.model_export.estimator.card import load_model
-from slipsense.model_export.estimator.estimate import LEARNED_BIAS_FLOOR
+from slipsense.model_export.estimator.selfcal import LEARNED_BIAS_FLOOR
 from slipsense.model_export.fixedpoint.exporter import (
     ExportError,
     check_runnable,
@@ -81,7 +81,7 @@ def test_committed_firmware_model_is_the_export_of_the_committed_model(tmp_path,
 @pytest.mark.parametrize("leg_length,floor_us", [(1.0, -200), (0.8, -179)])
 def test_a_self_calibrating_model_gets_the_bias_floor_in_its_robots_microseconds(
         leg_length, floor_us):
-    """SS_MODEL_<NAME>_BIAS_FLOOR_US: estimate.LEARNED_BIAS_FLOOR (non-dimensional) times
+    """SS_MODEL_<NAME>_BIAS_FLOOR_US: selfcal.LEARNED_BIAS_FLOOR (non-dimensional) times
     sqrt(L/g), rounded to the us: -200 at L = 1 m, scaling with sqrt(L); nothing else moves."""
     m = load_model("default")
     robot = Robot(leg_length=leg_length)
