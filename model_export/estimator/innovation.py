@@ -131,6 +131,16 @@ def pair_innovation(model, X_prev: np.ndarray, X: np.ndarray) -> np.ndarray:
     return out
 
 
+def flat_ground_innovation(model, params, ranges: dict[str, Any], switch, runners: int,
+                           seed: int) -> np.ndarray:
+    """|innovation| of the float model on flat-ground window pairs (window_pairs) of every
+    training family measured through `switch`; inf where a window has a non-finite input, so a
+    limit taken from it is never looser for the strides it cannot judge."""
+    d = np.abs(pair_innovation(model, *window_pairs(params, ranges, model.inputs, runners, seed,
+                                                    0.0, switch)))
+    return np.where(np.isfinite(d), d, np.inf)
+
+
 def measure_limit(model, switch, quantile: float = QUANTILE, runners: int = RUNNERS,
                   seed: int = SEED) -> dict[str, Any]:
     """The card's "innovation" entry for `switch` (SensorModel, None: ideal): the quantile of
@@ -138,10 +148,8 @@ def measure_limit(model, switch, quantile: float = QUANTILE, runners: int = RUNN
     from slipsense.hil_sim.slip.model import SlipParams
 
     card = model.card
-    params = SlipParams(**card["params"])
-    X_prev, X = window_pairs(params, card["ranges"], model.inputs, runners, seed, 0.0, switch)
-    d = np.abs(pair_innovation(model, X_prev, X))
-    d = np.where(np.isfinite(d), d, np.inf)
+    d = flat_ground_innovation(model, SlipParams(**card["params"]), card["ranges"], switch,
+                               runners, seed)
     limit = float(np.quantile(d, quantile))
     return {"limit": limit, "quantile": quantile,
             "rule": f"quantile {quantile} of |y - previous y_next| on flat ground, "

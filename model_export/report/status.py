@@ -280,7 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     from pathlib import Path
 
-    from slipsense.model_export.estimator.innovation import pair_innovation
+    from slipsense.model_export.estimator.dataset import RANGES
+    from slipsense.model_export.estimator.innovation import flat_ground_innovation, pair_innovation
     from slipsense.model_export.report.run import make_context
 
     ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.report.status",
@@ -322,9 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     limits = (clean_stride_limits(ctx, model, 3000, ctx.terrain, spec, params)
               if args.limits else {})
     if args.limits:  # from flat-ground runs of the same switch: the innovation needs two windows
-        flat = pair_innovation(model, *terrain_windows(ctx, model, 3 * args.runners,
-                                                             SEED + 7, 0.0, switch))
-        flat = np.abs(np.where(np.isfinite(flat), flat, np.inf))
+        flat = flat_ground_innovation(model, ctx.params, {**RANGES, "state": ctx.state_range},
+                                      switch, 3 * args.runners, SEED + 7)
         limits[INNOVATION] = tuple(float(q) for q in np.quantile(flat, LIMIT_QUANTILES))
     head = ["ground step per touchdown", "strides", "flagged"]
     for name, qs in limits.items():
