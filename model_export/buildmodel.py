@@ -179,8 +179,9 @@ def build_model(args: argparse.Namespace) -> int:
 
     trained = load_model(card_path)
     entry = attach_innovation(trained, switch_of(trained.card, "robot"))
-    say(f"two-window check: limit {entry['limit']:.5f} (q{entry['quantile']:g} of |y - previous "
-        f"y_next| on {entry['pairs']} flat-ground strides, the robot's switch)")
+    say(f"two-window check: limit {entry['limit']:.5f}, floor {entry['floor']:.5f} "
+        f"(q{entry['quantile']:g} of |y - previous y_next| on {entry['pairs']} flat-ground "
+        "strides, the robot's switch and an ideal one)")
 
     if rf.path is not None:  # the folder says which robot it is for
         shutil.copyfile(rf.path, out / "robot.toml")

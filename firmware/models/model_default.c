@@ -3856,7 +3856,7 @@ static const ss_dense_t ss_model_default_layers[3] = {
 /* Raw inputs t_flight, t_stance, phi_td, zeta_td, t_stance_prev, phi_td_prev, zeta_td_prev
  * (us, 1e-4 rad, 1e-4 m); L = 1.0 m, g = 9.81 m/s^2 folded into in_mult/in_shift. */
 const ss_model_t ss_model_default = {
-    .model_id = 0x663Cu,
+    .model_id = 0x1EB7u,
     .n_inputs = 7u,
     .n_layers = 3u,
     .layers = ss_model_default_layers,
@@ -3876,6 +3876,10 @@ const ss_model_t ss_model_default = {
     .check_limit_us = 1396,
     /* two-window check: |y - previous y_next| above this (Y 0.0001 m) sets INCONSISTENT */
     .innovation_limit_raw = 778,
+    /* learned from the switch: gain x mean |d|, no lower than the floor */
+    .innovation_floor_raw = 61,
+    .innovation_gain_q8 = 1280u,
+    .innovation_rate_shift = 1u,
     .selfcal_net = &ss_model_default_selfcal,
     .selfcal_window = 64u,
     .selfcal_clip_us = 3192,

@@ -7,7 +7,7 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_DEFAULT_ID 0x663Cu
+#define SS_MODEL_DEFAULT_ID 0x1EB7u
 #define SS_MODEL_DEFAULT_N_INPUTS 7u
 #define SS_MODEL_DEFAULT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_DEFAULT_GRAVITY_MPS2 9.81
@@ -15,6 +15,7 @@
 #define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1396 /* consistency check on timing_bias */
 #define SS_MODEL_DEFAULT_BIAS_FLOOR_US -200 /* us, TIMING_BIAS.Implausible: a learned bias sum below this is no switch's (-0.2 ms at L = 1 m, scaled with sqrt(L/g)) */
 #define SS_MODEL_DEFAULT_INNOVATION_LIMIT_RAW 778 /* two-window check: |y - previous y_next|, Y raw units (0.0001 m) */
+#define SS_MODEL_DEFAULT_INNOVATION_FLOOR_RAW 61 /* the lowest limit the node learns */
 #define SS_MODEL_DEFAULT_BETA 25.0 /* SLIP params.beta */
 #define SS_MODEL_DEFAULT_C_PHI 0.02 /* SLIP params.c_phi */
 #define SS_MODEL_DEFAULT_C_ZETA 0.2 /* SLIP params.c_zeta */

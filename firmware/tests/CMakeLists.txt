@@ -11,7 +11,8 @@ if(NOT CMOCKA_FOUND)
   endif()
 endif()
 
-set(SS_TESTS test_crc8 test_spsc test_ring test_contact test_mlp test_selfcal test_app)
+set(SS_TESTS test_crc8 test_spsc test_ring test_contact test_mlp test_innovation test_selfcal
+  test_app)
 foreach(t ${SS_TESTS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${t}.c)
     add_executable(${t} ${t}.c)

@@ -847,6 +847,84 @@ static void test_innovation_off_or_within_the_limit(void **state)
     assert_int_equal(app.init_status, SS_MODEL_ERR_INNOVATION);
 }
 
+/* The same hand-made network, learning its limit: limit, floor 20, gain 4.0, rate 1/4. */
+static void innov_model_learning(int32_t limit)
+{
+    innov_model_init(4, limit);
+    innov_model.innovation_floor_raw = 20;
+    innov_model.innovation_gain_q8 = 1024;
+    innov_model.innovation_rate_shift = 2;
+    assert_int_equal(ss_model_check(&innov_model), SS_MODEL_OK);
+    const ss_app_config_t cfg = config();
+    assert_true(ss_app_init(&app, &innov_model, &cfg));
+}
+
+static void test_innovation_learned_limit_tightens_on_a_clean_switch(void **state)
+{
+    (void)state;
+    /* the card's limit 500 first: a 100 jump is not flagged */
+    innov_model_learning(500);
+    assert_int_equal(ss_innovation_limit(&app.innovation, &innov_model), 500);
+    innov_start();
+    innov_stride(400000, 200000);
+    innov_stride(400200, 200000); /* y 10100: 100 above the prediction */
+    assert_false(innov_flagged(10100, 10000));
+    /* mean 500 x 4096 / 1024 = 2000, then u = 100: 2000 - ((2000 - 1600) >> 2) = 1900 */
+    assert_int_equal(app.innovation.mean_q4, 1900);
+
+    /* 20 strides as predicted (|d| 0): the mean falls by a quarter each (1900 -> 1425 -> 1069
+     * -> ... -> 81 after 11, the limit mean / 4 at the floor 20 from there; 7 after 20) */
+    for (unsigned i = 0; i < 20u; i++) {
+        innov_stride(400000, 200000);
+        assert_false(innov_flagged(10000, 10000));
+    }
+    assert_int_equal(app.innovation.mean_q4, 7);
+    assert_int_equal(ss_innovation_limit(&app.innovation, &innov_model), 20);
+    memset(&bus, 0, sizeof bus);
+    innov_stride(400200, 200200); /* the same 100 jump: now above the learned limit */
+    assert_true(innov_flagged(10100, 10100));
+    /* u clipped at 20: 7 + ((320 - 7) >> 2) = 85, limit 21 */
+    assert_int_equal(ss_innovation_limit(&app.innovation, &innov_model), 21);
+    innov_stride(400000, 200000); /* 100 below: u 21, 85 + ((336 - 85) >> 2) = 147, limit 36 */
+    assert_true(innov_flagged(10000, 10000));
+    assert_int_equal(ss_innovation_limit(&app.innovation, &innov_model), 36);
+
+    /* a gap skips the pair but keeps what was learned: the switch is the same */
+    const int32_t mean = app.innovation.mean_q4;
+    innov_gap();
+    innov_stride(401000, 200000); /* y 10500: not compared */
+    assert_false(innov_flagged(10500, 10000));
+    assert_int_equal(app.innovation.mean_q4, mean);
+    innov_stride(400080, 200000); /* y 10040: 40 above, flagged at 36 (the fixed 500: not) */
+    assert_true(innov_flagged(10040, 10000));
+
+    /* the same strides with the fixed card limit (floor 0): never flagged */
+    memset(&bus, 0, sizeof bus);
+    innov_model_init(4, 500);
+    innov_start();
+    innov_stride(400000, 200000);
+    innov_stride(400200, 200000);
+    assert_false(innov_flagged(10100, 10000));
+    for (unsigned i = 0; i < 20u; i++) {
+        innov_stride(400000, 200000);
+        assert_false(innov_flagged(10000, 10000));
+    }
+    innov_stride(400200, 200000);
+    assert_false(innov_flagged(10100, 10000));
+    assert_int_equal(app.innovation.mean_q4, 0);
+
+    /* init starts again from the card's switch */
+    innov_model_learning(500);
+    assert_int_equal(app.innovation.mean_q4, 2000);
+
+    /* bad learning fields are refused: the node runs in FAULT */
+    innov_model.innovation_rate_shift = 9;
+    const ss_app_config_t cfg = config();
+    assert_false(ss_app_init(&app, &innov_model, &cfg));
+    assert_int_equal(app.init_status, SS_MODEL_ERR_INNOVATION);
+    assert_int_equal(app.innovation.mean_q4, 0);
+}
+
 static void test_innovation_needs_an_estimated_stride_before(void **state)
 {
     (void)state;
@@ -1490,6 +1568,7 @@ int main(void)
         cmocka_unit_test_setup(test_innovation_flags_a_jump_from_the_prediction, setup),
         cmocka_unit_test_setup(test_innovation_off_or_within_the_limit, setup),
         cmocka_unit_test_setup(test_innovation_needs_an_estimated_stride_before, setup),
+        cmocka_unit_test_setup(test_innovation_learned_limit_tightens_on_a_clean_switch, setup),
         cmocka_unit_test_setup(test_timing_bias_after_each_estimate, setup),
         cmocka_unit_test_setup(test_selfcal_learns_from_clean_strides_only, setup_selfcal),
         cmocka_unit_test_setup(test_bias_commands_accepted, setup_selfcal),

@@ -625,37 +625,109 @@ static void test_check_innovation_limit(void **state)
     sub.innovation_limit_raw = 0;
     assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
     assert_string_equal(ss_model_status_str(SS_MODEL_ERR_INNOVATION),
-                        "innovation_limit_raw negative, or set on a network without 4 outputs");
+                        "innovation_limit_raw negative, or set on a network without 4 outputs; or "
+                        "innovation_floor_raw outside 0..innovation_limit_raw, set with a limit "
+                        "above 2^19, with gain outside 256..4096 or rate shift outside 1..8, or 0 "
+                        "with a gain or rate shift");
 }
 
-/* |y - y_prev_next| > limit, exact at the limit, both signs, every int32 pair. */
-static void test_innovation_status(void **state)
+/* The learned limit's fields: none without a floor; with one, floor 1..limit, the limit at most
+ * SS_MODEL_INNOVATION_LEARN_MAX_RAW, gain 256..4096, rate shift 1..8; never under a model. */
+static void test_check_innovation_learning(void **state)
 {
     (void)state;
     tiny_setup(NULL);
     ss_model_t m = tiny;
-    /* limit 0: never */
-    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 10000), 0);
-    assert_int_equal(ss_mlp_innovation_status(&m, 0, 65535), 0);
-    assert_int_equal(ss_mlp_innovation_status(&m, INT32_MIN, INT32_MAX), 0);
-    assert_int_equal(ss_mlp_innovation_status(NULL, 0, 65535), 0);
-    m.innovation_limit_raw = 50;
-    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 10000), 0);
-    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 10050), 0);
-    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 9950), 0);
-    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 10051), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_mlp_innovation_status(&m, 10000, 9949), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_mlp_innovation_status(&m, 0, 65535), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_mlp_innovation_status(&m, 65535, 0), SS_MLP_STATUS_INCONSISTENT);
-    /* the difference of any two int32 does not wrap (UBSan watches) */
-    assert_int_equal(ss_mlp_innovation_status(&m, INT32_MIN, INT32_MAX),
-                     SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_mlp_innovation_status(&m, INT32_MAX, INT32_MIN),
-                     SS_MLP_STATUS_INCONSISTENT);
-    m.innovation_limit_raw = INT32_MAX;
-    assert_int_equal(ss_mlp_innovation_status(&m, 0, INT32_MAX), 0);
-    assert_int_equal(ss_mlp_innovation_status(&m, -1, INT32_MAX), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_mlp_innovation_status(&m, INT32_MAX, -1), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(m.innovation_floor_raw, 0); /* zero-initialised: the fixed limit */
+    assert_int_equal(m.innovation_gain_q8, 0);
+    assert_int_equal(m.innovation_rate_shift, 0);
+    m.innovation_limit_raw = 778;
+    m.innovation_floor_raw = 61;
+    m.innovation_gain_q8 = 1024;
+    m.innovation_rate_shift = 2;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    const ss_model_t good = m;
+
+    /* each bound, just inside and just outside */
+    static const struct {
+        int32_t limit, floor_raw;
+        uint16_t gain;
+        uint8_t shift;
+        ss_model_status_t want;
+    } cases[] = {
+        {778, 1, 1024, 2, SS_MODEL_OK},
+        {778, 778, 1024, 2, SS_MODEL_OK},
+        {778, 779, 1024, 2, SS_MODEL_ERR_INNOVATION}, /* floor above the limit */
+        {778, -1, 1024, 2, SS_MODEL_ERR_INNOVATION},
+        {778, INT32_MIN, 0, 0, SS_MODEL_ERR_INNOVATION},
+        {0, 1, 1024, 2, SS_MODEL_ERR_INNOVATION}, /* a floor without a limit */
+        {SS_MODEL_INNOVATION_LEARN_MAX_RAW, 1, 256, 2, SS_MODEL_OK},
+        {SS_MODEL_INNOVATION_LEARN_MAX_RAW + 1, 1, 256, 2, SS_MODEL_ERR_INNOVATION},
+        {INT32_MAX, 1, 1024, 2, SS_MODEL_ERR_INNOVATION},
+        {INT32_MAX, 0, 0, 0, SS_MODEL_OK}, /* without a floor any limit */
+        {778, 61, 256, 2, SS_MODEL_OK},
+        {778, 61, 255, 2, SS_MODEL_ERR_INNOVATION},
+        {778, 61, 0, 2, SS_MODEL_ERR_INNOVATION},
+        {778, 61, 4096, 2, SS_MODEL_OK},
+        {778, 61, 4097, 2, SS_MODEL_ERR_INNOVATION},
+        {778, 61, UINT16_MAX, 2, SS_MODEL_ERR_INNOVATION},
+        {778, 61, 1024, 1, SS_MODEL_OK},
+        {778, 61, 1024, 0, SS_MODEL_ERR_INNOVATION},
+        {778, 61, 1024, 8, SS_MODEL_OK},
+        {778, 61, 1024, 9, SS_MODEL_ERR_INNOVATION},
+        {778, 61, 1024, UINT8_MAX, SS_MODEL_ERR_INNOVATION},
+        {778, 0, 1024, 0, SS_MODEL_ERR_INNOVATION}, /* no floor: no gain, no rate */
+        {778, 0, 0, 2, SS_MODEL_ERR_INNOVATION},
+        {778, 0, 1, 0, SS_MODEL_ERR_INNOVATION},
+        {0, 0, 0, 1, SS_MODEL_ERR_INNOVATION},
+        {778, 0, 0, 0, SS_MODEL_OK},
+        {0, 0, 0, 0, SS_MODEL_OK},
+    };
+    for (unsigned k = 0; k < sizeof cases / sizeof cases[0]; k++) {
+        m = good;
+        m.innovation_limit_raw = cases[k].limit;
+        m.innovation_floor_raw = cases[k].floor_raw;
+        m.innovation_gain_q8 = cases[k].gain;
+        m.innovation_rate_shift = cases[k].shift;
+        if (ss_model_check(&m) != cases[k].want) {
+            fail_msg("case %u: %d, want %d", k, (int)ss_model_check(&m), (int)cases[k].want);
+        }
+    }
+
+    /* on the committed estimator; its check and self-calibration network may not learn */
+    m = ss_model_default;
+    m.innovation_limit_raw = 778;
+    m.innovation_floor_raw = 61;
+    m.innovation_gain_q8 = 1024;
+    m.innovation_rate_shift = 2;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    assert_non_null(ss_model_default.check);
+    ss_model_t sub = *ss_model_default.check;
+    for (unsigned field = 0; field < 4u; field++) {
+        sub = *ss_model_default.check;
+        assert_int_equal(sub.innovation_limit_raw, 0);
+        switch (field) {
+        case 0: sub.innovation_floor_raw = 61; break;
+        case 1: sub.innovation_gain_q8 = 1024; break;
+        case 2: sub.innovation_rate_shift = 2; break;
+        default:
+            sub.innovation_limit_raw = 778;
+            sub.innovation_floor_raw = 61;
+            sub.innovation_gain_q8 = 1024;
+            sub.innovation_rate_shift = 2;
+            break;
+        }
+        m.check = &sub;
+        m.selfcal_net = ss_model_default.selfcal_net;
+        assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_INNOVATION);
+        m.check = ss_model_default.check;
+        m.selfcal_net = &sub; /* window 0: the network is still checked */
+        m.selfcal_window = 0;
+        assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_INNOVATION);
+        m.selfcal_window = ss_model_default.selfcal_window;
+        m.selfcal_net = ss_model_default.selfcal_net;
+    }
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
 }
 
 static void test_check_overflow_bound_exact(void **state)
@@ -723,7 +795,7 @@ int main(void)
         cmocka_unit_test(test_check_selfcal_fields),
         cmocka_unit_test(test_infer_network),
         cmocka_unit_test(test_check_innovation_limit),
-        cmocka_unit_test(test_innovation_status),
+        cmocka_unit_test(test_check_innovation_learning),
         cmocka_unit_test_setup(test_check_overflow_bound_exact, tiny_setup),
         cmocka_unit_test(test_status_strings),
         cmocka_unit_test(test_macs),

@@ -209,6 +209,13 @@ class LoadedModel:
         entry = self.card.get("innovation")
         return float(entry["limit"]) if entry else None
 
+    @property
+    def innovation_rule(self):
+        """The two-window check as estimator.innovation.InnovationRule (None: none)."""
+        from slipsense.model_export.estimator.innovation import InnovationRule
+
+        return InnovationRule.from_entry(self.card.get("innovation"))
+
     def residual(self, X: np.ndarray) -> np.ndarray:
         """(N,) consistency residuals (non-dimensional time) of features in card order."""
         if self.check is None:
@@ -308,6 +315,18 @@ def _check_innovation(c: Any, path: Path) -> None:
             and lim > 0):
         raise ModelError(f"{path}: field 'innovation' must be an object with a positive "
                          f"'limit', got {c!r}")
+    floor = c.get("floor")
+    if floor is None:
+        return
+    gain, shift = c.get("gain"), c.get("rate_shift")
+    if not (_number(floor) and 0 < floor <= lim and _number(gain) and 1 <= gain <= 16
+            and isinstance(shift, int) and not isinstance(shift, bool) and 1 <= shift <= 8):
+        raise ModelError(f"{path}: field 'innovation' with a 'floor' needs 0 < floor <= limit, "
+                         f"a 'gain' in [1, 16] and an integer 'rate_shift' in 1..8, got {c!r}")
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and _finite(v)
 
 
 def _check_hidden(hidden: Any, where: str) -> None:

@@ -7,9 +7,13 @@ network's precision; a step of the ground between stance i-1 and stance i moves 
 not the first. Where |y_i - y_next_i-1| exceeds the model's limit (the card's "innovation"
 entry), stride i's status carries STATUS_INCONSISTENT, on every backend and in the node.
 
-The limit is set for the robot's switch: a quantile of |y_i - y_next_i-1| on flat-ground runs of
-every training family whose edges go through that switch (an ideal switch allows a tight limit,
-a jittery one a loose one). `python -m slipsense.model_export.estimator.innovation --help`.
+The limit is learned from the switch: the node starts at the card's limit (a quantile of
+|y_i - y_next_i-1| on flat-ground runs of every training family whose edges go through the
+robot's switch) and then uses GAIN x the mean |y_i - y_next_i-1| it has seen (each new one
+clipped at the limit in force, so a step moves the mean little), never below the card's floor
+(the same quantile through an ideal switch) nor above its limit. A clean switch tightens the
+limit within about five strides; a jittery one keeps it where the card put it.
+`python -m slipsense.model_export.estimator.innovation --help`.
 
 Two rows of a CSV are consecutive strides when the later one's *_prev columns equal the earlier
 one's columns (and, with a `run` column, the run is the same): the rows the node would have seen
@@ -18,6 +22,7 @@ in sequence.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,6 +34,45 @@ QUANTILE = 0.99
 RUNNERS = 2000  # flat-ground runners per family the limit is measured on
 STRIDES = 8
 SEED = 910_007
+GAIN = 5.0  # limit = GAIN x mean |d|: above q0.99 of |d| on flat ground through one switch
+RATE_SHIFT = 1  # the mean moves half of the way to each new |d|
+
+
+@dataclass(frozen=True)
+class InnovationRule:
+    """The card's two-window check in model units: the starting (and largest) limit, the floor
+    (None: the limit stays fixed), the gain and the learning rate (1/2^rate_shift)."""
+
+    limit: float
+    floor: float | None = None
+    gain: float = GAIN
+    rate_shift: int = RATE_SHIFT
+
+    @classmethod
+    def from_entry(cls, entry: dict[str, Any] | None) -> InnovationRule | None:
+        """The card's "innovation" entry as a rule (None: no check)."""
+        if not entry:
+            return None
+        floor = entry.get("floor")
+        return cls(float(entry["limit"]), None if floor is None else float(floor),
+                   float(entry.get("gain", GAIN)), int(entry.get("rate_shift", RATE_SHIFT)))
+
+    def track(self, d: np.ndarray) -> np.ndarray:
+        """(R, T) innovations of R runs in stride order (NaN: no pair, neither flagged nor
+        learned from) -> (R, T) bool: flagged with the limit each run has learned so far."""
+        d = np.atleast_2d(np.asarray(d, dtype=np.float64))
+        flags = np.zeros(d.shape, dtype=bool)
+        mean = np.full(len(d), self.limit / self.gain)
+        for t in range(d.shape[1]):
+            lim = (np.full(len(d), self.limit) if self.floor is None else
+                   np.clip(self.gain * mean, self.floor, self.limit))
+            mag = np.abs(d[:, t])
+            ok = np.isfinite(mag)
+            flags[:, t] = ok & (mag > lim)
+            if self.floor is not None:
+                mean = np.where(ok, mean + (np.minimum(np.where(ok, mag, 0.0), lim) - mean)
+                                / 2 ** self.rate_shift, mean)
+        return flags
 
 
 def previous_rows(X: np.ndarray, inputs: tuple[str, ...] | list[str],
@@ -65,38 +109,84 @@ def innovation(estimates: np.ndarray, prev: np.ndarray) -> np.ndarray:
     return out
 
 
-def innovation_status(limit: float | None, estimates: np.ndarray, prev: np.ndarray
-                      ) -> np.ndarray:
-    """uint8 per row: STATUS_INCONSISTENT where |innovation| > limit (None: no check)."""
+def run_segments(n: int, run: np.ndarray | None = None) -> list[slice]:
+    """Row slices of equal `run` (one slice of all n rows without one): the stretches along
+    which the node's learned limit carries over, as it does on one node from stride to stride."""
+    if run is None or n == 0:
+        return [slice(0, n)]
+    r = np.asarray(run)
+    cut = [0, *(np.flatnonzero(r[1:] != r[:-1]) + 1).tolist(), n]
+    return [slice(a, b) for a, b in zip(cut[:-1], cut[1:], strict=True)]
+
+
+def innovation_status(rule: InnovationRule | None, estimates: np.ndarray, prev: np.ndarray,
+                      run: np.ndarray | None = None) -> np.ndarray:
+    """uint8 per row: STATUS_INCONSISTENT where |innovation| exceeds the limit learned along the
+    rows before it (of the same `run`; rule None: no check)."""
     from slipsense.model_export.estimator.card import STATUS_INCONSISTENT
 
     status = np.zeros(len(estimates), dtype=np.uint8)
-    if limit is None:
+    if rule is None:
         return status
     d = innovation(estimates, prev)
-    status[np.isfinite(d) & (np.abs(d) > limit)] = STATUS_INCONSISTENT
+    for seg in run_segments(len(d), run):
+        status[seg][rule.track(d[seg][None, :])[0]] = STATUS_INCONSISTENT
     return status
 
 
+def track_pairs(rule: InnovationRule | None, d: np.ndarray, runner: np.ndarray,
+                stride: np.ndarray) -> np.ndarray:
+    """bool per pair: flagged by the limit each runner learns along its strides in order
+    (pairs of WindowPairs, in any order; rule None: nothing)."""
+    flags = np.zeros(len(d), dtype=bool)
+    if rule is None or not len(d):
+        return flags
+    runs, r = np.unique(runner, return_inverse=True)
+    s = np.asarray(stride) - np.min(stride)
+    grid = np.full((len(runs), int(s.max()) + 1), np.nan)
+    grid[r, s] = d
+    return rule.track(grid)[r, s]
+
+
+@dataclass(frozen=True)
+class WindowPairs:
+    """Consecutive windows (i-1, i) of runners: inputs of window i-1 (`prev`) and i (`cur`),
+    each pair's runner and stride i."""
+
+    prev: np.ndarray
+    cur: np.ndarray
+    runner: np.ndarray
+    stride: np.ndarray
+
+    def __iter__(self):  # X_prev, X = pairs
+        return iter((self.prev, self.cur))
+
+    def keep(self, mask: np.ndarray) -> WindowPairs:
+        return WindowPairs(self.prev[mask], self.cur[mask], self.runner[mask], self.stride[mask])
+
+
 def window_pairs(params, ranges: dict[str, Any], inputs: tuple[str, ...], m: int, seed: int,
-                 step: float = 0.0, switch=None, n_strides: int = STRIDES
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """(inputs of window i-1, of window i) for strides i >= 2 of m runners per training family
-    (estimator.families), apex i-1 and i inside ranges["state"]; each touchdown lands `step` above
-    or below the one before (0: flat ground); every rollout's edges measured once through
-    `switch` (hil_sim.slip.sensor.SensorModel; None: ideal), so the two windows share edges as
-    they do on the node."""
+                 step: float = 0.0, switch=None, n_strides: int = STRIDES, step_every: int = 1
+                 ) -> WindowPairs:
+    """Window pairs (i-1, i) for strides i >= 2 of m runners per training family
+    (estimator.families), apex i-1 and i inside ranges["state"]; every `step_every`-th
+    touchdown lands `step` above or below the one before, the others on the same ground (step
+    0: flat ground); every rollout's edges measured once through `switch`
+    (hil_sim.slip.sensor.SensorModel; None: ideal), so the two windows share edges as they do
+    on the node."""
     from slipsense.hil_sim.slip.rollout import rollout
     from slipsense.model_export.estimator.families import FAMILIES
     from slipsense.model_export.estimator.features import feature_matrix, window_features
 
     rng = np.random.default_rng(seed)
     s = ranges["state"]
-    prev, cur = [], []
-    for family in FAMILIES:
+    prev, cur, runner, stride = [], [], [], []
+    for f, family in enumerate(FAMILIES):
         ground = None
         if step:
-            ground = np.cumsum(rng.choice([-step, step], (m, n_strides)), axis=1)
+            rise = rng.choice([-step, step], (m, n_strides))
+            rise[:, np.arange(n_strides) % step_every != 0] = 0.0
+            ground = np.cumsum(rise, axis=1)
             ground -= ground[:, :1]
         policy = FAMILIES[family](params, ranges, rng)
         ro = rollout(params, rng.uniform(*s["xdot"], m), rng.uniform(*s["y"], m), policy,
@@ -108,7 +198,10 @@ def window_pairs(params, ranges: dict[str, Any], inputs: tuple[str, ...], m: int
             for out, j in ((prev, i - 1), (cur, i)):
                 w = slice(j - 1, j + 1)
                 out.append(feature_matrix(window_features(*(c[k, w] for c in cols)), inputs))
-    return np.concatenate(prev), np.concatenate(cur)
+            runner.append(f * m + k)
+            stride.append(np.full(len(k), i))
+    return WindowPairs(np.concatenate(prev), np.concatenate(cur), np.concatenate(runner),
+                       np.concatenate(stride))
 
 
 def inside_rows(ro, i: int, state: dict) -> np.ndarray:
@@ -143,17 +236,26 @@ def flat_ground_innovation(model, params, ranges: dict[str, Any], switch, runner
 
 def measure_limit(model, switch, quantile: float = QUANTILE, runners: int = RUNNERS,
                   seed: int = SEED) -> dict[str, Any]:
-    """The card's "innovation" entry for `switch` (SensorModel, None: ideal): the quantile of
-    |innovation| on flat-ground window pairs of every training family, with what it flags."""
+    """The card's "innovation" entry for `switch` (SensorModel, None: ideal): the limit the node
+    starts at (the quantile of |innovation| on flat-ground window pairs of every training
+    family through `switch`), the floor it may learn down to (the same through an ideal switch:
+    the network's own spread), GAIN and RATE_SHIFT."""
     from slipsense.hil_sim.slip.model import SlipParams
 
     card = model.card
-    d = flat_ground_innovation(model, SlipParams(**card["params"]), card["ranges"], switch,
-                               runners, seed)
+    params = SlipParams(**card["params"])
+    d = flat_ground_innovation(model, params, card["ranges"], switch, runners, seed)
     limit = float(np.quantile(d, quantile))
-    return {"limit": limit, "quantile": quantile,
-            "rule": f"quantile {quantile} of |y - previous y_next| on flat ground, "
-                    f"{runners} runners x {STRIDES} strides per training family",
+    floor = limit
+    if switch is not None:
+        clean = flat_ground_innovation(model, params, card["ranges"], None, runners, seed)
+        floor = min(float(np.quantile(clean, quantile)), limit)
+    return {"limit": limit, "floor": floor, "gain": GAIN, "rate_shift": RATE_SHIFT,
+            "quantile": quantile,
+            "rule": f"limit: quantile {quantile} of |y - previous y_next| on flat ground through "
+                    f"the switch, floor: the same through an ideal switch, {runners} runners x "
+                    f"{STRIDES} strides per training family; the node learns gain x mean "
+                    f"|y - previous y_next| between them, 1/2^rate_shift per stride",
             "switch": switch_entry(switch), "pairs": int(len(d))}
 
 
@@ -233,8 +335,9 @@ def main(argv: list[str] | None = None) -> int:
     switch = switch_of(model.card, args.switch)
     measure = attach_innovation if args.write else measure_limit
     entry = measure(model, switch, args.quantile, args.runners)
-    print(f"{model.name}: |y - previous y_next| limit {entry['limit']:.5f} (q{args.quantile:g} "
-          f"of {entry['pairs']} flat-ground strides, {args.switch} switch)")
+    print(f"{model.name}: |y - previous y_next| limit {entry['limit']:.5f}, floor "
+          f"{entry['floor']:.5f} (q{args.quantile:g} of {entry['pairs']} flat-ground strides, "
+          f"{args.switch} and ideal switch)")
     if args.write:
         print(f"wrote {model.card_path}: export the model again for the firmware "
               "(`slipsense export`)")

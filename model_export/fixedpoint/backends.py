@@ -5,8 +5,9 @@ Every backend takes physical non-dimensional features in the model card's input 
 non-dimensional (xdot, y, xdot_next, y_next) plus the APEX_ESTIMATE.Status bits it can set. The
 integer backends also take raw firmware inputs directly (``estimate_raw``), which is how they are
 compared bit for bit. ``innovation_status`` adds the two-window check (estimator.innovation) on
-consecutive strides, in the backend's own arithmetic: float in the model's units, the integer
-backends in raw units as the node compares.
+consecutive strides, its limit learned along the rows as the node learns it, in the backend's
+own arithmetic: float in the model's units, the integer backends in raw units as the node
+compares.
 """
 
 from __future__ import annotations
@@ -21,11 +22,14 @@ from typing import Any, Protocol
 import numpy as np
 
 from slipsense.binaries import model_build, ss_infer_binary
-from slipsense.model_export.estimator.innovation import innovation_status, previous_rows
+from slipsense.model_export.estimator.innovation import (
+    innovation_status,
+    previous_rows,
+    run_segments,
+)
 from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.estimator.si_units import SiColumns
-from slipsense.model_export.fixedpoint.qref import MAX_RAW_INPUTS, QModel, infer
-from slipsense.model_export.fixedpoint.qref import innovation_status as raw_innovation_status
+from slipsense.model_export.fixedpoint.qref import MAX_RAW_INPUTS, QModel, infer, innovation_track
 from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
 from slipsense.model_export.fixedpoint.quantize import (
     QuantizeError,
@@ -53,9 +57,11 @@ class Backend(Protocol):
         """(N, n_inputs) features, card order -> ((N, 4) float64 outputs, (N,) uint8 status)."""
         ...
 
-    def innovation_status(self, estimates: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
+                          run: np.ndarray | None = None) -> np.ndarray:
         """(N,) uint8: STATUS_INCONSISTENT where a row's y differs from its previous stride's
-        y_next (row prev[k], -1: none) by more than the model's limit."""
+        y_next (row prev[k], -1: none) by more than the limit learned along the rows before it
+        (of the same `run`)."""
         ...
 
 
@@ -72,8 +78,9 @@ class FloatBackend:
         est = self.model.predict(X)
         return est, self.model.status(X, est)
 
-    def innovation_status(self, estimates: np.ndarray, prev: np.ndarray) -> np.ndarray:
-        return innovation_status(self.model.innovation_limit, estimates, prev)
+    def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
+                          run: np.ndarray | None = None) -> np.ndarray:
+        return innovation_status(self.model.innovation_rule, estimates, prev, run)
 
 
 class ReferenceBackend:
@@ -101,11 +108,13 @@ class ReferenceBackend:
         out, status = self.estimate_raw(self.to_raw(X))
         return raw_to_outputs(out, self.robot), status
 
-    def innovation_status(self, estimates: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
+                          run: np.ndarray | None = None) -> np.ndarray:
         raw = np.rint(np.asarray(estimates) * output_units(self.robot)).astype(np.int64)
         status = np.zeros(len(raw), dtype=np.uint8)
-        k = np.flatnonzero(prev >= 0)
-        status[k] = raw_innovation_status(self.q, raw[prev[k], 3], raw[k, 1])
+        for seg in run_segments(len(raw), run):
+            k = np.flatnonzero(prev[seg] >= 0) + seg.start
+            status[k] = innovation_track(self.q, raw[prev[k], 3], raw[k, 1])[0]
         return status
 
     def estimate_runs_raw(self, raw: np.ndarray,
@@ -281,7 +290,7 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         est, status, bias = selfcal_predict(model, X, runs)
     else:
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
-    status |= backend.innovation_status(est, previous_rows(X, model.inputs, runs.run))
+    status |= backend.innovation_status(est, previous_rows(X, model.inputs, runs.run), runs.run)
     warn_outside_states(model, est, warn)
     warn_negative_bias(bias, runs, math.sqrt(robot.leg_length / robot.gravity), warn)
     if si is not None:

@@ -251,6 +251,11 @@ def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
         body += ["    /* two-window check: |y - previous y_next| above this (Y 0.0001 m) sets "
                  "INCONSISTENT */",
                  f"    .innovation_limit_raw = {q.innovation_limit_raw},"]
+    if q.innovation_floor_raw > 0:
+        body += ["    /* learned from the switch: gain x mean |d|, no lower than the floor */",
+                 f"    .innovation_floor_raw = {q.innovation_floor_raw},",
+                 f"    .innovation_gain_q8 = {q.innovation_gain_q8}u,",
+                 f"    .innovation_rate_shift = {q.innovation_rate_shift}u,"]
     if selfcal is not None:
         body += [f"    .selfcal_net = &{selfcal},",
                  f"    .selfcal_window = {q.selfcal_window}u,",
@@ -334,6 +339,9 @@ def render_h(q: QModel, name: str, card: Mapping[str, Any], robot: Robot) -> str
     if q.innovation_limit_raw > 0:
         lines.append(f"#define {up}_INNOVATION_LIMIT_RAW {q.innovation_limit_raw} /* two-window "
                      "check: |y - previous y_next|, Y raw units (0.0001 m) */")
+    if q.innovation_floor_raw > 0:
+        lines.append(f"#define {up}_INNOVATION_FLOOR_RAW {q.innovation_floor_raw} /* the lowest "
+                     "limit the node learns */")
     for key in sorted(params):
         value = params[key]
         if isinstance(value, int | float) and not isinstance(value, bool):

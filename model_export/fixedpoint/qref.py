@@ -97,6 +97,11 @@ class QModel:
     check_limit_us: int = 0  # |residual| above this sets STATUS_INCONSISTENT
     # |y_i - previous y_next| above this (y raw units) sets STATUS_INCONSISTENT in the node; 0: none
     innovation_limit_raw: int = 0
+    # the learned limit (innovation_track): gain x the learned mean |d|, clamped to
+    # [innovation_floor_raw, innovation_limit_raw]; floor 0: the limit stays innovation_limit_raw
+    innovation_floor_raw: int = 0
+    innovation_gain_q8: int = 0  # Q8, 256 = 1.0
+    innovation_rate_shift: int = 0  # the mean moves 1/2^shift of the way to each |d|
     # self-calibration (fixedpoint.qselfcal): the bias network, run after the estimate
     selfcal: QModel | None = None
     selfcal_window: int = 0  # most strides averaged; 0: no self-calibration
@@ -131,6 +136,10 @@ class QModel:
             parts += [self.check.descriptor_bytes(), np.int32(self.check_limit_us).tobytes()]
         if self.innovation_limit_raw > 0:  # likewise a model without the two-window check
             parts.append(np.int32(self.innovation_limit_raw).tobytes())
+        if self.innovation_floor_raw > 0:  # likewise a fixed two-window limit
+            parts += [np.int32(self.innovation_floor_raw).tobytes(),
+                      np.uint16(self.innovation_gain_q8).tobytes(),
+                      np.uint8(self.innovation_rate_shift).tobytes()]
         if self.selfcal is not None:  # likewise a model that does not self-calibrate
             parts += [self.selfcal.descriptor_bytes(), np.uint16(self.selfcal_window).tobytes(),
                       np.array([self.selfcal_clip_us, self.selfcal_noise_us], "<i4").tobytes()]
@@ -153,6 +162,7 @@ def check_model(q: QModel, max_width: int | None = None, n_outputs: int = N_OUTP
         raise ValueError(f"innovation_limit_raw must be in 0..2^31-1, got {q.innovation_limit_raw}")
     if q.innovation_limit_raw and n_outputs != N_OUTPUTS:
         raise ValueError("a two-window limit (innovation_limit_raw) needs an estimator's 4 outputs")
+    _check_learned_limit(q)
     if q.n_inputs not in (4, 7):
         raise ValueError(f"n_inputs must be 4 or 7 raw inputs, got {q.n_inputs}")
     if not q.layers:
@@ -298,19 +308,74 @@ def infer(q: QModel, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, status
 
 
-def innovation_status(q: QModel, y_prev_next: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """The node's two-window check (``ss_mlp_innovation_status``), elementwise: uint8
-    STATUS_INCONSISTENT where |y - y_prev_next| > q.innovation_limit_raw and the limit is above 0,
-    else 0. ``y`` is stride i's output 1, ``y_prev_next`` the previous consecutive stride's
-    output 3, both in raw CAN units (int64 arrays of one shape)."""
+INNOVATION_LEARN_MAX_RAW = 1 << 19  # SS_MODEL_INNOVATION_LEARN_MAX_RAW: limit << 12 fits 32 bits
+
+
+def _check_learned_limit(q: QModel) -> None:
+    floor, gain, shift = q.innovation_floor_raw, q.innovation_gain_q8, q.innovation_rate_shift
+    if floor == 0:
+        if gain or shift:
+            raise ValueError("innovation_gain_q8 and innovation_rate_shift need "
+                             "innovation_floor_raw > 0")
+        return
+    if not 0 < floor <= q.innovation_limit_raw <= INNOVATION_LEARN_MAX_RAW:
+        raise ValueError(f"innovation_floor_raw must be in 1..innovation_limit_raw and the limit "
+                         f"at most {INNOVATION_LEARN_MAX_RAW}, got floor {floor}, limit "
+                         f"{q.innovation_limit_raw}")
+    if not 256 <= gain <= 4096 or not 1 <= shift <= 8:
+        raise ValueError(f"innovation_gain_q8 must be in 256..4096 and innovation_rate_shift in "
+                         f"1..8, got {gain} and {shift}")
+
+
+def innovation_start(q: QModel) -> int:
+    """The learned mean |d| (x 16, raw units) before any stride (``ss_innovation_init``): the
+    card's limit over the gain, so the node starts at the card's switch."""
+    if q.innovation_limit_raw <= 0 or q.innovation_floor_raw <= 0:
+        return 0
+    return (q.innovation_limit_raw << 12) // q.innovation_gain_q8
+
+
+def innovation_limit_now(q: QModel, mean_q4: int) -> int:
+    """The limit for the next stride (``ss_innovation_limit``)."""
+    if q.innovation_limit_raw <= 0:
+        return 0
+    if q.innovation_floor_raw <= 0:
+        return q.innovation_limit_raw
+    return min(max((mean_q4 * q.innovation_gain_q8) >> 12, q.innovation_floor_raw),
+               q.innovation_limit_raw)
+
+
+def innovation_step(q: QModel, mean_q4: int, y_prev_next: int, y: int) -> tuple[int, int]:
+    """(status, new mean) of one consecutive stride (``ss_innovation_step``): STATUS_INCONSISTENT
+    where |y - y_prev_next| exceeds the limit before the update; the mean then moves
+    1/2^shift of the way to |d| clipped at that limit, truncated toward zero."""
+    lim = innovation_limit_now(q, mean_q4)
+    if lim <= 0:
+        return 0, mean_q4
+    mag = abs(int(y) - int(y_prev_next))
+    status = STATUS_INCONSISTENT if mag > lim else 0
+    if q.innovation_floor_raw > 0:
+        delta = (min(mag, lim) << 4) - mean_q4
+        s = q.innovation_rate_shift
+        mean_q4 += delta >> s if delta >= 0 else -((-delta) >> s)
+    return status, mean_q4
+
+
+def innovation_track(q: QModel, y_prev_next: np.ndarray, y: np.ndarray,
+                     mean_q4: int | None = None) -> tuple[np.ndarray, int]:
+    """The node's two-window check along one run of consecutive strides, in order: uint8
+    status per stride and the learned mean after the last. ``y`` is stride k's output 1,
+    ``y_prev_next`` the previous consecutive stride's output 3, both raw CAN units (one
+    shape); the node starts at innovation_start (or ``mean_q4``)."""
     y_prev_next = np.asarray(y_prev_next, dtype=np.int64)
     y = np.asarray(y, dtype=np.int64)
-    if y.shape != y_prev_next.shape:
-        raise ValueError(f"y {y.shape} and y_prev_next {y_prev_next.shape} differ in shape")
-    if q.innovation_limit_raw <= 0:
-        return np.zeros(y.shape, dtype=np.uint8)
-    flagged = np.abs(y - y_prev_next) > q.innovation_limit_raw
-    return np.where(flagged, STATUS_INCONSISTENT, 0).astype(np.uint8)
+    if y.shape != y_prev_next.shape or y.ndim != 1:
+        raise ValueError(f"y {y.shape} and y_prev_next {y_prev_next.shape}: one run, one shape")
+    mean = innovation_start(q) if mean_q4 is None else mean_q4
+    status = np.zeros(y.shape, dtype=np.uint8)
+    for k in range(len(y)):
+        status[k], mean = innovation_step(q, mean, int(y_prev_next[k]), int(y[k]))
+    return status, mean
 
 
 def check_residual(q: QModel, raw: np.ndarray) -> np.ndarray:

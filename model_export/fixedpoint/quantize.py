@@ -472,25 +472,39 @@ def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
         q = replace(q, selfcal=qs, **_selfcal_fields(selfcal.card, per_us))
     innovation = model.card.get("innovation")
     if innovation is not None:
-        q = replace(q, innovation_limit_raw=innovation_limit_raw(innovation, robot))
+        q = replace(q, **innovation_fields(innovation, robot))
     check_model(q)
     return q
 
 
-def innovation_limit_raw(entry: Mapping[str, Any], robot: Robot) -> int:
-    """The card's two-window limit (non-dimensional y = y / L) in the raw unit of the Y signals
-    (APEX_ESTIMATE.Y, APEX_PREDICTION.YNext: 0.0001 m), rounded down: never looser."""
+def innovation_fields(entry: Mapping[str, Any], robot: Robot) -> dict[str, int]:
+    """The card's two-window check (non-dimensional y = y / L) in the raw unit of the Y signals
+    (APEX_ESTIMATE.Y, APEX_PREDICTION.YNext: 0.0001 m): the limit and the floor rounded down
+    (never looser), the gain in Q8 and the rate shift."""
+    fields = {"innovation_limit_raw": _raw_y(entry.get("limit"), "limit", robot)}
+    if entry.get("floor") is not None:
+        fields["innovation_floor_raw"] = _raw_y(entry["floor"], "floor", robot)
+        try:
+            fields["innovation_gain_q8"] = round(float(entry["gain"]) * 256)
+            fields["innovation_rate_shift"] = int(entry["rate_shift"])
+        except (KeyError, TypeError, ValueError):
+            raise QuantizeError(f"the two-window check ('innovation') has a floor without a "
+                                f"numeric 'gain' and 'rate_shift': {entry!r}") from None
+    return fields
+
+
+def _raw_y(value: Any, what: str, robot: Robot) -> int:
     try:
-        limit = float(entry["limit"])
-    except (KeyError, TypeError, ValueError):
-        raise QuantizeError(f"the two-window check ('innovation') has no numeric 'limit': "
-                            f"{entry!r}") from None
+        limit = float(value)
+    except (TypeError, ValueError):
+        raise QuantizeError(f"the two-window check ('innovation') has no numeric '{what}': "
+                            f"{value!r}") from None
     v = limit * float(output_units(robot)[1])  # output 1's raw units per non-dimensional y
     if not (math.isfinite(v) and 0 <= v < INT32_MAX + 1):
-        raise QuantizeError(f"two-window limit {limit!r} does not fit the format (0..2^31-1 "
+        raise QuantizeError(f"two-window {what} {limit!r} does not fit the format (0..2^31-1 "
                             "raw units of 0.0001 m)")
     if v < 1:  # 0 would switch the check off
-        raise QuantizeError(f"two-window limit {limit!r} is below one raw unit (0.0001 m) at "
+        raise QuantizeError(f"two-window {what} {limit!r} is below one raw unit (0.0001 m) at "
                             f"L = {robot.leg_length!r} m: the node cannot hold it")
     return math.floor(v)
 

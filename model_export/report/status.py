@@ -8,6 +8,8 @@ stride).
 - Held-out rollouts of every controller family (report.families), ideal switch and typical sensor.
 - Terrain: each touchdown meets ground STEP above or below the one before (a random walk), so
   stride i lands at h_i = h_i-1 +- STEP; apex i is measured from the ground under touchdown i-1.
+  A rarer step: runs of SPARSE_STRIDES strides whose every SPARSE_EVERY-th touchdown steps, the
+  others on flat ground; the node's learned two-window limit has seen the flat strides.
 - Missed edges: (a) the liftoff of stride i-1 and the touchdown of stride i are never seen, so
   the node reports one stance from touchdown i-1 to liftoff i; (b) a whole stance is never seen,
   so the node reports one flight from liftoff i-2 to touchdown i. The commands are those the node
@@ -26,6 +28,7 @@ STEP = 0.05
 SAMPLES = {False: 4000, True: 500}
 SEED = 910_001
 N_STRIDES = 8
+SPARSE_STRIDES, SPARSE_EVERY = 40, 8
 
 
 def _flags(model, X: np.ndarray) -> np.ndarray:
@@ -48,17 +51,18 @@ def _rollouts(ctx: Context, m: int, seed: int):
                               policy, N_STRIDES)
 
 
-def terrain_windows(ctx: Context, model, m: int, seed: int, step: float = STEP, sensor=None
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """(history inputs of window i-1, of window i) for strides i >= 2 of the same runners, each
-    touchdown landing `step` above or below the one before (0: flat ground), every rollout's
-    edges measured once through `sensor` (hil_sim.slip.sensor.SensorModel; None: ideal), so the
-    two windows share their edges as on the node (estimator.innovation.window_pairs)."""
+def terrain_windows(ctx: Context, model, m: int, seed: int, step: float = STEP, sensor=None,
+                    n_strides: int = N_STRIDES, every: int = 1):
+    """estimator.innovation.WindowPairs (history inputs of window i-1 and i) for strides i >= 2
+    of the same runners, every `every`-th touchdown landing `step` above or below the one before
+    (0: flat ground), every rollout's edges measured once through `sensor`
+    (hil_sim.slip.sensor.SensorModel; None: ideal), so the two windows share their edges as on
+    the node."""
     from slipsense.model_export.estimator.dataset import RANGES
     from slipsense.model_export.estimator.innovation import window_pairs
 
     return window_pairs(ctx.params, {**RANGES, "state": ctx.state_range}, model.inputs, m, seed,
-                        step, sensor, N_STRIDES)
+                        step, sensor, n_strides, every)
 
 
 def terrain_inputs(ctx: Context, model, m: int, seed: int, step: float = STEP,
@@ -68,17 +72,31 @@ def terrain_inputs(ctx: Context, model, m: int, seed: int, step: float = STEP,
     return terrain_windows(ctx, model, m, seed, step, sensor)[1]
 
 
-def pair_flags(model, X_prev: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """The status the node gives window i of consecutive windows: the window's own bits
-    (_flags) or the two-window check (estimator.innovation) where the model has a limit."""
-    from slipsense.model_export.estimator.innovation import pair_innovation
+def pair_flags(model, pairs) -> np.ndarray:
+    """The status the node gives window i of consecutive windows (WindowPairs): the window's own
+    bits (_flags) or the two-window check (estimator.innovation) where the model has one, its
+    limit learned along each runner's strides."""
+    from slipsense.model_export.estimator.innovation import pair_innovation, track_pairs
 
-    flagged = _flags(model, X)
-    limit = getattr(model, "innovation_limit", None)
-    if limit is not None:
-        d = pair_innovation(model, X_prev, X)
-        flagged |= np.isfinite(d) & (np.abs(d) > limit)
+    flagged = _flags(model, pairs.cur)
+    rule = model.innovation_rule
+    if rule is not None:
+        d = pair_innovation(model, pairs.prev, pairs.cur)
+        flagged |= track_pairs(rule, d, pairs.runner, pairs.stride)
     return flagged
+
+
+def sparse_step_flags(ctx: Context, model, m: int, seed: int, sensor=None) -> np.ndarray:
+    """Flags of the stepped strides of runs of SPARSE_STRIDES strides with a STEP at every
+    SPARSE_EVERY-th touchdown (pair_flags)."""
+    pairs = terrain_windows(ctx, model, m, seed, STEP, sensor, SPARSE_STRIDES, SPARSE_EVERY)
+    return pair_flags(model, pairs)[pairs.stride % SPARSE_EVERY == 0]
+
+
+def long_flat_flags(ctx: Context, model, m: int, seed: int, sensor=None) -> np.ndarray:
+    """pair_flags of flat-ground runs of SPARSE_STRIDES strides: what the learned limit flags
+    once it has settled."""
+    return pair_flags(model, terrain_windows(ctx, model, m, seed, 0.0, sensor, SPARSE_STRIDES))
 
 
 def missed_edge_inputs(ctx: Context, model, m: int, seed: int) -> dict[str, np.ndarray]:
@@ -130,15 +148,26 @@ def evaluate(ctx: Context, progress=None) -> Section:
             progress()
     m = max(n // 20, 50)
     # consecutive windows, as the node sees them: the two-window check adds its bit
-    cases = {"flat": pair_flags(model, *terrain_windows(ctx, model, m, SEED + 100, 0.0)),
-             "flat_typical": pair_flags(model, *terrain_windows(ctx, model, m, SEED + 100, 0.0,
-                                                                switch_of(ctx, "typical")[1])),
-             "terrain": pair_flags(model, *terrain_windows(ctx, model, m, SEED + 100)),
+    typical = switch_of(ctx, "typical")[1]
+    cases = {"flat": pair_flags(model, terrain_windows(ctx, model, m, SEED + 100, 0.0)),
+             "flat_typical": pair_flags(model, terrain_windows(ctx, model, m, SEED + 100, 0.0,
+                                                               typical)),
+             "terrain": pair_flags(model, terrain_windows(ctx, model, m, SEED + 100)),
+             "flat_long": long_flat_flags(ctx, model, m, SEED + 300),
+             "flat_long_typical": long_flat_flags(ctx, model, m, SEED + 300, typical),
+             "terrain_sparse": sparse_step_flags(ctx, model, m, SEED + 300),
+             "terrain_sparse_typical": sparse_step_flags(ctx, model, m, SEED + 300, typical),
              **{f"missed_{k}": _flags(model, v) for k, v in
                 missed_edge_inputs(ctx, model, m, SEED + 200).items()}}
+    sparse_label = (f"terrain step +-{STEP} L every {SPARSE_EVERY}th touchdown of "
+                    f"{SPARSE_STRIDES}-stride runs")
     labels = {"flat": "flat ground, consecutive strides",
               "flat_typical": "flat ground, consecutive strides, typical sensor",
               "terrain": f"terrain step +-{STEP} L per touchdown",
+              "terrain_sparse": sparse_label,
+              "terrain_sparse_typical": f"{sparse_label}, typical sensor",
+              "flat_long": f"flat ground, {SPARSE_STRIDES}-stride runs",
+              "flat_long_typical": f"flat ground, {SPARSE_STRIDES}-stride runs, typical sensor",
               "missed_a": "missed edges (a): liftoff i-1 + touchdown i",
               "missed_b": "missed edges (b): a whole stance"}
     for key, flagged in cases.items():
@@ -156,9 +185,10 @@ def evaluate(ctx: Context, progress=None) -> Section:
                             f"{100 * data[key]['flagged']:.1f}%", "(not in the paper)"))
     sec.text = (f"{n} windows per family (seed {SEED} + family index), {m} runners x "
                 f"{N_STRIDES} strides per family for the flat-ground, terrain and missed-edge "
-                "cases. Flagged = status bit 1 (an input or the estimate outside the trained "
-                "region) or 128 (inconsistent: the consistency check, or on consecutive strides "
-                "the two-window check).\n\n"
+                f"cases ({SPARSE_STRIDES} strides for the rarer step). Flagged = status bit 1 "
+                "(an input or the estimate outside the trained region) or 128 (inconsistent: "
+                "the consistency check, or on consecutive strides the two-window check, its "
+                "limit learned along each run as the node learns it).\n\n"
                 + "\n".join(lines))
     sec.data = data
     return sec
@@ -290,6 +320,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", default="0.02,0.05,0.1,0.15,0.2",
                     help="ground steps in units of L, comma separated")
     ap.add_argument("--runners", type=int, default=200, help="runners per family (default 200)")
+    ap.add_argument("--strides", type=int, default=N_STRIDES,
+                    help=f"strides per run (default {N_STRIDES})")
+    ap.add_argument("--every", type=int, default=1,
+                    help="a step at every K-th touchdown, flat ground between; the table counts "
+                         "the stepped strides (default 1: every touchdown)")
     ap.add_argument("--limits", action="store_true",
                     help="also flag with limits at the 97th and 99th percentile of |output| on "
                          "flat-ground held-out strides of every family (3,000 each), for the "
@@ -308,6 +343,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="instead: gaits outside the trained state range (4,000 windows each), "
                          "the share flagged and what the unflagged are worth")
     args = ap.parse_args(argv)
+    if args.strides < 3 or not 1 <= args.every < args.strides:
+        ap.error("--strides must be at least 3 and --every in 1..strides-1")
     if args.outside:
         from slipsense.model_export.estimator.card import load_model
 
@@ -335,11 +372,13 @@ def main(argv: list[str] | None = None) -> int:
     print("|" + "---|" * len(head))
     nets = residual_networks(model, ctx.terrain, params)
     for step in (float(v) for v in args.steps.split(",")):
-        X_prev, X = terrain_windows(ctx, model, args.runners, SEED + 100, step, switch)
-        keep = np.isfinite(X).all(axis=1)
-        X_prev, X = X_prev[keep], X[keep]
+        pairs = terrain_windows(ctx, model, args.runners, SEED + 100, step, switch,
+                                args.strides, args.every)
+        pairs = pairs.keep(np.isfinite(pairs.cur).all(axis=1))
+        stepped = pairs.stride % args.every == 0
+        X_prev, X = pairs.prev[stepped], pairs.cur[stepped]
         cells = [f"+-{step:g} L", str(len(X)),
-                 f"{100 * pair_flags(model, X_prev, X).mean():.1f}%"]
+                 f"{100 * pair_flags(model, pairs)[stepped].mean():.1f}%"]
         for name, qs in limits.items():
             f = nets.get(name)
             r = np.abs(f(X) if f is not None else pair_innovation(model, X_prev, X))

@@ -58,21 +58,51 @@ def test_the_status_is_set_beyond_the_limit_only():
     est[:, 3] = 1.0  # every stride predicts y_next 1.0
     est[:, 1] = [1.0, 1.04, 0.96, 1.2]
     prev = np.array([-1, 0, 1, 2])
-    assert innovation.innovation_status(0.05, est, prev).tolist() == \
+    fixed = innovation.InnovationRule(0.05)
+    assert innovation.innovation_status(fixed, est, prev).tolist() == \
         [0, 0, 0, STATUS_INCONSISTENT]
     assert innovation.innovation_status(None, est, prev).tolist() == [0, 0, 0, 0]
-    assert innovation.innovation_status(0.05, est, np.full(4, -1)).tolist() == [0, 0, 0, 0]
+    assert innovation.innovation_status(fixed, est, np.full(4, -1)).tolist() == [0, 0, 0, 0]
 
 
-def _run_csv(path, model, ground_step: float, seed: int) -> tuple[np.ndarray, int]:
-    """One CSV of the consecutive strides of 30 runners (a step of ground_step at touchdown 4),
-    each runner's strides in order; returns the rows and the index of each runner's stepped
-    stride in them (as a mask)."""
+def test_the_limit_is_learned_along_the_rows_of_a_run():
+    """Start at the card's limit, then gain x the mean |d| (each clipped at the limit in force),
+    never below the floor; a new run starts over, rows without a pair teach nothing."""
+    rule = innovation.InnovationRule(0.08, floor=0.006, gain=4.0, rate_shift=2)
+    d = np.array([[0.03, 0.001, 0.001, 0.001, 0.001, 0.001, 0.001, 0.03]])
+    flags = rule.track(d)[0]
+    assert not flags[0] and flags[-1]  # 0.03 passes the card's limit, not the learned one
+    # by hand: mean 0.02 -> 0.0225 (0.03 in) -> then a quarter of the way to 0.001 each stride
+    mean = 0.02 + (0.03 - 0.02) / 4
+    for _ in range(6):
+        mean += (0.001 - mean) / 4
+    assert 4 * mean < 0.03  # the limit the last stride met
+    assert not rule.track(np.array([[0.001] * 30 + [0.0059]]))[0].any()  # the floor holds
+    assert rule.track(np.array([[0.001] * 30 + [0.0061]]))[0][-1]
+    # a huge innovation is flagged and moves the mean only as one at the limit in force (0.006)
+    # would: the limit after it is 4 x (0.001 + 0.005 / 4) = 0.009, not the card's 0.08
+    assert rule.track(np.array([[0.001] * 30 + [5.0, 0.0095]]))[0].tolist()[-2:] == [True, True]
+    assert rule.track(np.array([[0.001] * 30 + [5.0, 0.0085]]))[0].tolist()[-2:] == [True, False]
+    assert not rule.track(np.array([[np.nan] * 30 + [0.03]])).any()  # nothing learned from NaN
+    fixed = innovation.InnovationRule(0.08)
+    assert not fixed.track(np.array([[0.001] * 30 + [0.03]])).any()
+    est = np.zeros((12, 4))
+    est[:, 1] = [0.0] + [0.001] * 9 + [0.03, 0.03]
+    prev = np.arange(-1, 11)
+    run = np.array([1] * 11 + [2])
+    st = innovation.innovation_status(rule, est, prev, run)
+    assert st[10] == STATUS_INCONSISTENT and st[11] == 0  # run 2 starts at the card's limit
+
+
+def _run_csv(path, model, ground_step: float, seed: int, n: int = 8, at: int = 4,
+             m: int = 30) -> tuple[np.ndarray, int]:
+    """One CSV of the consecutive strides of m runners (a step of ground_step at touchdown
+    `at` of n), each runner's strides in order; returns the rows and the index of each
+    runner's stepped stride in them (as a mask)."""
     params = SlipParams(**model.card["params"])
     rng = np.random.default_rng(seed)
-    m, n = 30, 8
     ground = np.zeros((m, n))
-    ground[:, 4:] = ground_step
+    ground[:, at:] = ground_step
     s = model.card["ranges"]["state"]
     ro = rollout(params, rng.uniform(1.0, 2.0, m), rng.uniform(1.5, 2.5, m),
                  FAMILIES["deadbeat_noise"](params, model.card["ranges"], rng), n, ground=ground)
@@ -87,7 +117,7 @@ def _run_csv(path, model, ground_step: float, seed: int) -> tuple[np.ndarray, in
             f = window_features(*(a[r:r + 1, w] for a in (ro.t_td, ro.t_lo, ro.phi_td,
                                                             ro.zeta_td)))
             rows.append(feature_matrix(f, HISTORY_INPUTS)[0])
-            stepped.append(i == 4)
+            stepped.append(i == at)
     X = np.array(rows)
     path.write_text(",".join(HISTORY_INPUTS) + "\n"
                     + "".join(",".join(f"{v:.12g}" for v in row) + "\n" for row in X))
@@ -115,10 +145,30 @@ def test_a_step_between_consecutive_strides_is_flagged_alike_on_every_backend(mo
         (single & STATUS_INCONSISTENT) != 0
     assert (~alone_flags[stepped]).sum() >= 2  # steps one window's check lets through ...
     assert paired[stepped].all()  # ... the two windows flag
-    assert not (paired & ~alone_flags)[~stepped].any()  # and they add nothing on flat strides
+    # and add nothing on flat strides but the one after the step, whose window before it read
+    # the stepped flight
+    after = np.roll(stepped, 1)
+    assert not (paired & ~alone_flags)[~stepped & ~after].any()
     # the integer backend compares raw units as the node does: the same flags here
     assert (got["reference"][stepped] & STATUS_INCONSISTENT).all()
     assert np.mean(got["float"] == got["reference"]) > 0.97
+
+
+def test_a_small_step_after_flat_strides_is_flagged_by_the_learned_limit(model, tmp_path):
+    """A 0.05 L step after 16 flat strides, noise-free: the limit the node has learned from the
+    flat strides flags (nearly) every step the card's starting limit would let through; float
+    and reference agree."""
+    X, stepped = _run_csv(tmp_path / "step.csv", model, 0.05, seed=14, n=20, at=17, m=120)
+    assert stepped.sum() >= 8
+    got = {b: (_status(tmp_path / "step.csv", tmp_path / f"{b}.csv", b) & STATUS_INCONSISTENT)
+           != 0 for b in ("float", "reference")}
+    prev = innovation.previous_rows(X, model.inputs)
+    d = np.abs(innovation.innovation(model.predict(X), prev))
+    assert not (d[stepped] > model.innovation_limit).any()  # the card's limit sees none
+    for flags in got.values():
+        assert flags[stepped].mean() >= 0.9
+        assert flags[~stepped].mean() < 0.05
+    assert np.mean(got["float"] == got["reference"]) > 0.98
 
 
 def test_the_limit_follows_the_switch_and_a_clean_switch_sees_small_steps(model):
@@ -126,6 +176,7 @@ def test_the_limit_follows_the_switch_and_a_clean_switch_sees_small_steps(model)
     robot = innovation.measure_limit(model, innovation.switch_of(model.card, "robot"),
                                      runners=60)
     assert ideal["limit"] < 0.2 * robot["limit"]
+    assert ideal["floor"] == ideal["limit"] and robot["floor"] == pytest.approx(ideal["limit"])
     params = SlipParams(**model.card["params"])
     pairs = {step: innovation.window_pairs(params, model.card["ranges"], model.inputs, 40, 77,
                                            step) for step in (0.0, 0.05)}

@@ -105,7 +105,20 @@ def test_the_two_window_check_flags_steps_and_leaves_flat_ground(ctx):
     with the typical switch it stays within the status target."""
     m = ctx.models["history"]
     switch = status.switch_of(ctx, "typical")[1]
-    flat = status.pair_flags(m, *status.terrain_windows(ctx, m, 60, 31, 0.0, switch))
+    flat = status.pair_flags(m, status.terrain_windows(ctx, m, 60, 31, 0.0, switch))
     assert flat.mean() < 0.03
-    X_prev, X = status.terrain_windows(ctx, m, 60, 32, 0.15)
-    assert status.pair_flags(m, X_prev, X).mean() > status._flags(m, X).mean() + 0.1
+    pairs = status.terrain_windows(ctx, m, 60, 32, 0.15)
+    assert status.pair_flags(m, pairs).mean() > status._flags(m, pairs.cur).mean() + 0.1
+
+
+def test_a_rare_step_is_flagged_once_the_limit_has_learned_a_clean_switch(ctx):
+    """Runs with a 0.05 L step at every 8th touchdown, noise-free: the learned two-window limit
+    flags at least 90% of the steps, and few strides of long flat runs; through the typical
+    switch the limit stays near the card's: few flat strides flagged, fewer steps seen."""
+    m = ctx.models["history"]
+    stepped = status.sparse_step_flags(ctx, m, 40, 33)
+    assert len(stepped) > 100 and stepped.mean() >= 0.9
+    assert status.long_flat_flags(ctx, m, 40, 35).mean() < 0.03
+    typical = status.switch_of(ctx, "typical")[1]
+    assert status.long_flat_flags(ctx, m, 40, 36, typical).mean() < 0.03
+    assert status.sparse_step_flags(ctx, m, 40, 34, typical).mean() < stepped.mean() - 0.3

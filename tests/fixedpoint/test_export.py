@@ -95,8 +95,9 @@ def test_a_self_calibrating_model_gets_the_bias_floor_in_its_robots_microseconds
     # in the header only: not in the descriptor, not in the model id (the committed default's)
     assert "bias_floor" not in render_c(q, "x", m.card, robot, "cmd").lower()
     assert f"#define SS_MODEL_X_ID 0x{q.model_id:04X}u\n" in h
-    if leg_length == 1.0:
-        assert q.model_id == 0x663C
+    if leg_length == 1.0:  # the committed firmware model, exported with the header's floor
+        committed = (REPO / "firmware" / "models" / "model_default.h").read_text()
+        assert f"#define SS_MODEL_DEFAULT_ID 0x{q.model_id:04X}u\n" in committed
     # a bias network that is not used (window 0): the model cannot self-calibrate, no floor
     assert "BIAS_FLOOR" not in render_h(replace(q, selfcal_window=0), "x", m.card, robot)
 

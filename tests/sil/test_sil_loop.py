@@ -291,14 +291,16 @@ def test_realtime_mode_answers_each_liftoff():
 
 def test_the_node_flags_a_step_between_strides_as_the_reference_does():
     """On ground that steps 0.2 L up and down, the node's Status 128 is the consistency check
-    of each window or the two-window check of consecutive strides, exactly as the integer
-    reference computes both from the same inputs; the two-window check flags the strides whose
-    touchdown met a step and no other. (Near this set-point the consistency check flags these
-    steps too; tests/estimator/test_innovation.py has steps only two windows see, and
-    firmware/tests/test_app.c the node's rule on a network whose outputs it sets.)"""
+    of each window or the two-window check of consecutive strides, its limit learned along the
+    run, exactly as the integer reference computes both from the same inputs; the two-window
+    check flags the strides whose touchdown met a step and, of the others, at most the one
+    after a step, whose window before it read the stepped flight. (Near this set-point the
+    consistency check flags these steps too; tests/estimator/test_innovation.py has steps only
+    two windows see, and firmware/tests/test_app.c the node's rule on a network whose outputs
+    it sets.)"""
     from slipsense.hil_sim.sil.scenario import Terrain
     from slipsense.model_export.estimator.card import load_model
-    from slipsense.model_export.fixedpoint.qref import innovation_status
+    from slipsense.model_export.fixedpoint.qref import innovation_track
     from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
 
     q = quantize_loaded(load_model("default"), Robot())  # what the node links
@@ -311,9 +313,10 @@ def test_the_node_flags_a_step_between_strides_as_the_reference_does():
     follows = np.array([k > 0 and idx[k] == idx[k - 1] + 1 for k in range(len(idx))])
     k = np.flatnonzero(follows)
     two_window = np.zeros(len(idx), dtype=bool)
-    two_window[k] = innovation_status(q, want[k - 1, 3], want[k, 1]) != 0
+    two_window[k] = innovation_track(q, want[k - 1, 3], want[k, 1])[0] != 0
     check = (want[:, 4] & 128) != 0
     np.testing.assert_array_equal((got[:, 4] & 128) != 0, check | two_window)
     stepped = np.array([run.records[i].h != run.records[i - 1].h for i in idx])
+    after = np.array([run.records[i - 1].h != run.records[i - 2].h for i in idx])
     assert stepped.sum() >= 8 and two_window[stepped].all()
-    assert not two_window[~stepped].any(), "a flat-ground stride flagged by two windows"
+    assert not two_window[~stepped & ~after].any(), "a flat-ground stride flagged by two windows"

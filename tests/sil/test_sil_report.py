@@ -33,7 +33,7 @@ def _summary(**fields) -> SilSummary:
         pred_y_rms=0.0, final_xdot=0.0, final_y=0.0, final_distance=0.0, converged=True,
         converged_at=1, controlled_on={}, frames_sent={}, frames_received={}, lost=0,
         duplicated=0, out_of_order=0, rejected={}, missing_responses=0, stale_frames=0,
-        injected={}, boot_ids=[1], model_ids=[0x663C], second_node=False, node_lost=None,
+        injected={}, boot_ids=[1], model_ids=[0x1EB7], second_node=False, node_lost=None,
         node_counters={}, flagged_estimates=0)
     return SilSummary(**{**base, **fields})
 

@@ -21,6 +21,7 @@
 
 #include "ss_can.h"
 #include "ss_contact.h"
+#include "ss_innovation.h"
 #include "ss_mlp.h"
 #include "ss_ring.h"
 #include "ss_selfcal.h"
@@ -138,6 +139,9 @@ typedef struct {
     uint8_t pending_status;  /* stride status bits of strides sent without an estimate */
     bool prev_estimated;     /* the previous stride got estimate frames */
     int32_t prev_y_next_raw; /* their y_next (output 3), for the two-window check */
+    /* the two-window limit learned from this node's switch: kept across gaps (the switch is the
+     * same), reset by init only */
+    ss_innovation_t innovation;
 
     /* timing-bias self-calibration */
     ss_selfcal_t selfcal;

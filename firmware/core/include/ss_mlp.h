@@ -66,9 +66,17 @@ typedef struct ss_model_s {
     int32_t check_limit_us;
     /* Two-window check (0: none): the node sets SS_MLP_STATUS_INCONSISTENT on a stride whose y
      * estimate (output 1) differs from the previous consecutive stride's y_next (output 3) by
-     * more than this, in y raw units (0.0001 m); ss_mlp_innovation_status. 0..INT32_MAX, and 0
-     * on a check or self-calibration network. */
+     * more than the limit, in y raw units (0.0001 m); ss_innovation.h. innovation_limit_raw is
+     * the limit for the card's switch and the most it ever is: 0..INT32_MAX, and 0 on a check or
+     * self-calibration network. */
     int32_t innovation_limit_raw;
+    int32_t innovation_floor_raw;  /* 0: the limit stays innovation_limit_raw (nothing learned);
+                                      else 1..innovation_limit_raw, the learned limit's lower
+                                      bound (a cleaner switch than the card's tightens it) */
+    uint16_t innovation_gain_q8;   /* the learned limit is this x the learned mean |d|, Q8
+                                      (256 = 1.0): 256..4096 with a floor, 0 without */
+    uint8_t innovation_rate_shift; /* the learned mean moves 1/2^shift of the way to each new
+                                      |d|: 1..8 with a floor, 0 without */
     /* Self-calibration of the switch's timing bias (ss_selfcal.h). selfcal_net (NULL: none) is
      * a 7-input, 1-output model whose output is the bias sum still left in its inputs, in
      * microseconds; the node runs it after a stride's estimate frames are out, so it is not
@@ -81,6 +89,11 @@ typedef struct ss_model_s {
     int32_t selfcal_noise_us; /* per-stride std of the innovation, 0..32767: the reported
                                  uncertainty */
 } ss_model_t;
+
+/* Largest innovation_limit_raw of a model that learns its limit (52 m): limit << 12 fits a
+ * uint32_t, so the start is a 32-bit division (no 64-bit division routine in the image), and
+ * the learned mean x 16 (at most limit x 16) fits int32 with room to spare. */
+#define SS_MODEL_INNOVATION_LEARN_MAX_RAW (1 << 19)
 
 #define SS_MODEL_SELFCAL_MAX_WINDOW 1024u
 #define SS_MODEL_SELFCAL_MAX_US     32767 /* largest clip and noise */
@@ -105,8 +118,11 @@ typedef enum {
                                        clip outside 1..32767 or noise outside 0..32767 */
     SS_MODEL_ERR_STATE_RANGE = -15, /* state_check not 0/1, or set with state_min > state_max or
                                        on a network without 4 outputs */
-    SS_MODEL_ERR_INNOVATION = -16,  /* innovation_limit_raw < 0, or not 0 on a network without
-                                       4 outputs */
+    SS_MODEL_ERR_INNOVATION = -16,  /* innovation_limit_raw < 0; a floor outside
+                                       0..innovation_limit_raw, or with a limit above
+                                       SS_MODEL_INNOVATION_LEARN_MAX_RAW; gain or rate shift out
+                                       of range for the floor; or any of them not 0 on a network
+                                       without 4 outputs */
 } ss_model_status_t;
 
 /* Validate a descriptor once at start-up (the firmware refuses to run a model that fails). */
@@ -175,21 +191,6 @@ int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_ra
  */
 int ss_mlp_infer_network(const ss_model_t *model, const int32_t raw_in[], int32_t out_raw[],
                          uint8_t *status);
-
-/**
- * The two-window check of consecutive strides i-1 and i: window i-1's y_next (output 3) predicts
- * apex i, window i's y (output 1) estimates it; on flat ground they agree to the network's
- * precision, a terrain step between the two stances moves the estimate and not the prediction.
- *
- * @param[in] model            a descriptor that passed ss_model_check.
- * @param[in] y_prev_next_raw  out_raw[3] of stride i-1 (0.0001 m).
- * @param[in] y_raw            out_raw[1] of stride i (0.0001 m).
- * @return SS_MLP_STATUS_INCONSISTENT when model->innovation_limit_raw > 0 and
- *         |y_raw - y_prev_next_raw| > innovation_limit_raw (exact for every int32 pair), else 0.
- * The caller compares only strides that follow each other (the same liftoff) and both got an
- * estimate.
- */
-uint8_t ss_mlp_innovation_status(const ss_model_t *model, int32_t y_prev_next_raw, int32_t y_raw);
 
 /* Multiply-accumulates per inference (sum of n_in * n_out, the check's included), for
  * benchmarks. */

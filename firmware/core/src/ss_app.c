@@ -72,6 +72,7 @@ bool ss_app_init(ss_app_t *app, const ss_model_t *model, const ss_app_config_t *
     app->model_ok = (st == SS_MODEL_OK);
     ss_selfcal_init(&app->selfcal, app->model_ok ? model : NULL, cfg->timing_bias_us,
                     cfg->timing_bias_frozen);
+    ss_innovation_init(&app->innovation, app->model_ok ? model : NULL);
     app->state = app->model_ok ? SS_STATE_WAITING : SS_STATE_FAULT;
     app->init_status = (int)st;
     return app->model_ok;
@@ -343,9 +344,11 @@ static void send_timing(ss_app_t *app, const ss_stride_t *s)
  * stride i-1, the stride that ended at this one's starting liftoff; without it (first stride, or
  * a gap) no estimate is sent, only PHASE_TIMING, and the stride's status bits wait for the next
  * estimate so that none is lost. When stride i-1 is known and was estimated, its y_next and this
- * stride's y go through the model's two-window check (ss_mlp_innovation_status). The timing-bias
- * filter learns, after the estimate frames, only from a clean stride whose commands (this one's
- * and stride i-1's) were the controller's, not the boot default. */
+ * stride's y go through the model's two-window check (ss_innovation_step), which flags the pair
+ * on the limit learned so far and then learns from it; a gap only skips the pair, the learned
+ * limit stays (the switch has not changed). The timing-bias filter learns, after the estimate
+ * frames, only from a clean stride whose commands (this one's and stride i-1's) were the
+ * controller's, not the boot default. */
 static void on_stride(ss_app_t *app, const ss_stride_t *s)
 {
     const uint32_t t_lo_before = s->t_td_us - s->t_flight_us;
@@ -371,7 +374,8 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
         }
         app->counters.estimates++;
         if (history && app->prev_estimated) {
-            mlp_status |= ss_mlp_innovation_status(app->model, app->prev_y_next_raw, out[1]);
+            mlp_status |=
+                ss_innovation_step(&app->innovation, app->model, app->prev_y_next_raw, out[1]);
         }
         const uint8_t status =
             (uint8_t)(mlp_status | stride_st | app->pending_status | app->td_cmd_status);

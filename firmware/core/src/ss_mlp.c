@@ -369,16 +369,6 @@ int ss_mlp_infer(const ss_model_t *model, const int32_t raw_in[], int32_t out_ra
     return 0;
 }
 
-uint8_t ss_mlp_innovation_status(const ss_model_t *model, int32_t y_prev_next_raw, int32_t y_raw)
-{
-    if (model == NULL || model->innovation_limit_raw <= 0) {
-        return 0u;
-    }
-    const int64_t d = (int64_t)y_raw - y_prev_next_raw; /* any int32 pair: no overflow */
-    const int64_t mag = (d < 0) ? -d : d;
-    return (mag > model->innovation_limit_raw) ? SS_MLP_STATUS_INCONSISTENT : 0u;
-}
-
 static bool shift_ok(uint8_t s)
 {
     return s >= 1u && s <= 62u;
@@ -427,6 +417,30 @@ static bool selfcal_ok(const ss_model_t *model)
     return model->selfcal_net != NULL && model->selfcal_window <= SS_MODEL_SELFCAL_MAX_WINDOW &&
            model->selfcal_clip_us >= 1 && model->selfcal_clip_us <= SS_MODEL_SELFCAL_MAX_US &&
            model->selfcal_noise_us >= 0 && model->selfcal_noise_us <= SS_MODEL_SELFCAL_MAX_US;
+}
+
+/* The two-window limit and its learning (ss_innovation.h): an estimator's fields only. Without a
+ * floor the gain and rate are unused and must be 0, so a model cannot seem to learn and not;
+ * with one, the bounds keep every step of ss_innovation_step inside int32 and its shifts
+ * defined. */
+static bool innovation_ok(const ss_model_t *model, uint16_t n_outputs)
+{
+    const int32_t limit = model->innovation_limit_raw;
+    const int32_t floor_raw = model->innovation_floor_raw;
+    if (limit < 0 || floor_raw < 0) {
+        return false;
+    }
+    if (n_outputs != SS_MLP_N_OUTPUTS &&
+        (limit != 0 || floor_raw != 0 || model->innovation_gain_q8 != 0u ||
+         model->innovation_rate_shift != 0u)) {
+        return false;
+    }
+    if (floor_raw == 0) {
+        return model->innovation_gain_q8 == 0u && model->innovation_rate_shift == 0u;
+    }
+    return floor_raw <= limit && limit <= SS_MODEL_INNOVATION_LEARN_MAX_RAW &&
+           model->innovation_gain_q8 >= 256u && model->innovation_gain_q8 <= 4096u &&
+           model->innovation_rate_shift >= 1u && model->innovation_rate_shift <= 8u;
 }
 
 /* A network under a model: the 7 history inputs, one output, nothing under it. */
@@ -497,8 +511,7 @@ static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outpu
           model->state_min[1] > model->state_max[1]))) {
         return SS_MODEL_ERR_STATE_RANGE;
     }
-    if (model->innovation_limit_raw < 0 ||
-        (model->innovation_limit_raw != 0 && n_outputs != SS_MLP_N_OUTPUTS)) {
+    if (!innovation_ok(model, n_outputs)) {
         return SS_MODEL_ERR_INNOVATION;
     }
     for (uint8_t l = 0; l < model->n_layers; l++) {
@@ -547,7 +560,10 @@ const char *ss_model_status_str(ss_model_status_t status)
     case SS_MODEL_ERR_STATE_RANGE:
         return "state_check not 0/1, or set with state_min > state_max or without 4 outputs";
     case SS_MODEL_ERR_INNOVATION:
-        return "innovation_limit_raw negative, or set on a network without 4 outputs";
+        return "innovation_limit_raw negative, or set on a network without 4 outputs; or "
+               "innovation_floor_raw outside 0..innovation_limit_raw, set with a limit above "
+               "2^19, with gain outside 256..4096 or rate shift outside 1..8, or 0 with a gain "
+               "or rate shift";
     }
     return "unknown model status";
 }

@@ -1,0 +1,60 @@
+/* The two-window check of consecutive strides i-1 and i, with a limit learned from the switch.
+ *
+ * Window i-1's y_next (output 3) predicts apex i, window i's y (output 1) estimates it; on flat
+ * ground they agree to the network's precision and the switch's timing jitter, a terrain step
+ * between the two stances moves the estimate and not the prediction. |d| = |y - y_prev_next|
+ * above the limit sets SS_MLP_STATUS_INCONSISTENT.
+ *
+ * The model's innovation_limit_raw is set for the card's switch. A model with a floor
+ * (innovation_floor_raw > 0) also learns the mean |d| its own switch gives and uses gain x that
+ * mean, clamped to [floor, innovation_limit_raw]: it starts at innovation_limit_raw, so a node
+ * never flags more than with the card's switch until it has seen cleaner strides. The update
+ * takes |d| clipped at the limit, so a terrain step moves the mean by at most one limit's worth.
+ * Integer only, reproduced bit for bit by the Python reference (model_export/fixedpoint/qref.py:
+ * innovation_start, innovation_limit_now, innovation_step). */
+#ifndef SS_INNOVATION_H
+#define SS_INNOVATION_H
+
+#include <stdint.h>
+
+#include "ss_mlp.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+typedef struct {
+    int32_t mean_q4; /* learned mean |d| x 16, Y raw units (0.0001 m); 0 when nothing is learned */
+} ss_innovation_t;
+
+/* Start from the card's switch: mean_q4 = (innovation_limit_raw << 12) / innovation_gain_q8, so
+ * the first limit is innovation_limit_raw; 0 for a NULL model, no limit or no floor. The model
+ * passed ss_model_check. */
+void ss_innovation_init(ss_innovation_t *t, const ss_model_t *model);
+
+/* The limit the next stride is checked against, Y raw units: 0 (no check) for a NULL model or
+ * innovation_limit_raw <= 0; innovation_limit_raw without a floor; else
+ * (mean_q4 * innovation_gain_q8) >> 12 clamped to [innovation_floor_raw, innovation_limit_raw]. */
+int32_t ss_innovation_limit(const ss_innovation_t *t, const ss_model_t *model);
+
+/**
+ * One pair of consecutive, both estimated strides.
+ *
+ * @param[in,out] t                the learned state (ss_innovation_init).
+ * @param[in]     model            a descriptor that passed ss_model_check, or NULL.
+ * @param[in]     y_prev_next_raw  out_raw[3] of stride i-1 (0.0001 m).
+ * @param[in]     y_raw            out_raw[1] of stride i (0.0001 m).
+ * @return SS_MLP_STATUS_INCONSISTENT when |y_raw - y_prev_next_raw| (exact for every int32 pair)
+ *         is above ss_innovation_limit before this stride's update, else 0; 0 and no update for a
+ *         NULL model or innovation_limit_raw <= 0.
+ * With a floor, the mean then moves 1/2^innovation_rate_shift of the way to 16 x min(|d|, limit),
+ * the step truncated toward zero.
+ */
+uint8_t ss_innovation_step(ss_innovation_t *t, const ss_model_t *model, int32_t y_prev_next_raw,
+                           int32_t y_raw);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* SS_INNOVATION_H */
