@@ -535,6 +535,8 @@ static void test_rx_lost_goes_out_with_every_heartbeat(void **state)
         struct slipsense_node_rx_t m;
         assert_int_equal(slipsense_node_rx_unpack(&m, bus.frames[i].data, bus.frames[i].len), 0);
         assert_int_equal(m.rx_lost, want[k]);
+        /* no stride yet: the limit the card set for its switch */
+        assert_int_equal(m.step_limit, ss_model_default.innovation_limit_raw);
         assert_int_equal(m.counter, k); /* its own alive counter */
         k++;
     }
@@ -761,6 +763,17 @@ static void innov_gap(void)
     poll(innov_t);
 }
 
+/* NODE_RX.StepLimit of a heartbeat sent 150 ms after the last liftoff, before the next edge. */
+static uint16_t innov_step_limit_on_bus(void)
+{
+    poll(innov_t + 150000u);
+    const ss_can_frame_t *f = last_id(SLIPSENSE_NODE_RX_FRAME_ID);
+    assert_non_null(f);
+    struct slipsense_node_rx_t m;
+    assert_int_equal(slipsense_node_rx_unpack(&m, f->data, f->len), 0);
+    return m.step_limit;
+}
+
 /* The last estimate: its y and y_next (checked against want), and whether it is flagged. */
 static bool innov_flagged(uint16_t want_y, uint16_t want_y_next)
 {
@@ -866,6 +879,7 @@ static void test_innovation_learned_limit_tightens_on_a_clean_switch(void **stat
     innov_model_learning(500);
     assert_int_equal(ss_innovation_limit(&app.innovation, &innov_model), 500);
     innov_start();
+    assert_int_equal(innov_step_limit_on_bus(), 500); /* the bus says which limit is in force */
     innov_stride(400000, 200000);
     innov_stride(400200, 200000); /* y 10100: 100 above the prediction */
     assert_false(innov_flagged(10100, 10000));
@@ -881,6 +895,7 @@ static void test_innovation_learned_limit_tightens_on_a_clean_switch(void **stat
     assert_int_equal(app.innovation.mean_q4, 7);
     assert_int_equal(ss_innovation_limit(&app.innovation, &innov_model), 20);
     memset(&bus, 0, sizeof bus);
+    assert_int_equal(innov_step_limit_on_bus(), 20);
     innov_stride(400200, 200200); /* the same 100 jump: now above the learned limit */
     assert_true(innov_flagged(10100, 10100));
     /* u clipped at 20: 7 + ((320 - 7) >> 2) = 85, limit 21 */
@@ -912,6 +927,7 @@ static void test_innovation_learned_limit_tightens_on_a_clean_switch(void **stat
     innov_stride(400200, 200000);
     assert_false(innov_flagged(10100, 10000));
     assert_int_equal(app.innovation.mean_q4, 0);
+    assert_int_equal(innov_step_limit_on_bus(), 500);
 
     /* init starts again from the card's switch */
     innov_model_learning(500);

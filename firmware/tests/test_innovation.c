@@ -88,12 +88,12 @@ static void test_init(void **state)
     assert_int_equal(t.mean_q4, 3112); /* 778 * 4096 / 1024 */
     assert_int_equal(ss_innovation_limit(&t, &m), 778);
 
-    /* a gain that does not divide: 778 * 4096 / 300 = 10622.29 -> 10622, and the limit
-     * 10622 * 300 >> 12 = 777.97 -> 777 is one below the card's */
+    /* a gain that does not divide: 778 * 4096 / 300 = 10622.29, rounded up to 10623, so the
+     * limit 10623 * 300 >> 12 = 778.05 -> 778 is the card's (rounded down it would be 777) */
     m = model_learning(778, 61, 300, 2);
     ss_innovation_init(&t, &m);
-    assert_int_equal(t.mean_q4, 10622);
-    assert_int_equal(ss_innovation_limit(&t, &m), 777);
+    assert_int_equal(t.mean_q4, 10623);
+    assert_int_equal(ss_innovation_limit(&t, &m), 778);
 
     /* the extremes ss_model_check allows: gain 1.0 with the largest limit (16 x 2^19 = 2^23),
      * gain 16.0 */

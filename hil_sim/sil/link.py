@@ -123,6 +123,7 @@ class NodeWatch:
     last_status: dict[str, float] = field(default_factory=dict)
     last_counters: dict[str, int] = field(default_factory=dict)
     last_rx_lost: int | None = None  # the latest NODE_RX.RxLost
+    last_step_limit_m: float | None = None  # the latest NODE_RX.StepLimit (two-window limit)
     # the latest NODE_IDENTITY: (ModelId, RobotHash, firmware version "X.Y.Z")
     identity: tuple[int, int, str] | None = None
     last_timing_bias: Received | None = None  # the node's latest self-calibration report
@@ -153,6 +154,7 @@ class NodeWatch:
             self.last_counters = dict(rec.raw)
         elif name == "NODE_RX":
             self.last_rx_lost = rec.raw["RxLost"]
+            self.last_step_limit_m = rec.phys["StepLimit"]
         elif name == "NODE_IDENTITY":
             r = rec.raw
             self.identity = (r["ModelId"], r["RobotHash"],

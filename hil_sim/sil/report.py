@@ -96,6 +96,7 @@ class SilSummary:
     node_timing_bias_state: str = "none heard"
     node_timing_bias_strides: int = 0
     node_timing_bias_implausible: bool = False  # TIMING_BIAS.Implausible: below the model's floor
+    node_step_limit_m: float | None = None  # its last NODE_RX.StepLimit; 0: no two-window check
     speed_scale: float = 1.0  # sqrt(g L), m/s per non-dimensional speed
     length_scale: float = 1.0  # L, m
     # bus accounting (FrameAccount; recording_expected: node and robot frames sent, when known)
@@ -262,6 +263,11 @@ class SilSummary:
             f"(+- {self.node_timing_bias_std_ms:.3f}), the switch's true sum "
             f"{self.true_timing_bias_ms:.3f} ms"
             + (", implausible: below the floor" if self.node_timing_bias_implausible else ""))
+        if self.node_step_limit_m:
+            mm = 1000 * self.node_step_limit_m
+            lines.append(
+                f"terrain-step check: the node's two-window limit {mm:.1f} mm (NODE_RX.StepLimit; "
+                "learned from this run's switch between the model's floor and its card's limit)")
         if self.second_node:
             lines.append(f"SECOND NODE on the bus: BootIds {self.boot_ids}")
         if self.node_lost:
@@ -342,6 +348,7 @@ def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
         robot_hash=run.scenario.robot.robot_hash(),
         node_lost=run.node_lost, node_counters=dict(w.last_counters),
         flagged_estimates=sum(1 for s in status if s),
+        node_step_limit_m=w.last_step_limit_m,
         **_timing_bias(run),
         filter_process_std=(None if scn.stride_filter is None or scn.mode == "truth"
                             else scn.stride_filter.process_std),

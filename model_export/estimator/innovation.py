@@ -10,9 +10,9 @@ entry), stride i's status carries STATUS_INCONSISTENT, on every backend and in t
 The limit is learned from the switch: the node starts at the card's limit (a quantile of
 |y_i - y_next_i-1| on flat-ground runs of every training family whose edges go through the
 robot's switch) and then uses GAIN x the mean |y_i - y_next_i-1| it has seen (each new one
-clipped at the limit in force, so a step moves the mean little), never below the card's floor
-(the same quantile through an ideal switch) nor above its limit. A clean switch tightens the
-limit within about five strides; a jittery one keeps it where the card put it.
+clipped at the limit in force, so a step loosens it for a few strides only), never below the
+card's floor (the same quantile through an ideal switch) nor above its limit. A clean switch
+tightens the limit within about five strides; a jittery one keeps it where the card put it.
 `python -m slipsense.model_export.estimator.innovation --help`.
 
 Two rows of a CSV are consecutive strides when the later one's *_prev columns equal the earlier

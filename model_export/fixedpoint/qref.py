@@ -308,7 +308,8 @@ def infer(q: QModel, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, status
 
 
-INNOVATION_LEARN_MAX_RAW = 1 << 19  # SS_MODEL_INNOVATION_LEARN_MAX_RAW: limit << 12 fits 32 bits
+# SS_MODEL_INNOVATION_LEARN_MAX_RAW: (limit << 12) + gain fits 32 bits
+INNOVATION_LEARN_MAX_RAW = 1 << 19
 
 
 def _check_learned_limit(q: QModel) -> None:
@@ -332,7 +333,7 @@ def innovation_start(q: QModel) -> int:
     card's limit over the gain, so the node starts at the card's switch."""
     if q.innovation_limit_raw <= 0 or q.innovation_floor_raw <= 0:
         return 0
-    return (q.innovation_limit_raw << 12) // q.innovation_gain_q8
+    return -(-(q.innovation_limit_raw << 12) // q.innovation_gain_q8)  # rounded up: the limit
 
 
 def innovation_limit_now(q: QModel, mean_q4: int) -> int:

@@ -300,7 +300,12 @@ def test_the_node_flags_a_step_between_strides_as_the_reference_does():
     it sets.)"""
     from slipsense.hil_sim.sil.scenario import Terrain
     from slipsense.model_export.estimator.card import load_model
-    from slipsense.model_export.fixedpoint.qref import innovation_track
+    from slipsense.model_export.fixedpoint.qref import (
+        innovation_limit_now,
+        innovation_start,
+        innovation_step,
+        innovation_track,
+    )
     from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
 
     q = quantize_loaded(load_model("default"), Robot())  # what the node links
@@ -320,3 +325,12 @@ def test_the_node_flags_a_step_between_strides_as_the_reference_does():
     after = np.array([run.records[i - 1].h != run.records[i - 2].h for i in idx])
     assert stepped.sum() >= 8 and two_window[stepped].all()
     assert not two_window[~stepped & ~after].any(), "a flat-ground stride flagged by two windows"
+    # the limit the node says it has learned (NODE_RX.StepLimit, its last heartbeat) is the
+    # reference's after one of the last strides
+    mean, limits = innovation_start(q), []
+    for j in k:
+        mean = innovation_step(q, mean, int(want[j - 1, 3]), int(want[j, 1]))[1]
+        limits.append(innovation_limit_now(q, mean))
+    assert run.watch.last_step_limit_m is not None
+    assert round(run.watch.last_step_limit_m * 1e4) in limits[-3:]
+    assert min(limits) < q.innovation_limit_raw  # it learned something

@@ -60,3 +60,13 @@ def test_no_timing_bias_heard_is_not_implausible():
     fields = _timing_bias(run)
     assert "node_timing_bias_implausible" not in fields
     assert "implausible" not in _bias_line(_summary(**fields).text())
+
+
+@pytest.mark.parametrize("limit,line", [
+    (0.0061, "terrain-step check: the node's two-window limit 6.1 mm (NODE_RX.StepLimit; "
+             "learned from this run's switch between the model's floor and its card's limit)"),
+    (0.0, None), (None, None)])
+def test_the_summary_says_which_step_limit_the_node_has_learned(limit, line):
+    got = [ln for ln in _summary(node_step_limit_m=limit).text().splitlines()
+           if ln.startswith("terrain-step check")]
+    assert got == ([] if line is None else [line])

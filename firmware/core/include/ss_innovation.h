@@ -27,7 +27,7 @@ typedef struct {
     int32_t mean_q4; /* learned mean |d| x 16, Y raw units (0.0001 m); 0 when nothing is learned */
 } ss_innovation_t;
 
-/* Start from the card's switch: mean_q4 = (innovation_limit_raw << 12) / innovation_gain_q8, so
+/* Start from the card's switch: mean_q4 = (innovation_limit_raw << 12) / innovation_gain_q8 rounded up, so
  * the first limit is innovation_limit_raw; 0 for a NULL model, no limit or no floor. The model
  * passed ss_model_check. */
 void ss_innovation_init(ss_innovation_t *t, const ss_model_t *model);

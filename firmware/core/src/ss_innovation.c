@@ -18,9 +18,10 @@ void ss_innovation_init(ss_innovation_t *t, const ss_model_t *model)
         model->innovation_gain_q8 == 0u) {
         return;
     }
-    /* limit <= 2^19 (ss_model_check): limit << 12 fits 32 bits */
-    t->mean_q4 =
-        (int32_t)(((uint32_t)model->innovation_limit_raw << 12) / model->innovation_gain_q8);
+    /* rounded up, so the first limit is the card's exactly; limit <= 2^19 (ss_model_check):
+     * (limit << 12) + gain fits 32 bits */
+    const uint32_t gain = model->innovation_gain_q8;
+    t->mean_q4 = (int32_t)((((uint32_t)model->innovation_limit_raw << 12) + gain - 1u) / gain);
 }
 
 int32_t ss_innovation_limit(const ss_innovation_t *t, const ss_model_t *model)
