@@ -463,7 +463,8 @@ static void send_heartbeat(ss_app_t *app)
     send(app, SLIPSENSE_NODE_COUNTERS_FRAME_ID, data, SLIPSENSE_NODE_COUNTERS_LENGTH);
 
     /* the two-window limit in force; a model without one (or a failed one) says 0 */
-    const int32_t step_limit = app->model_ok ? ss_innovation_limit(&app->innovation, app->model) : 0;
+    const int32_t step_limit =
+        app->model_ok ? ss_innovation_limit(&app->innovation, app->model) : 0;
     struct slipsense_node_rx_t rx = {
         .rx_lost = app->rx_lost,
         .step_limit = (uint16_t)(step_limit > 0xFFFF ? 0xFFFF : step_limit),
