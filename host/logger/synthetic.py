@@ -100,7 +100,7 @@ def synthetic_run(strides: int = 40, seed: int = 0, channel: str = "vcan0") -> l
                                            "OutOfRegion": int(out_of_region[: 1 + n // 5].sum())
                                            % 256,
                                            "RxUnknown": 0, "TxDropped": 0}),
-            (t + 0.0002, "NODE_RX", {"RxLost": 0}),
+            (t + 0.0002, "NODE_RX", {"RxLost": 0, "StepLimit": 0.0061}),
         ]
     for t, name, signals in sorted(events, key=lambda e: e[0]):
         b.add(t, name, signals)
