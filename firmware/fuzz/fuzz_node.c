@@ -166,6 +166,14 @@ static void check_rx(ss_fuzz_node_t *n, const ss_can_frame_t *f)
     SS_FUZZ_CHECK(n->last_id == SLIPSENSE_NODE_COUNTERS_FRAME_ID, "rx not after counters");
     SS_FUZZ_CHECK(m.rx_lost == n->rx_lost, "RxLost %u, the port said %u", (unsigned)m.rx_lost,
                   (unsigned)n->rx_lost);
+    /* the two-window limit in force stays between the model's floor and its card's limit (0
+     * from a node whose model failed its check) */
+    const ss_model_t *mdl = &ss_model_default;
+    const int32_t hi = n->app.model_ok ? mdl->innovation_limit_raw : 0;
+    const int32_t lo =
+        (n->app.model_ok && mdl->innovation_floor_raw > 0) ? mdl->innovation_floor_raw : hi;
+    SS_FUZZ_CHECK((int32_t)m.step_limit >= lo && (int32_t)m.step_limit <= hi,
+                  "StepLimit %u outside [%d, %d]", (unsigned)m.step_limit, (int)lo, (int)hi);
     check_alive(n, TX_RX, m.counter);
 }
 
