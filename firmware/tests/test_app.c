@@ -941,6 +941,26 @@ static void test_innovation_learned_limit_tightens_on_a_clean_switch(void **stat
     assert_int_equal(app.innovation.mean_q4, 0);
 }
 
+/* A stride outside the trained region is judged but does not teach the limit, nor does the pair
+ * after it: their |d| says more about the network than about the switch. */
+static void test_innovation_learns_only_inside_the_trained_region(void **state)
+{
+    (void)state;
+    innov_model_learning(500);
+    innov_model.in_max[0] = 400600; /* a flight above 400.6 ms is outside the region */
+    innov_start();
+    innov_stride(400000, 200000);
+    innov_stride(400000, 200000); /* |d| 0: the mean 2000 -> 1500, limit 375 */
+    assert_int_equal(app.innovation.mean_q4, 1500);
+    innov_stride(401000, 200000); /* y 10500, outside: flagged on 375, nothing learned */
+    assert_true(innov_flagged(10500, 10000));
+    assert_int_equal(app.innovation.mean_q4, 1500);
+    innov_stride(400000, 200000); /* inside, but the stride before was not */
+    assert_int_equal(app.innovation.mean_q4, 1500);
+    innov_stride(400000, 200000); /* both inside: 1500 - 1500 / 4 */
+    assert_int_equal(app.innovation.mean_q4, 1125);
+}
+
 static void test_innovation_needs_an_estimated_stride_before(void **state)
 {
     (void)state;
@@ -1585,6 +1605,7 @@ int main(void)
         cmocka_unit_test_setup(test_innovation_off_or_within_the_limit, setup),
         cmocka_unit_test_setup(test_innovation_needs_an_estimated_stride_before, setup),
         cmocka_unit_test_setup(test_innovation_learned_limit_tightens_on_a_clean_switch, setup),
+        cmocka_unit_test_setup(test_innovation_learns_only_inside_the_trained_region, setup),
         cmocka_unit_test_setup(test_timing_bias_after_each_estimate, setup),
         cmocka_unit_test_setup(test_selfcal_learns_from_clean_strides_only, setup_selfcal),
         cmocka_unit_test_setup(test_bias_commands_accepted, setup_selfcal),

@@ -32,7 +32,7 @@ static ss_model_t model_learning(int32_t limit, int32_t floor_raw, uint16_t gain
 /* One pair at |d| = mag (y_prev_next 10000, y above it). */
 static uint8_t step_mag(ss_innovation_t *t, const ss_model_t *m, int32_t mag)
 {
-    return ss_innovation_step(t, m, 10000, 10000 + mag);
+    return ss_innovation_step(t, m, 10000, 10000 + mag, true);
 }
 
 /* Without a floor: |y - y_prev_next| > limit, exact at the limit, both signs, every int32 pair;
@@ -46,25 +46,27 @@ static void test_fixed_limit(void **state)
     assert_int_equal(t.mean_q4, 0);
     /* limit 0: never */
     assert_int_equal(ss_innovation_limit(&t, &m), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10000), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX), 0);
-    assert_int_equal(ss_innovation_step(&t, NULL, 0, 65535), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10000, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true), 0);
+    assert_int_equal(ss_innovation_step(&t, NULL, 0, 65535, true), 0);
 
     m.innovation_limit_raw = 50;
     ss_innovation_init(&t, &m);
     assert_int_equal(t.mean_q4, 0);
     assert_int_equal(ss_innovation_limit(&t, &m), 50);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10000), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10050), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 9950), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10051), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 9949), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, 65535, 0), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10000, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10050, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 9950, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10051, true), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 9949, true), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 65535, 0, true), SS_MLP_STATUS_INCONSISTENT);
     /* the difference of any two int32 does not wrap (UBSan watches) */
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MAX, INT32_MIN), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true),
+                     SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MAX, INT32_MIN, true),
+                     SS_MLP_STATUS_INCONSISTENT);
     /* a flagged or clean pair leaves the limit where it was */
     assert_int_equal(t.mean_q4, 0);
     assert_int_equal(ss_innovation_limit(&t, &m), 50);
@@ -72,9 +74,9 @@ static void test_fixed_limit(void **state)
     m.innovation_limit_raw = INT32_MAX;
     ss_innovation_init(&t, &m);
     assert_int_equal(ss_innovation_limit(&t, &m), INT32_MAX);
-    assert_int_equal(ss_innovation_step(&t, &m, 0, INT32_MAX), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, -1, INT32_MAX), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MAX, -1), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, INT32_MAX, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, -1, INT32_MAX, true), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MAX, -1, true), SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 0);
 }
 
@@ -167,18 +169,19 @@ static void test_large_step_clipped_at_the_limit(void **state)
     ss_innovation_t t = {163}; /* settled at |d| = 10: limit 61 (the floor) */
     assert_int_equal(ss_innovation_limit(&t, &m), 61);
     /* u = 61, not 10000: 163 + ((976 - 163) >> 2) = 366 (unclipped: 40122, the card's limit) */
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 20000), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 20000, true), SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 366);
     assert_int_equal(ss_innovation_limit(&t, &m), 91);
     /* the same for a step down, and for the widest int32 pair (UBSan watches) */
-    assert_int_equal(ss_innovation_step(&t, &m, 20000, 10000), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 20000, 10000, true), SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 366 + ((1456 - 366) >> 2)); /* u 91: 638 */
     assert_int_equal(ss_innovation_limit(&t, &m), 159);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true),
+                     SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 638 + ((2544 - 638) >> 2)); /* u 159: 1114 */
     /* a run of them climbs back to the card's limit and stops there */
     for (unsigned i = 0; i < 100u; i++) {
-        (void)ss_innovation_step(&t, &m, INT32_MAX, INT32_MIN);
+        (void)ss_innovation_step(&t, &m, INT32_MAX, INT32_MIN, true);
     }
     assert_int_equal(ss_innovation_limit(&t, &m), 778);
     /* u = 778 on every pair: the mean stops 3 short of 16 x 778 = 12448 (3 >> 2 = 0) */
@@ -187,12 +190,28 @@ static void test_large_step_clipped_at_the_limit(void **state)
     /* the largest limit and gain 1.0: 16 u = 2^23 at most, nothing wraps */
     const ss_model_t big = model_learning(SS_MODEL_INNOVATION_LEARN_MAX_RAW, 1, 256, 1);
     ss_innovation_init(&t, &big);
-    assert_int_equal(ss_innovation_step(&t, &big, INT32_MIN, INT32_MAX),
+    assert_int_equal(ss_innovation_step(&t, &big, INT32_MIN, INT32_MAX, true),
                      SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 1 << 23);
-    assert_int_equal(ss_innovation_step(&t, &big, 0, 0), 0);
+    assert_int_equal(ss_innovation_step(&t, &big, 0, 0, true), 0);
     assert_int_equal(t.mean_q4, 1 << 22);
     assert_int_equal(ss_innovation_limit(&t, &big), 1 << 18);
+}
+
+/* A pair that does not teach (an estimate outside the trained region) is judged on the limit
+ * in force and leaves the learned mean as it was. */
+static void test_a_pair_that_does_not_teach(void **state)
+{
+    (void)state;
+    const ss_model_t m = model_learning(778, 61, 1024, 2);
+    ss_innovation_t t;
+    ss_innovation_init(&t, &m);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10010, false), 0);
+    assert_int_equal(t.mean_q4, 3112);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10779, false), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(t.mean_q4, 3112);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10010, true), 0); /* the same |d| teaches */
+    assert_int_equal(t.mean_q4, 2374);
 }
 
 /* The flag uses the limit before this pair's update. */
@@ -212,7 +231,7 @@ static void test_flag_decided_before_the_update(void **state)
 
     /* at the limit exactly: not flagged */
     t.mean_q4 = 2374;
-    assert_int_equal(ss_innovation_step(&t, &m, 10593, 10000), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10593, 10000, true), 0);
     assert_int_equal(t.mean_q4, 4152);
 }
 
@@ -244,21 +263,21 @@ static void test_no_check_leaves_the_state(void **state)
 {
     (void)state;
     ss_innovation_t t = {4321};
-    assert_int_equal(ss_innovation_step(&t, NULL, 0, 65535), 0);
+    assert_int_equal(ss_innovation_step(&t, NULL, 0, 65535, true), 0);
     assert_int_equal(t.mean_q4, 4321);
     assert_int_equal(ss_innovation_limit(&t, NULL), 0);
     ss_model_t m = model_learning(0, 61, 1024, 2); /* limit 0: the floor is unused */
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true), 0);
     assert_int_equal(t.mean_q4, 4321);
     assert_int_equal(ss_innovation_limit(&t, &m), 0);
     m.innovation_limit_raw = -1; /* ss_model_check refuses it; still no check */
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), 0);
     assert_int_equal(t.mean_q4, 4321);
     assert_int_equal(ss_innovation_limit(&t, &m), 0);
     /* a fixed limit flags without touching the state either */
     m = model_fixed(50);
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 4321);
 }
 
@@ -286,6 +305,7 @@ int main(void)
         cmocka_unit_test(test_init),
         cmocka_unit_test(test_learns_down_to_the_floor),
         cmocka_unit_test(test_large_step_clipped_at_the_limit),
+        cmocka_unit_test(test_a_pair_that_does_not_teach),
         cmocka_unit_test(test_flag_decided_before_the_update),
         cmocka_unit_test(test_step_truncated_toward_zero),
         cmocka_unit_test(test_no_check_leaves_the_state),

@@ -57,10 +57,13 @@ class InnovationRule:
         return cls(float(entry["limit"]), None if floor is None else float(floor),
                    float(entry.get("gain", GAIN)), int(entry.get("rate_shift", RATE_SHIFT)))
 
-    def track(self, d: np.ndarray) -> np.ndarray:
+    def track(self, d: np.ndarray, learn: np.ndarray | None = None) -> np.ndarray:
         """(R, T) innovations of R runs in stride order (NaN: no pair, neither flagged nor
-        learned from) -> (R, T) bool: flagged with the limit each run has learned so far."""
+        learned from) -> (R, T) bool: flagged with the limit each run has learned so far;
+        `learn` (R, T) bool (None: all): the pairs that may teach it (both estimates inside the
+        trained region)."""
         d = np.atleast_2d(np.asarray(d, dtype=np.float64))
+        teach = np.ones(d.shape, dtype=bool) if learn is None else np.atleast_2d(learn)
         flags = np.zeros(d.shape, dtype=bool)
         mean = np.full(len(d), self.limit / self.gain)
         for t in range(d.shape[1]):
@@ -70,6 +73,7 @@ class InnovationRule:
             ok = np.isfinite(mag)
             flags[:, t] = ok & (mag > lim)
             if self.floor is not None:
+                ok &= teach[:, t]
                 mean = np.where(ok, mean + (np.minimum(np.where(ok, mag, 0.0), lim) - mean)
                                 / 2 ** self.rate_shift, mean)
         return flags
@@ -119,25 +123,38 @@ def run_segments(n: int, run: np.ndarray | None = None) -> list[slice]:
     return [slice(a, b) for a, b in zip(cut[:-1], cut[1:], strict=True)]
 
 
+def teaching_pairs(prev: np.ndarray, outside: np.ndarray | None) -> np.ndarray:
+    """bool per row: the row and its previous stride (prev, -1: none) are both inside the trained
+    region (`outside`: per row, None: all inside), so their pair may teach the learned limit."""
+    if outside is None:
+        return np.ones(len(prev), dtype=bool)
+    out = np.asarray(outside, dtype=bool)
+    return ~out & ~out[np.maximum(prev, 0)]
+
+
 def innovation_status(rule: InnovationRule | None, estimates: np.ndarray, prev: np.ndarray,
-                      run: np.ndarray | None = None) -> np.ndarray:
+                      run: np.ndarray | None = None, outside: np.ndarray | None = None
+                      ) -> np.ndarray:
     """uint8 per row: STATUS_INCONSISTENT where |innovation| exceeds the limit learned along the
-    rows before it (of the same `run`; rule None: no check)."""
+    rows before it (of the same `run`; rule None: no check); rows `outside` the trained region
+    (bool per row) teach nothing, nor does the pair after them."""
     from slipsense.model_export.estimator.card import STATUS_INCONSISTENT
 
     status = np.zeros(len(estimates), dtype=np.uint8)
     if rule is None:
         return status
     d = innovation(estimates, prev)
+    teach = teaching_pairs(prev, outside)
     for seg in run_segments(len(d), run):
-        status[seg][rule.track(d[seg][None, :])[0]] = STATUS_INCONSISTENT
+        status[seg][rule.track(d[seg][None, :], teach[seg][None, :])[0]] = STATUS_INCONSISTENT
     return status
 
 
 def track_pairs(rule: InnovationRule | None, d: np.ndarray, runner: np.ndarray,
-                stride: np.ndarray) -> np.ndarray:
+                stride: np.ndarray, learn: np.ndarray | None = None) -> np.ndarray:
     """bool per pair: flagged by the limit each runner learns along its strides in order
-    (pairs of WindowPairs, in any order; rule None: nothing)."""
+    (pairs of WindowPairs, in any order; `learn`: the pairs that may teach, None: all; rule
+    None: nothing)."""
     flags = np.zeros(len(d), dtype=bool)
     if rule is None or not len(d):
         return flags
@@ -145,7 +162,10 @@ def track_pairs(rule: InnovationRule | None, d: np.ndarray, runner: np.ndarray,
     s = np.asarray(stride) - np.min(stride)
     grid = np.full((len(runs), int(s.max()) + 1), np.nan)
     grid[r, s] = d
-    return rule.track(grid)[r, s]
+    teach = np.ones(grid.shape, dtype=bool)
+    if learn is not None:
+        teach[r, s] = learn
+    return rule.track(grid, teach)[r, s]
 
 
 @dataclass(frozen=True)

@@ -26,10 +26,17 @@ from slipsense.model_export.estimator.innovation import (
     innovation_status,
     previous_rows,
     run_segments,
+    teaching_pairs,
 )
 from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.estimator.si_units import SiColumns
-from slipsense.model_export.fixedpoint.qref import MAX_RAW_INPUTS, QModel, infer, innovation_track
+from slipsense.model_export.fixedpoint.qref import (
+    MAX_RAW_INPUTS,
+    STATUS_OUT_OF_REGION,
+    QModel,
+    infer,
+    innovation_track,
+)
 from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
 from slipsense.model_export.fixedpoint.quantize import (
     QuantizeError,
@@ -58,10 +65,11 @@ class Backend(Protocol):
         ...
 
     def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
-                          run: np.ndarray | None = None) -> np.ndarray:
+                          run: np.ndarray | None = None,
+                          outside: np.ndarray | None = None) -> np.ndarray:
         """(N,) uint8: STATUS_INCONSISTENT where a row's y differs from its previous stride's
         y_next (row prev[k], -1: none) by more than the limit learned along the rows before it
-        (of the same `run`)."""
+        (of the same `run`; rows `outside` the trained region teach nothing)."""
         ...
 
 
@@ -79,8 +87,9 @@ class FloatBackend:
         return est, self.model.status(X, est)
 
     def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
-                          run: np.ndarray | None = None) -> np.ndarray:
-        return innovation_status(self.model.innovation_rule, estimates, prev, run)
+                          run: np.ndarray | None = None,
+                          outside: np.ndarray | None = None) -> np.ndarray:
+        return innovation_status(self.model.innovation_rule, estimates, prev, run, outside)
 
 
 class ReferenceBackend:
@@ -109,12 +118,14 @@ class ReferenceBackend:
         return raw_to_outputs(out, self.robot), status
 
     def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
-                          run: np.ndarray | None = None) -> np.ndarray:
+                          run: np.ndarray | None = None,
+                          outside: np.ndarray | None = None) -> np.ndarray:
         raw = np.rint(np.asarray(estimates) * output_units(self.robot)).astype(np.int64)
+        teach = teaching_pairs(prev, outside)
         status = np.zeros(len(raw), dtype=np.uint8)
         for seg in run_segments(len(raw), run):
             k = np.flatnonzero(prev[seg] >= 0) + seg.start
-            status[k] = innovation_track(self.q, raw[prev[k], 3], raw[k, 1])[0]
+            status[k] = innovation_track(self.q, raw[prev[k], 3], raw[k, 1], learn=teach[k])[0]
         return status
 
     def estimate_runs_raw(self, raw: np.ndarray,
@@ -253,8 +264,9 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
     X, _, _, impossible = read_measurements(in_path, model.inputs, robot or Robot(), si,
                                             warn=warn)
     est, status = backend.estimate(X)
-    status |= backend.innovation_status(est, previous_rows(X, model.inputs))
     status = flag_impossible(status, impossible)
+    status |= backend.innovation_status(est, previous_rows(X, model.inputs),
+                                        outside=(status & STATUS_OUT_OF_REGION) != 0)
     warn_outside_states(model, est, warn)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
                     (Path(in_path),))
@@ -290,12 +302,13 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         est, status, bias = selfcal_predict(model, X, runs)
     else:
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
-    status |= backend.innovation_status(est, previous_rows(X, model.inputs, runs.run), runs.run)
+    status = flag_impossible(status, impossible)
+    status |= backend.innovation_status(est, previous_rows(X, model.inputs, runs.run), runs.run,
+                                        (status & STATUS_OUT_OF_REGION) != 0)
     warn_outside_states(model, est, warn)
     warn_negative_bias(bias, runs, math.sqrt(robot.leg_length / robot.gravity), warn)
     if si is not None:
         est, bias = si.estimates_to_si(est), si.time_to_si(bias)
-    status = flag_impossible(status, impossible)
     write_estimates(out_path, est, status, (Path(in_path),), {"timing_bias": bias})
     return status, runs.n_runs
 

@@ -346,16 +346,18 @@ def innovation_limit_now(q: QModel, mean_q4: int) -> int:
                q.innovation_limit_raw)
 
 
-def innovation_step(q: QModel, mean_q4: int, y_prev_next: int, y: int) -> tuple[int, int]:
+def innovation_step(q: QModel, mean_q4: int, y_prev_next: int, y: int,
+                    learn: bool = True) -> tuple[int, int]:
     """(status, new mean) of one consecutive stride (``ss_innovation_step``): STATUS_INCONSISTENT
-    where |y - y_prev_next| exceeds the limit before the update; the mean then moves
-    1/2^shift of the way to |d| clipped at that limit, truncated toward zero."""
+    where |y - y_prev_next| exceeds the limit before the update; then, if the pair may teach
+    (`learn`: both estimates inside the trained region), the mean moves 1/2^shift of the way to
+    |d| clipped at that limit, truncated toward zero."""
     lim = innovation_limit_now(q, mean_q4)
     if lim <= 0:
         return 0, mean_q4
     mag = abs(int(y) - int(y_prev_next))
     status = STATUS_INCONSISTENT if mag > lim else 0
-    if q.innovation_floor_raw > 0:
+    if learn and q.innovation_floor_raw > 0:
         delta = (min(mag, lim) << 4) - mean_q4
         s = q.innovation_rate_shift
         mean_q4 += delta >> s if delta >= 0 else -((-delta) >> s)
@@ -363,19 +365,25 @@ def innovation_step(q: QModel, mean_q4: int, y_prev_next: int, y: int) -> tuple[
 
 
 def innovation_track(q: QModel, y_prev_next: np.ndarray, y: np.ndarray,
-                     mean_q4: int | None = None) -> tuple[np.ndarray, int]:
+                     mean_q4: int | None = None, learn: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, int]:
     """The node's two-window check along one run of consecutive strides, in order: uint8
     status per stride and the learned mean after the last. ``y`` is stride k's output 1,
     ``y_prev_next`` the previous consecutive stride's output 3, both raw CAN units (one
-    shape); the node starts at innovation_start (or ``mean_q4``)."""
+    shape); ``learn`` (bool, the same shape; None: all) the pairs that may teach; the node
+    starts at innovation_start (or ``mean_q4``)."""
     y_prev_next = np.asarray(y_prev_next, dtype=np.int64)
     y = np.asarray(y, dtype=np.int64)
     if y.shape != y_prev_next.shape or y.ndim != 1:
         raise ValueError(f"y {y.shape} and y_prev_next {y_prev_next.shape}: one run, one shape")
     mean = innovation_start(q) if mean_q4 is None else mean_q4
+    teach = np.ones(y.shape, dtype=bool) if learn is None else np.asarray(learn, dtype=bool)
+    if teach.shape != y.shape:
+        raise ValueError(f"learn {teach.shape} and y {y.shape} differ in shape")
     status = np.zeros(y.shape, dtype=np.uint8)
     for k in range(len(y)):
-        status[k], mean = innovation_step(q, mean, int(y_prev_next[k]), int(y[k]))
+        status[k], mean = innovation_step(q, mean, int(y_prev_next[k]), int(y[k]),
+                                          bool(teach[k]))
     return status, mean
 
 

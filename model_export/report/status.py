@@ -31,10 +31,11 @@ N_STRIDES = 8
 SPARSE_STRIDES, SPARSE_EVERY = 40, 8
 
 
-def _flags(model, X: np.ndarray) -> np.ndarray:
+def _flags(model, X: np.ndarray, bits: int = 0xFF) -> np.ndarray:
+    """bool per window: any of `bits` of the model's status set (a non-finite window: all)."""
     bad = ~np.isfinite(X).all(axis=1)
     st = np.ones(len(X), dtype=bool)
-    st[~bad] = model.status(X[~bad]) != 0
+    st[~bad] = (model.status(X[~bad]) & bits) != 0
     return st
 
 
@@ -75,14 +76,17 @@ def terrain_inputs(ctx: Context, model, m: int, seed: int, step: float = STEP,
 def pair_flags(model, pairs) -> np.ndarray:
     """The status the node gives window i of consecutive windows (WindowPairs): the window's own
     bits (_flags) or the two-window check (estimator.innovation) where the model has one, its
-    limit learned along each runner's strides."""
+    limit learned along each runner's strides from the pairs inside the trained region."""
+    from slipsense.model_export.estimator.card import STATUS_OUT_OF_REGION
     from slipsense.model_export.estimator.innovation import pair_innovation, track_pairs
 
     flagged = _flags(model, pairs.cur)
     rule = model.innovation_rule
     if rule is not None:
         d = pair_innovation(model, pairs.prev, pairs.cur)
-        flagged |= track_pairs(rule, d, pairs.runner, pairs.stride)
+        learn = ~(_flags(model, pairs.cur, STATUS_OUT_OF_REGION)
+                  | _flags(model, pairs.prev, STATUS_OUT_OF_REGION))
+        flagged |= track_pairs(rule, d, pairs.runner, pairs.stride, learn)
     return flagged
 
 

@@ -92,6 +92,14 @@ def test_the_limit_is_learned_along_the_rows_of_a_run():
     run = np.array([1] * 11 + [2])
     st = innovation.innovation_status(rule, est, prev, run)
     assert st[10] == STATUS_INCONSISTENT and st[11] == 0  # run 2 starts at the card's limit
+    # rows outside the trained region teach nothing, nor the pair after them: with rows 2..9
+    # outside, only the pair of row 1 teaches, and 0.03 still passes at row 10
+    outside = np.zeros(12, dtype=bool)
+    outside[2:10] = True
+    assert innovation.teaching_pairs(prev, outside).tolist() == \
+        [True, True] + [False] * 9 + [True]
+    st = innovation.innovation_status(rule, est, prev, run, outside)
+    assert st[10] == 0
 
 
 def _run_csv(path, model, ground_step: float, seed: int, n: int = 8, at: int = 4,

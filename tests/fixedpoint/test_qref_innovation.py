@@ -92,6 +92,14 @@ def test_the_learned_limit_by_hand():
     assert innovation_limit_now(q, after) == 778  # clamped to the card's limit
     # truncation toward zero: delta -5 moves the mean by -1 (a floor division would take -2)
     assert innovation_step(q, 165, 0, 10) == (0, 164)
+    # a pair outside the trained region is judged and teaches nothing (ss_innovation_step's learn)
+    assert innovation_step(q, 3112, 0, 10, learn=False) == (0, 3112)
+    assert innovation_step(q, 3112, 0, 779, learn=False) == (STATUS_INCONSISTENT, 3112)
+    st, mean = innovation_track(q, np.zeros(3, np.int64), np.full(3, 10, np.int64),
+                                learn=np.array([False, True, False]))
+    assert not st.any() and mean == 2374  # one update: 3112 - 2952 // 4
+    with pytest.raises(ValueError, match="learn"):
+        innovation_track(q, np.zeros(3, np.int64), np.zeros(3, np.int64), learn=np.ones(2, bool))
 
 
 def test_the_learned_limit_flags_a_step_the_fixed_one_passes():

@@ -318,7 +318,9 @@ def test_the_node_flags_a_step_between_strides_as_the_reference_does():
     follows = np.array([k > 0 and idx[k] == idx[k - 1] + 1 for k in range(len(idx))])
     k = np.flatnonzero(follows)
     two_window = np.zeros(len(idx), dtype=bool)
-    two_window[k] = innovation_track(q, want[k - 1, 3], want[k, 1])[0] != 0
+    outside = (want[:, 4] & 1) != 0  # the node learns only from pairs inside the region
+    learn = ~outside[k - 1] & ~outside[k]
+    two_window[k] = innovation_track(q, want[k - 1, 3], want[k, 1], learn=learn)[0] != 0
     check = (want[:, 4] & 128) != 0
     np.testing.assert_array_equal((got[:, 4] & 128) != 0, check | two_window)
     stepped = np.array([run.records[i].h != run.records[i - 1].h for i in idx])
@@ -328,8 +330,8 @@ def test_the_node_flags_a_step_between_strides_as_the_reference_does():
     # the limit the node says it has learned (NODE_RX.StepLimit, its last heartbeat) is the
     # reference's after one of the last strides
     mean, limits = innovation_start(q), []
-    for j in k:
-        mean = innovation_step(q, mean, int(want[j - 1, 3]), int(want[j, 1]))[1]
+    for j, teach in zip(k, learn, strict=True):
+        mean = innovation_step(q, mean, int(want[j - 1, 3]), int(want[j, 1]), bool(teach))[1]
         limits.append(innovation_limit_now(q, mean))
     assert run.watch.last_step_limit_m is not None
     assert round(run.watch.last_step_limit_m * 1e4) in limits[-3:]

@@ -139,6 +139,7 @@ typedef struct {
     uint8_t pending_status;  /* stride status bits of strides sent without an estimate */
     bool prev_estimated;     /* the previous stride got estimate frames */
     int32_t prev_y_next_raw; /* their y_next (output 3), for the two-window check */
+    bool prev_in_region;     /* and they were inside the trained region: the pair may teach */
     /* the two-window limit learned from this node's switch: kept across gaps (the switch is the
      * same), reset by init only */
     ss_innovation_t innovation;

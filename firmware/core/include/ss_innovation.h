@@ -9,12 +9,14 @@
  * (innovation_floor_raw > 0) also learns the mean |d| its own switch gives and uses gain x that
  * mean, clamped to [floor, innovation_limit_raw]: it starts at innovation_limit_raw, so a node
  * never flags more than with the card's switch until it has seen cleaner strides. The update
- * takes |d| clipped at the limit, so a terrain step moves the mean by at most one limit's worth.
+ * takes |d| clipped at the limit, so a terrain step moves the mean by at most one limit's worth,
+ * and only from a pair whose estimates both lie inside the trained region.
  * Integer only, reproduced bit for bit by the Python reference (model_export/fixedpoint/qref.py:
  * innovation_start, innovation_limit_now, innovation_step). */
 #ifndef SS_INNOVATION_H
 #define SS_INNOVATION_H
 
+#include <stdbool.h>
 #include <stdint.h>
 
 #include "ss_mlp.h"
@@ -44,14 +46,17 @@ int32_t ss_innovation_limit(const ss_innovation_t *t, const ss_model_t *model);
  * @param[in]     model            a descriptor that passed ss_model_check, or NULL.
  * @param[in]     y_prev_next_raw  out_raw[3] of stride i-1 (0.0001 m).
  * @param[in]     y_raw            out_raw[1] of stride i (0.0001 m).
+ * @param[in]     learn            whether the pair teaches the limit: false where either
+ *                                 estimate lies outside the trained region (its |d| says more
+ *                                 about the network than about the switch).
  * @return SS_MLP_STATUS_INCONSISTENT when |y_raw - y_prev_next_raw| (exact for every int32 pair)
  *         is above ss_innovation_limit before this stride's update, else 0; 0 and no update for a
  *         NULL model or innovation_limit_raw <= 0.
- * With a floor, the mean then moves 1/2^innovation_rate_shift of the way to 16 x min(|d|, limit),
- * the step truncated toward zero.
+ * With a floor and `learn`, the mean then moves 1/2^innovation_rate_shift of the way to
+ * 16 x min(|d|, limit), the step truncated toward zero.
  */
 uint8_t ss_innovation_step(ss_innovation_t *t, const ss_model_t *model, int32_t y_prev_next_raw,
-                           int32_t y_raw);
+                           int32_t y_raw, bool learn);
 
 #ifdef __cplusplus
 }

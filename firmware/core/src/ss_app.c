@@ -345,8 +345,9 @@ static void send_timing(ss_app_t *app, const ss_stride_t *s)
  * a gap) no estimate is sent, only PHASE_TIMING, and the stride's status bits wait for the next
  * estimate so that none is lost. When stride i-1 is known and was estimated, its y_next and this
  * stride's y go through the model's two-window check (ss_innovation_step), which flags the pair
- * on the limit learned so far and then learns from it; a gap only skips the pair, the learned
- * limit stays (the switch has not changed). The timing-bias filter learns, after the estimate
+ * on the limit learned so far and then learns from it unless either estimate lies outside the
+ * trained region; a gap only skips the pair, the learned limit stays (the switch has not
+ * changed). The timing-bias filter learns, after the estimate
  * frames, only from a clean stride whose commands (this one's and stride i-1's) were the
  * controller's, not the boot default. */
 static void on_stride(ss_app_t *app, const ss_stride_t *s)
@@ -373,15 +374,17 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
             app->counters.out_of_region++;
         }
         app->counters.estimates++;
+        const bool in_region = (mlp_status & SS_MLP_STATUS_OUT_OF_REGION) == 0u;
         if (history && app->prev_estimated) {
-            mlp_status |=
-                ss_innovation_step(&app->innovation, app->model, app->prev_y_next_raw, out[1]);
+            mlp_status |= ss_innovation_step(&app->innovation, app->model, app->prev_y_next_raw,
+                                             out[1], in_region && app->prev_in_region);
         }
         const uint8_t status =
             (uint8_t)(mlp_status | stride_st | app->pending_status | app->td_cmd_status);
         app->pending_status = 0;
         send_estimate(app, s, out, status);
         app->prev_estimated = true;
+        app->prev_in_region = in_region;
         app->prev_y_next_raw = out[3];
         /* the estimate is out: the bias network's time is not part of its latency */
         if (history) {

@@ -44,7 +44,7 @@ int32_t ss_innovation_limit(const ss_innovation_t *t, const ss_model_t *model)
 }
 
 uint8_t ss_innovation_step(ss_innovation_t *t, const ss_model_t *model, int32_t y_prev_next_raw,
-                           int32_t y_raw)
+                           int32_t y_raw, bool learn)
 {
     if (model == NULL || model->innovation_limit_raw <= 0) {
         return 0u;
@@ -54,7 +54,7 @@ uint8_t ss_innovation_step(ss_innovation_t *t, const ss_model_t *model, int32_t 
     const int32_t lim = ss_innovation_limit(t, model);
     /* decided on the limit before this stride moves it */
     const uint8_t result = (mag > lim) ? SS_MLP_STATUS_INCONSISTENT : 0u;
-    if (learns(model)) {
+    if (learn && learns(model)) {
         /* clipped at the limit: a terrain step is not a switch getting worse */
         const int64_t u = (mag < lim) ? mag : lim;
         const int32_t delta = (int32_t)(u << 4) - t->mean_q4; /* |.| <= 2^23 */
