@@ -347,9 +347,8 @@ static void send_timing(ss_app_t *app, const ss_stride_t *s)
  * stride's y go through the model's two-window check (ss_innovation_step), which flags the pair
  * on the limit learned so far and then learns from it unless either estimate lies outside the
  * trained region; a gap only skips the pair, the learned limit stays (the switch has not
- * changed). The timing-bias filter learns, after the estimate
- * frames, only from a clean stride whose commands (this one's and stride i-1's) were the
- * controller's, not the boot default. */
+ * changed). The timing-bias filter learns, after the estimate frames, only from a clean stride
+ * whose commands (this one's and stride i-1's) were the controller's, not the boot default. */
 static void on_stride(ss_app_t *app, const ss_stride_t *s)
 {
     const uint32_t t_lo_before = s->t_td_us - s->t_flight_us;
