@@ -206,8 +206,8 @@ class LoadedModel:
     def innovation_limit(self) -> float | None:
         """The two-window check's limit on |y_i - previous y_next| (estimator.innovation),
         non-dimensional; None: the model has no such check."""
-        entry = self.card.get("innovation")
-        return float(entry["limit"]) if entry else None
+        rule = self.innovation_rule
+        return None if rule is None else rule.limit
 
     @property
     def innovation_rule(self):
@@ -311,8 +311,7 @@ def check_card(card: Any, path: Path) -> dict[str, Any]:
 def _check_innovation(c: Any, path: Path) -> None:
     """The "innovation" entry (estimator.innovation): the two-window check's limit."""
     lim = c.get("limit") if isinstance(c, dict) else None
-    if not (isinstance(lim, int | float) and not isinstance(lim, bool) and _finite(lim)
-            and lim > 0):
+    if not (_number(lim) and lim > 0):
         raise ModelError(f"{path}: field 'innovation' must be an object with a positive "
                          f"'limit', got {c!r}")
     floor = c.get("floor")
@@ -326,6 +325,7 @@ def _check_innovation(c: Any, path: Path) -> None:
 
 
 def _number(v: Any) -> bool:
+    """A finite JSON number (not a bool)."""
     return isinstance(v, int | float) and not isinstance(v, bool) and _finite(v)
 
 
@@ -352,8 +352,7 @@ def _check_consistency(c: Any, path: Path) -> None:
     if c["target"] not in CHECK_TARGETS:
         raise ModelError(f"{where}: target must be one of {list(CHECK_TARGETS)}")
     lim = c["limit"]
-    if not (isinstance(lim, int | float) and not isinstance(lim, bool) and _finite(lim)
-            and lim > 0):
+    if not (_number(lim) and lim > 0):
         raise ModelError(f"{where}: limit must be a positive number, got {lim!r}")
     _check_hidden(c["hidden"], f"{where}: hidden")
     _check_vectors(c, path, len(CHECK_OUTPUTS))
@@ -382,8 +381,7 @@ def _check_selfcal(sc: Any, path: Path) -> None:
         raise ModelError(f"{where}: window must be an integer in 1..{SELFCAL_MAX_WINDOW}")
     for key, low in (("clip", 0.0), ("noise", -1.0)):
         v = sc[key]
-        if not (isinstance(v, int | float) and not isinstance(v, bool) and _finite(v)
-                and low < v < 1.0):
+        if not (_number(v) and low < v < 1.0):
             raise ModelError(f"{where}: {key} must be a number in ({low:g}, 1) "
                              f"(non-dimensional time), got {v!r}")
     if sc["noise"] < 0:
