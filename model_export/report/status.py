@@ -31,12 +31,17 @@ N_STRIDES = 8
 SPARSE_STRIDES, SPARSE_EVERY = 40, 8
 
 
-def _flags(model, X: np.ndarray, bits: int = 0xFF) -> np.ndarray:
-    """bool per window: any of `bits` of the model's status set (a non-finite window: all)."""
-    bad = ~np.isfinite(X).all(axis=1)
-    st = np.ones(len(X), dtype=bool)
-    st[~bad] = (model.status(X[~bad]) & bits) != 0
+def _status(model, X: np.ndarray) -> np.ndarray:
+    """uint8 per window: the model's status bits (a non-finite window: all of them)."""
+    ok = np.isfinite(X).all(axis=1)
+    st = np.full(len(X), 0xFF, dtype=np.uint8)
+    if ok.any():
+        st[ok] = model.status(X[ok])
     return st
+
+
+def _flags(model, X: np.ndarray) -> np.ndarray:
+    return _status(model, X) != 0
 
 
 def _rollouts(ctx: Context, m: int, seed: int):
@@ -80,12 +85,12 @@ def pair_flags(model, pairs) -> np.ndarray:
     from slipsense.model_export.estimator.card import STATUS_OUT_OF_REGION
     from slipsense.model_export.estimator.innovation import pair_innovation, track_pairs
 
-    flagged = _flags(model, pairs.cur)
+    own = _status(model, pairs.cur)
+    flagged = own != 0
     rule = model.innovation_rule
     if rule is not None:
         d = pair_innovation(model, pairs.prev, pairs.cur)
-        learn = ~(_flags(model, pairs.cur, STATUS_OUT_OF_REGION)
-                  | _flags(model, pairs.prev, STATUS_OUT_OF_REGION))
+        learn = ((own | _status(model, pairs.prev)) & STATUS_OUT_OF_REGION) == 0
         flagged |= track_pairs(rule, d, pairs.runner, pairs.stride, learn)
     return flagged
 
