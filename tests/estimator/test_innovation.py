@@ -197,7 +197,11 @@ def test_a_bad_limit_in_the_card_is_named(model, tmp_path):
     card = json.loads(model.card_path.read_text())
     for name in ("weights_file",):
         (tmp_path / card[name]).write_bytes((model.card_path.parent / card[name]).read_bytes())
-    for bad in ({"limit": -1.0}, {"limit": "x"}, 3.0):
+    for bad in ({"limit": -1.0}, {"limit": "x"}, 3.0,
+                {"limit": 0.05, "floor": 0.06, "gain": 5.0, "rate_shift": 1},  # above the limit
+                {"limit": 0.05, "floor": 0.006},  # no gain, no rate
+                {"limit": 0.05, "floor": 0.006, "gain": 5.0, "rate_shift": 1.5},
+                {"limit": 0.05, "floor": 0.006, "gain": 0.5, "rate_shift": 1}):
         card["innovation"] = bad
         (tmp_path / "m.json").write_text(json.dumps(card))
         with pytest.raises(ModelError, match="'innovation'"):
