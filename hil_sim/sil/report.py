@@ -14,6 +14,7 @@ import numpy as np
 from slipsense.hil_sim.sil.robot import SilRun
 from slipsense.hil_sim.slip.model import Failure
 from slipsense.host import protocol
+from slipsense.model_export.estimator.dynamics import DynamicsCheck, dynamics_check
 
 # An honest verdict (docs/sil.md): the node's predictions steer at least MIN_STEERED of the
 # strides after warm-up, and the estimate's RMS error stays within ERROR_BOUND (non-dimensional:
@@ -97,6 +98,10 @@ class SilSummary:
     node_timing_bias_strides: int = 0
     node_timing_bias_implausible: bool = False  # TIMING_BIAS.Implausible: below the model's floor
     node_step_limit_m: float | None = None  # its last NODE_RX.StepLimit; 0: no two-window check
+    # the dynamics check (estimator.dynamics) on the node's answers, non-dimensional
+    dynamics_median: float = 0.0
+    dynamics_bound: float = 0.0
+    dynamics_pairs: int = 0
     speed_scale: float = 1.0  # sqrt(g L), m/s per non-dimensional speed
     length_scale: float = 1.0  # L, m
     # bus accounting (FrameAccount; recording_expected: node and robot frames sent, when known)
@@ -132,6 +137,12 @@ class SilSummary:
         answer was lost, made with a stale command, or unusable."""
         return sum(v for k, v in self.controlled_on.items()
                    if k not in (*STEERED_BY_NODE, "warmup", "truth"))
+
+    @property
+    def dynamics(self) -> DynamicsCheck:
+        """Whether the robot runs like the model's leg, from the node's x' estimates against its
+        previous predictions."""
+        return DynamicsCheck(self.dynamics_median, self.dynamics_bound, self.dynamics_pairs)
 
     @property
     def error_within_bound(self) -> bool:
@@ -170,6 +181,7 @@ class SilSummary:
             (not self.robot_kernel_dropped,
              f"the kernel dropped {self.robot_kernel_dropped} frames before the robot read them"),
             (self.recording_complete, self._recording_gap()),
+            (not self.dynamics.mismatch, "the robot does not run like the model's leg"),
         ]
         return [why for good, why in checks if not good]
 
@@ -268,6 +280,7 @@ class SilSummary:
             lines.append(
                 f"terrain-step check: the node's two-window limit {mm:.1f} mm (NODE_RX.StepLimit; "
                 "learned from this run's switch between the model's floor and its card's limit)")
+        lines.append("dynamics check: " + self.dynamics.describe(self.speed_scale, "m/s"))
         if self.second_node:
             lines.append(f"SECOND NODE on the bus: BootIds {self.boot_ids}")
         if self.node_lost:
@@ -322,6 +335,7 @@ def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
     w = run.watch
     status = [r.response["APEX_ESTIMATE"].raw["Status"] for r in recs
               if "APEX_ESTIMATE" in r.response]
+    dynamics = _dynamics(recs, v)
     return SilSummary(
         scenario=scn.name, bus=run.bus, clock=scn.clock_mode, mode=scn.mode,
         strides_planned=scn.strides, strides_run=len(recs), wall_s=run.wall_s,
@@ -349,6 +363,8 @@ def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
         node_lost=run.node_lost, node_counters=dict(w.last_counters),
         flagged_estimates=sum(1 for s in status if s),
         node_step_limit_m=w.last_step_limit_m,
+        dynamics_median=dynamics.median, dynamics_bound=dynamics.bound,
+        dynamics_pairs=dynamics.pairs,
         **_timing_bias(run),
         filter_process_std=(None if scn.stride_filter is None or scn.mode == "truth"
                             else scn.stride_filter.process_std),
@@ -359,6 +375,21 @@ def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
         recording_frames=account.recorded, recording_expected=expected,
         recorder_kernel_dropped=account.recorder_kernel_dropped,
     )
+
+
+def _dynamics(recs: list, speed_scale: float) -> DynamicsCheck:
+    """The dynamics check on successive records: each stride's APEX_ESTIMATE.Xdot less the
+    record before's APEX_PREDICTION.XdotNext, where both strides' estimates have status 0."""
+    def status(r) -> int | None:
+        resp = r.response.get("APEX_ESTIMATE")
+        return None if resp is None else resp.raw["Status"]
+
+    pairs = list(zip(recs[:-1], recs[1:], strict=True))
+    d = np.array([(now.est("APEX_ESTIMATE", "Xdot") - before.est("APEX_PREDICTION", "XdotNext"))
+                  / speed_scale for before, now in pairs])
+    clean = np.array([status(now) == 0 and status(before) == 0 for before, now in pairs],
+                     dtype=bool)
+    return dynamics_check(d, clean)
 
 
 def _timing_bias(run: SilRun) -> dict[str, Any]:

@@ -121,7 +121,8 @@ class SilRobot:
         self.bus_name = bus_name
         self.on_stride = on_stride
         r = scenario.robot
-        self.params = r.params()
+        self.params = r.params()  # what the controller believes
+        self.leg = scenario.true_leg or self.params  # what the simulated leg is
         self.L, self.g = r.leg_length_m, r.gravity
         u = r.units()
         self.t_unit = u.time_scale  # seconds per non-dimensional time unit
@@ -321,7 +322,7 @@ class SilRobot:
                 if not (math.isfinite(phi) and math.isfinite(zeta)):
                     # a prediction the controller cannot use (x' <= 0): the set-point's command
                     src, phi, zeta = "fallback", self.controller.phi_d, self.controller.zeta_d
-                s = stride_batch(self.params, xdot, y, phi, zeta, h=ground[i])
+                s = stride_batch(self.leg, xdot, y, phi, zeta, h=ground[i])
                 self.physics_s += time.perf_counter() - t_phys
                 cmd = self._send("LEG_COMMAND", {"PhiTd": phi, "LegLengthTd": zeta * self.L,
                                                  "Stride": i % STRIDE_MODULO,

@@ -12,9 +12,11 @@ from pathlib import Path
 from typing import Any
 
 from slipsense.hil_sim.slip.controller import SETPOINT, TEST_POINT
+from slipsense.hil_sim.slip.model import SlipParams
 from slipsense.hil_sim.slip.robotfile import (
     Robot,
     Sensor,
+    parse_leg,
     parse_robot,
     parse_sensor,
 )
@@ -105,6 +107,9 @@ class Scenario:
     # Convergence: the true apex within this distance (units of the state) of the set-point and
     # staying there until the end.
     tolerance: float = 0.02
+    # The simulated leg where it is not the robot file's ([true_leg]; None: the file's): the
+    # controller and the node's model still believe the robot file, as on a leg identified wrong.
+    true_leg: SlipParams | None = None
 
 
 APEX_MAX = (10.0, 20.0)  # non-dimensional x', y: far beyond any gait
@@ -179,7 +184,13 @@ def _stride_filter(path: Path, raw: dict[str, Any]) -> StrideFilterSettings | No
 
 
 _TOP_KEYS = {"name", "strides", "mode", "clock_mode", "tolerance", "robot", "start", "setpoint",
-             "terrain", "sensor", "clock", "link", "filter"}
+             "terrain", "sensor", "clock", "link", "filter", "true_leg"}
+
+
+def _true_leg(path: Path, raw: dict[str, Any], robot: Robot) -> SlipParams | None:
+    if "true_leg" not in raw:
+        return None
+    return parse_leg(path, "true_leg", _table(path, raw, "true_leg", SlipParams), robot.params())
 
 
 def parse_scenario(raw: dict[str, Any], path: Path) -> Scenario:
@@ -187,6 +198,7 @@ def parse_scenario(raw: dict[str, Any], path: Path) -> Scenario:
     name = top_level(path, raw, _TOP_KEYS)
     if "strides" not in raw:
         raise fail(path, "strides", "missing")
+    robot = parse_robot(path, raw)
     return Scenario(
         name=name,
         strides=integer(path, "strides", raw["strides"], 2, 1_000_000),
@@ -194,7 +206,8 @@ def parse_scenario(raw: dict[str, Any], path: Path) -> Scenario:
         setpoint=_apex(path, raw, "setpoint"),
         mode=choice(path, "mode", raw.get("mode", "estimate"), MODES),
         clock_mode=choice(path, "clock_mode", raw.get("clock_mode", "lockstep"), CLOCKS),
-        robot=parse_robot(path, raw),
+        robot=robot,
+        true_leg=_true_leg(path, raw, robot),
         terrain=_terrain(path, raw),
         sensor=parse_sensor(path, raw),
         clock=_clock(path, raw),

@@ -120,17 +120,31 @@ class RobotFile:
         return self.sensor if self.sensor is not None else TYPICAL_SWITCH
 
 
+# the leg's non-dimensional physics (SlipParams' fields) and the range each key accepts
+LEG_RANGES: dict[str, dict[str, Any]] = {
+    "beta": {"lo": 0.0, "lo_open": True, "hi": 1e4},
+    "c_zeta": {"lo": 0.0, "hi": 100.0},
+    "c_phi": {"lo": 0.0, "hi": 100.0},
+}
+
+
+def parse_leg(path: Path, name: str, t: dict[str, Any], defaults: SlipParams) -> SlipParams:
+    """The leg keys of table `name` (items `t`), each checked against LEG_RANGES; a key left out
+    takes its value from `defaults`."""
+    return SlipParams(**{k: number(path, f"{name}.{k}", t.get(k, getattr(defaults, k)), **r)
+                         for k, r in LEG_RANGES.items()})
+
+
 def parse_robot(path: Path, raw: dict[str, Any]) -> Robot:
     t = table(path, raw, "robot", Robot)
     d = Robot()
+    leg = parse_leg(path, "robot", t, d.params())
     return Robot(
         leg_length_m=number(path, "robot.leg_length_m", t.get("leg_length_m", d.leg_length_m),
                             lo=0.0, hi=MAX_LEG_LENGTH_M, lo_open=True),
         gravity=number(path, "robot.gravity", t.get("gravity", d.gravity), lo=GRAVITY_RANGE[0],
                        hi=GRAVITY_RANGE[1]),
-        beta=number(path, "robot.beta", t.get("beta", d.beta), lo=0.0, lo_open=True, hi=1e4),
-        c_zeta=number(path, "robot.c_zeta", t.get("c_zeta", d.c_zeta), lo=0.0, hi=100.0),
-        c_phi=number(path, "robot.c_phi", t.get("c_phi", d.c_phi), lo=0.0, hi=100.0),
+        beta=leg.beta, c_zeta=leg.c_zeta, c_phi=leg.c_phi,
     )
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from slipsense.hil_sim.slip.stride_csv import csv_rows
+from slipsense.model_export.estimator.dynamics import DynamicsCheck, clean_pairs, dynamics_check
 from slipsense.model_export.estimator.features import OUTPUTS, TIMING_BIAS_SIGNS
 from slipsense.model_export.estimator.selfcal import LEARNED_BIAS_FLOOR
 from slipsense.model_export.estimator.si_units import SiColumns
@@ -202,6 +203,22 @@ def warn_outside_states(model, estimates: np.ndarray, warn: Callable[[str], None
              "non-dimensional): their status says out_of_region, the network was never taught "
              "there (docs/estimator.md, 'Status')")
     return outside
+
+
+def warn_dynamics(estimates: np.ndarray, status: np.ndarray, prev: np.ndarray, robot,
+                  warn: Callable[[str], None] | None) -> DynamicsCheck | None:
+    """The dynamics check (estimator.dynamics) over the file's consecutive pairs whose strides
+    both have status 0 (prev: estimator.innovation.previous_rows); `warn` gets its line where the
+    strides do not run like the model's leg. None for a model without apex i+1 outputs."""
+    from slipsense.model_export.estimator.innovation import innovation
+
+    if estimates.ndim != 2 or estimates.shape[1] < 4:
+        return None
+    check = dynamics_check(innovation(estimates, prev, "xdot"), clean_pairs(status, prev))
+    if check.mismatch and warn is not None:
+        warn(check.describe(math.sqrt(robot.gravity * robot.leg_length), "m/s")
+             + " (docs/robot.md, 'How well the leg must be known')")
+    return check
 
 
 def warn_negative_bias(bias: np.ndarray, runs, time_unit_s: float,

@@ -103,13 +103,19 @@ def previous_rows(X: np.ndarray, inputs: tuple[str, ...] | list[str],
     return prev
 
 
-def innovation(estimates: np.ndarray, prev: np.ndarray) -> np.ndarray:
-    """(N,) y_i less the previous stride's y_next (estimates (N, 4) in OUTPUTS order), NaN where
-    a row has no previous stride."""
+# the apex quantity's column in the estimates (OUTPUTS order): (apex i, apex i+1)
+INNOVATION_COLUMNS = {"xdot": (0, 2), "y": (1, 3)}
+
+
+def innovation(estimates: np.ndarray, prev: np.ndarray, quantity: str = "y") -> np.ndarray:
+    """(N,) apex i's `quantity` ("y" or "xdot") less the previous stride's prediction of it
+    (its y_next or xdot_next; estimates (N, 4) in OUTPUTS order), NaN where a row has no
+    previous stride."""
+    now, nxt = INNOVATION_COLUMNS[quantity]
     est = np.asarray(estimates, dtype=np.float64)
     out = np.full(len(est), np.nan)
     k = np.flatnonzero(prev >= 0)
-    out[k] = est[k, 1] - est[prev[k], 3]
+    out[k] = est[k, now] - est[prev[k], nxt]
     return out
 
 

@@ -255,6 +255,7 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
         flag_impossible,
         model_for,
         read_measurements,
+        warn_dynamics,
         warn_outside_states,
         write_estimates,
     )
@@ -265,9 +266,10 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
                                             warn=warn)
     est, status = backend.estimate(X)
     status = flag_impossible(status, impossible)
-    status |= backend.innovation_status(est, previous_rows(X, model.inputs),
-                                        outside=(status & STATUS_OUT_OF_REGION) != 0)
+    prev = previous_rows(X, model.inputs)
+    status |= backend.innovation_status(est, prev, outside=(status & STATUS_OUT_OF_REGION) != 0)
     warn_outside_states(model, est, warn)
+    warn_dynamics(est, status, prev, robot or Robot(), warn)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
                     (Path(in_path),))
     return status
@@ -284,6 +286,7 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         flag_impossible,
         model_for,
         read_runs,
+        warn_dynamics,
         warn_negative_bias,
         warn_outside_states,
         write_estimates,
@@ -303,9 +306,10 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     else:
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
     status = flag_impossible(status, impossible)
-    status |= backend.innovation_status(est, previous_rows(X, model.inputs, runs.run), runs.run,
-                                        (status & STATUS_OUT_OF_REGION) != 0)
+    prev = previous_rows(X, model.inputs, runs.run)
+    status |= backend.innovation_status(est, prev, runs.run, (status & STATUS_OUT_OF_REGION) != 0)
     warn_outside_states(model, est, warn)
+    warn_dynamics(est, status, prev, robot, warn)
     warn_negative_bias(bias, runs, math.sqrt(robot.leg_length / robot.gravity), warn)
     if si is not None:
         est, bias = si.estimates_to_si(est), si.time_to_si(bias)

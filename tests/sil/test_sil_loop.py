@@ -209,6 +209,22 @@ def test_closed_loop_converges_with_the_estimator_in_the_loop():
     s = summarize(run_loop(scenario()))
     assert s.controlled_on.get("prediction", 0) >= 95, s.text()
     assert s.converged and s.strides_run == 100 and not s.failure, s.text()
+    # the robot is the model's: the dynamics check has enough pairs and finds nothing
+    assert s.dynamics.pairs >= 90 and not s.dynamics.mismatch, s.text()
+
+
+def test_a_leg_unlike_the_models_is_told_by_the_dynamics_check_not_the_status():
+    # radial damping 25% above the robot file's: each stride fits a damped SLIP, so the
+    # per-stride status stays quiet while every prediction of the next apex is too fast
+    scn = load_scenario(REPO / "hil_sim" / "sil" / "scenarios" / "leg_mismatch.toml")
+    assert scn.true_leg is not None and scn.true_leg.c_zeta > scn.robot.c_zeta
+    s = summarize(run_loop(scn))
+    assert s.flagged_estimates <= 5, s.text()
+    assert s.est_xdot_rms > 0.02, s.text()  # m/s: the estimates are off by more than the floor
+    check = s.dynamics
+    assert check.mismatch and check.median < -check.bound, s.text()
+    assert "the robot does not run like the model's leg" in s.problems()
+    assert "dynamics check: " in s.text() and "do not run like the model's leg" in s.text()
 
 
 def test_killed_node_is_reported_lost_within_a_second():

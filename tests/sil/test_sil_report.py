@@ -70,3 +70,20 @@ def test_the_summary_says_which_step_limit_the_node_has_learned(limit, line):
     got = [ln for ln in _summary(node_step_limit_m=limit).text().splitlines()
            if ln.startswith("terrain-step check")]
     assert got == ([] if line is None else [line])
+
+
+@pytest.mark.parametrize("median,pairs,problem,verdict", [
+    (-0.02, 97, True, "do not run like the model's leg"),
+    (0.001, 97, False, "run like the model's leg"),
+    (-0.02, 5, False, "too few to tell"),
+])
+def test_the_summary_tells_a_leg_unlike_the_models(median, pairs, problem, verdict):
+    s = _summary(dynamics_median=median, dynamics_bound=0.004, dynamics_pairs=pairs,
+                 speed_scale=3.0)
+    line = next(ln for ln in s.text().splitlines() if ln.startswith("dynamics check: "))
+    assert verdict in line
+    if pairs >= 20:
+        assert f"median {median * 3.0:+.4f} m/s over {pairs}" in line
+    assert ("the robot does not run like the model's leg" in s.problems()) is problem
+    result = s.text().splitlines()[-1]
+    assert ("the robot does not run like the model's leg" in result) is problem

@@ -21,6 +21,17 @@ def test_default_is_the_papers_test_point():
     assert s.robot.leg_length_m == 1.0
 
 
+def test_the_true_leg_differs_from_the_robot_file_only_where_it_says(tmp_path: Path):
+    p = tmp_path / "leg.toml"
+    p.write_text(GOOD + "[robot]\nbeta = 30\nc_phi = 0.05\n[true_leg]\nc_zeta = 0.3\n")
+    s = load_scenario(p)
+    assert (s.robot.beta, s.robot.c_zeta, s.robot.c_phi) == (30.0, 0.2, 0.05)
+    assert s.true_leg is not None
+    assert (s.true_leg.beta, s.true_leg.c_zeta, s.true_leg.c_phi) == (30.0, 0.3, 0.05)
+    p.write_text(GOOD)
+    assert load_scenario(p).true_leg is None
+
+
 @pytest.mark.parametrize("path", sorted(SCENARIO_DIR.glob("*.toml")), ids=lambda p: p.name)
 def test_every_shipped_scenario_loads(path):
     assert load_scenario(path).strides >= 2
@@ -64,6 +75,9 @@ y = 1.4
     (GOOD + '[filter]\nprocess_std = 0.01\ngain = 1\n', "filter.gain: unknown key"),
     (GOOD + '[filter]\nprocess_std = 1e-300\n', "filter.process_std: must be 0 (off) or >= 1e-06"),
     ("x = " + "[" * 100_000 + "]" * 100_000 + "\n" + GOOD, "nest too deep"),
+    (GOOD + '[true_leg]\nc_zeta = -0.1\n', "true_leg.c_zeta: must be finite, >= 0"),
+    (GOOD + '[true_leg]\nbeta = 0\n', "true_leg.beta: must be finite, > 0"),
+    (GOOD + '[true_leg]\nleg_length_m = 0.9\n', "true_leg.leg_length_m: unknown key"),
 ])
 def test_bad_scenarios_name_the_file_and_key(tmp_path: Path, text, message):
     p = tmp_path / "bad.toml"
