@@ -5,8 +5,8 @@ dynamics; window i estimates it from flight i. On strides of the card's own leg 
 has median 0 to the network's precision, and a switch's jitter or a terrain step moves it either
 way. A leg whose damping or stiffness differ from the card's, or a switch whose timing bias is
 not removed, shifts every stride's prediction the same way: the median moves off zero, and the
-x' estimates are off by about as much. The per-stride status cannot see that (each stride on its
-own fits the card's SLIP), so the check judges a whole run, or file, at once.
+x' estimates are off by up to about as much. The per-stride status cannot see that (each
+stride on its own fits the card's SLIP), so the check judges a whole run, or file, at once.
 
 `slipsense estimate` warns with it; the SIL summary prints it for the node's frames.
 """
@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 # |median| of the x' innovation (non-dimensional) a model of the leg stays within on its own
-# strides: the committed default's is at most 0.0008 on every training and unseen controller
-# family through an ideal switch, 0.0025 through the typical switch's jitter; a 10% error in
-# the leg's radial damping moves it by 0.007 to 0.012
-TOLERANCE = 0.004
+# strides: the committed default's, on 60-stride runs of the training families on its card's
+# leg, is at most 0.0031 through an ideal switch and 0.0066 through 0.15 ms of jitter (99% of the
+# runs within 0.0046); a 10% error in the leg's radial damping moves it by 0.011 (median run)
+TOLERANCE = 0.006
 SIGMAS = 3.0  # the median must also lie this many standard errors from zero
 MIN_PAIRS = 20  # fewer consecutive unflagged pairs: no verdict
 # the standard error of a sample median is sqrt(pi / 2) sigma / sqrt(n) for Gaussian data;
@@ -62,7 +62,7 @@ class DynamicsCheck:
         if self.mismatch:
             return (text + ": the strides do not run like the model's leg (its damping or "
                     "stiffness differ from the card's, or the switch's timing bias is not "
-                    "removed); x' estimates are likely off by about as much")
+                    "removed); x' estimates are likely off by up to about as much")
         return text + ": the strides run like the model's leg"
 
 
@@ -85,3 +85,14 @@ def clean_pairs(status: np.ndarray, prev: np.ndarray) -> np.ndarray:
     status = np.asarray(status)
     prev = np.asarray(prev)
     return (prev >= 0) & (status == 0) & (status[np.maximum(prev, 0)] == 0)
+
+
+def run_checks(estimates: np.ndarray, status: np.ndarray, prev: np.ndarray,
+               run: np.ndarray) -> list[DynamicsCheck]:
+    """The check of each run (the rows of equal `run`, estimator.innovation.run_segments), as
+    a robot's session would be judged on its own."""
+    from slipsense.model_export.estimator.innovation import innovation, run_segments
+
+    d = innovation(estimates, prev, "xdot")
+    clean = clean_pairs(status, prev)
+    return [dynamics_check(d[seg], clean[seg]) for seg in run_segments(len(d), run)]

@@ -88,12 +88,30 @@ def selfcal_score(model, params: SlipParams, runs: int, seed: int) -> dict[str, 
 
     data = selfcal.biased_runs(params, SELFCAL_FAMILY, runs, 80, seed)
     out = selfcal.score(model, data, "float", SETTLE)
-    _, _, learned = selfcal_predict(model, data.X, data.runs)
+    est, status, learned = selfcal_predict(model, data.X, data.runs)
+    out["told"] = told(model, data, est, status)
+    out["told_plain"] = told(model, data, model.predict(data.X), model.status(data.X))
     keep = data.runs.position >= SETTLE
     ms = 1e-3 / Units(selfcal.LEG_LENGTH_M).time_scale
     out["bias_error_ms"] = (float(np.median(learned[keep] - data.bias[keep]) / ms) if keep.any()
                             else float("nan"))
     return out
+
+
+def told(model, data, estimates: np.ndarray, status: np.ndarray) -> float:
+    """The share of the runs whose dynamics check (estimator.dynamics, over all of the run's
+    strides, the two-window check's flags included, as `slipsense estimate` judges a file)
+    says the strides do not run like the model's leg."""
+    from slipsense.model_export.estimator.card import STATUS_OUT_OF_REGION
+    from slipsense.model_export.estimator.dynamics import run_checks
+    from slipsense.model_export.estimator.innovation import innovation_status, previous_rows
+
+    run = data.runs.run
+    prev = previous_rows(data.X, model.inputs, run)
+    status = status | innovation_status(model.innovation_rule, estimates, prev, run,
+                                        (status & STATUS_OUT_OF_REGION) != 0)
+    checks = run_checks(estimates, status, prev, run)
+    return float(np.mean([c.mismatch for c in checks])) if checks else float("nan")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -121,8 +139,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     if args.self_calibrate:
         print("| leg | scored strides | x' MAE: self-calibrated / not | learned bias sum: "
-              "median error / MAE (ms) | status != 0, self-calibrated |")
-        print("|---|---|---|---|---|")
+              "median error / MAE (ms) | status != 0, self-calibrated | runs the dynamics check "
+              "calls not the model's leg: self-calibrated / not |")
+        print("|---|---|---|---|---|---|")
     else:
         print("| leg | windows | x' MAE / p95 | y MAE / p95 | status != 0 | unflagged p99 x' / y |")
         print("|---|---|---|---|---|---|")
@@ -133,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
             c = selfcal_score(model, params, 150, PLANT_SEED)
             print(f"| {label} | {c['rows']} | {c['xdot']:.4f} / {c['xdot_plain']:.4f} | "
                   f"{c['bias_error_ms']:+.3f} / {c['bias_mae_ms']:.3f} | "
-                  f"{100 * c['flagged']:.1f}% |", flush=True)
+                  f"{100 * c['flagged']:.1f}% | {100 * c['told']:.0f}% / "
+                  f"{100 * c['told_plain']:.0f}% |", flush=True)
             continue
         s = score(model, params, args.samples, PLANT_SEED)
         print(f"| {label} | {s['n']:.0f} | {s['xdot_mae']:.4f} / {s['xdot_p95']:.4f} | "
