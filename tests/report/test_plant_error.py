@@ -1,5 +1,6 @@
 """report.plant_error: the committed default on a leg that is not its card's. A stiffness error
-shows in the durations (the status flags it); a damping error moves x' and is not flagged."""
+shows in the durations (the status flags it); a damping error moves x' and is not flagged, and
+the dynamics check tells it on long runs."""
 
 from __future__ import annotations
 
@@ -49,3 +50,15 @@ def test_the_default_changes_are_factors_on_the_cards_own_leg():
     assert values["c_zeta"] == pytest.approx([0.35 * f for f in (0.9, 1.1, 0.75, 1.25, 1.5)])
     assert values["c_phi"] == pytest.approx([0.0, 0.025])
     assert len(own) == 15
+
+
+def test_the_dynamics_check_tells_a_more_damped_leg_on_self_calibrated_runs(model):
+    from slipsense.model_export.report.plant_error import selfcal_score
+
+    own = SlipParams(**model.card["params"])
+    card = selfcal_score(model, own, 40, 3)
+    damped = selfcal_score(model, dataclasses.replace(own, c_zeta=own.c_zeta * 1.5), 40, 3)
+    # the status passes both legs; the check calls the damped one not the model's
+    assert card["flagged"] < 0.03 and damped["flagged"] < 0.05
+    assert card["told"] <= 0.1, card
+    assert damped["told"] >= 0.6, damped
