@@ -206,17 +206,20 @@ def warn_outside_states(model, estimates: np.ndarray, warn: Callable[[str], None
 
 
 def warn_dynamics(estimates: np.ndarray, status: np.ndarray, prev: np.ndarray, robot,
-                  warn: Callable[[str], None] | None) -> DynamicsCheck | None:
+                  warn: Callable[[str], None] | None, self_calibrated: bool = False
+                  ) -> DynamicsCheck | None:
     """The dynamics check (estimator.dynamics) over the file's consecutive pairs whose strides
     both have status 0 (prev: estimator.innovation.previous_rows); `warn` gets its line where the
-    strides do not run like the model's leg. None for a model without apex i+1 outputs."""
+    strides do not run like the model's leg, pointing to --self-calibrate where the durations
+    were not. None for a model without apex i+1 outputs."""
     from slipsense.model_export.estimator.innovation import innovation
 
     if estimates.ndim != 2 or estimates.shape[1] < 4:
         return None
     check = dynamics_check(innovation(estimates, prev, "xdot"), clean_pairs(status, prev))
     if check.mismatch and warn is not None:
-        warn(check.describe(math.sqrt(robot.gravity * robot.leg_length), "m/s")
+        hint = "" if self_calibrated else "; a switch's bias is learned with --self-calibrate"
+        warn(check.describe(math.sqrt(robot.gravity * robot.leg_length), "m/s") + hint
              + " (docs/robot.md, 'How well the leg must be known')")
     return check
 

@@ -309,7 +309,7 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     prev = previous_rows(X, model.inputs, runs.run)
     status |= backend.innovation_status(est, prev, runs.run, (status & STATUS_OUT_OF_REGION) != 0)
     warn_outside_states(model, est, warn)
-    warn_dynamics(est, status, prev, robot, warn)
+    warn_dynamics(est, status, prev, robot, warn, self_calibrated=True)
     warn_negative_bias(bias, runs, math.sqrt(robot.leg_length / robot.gravity), warn)
     if si is not None:
         est, bias = si.estimates_to_si(est), si.time_to_si(bias)

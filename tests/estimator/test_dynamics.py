@@ -108,4 +108,32 @@ def test_estimate_warns_where_the_legs_damping_is_not_the_cards(model, tmp_path,
                      str(tmp_path / f"{name}_out.csv"), "--backend", backend, "--quiet"]) == 0
         err = capsys.readouterr().err
         assert ("do not run like the model's leg" in err) is warned, err
-    assert "m/s over" in err
+    assert "m/s over" in err and "--self-calibrate" in err
+
+
+def test_a_switch_bias_warns_until_it_is_self_calibrated(model, tmp_path, capsys):
+    from slipsense.model_export.estimator.innovation import switch_of
+
+    params = SlipParams(**model.card["params"])
+    rng = np.random.default_rng(5)
+    m, n = 12, 60
+    ro = rollout(params, rng.uniform(1.4, 1.8, m), rng.uniform(1.3, 1.6, m),
+                 FAMILIES["er"](params, model.card["ranges"], rng), n)
+    t_td, t_lo = switch_of(model.card, "robot", seed=2).edge_times(ro)  # the typical switch
+    lines = []
+    for r in range(m):
+        for i in range(1, n):
+            if ro.failure[r, i] != 0 or not np.isfinite(ro.t_lo[r, i]):
+                break
+            f = window_features(*(a[r:r + 1, i - 1:i + 1] for a in (t_td, t_lo, ro.phi_td,
+                                                                     ro.zeta_td)))
+            lines.append(f"{r}," + ",".join(f"{v:.12g}" for v in
+                                            feature_matrix(f, HISTORY_INPUTS)[0]))
+    assert len(lines) > 300
+    path = tmp_path / "typical.csv"
+    path.write_text("run," + ",".join(HISTORY_INPUTS) + "\n" + "\n".join(lines) + "\n")
+    for extra, warned in (([], True), (["--self-calibrate"], False)):
+        assert main(["estimate", "--in", str(path), "--out", str(tmp_path / "out.csv"),
+                     "--quiet", *extra]) == 0
+        err = capsys.readouterr().err
+        assert ("do not run like the model's leg" in err) is warned, err
