@@ -18,9 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 # |median| of the x' innovation (non-dimensional) a model of the leg stays within on its own
-# strides: the committed default's, on 60-stride runs of the training families on its card's
-# leg, is at most 0.0031 through an ideal switch and 0.0066 through 0.15 ms of jitter (99% of the
-# runs within 0.0046); a 10% error in the leg's radial damping moves it by 0.011 (median run)
+# strides (`python -m slipsense.model_export.report.plant_error --dynamics`): the committed
+# default's, on 60-stride runs on its card's leg, is at most 0.0030 through an ideal switch and
+# 0.0073 through 0.15 ms of jitter (99% of the runs within 0.0059); a 10% error in the leg's
+# radial damping moves it by 0.010 (median run)
 TOLERANCE = 0.006
 SIGMAS = 3.0  # the median must also lie this many standard errors from zero
 MIN_PAIRS = 20  # fewer consecutive unflagged pairs: no verdict

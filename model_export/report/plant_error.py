@@ -13,7 +13,15 @@ the robot hears about; a change it passes is an error the robot does not see.
 With --self-calibrate the same changes on long runs of the E/R controller through switches of
 unknown bias (report.selfcal: each edge 0 to 1 ms, 0.15 ms jitter, L = 1 m), the timing bias
 learned along each run: x' MAE with and without the self-calibration, how far the learned bias
-sum lies from the switch's, and the share flagged, after the first 30 strides of each run.
+sum lies from the switch's, the share flagged, after the first 30 strides of each run, and the
+share of the runs the dynamics check (estimator.dynamics) calls not the model's leg.
+
+With --dynamics the dynamics check's own numbers: runs of DYNAMICS_STRIDES strides of the
+training families whose runners last that long (report.selfcal.FAMILIES), through an ideal
+switch and through 0.15 ms of jitter per edge without bias, no self-calibration: the run
+median's size (median, 99th percentile, largest over the runs with a verdict) and the share of
+those runs called not the model's leg. The card's row is where estimator.dynamics.TOLERANCE
+comes from.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import dataclasses
 import numpy as np
 
 from slipsense.hil_sim.slip.model import SlipParams
+from slipsense.model_export.report.selfcal import JITTER_S
 
 PLANT_SEED = 960_001  # no training or test set uses seeds this large
 # Stiffness off by 1%, 2%, 4% and 12%; radial damping off by 10%, 25% and 50%; angular damping
@@ -102,16 +111,51 @@ def told(model, data, estimates: np.ndarray, status: np.ndarray) -> float:
     """The share of the runs whose dynamics check (estimator.dynamics, over all of the run's
     strides, the two-window check's flags included, as `slipsense estimate` judges a file)
     says the strides do not run like the model's leg."""
-    from slipsense.model_export.estimator.card import STATUS_OUT_OF_REGION
     from slipsense.model_export.estimator.dynamics import run_checks
+
+    status, prev = _with_two_window_check(model, data, estimates, status)
+    checks = run_checks(estimates, status, prev, data.runs.run)
+    return float(np.mean([c.mismatch for c in checks])) if checks else float("nan")
+
+
+DYNAMICS_STRIDES = 60
+DYNAMICS_RUNS = 100  # runners per family
+
+
+def dynamics_score(model, params: SlipParams, jitter_s: float, seed: int) -> dict[str, float]:
+    """The dynamics check on unbiased runs of report.selfcal.FAMILIES on `params` through
+    `jitter_s` of jitter per edge (float model, its status and two-window check as `slipsense
+    estimate` has them): how many runs got a verdict, the |median| median / p99 / max over them,
+    and the share called not the model's leg."""
+    from slipsense.model_export.estimator.dynamics import run_checks
+    from slipsense.model_export.report import selfcal
+
+    checks = []
+    for k, family in enumerate(selfcal.FAMILIES):
+        data = selfcal.biased_runs(params, family, DYNAMICS_RUNS, DYNAMICS_STRIDES, seed + k,
+                                   edge_bias_max_s=0.0, jitter_s=jitter_s)
+        est = model.predict(data.X)
+        status, prev = _with_two_window_check(model, data, est, model.status(data.X))
+        checks += [c for c in run_checks(est, status, prev, data.runs.run) if c.decided]
+    size = np.abs([c.median for c in checks])
+    if not len(size):
+        return {"runs": 0, **{k: float("nan") for k in ("q50", "q99", "max", "told")}}
+    return {"runs": len(checks), "q50": float(np.median(size)),
+            "q99": float(np.quantile(size, 0.99)), "max": float(size.max()),
+            "told": float(np.mean([c.mismatch for c in checks]))}
+
+
+def _with_two_window_check(model, data, estimates: np.ndarray, status: np.ndarray):
+    """(status with the two-window check's bit, each row's previous stride) along data's runs,
+    as `slipsense estimate` computes them."""
+    from slipsense.model_export.estimator.card import STATUS_OUT_OF_REGION
     from slipsense.model_export.estimator.innovation import innovation_status, previous_rows
 
     run = data.runs.run
     prev = previous_rows(data.X, model.inputs, run)
     status = status | innovation_status(model.innovation_rule, estimates, prev, run,
                                         (status & STATUS_OUT_OF_REGION) != 0)
-    checks = run_checks(estimates, status, prev, run)
-    return float(np.mean([c.mismatch for c in checks])) if checks else float("nan")
+    return status, prev
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -127,9 +171,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated FIELD=VALUE changes of the card's params, one row each "
                          "(default: beta times 0.99, 1.01, 0.98, 1.02, 0.96, 1.04, 0.88, 1.12; "
                          "c_zeta times 0.9, 1.1, 0.75, 1.25, 1.5; c_phi times 0 and 2.5)")
-    ap.add_argument("--self-calibrate", action="store_true",
-                    help="instead: long runs through biased switches, the timing bias learned "
-                         "along each run (150 runs of 80 strides per change)")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--self-calibrate", action="store_true",
+                      help="instead: long runs through biased switches, the timing bias learned "
+                           "along each run (150 runs of 80 strides per change)")
+    mode.add_argument("--dynamics", action="store_true",
+                      help=f"instead: the dynamics check on unbiased runs of "
+                           f"{DYNAMICS_STRIDES} strides ({DYNAMICS_RUNS} runners per family), "
+                           "ideal switch and 0.15 ms of jitter")
     args = ap.parse_args(argv)
     model = load_model(args.model)
     card_params = SlipParams(**model.card["params"])
@@ -137,7 +186,11 @@ def main(argv: list[str] | None = None) -> int:
         changes = parse_changes(args.changes or default_changes(card_params), card_params)
     except ValueError as e:
         ap.error(str(e))
-    if args.self_calibrate:
+    if args.dynamics:
+        print("| leg | switch | runs with a verdict | run median's size: median / p99 / max | "
+              "runs called not the model's leg |")
+        print("|---|---|---|---|---|")
+    elif args.self_calibrate:
         print("| leg | scored strides | x' MAE: self-calibrated / not | learned bias sum: "
               "median error / MAE (ms) | status != 0, self-calibrated | runs the dynamics check "
               "calls not the model's leg: self-calibrated / not |")
@@ -148,6 +201,14 @@ def main(argv: list[str] | None = None) -> int:
     for label, change in [("the card's", None), *((f"{k} = {v:g}", (k, v)) for k, v in changes)]:
         params = card_params if change is None else dataclasses.replace(card_params,
                                                                         **{change[0]: change[1]})
+        if args.dynamics:
+            for switch, jitter_s in (("ideal", 0.0), ("0.15 ms jitter", JITTER_S)):
+                d = dynamics_score(model, params, jitter_s, PLANT_SEED)
+                cells = ("- (the status flags the strides) | -" if not d["runs"] else
+                         f"{d['q50']:.4f} / {d['q99']:.4f} / {d['max']:.4f} | "
+                         f"{100 * d['told']:.0f}%")
+                print(f"| {label} | {switch} | {d['runs']} | {cells} |", flush=True)
+            continue
         if args.self_calibrate:
             c = selfcal_score(model, params, 150, PLANT_SEED)
             print(f"| {label} | {c['rows']} | {c['xdot']:.4f} / {c['xdot_plain']:.4f} | "

@@ -62,3 +62,16 @@ def test_the_dynamics_check_tells_a_more_damped_leg_on_self_calibrated_runs(mode
     assert card["flagged"] < 0.03 and damped["flagged"] < 0.05
     assert card["told"] <= 0.1, card
     assert damped["told"] >= 0.6, damped
+
+
+def test_the_dynamics_mode_calls_a_damped_leg_and_not_the_cards(model, monkeypatch):
+    from slipsense.model_export.report import plant_error
+
+    monkeypatch.setattr(plant_error, "DYNAMICS_RUNS", 20)
+    own = SlipParams(**model.card["params"])
+    card = plant_error.dynamics_score(model, own, 150e-6, 5)
+    damped = plant_error.dynamics_score(model, dataclasses.replace(own, c_zeta=own.c_zeta * 1.25),
+                                        150e-6, 5)
+    assert card["runs"] >= 10 and damped["runs"] >= 10
+    assert card["told"] <= 0.1 and card["max"] < 0.01, card
+    assert damped["told"] >= 0.8 and damped["q50"] > 0.015, damped
