@@ -75,6 +75,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--out", "-o", type=Path, required=True, metavar="OUT",
                    help="decoded table: .csv, or .parquet when pyarrow is installed; - for CSV "
                         "on stdout (the rejects are then counted, not written)")
+    d.add_argument("--robot", type=Path, default=None, metavar="FILE",
+                   help="the robot file (or a shipped robot's name) whose leg length and "
+                        "gravity scale the dynamics check of the node's estimates (default: the "
+                        "shipped robot whose hash the node's NODE_IDENTITY names)")
     d.set_defaults(func=_decode)
 
     q = sub.add_parser(
@@ -167,6 +171,7 @@ def dropped_text(dropped: int | None) -> str:
 
 def _decode(args: argparse.Namespace) -> int:
     from slipsense.host.logger import decoder
+    from slipsense.host.logger.dynamics import log_dynamics
     from slipsense.host.logger.recorder import recording_files
     from slipsense.outputs import check_output, is_stdout
 
@@ -182,6 +187,13 @@ def _decode(args: argparse.Namespace) -> int:
                 files.append(part)
     args.files = files
     inputs = tuple(files)
+    if args.robot is not None:
+        from slipsense.hil_sim.slip.robotfile import RobotFileError, load_robot
+
+        try:
+            load_robot(args.robot)
+        except RobotFileError as exc:
+            raise CliError(str(exc)) from None
     try:
         check_output(args.out, inputs)
         if not to_stdout:
@@ -192,6 +204,8 @@ def _decode(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(str(exc)) from None
     print(f"slipsense decode: {result.summary()}", file=sys.stderr)
+    if line := log_dynamics(result.rows, args.robot):
+        print(f"slipsense decode: {line}", file=sys.stderr)
     if rejects is None:
         print(f"slipsense decode: wrote the table to stdout; {len(result.rejects)} rejects not "
               "written (name an --out file to get OUT.rejects.csv)", file=sys.stderr)

@@ -136,3 +136,21 @@ def test_a_wall_clock_recording_is_squashed(tmp_path, capsys):
     stamps = [m.timestamp for m in can.LogReader(out)]
     simulated_s = int(strides.read_text().splitlines()[-1].split(",")[10]) * 1e-6 - 1.0
     assert stamps[-1] - stamps[0] < 0.5 * simulated_s  # lockstep runs faster than real time
+
+
+def test_decoding_a_recording_tells_the_leg_as_the_run_did(tmp_path, capsys):
+    from slipsense.hil_sim.sil.scenario import SCENARIO_DIR
+
+    out, js = tmp_path / "run.log", tmp_path / "s.json"
+    rc = main(["sil", "--bus", _spec(), "--scenario", str(SCENARIO_DIR / "leg_mismatch.toml"),
+               "--quiet", "--record", str(out), "--json", str(js)])
+    summary = json.loads(js.read_text())
+    assert rc == 1 and "the robot does not run like the model's leg" in summary["problems"]
+    capsys.readouterr()
+    assert main(["decode", str(out), "--out", str(tmp_path / "run.csv")]) == 0
+    err = capsys.readouterr().err
+    median = summary["dynamics_median"] * summary["speed_scale"]
+    assert (f"dynamics check (shipped robot default): x' estimate less the previous stride's "
+            f"prediction of it: median {median:+.4f} m/s over {summary['dynamics_pairs']} "
+            "consecutive unflagged pairs") in err, err
+    assert "do not run like the model's leg" in err
