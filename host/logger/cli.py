@@ -57,6 +57,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--live", action="store_true",
                    help="show a terminal view refreshed at 4 Hz: latest decoded signals per frame, "
                         "frame rates, error and counter-gap counts, the node's status")
+    p.add_argument("--robot", type=Path, default=None, metavar="FILE",
+                   help="with --live: the robot file (or a shipped robot's name) whose leg length "
+                        "and gravity scale the dynamics check of the node's answers (default: "
+                        "the shipped robot whose hash the node's NODE_IDENTITY names)")
     p.set_defaults(func=_log)
 
     d = sub.add_parser(
@@ -102,6 +106,8 @@ def _log(args: argparse.Namespace) -> int:
 
     if args.out is None and not args.live:
         raise CliError("--out FILE is required (or --live to only watch)")
+    if args.robot is not None:
+        _check_robot(args.robot)
     for name, value in (("--duration", args.duration), ("--frames", args.frames)):
         if value is not None and not (value > 0 and math.isfinite(value)):
             raise CliError(f"{name} must be a positive finite number, got {value}")
@@ -131,7 +137,7 @@ def _log(args: argparse.Namespace) -> int:
 
     stop = {"flag": False}
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
-    view = LiveView() if args.live else None
+    view = LiveView(robot_file=args.robot) if args.live else None
     screen = LiveScreen(view) if view else None
     bar = progress.bar(unit=" frames", desc="log", show=not args.live)
 
@@ -169,6 +175,16 @@ def dropped_text(dropped: int | None) -> str:
     return f"{dropped} dropped by the kernel"
 
 
+def _check_robot(path: Path) -> None:
+    """A --robot that is no readable robot file is an error before anything is opened."""
+    from slipsense.hil_sim.slip.robotfile import RobotFileError, load_robot
+
+    try:
+        load_robot(path)
+    except RobotFileError as exc:
+        raise CliError(str(exc)) from None
+
+
 def _decode(args: argparse.Namespace) -> int:
     from slipsense.host.logger import decoder
     from slipsense.host.logger.dynamics import log_dynamics
@@ -188,12 +204,7 @@ def _decode(args: argparse.Namespace) -> int:
     args.files = files
     inputs = tuple(files)
     if args.robot is not None:
-        from slipsense.hil_sim.slip.robotfile import RobotFileError, load_robot
-
-        try:
-            load_robot(args.robot)
-        except RobotFileError as exc:
-            raise CliError(str(exc)) from None
+        _check_robot(args.robot)
     try:
         check_output(args.out, inputs)
         if not to_stdout:

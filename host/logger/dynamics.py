@@ -9,6 +9,7 @@ node's NODE_IDENTITY names.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -61,6 +62,7 @@ def node_robot_hash(rows: Iterable[Mapping[str, object]]) -> int | None:
     return found
 
 
+@functools.lru_cache(maxsize=8)  # the live view asks at every redraw
 def speed_scale(robot_file: Path | None, robot_hash: int | None) -> tuple[float | None, str]:
     """sqrt(g L) in m/s and where it came from: the robot file, else the shipped robot with the
     node's hash; (None, why) when neither says."""

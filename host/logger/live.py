@@ -6,15 +6,19 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TextIO
 
 import can
 
+from slipsense.host.logger.dynamics import log_dynamics
 from slipsense.host.protocol.framecheck import KINDS, FrameChecker
 
 REFRESH_PERIOD = 0.25  # s (4 Hz)
 RATE_WINDOW = 2.0  # s of arrivals a frame rate is averaged over
 _CLEAR = "\x1b[H\x1b[2J"
+DYNAMICS_ROWS = 800  # the node's last answers (two frames a stride) the dynamics check reads
+ANSWERS = ("APEX_ESTIMATE", "APEX_PREDICTION")
 
 
 @dataclass
@@ -32,6 +36,10 @@ class LiveView:
     frames: dict[str, _FrameView] = field(default_factory=dict)
     total: int = 0
     started: float = field(default_factory=time.monotonic)
+    robot_file: Path | None = None  # scales the dynamics check (None: the node's shipped robot)
+    answers: deque[dict[str, object]] = field(
+        default_factory=lambda: deque(maxlen=DYNAMICS_ROWS))
+    identity: dict[str, object] | None = None  # the last NODE_IDENTITY, as a decoded row
 
     def update(self, msg: can.Message, now: float | None = None) -> None:
         now = time.monotonic() if now is None else now
@@ -39,6 +47,13 @@ class LiveView:
         result = self.checker.check(msg)
         if result.signals is None or result.frame is None:
             return
+        name = result.frame.name
+        if name in ANSWERS or name == "NODE_IDENTITY":
+            row = {"frame": name, **{f"{name}.{k}": v for k, v in result.signals.items()}}
+            if name == "NODE_IDENTITY":
+                self.identity = row
+            else:
+                self.answers.append(row)
         view = self.frames.setdefault(result.frame.name, _FrameView(result.signals))
         view.signals = result.signals
         view.count += 1
@@ -77,6 +92,9 @@ class LiveView:
             values = "  ".join(f"{k}={_short(v)}" for k, v in view.signals.items()
                                if k not in ("Counter", "Crc"))
             lines.append(f"{name:<17} {self.rate(name, now):6.1f}/s  {values}")
+        rows = [*self.answers, *([self.identity] if self.identity else [])]
+        if dynamics := log_dynamics(rows, self.robot_file):
+            lines += ["", f"{dynamics} (the last {DYNAMICS_ROWS // 2} strides)"]
         return "\n".join(lines)
 
 

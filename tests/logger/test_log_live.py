@@ -89,3 +89,45 @@ def test_cli_live_watch_only_draws_the_screen(capsys):
     assert 2 <= len(screens) <= 5  # 4 Hz for 0.8 s
     assert f"model id 0x{MODEL_ID:04X}" in screens[-1] and "\nAPEX_ESTIMATE " in screens[-1]
     assert "stopped by duration" in captured.err
+
+
+def _answers(strides: int, offset_m_s: float, robot_hash: int) -> list[can.Message]:
+    """The node's answers on a leg whose every estimate lies offset_m_s from the previous
+    stride's prediction, and its NODE_IDENTITY."""
+    from slipsense.host import protocol
+
+    msgs, t = [], 10.0
+    for s in range(strides):
+        for name, signals in (("APEX_ESTIMATE", {"Xdot": 5.0 + offset_m_s, "Y": 1.3, "Stride": s,
+                                                 "Status": 0}),
+                              ("APEX_PREDICTION", {"XdotNext": 5.0, "YNext": 1.3, "Stride": s,
+                                                   "Status": 0})):
+            frame = protocol.message(name)
+            msgs.append(can.Message(timestamp=t, arbitration_id=frame.frame_id,
+                                    data=protocol.encode(name, signals, counter=s),
+                                    is_extended_id=False))
+        t += 0.5
+    ident = protocol.message("NODE_IDENTITY")
+    msgs.append(can.Message(timestamp=t, arbitration_id=ident.frame_id, is_extended_id=False,
+                            data=protocol.encode("NODE_IDENTITY", {
+                                "ModelId": MODEL_ID, "RobotHash": robot_hash, "FwMajor": 0,
+                                "FwMinor": 1, "FwPatch": 0, "Counter": 0})))
+    return msgs
+
+
+def test_live_view_tells_a_leg_unlike_the_models():
+    from slipsense.hil_sim.slip.robotfile import DEFAULT_ROBOT, load_robot
+
+    default = load_robot(DEFAULT_ROBOT).robot.robot_hash()
+    for offset, verdict in ((-0.05, "do not run like the model's leg"),
+                            (0.0, "the strides run like the model's leg")):
+        view = LiveView()
+        for m in _answers(40, offset, default):
+            view.update(m, now=m.timestamp)
+        line = next(ln for ln in view.render(30.0).splitlines() if "dynamics check" in ln)
+        assert line.startswith("dynamics check (shipped robot default): ") and verdict in line
+        assert "over 39 consecutive unflagged pairs" in line
+    view = LiveView()
+    for m in _answers(40, -0.05, 0x1234):
+        view.update(m, now=m.timestamp)
+    assert "no verdict: the node's robot 0x1234 is no shipped robot" in view.render(30.0)
