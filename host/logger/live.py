@@ -54,7 +54,7 @@ class LiveView:
                 self.identity = row
             else:
                 self.answers.append(row)
-        view = self.frames.setdefault(result.frame.name, _FrameView(result.signals))
+        view = self.frames.setdefault(name, _FrameView(result.signals))
         view.signals = result.signals
         view.count += 1
         view.arrivals.append(now)
