@@ -165,16 +165,10 @@ def _scenario(args: argparse.Namespace):
 
 def _known_robots() -> tuple[tuple[int, str], ...]:
     """The shipped robots, by hash, so a mismatch can name the node's robot."""
-    from slipsense.hil_sim.slip.robotfile import ROBOT_DIR, RobotFileError, load_robot
+    from slipsense.hil_sim.slip.robotfile import shipped_robots
 
-    known = []
-    for path in sorted(ROBOT_DIR.glob("*.toml")):
-        try:
-            r = load_robot(path).robot
-        except RobotFileError:
-            continue
-        known.append((r.robot_hash(), f"the shipped robot {path.stem}: {r.describe()}"))
-    return tuple(known)
+    return tuple((r.robot_hash(), f"the shipped robot {name}: {r.describe()}")
+                 for name, r in shipped_robots())
 
 
 def _report(args: argparse.Namespace, run: SilRun, name: str, node: NodeProcess | None,

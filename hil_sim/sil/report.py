@@ -14,6 +14,7 @@ import numpy as np
 from slipsense.hil_sim.sil.robot import SilRun
 from slipsense.hil_sim.slip.model import Failure
 from slipsense.host import protocol
+from slipsense.host.logger.dynamics import xdot_innovations
 from slipsense.model_export.estimator.dynamics import DynamicsCheck, dynamics_check
 
 # An honest verdict (docs/sil.md): the node's predictions steer at least MIN_STEERED of the
@@ -378,18 +379,12 @@ def summarize(run: SilRun, account: FrameAccount | None = None) -> SilSummary:
 
 
 def _dynamics(recs: list, speed_scale: float) -> DynamicsCheck:
-    """The dynamics check on successive records: each stride's APEX_ESTIMATE.Xdot less the
-    record before's APEX_PREDICTION.XdotNext, where both strides' estimates have status 0."""
-    def status(r) -> int | None:
-        resp = r.response.get("APEX_ESTIMATE")
-        return None if resp is None else resp.raw["Status"]
-
-    pairs = list(zip(recs[:-1], recs[1:], strict=True))
-    d = np.array([(now.est("APEX_ESTIMATE", "Xdot") - before.est("APEX_PREDICTION", "XdotNext"))
-                  / speed_scale for before, now in pairs])
-    clean = np.array([status(now) == 0 and status(before) == 0 for before, now in pairs],
-                     dtype=bool)
-    return dynamics_check(d, clean)
+    """The dynamics check on the node's answers, paired stride by stride as a decoded recording
+    of the run is (host.logger.dynamics)."""
+    rows = [{"frame": name, **{f"{name}.{k}": v for k, v in r.response[name].phys.items()}}
+            for r in recs for name in ("APEX_ESTIMATE", "APEX_PREDICTION") if name in r.response]
+    d, clean = xdot_innovations(rows)
+    return dynamics_check(d / speed_scale, clean)
 
 
 def _timing_bias(run: SilRun) -> dict[str, Any]:

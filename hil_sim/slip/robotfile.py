@@ -180,3 +180,14 @@ def load_robot(path: Path | str) -> RobotFile:
         raise fail(p, "robot", str(exc)) from None
     sensor = parse_sensor(p, raw) if "sensor" in raw else None
     return RobotFile(name=name, robot=robot, sensor=sensor, path=p)
+
+
+def shipped_robots() -> list[tuple[str, Robot]]:
+    """(name, robot) of every readable robot file in hil_sim/robots, by name."""
+    out = []
+    for path in sorted(ROBOT_DIR.glob("*.toml")):
+        try:
+            out.append((path.stem, load_robot(path).robot))
+        except SettingsError:
+            continue
+    return out

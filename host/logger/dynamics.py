@@ -10,13 +10,12 @@ node's NODE_IDENTITY names.
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
 
-from slipsense.model_export.estimator.dynamics import DynamicsCheck, dynamics_check
+from slipsense.model_export.estimator.dynamics import dynamics_check
 
 STRIDE_MODULO = 256  # APEX_ESTIMATE.Stride and APEX_PREDICTION.Stride are 8 bits
 
@@ -66,20 +65,16 @@ def node_robot_hash(rows: Iterable[Mapping[str, object]]) -> int | None:
 def speed_scale(robot_file: Path | None, robot_hash: int | None) -> tuple[float | None, str]:
     """sqrt(g L) in m/s and where it came from: the robot file, else the shipped robot with the
     node's hash; (None, why) when neither says."""
-    from slipsense.hil_sim.slip.robotfile import ROBOT_DIR, RobotFileError, load_robot
+    from slipsense.hil_sim.slip.robotfile import load_robot, shipped_robots
 
     if robot_file is not None:
         r = load_robot(robot_file).robot
-        return math.sqrt(r.gravity * r.leg_length_m), f"robot file {robot_file}"
+        return r.units().speed_scale, f"robot file {robot_file}"
     if robot_hash is None:
         return None, "no NODE_IDENTITY heard"
-    for path in sorted(ROBOT_DIR.glob("*.toml")):
-        try:
-            r = load_robot(path).robot
-        except RobotFileError:
-            continue
+    for name, r in shipped_robots():
         if r.robot_hash() == robot_hash:
-            return math.sqrt(r.gravity * r.leg_length_m), f"shipped robot {path.stem}"
+            return r.units().speed_scale, f"shipped robot {name}"
     return None, f"the node's robot 0x{robot_hash:04X} is no shipped robot"
 
 
@@ -89,10 +84,9 @@ def log_dynamics(rows: list[Mapping[str, object]], robot_file: Path | None = Non
     if not len(d):
         return ""
     scale, source = speed_scale(robot_file, node_robot_hash(rows))
-    if scale is None:
-        v = d[clean & np.isfinite(d)]
-        median = f"median {np.median(v):+.4f} m/s over {len(v)} pairs" if len(v) else "no pair"
+    if scale is None:  # the median in m/s; the tolerance needs the scale
+        c = dynamics_check(d, clean)
+        median = f"median {c.median:+.4f} m/s over {c.pairs} pairs" if c.pairs else "no pair"
         return (f"dynamics check: {median} with status 0; no verdict: {source} (name the "
                 "robot with --robot FILE)")
-    check: DynamicsCheck = dynamics_check(d / scale, clean)
-    return f"dynamics check ({source}): " + check.describe(scale, "m/s")
+    return f"dynamics check ({source}): " + dynamics_check(d / scale, clean).describe(scale, "m/s")

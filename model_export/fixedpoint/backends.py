@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import re
 import subprocess
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -245,6 +245,16 @@ def make_backend(kind: str, model: Any, robot: Robot | None = None,
     raise BackendError(f"unknown backend {kind!r}; choose one of {', '.join(BACKENDS)}")
 
 
+def with_two_window_check(backend: Backend, inputs: Sequence[str], X: np.ndarray,
+                          estimates: np.ndarray, status: np.ndarray,
+                          run: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(status with the two-window check's bit, each row's previous stride: previous_rows) along
+    the rows of X (of the same `run`), the rows outside the trained region teaching nothing."""
+    prev = previous_rows(X, inputs, run)
+    outside = (status & STATUS_OUT_OF_REGION) != 0
+    return status | backend.innovation_status(estimates, prev, run, outside), prev
+
+
 def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
                  robot: Robot | None = None, binary: Path | None = None,
                  si: SiColumns | None = None,
@@ -265,9 +275,8 @@ def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str
     X, _, _, impossible = read_measurements(in_path, model.inputs, robot or Robot(), si,
                                             warn=warn)
     est, status = backend.estimate(X)
-    status = flag_impossible(status, impossible)
-    prev = previous_rows(X, model.inputs)
-    status |= backend.innovation_status(est, prev, outside=(status & STATUS_OUT_OF_REGION) != 0)
+    status, prev = with_two_window_check(backend, model.inputs, X, est,
+                                         flag_impossible(status, impossible))
     warn_outside_states(model, est, warn)
     warn_dynamics(est, status, prev, robot or Robot(), warn)
     write_estimates(out_path, est if si is None else si.estimates_to_si(est), status,
@@ -305,9 +314,8 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
         est, status, bias = selfcal_predict(model, X, runs)
     else:
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
-    status = flag_impossible(status, impossible)
-    prev = previous_rows(X, model.inputs, runs.run)
-    status |= backend.innovation_status(est, prev, runs.run, (status & STATUS_OUT_OF_REGION) != 0)
+    status, prev = with_two_window_check(backend, model.inputs, X, est,
+                                         flag_impossible(status, impossible), runs.run)
     warn_outside_states(model, est, warn)
     warn_dynamics(est, status, prev, robot, warn, self_calibrated=True)
     warn_negative_bias(bias, runs, math.sqrt(robot.leg_length / robot.gravity), warn)

@@ -147,15 +147,11 @@ def dynamics_score(model, params: SlipParams, jitter_s: float, seed: int) -> dic
 
 def _with_two_window_check(model, data, estimates: np.ndarray, status: np.ndarray):
     """(status with the two-window check's bit, each row's previous stride) along data's runs,
-    as `slipsense estimate` computes them."""
-    from slipsense.model_export.estimator.card import STATUS_OUT_OF_REGION
-    from slipsense.model_export.estimator.innovation import innovation_status, previous_rows
+    as `slipsense estimate` computes them on the float backend."""
+    from slipsense.model_export.fixedpoint.backends import FloatBackend, with_two_window_check
 
-    run = data.runs.run
-    prev = previous_rows(data.X, model.inputs, run)
-    status = status | innovation_status(model.innovation_rule, estimates, prev, run,
-                                        (status & STATUS_OUT_OF_REGION) != 0)
-    return status, prev
+    return with_two_window_check(FloatBackend(model), model.inputs, data.X, estimates, status,
+                                 data.runs.run)
 
 
 def main(argv: list[str] | None = None) -> int:
