@@ -553,8 +553,8 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
         help="where NAME.json and NAME.npz go (default build/models; the committed models in "
         "model_export/models change only by copying a model there)",
     )
-    p.add_argument("--epochs", type=int, default=500,
-                   help="maximum epochs (default 500, the committed default's)")
+    p.add_argument("--epochs", type=int, default=1000,
+                   help="maximum epochs (default 1000, the committed default's)")
     p.add_argument(
         "--schedule",
         choices=("cosine", "plateau"),

@@ -7,24 +7,24 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_DEFAULT_ID 0x1EB7u
+#define SS_MODEL_DEFAULT_ID 0x68CFu
 #define SS_MODEL_DEFAULT_N_INPUTS 7u
 #define SS_MODEL_DEFAULT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_DEFAULT_GRAVITY_MPS2 9.81
 #define SS_MODEL_DEFAULT_ROBOT_HASH 0xD956u /* NODE_IDENTITY.RobotHash: L = 1 m, g = 9.81 m/s^2, beta = 25, c_zeta = 0.2, c_phi = 0.02 */
-#define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1396 /* consistency check on timing_bias */
+#define SS_MODEL_DEFAULT_CHECK_LIMIT_US 1387 /* consistency check on timing_bias */
 #define SS_MODEL_DEFAULT_BIAS_FLOOR_US -200 /* us, TIMING_BIAS.Implausible: a learned bias sum below this is no switch's (-0.2 ms at L = 1 m, scaled with sqrt(L/g)) */
-#define SS_MODEL_DEFAULT_INNOVATION_LIMIT_RAW 778 /* two-window check: |y - previous y_next|, Y raw units (0.0001 m) */
-#define SS_MODEL_DEFAULT_INNOVATION_FLOOR_RAW 61 /* the lowest limit the node learns */
+#define SS_MODEL_DEFAULT_INNOVATION_LIMIT_RAW 768 /* two-window check: |y - previous y_next|, Y raw units (0.0001 m) */
+#define SS_MODEL_DEFAULT_INNOVATION_FLOOR_RAW 63 /* the lowest limit the node learns */
 #define SS_MODEL_DEFAULT_BETA 25.0 /* SLIP params.beta */
 #define SS_MODEL_DEFAULT_C_PHI 0.02 /* SLIP params.c_phi */
 #define SS_MODEL_DEFAULT_C_ZETA 0.2 /* SLIP params.c_zeta */
 
 /* Inputs (card order):
- *   t_flight in [0.46621388136414854, 4.291265583834587]: T_f,i = t_td,i - t_lo,i-1: measured
+ *   t_flight in [0.466213881364149, 4.291265583834587]: T_f,i = t_td,i - t_lo,i-1: measured
  *       flight that holds apex i (ascent after stance i-1 plus descent), non-dimensional time
  *       (t * sqrt(g/L))
- *   t_stance in [0.24434870616642357, 0.7640203230768101]: T_s,i = t_lo,i - t_td,i: measured
+ *   t_stance in [0.24434870616642357, 0.7640203230768083]: T_s,i = t_lo,i - t_td,i: measured
  *       stance i, non-dimensional time
  *   phi_td in [1.5707963267948966, 2.3]: phi_i: commanded leg angle at touchdown i, rad, from
  *       the ground's +x axis, CCW

@@ -30,16 +30,11 @@ def test_the_unseen_families_are_not_training_families():
     assert set(load_model("default").card["ranges"]["families"]) <= set(FAMILIES)
 
 
-# The leg never preloaded sits at the p95 target: 0.0038 on the documented draw, 0.0041 on this
-# one (docs/results.md); its MAE and the status targets hold.
-P95_TARGET = {name: 0.0045 if name == "no_preload" else 0.004 for name in UNSEEN}
-
-
 @pytest.mark.parametrize("name", list(UNSEEN))
 def test_the_default_meets_its_targets_on_a_controller_it_never_saw(name):
     s = scores(load_model("default"), name, 2000, _seed(name))
     for out in ("xdot", "y"):
-        assert s[f"{out}_mae"] <= 0.0015 and s[f"{out}_p95"] <= P95_TARGET[name], s
+        assert s[f"{out}_mae"] <= 0.0015 and s[f"{out}_p95"] <= 0.004, s
     _status_targets_hold(s)
 
 
