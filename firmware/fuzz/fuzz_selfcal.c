@@ -2,9 +2,9 @@
  * innovations and commands, against a shadow filter written here from docs/firmware.md.
  *
  * Input: a config byte (bits 0..1 the model: 0 the linked ss_model_default as it is, 1 the same
- * with window, clip and noise from the input (and its check as the bias network if it has none), 2 ss_model_four_input (no check), 3 the linked
+ * with window, clip, noise and deadband from the input (and its check as the bias network if it has none), 2 ss_model_four_input (no check), 3 the linked
  * model with self-calibration off; bit 2 start frozen), the start bias (int32, any value: init
- * clamps it), window, clip and noise (3 x uint16, mapped into their checked ranges), then ops
+ * clamps it), window, clip, noise and deadband (4 x uint16, mapped into their checked ranges), then ops
  * until the input ends:
  *   op & 3 == 0: one stride through ss_selfcal_estimate then ss_selfcal_observe, usable = op
  *                bit 2; bit 3 repeats the
@@ -30,7 +30,7 @@
 typedef struct {
     int64_t bias_q8, prior_q8, initial_q8;
     uint32_t n, window;
-    int64_t clip, noise;
+    int64_t clip, noise, deadband;
     uint8_t state;
     uint32_t outliers;
     uint32_t updates, skipped;
@@ -42,7 +42,7 @@ static int64_t clamp64(int64_t v, int64_t lo, int64_t hi)
 }
 
 /* The correction applied, 1/256 us: the average's deviation d from the prior, less var / d
- * (towards zero), where it exceeds the standard deviation sqrt(var); var = noise^2 / n. */
+ * (towards zero), where it exceeds sqrt(var + deadband^2); var = noise^2 / n. */
 static int64_t shadow_applied_q8(const shadow_t *s)
 {
     if (s->n == 0u) {
@@ -50,7 +50,7 @@ static int64_t shadow_applied_q8(const shadow_t *s)
     }
     const int64_t d = s->bias_q8 - s->prior_q8;
     const int64_t var = s->noise * s->noise / (int64_t)s->n * 65536;
-    if (d * d <= var) {
+    if (d * d <= var + s->deadband * s->deadband * 65536) {
         return s->prior_q8;
     }
     const int64_t mag = var / (d < 0 ? -d : d);
@@ -226,6 +226,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     const uint32_t window = 1u + ss_fuzz_take(&in, 2) % SS_MODEL_SELFCAL_MAX_WINDOW;
     const uint32_t clip = 1u + ss_fuzz_take(&in, 2) % (uint32_t)SS_MODEL_SELFCAL_MAX_US;
     const uint32_t noise = ss_fuzz_take(&in, 2) % (uint32_t)(SS_MODEL_SELFCAL_MAX_US + 1);
+    const uint32_t deadband = ss_fuzz_take(&in, 2) % (uint32_t)(SS_MODEL_SELFCAL_MAX_US + 1);
     switch (cfg & 3u) {
     case 0: model = ss_model_default; break;
     case 1:
@@ -236,6 +237,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         model.selfcal_window = (uint16_t)window;
         model.selfcal_clip_us = (int32_t)clip;
         model.selfcal_noise_us = (int32_t)noise;
+        model.selfcal_deadband_us = (int32_t)deadband;
         break;
     case 2: model = ss_model_four_input; break;
     default:
@@ -256,6 +258,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     s.window = available ? model.selfcal_window : 0u;
     s.clip = available ? model.selfcal_clip_us : 0;
     s.noise = available ? model.selfcal_noise_us : 0;
+    s.deadband = available ? model.selfcal_deadband_us : 0;
     s.state = !available ? SS_SELFCAL_UNAVAILABLE
               : frozen   ? SS_SELFCAL_FROZEN
                          : SS_SELFCAL_LEARNING;

@@ -110,10 +110,10 @@ def mlp_seeds() -> dict[str, bytes]:
 
 
 def selfcal_header(model: int, frozen: bool, initial_us: int, window: int, clip: int,
-                   noise: int) -> bytes:
-    """fuzz_selfcal.c's config byte, start bias, window, clip and noise."""
-    return bytes((model | (4 if frozen else 0),)) + struct.pack("<iHHH", initial_us, window - 1,
-                                                                 clip - 1, noise)
+                   noise: int, deadband: int = 0) -> bytes:
+    """fuzz_selfcal.c's config byte, start bias, window, clip, noise and deadband."""
+    return bytes((model | (4 if frozen else 0),)) + struct.pack(
+        "<iHHHH", initial_us, window - 1, clip - 1, noise, deadband)
 
 
 def selfcal_stride(raw: tuple[int, ...], usable: bool = True) -> bytes:
@@ -141,7 +141,7 @@ def selfcal_seeds() -> dict[str, bytes]:
     extremes = (-2**31, 2**31 - 1, 0, -1, 2**31 - 1, 1, -2**31)
     correct = bytes((3, 255)) + struct.pack("<7i", *extremes)
     return {
-        "learning_drift": selfcal_header(1, False, 0, 16, 5000, 300) + selfcal_stride(biased)
+        "learning_drift": selfcal_header(1, False, 0, 16, 5000, 300, 150) + selfcal_stride(biased)
         + drift + selfcal_stride(biased, usable=False) + drift,
         "default_strides": selfcal_header(0, False, -800, 64, 3000, 300)
         + selfcal_stride(typical) + selfcal_stride(biased) + drift,

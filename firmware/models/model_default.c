@@ -3856,7 +3856,7 @@ static const ss_dense_t ss_model_default_layers[3] = {
 /* Raw inputs t_flight, t_stance, phi_td, zeta_td, t_stance_prev, phi_td_prev, zeta_td_prev
  * (us, 1e-4 rad, 1e-4 m); L = 1.0 m, g = 9.81 m/s^2 folded into in_mult/in_shift. */
 const ss_model_t ss_model_default = {
-    .model_id = 0x68CFu,
+    .model_id = 0x958Bu,
     .n_inputs = 7u,
     .n_layers = 3u,
     .layers = ss_model_default_layers,
@@ -3884,4 +3884,5 @@ const ss_model_t ss_model_default = {
     .selfcal_window = 64u,
     .selfcal_clip_us = 3192,
     .selfcal_noise_us = 297,
+    .selfcal_deadband_us = 152,
 };

@@ -516,6 +516,13 @@ static void test_check_selfcal_fields(void **state)
     assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
     m.selfcal_noise_us = 300;
     assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.selfcal_deadband_us = -1;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    m.selfcal_deadband_us = 32768;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_SELFCAL);
+    m.selfcal_deadband_us = 32767;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.selfcal_deadband_us = 0;
     /* the bias network is what the filter needs; the check is not */
     const ss_model_t *net = m.selfcal_net;
     m.check = NULL;

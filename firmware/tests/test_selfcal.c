@@ -352,6 +352,33 @@ static void test_the_correction_is_the_average_shrunk_towards_the_prior(void **s
     assert_int_equal(ss_selfcal_applied_q8(&c), 1000 * 256);
 }
 
+static void test_a_deviation_within_the_deadband_is_not_applied(void **state)
+{
+    (void)state;
+    nets_setup(NULL);
+    est_net.selfcal_deadband_us = 120;
+    ss_selfcal_t c;
+    ss_selfcal_init(&c, &est_net, 0, false);
+    assert_int_equal(c.deadband_us, 120);
+    c.n = 16;              /* std 400 / 4 = 100 us: var 10000, with the deadband 10000 + 14400 */
+    c.bias_q8 = 150 * 256; /* beyond one std, inside sqrt(24400) = 156.2 us: not applied */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 0);
+    c.bias_q8 = -156 * 256; /* 156^2 = 24336 <= 24400: still not */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 0);
+    c.bias_q8 = 157 * 256; /* 24649 > 24400: applied, shrunk by var alone: 10000 / 157 */
+    /* floor(10000 * 65536 / (157 * 256)) = floor(16305.7) */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 157 * 256 - 16305);
+    c.bias_q8 = 400 * 256; /* a real bias loses var / d = 25 us, as without the deadband */
+    assert_int_equal(ss_selfcal_applied_q8(&c), 375 * 256);
+    c.deadband_us = 0; /* no deadband: one std is the bound again */
+    c.bias_q8 = 150 * 256;
+    assert_int_equal(ss_selfcal_applied_q8(&c), 150 * 256 - 17066); /* floor(10000 * 256 / 150) */
+    est_net.selfcal_deadband_us = 40000; /* beyond the checked range: clamped */
+    ss_selfcal_init(&c, &est_net, 0, false);
+    assert_int_equal(c.deadband_us, SS_MODEL_SELFCAL_MAX_US);
+    est_net.selfcal_deadband_us = 0;
+}
+
 static void test_std_us(void **state)
 {
     (void)state;
@@ -626,6 +653,7 @@ int main(void)
         cmocka_unit_test_setup(test_frozen_and_unavailable_do_not_learn, nets_setup),
         cmocka_unit_test_setup(test_reset_and_set, nets_setup),
         cmocka_unit_test(test_the_correction_is_the_average_shrunk_towards_the_prior),
+        cmocka_unit_test(test_a_deviation_within_the_deadband_is_not_applied),
         cmocka_unit_test(test_std_us),
         cmocka_unit_test(test_correct_saturates_at_int32),
         cmocka_unit_test_setup(test_estimate_is_infer_without_selfcal, nets_setup),

@@ -379,13 +379,14 @@ def _check_selfcal(sc: Any, path: Path) -> None:
     w = sc["window"]
     if not (isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= SELFCAL_MAX_WINDOW):
         raise ModelError(f"{where}: window must be an integer in 1..{SELFCAL_MAX_WINDOW}")
-    for key, low in (("clip", 0.0), ("noise", -1.0)):
-        v = sc[key]
+    for key, low in (("clip", 0.0), ("noise", -1.0), ("deadband", -1.0)):
+        v = sc.get(key, 0.0)  # deadband is optional: 0, one standard deviation bounds
         if not (_number(v) and low < v < 1.0):
             raise ModelError(f"{where}: {key} must be a number in ({low:g}, 1) "
                              f"(non-dimensional time), got {v!r}")
-    if sc["noise"] < 0:
-        raise ModelError(f"{where}: noise must be >= 0")
+    for key in ("noise", "deadband"):
+        if sc.get(key, 0.0) < 0:
+            raise ModelError(f"{where}: {key} must be >= 0")
 
 
 def _finite(x: float) -> bool:

@@ -17,8 +17,10 @@ in a stride's inputs. Along a run, stride by stride:
 The uncertainty of b_hat is s = noise / sqrt(n), where noise is the per-stride spread of e with a
 jittering switch (the entry's noise). The correction applied (and reported) is b_hat shrunk
 towards the configured bias p by that uncertainty: with d = b_hat - p, c = p where d^2 <= s^2,
-else p + d - s^2 / d. The network's own error at a settled gait (hundredths of a millisecond)
-then stays unapplied on an ideal switch, while a real bias is applied to within s^2 / d.
+else p + d - s^2 / d. The bias network's own error at a settled gait is not a bias either: the
+entry's deadband (its 90th percentile on noise-free strides) widens the bound to
+sqrt(s^2 + deadband^2), so an ideal switch is left uncorrected at nearly every gait, while a
+real bias beyond it is still applied to within s^2 / d.
 
 The firmware (ss_selfcal.c: ss_selfcal_estimate, then ss_selfcal_observe once the estimate frames
 are out) runs the same steps in integers;
@@ -58,6 +60,9 @@ class SelfCalibration:
     window: int
     clip: float
     noise: float
+    # the bias network's own error at a steady gait: a deviation inside sqrt(var + deadband^2)
+    # is not applied (0: one standard deviation is the bound)
+    deadband: float = 0.0
 
     @classmethod
     def from_model(cls, model: Any) -> SelfCalibration:
@@ -68,7 +73,8 @@ class SelfCalibration:
                 f"model {model.name!r} cannot self-calibrate: it has no self-calibration "
                 "network (`slipsense train-selfcal`)")
         sc = net.card
-        return cls(window=int(sc["window"]), clip=float(sc["clip"]), noise=float(sc["noise"]))
+        return cls(window=int(sc["window"]), clip=float(sc["clip"]), noise=float(sc["noise"]),
+                   deadband=float(sc.get("deadband", 0.0)))
 
 
 @dataclass(frozen=True)
@@ -146,8 +152,10 @@ class FloatFilter:
                    np.zeros(n_runs, np.int64), np.zeros(n_runs, np.int64))
 
     def applied(self, runs: np.ndarray) -> np.ndarray:
-        """The correction: the average shrunk towards the prior by its own variance."""
-        return shrink(self.bias[runs] - self.prior[runs], self.variance(runs)) + self.prior[runs]
+        """The correction: the average shrunk towards the prior by its own variance, not
+        applied inside the deadband."""
+        return (shrink(self.bias[runs] - self.prior[runs], self.variance(runs),
+                       self.cal.deadband**2) + self.prior[runs])
 
     def update(self, runs: np.ndarray, e: np.ndarray, usable: np.ndarray) -> None:
         dev = self.applied(runs) + e - self.bias[runs]
@@ -165,11 +173,11 @@ class FloatFilter:
         return np.sqrt(self.variance(runs))
 
 
-def shrink(d: np.ndarray, var: np.ndarray) -> np.ndarray:
-    """A deviation d with variance var, applied beyond its standard deviation: 0 where
-    d^2 <= var, else d - var / d."""
+def shrink(d: np.ndarray, var: np.ndarray, dead: float = 0.0) -> np.ndarray:
+    """A deviation d with variance var, applied beyond its standard deviation widened by a
+    deadband (dead, its square): 0 where d^2 <= var + dead, else d - var / d."""
     d = np.asarray(d, dtype=np.float64)
-    beyond = d * d > var
+    beyond = d * d > var + dead
     return np.where(beyond, d - np.where(beyond, var, 0.0) / np.where(beyond, d, 1.0), 0.0)
 
 

@@ -492,4 +492,11 @@ def fit_check(
         "training": dict(asdict(cfg), epochs=res.epochs, seconds=round(res.seconds, 1)),
         "metrics": metrics,
     })
+    if selfcal:  # the network's own error at a gait, which the filter must not apply
+        from slipsense.model_export.estimator.selfcal_deadband import flat_ground_deadband
+
+        entry["deadband"], _ = flat_ground_deadband(resid, ds.meta["params"], ds.meta["ranges"],
+                                                    entry["input_min"], entry["input_max"],
+                                                    seed=config.seed + 15)
+        summary += f", deadband {entry['deadband']:.6f}"
     return res.net, entry, summary

@@ -261,6 +261,8 @@ def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
                  f"    .selfcal_window = {q.selfcal_window}u,",
                  f"    .selfcal_clip_us = {q.selfcal_clip_us},",
                  f"    .selfcal_noise_us = {q.selfcal_noise_us},"]
+        if q.selfcal_deadband_us > 0:
+            body.append(f"    .selfcal_deadband_us = {q.selfcal_deadband_us},")
     body.append("};")
     return body
 

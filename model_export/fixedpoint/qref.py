@@ -107,6 +107,7 @@ class QModel:
     selfcal_window: int = 0  # most strides averaged; 0: no self-calibration
     selfcal_clip_us: int = 0  # a larger |innovation| does not update the filter
     selfcal_noise_us: int = 0  # per-stride std of the innovation
+    selfcal_deadband_us: int = 0  # the bias network's own error at a gait: not applied within
 
     @property
     def n_outputs(self) -> int:
@@ -143,6 +144,8 @@ class QModel:
         if self.selfcal is not None:  # likewise a model that does not self-calibrate
             parts += [self.selfcal.descriptor_bytes(), np.uint16(self.selfcal_window).tobytes(),
                       np.array([self.selfcal_clip_us, self.selfcal_noise_us], "<i4").tobytes()]
+            if self.selfcal_deadband_us > 0:  # likewise a filter without a deadband
+                parts.append(np.int32(self.selfcal_deadband_us).tobytes())
         return b"".join(parts)
 
     @property
@@ -221,6 +224,8 @@ def _check_sub_networks(q: QModel, max_width: int | None) -> None:
         if not 1 <= q.selfcal_clip_us <= INT16_MAX or not 0 <= q.selfcal_noise_us <= INT16_MAX:
             raise ValueError(f"selfcal clip {q.selfcal_clip_us} us / noise "
                              f"{q.selfcal_noise_us} us outside 1..32767 / 0..32767")
+        if not 0 <= q.selfcal_deadband_us <= INT16_MAX:
+            raise ValueError(f"selfcal deadband {q.selfcal_deadband_us} us outside 0..32767")
 
 
 def _check_layer(layer: QDense, where: str, width: int, is_last: bool,

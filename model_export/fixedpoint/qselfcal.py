@@ -53,6 +53,7 @@ class IntFilter:
     window: int
     clip_us: int
     noise_us: int
+    deadband_us: int
     bias_q8: np.ndarray
     prior_q8: np.ndarray
     n: np.ndarray
@@ -65,16 +66,17 @@ class IntFilter:
     @classmethod
     def start(cls, q: QModel, n_runs: int, initial_us: int = 0) -> IntFilter:
         b = int(np.clip(initial_us, -SELFCAL_MAX_BIAS_US, SELFCAL_MAX_BIAS_US)) * Q
-        return cls(q.selfcal_window, q.selfcal_clip_us, q.selfcal_noise_us,
+        return cls(q.selfcal_window, q.selfcal_clip_us, q.selfcal_noise_us, q.selfcal_deadband_us,
                    np.full(n_runs, b, np.int64), np.full(n_runs, b, np.int64),
                    np.zeros(n_runs, np.int64))
 
     def applied_q8(self, runs: np.ndarray) -> np.ndarray:
-        """ss_selfcal_applied_q8: the average shrunk towards the prior by noise^2 / n."""
+        """ss_selfcal_applied_q8: the average shrunk towards the prior by noise^2 / n, not
+        applied within sqrt(noise^2 / n + deadband^2)."""
         prior, n = self.prior_q8[runs], self.n[runs]
         d = self.bias_q8[runs] - prior
         var = self.noise_us**2 // np.maximum(n, 1)  # us^2
-        beyond = (n > 0) & (d * d > var * 65536)
+        beyond = (n > 0) & (d * d > (var + self.deadband_us**2) * 65536)
         mag = (var * 65536) // np.where(beyond, np.abs(d), 1)  # floor, on |d|
         return np.where(beyond, prior + d - np.sign(d) * mag, prior)
 

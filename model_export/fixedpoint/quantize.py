@@ -514,8 +514,11 @@ def _selfcal_fields(sc: Mapping[str, Any], per_us: float) -> dict[str, int]:
     looser."""
     clip_us = int(math.floor(float(sc["clip"]) / per_us))
     noise_us = int(round(float(sc["noise"]) / per_us))
-    if not 1 <= clip_us <= INT16_MAX or not 0 <= noise_us <= INT16_MAX:
-        raise QuantizeError(f"self-calibration clip {clip_us} us or noise {noise_us} us does "
-                            "not fit the format (1..32767 / 0..32767 us): check the leg length")
+    deadband_us = int(round(float(sc.get("deadband", 0.0)) / per_us))
+    if (not 1 <= clip_us <= INT16_MAX or not 0 <= noise_us <= INT16_MAX
+            or not 0 <= deadband_us <= INT16_MAX):
+        raise QuantizeError(f"self-calibration clip {clip_us} us, noise {noise_us} us or "
+                            f"deadband {deadband_us} us does not fit the format (1..32767 / "
+                            "0..32767 / 0..32767 us): check the leg length")
     return {"selfcal_window": int(sc["window"]), "selfcal_clip_us": clip_us,
-            "selfcal_noise_us": noise_us}
+            "selfcal_noise_us": noise_us, "selfcal_deadband_us": deadband_us}

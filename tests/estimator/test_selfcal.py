@@ -64,6 +64,16 @@ def test_the_float_correction_leaves_a_deviation_within_its_std_unapplied() -> N
     assert f.applied(r) == pytest.approx([0.001] * 3)  # nothing averaged: the configured bias
 
 
+def test_the_float_correction_leaves_a_deviation_within_the_deadband_unapplied() -> None:
+    cal = SelfCalibration(window=64, clip=0.01, noise=0.0008, deadband=0.0003)
+    f = FloatFilter.start(cal, 3, initial=0.001)
+    r = np.arange(3)
+    f.n[:] = 16  # std 0.0002: the bound is sqrt(0.0002^2 + 0.0003^2) = 0.00036
+    f.bias[:] = [0.00135, 0.00063, 0.003]  # 0.00035 and -0.00037 from the prior, then 0.002
+    assert f.applied(r) == pytest.approx([0.001, 0.00063 + 0.0002**2 / 0.00037,
+                                          0.003 - 0.0002**2 / 0.002])
+
+
 def test_the_float_filter_skips_unusable_and_clipped_strides() -> None:
     f = FloatFilter.start(SelfCalibration(window=8, clip=0.01, noise=0.0), 2)
     f.update(np.array([0, 1]), np.array([0.02, 0.005]), np.array([True, False]))

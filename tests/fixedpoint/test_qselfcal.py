@@ -24,9 +24,10 @@ def default_q():
     return quantize_loaded(load_model("default"), Robot())
 
 
-def _filter(window: int = 1024, clip: int = 30000, noise: int = 300, runs: int = 1) -> IntFilter:
+def _filter(window: int = 1024, clip: int = 30000, noise: int = 300, runs: int = 1,
+            deadband: int = 0) -> IntFilter:
     z = np.zeros(runs, np.int64)
-    return IntFilter(window, clip, noise, z.copy(), z.copy(), z.copy())
+    return IntFilter(window, clip, noise, deadband, z.copy(), z.copy(), z.copy())
 
 
 def _step(f: IntFilter, e: int, n_before: int) -> int:
@@ -67,6 +68,21 @@ def test_window_clip_and_limit() -> None:
     for _ in range(3):
         g.update(r, np.array([30000]), ok)
     assert g.bias_q8[0] == SELFCAL_MAX_BIAS_US * 256
+
+
+def test_a_deviation_within_the_deadband_is_not_applied() -> None:
+    """The same hand-worked numbers as firmware/tests/test_selfcal.c: std 100 us, deadband
+    120 us, so nothing within sqrt(10000 + 14400) = 156.2 us is applied, and beyond it the
+    shrink is var / d alone."""
+    f = _filter(noise=400, runs=5, deadband=120)
+    f.n[:] = 16
+    f.bias_q8[:] = np.array([150, -156, 157, 400, -400]) * 256
+    want = [0, 0, 157 * 256 - 16305, 375 * 256, -375 * 256]  # 16305 = 10000 * 65536 // 40192
+    assert f.applied_q8(np.arange(5)).tolist() == want
+    g = _filter(noise=400, runs=1)  # without the deadband one std is the bound
+    g.n[:] = 16
+    g.bias_q8[:] = 150 * 256
+    assert g.applied_q8(np.arange(1)).tolist() == [150 * 256 - 17066]
 
 
 def test_std_is_noise_over_root_n_floored() -> None:

@@ -82,12 +82,15 @@ typedef struct ss_model_s {
      * microseconds; the node runs it after a stride's estimate frames are out, so it is not
      * part of the liftoff-to-estimate time. */
     const struct ss_model_s *selfcal_net;
-    uint16_t selfcal_window;  /* 0: the model cannot self-calibrate; else the most strides
-                                 averaged, 1..1024 */
-    int32_t selfcal_clip_us;  /* an innovation with |e| > this does not update the filter,
-                                 1..32767 */
-    int32_t selfcal_noise_us; /* per-stride std of the innovation, 0..32767: the reported
-                                 uncertainty */
+    uint16_t selfcal_window;     /* 0: the model cannot self-calibrate; else the most strides
+                                    averaged, 1..1024 */
+    int32_t selfcal_clip_us;     /* an innovation with |e| > this does not update the filter,
+                                    1..32767 */
+    int32_t selfcal_noise_us;    /* per-stride std of the innovation, 0..32767: the reported
+                                    uncertainty */
+    int32_t selfcal_deadband_us; /* 0..32767: the bias network's own error at a steady gait; a
+                                    learned deviation within sqrt(var + deadband^2) is not
+                                    applied (ss_selfcal_applied_q8) */
 } ss_model_t;
 
 /* Largest innovation_limit_raw of a model that learns its limit (52 m): limit << 12 fits a
@@ -96,7 +99,7 @@ typedef struct ss_model_s {
 #define SS_MODEL_INNOVATION_LEARN_MAX_RAW (1 << 19)
 
 #define SS_MODEL_SELFCAL_MAX_WINDOW 1024u
-#define SS_MODEL_SELFCAL_MAX_US     32767 /* largest clip and noise */
+#define SS_MODEL_SELFCAL_MAX_US     32767 /* largest clip, noise and deadband */
 
 /* Result of ss_model_check(): 0 when the model can run, else the first problem found. */
 typedef enum {

@@ -7,8 +7,9 @@
  * still left in the corrected inputs (the innovation e, us), and a running average of the
  * per-stride measurements (at most selfcal_window strides) refines the estimate after each
  * stride's estimate is out. The correction applied is the learned average shrunk towards the
- * configured bias by its own uncertainty: a deviation within one standard deviation is not
- * applied, a larger one loses var / deviation (ss_selfcal_bias_us). The arithmetic is integer
+ * configured bias by its own uncertainty: a deviation within one standard deviation, widened by
+ * the bias network's own error at a steady gait (the model's deadband), is not applied, a larger
+ * one loses var / deviation (ss_selfcal_bias_us). The arithmetic is integer
  * only and reproduced bit for bit by the Python reference (model_export/fixedpoint/qselfcal.py). */
 #ifndef SS_SELFCAL_H
 #define SS_SELFCAL_H
@@ -44,7 +45,7 @@ typedef struct {
     int32_t initial_q8; /* what a reset returns to */
     uint16_t n;         /* strides in the average, 0..window */
     uint16_t window;    /* from the model (0: cannot learn) */
-    int32_t clip_us, noise_us;
+    int32_t clip_us, noise_us, deadband_us;
     uint8_t state;    /* SS_SELFCAL_UNAVAILABLE / LEARNING / FROZEN */
     uint8_t outliers; /* innovations beyond the gate in a row */
     uint32_t updates; /* strides that updated the average */
@@ -53,14 +54,15 @@ typedef struct {
 
 /* Start from initial_us (clamped to +-SS_SELFCAL_MAX_BIAS_US), nothing averaged. UNAVAILABLE when
  * the model is NULL, has no check or selfcal_window is 0 (the configured bias is still applied);
- * else FROZEN if frozen, else LEARNING, with the model's window, clip and noise (the last two
- * clamped into ss_model_check's ranges). */
+ * else FROZEN if frozen, else LEARNING, with the model's window, clip, noise and deadband (the
+ * last three clamped into ss_model_check's ranges). */
 void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_us, bool frozen);
 
 /* The correction applied, in 1/256 us: d = bias_q8 - prior_q8 and var = noise_us^2 / n (integer
- * division; the squared BiasStd in us^2). prior_q8 when n is 0 or d * d <= var * 65536, else
- * prior_q8 + d - sign(d) * floor(var * 65536 / |d|): a learned deviation from the configured
- * bias is applied only beyond its own uncertainty. */
+ * division; the squared BiasStd in us^2). prior_q8 when n is 0 or
+ * d * d <= (var + deadband_us^2) * 65536, else prior_q8 + d - sign(d) * floor(var * 65536 / |d|):
+ * a learned deviation from the configured bias is applied only beyond its own uncertainty and
+ * the bias network's own error at a gait, and then to within var / |d|. */
 int32_t ss_selfcal_applied_q8(const ss_selfcal_t *c);
 
 /* The correction applied in whole microseconds: (ss_selfcal_applied_q8 + 128) >> 8, round half

@@ -407,8 +407,8 @@ static ss_model_status_t check_layer(const ss_dense_t *layer)
 static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outputs);
 
 /* A model that self-calibrates needs its bias network; the networks under a model (check,
- * selfcal_net) have none of their own. Window 0 leaves clip and noise unused, whatever they
- * hold. */
+ * selfcal_net) have none of their own. Window 0 leaves clip, noise and deadband unused,
+ * whatever they hold. */
 static bool selfcal_ok(const ss_model_t *model)
 {
     if (model->selfcal_window == 0u) {
@@ -416,7 +416,8 @@ static bool selfcal_ok(const ss_model_t *model)
     }
     return model->selfcal_net != NULL && model->selfcal_window <= SS_MODEL_SELFCAL_MAX_WINDOW &&
            model->selfcal_clip_us >= 1 && model->selfcal_clip_us <= SS_MODEL_SELFCAL_MAX_US &&
-           model->selfcal_noise_us >= 0 && model->selfcal_noise_us <= SS_MODEL_SELFCAL_MAX_US;
+           model->selfcal_noise_us >= 0 && model->selfcal_noise_us <= SS_MODEL_SELFCAL_MAX_US &&
+           model->selfcal_deadband_us >= 0 && model->selfcal_deadband_us <= SS_MODEL_SELFCAL_MAX_US;
 }
 
 /* The two-window limit and its learning (ss_innovation.h): an estimator's fields only. Without a

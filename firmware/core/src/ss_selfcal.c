@@ -66,6 +66,7 @@ void ss_selfcal_init(ss_selfcal_t *c, const ss_model_t *model, int32_t initial_u
     /* ss_model_check's ranges, kept here too: then e * 256 and every step fit in 32 bits */
     c->clip_us = clamp_i32(model->selfcal_clip_us, 0, SS_MODEL_SELFCAL_MAX_US);
     c->noise_us = clamp_i32(model->selfcal_noise_us, 0, SS_MODEL_SELFCAL_MAX_US);
+    c->deadband_us = clamp_i32(model->selfcal_deadband_us, 0, SS_MODEL_SELFCAL_MAX_US);
     c->state = frozen ? SS_SELFCAL_FROZEN : SS_SELFCAL_LEARNING;
 }
 
@@ -92,7 +93,10 @@ int32_t ss_selfcal_applied_q8(const ss_selfcal_t *c)
     const int32_t d = c->bias_q8 - c->prior_q8;
     const uint32_t mag = d < 0 ? (uint32_t)-d : (uint32_t)d;
     const uint32_t var = (uint32_t)(c->noise_us * c->noise_us) / c->n; /* us^2, <= 2^30 */
-    if ((uint64_t)mag * mag <= (uint64_t)var << 16) {
+    /* the network's own error at a steady gait is no bias: a deviation inside it stays unapplied
+     * (deadband^2 <= 2^30, so the sum fits 32 bits) */
+    const uint32_t dead = (uint32_t)(c->deadband_us * c->deadband_us);
+    if ((uint64_t)mag * mag <= (uint64_t)(var + dead) << 16) {
         return c->prior_q8;
     }
     /* here var * 65536 < mag^2, so the quotient is below mag and the result lies between the

@@ -1,0 +1,109 @@
+"""The self-calibration's deadband: the bias network's own error at a gait.
+
+On a switch without bias the filter can only learn the bias network's error at the gait the
+robot runs, the same every stride of a steady gait, so averaging does not shrink it. The card's
+``self_calibration.deadband`` is DEADBAND_QUANTILE of |e| on noise-free flat-ground strides of
+every training family (where the true bias left is 0): a learned deviation within
+sqrt(s^2 + deadband^2) is not applied (estimator.selfcal.shrink, firmware
+ss_selfcal_applied_q8). `slipsense train-selfcal` measures it after training; this module
+measures it for an existing model and stores it with --write.
+
+    python -m slipsense.model_export.estimator.selfcal_deadband --model default [--write]
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+DEADBAND_QUANTILE = 0.95
+RUNNERS = 1000  # flat-ground runners per training family
+SEED = 9_301
+
+
+def deadband_of(e_noise_free: np.ndarray, quantile: float = DEADBAND_QUANTILE) -> float:
+    """The deadband: the quantile of |e| over noise-free strides' bias innovations."""
+    e = np.abs(np.asarray(e_noise_free, dtype=np.float64))
+    e = e[np.isfinite(e)]
+    if len(e) == 0:
+        raise ValueError("no finite innovation to take the deadband from")
+    return float(np.quantile(e, quantile))
+
+
+def flat_ground_deadband(bias_fn: Callable[[np.ndarray], np.ndarray], params: dict[str, float],
+                         ranges: dict[str, Any], box_min: Any, box_max: Any,
+                         runners: int = RUNNERS, seed: int = SEED) -> tuple[float, int]:
+    """(deadband, strides): a bias network (bias_fn: history inputs -> e) on noise-free
+    flat-ground windows of every training family (innovation.window_pairs, ideal switch) inside
+    its input box [box_min, box_max]."""
+    from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.model_export.estimator.features import HISTORY_INPUTS
+    from slipsense.model_export.estimator.innovation import window_pairs
+
+    X = window_pairs(SlipParams(**params), ranges, HISTORY_INPUTS, runners, seed, 0.0, None).cur
+    X = X[np.isfinite(X).all(axis=1)]
+    X = X[np.all((X >= np.asarray(box_min)) & (X <= np.asarray(box_max)), axis=1)]
+    return deadband_of(bias_fn(X)), int(len(X))
+
+
+def measure_deadband(model: Any, runners: int = RUNNERS, seed: int = SEED) -> tuple[float, int]:
+    """flat_ground_deadband of a LoadedModel's self-calibration network."""
+    if getattr(model, "selfcal", None) is None:
+        raise ValueError(f"model {model.name!r} has no self-calibration network "
+                         "(`slipsense train-selfcal`)")
+    sc = model.selfcal.card
+    return flat_ground_deadband(model.bias_innovation, model.card["params"],
+                                model.card["ranges"], sc["input_min"], sc["input_max"],
+                                runners, seed)
+
+
+def attach_deadband(model: Any, deadband: float) -> None:
+    """Store the deadband in the card's self_calibration entry (the card replaced atomically)."""
+    from slipsense.model_export.estimator.card import check_card
+    from slipsense.outputs import output_set
+
+    path = model.card_path
+    card = json.loads(path.read_text(encoding="utf-8"))
+    card["self_calibration"]["deadband"] = deadband
+    check_card(card, path)
+    output_set({path: (json.dumps(card, indent=2) + "\n").encode()})
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Measure a model's self-calibration deadband (the quantile of the bias network's |error|
+    on noise-free flat-ground strides of every training family) and, with --write, store it in
+    its card. Export the model again for the firmware to take it."""
+    import argparse
+
+    from slipsense.model_export.estimator.card import ModelError, load_model
+    from slipsense.model_export.estimator.robot import robot_of
+
+    ap = argparse.ArgumentParser(prog="python -m slipsense.model_export.estimator.selfcal_deadband",
+                                 description=main.__doc__)
+    ap.add_argument("--model", default="default", help="a model name or card (default 'default')")
+    ap.add_argument("--runners", type=int, default=RUNNERS,
+                    help=f"flat-ground runners per family (default {RUNNERS})")
+    ap.add_argument("--write", action="store_true", help="store the deadband in the model's card")
+    args = ap.parse_args(argv)
+    if args.runners < 10:
+        ap.error(f"--runners must be at least 10, got {args.runners}")
+    try:
+        model = load_model(args.model)
+        deadband, n = measure_deadband(model, args.runners)
+    except (ModelError, ValueError) as exc:
+        ap.exit(2, f"error: {exc}\n")
+    ms = 1e3 * robot_of(model.card).robot.units().time_scale
+    print(f"{model.name}: self-calibration deadband {deadband:.6f} ({deadband * ms:.3f} ms at the "
+          f"card's L; q{DEADBAND_QUANTILE:g} of |e| on {n} noise-free flat-ground strides)")
+    if args.write:
+        attach_deadband(model, deadband)
+        print(f"wrote {model.card_path}: export the model again for the firmware "
+              "(`slipsense export`)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

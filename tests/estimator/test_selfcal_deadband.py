@@ -1,0 +1,105 @@
+"""The self-calibration's deadband: the bias network's own error at a gait is not applied on a
+switch without bias, and the committed default's deadband is what its measurement gives."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from slipsense.hil_sim.slip.model import SlipParams
+from slipsense.model_export.estimator import selfcal
+from slipsense.model_export.estimator.card import MODELS_DIR, load_model
+from slipsense.model_export.estimator.selfcal_deadband import (
+    deadband_of,
+    main,
+    measure_deadband,
+)
+from slipsense.model_export.report.selfcal import biased_runs
+
+
+@pytest.fixture(scope="module")
+def default_model():
+    return load_model("default")
+
+
+def test_the_deadband_is_the_quantile_of_the_finite_errors() -> None:
+    e = np.array([-4.0, 1.0, np.nan, -2.0, 3.0, np.inf])
+    assert deadband_of(e, 0.5) == pytest.approx(2.5)  # |e| of the four finite: 1, 2, 3, 4
+    with pytest.raises(ValueError, match="no finite innovation"):
+        deadband_of(np.array([np.nan]))
+
+
+def test_the_default_deadband_covers_its_quantile_of_fresh_noise_free_strides(default_model):
+    """Measured again on another draw of flat-ground runs, the deadband is the card's: the
+    card holds what its command gives, not a number chosen by hand."""
+    card_deadband = default_model.card["self_calibration"]["deadband"]
+    fresh, n = measure_deadband(default_model, runners=400, seed=77)
+    assert n > 3000
+    assert fresh == pytest.approx(card_deadband, rel=0.15)
+
+
+def _final_corrections(model, runs) -> np.ndarray:
+    _, _, bias = selfcal.selfcal_predict(model, runs.X, runs.runs)
+    return np.array([bias[runs.runs.run == r][-1] for r in range(runs.runs.n_runs)])
+
+
+def test_an_ideal_switch_gets_no_correction_at_the_gaits_a_controller_settles_to(
+        default_model, monkeypatch):
+    """E/R runs settle to a steady gait; with an ideal switch all the filter can learn there is
+    the network's own error. The card's deadband keeps it unapplied; without it a fifth of the
+    runs end with a correction."""
+    params = SlipParams(**default_model.card["params"])
+    runs = biased_runs(params, "er", 200, 60, seed=4242, edge_bias_max_s=0.0, jitter_s=0.0)
+    assert runs.runs.n_runs > 100
+    with_deadband = _final_corrections(default_model, runs)
+    assert np.mean(with_deadband != 0) <= 0.02
+
+    from_model = selfcal.SelfCalibration.from_model
+    monkeypatch.setattr(selfcal.SelfCalibration, "from_model", classmethod(
+        lambda cls, model: dataclasses.replace(from_model(model), deadband=0.0)))
+    without = _final_corrections(default_model, runs)
+    assert np.mean(without != 0) > 0.1
+
+
+def test_write_stores_the_deadband_in_a_copy_of_the_card(tmp_path, capsys):
+    for f in MODELS_DIR.glob("default*"):
+        if not f.name.startswith("default_terrain"):
+            shutil.copy(f, tmp_path / f.name)
+    card = tmp_path / "default.json"
+    doc = json.loads(card.read_text())
+    del doc["self_calibration"]["deadband"]
+    card.write_text(json.dumps(doc, indent=2) + "\n")
+    assert main(["--model", str(card), "--runners", "50", "--write"]) == 0
+    out = capsys.readouterr().out
+    assert "self-calibration deadband" in out and "wrote" in out
+    written = json.loads(card.read_text())["self_calibration"]["deadband"]
+    assert 0 < written < 0.01
+    assert load_model(card).card["self_calibration"]["deadband"] == written
+
+
+def test_train_selfcal_measures_the_deadband_and_export_writes_it(tmp_path):
+    from slipsense.host.cli import main as cli
+
+    ds = tmp_path / "ds.npz"
+    assert cli(["dataset", "--samples", "3000", "--out", str(ds), "--quiet"]) == 0
+    assert cli(["train", "--dataset", str(ds), "--hidden", "8", "--epochs", "2", "--name", "tiny",
+                "--out-dir", str(tmp_path / "m"), "--quiet"]) == 0
+    card = tmp_path / "m" / "tiny.json"
+    assert cli(["train-selfcal", "--model", str(card), "--dataset", str(ds), "--hidden", "8",
+                "--epochs", "2", "--quiet"]) == 0
+    deadband = json.loads(card.read_text())["self_calibration"]["deadband"]
+    assert deadband > 0
+    assert cli(["export", "--model", str(card), "--out", str(tmp_path / "c"), "--quiet"]) == 0
+    us = round(deadband * 1e6 * np.sqrt(1.0 / 9.81))
+    assert f".selfcal_deadband_us = {us}," in (tmp_path / "c" / "model_tiny.c").read_text()
+
+
+def test_a_model_without_a_self_calibration_network_is_refused(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--model", "four_input"])
+    assert exc.value.code == 2
+    assert "no self-calibration network" in capsys.readouterr().err
