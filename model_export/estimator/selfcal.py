@@ -18,7 +18,7 @@ The uncertainty of b_hat is s = noise / sqrt(n), where noise is the per-stride s
 jittering switch (the entry's noise). The correction applied (and reported) is b_hat shrunk
 towards the configured bias p by that uncertainty: with d = b_hat - p, c = p where d^2 <= s^2,
 else p + d - s^2 / d. The bias network's own error at a settled gait is not a bias either: the
-entry's deadband (its 90th percentile on noise-free strides) widens the bound to
+entry's deadband (its 95th percentile on noise-free strides) widens the bound to
 sqrt(s^2 + deadband^2), so an ideal switch is left uncorrected at nearly every gait, while a
 real bias beyond it is still applied to within s^2 / d.
 

@@ -107,7 +107,7 @@ class QModel:
     selfcal_window: int = 0  # most strides averaged; 0: no self-calibration
     selfcal_clip_us: int = 0  # a larger |innovation| does not update the filter
     selfcal_noise_us: int = 0  # per-stride std of the innovation
-    selfcal_deadband_us: int = 0  # the bias network's own error at a gait: not applied within
+    selfcal_deadband_us: int = 0  # the bias network's error at a gait: not applied within it
 
     @property
     def n_outputs(self) -> int:
