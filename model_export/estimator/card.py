@@ -26,6 +26,7 @@ import hashlib
 import json
 import math
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -539,6 +540,18 @@ def save_model(net: torch.nn.Sequential, card: dict[str, Any], directory: Path) 
 
 # The networks a card holds besides its estimator: card key -> weights file suffix.
 SUB_NETWORKS = {"consistency": "check", "self_calibration": "selfcal"}
+
+
+def update_card(card_path: Path, change: Callable[[dict[str, Any]], None]) -> None:
+    """Apply change to a card's JSON and replace the card atomically, checked before anything is
+    written (a constant measured for a trained model: the two-window limit, the deadband)."""
+    from slipsense.outputs import output_set
+
+    card_path = Path(card_path)
+    card = json.loads(card_path.read_text(encoding="utf-8"))
+    change(card)
+    check_card(card, card_path)
+    output_set({card_path: (json.dumps(card, indent=2) + "\n").encode()})
 
 
 def attach_check(card_path: Path, net: torch.nn.Sequential, entry: dict[str, Any],

@@ -288,17 +288,10 @@ def measure_limit(model, switch, quantile: float = QUANTILE, runners: int = RUNN
 def attach_innovation(model, switch, quantile: float = QUANTILE, runners: int = RUNNERS
                       ) -> dict[str, Any]:
     """measure_limit, stored as the card's "innovation" entry (the card replaced atomically)."""
-    import json
-
-    from slipsense.model_export.estimator.card import check_card
-    from slipsense.outputs import output_set
+    from slipsense.model_export.estimator.card import update_card
 
     entry = measure_limit(model, switch, quantile, runners)
-    path = model.card_path
-    card = json.loads(path.read_text(encoding="utf-8"))
-    card["innovation"] = entry
-    check_card(card, path)
-    output_set({path: (json.dumps(card, indent=2) + "\n").encode()})
+    update_card(model.card_path, lambda card: card.update(innovation=entry))
     return entry
 
 

@@ -13,7 +13,6 @@ measures it for an existing model and stores it with --write.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from typing import Any
 
@@ -62,14 +61,10 @@ def measure_deadband(model: Any, runners: int = RUNNERS, seed: int = SEED) -> tu
 
 def attach_deadband(model: Any, deadband: float) -> None:
     """Store the deadband in the card's self_calibration entry (the card replaced atomically)."""
-    from slipsense.model_export.estimator.card import check_card
-    from slipsense.outputs import output_set
+    from slipsense.model_export.estimator.card import update_card
 
-    path = model.card_path
-    card = json.loads(path.read_text(encoding="utf-8"))
-    card["self_calibration"]["deadband"] = deadband
-    check_card(card, path)
-    output_set({path: (json.dumps(card, indent=2) + "\n").encode()})
+    update_card(model.card_path,
+                lambda card: card["self_calibration"].update(deadband=deadband))
 
 
 def main(argv: list[str] | None = None) -> int:
