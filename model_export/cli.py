@@ -216,10 +216,10 @@ def _small_network_args(p: argparse.ArgumentParser, hidden: list[int], epochs: i
     p.add_argument("--perturbation", type=float, default=0.01,
                    help="training moves the durations by up to this much, non-dimensional time "
                    "(default 0.01, 3.2 ms at L = 1 m)")
-    p.add_argument("--near-zero", type=float, default=0.0,
+    p.add_argument("--near-zero", type=float, default=0.5,
                    help="fraction of training strides moved by at most a tenth of "
                    "--perturbation: more accuracy where a converged calibration works "
-                   "(default 0)")
+                   "(default 0.5)")
     p.add_argument("--epochs", type=int, default=epochs,
                    help=f"epochs, cosine schedule (default {epochs})")
     p.add_argument("--seed", type=int, default=0, help="seed of the split and init (default 0)")
@@ -237,7 +237,7 @@ def _register_train_check(subparsers: argparse._SubParsersAction) -> None:
         "along --target and adds it to the card (NAME_check.npz, the card's 'consistency' "
         "entry): estimates whose |residual| exceeds the limit get status bit 128.",
     )
-    _small_network_args(p, [32, 32], 60)
+    _small_network_args(p, [32, 32], 400)
     p.add_argument("--target", choices=CHECK_TARGETS, default="timing_bias",
                    help="timing_bias: the bias sum of the three durations (flights longer, "
                    "stances shorter); or the one input the check reconstructs "
@@ -259,7 +259,7 @@ def _register_train_check(subparsers: argparse._SubParsersAction) -> None:
         "docs/estimator.md). This trains that network and adds it to the card (NAME_selfcal.npz, "
         "the card's 'self_calibration' entry) with the filter's constants.",
     )
-    _small_network_args(p, [96, 96], 400)
+    _small_network_args(p, [128, 128], 1000)
     p.add_argument("--window", type=int, default=64,
                    help="the most strides the filter averages; after that it follows a drifting "
                    "bias with this time constant (default 64)")

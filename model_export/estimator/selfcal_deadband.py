@@ -6,9 +6,12 @@ robot runs, the same every stride of a steady gait, so averaging does not shrink
 every training family (where the true bias left is 0): a learned deviation within
 sqrt(s^2 + deadband^2) is not applied (estimator.selfcal.shrink, firmware
 ss_selfcal_applied_q8). `slipsense train-selfcal` measures it after training; this module
-measures it for an existing model and stores it with --write.
+measures it for an existing model and stores it with --write. --gaits shows where the network
+errs: its error at every steady dead-beat gait of a grid over the trained state range, what an
+ideal switch would learn there without the deadband and what a biased switch's learned sum
+carries.
 
-    python -m slipsense.model_export.estimator.selfcal_deadband --model default [--write]
+    python -m slipsense.model_export.estimator.selfcal_deadband --model default [--write] [--gaits]
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 DEADBAND_QUANTILE = 0.95
 RUNNERS = 1000  # flat-ground runners per training family
 SEED = 9_301
+GAIT_GRID = (43, 41)  # steady gaits per x' and per y over the card's state range
 
 
 def deadband_of(e_noise_free: np.ndarray, quantile: float = DEADBAND_QUANTILE) -> float:
@@ -59,6 +63,51 @@ def measure_deadband(model: Any, runners: int = RUNNERS, seed: int = SEED) -> tu
                                 runners, seed)
 
 
+def steady_gait_windows(model: Any, grid: tuple[int, int] = GAIT_GRID
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(apexes (M, 2), X (M, 7)): the history inputs of each steady dead-beat gait of a grid
+    over the card's state range on an ideal switch (apex i-1 = apex i, the same command twice),
+    keeping the gaits whose window lies inside the bias network's input box."""
+    from slipsense.hil_sim.slip.batch import stride_batch
+    from slipsense.hil_sim.slip.deadbeat import deadbeat
+    from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.model_export.estimator.features import (
+        HISTORY_INPUTS,
+        feature_matrix,
+        window_features,
+    )
+
+    params = SlipParams(**model.card["params"])
+    state = model.card["ranges"]["state"]
+    xdot, y = (a.ravel() for a in np.meshgrid(np.linspace(*state["xdot"], grid[0]),
+                                              np.linspace(*state["y"], grid[1])))
+    db = deadbeat(params, xdot, y)
+    s = stride_batch(params, xdot, y, db.phi_td, db.zeta_td)
+    ok = s.ok & db.ok
+    period = s.t_fall + s.t_stance + s.t_rise
+    t_td = np.column_stack([s.t_fall, period + s.t_fall])[ok]
+    t_lo = t_td + s.t_stance[ok, None]
+    phi, zeta = (np.repeat(c[ok, None], 2, axis=1) for c in (db.phi_td, db.zeta_td))
+    X = feature_matrix(window_features(t_td, t_lo, phi, zeta), HISTORY_INPUTS)
+    sc = model.selfcal.card
+    inside = np.all((X >= np.asarray(sc["input_min"])) & (X <= np.asarray(sc["input_max"])),
+                    axis=1)
+    return np.column_stack([xdot[ok], y[ok]])[inside], X[inside]
+
+
+def gait_summary(apexes: np.ndarray, e: np.ndarray, deadband: float, ms: float,
+                 worst: int = 5) -> str:
+    """A few lines on the bias network's error e at steady gaits: the spread of |e| in ms, the
+    share of gaits whose error the deadband does not cover and the worst gaits."""
+    a = np.abs(e) * ms
+    lines = [f"{len(e)} steady gaits: |e| mean {a.mean():.3f}, p95 {np.quantile(a, 0.95):.3f}, "
+             f"max {a.max():.3f} ms; {100 * np.mean(a > deadband * ms):.1f}% beyond the "
+             f"deadband ({deadband * ms:.3f} ms)"]
+    lines += [f"  x' {apexes[k, 0]:.2f}, y {apexes[k, 1]:.2f}: e {e[k] * ms:+.3f} ms"
+              for k in np.argsort(-a)[:worst]]
+    return "\n".join(lines)
+
+
 def attach_deadband(model: Any, deadband: float) -> None:
     """Store the deadband in the card's self_calibration entry (the card replaced atomically)."""
     from slipsense.model_export.estimator.card import update_card
@@ -82,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runners", type=int, default=RUNNERS,
                     help=f"flat-ground runners per family (default {RUNNERS})")
     ap.add_argument("--write", action="store_true", help="store the deadband in the model's card")
+    ap.add_argument("--gaits", action="store_true",
+                    help="also the network's error at the steady dead-beat gaits of a "
+                    f"{GAIT_GRID[0]} x {GAIT_GRID[1]} grid over the trained state range")
     args = ap.parse_args(argv)
     if args.runners < 10:
         ap.error(f"--runners must be at least 10, got {args.runners}")
@@ -93,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     ms = 1e3 * robot_of(model.card).robot.units().time_scale
     print(f"{model.name}: self-calibration deadband {deadband:.6f} ({deadband * ms:.3f} ms at the "
           f"card's L; q{DEADBAND_QUANTILE:g} of |e| on {n} noise-free flat-ground strides)")
+    if args.gaits:
+        apexes, X = steady_gait_windows(model)
+        print(gait_summary(apexes, model.bias_innovation(X), deadband, ms))
     if args.write:
         attach_deadband(model, deadband)
         print(f"wrote {model.card_path}: export the model again for the firmware "

@@ -495,8 +495,8 @@ def fit_check(
     if selfcal:  # the network's own error at a gait, which the filter must not apply
         from slipsense.model_export.estimator.selfcal_deadband import flat_ground_deadband
 
+        # the draw of `selfcal_deadband --model NAME`, so the card holds what that command gives
         entry["deadband"], _ = flat_ground_deadband(resid, ds.meta["params"], ds.meta["ranges"],
-                                                    entry["input_min"], entry["input_max"],
-                                                    seed=config.seed + 15)
+                                                    entry["input_min"], entry["input_max"])
         summary += f", deadband {entry['deadband']:.6f}"
     return res.net, entry, summary

@@ -122,6 +122,20 @@ def test_train_defaults_are_the_committed_defaults_recipe():
     assert args.out_dir.resolve() != MODELS_DIR.resolve()
 
 
+@pytest.mark.parametrize("command, entry", [("train-check", "consistency"),
+                                            ("train-selfcal", "self_calibration")])
+def test_small_network_defaults_are_the_committed_defaults_recipe(command, entry):
+    from slipsense.host.cli import build_parser
+
+    args = build_parser().parse_args([command, "--model", "default"])
+    e = load_model("default").card[entry]
+    assert args.hidden == e["hidden"] and args.epochs == e["training"]["max_epochs"]
+    assert args.perturbation == e["perturbation"] and args.near_zero == e["near_zero"]
+    assert args.seed == e["training"]["seed"]
+    if entry == "self_calibration":
+        assert args.window == e["window"]
+
+
 def test_the_history_inversion_converges_on_another_robot():
     # beta 18 and more damping: one start converged on about 91% of such strides
     robot = Robot(leg_length_m=0.8, beta=18.0, c_zeta=0.35, c_phi=0.01)

@@ -158,7 +158,7 @@ def test_estimate_self_calibrate_writes_the_bias_column(default_model, biased, t
 @pytest.mark.parametrize("backend", ["float", "reference"])
 def test_a_leg_softer_than_the_models_is_named_by_its_negative_bias(default_model, biased,
                                                                     tmp_path, capsys, backend):
-    """A leg 2% softer is learned as about -2.3 ms of bias (docs/robot.md), which no contact
+    """A leg 2% softer is learned as about -2.2 ms of bias (docs/robot.md), which no contact
     switch has; a leg of the model's stiffness under the same switches is not named."""
     import dataclasses
 

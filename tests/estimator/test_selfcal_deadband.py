@@ -13,10 +13,13 @@ import pytest
 from slipsense.hil_sim.slip.model import SlipParams
 from slipsense.model_export.estimator import selfcal
 from slipsense.model_export.estimator.card import MODELS_DIR, load_model
+from slipsense.model_export.estimator.features import HISTORY_INPUTS
 from slipsense.model_export.estimator.selfcal_deadband import (
     deadband_of,
+    gait_summary,
     main,
     measure_deadband,
+    steady_gait_windows,
 )
 from slipsense.model_export.report.selfcal import biased_runs
 
@@ -50,8 +53,8 @@ def _final_corrections(model, runs) -> np.ndarray:
 def test_an_ideal_switch_gets_no_correction_at_the_gaits_a_controller_settles_to(
         default_model, monkeypatch):
     """E/R runs settle to a steady gait; with an ideal switch all the filter can learn there is
-    the network's own error. The card's deadband keeps it unapplied; without it a fifth of the
-    runs end with a correction."""
+    the network's own error. The card's deadband keeps it unapplied; without it 7% of the runs
+    end with a correction."""
     params = SlipParams(**default_model.card["params"])
     runs = biased_runs(params, "er", 200, 60, seed=4242, edge_bias_max_s=0.0, jitter_s=0.0)
     assert runs.runs.n_runs > 100
@@ -62,7 +65,7 @@ def test_an_ideal_switch_gets_no_correction_at_the_gaits_a_controller_settles_to
     monkeypatch.setattr(selfcal.SelfCalibration, "from_model", classmethod(
         lambda cls, model: dataclasses.replace(from_model(model), deadband=0.0)))
     without = _final_corrections(default_model, runs)
-    assert np.mean(without != 0) > 0.1
+    assert np.mean(without != 0) > 0.04
 
 
 def test_write_stores_the_deadband_in_a_copy_of_the_card(tmp_path, capsys):
@@ -103,3 +106,25 @@ def test_a_model_without_a_self_calibration_network_is_refused(capsys):
         main(["--model", "four_input"])
     assert exc.value.code == 2
     assert "no self-calibration network" in capsys.readouterr().err
+
+
+def test_steady_gait_windows_hold_the_gaits_they_name(default_model):
+    """Each window repeats one stride (its stance and command twice) and the estimator reads
+    it as the apex it was built from: the windows are the gaits the table names."""
+    apexes, X = steady_gait_windows(default_model, grid=(12, 11))
+    assert len(apexes) > 80
+    names = list(HISTORY_INPUTS)
+    for now, prev in (("t_stance", "t_stance_prev"), ("phi_td", "phi_td_prev"),
+                      ("zeta_td", "zeta_td_prev")):
+        np.testing.assert_allclose(X[:, names.index(now)], X[:, names.index(prev)], rtol=1e-12)
+    err = np.abs(default_model.predict(X)[:, :2] - apexes)
+    assert np.median(err) < 0.003
+
+
+def test_the_deadband_covers_the_bias_networks_error_at_most_steady_gaits(default_model):
+    apexes, X = steady_gait_windows(default_model)
+    e = default_model.bias_innovation(X)
+    deadband = default_model.card["self_calibration"]["deadband"]
+    assert np.mean(np.abs(e) > deadband) <= 0.05
+    text = gait_summary(apexes, e, deadband, ms=1.0, worst=3)
+    assert text.count("\n") == 3 and "beyond the deadband" in text
