@@ -27,8 +27,8 @@ from slipsense.hil_sim.sil.scenario import DEFAULT_SCENARIO, Apex, load_scenario
 from slipsense.host.protocol import bus as host_bus
 
 # Set-points of the --gaits grid (non-dimensional), inside the default's trained state range.
-GAIT_XDOT = (1.0, 1.4, 1.8, 2.2)
-GAIT_Y = (1.2, 1.5, 1.9)
+GAIT_XDOT = (0.6, 1.0, 1.4, 1.8, 2.2)
+GAIT_Y = (1.0, 1.2, 1.5, 1.9)
 
 
 def summary(scn, frozen: bool):

@@ -4796,7 +4796,7 @@ static const ss_dense_t ss_model_default_layers[3] = {
 /* Raw inputs t_flight, t_stance, phi_td, zeta_td, t_stance_prev, phi_td_prev, zeta_td_prev
  * (us, 1e-4 rad, 1e-4 m); L = 1.0 m, g = 9.81 m/s^2 folded into in_mult/in_shift. */
 const ss_model_t ss_model_default = {
-    .model_id = 0x3284u,
+    .model_id = 0xA8D0u,
     .n_inputs = 7u,
     .n_layers = 3u,
     .layers = ss_model_default_layers,
@@ -4825,4 +4825,6 @@ const ss_model_t ss_model_default = {
     .selfcal_clip_us = 3192,
     .selfcal_noise_us = 297,
     .selfcal_deadband_us = 104,
+    /* an estimate below both (Xdot, Y raw) does not teach the filter */
+    .selfcal_corner_raw = {3445, 12000},
 };

@@ -1008,6 +1008,8 @@ static int setup_selfcal(void **state)
     selfcal_model.selfcal_window = 8;
     selfcal_model.selfcal_clip_us = 32767;
     selfcal_model.selfcal_noise_us = 400;
+    selfcal_model.selfcal_corner_raw[0] = 0; /* every estimate teaches unless a test says */
+    selfcal_model.selfcal_corner_raw[1] = 0;
     const ss_app_config_t cfg = config();
     assert_true(ss_app_init(&app, &selfcal_model, &cfg));
     assert_int_equal(app.selfcal.state, SS_SELFCAL_LEARNING);
@@ -1105,9 +1107,10 @@ static void test_timing_bias_after_each_estimate(void **state)
     assert_int_equal(seen, 4);
 }
 
-static void test_selfcal_learns_from_clean_strides_only(void **state)
+/* Eight strides through the app, beside a reference filter fed what the app must feed it: the
+ * strides learned. */
+static unsigned learn_along_strides(ss_selfcal_t *out_ref)
 {
-    (void)state;
     ss_selfcal_t ref;
     ss_selfcal_init(&ref, &selfcal_model, 0, false);
     ss_app_on_edge(&app, 1000, false);
@@ -1150,9 +1153,11 @@ static void test_selfcal_learns_from_clean_strides_only(void **state)
             uint8_t st;
             ss_selfcal_estimate(&ref, &selfcal_model, raw, out, &st);
             const uint32_t updates = ref.updates;
-            /* a clean stride is taken unless the gate calls it an outlier; others never are */
-            const bool taken = ss_selfcal_observe(&ref, &selfcal_model, raw, clean[k]);
-            assert_true(!taken || clean[k]);
+            /* a clean stride outside the learn corner is taken unless the gate calls it an
+             * outlier; others never are */
+            const bool teach = clean[k] && ss_selfcal_learnable(&selfcal_model, out);
+            const bool taken = ss_selfcal_observe(&ref, &selfcal_model, raw, teach);
+            assert_true(!taken || teach);
             assert_int_equal(ref.updates, updates + (taken ? 1u : 0u));
             learned += taken;
             struct slipsense_apex_estimate_t est;
@@ -1176,11 +1181,30 @@ static void test_selfcal_learns_from_clean_strides_only(void **state)
         prev_phi = used_phi;
         prev_leg = used_leg;
     }
-    assert_in_range(learned, 1, 4); /* of the 4 clean strides */
     assert_int_equal(app.selfcal.n, learned);
     assert_int_equal(app.selfcal.skipped, ref.skipped);
-    assert_true(ss_selfcal_bias_us(&ref) != 0); /* it did move */
     assert_int_equal(last_bias().bias_std, ss_selfcal_std_us(&ref));
+    *out_ref = ref;
+    return learned;
+}
+
+static void test_selfcal_learns_from_clean_strides_only(void **state)
+{
+    (void)state;
+    ss_selfcal_t ref;
+    assert_in_range(learn_along_strides(&ref), 1, 4); /* of the 4 clean strides */
+    assert_true(ss_selfcal_bias_us(&ref) != 0);       /* it did move */
+}
+
+static void test_selfcal_learns_nothing_in_the_learn_corner(void **state)
+{
+    (void)state;
+    selfcal_model.selfcal_corner_raw[0] = SS_MLP_XDOT_RAW_MAX; /* a corner over every estimate */
+    selfcal_model.selfcal_corner_raw[1] = SS_MLP_Y_RAW_MAX;
+    ss_selfcal_t ref;
+    assert_int_equal(learn_along_strides(&ref), 0);
+    assert_int_equal(app.selfcal.n, 0);
+    assert_int_equal(ss_selfcal_bias_us(&ref), 0);
 }
 
 static void test_bias_commands_accepted(void **state)
@@ -1608,6 +1632,7 @@ int main(void)
         cmocka_unit_test_setup(test_innovation_learns_only_inside_the_trained_region, setup),
         cmocka_unit_test_setup(test_timing_bias_after_each_estimate, setup),
         cmocka_unit_test_setup(test_selfcal_learns_from_clean_strides_only, setup_selfcal),
+        cmocka_unit_test_setup(test_selfcal_learns_nothing_in_the_learn_corner, setup_selfcal),
         cmocka_unit_test_setup(test_bias_commands_accepted, setup_selfcal),
         cmocka_unit_test_setup(test_bias_commands_rejected, setup_selfcal),
         cmocka_unit_test_setup(test_bias_commands_of_another_boot_change_nothing, setup_selfcal),

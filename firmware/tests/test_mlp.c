@@ -523,6 +523,17 @@ static void test_check_selfcal_fields(void **state)
     m.selfcal_deadband_us = 32767;
     assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
     m.selfcal_deadband_us = 0;
+    /* the learn corner: off, or inside the outputs' raw range on both axes */
+    const int32_t corners[][3] = {{0, 0, 1},  {1, 1, 1},     {32767, 65535, 1},
+                                  {0, 5, 0},  {5, 0, 0},     {-1, 5, 0},
+                                  {5, -1, 0}, {32768, 5, 0}, {5, 65536, 0}};
+    for (size_t k = 0; k < sizeof corners / sizeof corners[0]; k++) {
+        m.selfcal_corner_raw[0] = corners[k][0];
+        m.selfcal_corner_raw[1] = corners[k][1];
+        assert_int_equal(ss_model_check(&m), corners[k][2] ? SS_MODEL_OK : SS_MODEL_ERR_SELFCAL);
+    }
+    m.selfcal_corner_raw[0] = 0;
+    m.selfcal_corner_raw[1] = 0;
     /* the bias network is what the filter needs; the check is not */
     const ss_model_t *net = m.selfcal_net;
     m.check = NULL;

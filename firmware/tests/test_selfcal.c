@@ -641,6 +641,25 @@ static void test_estimate_null_arguments(void **state)
     assert_int_equal(c.n, 0);
 }
 
+static void test_learnable_outside_the_corner_only(void **state)
+{
+    (void)state;
+    ss_model_t m = ss_model_default;
+    const int32_t in[2] = {1500, 12000}, low_x[2] = {1499, 12000}, low_y[2] = {1500, 11999},
+                  both[2] = {1499, 11999};
+    m.selfcal_corner_raw[0] = 0;
+    m.selfcal_corner_raw[1] = 0;
+    assert_true(ss_selfcal_learnable(&m, both)); /* no corner: every estimate teaches */
+    m.selfcal_corner_raw[0] = 1500;
+    m.selfcal_corner_raw[1] = 12000;
+    assert_true(ss_selfcal_learnable(&m, in));
+    assert_true(ss_selfcal_learnable(&m, low_x)); /* below one bound only */
+    assert_true(ss_selfcal_learnable(&m, low_y));
+    assert_false(ss_selfcal_learnable(&m, both));
+    assert_false(ss_selfcal_learnable(NULL, in));
+    assert_false(ss_selfcal_learnable(&m, NULL));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -654,6 +673,7 @@ int main(void)
         cmocka_unit_test_setup(test_reset_and_set, nets_setup),
         cmocka_unit_test(test_the_correction_is_the_average_shrunk_towards_the_prior),
         cmocka_unit_test(test_a_deviation_within_the_deadband_is_not_applied),
+        cmocka_unit_test(test_learnable_outside_the_corner_only),
         cmocka_unit_test(test_std_us),
         cmocka_unit_test(test_correct_saturates_at_int32),
         cmocka_unit_test_setup(test_estimate_is_infer_without_selfcal, nets_setup),

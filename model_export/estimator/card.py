@@ -388,6 +388,11 @@ def _check_selfcal(sc: Any, path: Path) -> None:
     for key in ("noise", "deadband"):
         if sc.get(key, 0.0) < 0:
             raise ModelError(f"{where}: {key} must be >= 0")
+    corner = sc.get("learn_corner")  # optional: every estimate teaches the filter
+    if corner is not None and not (isinstance(corner, list) and len(corner) == 2
+                                   and all(_number(v) and 0 < v < 100 for v in corner)):
+        raise ModelError(f"{where}: learn_corner must be [x', y], two numbers in (0, 100) "
+                         f"(non-dimensional), got {corner!r}")
 
 
 def _finite(x: float) -> bool:

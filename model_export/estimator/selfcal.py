@@ -9,7 +9,10 @@ in a stride's inputs. Along a run, stride by stride:
 2. estimate on the corrected durations (the consistency check judges them too);
 3. then learn: the bias network gives the innovation e, the bias the corrected inputs still
    hold, so the stride measures the bias sum as m = c + e; if the stride is usable, inside the
-   network's region and |e| <= clip (and, once there is an average, |m - b_hat| <= GATE_SIGMAS *
+   network's region, its estimate outside the entry's learn_corner (x' and y both below it: the
+   corner of the state range where the network misjudges steady gaits by more than twice the
+   deadband)
+   and |e| <= clip (and, once there is an average, |m - b_hat| <= GATE_SIGMAS *
    noise, unless REACQUIRE such outliers came in a row: then n restarts at 0):
    n = min(n + 1, window), b_hat += (m - b_hat) / n (the running mean of the measurements, an
    exponential average with time constant `window` strides once n reaches it).
@@ -31,7 +34,7 @@ bookkeeping both share.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,6 +56,15 @@ SELFCAL_MAX_WINDOW = 1024  # the longest ss_model_check takes (firmware/core/inc
 LEARNED_BIAS_FLOOR = -0.2e-3 / math.sqrt(1.0 / 9.81)
 
 
+def outside_corner(est: np.ndarray, corner: Sequence[float] | None) -> np.ndarray:
+    """ss_selfcal_learnable per row of estimates (N, 2+) (x', y or their raw units, as the
+    corner): not below both of the corner's bounds; every row without a corner."""
+    est = np.asarray(est)
+    if corner is None:
+        return np.ones(len(est), bool)
+    return (est[:, 0] >= corner[0]) | (est[:, 1] >= corner[1])
+
+
 @dataclass(frozen=True)
 class SelfCalibration:
     """The filter's constants (a card's consistency.self_calibration; non-dimensional time)."""
@@ -63,6 +75,12 @@ class SelfCalibration:
     # the bias network's own error at a steady gait: a deviation inside sqrt(var + deadband^2)
     # is not applied (0: one standard deviation is the bound)
     deadband: float = 0.0
+    # (x', y): an estimate below both does not teach the filter (None: every estimate does)
+    corner: tuple[float, float] | None = None
+
+    def learnable(self, est: np.ndarray) -> np.ndarray:
+        """Per row of estimates (N, 2+): whether it may teach the filter."""
+        return outside_corner(est, self.corner)
 
     @classmethod
     def from_model(cls, model: Any) -> SelfCalibration:
@@ -73,8 +91,10 @@ class SelfCalibration:
                 f"model {model.name!r} cannot self-calibrate: it has no self-calibration "
                 "network (`slipsense train-selfcal`)")
         sc = net.card
+        corner = sc.get("learn_corner")
         return cls(window=int(sc["window"]), clip=float(sc["clip"]), noise=float(sc["noise"]),
-                   deadband=float(sc.get("deadband", 0.0)))
+                   deadband=float(sc.get("deadband", 0.0)),
+                   corner=None if corner is None else (float(corner[0]), float(corner[1])))
 
 
 @dataclass(frozen=True)
@@ -203,6 +223,6 @@ def selfcal_predict(model: Any, X: np.ndarray, runs: Runs,
         status[rows] = model.status(corrected, est[rows])
         e = model.bias_innovation(corrected)
         inside = np.all((corrected[:, cols] >= lo) & (corrected[:, cols] <= hi), axis=1)
-        filt.update(r, e, inside)
+        filt.update(r, e, inside & cal.learnable(est[rows]))
         bias[rows] = filt.applied(r)
     return est, status, bias

@@ -492,11 +492,16 @@ def fit_check(
         "training": dict(asdict(cfg), epochs=res.epochs, seconds=round(res.seconds, 1)),
         "metrics": metrics,
     })
-    if selfcal:  # the network's own error at a gait, which the filter must not apply
-        from slipsense.model_export.estimator.selfcal_deadband import flat_ground_deadband
+    if selfcal:  # the network's own error at a gait, which the filter must not apply or learn
+        from slipsense.model_export.estimator import selfcal_deadband as sd
 
         # the draw of `selfcal_deadband --model NAME`, so the card holds what that command gives
-        entry["deadband"], _ = flat_ground_deadband(resid, ds.meta["params"], ds.meta["ranges"],
-                                                    entry["input_min"], entry["input_max"])
-        summary += f", deadband {entry['deadband']:.6f}"
+        params, ranges = ds.meta["params"], ds.meta["ranges"]
+        box = entry["input_min"], entry["input_max"]
+        entry["deadband"], _ = sd.flat_ground_deadband(resid, params, ranges, *box)
+        apexes, X = sd.steady_gait_windows(params, ranges["state"], *box)
+        corner = sd.learn_corner(apexes, resid(X), entry["deadband"], ranges["state"])
+        if corner is not None:
+            entry["learn_corner"] = corner
+        summary += f", deadband {entry['deadband']:.6f}, learn corner {corner}"
     return res.net, entry, summary

@@ -133,14 +133,22 @@ def golden_inputs(q: QModel, count: int = GOLDEN_COUNT, seed: int = GOLDEN_SEED)
     return np.vstack(parts).astype(np.int64)
 
 
+CORNER_STRIDES = 20  # strides of each learn-corner gait in selfcal_golden_runs
+
+
 def selfcal_golden_runs(model: Any, robot: Robot, n_runs: int = 120, n_strides: int = 60,
                         seed: int = GOLDEN_SEED) -> tuple[np.ndarray, np.ndarray]:
     """Raw strides for the self-calibration's bit-exact checks: (raw (N, 7), run id (N,)).
 
     Long runs of three controller families through switches with their own bias (so the filter
-    moves), then as many hostile runs made from the first family's strides: bias jumps of every
-    size (beyond the clip too), int32 extremes and values far outside the trained region."""
+    moves), steady gaits in the card's learn corner through a biased switch (which must not teach
+    the filter), then as many hostile runs made from the first family's strides: bias jumps of
+    every size (beyond the clip too), int32 extremes and values far outside the trained region."""
     from slipsense.hil_sim.slip.model import SlipParams
+    from slipsense.hil_sim.slip.units import Units
+    from slipsense.model_export.estimator.features import with_timing_bias
+    from slipsense.model_export.estimator.selfcal import outside_corner
+    from slipsense.model_export.estimator.selfcal_deadband import model_gait_windows
     from slipsense.model_export.report.selfcal import biased_runs
 
     params = SlipParams(**model.card["params"])
@@ -150,6 +158,14 @@ def selfcal_golden_runs(model: Any, robot: Robot, n_runs: int = 120, n_strides: 
         raws.append(features_to_raw(runs.X, model.inputs, robot))
         ids.append(runs.runs.run + next_id)
         next_id += runs.runs.n_runs
+    corner = model.selfcal.card.get("learn_corner")
+    if corner is not None:  # 20 strides of each corner gait, 0.6 ms of bias
+        apexes, X = model_gait_windows(model, grid=(22, 21))
+        X = np.repeat(X[~outside_corner(apexes, corner)], CORNER_STRIDES, axis=0)
+        bias = float(Units(leg_length=robot.leg_length, g=robot.gravity).time_from_si(600e-6))
+        raws.append(features_to_raw(with_timing_bias(X, model.inputs, bias), model.inputs, robot))
+        ids.append(next_id + np.arange(len(X)) // CORNER_STRIDES)
+        next_id += len(X) // CORNER_STRIDES
     rng = np.random.default_rng(seed)
     hostile = raws[0].copy()
     jump = rng.integers(-6000, 6000, len(hostile))
@@ -263,6 +279,10 @@ def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
                  f"    .selfcal_noise_us = {q.selfcal_noise_us},"]
         if q.selfcal_deadband_us > 0:
             body.append(f"    .selfcal_deadband_us = {q.selfcal_deadband_us},")
+        if any(q.selfcal_corner_raw):
+            body += ["    /* an estimate below both (Xdot, Y raw) does not teach the filter */",
+                     f"    .selfcal_corner_raw = {{{q.selfcal_corner_raw[0]}, "
+                     f"{q.selfcal_corner_raw[1]}}},"]
     body.append("};")
     return body
 

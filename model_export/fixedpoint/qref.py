@@ -108,6 +108,8 @@ class QModel:
     selfcal_clip_us: int = 0  # a larger |innovation| does not update the filter
     selfcal_noise_us: int = 0  # per-stride std of the innovation
     selfcal_deadband_us: int = 0  # the bias network's error at a gait: not applied within it
+    # (Xdot, Y) raw: an estimate below both does not teach the filter; (0, 0): every one does
+    selfcal_corner_raw: tuple[int, int] = (0, 0)
 
     @property
     def n_outputs(self) -> int:
@@ -146,6 +148,8 @@ class QModel:
                       np.array([self.selfcal_clip_us, self.selfcal_noise_us], "<i4").tobytes()]
             if self.selfcal_deadband_us > 0:  # likewise a filter without a deadband
                 parts.append(np.int32(self.selfcal_deadband_us).tobytes())
+            if any(self.selfcal_corner_raw):  # likewise a filter that learns everywhere
+                parts.append(np.array(self.selfcal_corner_raw, "<i4").tobytes())
         return b"".join(parts)
 
     @property
@@ -226,6 +230,11 @@ def _check_sub_networks(q: QModel, max_width: int | None) -> None:
                              f"{q.selfcal_noise_us} us outside 1..32767 / 0..32767")
         if not 0 <= q.selfcal_deadband_us <= INT16_MAX:
             raise ValueError(f"selfcal deadband {q.selfcal_deadband_us} us outside 0..32767")
+        (_, xdot_max), (_, y_max) = output_raw_ranges()[:2]
+        cx, cy = q.selfcal_corner_raw
+        if (cx, cy) != (0, 0) and not (1 <= cx <= xdot_max and 1 <= cy <= y_max):
+            raise ValueError(f"selfcal corner {q.selfcal_corner_raw} outside (0, 0) or "
+                             f"1..{xdot_max} x 1..{y_max}")
 
 
 def _check_layer(layer: QDense, where: str, width: int, is_last: bool,

@@ -18,7 +18,7 @@ import numpy as np
 
 # the outlier gate is estimator.selfcal's GATE_SIGMAS and REACQUIRE, the firmware's
 # SS_SELFCAL_GATE_SIGMAS and SS_SELFCAL_REACQUIRE
-from slipsense.model_export.estimator.selfcal import Runs, admit
+from slipsense.model_export.estimator.selfcal import Runs, admit, outside_corner
 from slipsense.model_export.fixedpoint.qref import (
     INT32_MAX,
     INT32_MIN,
@@ -104,6 +104,13 @@ class IntFilter:
                                                          STD_MAX) for k in n], dtype=np.int64)
 
 
+def learnable(q: QModel, out: np.ndarray) -> np.ndarray:
+    """ss_selfcal_learnable per row of raw estimates (N, 2+): not below both of the model's
+    corner (Xdot, Y raw); every row when it has none."""
+    corner = q.selfcal_corner_raw
+    return outside_corner(out, None if corner == (0, 0) else corner)
+
+
 def selfcal_infer(q: QModel, raw: np.ndarray, runs: Runs, initial_us: int = 0,
                   usable: np.ndarray | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -122,6 +129,7 @@ def selfcal_infer(q: QModel, raw: np.ndarray, runs: Runs, initial_us: int = 0,
         out[rows], status[rows] = infer(q, corrected)  # the estimator and its check
         if q.selfcal is not None and filt.window:
             e, est = infer_network(q.selfcal, corrected)
-            filt.update(r, e[:, 0], usable[rows] & ((est & STATUS_OUT_OF_REGION) == 0))
+            teach = usable[rows] & learnable(q, out[rows]) & ((est & STATUS_OUT_OF_REGION) == 0)
+            filt.update(r, e[:, 0], teach)
         bias[rows] = filt.bias_us(r)
     return out, status, bias

@@ -34,6 +34,7 @@ from slipsense.model_export.fixedpoint.qref import (
     QDense,
     QModel,
     check_model,
+    output_raw_ranges,
 )
 
 if TYPE_CHECKING:
@@ -469,7 +470,8 @@ def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
     selfcal = getattr(model, "selfcal", None)
     if selfcal is not None:
         qs = quantize(selfcal.card, loaded_layers(selfcal), robot, **kwargs)
-        q = replace(q, selfcal=qs, **_selfcal_fields(selfcal.card, per_us))
+        q = replace(q, selfcal=qs, **_selfcal_fields(selfcal.card, per_us),
+                    selfcal_corner_raw=_selfcal_corner(selfcal.card, robot))
     innovation = model.card.get("innovation")
     if innovation is not None:
         q = replace(q, **innovation_fields(innovation, robot))
@@ -507,6 +509,21 @@ def _raw_y(value: Any, what: str, robot: Robot) -> int:
         raise QuantizeError(f"two-window {what} {limit!r} is below one raw unit (0.0001 m) at "
                             f"L = {robot.leg_length!r} m: the node cannot hold it")
     return math.floor(v)
+
+
+def _selfcal_corner(sc: Mapping[str, Any], robot: Robot) -> tuple[int, int]:
+    """The card's learn_corner (x', y; non-dimensional) in Xdot and Y raw units, (0, 0) without
+    one."""
+    corner = sc.get("learn_corner")
+    if corner is None:
+        return (0, 0)
+    raw = [int(round(float(v) * float(u))) for v, u in zip(corner, output_units(robot)[:2],
+                                                            strict=True)]
+    (_, xdot_max), (_, y_max) = output_raw_ranges()[:2]
+    if not (1 <= raw[0] <= xdot_max and 1 <= raw[1] <= y_max):
+        raise QuantizeError(f"self-calibration learn_corner {list(corner)} is {raw} raw: "
+                            f"outside 1..{xdot_max} (Xdot) / 1..{y_max} (Y)")
+    return (raw[0], raw[1])
 
 
 def _selfcal_fields(sc: Mapping[str, Any], per_us: float) -> dict[str, int]:

@@ -17,9 +17,10 @@ from slipsense.model_export.estimator.features import HISTORY_INPUTS
 from slipsense.model_export.estimator.selfcal_deadband import (
     deadband_of,
     gait_summary,
+    learn_corner,
     main,
     measure_deadband,
-    steady_gait_windows,
+    model_gait_windows,
 )
 from slipsense.model_export.report.selfcal import biased_runs
 
@@ -74,17 +75,19 @@ def test_write_stores_the_deadband_in_a_copy_of_the_card(tmp_path, capsys):
             shutil.copy(f, tmp_path / f.name)
     card = tmp_path / "default.json"
     doc = json.loads(card.read_text())
-    del doc["self_calibration"]["deadband"]
+    del doc["self_calibration"]["deadband"], doc["self_calibration"]["learn_corner"]
     card.write_text(json.dumps(doc, indent=2) + "\n")
     assert main(["--model", str(card), "--runners", "50", "--write"]) == 0
     out = capsys.readouterr().out
-    assert "self-calibration deadband" in out and "wrote" in out
-    written = json.loads(card.read_text())["self_calibration"]["deadband"]
-    assert 0 < written < 0.01
-    assert load_model(card).card["self_calibration"]["deadband"] == written
+    assert "self-calibration deadband" in out and "learn corner: estimates below" in out
+    assert "wrote" in out
+    sc = json.loads(card.read_text())["self_calibration"]
+    assert 0 < sc["deadband"] < 0.01 and len(sc["learn_corner"]) == 2
+    assert load_model(card).card["self_calibration"]["deadband"] == sc["deadband"]
 
 
-def test_train_selfcal_measures_the_deadband_and_export_writes_it(tmp_path):
+def test_train_selfcal_measures_the_deadband_and_corner_and_export_writes_them(tmp_path,
+                                                                             capsys):
     from slipsense.host.cli import main as cli
 
     ds = tmp_path / "ds.npz"
@@ -94,11 +97,23 @@ def test_train_selfcal_measures_the_deadband_and_export_writes_it(tmp_path):
     card = tmp_path / "m" / "tiny.json"
     assert cli(["train-selfcal", "--model", str(card), "--dataset", str(ds), "--hidden", "8",
                 "--epochs", "2", "--quiet"]) == 0
-    deadband = json.loads(card.read_text())["self_calibration"]["deadband"]
-    assert deadband > 0
+    sc = json.loads(card.read_text())["self_calibration"]
+    assert sc["deadband"] > 0
     assert cli(["export", "--model", str(card), "--out", str(tmp_path / "c"), "--quiet"]) == 0
-    us = round(deadband * 1e6 * np.sqrt(1.0 / 9.81))
-    assert f".selfcal_deadband_us = {us}," in (tmp_path / "c" / "model_tiny.c").read_text()
+    c_text = (tmp_path / "c" / "model_tiny.c").read_text()
+    us = round(sc["deadband"] * 1e6 * np.sqrt(1.0 / 9.81))
+    assert f".selfcal_deadband_us = {us}," in c_text
+    # what train-selfcal stored is what the measuring command gives for this card
+    capsys.readouterr()
+    assert main(["--model", str(card)]) == 0
+    out = capsys.readouterr().out
+    assert f"self-calibration deadband {sc['deadband']:.6f}" in out
+    if "learn_corner" in sc:
+        cx, cy = sc["learn_corner"]
+        assert f"estimates below x' {cx:.3f} and y {cy:.3f}" in out
+        assert f".selfcal_corner_raw = {{{round(cx * 9.81**0.5 * 1000)}, " in c_text
+    else:
+        assert "learn corner: none" in out and "selfcal_corner_raw" not in c_text
 
 
 def test_a_model_without_a_self_calibration_network_is_refused(capsys):
@@ -111,7 +126,7 @@ def test_a_model_without_a_self_calibration_network_is_refused(capsys):
 def test_steady_gait_windows_hold_the_gaits_they_name(default_model):
     """Each window repeats one stride (its stance and command twice) and the estimator reads
     it as the apex it was built from: the windows are the gaits the table names."""
-    apexes, X = steady_gait_windows(default_model, grid=(12, 11))
+    apexes, X = model_gait_windows(default_model, grid=(12, 11))
     assert len(apexes) > 80
     names = list(HISTORY_INPUTS)
     for now, prev in (("t_stance", "t_stance_prev"), ("phi_td", "phi_td_prev"),
@@ -122,9 +137,39 @@ def test_steady_gait_windows_hold_the_gaits_they_name(default_model):
 
 
 def test_the_deadband_covers_the_bias_networks_error_at_most_steady_gaits(default_model):
-    apexes, X = steady_gait_windows(default_model)
+    apexes, X = model_gait_windows(default_model)
     e = default_model.bias_innovation(X)
     deadband = default_model.card["self_calibration"]["deadband"]
     assert np.mean(np.abs(e) > deadband) <= 0.05
     text = gait_summary(apexes, e, deadband, ms=1.0, worst=3)
     assert text.count("\n") == 3 and "beyond the deadband" in text
+
+
+def test_the_card_holds_the_learn_corner_its_command_gives(default_model):
+    apexes, X = model_gait_windows(default_model)
+    sc = default_model.card["self_calibration"]
+    want = learn_corner(apexes, default_model.bias_innovation(X), sc["deadband"],
+                        default_model.card["ranges"]["state"])
+    assert want is not None and sc["learn_corner"] == pytest.approx(want)
+    outside = selfcal.outside_corner(apexes, want)
+    e = np.abs(default_model.bias_innovation(X[outside]))
+    assert e.max() <= 2 * sc["deadband"]  # what the corner keeps from the filter
+
+
+def test_an_ideal_switch_learns_nothing_at_steady_gaits_in_the_learn_corner(default_model,
+                                                                            monkeypatch):
+    """Forty strides of each steady gait the corner holds, an ideal switch: the filter learns
+    nothing there; without the corner it learns the network's error at those gaits."""
+    apexes, X = model_gait_windows(default_model, grid=(22, 21))
+    corner = default_model.card["self_calibration"]["learn_corner"]
+    X = np.repeat(X[~selfcal.outside_corner(apexes, corner)], 40, axis=0)
+    runs = selfcal.Runs.from_ids(np.arange(len(X)) // 40)
+    assert runs.n_runs >= 5
+    _, _, bias = selfcal.selfcal_predict(default_model, X, runs)
+    assert not bias.any()
+
+    from_model = selfcal.SelfCalibration.from_model
+    monkeypatch.setattr(selfcal.SelfCalibration, "from_model", classmethod(
+        lambda cls, model: dataclasses.replace(from_model(model), corner=None)))
+    _, _, bias = selfcal.selfcal_predict(default_model, X, runs)
+    assert np.abs(bias).max() > 2 * default_model.card["self_calibration"]["deadband"]

@@ -180,3 +180,45 @@ def test_the_constants_are_the_firmwares(repo_root) -> None:
     assert macro(header, "SS_SELFCAL_REACQUIRE") == selfcal.REACQUIRE
     assert macro(header, "SS_SELFCAL_STD_UNKNOWN") == qselfcal.STD_UNKNOWN
     assert macro(mlp, "SS_MODEL_SELFCAL_MAX_WINDOW") == selfcal.SELFCAL_MAX_WINDOW
+
+
+def test_the_learn_corner_in_raw_units_and_the_model_id(default_q) -> None:
+    """The card's corner (x' 1.1, y 1.2 for the default) in Xdot / Y raw units of the robot's
+    leg, part of the model id, and ss_selfcal_learnable's rule: below both bounds only."""
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.fixedpoint.qref import check_model
+    from slipsense.model_export.fixedpoint.qselfcal import learnable
+    from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
+
+    cx, cy = load_model("default").selfcal.card["learn_corner"]
+    assert default_q.selfcal_corner_raw == (round(cx * 9.81**0.5 * 1000), round(cy * 10000))
+    short = quantize_loaded(load_model("default"), Robot(leg_length=0.8))
+    assert short.selfcal_corner_raw == (round(cx * (9.81 * 0.8) ** 0.5 * 1000),
+                                        round(cy * 0.8 * 10000))
+    x0, y0 = default_q.selfcal_corner_raw
+    est = np.array([[x0, y0], [x0 - 1, y0], [x0, y0 - 1], [x0 - 1, y0 - 1]])
+    assert learnable(default_q, est).tolist() == [True, True, True, False]
+    off = replace(default_q, selfcal_corner_raw=(0, 0))
+    assert learnable(off, est).all()
+    assert off.model_id != default_q.model_id
+    for bad in ((0, 5), (-1, 5), (32768, 5), (5, 65536)):
+        with pytest.raises(ValueError, match="selfcal corner"):
+            check_model(replace(default_q, selfcal_corner_raw=bad))
+
+
+def test_a_stride_in_the_learn_corner_does_not_teach_the_filter(default_q) -> None:
+    """The same biased strides teach the filter with the corner off and not with a corner
+    over every estimate."""
+    from slipsense.model_export.estimator.card import load_model
+    from slipsense.model_export.fixedpoint.exporter import selfcal_golden_runs
+    from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
+    from slipsense.model_export.fixedpoint.quantize import Robot
+
+    raw, ids = selfcal_golden_runs(load_model("default"), Robot(), n_runs=4, n_strides=40)
+    keep = ids < 4
+    runs = Runs.from_ids(ids[keep])
+    _, _, learned = selfcal_infer(replace(default_q, selfcal_corner_raw=(0, 0)), raw[keep], runs)
+    _, _, blocked = selfcal_infer(replace(default_q, selfcal_corner_raw=(32767, 65535)),
+                                  raw[keep], runs)
+    assert np.abs(learned).max() > 300
+    assert not blocked.any()

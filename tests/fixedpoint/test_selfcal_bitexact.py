@@ -1,7 +1,7 @@
 """The self-calibration's integer reference (fixedpoint.qselfcal) against the host-built firmware
 (ss_infer --self-calibrate: the node's ss_selfcal_estimate and ss_selfcal_observe) on >= 10,000
-strides: long runs with a biased switch, and runs of hostile raw inputs that exercise the clip,
-the limits and saturation (exporter.selfcal_golden_runs)."""
+strides: long runs with a biased switch, steady gaits in the learn corner, and runs of hostile raw
+inputs that exercise the clip, the limits and saturation (exporter.selfcal_golden_runs)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from slipsense.model_export.estimator.card import load_model
 from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.fixedpoint.backends import run_ss_infer
 from slipsense.model_export.fixedpoint.exporter import selfcal_golden_runs
-from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
+from slipsense.model_export.fixedpoint.qselfcal import learnable, selfcal_infer
 from slipsense.model_export.fixedpoint.quantize import Robot, quantize_loaded
 
 pytestmark = [pytest.mark.needs_host_build, pytest.mark.slow]
@@ -37,4 +37,5 @@ def test_firmware_self_calibration_matches_the_reference(ss_infer_binary: Path) 
                            f"{want_out[bad[0]].tolist()} {want_status[bad[0]]} {want_bias[bad[0]]}")
     # the filter moved on the biased runs, and on the hostile runs (the last rows) every way
     assert np.abs(want_bias).max() > 300
+    assert (~learnable(q, want_out)).sum() > 100  # strides in the learn corner were there
     assert len(np.unique(want_bias[-1000:])) > 10

@@ -128,6 +128,19 @@ def test_a_biased_switch_is_learned_and_the_loop_converges():
     assert s.final_distance < 0.02
 
 
+def test_an_ideal_switch_learns_nothing_at_a_gait_in_the_learn_corner():
+    # a slow, low gait where the bias network misjudges the stride by about 1.3 ms
+    # (selfcal_deadband --gaits): learning it would pull the estimate 0.1 m/s off
+    from slipsense.hil_sim.sil.scenario import Apex
+
+    apex = Apex(xdot=0.6, y=1.0)
+    s = summarize(run_loop(scenario(start=apex, setpoint=apex)))
+    assert s.ok, s.text()
+    assert s.node_timing_bias_state == "learning"
+    assert s.node_timing_bias_ms == 0.0, s.text()
+    assert s.est_xdot_rms < 0.03, s.text()
+
+
 def test_a_jittery_switch_converges_through_the_stride_filter():
     # 0.2 ms of jitter: the node's prediction alone leaves the loop 0.03 from the set-point; the
     # controller's stride filter, fed the node's estimates, keeps it within the tolerance

@@ -82,15 +82,20 @@ typedef struct ss_model_s {
      * microseconds; the node runs it after a stride's estimate frames are out, so it is not
      * part of the liftoff-to-estimate time. */
     const struct ss_model_s *selfcal_net;
-    uint16_t selfcal_window;     /* 0: the model cannot self-calibrate; else the most strides
-                                    averaged, 1..1024 */
-    int32_t selfcal_clip_us;     /* an innovation with |e| > this does not update the filter,
-                                    1..32767 */
-    int32_t selfcal_noise_us;    /* per-stride std of the innovation, 0..32767: the reported
-                                    uncertainty */
-    int32_t selfcal_deadband_us; /* 0..32767: the bias network's own error at a steady gait; a
-                                    learned deviation within sqrt(var + deadband^2) is not
-                                    applied (ss_selfcal_applied_q8) */
+    uint16_t selfcal_window;       /* 0: the model cannot self-calibrate; else the most strides
+                                      averaged, 1..1024 */
+    int32_t selfcal_clip_us;       /* an innovation with |e| > this does not update the filter,
+                                      1..32767 */
+    int32_t selfcal_noise_us;      /* per-stride std of the innovation, 0..32767: the reported
+                                      uncertainty */
+    int32_t selfcal_deadband_us;   /* 0..32767: the bias network's own error at a steady gait; a
+                                      learned deviation within sqrt(var + deadband^2) is not
+                                      applied (ss_selfcal_applied_q8) */
+    int32_t selfcal_corner_raw[2]; /* {Xdot 0.001 m/s, Y 0.0001 m}: a stride whose estimate lies
+                                      below both does not teach the filter, the corner of the
+                                      state range where the bias network errs (1..32767,
+                                      1..65535); {0, 0}: every estimate teaches
+                                      (ss_selfcal_learnable) */
 } ss_model_t;
 
 /* Largest innovation_limit_raw of a model that learns its limit (52 m): limit << 12 fits a

@@ -406,8 +406,18 @@ static ss_model_status_t check_layer(const ss_dense_t *layer)
 
 static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outputs);
 
+/* The corner is off ({0, 0}) or inside the outputs' raw range on both axes. */
+static bool selfcal_corner_ok(const int32_t corner[2])
+{
+    if (corner[0] == 0 && corner[1] == 0) {
+        return true;
+    }
+    return corner[0] >= 1 && corner[0] <= SS_MLP_XDOT_RAW_MAX && corner[1] >= 1 &&
+           corner[1] <= SS_MLP_Y_RAW_MAX;
+}
+
 /* A model that self-calibrates needs its bias network; the networks under a model (check,
- * selfcal_net) have none of their own. Window 0 leaves clip, noise and deadband unused,
+ * selfcal_net) have none of their own. Window 0 leaves clip, noise, deadband and corner unused,
  * whatever they hold. */
 static bool selfcal_ok(const ss_model_t *model)
 {
@@ -415,9 +425,10 @@ static bool selfcal_ok(const ss_model_t *model)
         return true;
     }
     return model->selfcal_net != NULL && model->selfcal_window <= SS_MODEL_SELFCAL_MAX_WINDOW &&
-           model->selfcal_clip_us >= 1 && model->selfcal_clip_us <= SS_MODEL_SELFCAL_MAX_US &&
-           model->selfcal_noise_us >= 0 && model->selfcal_noise_us <= SS_MODEL_SELFCAL_MAX_US &&
-           model->selfcal_deadband_us >= 0 && model->selfcal_deadband_us <= SS_MODEL_SELFCAL_MAX_US;
+           selfcal_corner_ok(model->selfcal_corner_raw) && model->selfcal_clip_us >= 1 &&
+           model->selfcal_clip_us <= SS_MODEL_SELFCAL_MAX_US && model->selfcal_noise_us >= 0 &&
+           model->selfcal_noise_us <= SS_MODEL_SELFCAL_MAX_US && model->selfcal_deadband_us >= 0 &&
+           model->selfcal_deadband_us <= SS_MODEL_SELFCAL_MAX_US;
 }
 
 /* The two-window limit and its learning (ss_innovation.h): an estimator's fields only. Without a

@@ -228,6 +228,18 @@ int ss_selfcal_estimate(const ss_selfcal_t *c, const ss_model_t *model, const in
     return 0;
 }
 
+bool ss_selfcal_learnable(const ss_model_t *model, const int32_t est_raw[])
+{
+    if (model == NULL || est_raw == NULL) {
+        return false;
+    }
+    const int32_t *corner = model->selfcal_corner_raw;
+    if (corner[0] == 0 && corner[1] == 0) {
+        return true;
+    }
+    return est_raw[0] >= corner[0] || est_raw[1] >= corner[1];
+}
+
 bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[], bool usable)
 {
     if (c == NULL || model == NULL || raw == NULL || model->selfcal_net == NULL ||
