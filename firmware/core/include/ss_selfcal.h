@@ -127,8 +127,8 @@ bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t 
 /**
  * Whether a stride with this estimate may teach the filter: not when it lies below both of the
  * model's selfcal_corner_raw (the corner of the state range where the bias network's own error
- * at a steady gait is larger than its deadband, and learning it would move the estimate away
- * from the truth). The callers fold it into ss_selfcal_observe's `usable`.
+ * at a steady gait is larger than twice its deadband, and learning it would move the estimate
+ * away from the truth). The callers fold it into ss_selfcal_observe's `usable`.
  *
  * @param[in]  est_raw  int32 [2 or more]: the stride's Xdot and Y estimate (out_raw[0], [1]).
  * @return true unless the estimate lies in the corner; false for NULL arguments.
