@@ -158,7 +158,8 @@ def selfcal_golden_runs(model: Any, robot: Robot, n_runs: int = 120, n_strides: 
         raws.append(features_to_raw(runs.X, model.inputs, robot))
         ids.append(runs.runs.run + next_id)
         next_id += runs.runs.n_runs
-    corner = model.selfcal.card.get("learn_corner")
+    selfcal = getattr(model, "selfcal", None)
+    corner = None if selfcal is None else selfcal.card.get("learn_corner")
     if corner is not None:  # 20 strides of each corner gait, 0.6 ms of bias
         apexes, X = model_gait_windows(model, grid=(22, 21))
         X = np.repeat(X[~outside_corner(apexes, corner)], CORNER_STRIDES, axis=0)
