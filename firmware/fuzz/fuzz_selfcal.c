@@ -210,9 +210,13 @@ static void stride(ss_selfcal_t *c, shadow_t *s, const ss_model_t *m, const int3
         int32_t e = 0;
         uint8_t nst = 0;
         SS_FUZZ_CHECK(ss_mlp_infer_network(net, corr, &e, &nst) == 0, "bias network refused");
-        want_update = shadow_update(s, e, usable && (nst & SS_MLP_STATUS_OUT_OF_REGION) == 0u);
+        const int32_t *corner = m->selfcal_corner_raw;
+        const bool outside =
+            (corner[0] == 0 && corner[1] == 0) || out[0] >= corner[0] || out[1] >= corner[1];
+        want_update =
+            shadow_update(s, e, usable && outside && (nst & SS_MLP_STATUS_OUT_OF_REGION) == 0u);
     }
-    SS_FUZZ_CHECK(ss_selfcal_observe(c, m, raw, usable) == want_update, "observe");
+    SS_FUZZ_CHECK(ss_selfcal_observe(c, m, raw, out, usable) == want_update, "observe");
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);

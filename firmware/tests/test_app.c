@@ -1155,9 +1155,8 @@ static unsigned learn_along_strides(ss_selfcal_t *out_ref)
             const uint32_t updates = ref.updates;
             /* a clean stride outside the learn corner is taken unless the gate calls it an
              * outlier; others never are */
-            const bool teach = clean[k] && ss_selfcal_learnable(&selfcal_model, out);
-            const bool taken = ss_selfcal_observe(&ref, &selfcal_model, raw, teach);
-            assert_true(!taken || teach);
+            const bool taken = ss_selfcal_observe(&ref, &selfcal_model, raw, out, clean[k]);
+            assert_true(!taken || (clean[k] && ss_selfcal_learnable(&selfcal_model, out)));
             assert_int_equal(ref.updates, updates + (taken ? 1u : 0u));
             learned += taken;
             struct slipsense_apex_estimate_t est;

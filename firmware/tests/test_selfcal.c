@@ -476,7 +476,7 @@ static void test_estimate_is_infer_without_selfcal(void **state)
         int32_t out[4], want[4];
         uint8_t st = 0xFF, want_st = 0xFF;
         assert_int_equal(ss_selfcal_estimate(&c, m, raw, out, &st), 0);
-        assert_false(ss_selfcal_observe(&c, m, raw, true));
+        assert_false(ss_selfcal_observe(&c, m, raw, out, true));
         assert_int_equal(ss_mlp_infer(m, raw, want, &want_st), 0);
         assert_memory_equal(out, want, sizeof out);
         assert_int_equal(st, want_st);
@@ -553,7 +553,7 @@ static void test_constant_bias_is_learned(void **state)
     assert_int_equal(st & SS_MLP_STATUS_INCONSISTENT, SS_MLP_STATUS_INCONSISTENT); /* e 3000 */
     assert_int_equal(out[0], bias);
     assert_int_equal(ss_selfcal_bias_us(&c), 0);
-    assert_true(ss_selfcal_observe(&c, &est_net, raw, true));
+    assert_true(ss_selfcal_observe(&c, &est_net, raw, out, true));
     assert_int_equal(c.bias_q8, bias * 256);
     assert_int_equal(c.n, 1);
     /* one stride's average (std 400 us) is applied less 400^2 / 3000 = 53.3 us */
@@ -576,7 +576,7 @@ static void test_constant_bias_is_learned(void **state)
         /* the estimator saw the inputs corrected by the estimate before this stride */
         assert_int_equal(out[0], r[0] - before - TRUE_FLIGHT_US);
         assert_int_equal(out[2], raw[4] + before - TRUE_STANCE_US);
-        assert_true(ss_selfcal_observe(&c, &est_net, r, true));
+        assert_true(ss_selfcal_observe(&c, &est_net, r, out, true));
     }
     assert_int_equal(c.n, 16);
     assert_int_equal(c.updates, 200);
@@ -589,15 +589,15 @@ static void test_observe_learns_only_from_usable_in_region_strides(void **state)
     (void)state;
     const int32_t raw[7] = {
         TRUE_FLIGHT_US + 900, TRUE_STANCE_US - 900, 0, 0, TRUE_STANCE_US - 900, 0, 0};
-    int32_t out[4];
+    int32_t out[4] = {0};
     uint8_t st = 0;
     ss_selfcal_t c;
     ss_selfcal_init(&c, &est_net, 0, false);
-    assert_false(ss_selfcal_observe(&c, &est_net, raw, false));
+    assert_false(ss_selfcal_observe(&c, &est_net, raw, out, false));
     assert_int_equal(ss_selfcal_bias_us(&c), 0);
     assert_int_equal(c.skipped, 1);
     check_net.in_max[0] = TRUE_FLIGHT_US; /* the network's input outside its region */
-    assert_false(ss_selfcal_observe(&c, &est_net, raw, true));
+    assert_false(ss_selfcal_observe(&c, &est_net, raw, out, true));
     assert_int_equal(ss_selfcal_bias_us(&c), 0);
     assert_int_equal(c.skipped, 2);
     /* the check's own bits stay out of the estimate (SATURATED is the estimator's Y clamp) */
@@ -606,17 +606,25 @@ static void test_observe_learns_only_from_usable_in_region_strides(void **state)
                      SS_MLP_STATUS_INCONSISTENT);
     check_net.in_max[0] = INT32_MAX;
     ss_selfcal_freeze(&c);
-    assert_false(ss_selfcal_observe(&c, &est_net, raw, true));
+    assert_false(ss_selfcal_observe(&c, &est_net, raw, out, true));
     assert_int_equal(ss_selfcal_bias_us(&c), 0);
     assert_int_equal(c.skipped, 2);
     ss_selfcal_learn(&c);
-    assert_true(ss_selfcal_observe(&c, &est_net, raw, true));
+    assert_true(ss_selfcal_observe(&c, &est_net, raw, out, true));
     assert_int_equal(c.bias_q8, 900 * 256);
     assert_int_equal(ss_selfcal_bias_us(&c), 722); /* less 400^2 / 900 = 177.8 us */
+    /* an estimate in the model's learn corner teaches nothing */
+    est_net.selfcal_corner_raw[0] = SS_MLP_XDOT_RAW_MAX;
+    est_net.selfcal_corner_raw[1] = SS_MLP_Y_RAW_MAX;
+    const int32_t low[4] = {0, 0, 0, 0};
+    assert_false(ss_selfcal_observe(&c, &est_net, raw, low, true));
+    assert_int_equal(c.skipped, 3);
+    est_net.selfcal_corner_raw[0] = 0;
+    est_net.selfcal_corner_raw[1] = 0;
     /* a model without a bias network learns nothing */
     ss_model_t no_net = est_net;
     no_net.selfcal_net = NULL;
-    assert_false(ss_selfcal_observe(&c, &no_net, raw, true));
+    assert_false(ss_selfcal_observe(&c, &no_net, raw, out, true));
     assert_int_equal(c.updates, 1);
 }
 
@@ -633,9 +641,10 @@ static void test_estimate_null_arguments(void **state)
     assert_int_equal(ss_selfcal_estimate(&c, &est_net, NULL, out, &st), -1);
     assert_int_equal(ss_selfcal_estimate(&c, &est_net, raw, NULL, &st), -1);
     assert_int_equal(ss_selfcal_estimate(&c, &est_net, raw, out, NULL), -1);
-    assert_false(ss_selfcal_observe(NULL, &est_net, raw, true));
-    assert_false(ss_selfcal_observe(&c, NULL, raw, true));
-    assert_false(ss_selfcal_observe(&c, &est_net, NULL, true));
+    assert_false(ss_selfcal_observe(NULL, &est_net, raw, out, true));
+    assert_false(ss_selfcal_observe(&c, NULL, raw, out, true));
+    assert_false(ss_selfcal_observe(&c, &est_net, NULL, out, true));
+    assert_false(ss_selfcal_observe(&c, &est_net, raw, NULL, true));
     assert_int_equal(out[0], 7);
     assert_int_equal(st, 9);
     assert_int_equal(c.n, 0);

@@ -345,8 +345,7 @@ static int run_selfcal(run_t *r, const char *p)
     if (ss_selfcal_estimate(&s_cal, &ss_model_default, raw, out, &status) != 0) {
         out_str(r, " error");
     } else {
-        (void)ss_selfcal_observe(&s_cal, &ss_model_default, raw,
-                                 ss_selfcal_learnable(&ss_model_default, out));
+        (void)ss_selfcal_observe(&s_cal, &ss_model_default, raw, out, true);
         out_estimate(r, out, status);
         out_i64(r, ss_selfcal_bias_us(&s_cal));
     }

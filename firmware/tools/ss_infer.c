@@ -169,7 +169,7 @@ int main(int argc, char **argv)
             last_run = run;
         }
         (void)ss_selfcal_estimate(&selfcal, model, raw, out, &status);
-        (void)ss_selfcal_observe(&selfcal, model, raw, ss_selfcal_learnable(model, out));
+        (void)ss_selfcal_observe(&selfcal, model, raw, out, true);
         printf("%ld,%ld,%ld,%ld,%u,%ld\n", (long)out[0], (long)out[1], (long)out[2], (long)out[3],
                (unsigned)status, (long)ss_selfcal_bias_us(&selfcal));
     }

@@ -115,20 +115,23 @@ int ss_selfcal_estimate(const ss_selfcal_t *c, const ss_model_t *model, const in
 /**
  * Learn from a stride once its estimate is out: the inputs corrected by the current estimate
  * (the one ss_selfcal_estimate used), e = model->selfcal_net on them, then
- * ss_selfcal_update(c, e, usable and the inputs inside the network's region).
+ * ss_selfcal_update(c, e, usable, the inputs inside the network's region and the estimate
+ * outside the model's learn corner, ss_selfcal_learnable).
  *
- * @param[in]  raw     int32 [7], as measured (the bias network reads all 7).
- * @param[in]  usable  the stride is clean enough to learn from.
- * @return whether the estimate was updated; false without a selfcal_net or unless LEARNING
- *         (nothing is run then).
+ * @param[in]  raw      int32 [7], as measured (the bias network reads all 7).
+ * @param[in]  est_raw  int32 [2 or more]: the stride's estimate (ss_selfcal_estimate's out_raw).
+ * @param[in]  usable   the stride is clean enough to learn from.
+ * @return whether the estimate was updated; false for NULL arguments, without a selfcal_net or
+ *         unless LEARNING (nothing is run then).
  */
-bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[], bool usable);
+bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
+                        const int32_t est_raw[], bool usable);
 
 /**
  * Whether a stride with this estimate may teach the filter: not when it lies below both of the
  * model's selfcal_corner_raw (the corner of the state range where the bias network's own error
  * at a steady gait is larger than twice its deadband, and learning it would move the estimate
- * away from the truth). The callers fold it into ss_selfcal_observe's `usable`.
+ * away from the truth). ss_selfcal_observe applies it.
  *
  * @param[in]  est_raw  int32 [2 or more]: the stride's Xdot and Y estimate (out_raw[0], [1]).
  * @return true unless the estimate lies in the corner; false for NULL arguments.

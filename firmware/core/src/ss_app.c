@@ -387,8 +387,7 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
         app->prev_y_next_raw = out[3];
         /* the estimate is out: the bias network's time is not part of its latency */
         if (history) {
-            (void)ss_selfcal_observe(&app->selfcal, app->model, raw,
-                                     usable && ss_selfcal_learnable(app->model, out));
+            (void)ss_selfcal_observe(&app->selfcal, app->model, raw, out, usable);
         }
         app->bias_stride = (uint8_t)(s->index & 0xFFu);
         send_bias(app, app->bias_stride);

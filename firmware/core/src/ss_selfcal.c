@@ -240,10 +240,11 @@ bool ss_selfcal_learnable(const ss_model_t *model, const int32_t est_raw[])
     return est_raw[0] >= corner[0] || est_raw[1] >= corner[1];
 }
 
-bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[], bool usable)
+bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t raw[],
+                        const int32_t est_raw[], bool usable)
 {
-    if (c == NULL || model == NULL || raw == NULL || model->selfcal_net == NULL ||
-        c->state != SS_SELFCAL_LEARNING) {
+    if (c == NULL || model == NULL || raw == NULL || est_raw == NULL ||
+        model->selfcal_net == NULL || c->state != SS_SELFCAL_LEARNING) {
         return false;
     }
     const ss_model_t *net = model->selfcal_net;
@@ -253,5 +254,5 @@ bool ss_selfcal_observe(ss_selfcal_t *c, const ss_model_t *model, const int32_t 
     uint8_t net_status = 0;
     (void)ss_mlp_infer_network(net, corr, &e, &net_status);
     const bool in_region = (net_status & SS_MLP_STATUS_OUT_OF_REGION) == 0u;
-    return ss_selfcal_update(c, e, usable && in_region);
+    return ss_selfcal_update(c, e, usable && in_region && ss_selfcal_learnable(model, est_raw));
 }
