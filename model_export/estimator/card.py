@@ -192,8 +192,7 @@ class LoadedModel:
         trained state range (state_box; `estimates`: predict(X), computed when not given), and
         STATUS_INCONSISTENT where the consistency check fires; else 0."""
         X = np.asarray(X, dtype=np.float64)
-        lo, hi = np.asarray(self.card["input_min"]), np.asarray(self.card["input_max"])
-        inside = np.all((X >= lo) & (X <= hi), axis=1)
+        inside = inside_box(X, self.card["input_min"], self.card["input_max"])
         if state_box(self.card) is not None and len(X):
             inside &= ~outside_state_box(self.card,
                                          self.predict(X) if estimates is None else estimates)
@@ -232,6 +231,13 @@ class LoadedModel:
             raise ModelError(f"model {self.name!r} has no self-calibration network")
         cols = [list(self.inputs).index(n) for n in self.selfcal.inputs]
         return self.selfcal.predict(np.asarray(X, dtype=np.float64)[:, cols])[:, 0]
+
+
+def inside_box(X: np.ndarray, lo: Any, hi: Any) -> np.ndarray:
+    """(N,) True where every input of the row lies in [lo, hi] (a network's trained region;
+    NaN is outside)."""
+    X = np.asarray(X, dtype=np.float64)
+    return np.all((X >= np.asarray(lo)) & (X <= np.asarray(hi)), axis=1)
 
 
 def state_box(card: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from slipsense.model_export.estimator.card import inside_box
 from slipsense.model_export.estimator.features import with_timing_bias
 
 # Once the filter holds an estimate, an innovation beyond GATE_SIGMAS per-stride noises is an
@@ -222,7 +223,7 @@ def selfcal_predict(model: Any, X: np.ndarray, runs: Runs,
         est[rows] = model.predict(corrected)
         status[rows] = model.status(corrected, est[rows])
         e = model.bias_innovation(corrected)
-        inside = np.all((corrected[:, cols] >= lo) & (corrected[:, cols] <= hi), axis=1)
+        inside = inside_box(corrected[:, cols], lo, hi)
         filt.update(r, e, inside & cal.learnable(est[rows]))
         bias[rows] = filt.applied(r)
     return est, status, bias

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from slipsense.model_export.estimator.card import inside_box
 from slipsense.model_export.estimator.selfcal import outside_corner
 
 DEADBAND_QUANTILE = 0.95
@@ -50,8 +51,7 @@ def flat_ground_deadband(bias_fn: Callable[[np.ndarray], np.ndarray], params: di
     from slipsense.model_export.estimator.innovation import window_pairs
 
     X = window_pairs(SlipParams(**params), ranges, HISTORY_INPUTS, runners, seed, 0.0, None).cur
-    X = X[np.isfinite(X).all(axis=1)]
-    X = X[np.all((X >= np.asarray(box_min)) & (X <= np.asarray(box_max)), axis=1)]
+    X = X[inside_box(X, box_min, box_max)]  # NaN rows are outside
     return deadband_of(bias_fn(X)), int(len(X))
 
 
@@ -93,7 +93,7 @@ def steady_gait_windows(params: dict[str, float], state: dict[str, Any], box_min
     t_lo = t_td + s.t_stance[ok, None]
     phi, zeta = (np.repeat(c[ok, None], 2, axis=1) for c in (db.phi_td, db.zeta_td))
     X = feature_matrix(window_features(t_td, t_lo, phi, zeta), HISTORY_INPUTS)
-    inside = np.all((X >= np.asarray(box_min)) & (X <= np.asarray(box_max)), axis=1)
+    inside = inside_box(X, box_min, box_max)
     return np.column_stack([xdot[ok], y[ok]])[inside], X[inside]
 
 
