@@ -173,3 +173,14 @@ def test_an_ideal_switch_learns_nothing_at_steady_gaits_in_the_learn_corner(defa
         lambda cls, model: dataclasses.replace(from_model(model), corner=None)))
     _, _, bias = selfcal.selfcal_predict(default_model, X, runs)
     assert np.abs(bias).max() > 2 * default_model.card["self_calibration"]["deadband"]
+
+
+@pytest.mark.parametrize("corner", [[1.1], [1.1, -0.2], [1.1, "1.2"], "1.1,1.2", [1.1, 1e9]])
+def test_a_card_with_a_malformed_learn_corner_is_refused(default_model, corner):
+    from slipsense.model_export.estimator.card import ModelError, check_card
+
+    card = json.loads(json.dumps(default_model.card))
+    check_card(card, default_model.card_path)  # the committed card is accepted
+    card["self_calibration"]["learn_corner"] = corner
+    with pytest.raises(ModelError, match="learn_corner must be \\[x', y\\]"):
+        check_card(card, default_model.card_path)
