@@ -2,7 +2,9 @@
 
 Instructions per inference and per multiply-accumulate (MAC) of the default network, with the
 Cortex-M4 DSP (SMLAD) kernel the flash image uses and with the portable C kernel as the
-baseline, both as shipped (-Os) and at -O2; plus the flash image's flash and static RAM.
+baseline, both as shipped (-Os) and at -O2; the stride path, the self-calibration's and the
+switch-noise network's work after the estimate frames; plus the flash image's flash and static
+RAM.
 The shipped build compiles ss_mlp.c at -O2 and the rest at -Os; the -Os rows show the kernels
 with everything at -Os. QEMU counts instructions, not cycles (it does not model the M4 pipeline
 or flash wait states).
@@ -106,6 +108,19 @@ def selfcal_cost(elf: Path, n: int) -> float:
     return (total - sum(c.insns for c in plain.ranges.values())) / n
 
 
+def noise_cost(elf: Path, n: int) -> float:
+    """Instructions per run of the switch-noise network (what ss_innovation_pair_noise runs
+    after the estimate frames of a consecutive stride): the golden runner's N records on the
+    same strides as the M records, window i-1 taken as window i's own history."""
+    rows = []
+    for line in vectors(n).splitlines():
+        r = line.split()[1:]
+        rows.append("N " + " ".join([*r, r[0], r[4], r[5], r[6]]) + "\n")
+    counts = qemu.count_instructions("".join(rows), elf, qemu.symbol_ranges(
+        elf, qemu.call_tree(elf, "ss_mlp_infer_network")))
+    return sum(c.insns for c in counts.ranges.values()) / n
+
+
 def image_size(elf: Path) -> tuple[int, int]:
     """(flash, static RAM) bytes, the same split as the build's size report."""
     out = subprocess.run([qemu.tool("arm-none-eabi-size"), "-A", "-d", str(elf)],
@@ -151,6 +166,10 @@ def main(argv: list[str] | None = None) -> None:
     print(f"self-calibration after the estimate frames (bias network + filter): {learn:.0f} "
           f"instr per stride, {learn / 168:.0f} us at 168 MHz, outside the liftoff-to-estimate "
           "time")
+    noise = noise_cost(qemu.GOLDEN_ELF, args.vectors)
+    print(f"switch-noise network after the estimate frames (it teaches the two-window limit): "
+          f"{noise:.0f} instr per consecutive stride, {noise / 168:.0f} us at 168 MHz, outside "
+          "the liftoff-to-estimate time")
     flash, ram = image_size(qemu.need(qemu.FLASH_ELF, "firmware"))
     print(f"flash image slipsense.elf: flash {flash} B (budget 131072), "
           f"static RAM {ram} B incl. stack (budget 16384)")

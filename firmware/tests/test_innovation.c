@@ -32,7 +32,7 @@ static ss_model_t model_learning(int32_t limit, int32_t floor_raw, uint16_t gain
 /* One pair at |d| = mag (y_prev_next 10000, y above it). */
 static uint8_t step_mag(ss_innovation_t *t, const ss_model_t *m, int32_t mag)
 {
-    return ss_innovation_step(t, m, 10000, 10000 + mag, true);
+    return ss_innovation_step(t, m, 10000, 10000 + mag, true, 0);
 }
 
 /* Without a floor: |y - y_prev_next| > limit, exact at the limit, both signs, every int32 pair;
@@ -46,26 +46,26 @@ static void test_fixed_limit(void **state)
     assert_int_equal(t.mean_q4, 0);
     /* limit 0: never */
     assert_int_equal(ss_innovation_limit(&t, &m), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10000, true), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true), 0);
-    assert_int_equal(ss_innovation_step(&t, NULL, 0, 65535, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10000, true, 0), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true, 0), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true, 0), 0);
+    assert_int_equal(ss_innovation_step(&t, NULL, 0, 65535, true, 0), 0);
 
     m.innovation_limit_raw = 50;
     ss_innovation_init(&t, &m);
     assert_int_equal(t.mean_q4, 0);
     assert_int_equal(ss_innovation_limit(&t, &m), 50);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10000, true), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10050, true), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 9950, true), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10051, true), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 9949, true), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, 65535, 0, true), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10000, true, 0), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10050, true, 0), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 9950, true, 0), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10051, true, 0), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 9949, true, 0), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true, 0), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 65535, 0, true, 0), SS_MLP_STATUS_INCONSISTENT);
     /* the difference of any two int32 does not wrap (UBSan watches) */
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true),
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true, 0),
                      SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MAX, INT32_MIN, true),
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MAX, INT32_MIN, true, 0),
                      SS_MLP_STATUS_INCONSISTENT);
     /* a flagged or clean pair leaves the limit where it was */
     assert_int_equal(t.mean_q4, 0);
@@ -74,9 +74,11 @@ static void test_fixed_limit(void **state)
     m.innovation_limit_raw = INT32_MAX;
     ss_innovation_init(&t, &m);
     assert_int_equal(ss_innovation_limit(&t, &m), INT32_MAX);
-    assert_int_equal(ss_innovation_step(&t, &m, 0, INT32_MAX, true), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, -1, INT32_MAX, true), SS_MLP_STATUS_INCONSISTENT);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MAX, -1, true), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, INT32_MAX, true, 0), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, -1, INT32_MAX, true, 0),
+                     SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MAX, -1, true, 0),
+                     SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 0);
 }
 
@@ -169,19 +171,19 @@ static void test_large_step_clipped_at_the_limit(void **state)
     ss_innovation_t t = {163}; /* settled at |d| = 10: limit 61 (the floor) */
     assert_int_equal(ss_innovation_limit(&t, &m), 61);
     /* u = 61, not 10000: 163 + ((976 - 163) >> 2) = 366 (unclipped: 40122, the card's limit) */
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 20000, true), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 20000, true, 0), SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 366);
     assert_int_equal(ss_innovation_limit(&t, &m), 91);
     /* the same for a step down, and for the widest int32 pair (UBSan watches) */
-    assert_int_equal(ss_innovation_step(&t, &m, 20000, 10000, true), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 20000, 10000, true, 0), SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 366 + ((1456 - 366) >> 2)); /* u 91: 638 */
     assert_int_equal(ss_innovation_limit(&t, &m), 159);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true),
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true, 0),
                      SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 638 + ((2544 - 638) >> 2)); /* u 159: 1114 */
     /* a run of them climbs back to the card's limit and stops there */
     for (unsigned i = 0; i < 100u; i++) {
-        (void)ss_innovation_step(&t, &m, INT32_MAX, INT32_MIN, true);
+        (void)ss_innovation_step(&t, &m, INT32_MAX, INT32_MIN, true, 0);
     }
     assert_int_equal(ss_innovation_limit(&t, &m), 778);
     /* u = 778 on every pair: the mean stops 3 short of 16 x 778 = 12448 (3 >> 2 = 0) */
@@ -190,10 +192,10 @@ static void test_large_step_clipped_at_the_limit(void **state)
     /* the largest limit and gain 1.0: 16 u = 2^23 at most, nothing wraps */
     const ss_model_t big = model_learning(SS_MODEL_INNOVATION_LEARN_MAX_RAW, 1, 256, 1);
     ss_innovation_init(&t, &big);
-    assert_int_equal(ss_innovation_step(&t, &big, INT32_MIN, INT32_MAX, true),
+    assert_int_equal(ss_innovation_step(&t, &big, INT32_MIN, INT32_MAX, true, 0),
                      SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 1 << 23);
-    assert_int_equal(ss_innovation_step(&t, &big, 0, 0, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &big, 0, 0, true, 0), 0);
     assert_int_equal(t.mean_q4, 1 << 22);
     assert_int_equal(ss_innovation_limit(&t, &big), 1 << 18);
 }
@@ -206,11 +208,13 @@ static void test_a_pair_that_does_not_teach(void **state)
     const ss_model_t m = model_learning(778, 61, 1024, 2);
     ss_innovation_t t;
     ss_innovation_init(&t, &m);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10010, false), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10010, false, 0), 0);
     assert_int_equal(t.mean_q4, 3112);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10779, false), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10779, false, 0),
+                     SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 3112);
-    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10010, true), 0); /* the same |d| teaches */
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10010, true, 0),
+                     0); /* the same |d| teaches */
     assert_int_equal(t.mean_q4, 2374);
 }
 
@@ -231,7 +235,7 @@ static void test_flag_decided_before_the_update(void **state)
 
     /* at the limit exactly: not flagged */
     t.mean_q4 = 2374;
-    assert_int_equal(ss_innovation_step(&t, &m, 10593, 10000, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 10593, 10000, true, 0), 0);
     assert_int_equal(t.mean_q4, 4152);
 }
 
@@ -263,21 +267,21 @@ static void test_no_check_leaves_the_state(void **state)
 {
     (void)state;
     ss_innovation_t t = {4321};
-    assert_int_equal(ss_innovation_step(&t, NULL, 0, 65535, true), 0);
+    assert_int_equal(ss_innovation_step(&t, NULL, 0, 65535, true, 0), 0);
     assert_int_equal(t.mean_q4, 4321);
     assert_int_equal(ss_innovation_limit(&t, NULL), 0);
     ss_model_t m = model_learning(0, 61, 1024, 2); /* limit 0: the floor is unused */
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), 0);
-    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true, 0), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, INT32_MIN, INT32_MAX, true, 0), 0);
     assert_int_equal(t.mean_q4, 4321);
     assert_int_equal(ss_innovation_limit(&t, &m), 0);
     m.innovation_limit_raw = -1; /* ss_model_check refuses it; still no check */
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), 0);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true, 0), 0);
     assert_int_equal(t.mean_q4, 4321);
     assert_int_equal(ss_innovation_limit(&t, &m), 0);
     /* a fixed limit flags without touching the state either */
     m = model_fixed(50);
-    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true), SS_MLP_STATUS_INCONSISTENT);
+    assert_int_equal(ss_innovation_step(&t, &m, 0, 65535, true, 0), SS_MLP_STATUS_INCONSISTENT);
     assert_int_equal(t.mean_q4, 4321);
 }
 
@@ -298,6 +302,43 @@ static void test_floor_at_the_limit(void **state)
     assert_int_equal(step_mag(&t, &m, 101), SS_MLP_STATUS_INCONSISTENT);
 }
 
+/* With a switch-noise network the mean learns |noise| x scale / 2^16, not |d|: a pair at
+ * |d| 500 with a residual of 20 us (x 1.5: 30) moves the mean toward 30; ss_innovation_step is
+ * ss_innovation_flag then ss_innovation_learn; without the network noise_us is unused. */
+static void test_switch_noise_teaches_in_place_of_d(void **state)
+{
+    (void)state;
+    ss_model_t m = model_learning(800, 60, 1280u, 1u);
+    ss_model_t net;
+    memset(&net, 0, sizeof net);
+    m.noise_net = &net; /* never run here: only its presence and the scale matter */
+    m.noise_scale_q16 = 3u * 65536u / 2u;
+    assert_int_equal(ss_innovation_noise_taught(&m, 100), 150);
+    assert_int_equal(ss_innovation_noise_taught(&m, -101), 151);
+    assert_int_equal(ss_innovation_noise_taught(&m, INT32_MIN), INT32_MAX); /* saturated */
+    ss_innovation_t t;
+    ss_innovation_init(&t, &m);
+    const int32_t mean0 = t.mean_q4;
+    assert_int_equal(ss_innovation_flag(&t, &m, 10000, 10500), 0);
+    ss_innovation_learn(&t, &m, 10000, 10500, true, 20);
+    assert_int_equal(t.mean_q4, mean0 - ((mean0 - (30 << 4)) >> 1));
+    ss_innovation_learn(&t, &m, 10000, 10500, false, 20); /* a pair that does not teach */
+    assert_int_equal(t.mean_q4, mean0 - ((mean0 - (30 << 4)) >> 1));
+    for (int k = 0; k < 12; k++) {
+        (void)ss_innovation_step(&t, &m, 10000, 10500, true, 20);
+    }
+    assert_int_equal(ss_innovation_limit(&t, &m), 150); /* gain x 30, above the floor */
+    assert_int_equal(ss_innovation_step(&t, &m, 10000, 10500, true, 20),
+                     SS_MLP_STATUS_INCONSISTENT);
+    /* the same pairs without the network: |d| 500 teaches, the limit stays above it */
+    ss_model_t plain = model_learning(800, 60, 1280u, 1u);
+    ss_innovation_init(&t, &plain);
+    for (int k = 0; k < 12; k++) {
+        assert_int_equal(ss_innovation_step(&t, &plain, 10000, 10500, true, 20), 0);
+    }
+    assert_int_equal(ss_innovation_pair_noise(&plain, NULL, NULL), 0);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -310,6 +351,7 @@ int main(void)
         cmocka_unit_test(test_step_truncated_toward_zero),
         cmocka_unit_test(test_no_check_leaves_the_state),
         cmocka_unit_test(test_floor_at_the_limit),
+        cmocka_unit_test(test_switch_noise_teaches_in_place_of_d),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -479,6 +479,80 @@ static void test_check_rejects_bad_descriptors(void **state)
 #undef RESET
 }
 
+/* A switch-noise network: SS_MLP_PAIR_INPUTS inputs, one output, nothing under it, and a model
+ * with a learned limit (a floor) and a scale to teach it with. */
+static const int16_t k_noise_w[SS_MLP_INPUT_SLOTS] = {0};
+static const int32_t k_noise_b[1] = {0};
+static const ss_dense_t k_noise_layer[1] = {
+    {SS_MLP_INPUT_SLOTS, 1u, k_noise_w, k_noise_b, 1073741824, 31u, 0u}};
+
+static ss_model_t noise_net(void)
+{
+    ss_model_t n;
+    memset(&n, 0, sizeof n);
+    n.n_inputs = SS_MLP_PAIR_INPUTS;
+    n.n_layers = 1u;
+    n.layers = k_noise_layer;
+    for (unsigned k = 0; k < SS_MLP_INPUT_SLOTS; k++) {
+        n.in_mult[k] = 1;
+        n.in_shift[k] = 1u;
+        n.in_min[k] = INT32_MIN;
+        n.in_max[k] = INT32_MAX;
+    }
+    n.out_mult[0] = 1;
+    n.out_shift[0] = 1u;
+    return n;
+}
+
+static void test_check_noise_fields(void **state)
+{
+    (void)state;
+    ss_model_t m = ss_model_default;
+    m.noise_net = NULL;
+    m.noise_scale_q16 = 0u;
+    m.innovation_limit_raw = 800;
+    m.innovation_floor_raw = 60;
+    m.innovation_gain_q8 = 1280u;
+    m.innovation_rate_shift = 1u;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.noise_scale_q16 = 5u; /* a scale without the network */
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_NOISE);
+    ss_model_t n = noise_net();
+    m.noise_net = &n;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.noise_scale_q16 = 0u;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_NOISE);
+    m.noise_scale_q16 = (uint32_t)INT32_MAX + 1u;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_NOISE);
+    m.noise_scale_q16 = (uint32_t)INT32_MAX;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_OK);
+    m.innovation_floor_raw = 0; /* nothing learned: nothing to teach */
+    m.innovation_gain_q8 = 0u;
+    m.innovation_rate_shift = 0u;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_NOISE);
+    m.innovation_floor_raw = 60;
+    m.innovation_gain_q8 = 1280u;
+    m.innovation_rate_shift = 1u;
+    n.n_inputs = SS_MLP_MAX_INPUTS; /* the pair's 11 inputs, no other */
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_NOISE);
+    n = noise_net();
+    n.noise_net = &n; /* nested */
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_NOISE);
+    n = noise_net();
+    n.in_shift[10] = 0u; /* its own fields are checked too */
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_IN_SCALING);
+    /* an estimator or check of 11 inputs is no model the engine runs */
+    ss_model_t est = ss_model_default;
+    est.n_inputs = SS_MLP_PAIR_INPUTS;
+    assert_int_equal(ss_model_check(&est), SS_MODEL_ERR_N_INPUTS);
+    ss_model_t check = *ss_model_default.check;
+    m = ss_model_default;
+    n = noise_net();
+    check = n;
+    m.check = &check;
+    assert_int_equal(ss_model_check(&m), SS_MODEL_ERR_CHECK);
+}
+
 static void test_check_selfcal_fields(void **state)
 {
     (void)state;
@@ -811,6 +885,7 @@ int main(void)
         cmocka_unit_test_setup(test_infer_null_arguments, tiny_setup),
         cmocka_unit_test(test_check_rejects_bad_descriptors),
         cmocka_unit_test(test_check_selfcal_fields),
+        cmocka_unit_test(test_check_noise_fields),
         cmocka_unit_test(test_infer_network),
         cmocka_unit_test(test_check_innovation_limit),
         cmocka_unit_test(test_check_innovation_learning),

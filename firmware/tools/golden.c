@@ -353,6 +353,38 @@ static int run_selfcal(run_t *r, const char *p)
     return 0;
 }
 
+/* 'N r0..r10': the linked model's switch-noise network on 11 raw inputs (ss_innovation.h). */
+static int run_noise(run_t *r, const char *p)
+{
+    static const char *const names[SS_MLP_PAIR_INPUTS] = {"r0", "r1", "r2", "r3", "r4", "r5",
+                                                          "r6", "r7", "r8", "r9", "r10"};
+    int32_t raw[SS_MLP_PAIR_INPUTS];
+    for (uint32_t k = 0u; k < SS_MLP_PAIR_INPUTS; k++) {
+        int64_t v;
+        if ((p = next_field(r, p, names[k], INT32_MIN, INT32_MAX, &v)) == NULL) {
+            return 1;
+        }
+        raw[k] = (int32_t)v;
+    }
+    if (!at_end(p)) {
+        return fail(r, "N", "more than 11 fields");
+    }
+    if (ss_model_default.noise_net == NULL) {
+        return fail(r, "N", "the linked model has no switch-noise network");
+    }
+    int32_t residual = 0;
+    uint8_t status = 0u;
+    out_str(r, "N");
+    if (ss_mlp_infer_network(ss_model_default.noise_net, raw, &residual, &status) != 0) {
+        out_str(r, " error");
+    } else {
+        out_i64(r, residual);
+        out_i64(r, status);
+    }
+    flush_line(r);
+    return 0;
+}
+
 /* C, E and P: the contact-timing state machine on its own. */
 static ss_contact_t s_contact;
 
@@ -451,6 +483,7 @@ static int run_record(run_t *r, char kind, const char *p)
     switch (kind) {
     case 'M': return run_mlp(r, p);
     case 'B': return run_selfcal(r, p);
+    case 'N': return run_noise(r, p);
     case 'C': return run_contact_config(r, p);
     case 'E': return run_contact_edge(r, p);
     case 'P': return run_contact_poll(r, p);
@@ -460,7 +493,7 @@ static int run_record(run_t *r, char kind, const char *p)
     case 'X':
     case 'T':
     case 'R': return run_app(r, kind, p);
-    default: return fail(r, "record", "unknown kind (want M, C, E, P, I, S, X, T, R or K)");
+    default: return fail(r, "record", "unknown kind (want M, B, N, C, E, P, I, S, X, T, R or K)");
     }
 }
 

@@ -5,6 +5,8 @@
  *   B run r0 r1 .. r6          one stride of run `run` through the self-calibration
  *                              (ss_selfcal_estimate, then ss_selfcal_observe; a new run id
  *                              starts the filter again)
+ *   N r0 r1 .. r10             run the linked model's switch-noise network (ss_innovation.h)
+ *                              on 11 int32 raw inputs
  *   C debounce_us stuck_us     (re)initialise the contact-timing state machine
  *   E t_us closed              feed one edge (closed 0/1) to ss_contact_on_edge
  *   P now_us                   ss_contact_poll
@@ -20,6 +22,8 @@
  * Output, one line per input record:
  *   M o0 o1 o2 o3 status       (rc -1 from ss_mlp_infer prints "M error")
  *   B o0 o1 o2 o3 status bias_us  (the bias estimate after the stride's update)
+ *   N residual_us status       (the residual in microseconds, its OUT_OF_REGION and
+ *                              SATURATED bits; a model without the network: an ERROR line)
  *   C debounce_us stuck_us
  *   E event [t_flight t_stance t_td t_lo index flags]   (stride fields only for event 3)
  *   P stuck stuck_events debounce_rejects missing_edges

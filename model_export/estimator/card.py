@@ -135,6 +135,7 @@ class LoadedModel:
     card_path: Path
     check: LoadedModel | None = None  # the consistency check (its card: the "consistency" entry)
     selfcal: LoadedModel | None = None  # the bias network (the "self_calibration" entry)
+    switch_noise: LoadedModel | None = None  # the "switch_noise" entry (estimator.switch_noise)
     _net: torch.nn.Sequential | None = field(default=None, repr=False, compare=False)
 
     @property
@@ -214,7 +215,22 @@ class LoadedModel:
         """The two-window check as estimator.innovation.InnovationRule (None: none)."""
         from slipsense.model_export.estimator.innovation import InnovationRule
 
-        return InnovationRule.from_entry(self.card.get("innovation"))
+        return InnovationRule.from_entry(self.card.get("innovation"),
+                                         self.card.get("switch_noise"))
+
+    def pair_noise(self, X_prev: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """(N,) switch-noise residuals (non-dimensional time) of consecutive windows (features
+        in card order, X_prev window i-1); NaN where a window is not finite."""
+        from slipsense.model_export.estimator.switch_noise import pair_inputs
+
+        if self.switch_noise is None:
+            raise ModelError(f"model {self.name!r} has no switch-noise network")
+        P = pair_inputs(X_prev, X, self.inputs)
+        out = np.full(len(P), np.nan)
+        ok = np.isfinite(P).all(axis=1)
+        if ok.any():
+            out[ok] = self.switch_noise.predict(P[ok])[:, 0]
+        return out
 
     def residual(self, X: np.ndarray) -> np.ndarray:
         """(N,) consistency residuals (non-dimensional time) of features in card order."""
@@ -312,7 +328,32 @@ def check_card(card: Any, path: Path) -> dict[str, Any]:
         _check_selfcal(card["self_calibration"], path)
     if "innovation" in card:
         _check_innovation(card["innovation"], path)
+    if "switch_noise" in card:
+        _check_switch_noise(card, path)
     return card
+
+
+def _check_switch_noise(card: dict[str, Any], path: Path) -> None:
+    """The "switch_noise" entry (estimator.switch_noise): it teaches a learned two-window
+    limit, so the card needs one."""
+    from slipsense.model_export.estimator.switch_noise import PAIR_INPUTS
+
+    sn, where = card["switch_noise"], f"{path}: field 'switch_noise'"
+    if not isinstance(sn, dict):
+        raise ModelError(f"{where} must be an object")
+    missing = [k for k in (*CHECK_KEYS, "scale") if k not in sn and k != "limit"]
+    if missing:
+        raise ModelError(f"{where}: missing key(s) {missing}")
+    if sn["inputs"] != list(PAIR_INPUTS) or sn["outputs"] != list(CHECK_OUTPUTS):
+        raise ModelError(f"{where}: inputs must be {list(PAIR_INPUTS)}, outputs "
+                         f"{list(CHECK_OUTPUTS)}")
+    _check_hidden(sn["hidden"], f"{where}: hidden")
+    _check_vectors(sn, path, len(CHECK_OUTPUTS))
+    if not (_number(sn["scale"]) and 0 < sn["scale"] < 1e4):
+        raise ModelError(f"{where}: scale must be a number in (0, 1e4), got {sn['scale']!r}")
+    if (card.get("innovation") or {}).get("floor") is None:
+        raise ModelError(f"{where}: needs an 'innovation' entry with a floor (a learned "
+                         "limit) to teach")
 
 
 def _check_innovation(c: Any, path: Path) -> None:
@@ -451,13 +492,13 @@ def load_model(model: str | Path) -> LoadedModel:
     card = check_card(card, path)
     net = _load_net(path, card, len(OUTPUTS))
     sub: dict[str, LoadedModel | None] = {}
-    for key, suffix in (("consistency", "check"), ("self_calibration", "selfcal")):
+    for key, suffix in SUB_NETWORKS.items():
         c = card.get(key)
         sub[suffix] = None if c is None else LoadedModel(
             card=dict(c, name=f"{card['name']}_{suffix}"),
             state=_load_net(path, c, len(CHECK_OUTPUTS)), card_path=path)
     return LoadedModel(card=card, state=net, card_path=path, check=sub["check"],
-                       selfcal=sub["selfcal"])
+                       selfcal=sub["selfcal"], switch_noise=sub["noise"])
 
 
 def _last_key(state: dict[str, np.ndarray], kind: str) -> str:
@@ -550,7 +591,7 @@ def save_model(net: torch.nn.Sequential, card: dict[str, Any], directory: Path) 
 
 
 # The networks a card holds besides its estimator: card key -> weights file suffix.
-SUB_NETWORKS = {"consistency": "check", "self_calibration": "selfcal"}
+SUB_NETWORKS = {"consistency": "check", "self_calibration": "selfcal", "switch_noise": "noise"}
 
 
 def update_card(card_path: Path, change: Callable[[dict[str, Any]], None]) -> None:

@@ -13,6 +13,9 @@ robot's switch) and then uses GAIN x the mean |y_i - y_next_i-1| it has seen (ea
 clipped at the limit in force, so a step loosens it for a few strides only), never below the
 card's floor (the same quantile through an ideal switch) nor above its limit. A clean switch
 tightens the limit within about five strides; a jittery one keeps it where the card put it.
+A model with a switch-noise network (estimator.switch_noise) teaches the mean with its scaled
+residual instead of |y_i - y_next_i-1|: ground steps move the innovation, not that residual, so
+steps at every touchdown do not hold the limit where the card put it.
 `python -m slipsense.model_export.estimator.innovation --help`.
 
 Two rows of a CSV are consecutive strides when the later one's *_prev columns equal the earlier
@@ -47,23 +50,37 @@ class InnovationRule:
     floor: float | None = None
     gain: float = GAIN
     rate_shift: int = RATE_SHIFT
+    # the switch-noise network's scale (None: the mean learns |d| itself)
+    noise_scale: float | None = None
 
     @classmethod
-    def from_entry(cls, entry: dict[str, Any] | None) -> InnovationRule | None:
-        """The card's "innovation" entry as a rule (None: no check)."""
+    def from_entry(cls, entry: dict[str, Any] | None,
+                   switch_noise: dict[str, Any] | None = None) -> InnovationRule | None:
+        """The card's "innovation" entry as a rule (None: no check); `switch_noise` the card's
+        "switch_noise" entry, if it has one."""
         if not entry:
             return None
         floor = entry.get("floor")
+        scale = None if not switch_noise or floor is None else float(switch_noise["scale"])
         return cls(float(entry["limit"]), None if floor is None else float(floor),
-                   float(entry.get("gain", GAIN)), int(entry.get("rate_shift", RATE_SHIFT)))
+                   float(entry.get("gain", GAIN)), int(entry.get("rate_shift", RATE_SHIFT)),
+                   scale)
 
-    def track(self, d: np.ndarray, learn: np.ndarray | None = None) -> np.ndarray:
+    def track(self, d: np.ndarray, learn: np.ndarray | None = None,
+              noise: np.ndarray | None = None) -> np.ndarray:
         """(R, T) innovations of R runs in stride order (NaN: no pair, neither flagged nor
         learned from) -> (R, T) bool: flagged with the limit each run has learned so far;
         `learn` (R, T) bool (None: all): the pairs that may teach it (both estimates inside the
-        trained region)."""
+        trained region); `noise` (R, T): the pairs' switch-noise residuals, which teach in place
+        of |d| when the rule has a noise_scale (NaN: teaches nothing)."""
         d = np.atleast_2d(np.asarray(d, dtype=np.float64))
         teach = np.ones(d.shape, dtype=bool) if learn is None else np.atleast_2d(learn)
+        taught = np.abs(d)
+        if self.noise_scale is not None:
+            if noise is None:
+                raise ValueError("a rule with a switch-noise scale learns from the pairs' "
+                                 "switch-noise residuals: pass them")
+            taught = self.noise_scale * np.abs(np.atleast_2d(np.asarray(noise, np.float64)))
         flags = np.zeros(d.shape, dtype=bool)
         mean = np.full(len(d), self.limit / self.gain)
         for t in range(d.shape[1]):
@@ -73,8 +90,9 @@ class InnovationRule:
             ok = np.isfinite(mag)
             flags[:, t] = ok & (mag > lim)
             if self.floor is not None:
-                ok &= teach[:, t]
-                mean = np.where(ok, mean + (np.minimum(np.where(ok, mag, 0.0), lim) - mean)
+                u = taught[:, t]
+                ok &= teach[:, t] & np.isfinite(u)
+                mean = np.where(ok, mean + (np.minimum(np.where(ok, u, 0.0), lim) - mean)
                                 / 2 ** self.rate_shift, mean)
         return flags
 
@@ -139,11 +157,12 @@ def teaching_pairs(prev: np.ndarray, outside: np.ndarray | None) -> np.ndarray:
 
 
 def innovation_status(rule: InnovationRule | None, estimates: np.ndarray, prev: np.ndarray,
-                      run: np.ndarray | None = None, outside: np.ndarray | None = None
-                      ) -> np.ndarray:
+                      run: np.ndarray | None = None, outside: np.ndarray | None = None,
+                      noise: np.ndarray | None = None) -> np.ndarray:
     """uint8 per row: STATUS_INCONSISTENT where |innovation| exceeds the limit learned along the
     rows before it (of the same `run`; rule None: no check); rows `outside` the trained region
-    (bool per row) teach nothing, nor does the pair after them."""
+    (bool per row) teach nothing, nor does the pair after them; `noise`: each row's switch-noise
+    residual with its previous stride (row_switch_noise), for a rule that learns from it."""
     from slipsense.model_export.estimator.card import STATUS_INCONSISTENT
 
     status = np.zeros(len(estimates), dtype=np.uint8)
@@ -152,15 +171,32 @@ def innovation_status(rule: InnovationRule | None, estimates: np.ndarray, prev: 
     d = innovation(estimates, prev)
     teach = teaching_pairs(prev, outside)
     for seg in run_segments(len(d), run):
-        status[seg][rule.track(d[seg][None, :], teach[seg][None, :])[0]] = STATUS_INCONSISTENT
+        r = None if noise is None else np.asarray(noise, np.float64)[seg][None, :]
+        status[seg][rule.track(d[seg][None, :], teach[seg][None, :], r)[0]] = \
+            STATUS_INCONSISTENT
     return status
 
 
+def row_switch_noise(model, X: np.ndarray, prev: np.ndarray) -> np.ndarray | None:
+    """(N,) the float model's switch-noise residual of each row with its previous stride's row
+    (prev, -1: none; NaN there or where a row is not finite); None for a model without the
+    network."""
+    if model.switch_noise is None:
+        return None
+    X = np.asarray(X, dtype=np.float64)
+    out = np.full(len(X), np.nan)
+    k = np.flatnonzero(prev >= 0)
+    if len(k):
+        out[k] = model.pair_noise(X[prev[k]], X[k])
+    return out
+
+
 def track_pairs(rule: InnovationRule | None, d: np.ndarray, runner: np.ndarray,
-                stride: np.ndarray, learn: np.ndarray | None = None) -> np.ndarray:
+                stride: np.ndarray, learn: np.ndarray | None = None,
+                noise: np.ndarray | None = None) -> np.ndarray:
     """bool per pair: flagged by the limit each runner learns along its strides in order
-    (pairs of WindowPairs, in any order; `learn`: the pairs that may teach, None: all; rule
-    None: nothing)."""
+    (pairs of WindowPairs, in any order; `learn`: the pairs that may teach, None: all; `noise`:
+    the pairs' switch-noise residuals, for a rule that learns from them; rule None: nothing)."""
     flags = np.zeros(len(d), dtype=bool)
     if rule is None or not len(d):
         return flags
@@ -171,7 +207,11 @@ def track_pairs(rule: InnovationRule | None, d: np.ndarray, runner: np.ndarray,
     teach = np.ones(grid.shape, dtype=bool)
     if learn is not None:
         teach[r, s] = learn
-    return rule.track(grid, teach)[r, s]
+    noise_grid = None
+    if noise is not None:
+        noise_grid = np.full(grid.shape, np.nan)
+        noise_grid[r, s] = noise
+    return rule.track(grid, teach, noise_grid)[r, s]
 
 
 @dataclass(frozen=True)

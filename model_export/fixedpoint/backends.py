@@ -25,17 +25,20 @@ from slipsense.binaries import model_build, ss_infer_binary
 from slipsense.model_export.estimator.innovation import (
     innovation_status,
     previous_rows,
+    row_switch_noise,
     run_segments,
     teaching_pairs,
 )
 from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.estimator.si_units import SiColumns
+from slipsense.model_export.estimator.switch_noise import PAIR_INPUTS, pair_inputs
 from slipsense.model_export.fixedpoint.qref import (
     MAX_RAW_INPUTS,
     STATUS_OUT_OF_REGION,
     QModel,
     infer,
     innovation_track,
+    noise_residual,
 )
 from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
 from slipsense.model_export.fixedpoint.quantize import (
@@ -66,10 +69,12 @@ class Backend(Protocol):
 
     def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
                           run: np.ndarray | None = None,
-                          outside: np.ndarray | None = None) -> np.ndarray:
+                          outside: np.ndarray | None = None,
+                          X: np.ndarray | None = None) -> np.ndarray:
         """(N,) uint8: STATUS_INCONSISTENT where a row's y differs from its previous stride's
         y_next (row prev[k], -1: none) by more than the limit learned along the rows before it
-        (of the same `run`; rows `outside` the trained region teach nothing)."""
+        (of the same `run`; rows `outside` the trained region teach nothing; `X` the rows'
+        features, which a model with a switch-noise network learns from)."""
         ...
 
 
@@ -88,8 +93,16 @@ class FloatBackend:
 
     def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
                           run: np.ndarray | None = None,
-                          outside: np.ndarray | None = None) -> np.ndarray:
-        return innovation_status(self.model.innovation_rule, estimates, prev, run, outside)
+                          outside: np.ndarray | None = None,
+                          X: np.ndarray | None = None) -> np.ndarray:
+        rule = self.model.innovation_rule
+        noise = None
+        if rule is not None and rule.noise_scale is not None:
+            if X is None:
+                raise ValueError("the model learns its two-window limit from the switch-noise "
+                                 "network: pass the rows' features")
+            noise = row_switch_noise(self.model, X, prev)
+        return innovation_status(rule, estimates, prev, run, outside, noise)
 
 
 class ReferenceBackend:
@@ -119,14 +132,38 @@ class ReferenceBackend:
 
     def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
                           run: np.ndarray | None = None,
-                          outside: np.ndarray | None = None) -> np.ndarray:
+                          outside: np.ndarray | None = None,
+                          X: np.ndarray | None = None) -> np.ndarray:
         raw = np.rint(np.asarray(estimates) * output_units(self.robot)).astype(np.int64)
         teach = teaching_pairs(prev, outside)
+        noise = None
+        if self.q.noise is not None:
+            if X is None:
+                raise ValueError("the model learns its two-window limit from the switch-noise "
+                                 "network: pass the rows' features")
+            noise = self.pair_noise_us(np.asarray(X, dtype=np.float64), prev)
         status = np.zeros(len(raw), dtype=np.uint8)
         for seg in run_segments(len(raw), run):
             k = np.flatnonzero(prev[seg] >= 0) + seg.start
-            status[k] = innovation_track(self.q, raw[prev[k], 3], raw[k, 1], learn=teach[k])[0]
+            status[k] = innovation_track(self.q, raw[prev[k], 3], raw[k, 1], learn=teach[k],
+                                         noise_us=None if noise is None else noise[k])[0]
         return status
+
+    def pair_noise_us(self, X: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        """(N,) int64: each row's switch-noise residual with its previous stride (prev, -1:
+        none, then 0), microseconds, as the node computes it from the bus's raw values."""
+        out = np.zeros(len(X), dtype=np.int64)
+        k = np.flatnonzero(prev >= 0)
+        if len(k):
+            P = pair_inputs(X[prev[k]], X[k], self.model.inputs)
+            out[k] = noise_residual(self.q, self.to_raw_pairs(P))
+        return out
+
+    def to_raw_pairs(self, P: np.ndarray) -> np.ndarray:
+        try:
+            return features_to_raw(P, PAIR_INPUTS, self.robot)
+        except ValueError as exc:
+            raise BackendError(str(exc)) from None
 
     def estimate_runs_raw(self, raw: np.ndarray,
                           runs: Runs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -252,7 +289,7 @@ def with_two_window_check(backend: Backend, inputs: Sequence[str], X: np.ndarray
     the rows of X (of the same `run`), the rows outside the trained region teaching nothing."""
     prev = previous_rows(X, inputs, run)
     outside = (status & STATUS_OUT_OF_REGION) != 0
-    return status | backend.innovation_status(estimates, prev, run, outside), prev
+    return status | backend.innovation_status(estimates, prev, run, outside, X), prev
 
 
 def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,

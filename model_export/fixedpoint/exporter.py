@@ -40,6 +40,7 @@ from slipsense.model_export.fixedpoint.quantize import (
     QuantizeError,
     Robot,
     features_to_raw,
+    firmware_order,
     quantize_loaded,
 )
 
@@ -71,13 +72,14 @@ class ExportFiles:
 
 
 def header_limits(header: Path = MLP_HEADER) -> dict[str, int]:
-    """SS_MLP_MAX_WIDTH / _MAX_LAYERS / _MAX_INPUTS from ss_mlp.h (the engine's own limits)."""
+    """SS_MLP_MAX_WIDTH / _MAX_LAYERS / _MAX_INPUTS / _INPUT_SLOTS from ss_mlp.h (the engine's
+    own limits)."""
     try:
         text = header.read_text(encoding="utf-8")
     except OSError as exc:
         raise ExportError(f"{header}: cannot read the engine header ({exc.strerror})") from None
     limits = {}
-    for key in ("SS_MLP_MAX_WIDTH", "SS_MLP_MAX_LAYERS", "SS_MLP_MAX_INPUTS"):
+    for key in ("SS_MLP_MAX_WIDTH", "SS_MLP_MAX_LAYERS", "SS_MLP_MAX_INPUTS", "SS_MLP_INPUT_SLOTS"):
         m = re.search(rf"^\s*#define\s+{key}\s+\(?(\d+)[uU]?\)?", text, re.MULTILINE)
         if not m:
             raise ExportError(f"{header}: no #define {key}")
@@ -87,6 +89,9 @@ def header_limits(header: Path = MLP_HEADER) -> dict[str, int]:
 
 def check_runnable(q: QModel, limits: Mapping[str, int]) -> None:
     """Refuse what the firmware's engine cannot run (its header's limits, one mult per layer)."""
+    if q.noise is not None and q.noise.n_inputs > limits["SS_MLP_INPUT_SLOTS"]:
+        raise ExportError(f"switch-noise network: {q.noise.n_inputs} inputs; the engine's "
+                          f"descriptors hold {limits['SS_MLP_INPUT_SLOTS']}")
     if q.n_inputs > limits["SS_MLP_MAX_INPUTS"]:
         raise ExportError(
             f"{q.n_inputs} inputs; the engine takes at most {limits['SS_MLP_MAX_INPUTS']}"
@@ -217,9 +222,10 @@ def _init(values: np.ndarray) -> str:
 
 
 def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
-               check: tuple[str, int] | None = None, selfcal: str | None = None) -> list[str]:
+               check: tuple[str, int] | None = None, selfcal: str | None = None,
+               noise: str | None = None) -> list[str]:
     """The arrays and the ss_model_t of one network; `check`: (symbol, limit_us) of its check,
-    `selfcal`: the symbol of its self-calibration network."""
+    `selfcal`, `noise`: the symbols of its self-calibration and switch-noise networks."""
     body = []
     layer_inits = []
     for i, layer in enumerate(q.layers):
@@ -240,7 +246,7 @@ def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
     body.append("};\n")
     n = q.n_inputs
     body += [
-        f"/* Raw inputs {', '.join(FEATURES[:n])}",
+        f"/* Raw inputs {', '.join(firmware_order(n))}",
         f" * (us, 1e-4 rad, 1e-4 m); L = {robot.leg_length!r} m, g = {robot.gravity!r} m/s^2 "
         "folded into in_mult/in_shift. */",
         f"{'static ' if static else ''}const ss_model_t {sym} = {{",
@@ -284,6 +290,11 @@ def _network_c(q: QModel, sym: str, robot: Robot, static: bool,
             body += ["    /* an estimate below both (Xdot, Y raw) does not teach the filter */",
                      f"    .selfcal_corner_raw = {{{q.selfcal_corner_raw[0]}, "
                      f"{q.selfcal_corner_raw[1]}}},"]
+    if noise is not None:
+        body += ["    /* switch-noise network: |residual| x this / 2^16 teaches the learned "
+                 "two-window limit */",
+                 f"    .noise_net = &{noise},",
+                 f"    .noise_scale_q16 = {q.noise_scale_q16}u,"]
     body.append("};")
     return body
 
@@ -316,7 +327,14 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
         body += _network_c(q.selfcal, f"{sym}_selfcal", robot, static=True)
         body.append("")
         selfcal = f"{sym}_selfcal"
-    body += _network_c(q, sym, robot, static=False, check=check, selfcal=selfcal)
+    noise = None
+    if q.noise is not None:
+        body.append("/* The switch-noise network: the residual of two consecutive windows that no "
+                    "ground step moves, in microseconds (ss_innovation.h). */")
+        body += _network_c(q.noise, f"{sym}_noise", robot, static=True)
+        body.append("")
+        noise = f"{sym}_noise"
+    body += _network_c(q, sym, robot, static=False, check=check, selfcal=selfcal, noise=noise)
     return "\n".join(head + body) + "\n"
 
 

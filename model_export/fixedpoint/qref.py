@@ -18,7 +18,15 @@ from slipsense.model_export.estimator.selfcal import SELFCAL_MAX_WINDOW
 
 INT16_MIN, INT16_MAX = -32768, 32767
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
-MAX_RAW_INPUTS = 8  # ss_model_t's in_* arrays
+MAX_RAW_INPUTS = 8  # an estimator's in_* slots (ss_model_t's arrays hold INPUT_SLOTS)
+PAIR_RAW_INPUTS = 11  # a switch-noise network's raw inputs (two windows)
+INPUT_SLOTS = 12  # ss_model_t's in_* arrays: SS_MLP_INPUT_SLOTS
+
+
+def input_slots(n_inputs: int) -> int:
+    """The in_* entries of a QModel with n_inputs raw inputs: an estimator's or check's 8 (what
+    its model id has always been computed from), a switch-noise network's INPUT_SLOTS."""
+    return INPUT_SLOTS if n_inputs > MAX_RAW_INPUTS else MAX_RAW_INPUTS
 N_OUTPUTS = 4
 SHIFT_MIN, SHIFT_MAX = 1, 62
 
@@ -110,6 +118,10 @@ class QModel:
     selfcal_deadband_us: int = 0  # the bias network's error at a gait: not applied within it
     # (Xdot, Y) raw: an estimate below both does not teach the filter; (0, 0): every one does
     selfcal_corner_raw: tuple[int, int] = (0, 0)
+    # the switch-noise network (11 inputs: two windows, its residual in microseconds): its
+    # |residual| x noise_scale_q16 / 2^16 (y raw units) teaches the learned two-window limit
+    noise: QModel | None = None
+    noise_scale_q16: int = 0
 
     @property
     def n_outputs(self) -> int:
@@ -150,6 +162,8 @@ class QModel:
                 parts.append(np.int32(self.selfcal_deadband_us).tobytes())
             if any(self.selfcal_corner_raw):  # likewise a filter that learns everywhere
                 parts.append(np.array(self.selfcal_corner_raw, "<i4").tobytes())
+        if self.noise is not None:  # likewise a limit learned from |d|
+            parts += [self.noise.descriptor_bytes(), np.uint32(self.noise_scale_q16).tobytes()]
         return b"".join(parts)
 
     @property
@@ -170,19 +184,21 @@ def check_model(q: QModel, max_width: int | None = None, n_outputs: int = N_OUTP
     if q.innovation_limit_raw and n_outputs != N_OUTPUTS:
         raise ValueError("a two-window limit (innovation_limit_raw) needs an estimator's 4 outputs")
     _check_learned_limit(q)
-    if q.n_inputs not in (4, 7):
-        raise ValueError(f"n_inputs must be 4 or 7 raw inputs, got {q.n_inputs}")
+    if q.n_inputs not in ((4, 7) if n_outputs == N_OUTPUTS else (4, 7, PAIR_RAW_INPUTS)):
+        raise ValueError(f"n_inputs must be 4 or 7 raw inputs (a switch-noise network: "
+                         f"{PAIR_RAW_INPUTS}), got {q.n_inputs}")
     if not q.layers:
         raise ValueError("a model needs at least one layer")
-    for name, arr, n in (("in_offset", q.in_offset, 8), ("in_mult", q.in_mult, 8),
-                         ("in_shift", q.in_shift, 8), ("in_min", q.in_min, 8),
-                         ("in_max", q.in_max, 8), ("out_offset", q.out_offset, 4),
+    slots = input_slots(q.n_inputs)
+    for name, arr, n in (("in_offset", q.in_offset, slots), ("in_mult", q.in_mult, slots),
+                         ("in_shift", q.in_shift, slots), ("in_min", q.in_min, slots),
+                         ("in_max", q.in_max, slots), ("out_offset", q.out_offset, 4),
                          ("out_mult", q.out_mult, 4), ("out_shift", q.out_shift, 4)):
         if np.shape(arr) != (n,):
             raise ValueError(f"{name} must have {n} entries, got shape {np.shape(arr)}")
     first = q.layers[0]
-    if first.n_in < q.n_inputs or first.n_in > MAX_RAW_INPUTS:
-        raise ValueError(f"layer 0 takes {first.n_in} inputs, not {q.n_inputs}..{MAX_RAW_INPUTS}")
+    if first.n_in < q.n_inputs or first.n_in > slots:
+        raise ValueError(f"layer 0 takes {first.n_in} inputs, not {q.n_inputs}..{slots}")
     width = first.n_in
     for i, layer in enumerate(q.layers):
         _check_layer(layer, f"layer {i}", width, i == len(q.layers) - 1, max_width)
@@ -212,6 +228,23 @@ def _check_sub_networks(q: QModel, max_width: int | None) -> None:
             check_model(q.check, max_width, n_outputs=1)
         except ValueError as exc:
             raise ValueError(f"consistency check: {exc}") from None
+    if q.noise is not None:
+        n = q.noise
+        if (n.n_inputs != PAIR_RAW_INPUTS or n.check is not None or n.selfcal is not None
+                or n.noise is not None):
+            raise ValueError(f"the switch-noise network must take the {PAIR_RAW_INPUTS} inputs "
+                             "of two windows, unnested")
+        if q.innovation_floor_raw <= 0:
+            raise ValueError("a switch-noise network teaches a learned two-window limit: it "
+                             "needs innovation_floor_raw > 0")
+        if not 1 <= q.noise_scale_q16 <= INT32_MAX:
+            raise ValueError(f"noise_scale_q16 must be in 1..2^31-1, got {q.noise_scale_q16}")
+        try:
+            check_model(n, max_width, n_outputs=1)
+        except ValueError as exc:
+            raise ValueError(f"switch-noise network: {exc}") from None
+    elif q.noise_scale_q16:
+        raise ValueError("noise_scale_q16 needs a switch-noise network")
     if q.selfcal is not None:
         s = q.selfcal
         if s.n_inputs != 7 or s.check is not None or s.selfcal is not None:
@@ -275,7 +308,7 @@ def _check_layer(layer: QDense, where: str, width: int, is_last: bool,
 
 def _check_io_ranges(q: QModel, n_outputs: int) -> None:
     """The input and output conversions' constants fit the firmware's integer types."""
-    k = np.arange(MAX_RAW_INPUTS) < q.n_inputs
+    k = np.arange(input_slots(q.n_inputs)) < q.n_inputs
     for name, arr in (("in_offset", q.in_offset), ("in_mult", q.in_mult), ("in_min", q.in_min),
                       ("in_max", q.in_max), ("out_offset", q.out_offset), ("out_mult", q.out_mult)):
         a = np.asarray(arr, dtype=np.int64)
@@ -360,32 +393,46 @@ def innovation_limit_now(q: QModel, mean_q4: int) -> int:
                q.innovation_limit_raw)
 
 
+def noise_taught(q: QModel, noise_us: int) -> int:
+    """What a switch-noise residual (microseconds) teaches the learned mean, y raw units
+    (``ss_innovation_noise_taught``): |residual| x noise_scale_q16 / 2^16, rounded down."""
+    return (abs(int(noise_us)) * q.noise_scale_q16) >> 16
+
+
 def innovation_step(q: QModel, mean_q4: int, y_prev_next: int, y: int,
-                    learn: bool = True) -> tuple[int, int]:
+                    learn: bool = True, noise_us: int | None = None) -> tuple[int, int]:
     """(status, new mean) of one consecutive stride (``ss_innovation_step``): STATUS_INCONSISTENT
     where |y - y_prev_next| exceeds the limit before the update; then, if the pair may teach
     (`learn`: both estimates inside the trained region), the mean moves 1/2^shift of the way to
-    |d| clipped at that limit, truncated toward zero."""
+    what it teaches, clipped at that limit, truncated toward zero: |d|, or for a model with a
+    switch-noise network noise_taught(noise_us), the pair's switch-noise residual."""
     lim = innovation_limit_now(q, mean_q4)
     if lim <= 0:
         return 0, mean_q4
     mag = abs(int(y) - int(y_prev_next))
     status = STATUS_INCONSISTENT if mag > lim else 0
     if learn and q.innovation_floor_raw > 0:
-        delta = (min(mag, lim) << 4) - mean_q4
+        taught = mag
+        if q.noise is not None:
+            if noise_us is None:
+                raise ValueError("the model learns from its switch-noise network: pass the "
+                                 "pair's residual")
+            taught = noise_taught(q, noise_us)
+        delta = (min(taught, lim) << 4) - mean_q4
         s = q.innovation_rate_shift
         mean_q4 += delta >> s if delta >= 0 else -((-delta) >> s)
     return status, mean_q4
 
 
 def innovation_track(q: QModel, y_prev_next: np.ndarray, y: np.ndarray,
-                     mean_q4: int | None = None, learn: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, int]:
+                     mean_q4: int | None = None, learn: np.ndarray | None = None,
+                     noise_us: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """The node's two-window check along one run of consecutive strides, in order: uint8
     status per stride and the learned mean after the last. ``y`` is stride k's output 1,
     ``y_prev_next`` the previous consecutive stride's output 3, both raw CAN units (one
-    shape); ``learn`` (bool, the same shape; None: all) the pairs that may teach; the node
-    starts at innovation_start (or ``mean_q4``)."""
+    shape); ``learn`` (bool, the same shape; None: all) the pairs that may teach;
+    ``noise_us`` the pairs' switch-noise residuals (noise_residual), for a model with that
+    network; the node starts at innovation_start (or ``mean_q4``)."""
     y_prev_next = np.asarray(y_prev_next, dtype=np.int64)
     y = np.asarray(y, dtype=np.int64)
     if y.shape != y_prev_next.shape or y.ndim != 1:
@@ -394,11 +441,23 @@ def innovation_track(q: QModel, y_prev_next: np.ndarray, y: np.ndarray,
     teach = np.ones(y.shape, dtype=bool) if learn is None else np.asarray(learn, dtype=bool)
     if teach.shape != y.shape:
         raise ValueError(f"learn {teach.shape} and y {y.shape} differ in shape")
+    noise = None if noise_us is None else np.asarray(noise_us, dtype=np.int64)
+    if noise is not None and noise.shape != y.shape:
+        raise ValueError(f"noise_us {noise.shape} and y {y.shape} differ in shape")
     status = np.zeros(y.shape, dtype=np.uint8)
     for k in range(len(y)):
         status[k], mean = innovation_step(q, mean, int(y_prev_next[k]), int(y[k]),
-                                          bool(teach[k]))
+                                          bool(teach[k]),
+                                          None if noise is None else int(noise[k]))
     return status, mean
+
+
+def noise_residual(q: QModel, raw: np.ndarray) -> np.ndarray:
+    """(N,) int64 switch-noise residuals in microseconds of (N, 11) raw pair inputs
+    (ValueError without the network)."""
+    if q.noise is None:
+        raise ValueError("the model has no switch-noise network")
+    return infer_network(q.noise, raw)[0][:, 0]
 
 
 def check_residual(q: QModel, raw: np.ndarray) -> np.ndarray:

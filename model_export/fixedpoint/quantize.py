@@ -27,13 +27,13 @@ from slipsense.model_export.fixedpoint.qref import (
     INT16_MAX,
     INT32_MAX,
     INT32_MIN,
-    MAX_RAW_INPUTS,
     N_OUTPUTS,
     OUTPUT_SIGNALS,
     SHIFT_MAX,
     QDense,
     QModel,
     check_model,
+    input_slots,
     output_raw_ranges,
 )
 
@@ -49,6 +49,11 @@ INPUT_SIGNALS: dict[str, tuple[str, str, str]] = {
     "t_stance_prev": ("PHASE_TIMING", "TStance", "time"),
     "phi_td_prev": ("LEG_COMMAND", "PhiTd", "angle"),
     "zeta_td_prev": ("LEG_COMMAND", "LegLengthTd", "length"),
+    # what a switch-noise network (estimator.switch_noise) adds from the window before
+    "t_flight_prev": ("PHASE_TIMING", "TFlight", "time"),
+    "t_stance_prev2": ("PHASE_TIMING", "TStance", "time"),
+    "phi_td_prev2": ("LEG_COMMAND", "PhiTd", "angle"),
+    "zeta_td_prev2": ("LEG_COMMAND", "LegLengthTd", "length"),
 }
 OUTPUT_KINDS = ("speed", "length", "speed", "length")
 # A consistency check's one output: its residual in the raw unit of a duration (microseconds).
@@ -121,7 +126,7 @@ def _nondim_per_si(kind: str, robot: Robot) -> float:
 def input_units(robot: Robot, n_inputs: int) -> tuple[np.ndarray, np.ndarray]:
     """Per raw input (firmware order): (non-dim feature per raw unit, raw signal offset)."""
     scale, offset = [], []
-    for name in FEATURES[:n_inputs]:
+    for name in firmware_order(n_inputs):
         frame, sig, kind = INPUT_SIGNALS[name]
         s, o = _signal(frame, sig)
         scale.append(s * _nondim_per_si(kind, robot))
@@ -149,14 +154,15 @@ def features_to_raw(X: np.ndarray, inputs: Sequence[str], robot: Robot) -> np.nd
     X = np.asarray(X, dtype=np.float64)
     if X.ndim != 2 or X.shape[1] != len(inputs):
         raise ValueError(f"expected (N, {len(inputs)}) features {list(inputs)}, got {X.shape}")
-    perm = [list(inputs).index(name) for name in FEATURES[:n]]
+    order = firmware_order(n)
+    perm = [list(inputs).index(name) for name in order]
     scale, offset = input_units(robot, n)
     with np.errstate(over="ignore", invalid="ignore"):  # a huge value: refused just below
         raw = np.rint((X[:, perm] - offset) / scale)
     bad = ~np.isfinite(raw) | (raw < INT32_MIN) | (raw > INT32_MAX)
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        raise RawRangeError(int(row), f"{FEATURES[col]} = {X[row, perm[col]]} has no int32 raw "
+        raise RawRangeError(int(row), f"{order[col]} = {X[row, perm[col]]} has no int32 raw "
                             "value (the bus cannot carry it)")
     return raw.astype(np.int64)
 
@@ -166,12 +172,21 @@ def raw_to_outputs(out_raw: np.ndarray, robot: Robot) -> np.ndarray:
     return np.asarray(out_raw, dtype=np.float64) / output_units(robot)
 
 
+def firmware_order(n_inputs: int) -> tuple[str, ...]:
+    """The firmware's raw input order of a network with n_inputs raw inputs: an estimator's
+    (docs/fixedpoint.md) or, for 11, a switch-noise network's pair of windows."""
+    from slipsense.model_export.estimator.switch_noise import PAIR_INPUTS
+
+    return PAIR_INPUTS if n_inputs == len(PAIR_INPUTS) else FEATURES[:n_inputs]
+
+
 def firmware_input_count(inputs: Sequence[str]) -> int:
-    """4 or 7: how many raw inputs a model with these features takes (any order of the first
-    four features or of all seven); anything else is a model the firmware cannot run."""
+    """4, 7 or 11: how many raw inputs a network with these features takes (any order of the
+    first four features, of all seven, or of a switch-noise network's eleven); anything else
+    is a network the firmware cannot run."""
     names = set(inputs)
-    for n in (4, 7):
-        if names == set(FEATURES[:n]) and len(inputs) == n:
+    for n in (4, 7, 11):
+        if names == set(firmware_order(n)) and len(inputs) == n:
             return n
     raise QuantizeError(
         f"inputs {list(inputs)}: the firmware takes either {list(FEATURES[:4])} or all of "
@@ -278,7 +293,8 @@ def quantize(
         raise QuantizeError(f"outputs {card['outputs']}: the firmware sends {list(OUTPUTS)}")
     layers = _checked_copy(card, layers)
 
-    perm = [inputs.index(name) for name in FEATURES[:n]]  # firmware slot k <- card column perm[k]
+    order = firmware_order(n)
+    perm = [inputs.index(name) for name in order]  # firmware slot k <- card column perm[k]
     mean, std = _vector(card, "input_mean", perm), _vector(card, "input_std", perm)
     fmin, fmax = _vector(card, "input_min", perm), _vector(card, "input_max", perm)
     omean, ostd = _vector(card, "output_mean"), _vector(card, "output_std")
@@ -294,11 +310,12 @@ def quantize(
         X = np.vstack([X, np.asarray(calib, dtype=np.float64)[:, perm]])
     z = (X - mean) / std
     s_in = INT16_MAX / (max(np.abs(z).max(), 1e-12) * HEADROOM)
-    in_mult = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
-    in_shift = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
+    slots = input_slots(n)
+    in_mult = np.zeros(slots, dtype=np.int64)
+    in_shift = np.zeros(slots, dtype=np.int64)
     for k in range(n):
         in_mult[k], in_shift[k] = to_mult_shift(scale[k] * s_in / std[k], 31,
-                                                f"input {FEATURES[k]}")
+                                                f"input {order[k]}")
     qlayers, s_last = _quantize_layers(layers, _preactivations(layers, z), s_in, n, per_channel,
                                        weight_bits)
     out_mult = np.zeros(N_OUTPUTS, dtype=np.int64)
@@ -306,8 +323,8 @@ def quantize(
     for k, name in enumerate(outputs):
         out_mult[k], out_shift[k] = to_mult_shift(ostd[k] * U[k] / s_last, 31, f"output {name}")
 
-    def raw8(values: np.ndarray) -> np.ndarray:  # n firmware inputs, padded to the 8 slots
-        out = np.zeros(MAX_RAW_INPUTS, dtype=np.int64)
+    def raw8(values: np.ndarray) -> np.ndarray:  # n firmware inputs, padded to the slots
+        out = np.zeros(slots, dtype=np.int64)
         out[:n] = values
         return out.astype(np.int32)
 
@@ -475,8 +492,23 @@ def quantize_loaded(model: Any, robot: Robot, **kwargs: Any) -> QModel:
     innovation = model.card.get("innovation")
     if innovation is not None:
         q = replace(q, **innovation_fields(innovation, robot))
+    noise = getattr(model, "switch_noise", None)
+    if noise is not None:
+        qn = quantize(noise.card, loaded_layers(noise), robot, **kwargs)
+        q = replace(q, noise=qn, noise_scale_q16=noise_scale_q16(noise.card, robot))
     check_model(q)
     return q
+
+
+def noise_scale_q16(entry: Mapping[str, Any], robot: Robot) -> int:
+    """The switch-noise scale (innovation per residual, non-dimensional) from microseconds of
+    residual to y raw units, Q16: what the node multiplies |residual| by."""
+    per_us = input_units(robot, 2)[0][1]
+    v = float(entry["scale"]) * per_us * float(output_units(robot)[1]) * 65536
+    if not (math.isfinite(v) and 1 <= round(v) <= INT32_MAX):
+        raise QuantizeError(f"switch-noise scale {entry['scale']!r} is {v:.3g} in Q16 y raw "
+                            "units per microsecond: outside 1..2^31-1 (check the leg length)")
+    return round(v)
 
 
 def innovation_fields(entry: Mapping[str, Any], robot: Robot) -> dict[str, int]:

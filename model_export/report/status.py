@@ -91,7 +91,9 @@ def pair_flags(model, pairs) -> np.ndarray:
     if rule is not None:
         d = pair_innovation(model, pairs.prev, pairs.cur)
         learn = ((own | _status(model, pairs.prev)) & STATUS_OUT_OF_REGION) == 0
-        flagged |= track_pairs(rule, d, pairs.runner, pairs.stride, learn)
+        noise = (None if rule.noise_scale is None else
+                 model.pair_noise(pairs.prev, pairs.cur))
+        flagged |= track_pairs(rule, d, pairs.runner, pairs.stride, learn, noise)
     return flagged
 
 
@@ -100,6 +102,18 @@ def sparse_step_flags(ctx: Context, model, m: int, seed: int, sensor=None) -> np
     SPARSE_EVERY-th touchdown (pair_flags)."""
     pairs = terrain_windows(ctx, model, m, seed, STEP, sensor, SPARSE_STRIDES, SPARSE_EVERY)
     return pair_flags(model, pairs)[pairs.stride % SPARSE_EVERY == 0]
+
+
+SETTLED_FROM = 10  # strides of a run before the learned limit counts as settled
+
+
+def long_step_flags(ctx: Context, model, m: int, seed: int, sensor=None,
+                    settled: bool = False) -> np.ndarray:
+    """pair_flags of runs of SPARSE_STRIDES strides whose every touchdown steps by STEP
+    (settled: only the strides from SETTLED_FROM on, the limit learned by then)."""
+    pairs = terrain_windows(ctx, model, m, seed, STEP, sensor, SPARSE_STRIDES)
+    flags = pair_flags(model, pairs)
+    return flags[pairs.stride >= SETTLED_FROM] if settled else flags
 
 
 def long_flat_flags(ctx: Context, model, m: int, seed: int, sensor=None) -> np.ndarray:
@@ -166,6 +180,9 @@ def evaluate(ctx: Context, progress=None) -> Section:
              "flat_long_typical": long_flat_flags(ctx, model, m, SEED + 300, typical),
              "terrain_sparse": sparse_step_flags(ctx, model, m, SEED + 300),
              "terrain_sparse_typical": sparse_step_flags(ctx, model, m, SEED + 300, typical),
+             "terrain_long": long_step_flags(ctx, model, m, SEED + 400),
+             "terrain_long_settled": long_step_flags(ctx, model, m, SEED + 400, settled=True),
+             "terrain_long_typical": long_step_flags(ctx, model, m, SEED + 400, typical),
              **{f"missed_{k}": _flags(model, v) for k, v in
                 missed_edge_inputs(ctx, model, m, SEED + 200).items()}}
     sparse_label = (f"terrain step +-{STEP} L every {SPARSE_EVERY}th touchdown of "
@@ -175,6 +192,13 @@ def evaluate(ctx: Context, progress=None) -> Section:
               "terrain": f"terrain step +-{STEP} L per touchdown",
               "terrain_sparse": sparse_label,
               "terrain_sparse_typical": f"{sparse_label}, typical sensor",
+              "terrain_long": f"terrain step +-{STEP} L per touchdown of {SPARSE_STRIDES}-stride "
+                              "runs",
+              "terrain_long_settled": f"terrain step +-{STEP} L per touchdown of "
+                                      f"{SPARSE_STRIDES}-stride runs, from stride "
+                                      f"{SETTLED_FROM}",
+              "terrain_long_typical": f"terrain step +-{STEP} L per touchdown of "
+                                      f"{SPARSE_STRIDES}-stride runs, typical sensor",
               "flat_long": f"flat ground, {SPARSE_STRIDES}-stride runs",
               "flat_long_typical": f"flat ground, {SPARSE_STRIDES}-stride runs, typical sensor",
               "missed_a": "missed edges (a): liftoff i-1 + touchdown i",

@@ -230,3 +230,32 @@ def test_the_command_writes_the_limit_into_a_card_and_refuses_bad_options(model,
             innovation.main(["--model", str(tmp_path / "m.json"), *bad])
         assert exc.value.code == 2
     assert "--runners must be at least 10" in capsys.readouterr().err
+
+
+def test_a_switch_noise_scale_teaches_the_limit_with_the_residual_not_with_d():
+    """A rule with a switch-noise scale learns scale x |residual|, however large |d| is: steps
+    at every touchdown (|d| 0.05) through a clean switch (residual 0.0002) bring the limit to
+    the floor, where |d| itself would keep it at the card's; a NaN residual teaches nothing."""
+    d = np.full((1, 12), 0.05)
+    noise = np.full((1, 12), 0.0002)
+    learns_d = innovation.InnovationRule(0.08, floor=0.006, gain=5.0, rate_shift=1)
+    learns_noise = innovation.InnovationRule(0.08, floor=0.006, gain=5.0, rate_shift=1,
+                                             noise_scale=5.0)
+    assert learns_d.track(d).sum() == 0  # 0.05 stays under the card's 0.08
+    flags = learns_noise.track(d, noise=noise)[0]
+    assert not flags[0] and flags[3:].all()  # 5 x 5 x 0.0002 = 0.005: the floor, 0.006
+    assert not learns_noise.track(d, noise=np.full((1, 12), np.nan)).any()
+    # what teaches is clipped at the limit in force, like |d|
+    assert learns_noise.track(np.full((1, 3), 0.079), noise=np.full((1, 3), 1.0)).sum() == 0
+    with pytest.raises(ValueError, match="switch-noise"):
+        learns_noise.track(d)
+
+
+def test_the_card_carries_the_switch_noise_scale_into_its_rule(model):
+    """InnovationRule.from_entry takes the scale from the card's switch_noise entry, and only
+    for a learned limit."""
+    entry = {"limit": 0.08, "floor": 0.006, "gain": 5.0, "rate_shift": 1}
+    assert innovation.InnovationRule.from_entry(entry, {"scale": 4.5}).noise_scale == 4.5
+    assert innovation.InnovationRule.from_entry(entry).noise_scale is None
+    fixed = innovation.InnovationRule.from_entry({"limit": 0.08}, {"scale": 4.5})
+    assert fixed.noise_scale is None

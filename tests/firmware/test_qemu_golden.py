@@ -159,7 +159,7 @@ def test_host_and_arm_agree_bit_for_bit(golden_records: str) -> None:
     ("# c\nM 1 2 3\n", "ERROR line 2: r3: missing"),
     ("M 1 2 3 4 5 6 2147483648\n", "ERROR line 1: r6: out of range"),
     ("E 5 2\n", "ERROR line 1: closed: out of range"),
-    ("Z 1\n", "ERROR line 1: record: unknown kind (want M, C, E, P, I, S, X, T, R or K)"),
+    ("Z 1\n", "ERROR line 1: record: unknown kind (want M, B, N, C, E, P, I, S, X, T, R or K)"),
     ("T 5\n", "ERROR line 1: record: application record before S"),
     ("S 1\nR 256 2 1 300\n", "ERROR line 2: b1: out of range"),
 ])

@@ -241,3 +241,25 @@ def test_exporter_writes_the_limit_only_when_set(tmp_path):
         assert c.count(f"    {line}") == 1
     assert "#define SS_MODEL_X_INNOVATION_FLOOR_RAW 61 " in h
     build_ss_infer(out / "model_x.c", tmp_path / "build")  # the C compiles (-Werror)
+
+
+def test_a_switch_noise_network_teaches_the_learned_mean_in_its_place():
+    """noise_taught is |residual| x noise_scale_q16 >> 16; with a noise network the mean moves
+    toward it, not toward |d|, and a pair without its residual is refused."""
+    from slipsense.model_export.fixedpoint.qref import noise_taught
+
+    q = replace(_net(7, 4), innovation_limit_raw=800, innovation_floor_raw=60,
+                innovation_gain_q8=1280, innovation_rate_shift=1)
+    qn = replace(q, noise=_net(11, 1), noise_scale_q16=3 * 65536 // 2)
+    assert noise_taught(qn, 100) == 150 and noise_taught(qn, -101) == 151
+    mean0 = innovation_start(q)
+    _, mean_d = innovation_step(q, mean0, 10000, 10500)  # |d| 500 teaches
+    st, mean_n = innovation_step(qn, mean0, 10000, 10500, noise_us=20)  # 30 teaches
+    assert st == 0
+    assert mean_d == mean0 + ((500 << 4) - mean0) // 2
+    assert mean_n == mean0 - ((mean0 - (30 << 4)) >> 1)
+    status, _ = innovation_track(qn, np.full(8, 10000), np.full(8, 10500),
+                                 noise_us=np.full(8, 20))
+    assert status[-1] == STATUS_INCONSISTENT  # the limit fell to 5 x 30: |d| 500 is flagged
+    with pytest.raises(ValueError, match="switch-noise"):
+        innovation_step(qn, mean0, 10000, 10500)

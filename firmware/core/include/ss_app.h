@@ -140,6 +140,7 @@ typedef struct {
     bool prev_estimated;     /* the previous stride got estimate frames */
     int32_t prev_y_next_raw; /* their y_next (output 3), for the two-window check */
     bool prev_in_region;     /* and they were inside the trained region: the pair may teach */
+    int32_t prev_raw[SS_MLP_MAX_INPUTS]; /* its raw inputs, for the switch-noise network */
     /* the two-window limit learned from this node's switch: kept across gaps (the switch is the
      * same), reset by init only */
     ss_innovation_t innovation;

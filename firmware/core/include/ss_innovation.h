@@ -11,8 +11,12 @@
  * never flags more than with the card's switch until it has seen cleaner strides. The update
  * takes |d| clipped at the limit, so a terrain step moves the mean by at most one limit's worth,
  * and only from a pair whose estimates both lie inside the trained region.
+ * A model with a switch-noise network (ss_model_t.noise_net) teaches the mean with what that
+ * network reads in the pair's raw inputs instead of |d| (ss_innovation_pair_noise,
+ * ss_innovation_noise_taught): a ground step moves |d|, not that residual, so steps at every
+ * touchdown do not hold the limit at the card's while a clean switch tightens it.
  * Integer only, reproduced bit for bit by the Python reference (model_export/fixedpoint/qref.py:
- * innovation_start, innovation_limit_now, innovation_step). */
+ * innovation_start, innovation_limit_now, innovation_step, noise_taught). */
 #ifndef SS_INNOVATION_H
 #define SS_INNOVATION_H
 
@@ -49,14 +53,39 @@ int32_t ss_innovation_limit(const ss_innovation_t *t, const ss_model_t *model);
  * @param[in]     learn            whether the pair teaches the limit: false where either
  *                                 estimate lies outside the trained region (its |d| says more
  *                                 about the network than about the switch).
+ * @param[in]     noise_us         the pair's switch-noise residual (ss_innovation_pair_noise),
+ *                                 what a model with a noise_net learns from; unused without.
  * @return SS_MLP_STATUS_INCONSISTENT when |y_raw - y_prev_next_raw| (exact for every int32 pair)
  *         is above ss_innovation_limit before this stride's update, else 0; 0 and no update for a
  *         NULL model or innovation_limit_raw <= 0.
  * With a floor and `learn`, the mean then moves 1/2^innovation_rate_shift of the way to
- * 16 x min(|d|, limit), the step truncated toward zero.
+ * 16 x min(taught, limit), the step truncated toward zero; taught is |d|, or with a noise_net
+ * ss_innovation_noise_taught(model, noise_us).
  */
 uint8_t ss_innovation_step(ss_innovation_t *t, const ss_model_t *model, int32_t y_prev_next_raw,
-                           int32_t y_raw, bool learn);
+                           int32_t y_raw, bool learn, int32_t noise_us);
+
+/* ss_innovation_step in two halves, so that the switch-noise network can run after the stride's
+ * estimate frames are out: ss_innovation_flag decides on the limit in force (the step's return
+ * value, nothing learned), then ss_innovation_learn makes the step's update, teaching
+ * ss_innovation_noise_taught(model, noise_us) in place of |d| when the model has a noise_net
+ * (noise_us is unused without one). Both halves with the same arguments are
+ * ss_innovation_step. */
+uint8_t ss_innovation_flag(const ss_innovation_t *t, const ss_model_t *model,
+                           int32_t y_prev_next_raw, int32_t y_raw);
+void ss_innovation_learn(ss_innovation_t *t, const ss_model_t *model, int32_t y_prev_next_raw,
+                         int32_t y_raw, bool learn, int32_t noise_us);
+
+/* The switch-noise residual (us) of consecutive windows i-1 and i from their raw inputs
+ * (ss_mlp_infer order, SS_MLP_MAX_INPUTS each): window i's seven, then window i-1's t_flight,
+ * t_stance_prev, phi_td_prev and leg_length_td_prev. 0 for a NULL model or one without a
+ * noise_net. */
+int32_t ss_innovation_pair_noise(const ss_model_t *model, const int32_t prev_raw[],
+                                 const int32_t raw[]);
+
+/* What a switch-noise residual teaches the mean, Y raw units: |noise_us| x noise_scale_q16 >>
+ * 16, saturated at INT32_MAX. */
+int32_t ss_innovation_noise_taught(const ss_model_t *model, int32_t noise_us);
 
 #ifdef __cplusplus
 }

@@ -13,13 +13,18 @@ extern "C" {
 #endif
 
 /* Widest layer (n_in or n_out) the engine runs; sizes the two static activation buffers. */
-#define SS_MLP_MAX_WIDTH  128u
+#define SS_MLP_MAX_WIDTH   128u
 /* Most layers a model may have. */
-#define SS_MLP_MAX_LAYERS 8u
+#define SS_MLP_MAX_LAYERS  8u
 /* Raw inputs a model may use: the first 4 (t_flight, t_stance, phi_td, leg_length_td) or all 7
  * (plus t_stance_prev, phi_td_prev, leg_length_td_prev); see docs/fixedpoint.md. */
-#define SS_MLP_MAX_INPUTS 7u
-#define SS_MLP_N_OUTPUTS  4u /* an estimator's outputs; a consistency check has 1 */
+#define SS_MLP_MAX_INPUTS  7u
+/* A switch-noise network's raw inputs: two consecutive windows, window i's seven, then window
+ * i-1's t_flight, t_stance_prev, phi_td_prev, leg_length_td_prev (ss_innovation.h). */
+#define SS_MLP_PAIR_INPUTS 11u
+/* Entries of a descriptor's in_* arrays: room for the widest network. */
+#define SS_MLP_INPUT_SLOTS 12u
+#define SS_MLP_N_OUTPUTS   4u /* an estimator's outputs; a consistency check has 1 */
 
 /* Status bits, the same values as APEX_ESTIMATE.Status in host/protocol/slipsense.dbc. */
 /* (the values of the DBC's VAL_ table, generated in slipsense.h) */
@@ -44,12 +49,12 @@ typedef struct {
 
 typedef struct ss_model_s {
     uint16_t model_id; /* from the weights; NODE_STATUS.ModelId */
-    uint8_t n_inputs;  /* 4 or 7 raw inputs */
+    uint8_t n_inputs;  /* 4 or 7 raw inputs; a switch-noise network SS_MLP_PAIR_INPUTS */
     uint8_t n_layers;
     const ss_dense_t *layers;
-    int32_t in_offset[8], in_mult[8];
-    uint8_t in_shift[8];
-    int32_t in_min[8], in_max[8];
+    int32_t in_offset[SS_MLP_INPUT_SLOTS], in_mult[SS_MLP_INPUT_SLOTS];
+    uint8_t in_shift[SS_MLP_INPUT_SLOTS];
+    int32_t in_min[SS_MLP_INPUT_SLOTS], in_max[SS_MLP_INPUT_SLOTS];
     int32_t out_offset[4], out_mult[4];
     uint8_t out_shift[4];
     /* The trained state range of the apex estimate (outputs 0 and 1, xdot_i and y_i, in CAN raw
@@ -96,6 +101,12 @@ typedef struct ss_model_s {
                                       state range where the bias network errs (1..32767,
                                       1..65535); {0, 0}: every estimate teaches
                                       (ss_selfcal_learnable) */
+    /* Switch-noise network (NULL: none; ss_innovation.h): an SS_MLP_PAIR_INPUTS-input, 1-output
+     * model of two consecutive windows whose output is the residual of their durations that no
+     * ground step moves, in microseconds. With it, |residual| x noise_scale_q16 / 2^16 (Y raw
+     * units) teaches the learned two-window limit in place of |d|; it needs a floor. */
+    const struct ss_model_s *noise_net;
+    uint32_t noise_scale_q16; /* 1..INT32_MAX with a noise_net, 0 without */
 } ss_model_t;
 
 /* Largest innovation_limit_raw of a model that learns its limit (52 m): limit << 12 fits a
@@ -110,7 +121,8 @@ typedef struct ss_model_s {
 typedef enum {
     SS_MODEL_OK = 0,
     SS_MODEL_ERR_NULL = -1,         /* model, layers, weights or bias pointer is NULL */
-    SS_MODEL_ERR_N_INPUTS = -2,     /* n_inputs is not 4 or 7, or exceeds the first n_in */
+    SS_MODEL_ERR_N_INPUTS = -2,     /* n_inputs is not 4 or 7 (a switch-noise network: 11), or
+                                       exceeds the first n_in */
     SS_MODEL_ERR_N_LAYERS = -3,     /* 0 or more than SS_MLP_MAX_LAYERS layers */
     SS_MODEL_ERR_WIDTH = -4,        /* n_in or n_out 0 or above SS_MLP_MAX_WIDTH */
     SS_MODEL_ERR_ODD_N_IN = -5,     /* n_in not even */
@@ -131,6 +143,9 @@ typedef enum {
                                        SS_MODEL_INNOVATION_LEARN_MAX_RAW; gain or rate shift out
                                        of range for the floor; or any of them not 0 on a network
                                        without 4 outputs */
+    SS_MODEL_ERR_NOISE = -17,       /* noise_net not SS_MLP_PAIR_INPUTS inputs or nested, without
+                                       a floor, or noise_scale_q16 outside 1..INT32_MAX (0
+                                       without a noise_net) */
 } ss_model_status_t;
 
 /* Validate a descriptor once at start-up (the firmware refuses to run a model that fails). */

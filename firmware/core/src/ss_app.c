@@ -344,9 +344,10 @@ static void send_timing(ss_app_t *app, const ss_stride_t *s)
  * stride i-1, the stride that ended at this one's starting liftoff; without it (first stride, or
  * a gap) no estimate is sent, only PHASE_TIMING, and the stride's status bits wait for the next
  * estimate so that none is lost. When stride i-1 is known and was estimated, its y_next and this
- * stride's y go through the model's two-window check (ss_innovation_step), which flags the pair
- * on the limit learned so far and then learns from it unless either estimate lies outside the
- * trained region; a gap only skips the pair, the learned limit stays (the switch has not
+ * stride's y go through the model's two-window check, which flags the pair on the limit learned
+ * so far (ss_innovation_flag) and, once the frames are out, learns from it (ss_innovation_learn,
+ * taught by the switch-noise network where the model has one) unless either estimate lies
+ * outside the trained region; a gap only skips the pair, the learned limit stays (the switch has not
  * changed). The timing-bias filter learns, after the estimate frames, only from a clean stride
  * whose commands (this one's and stride i-1's) were the controller's, not the boot default. */
 static void on_stride(ss_app_t *app, const ss_stride_t *s)
@@ -374,18 +375,27 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
         }
         app->counters.estimates++;
         const bool in_region = (mlp_status & SS_MLP_STATUS_OUT_OF_REGION) == 0u;
-        if (history && app->prev_estimated) {
-            mlp_status |= ss_innovation_step(&app->innovation, app->model, app->prev_y_next_raw,
-                                             out[1], in_region && app->prev_in_region);
+        const bool pair = history && app->prev_estimated;
+        if (pair) {
+            mlp_status |=
+                ss_innovation_flag(&app->innovation, app->model, app->prev_y_next_raw, out[1]);
         }
         const uint8_t status =
             (uint8_t)(mlp_status | stride_st | app->pending_status | app->td_cmd_status);
         app->pending_status = 0;
         send_estimate(app, s, out, status);
+        /* the estimate is out: the learning networks' time is not part of its latency */
+        if (pair) {
+            const int32_t noise_us = ss_innovation_pair_noise(app->model, app->prev_raw, raw);
+            ss_innovation_learn(&app->innovation, app->model, app->prev_y_next_raw, out[1],
+                                in_region && app->prev_in_region, noise_us);
+        }
         app->prev_estimated = true;
         app->prev_in_region = in_region;
         app->prev_y_next_raw = out[3];
-        /* the estimate is out: the bias network's time is not part of its latency */
+        for (unsigned k = 0; k < SS_MLP_MAX_INPUTS; k++) {
+            app->prev_raw[k] = raw[k];
+        }
         if (history) {
             (void)ss_selfcal_observe(&app->selfcal, app->model, raw, out, usable);
         }

@@ -455,11 +455,25 @@ static bool innovation_ok(const ss_model_t *model, uint16_t n_outputs)
            model->innovation_rate_shift >= 1u && model->innovation_rate_shift <= 8u;
 }
 
-/* A network under a model: the 7 history inputs, one output, nothing under it. */
-static bool sub_network_shape_ok(const ss_model_t *net)
+/* A network under a model: n_inputs raw inputs, one output, nothing under it. */
+static bool sub_network_shape_ok(const ss_model_t *net, uint8_t n_inputs)
 {
-    return net->n_inputs == SS_MLP_MAX_INPUTS && net->check == NULL && net->selfcal_net == NULL &&
-           net->selfcal_window == 0u;
+    return net->n_inputs == n_inputs && net->check == NULL && net->selfcal_net == NULL &&
+           net->selfcal_window == 0u && net->noise_net == NULL && net->noise_scale_q16 == 0u;
+}
+
+/* The switch-noise network teaches a learned limit: it needs the floor, and its scale. */
+static ss_model_status_t check_noise(const ss_model_t *model)
+{
+    const ss_model_t *n = model->noise_net;
+    if (n == NULL) {
+        return model->noise_scale_q16 == 0u ? SS_MODEL_OK : SS_MODEL_ERR_NOISE;
+    }
+    if (!sub_network_shape_ok(n, SS_MLP_PAIR_INPUTS) || model->innovation_floor_raw <= 0 ||
+        model->noise_scale_q16 == 0u || model->noise_scale_q16 > (uint32_t)INT32_MAX) {
+        return SS_MODEL_ERR_NOISE;
+    }
+    return check_network(n, 1u);
 }
 
 ss_model_status_t ss_model_check(const ss_model_t *model)
@@ -473,7 +487,7 @@ ss_model_status_t ss_model_check(const ss_model_t *model)
     }
     const ss_model_t *c = model->check;
     if (c != NULL) {
-        if (!sub_network_shape_ok(c) || model->check_limit_us < 0) {
+        if (!sub_network_shape_ok(c, SS_MLP_MAX_INPUTS) || model->check_limit_us < 0) {
             return SS_MODEL_ERR_CHECK;
         }
         const ss_model_status_t cst = check_network(c, 1u);
@@ -485,13 +499,16 @@ ss_model_status_t ss_model_check(const ss_model_t *model)
         return SS_MODEL_ERR_SELFCAL;
     }
     const ss_model_t *b = model->selfcal_net;
-    if (b == NULL) {
-        return SS_MODEL_OK;
+    if (b != NULL) {
+        if (!sub_network_shape_ok(b, SS_MLP_MAX_INPUTS)) {
+            return SS_MODEL_ERR_SELFCAL;
+        }
+        const ss_model_status_t bst = check_network(b, 1u);
+        if (bst != SS_MODEL_OK) {
+            return bst;
+        }
     }
-    if (!sub_network_shape_ok(b)) {
-        return SS_MODEL_ERR_SELFCAL;
-    }
-    return check_network(b, 1u);
+    return check_noise(model);
 }
 
 /* Everything but the check: sizes, scalings, the state range and the two-window limit (an
@@ -504,7 +521,9 @@ static ss_model_status_t check_network(const ss_model_t *model, uint16_t n_outpu
     if (model->n_layers == 0u || model->n_layers > SS_MLP_MAX_LAYERS) {
         return SS_MODEL_ERR_N_LAYERS;
     }
-    if (model->n_inputs != 4u && model->n_inputs != 7u) {
+    /* 11 inputs only for a network under a model (one output): ss_model_check places it */
+    if (model->n_inputs != 4u && model->n_inputs != 7u &&
+        (model->n_inputs != SS_MLP_PAIR_INPUTS || n_outputs != 1u)) {
         return SS_MODEL_ERR_N_INPUTS;
     }
     for (unsigned k = 0; k < model->n_inputs; k++) {
@@ -566,6 +585,8 @@ const char *ss_model_status_str(ss_model_status_t status)
     case SS_MODEL_ERR_IN_SCALING: return "input shift outside 1..62 or in_min > in_max";
     case SS_MODEL_ERR_OUT_SCALING: return "output shift outside 1..62";
     case SS_MODEL_ERR_CHECK: return "check model not 7 inputs, nested, or negative limit";
+    case SS_MODEL_ERR_NOISE:
+        return "switch-noise network not 11 inputs, nested, without a floor, or bad scale";
     case SS_MODEL_ERR_SELFCAL:
         return "selfcal_window without a selfcal_net or above 1024, clip or noise out of range, "
                "or a selfcal_net not 7 inputs or nested";
