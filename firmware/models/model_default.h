@@ -7,7 +7,7 @@
 
 #include "ss_mlp.h"
 
-#define SS_MODEL_DEFAULT_ID 0xA8D0u
+#define SS_MODEL_DEFAULT_ID 0x22DEu
 #define SS_MODEL_DEFAULT_N_INPUTS 7u
 #define SS_MODEL_DEFAULT_LEG_LENGTH_M 1.0 /* robot leg length L */
 #define SS_MODEL_DEFAULT_GRAVITY_MPS2 9.81

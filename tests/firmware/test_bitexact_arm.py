@@ -78,3 +78,44 @@ def test_arm_self_calibration_matches_the_reference() -> None:
     assert bad.size == 0, (f"{bad.size} of {len(raw)} differ; first row {bad[0]}: ARM "
                            f"{got[bad[0]].tolist()} reference {want[bad[0]].tolist()}")
     assert np.abs(want_bias).max() > 300  # the filter moved
+
+
+def _noise_vectors(m, q) -> np.ndarray:
+    """Raw pair inputs for the switch-noise network: int32 edges and its box, and window pairs
+    a SLIP runs over stepped ground (its clean side)."""
+    from slipsense.model_export.estimator.innovation import window_pairs
+    from slipsense.model_export.estimator.switch_noise import PAIR_INPUTS, pair_inputs
+
+    pairs = window_pairs(SlipParams(**m.card["params"]), m.card["ranges"], m.inputs, 100, 41,
+                         0.05)
+    P = pair_inputs(pairs.prev, pairs.cur, m.inputs)
+    real = features_to_raw(P[np.isfinite(P).all(axis=1)][:2000], PAIR_INPUTS, Robot())
+    return np.vstack([golden_inputs(q.noise, N_VECTORS - len(real), seed=8), real])
+
+
+def test_host_and_arm_switch_noise_network_match_the_reference() -> None:
+    """The committed default's switch-noise network (ss_innovation_pair_noise's network, the
+    golden N record) on the host build and on the ARM build under QEMU against qref, >= 10,000
+    vectors, saturating ones included."""
+    from slipsense.model_export.fixedpoint.qref import infer_network
+
+    m = load_model("default")
+    q = quantize_loaded(m, Robot())
+    assert q.noise is not None, "the committed default has no switch-noise network"
+    raw = _noise_vectors(m, q)
+    assert raw.shape == (N_VECTORS, 11)
+    records = "".join("N " + " ".join(str(int(v)) for v in row) + "\n" for row in raw)
+    want_out, want_status = infer_network(q.noise, raw)
+    want = np.column_stack([want_out[:, 0], want_status])
+    for name, out in (("host", qemu.run_golden_host(records)),
+                      ("ARM", qemu.run_golden_arm(records, timeout=600))):
+        rows = [ln.split()[1:] for ln in out.splitlines() if ln.startswith("N ")]
+        assert len(rows) == N_VECTORS, f"{name}: {len(rows)} results for {N_VECTORS} vectors"
+        got = np.array(rows, dtype=np.int64)
+        bad = np.flatnonzero(np.any(got != want, axis=1))
+        assert bad.size == 0, (f"{name}: {bad.size} of {N_VECTORS} differ; first raw "
+                               f"{raw[bad[0]].tolist()}: {got[bad[0]].tolist()} qref "
+                               f"{want[bad[0]].tolist()}")
+    assert (want_status == 0).sum() > 1000
+    assert ((want_status & STATUS_SATURATED) != 0).sum() > 1000
+    assert ((want_status & STATUS_OUT_OF_REGION) != 0).sum() > 1000
