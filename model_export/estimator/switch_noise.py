@@ -144,15 +144,21 @@ def measure_scale(model, runners: int = SCALE_RUNNERS, seed: int = SEED + 100) -
     return float(d[ok].mean() / r[ok].mean())
 
 
+def check_teachable(card: dict[str, Any], card_path) -> None:
+    """ValueError unless the card has a learned two-window limit (an "innovation" entry with a
+    floor) for the network to teach."""
+    if (card.get("innovation") or {}).get("floor") is None:
+        raise ValueError(f"{card_path}: the card has no learned two-window limit to teach "
+                         "(measure one with `python -m slipsense.model_export.estimator."
+                         "innovation --write`)")
+
+
 def attach_switch_noise(card_path, net, entry: dict[str, Any], log=print) -> float:
     """Attach a trained switch-noise network to a card (NAME_noise.npz beside it), then measure
     and store its scale; the card is replaced atomically each time. Returns the scale."""
     from slipsense.model_export.estimator.card import attach_check, load_model, update_card
 
-    if "innovation" not in load_model(card_path).card:
-        raise ValueError(f"{card_path}: the card has no two-window check to teach (measure "
-                         "one with `python -m slipsense.model_export.estimator.innovation "
-                         "--write`)")
+    check_teachable(load_model(card_path).card, card_path)
     # a provisional scale of 1 so the card loads; the measurement needs the network loaded
     attach_check(card_path, net, dict(entry, scale=1.0), key="switch_noise")
     scale = measure_scale(load_model(card_path))
@@ -196,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
                         lambda card: card["switch_noise"].update(scale=round(scale, 6)))
             print(f"switch-noise: scale {scale:.4f} -> {model.card_path}")
             return 0
+        check_teachable(model.card, model.card_path)  # before the training, not after
         hidden = tuple(int(h) for h in args.hidden.split(","))
         net, entry = fit_switch_noise(model.card, args.runners, SEED, hidden, args.epochs,
                                       args.max_seconds, progress=not args.quiet)

@@ -106,3 +106,31 @@ def test_a_malformed_switch_noise_entry_is_refused(model, change, match):
 def test_the_card_holds_the_scale_its_command_measures(model):
     assert model.card["switch_noise"]["scale"] == pytest.approx(sn.measure_scale(model),
                                                                 abs=1e-6)
+
+
+def test_the_command_trains_attaches_and_the_export_runs_it(tmp_path, capsys):
+    """`switch_noise --model CARD` on a copy of the default's card without the network: the
+    card gains the entry and its weights, loads, its rule learns from the network, and the
+    export writes the network into the C; a card without a learned limit is refused."""
+    import shutil
+
+    from slipsense.model_export.fixedpoint.exporter import export_model
+
+    src = load_model("default").card_path.parent
+    for f in ("default.json", "default.npz", "default_check.npz", "default_selfcal.npz"):
+        shutil.copy(src / f, tmp_path / f)
+    card = json.loads((tmp_path / "default.json").read_text())
+    card.pop("switch_noise")
+    (tmp_path / "default.json").write_text(json.dumps(card))
+    assert sn.main(["--model", str(tmp_path / "default.json"), "--runners", "20",
+                    "--max-seconds", "2", "--epochs", "5", "--quiet"]) == 0
+    m = load_model(tmp_path / "default.json")
+    assert m.switch_noise is not None and (tmp_path / "default_noise.npz").is_file()
+    assert m.innovation_rule.noise_scale == m.card["switch_noise"]["scale"] > 0
+    out = export_model(m, tmp_path / "c", name="mine")
+    text = next(p for p in out if p.suffix == ".c").read_text()
+    assert "ss_model_mine_noise" in text and ".noise_scale_q16 = " in text
+    card.pop("innovation")
+    (tmp_path / "default.json").write_text(json.dumps(card))
+    assert sn.main(["--model", str(tmp_path / "default.json"), "--quiet"]) == 2
+    assert "no learned two-window limit to teach" in capsys.readouterr().out
