@@ -177,17 +177,38 @@ def innovation_status(rule: InnovationRule | None, estimates: np.ndarray, prev: 
     return status
 
 
-def row_switch_noise(model, X: np.ndarray, prev: np.ndarray) -> np.ndarray | None:
+def row_switch_noise(model, X: np.ndarray, prev: np.ndarray,
+                     correction: np.ndarray | None = None) -> np.ndarray | None:
     """(N,) the float model's switch-noise residual of each row with its previous stride's row
-    (prev, -1: none; NaN there or where a row is not finite); None for a model without the
-    network."""
+    (prev, -1: none; NaN there or where a row is not finite), both windows' durations corrected
+    by the row's `correction` (the timing-bias sum in force for its estimate, as the node takes
+    it out; None: none); None for a model without the network."""
+    from slipsense.model_export.estimator.features import with_timing_bias
+
     if model.switch_noise is None:
         return None
     X = np.asarray(X, dtype=np.float64)
     out = np.full(len(X), np.nan)
     k = np.flatnonzero(prev >= 0)
     if len(k):
-        out[k] = model.pair_noise(X[prev[k]], X[k])
+        A, B = X[prev[k]], X[k]
+        if correction is not None:
+            b = -np.asarray(correction, dtype=np.float64)[k]
+            A, B = with_timing_bias(A, model.inputs, b), with_timing_bias(B, model.inputs, b)
+        out[k] = model.pair_noise(A, B)
+    return out
+
+
+def correction_in_force(bias_after: np.ndarray, run: np.ndarray) -> np.ndarray:
+    """(N,) the timing-bias correction each row's estimate used: the previous row's learned
+    sum (`bias_after`, what the filter holds after each row) in the same run, 0 at a run's
+    first row."""
+    bias_after = np.asarray(bias_after, dtype=np.float64)
+    run = np.asarray(run)
+    out = np.zeros(len(bias_after))
+    if len(out) > 1:
+        same = run[1:] == run[:-1]
+        out[1:] = np.where(same, bias_after[:-1], 0.0)
     return out
 
 

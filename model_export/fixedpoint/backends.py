@@ -23,6 +23,7 @@ import numpy as np
 
 from slipsense.binaries import model_build, ss_infer_binary
 from slipsense.model_export.estimator.innovation import (
+    correction_in_force,
     innovation_status,
     previous_rows,
     row_switch_noise,
@@ -31,7 +32,6 @@ from slipsense.model_export.estimator.innovation import (
 )
 from slipsense.model_export.estimator.selfcal import Runs
 from slipsense.model_export.estimator.si_units import SiColumns
-from slipsense.model_export.estimator.switch_noise import PAIR_INPUTS, pair_inputs
 from slipsense.model_export.fixedpoint.qref import (
     MAX_RAW_INPUTS,
     STATUS_OUT_OF_REGION,
@@ -70,11 +70,13 @@ class Backend(Protocol):
     def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
                           run: np.ndarray | None = None,
                           outside: np.ndarray | None = None,
-                          X: np.ndarray | None = None) -> np.ndarray:
+                          X: np.ndarray | None = None,
+                          correction: np.ndarray | None = None) -> np.ndarray:
         """(N,) uint8: STATUS_INCONSISTENT where a row's y differs from its previous stride's
         y_next (row prev[k], -1: none) by more than the limit learned along the rows before it
         (of the same `run`; rows `outside` the trained region teach nothing; `X` the rows'
-        features, which a model with a switch-noise network learns from)."""
+        features, which a model with a switch-noise network learns from, their durations
+        corrected by each row's timing-bias `correction` in force, non-dimensional)."""
         ...
 
 
@@ -94,14 +96,15 @@ class FloatBackend:
     def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
                           run: np.ndarray | None = None,
                           outside: np.ndarray | None = None,
-                          X: np.ndarray | None = None) -> np.ndarray:
+                          X: np.ndarray | None = None,
+                          correction: np.ndarray | None = None) -> np.ndarray:
         rule = self.model.innovation_rule
         noise = None
         if rule is not None and rule.noise_scale is not None:
             if X is None:
                 raise ValueError("the model learns its two-window limit from the switch-noise "
                                  "network: pass the rows' features")
-            noise = row_switch_noise(self.model, X, prev)
+            noise = row_switch_noise(self.model, X, prev, correction)
         return innovation_status(rule, estimates, prev, run, outside, noise)
 
 
@@ -133,7 +136,8 @@ class ReferenceBackend:
     def innovation_status(self, estimates: np.ndarray, prev: np.ndarray,
                           run: np.ndarray | None = None,
                           outside: np.ndarray | None = None,
-                          X: np.ndarray | None = None) -> np.ndarray:
+                          X: np.ndarray | None = None,
+                          correction: np.ndarray | None = None) -> np.ndarray:
         raw = np.rint(np.asarray(estimates) * output_units(self.robot)).astype(np.int64)
         teach = teaching_pairs(prev, outside)
         noise = None
@@ -141,7 +145,7 @@ class ReferenceBackend:
             if X is None:
                 raise ValueError("the model learns its two-window limit from the switch-noise "
                                  "network: pass the rows' features")
-            noise = self.pair_noise_us(np.asarray(X, dtype=np.float64), prev)
+            noise = self.pair_noise_us(np.asarray(X, dtype=np.float64), prev, correction)
         status = np.zeros(len(raw), dtype=np.uint8)
         for seg in run_segments(len(raw), run):
             k = np.flatnonzero(prev[seg] >= 0) + seg.start
@@ -149,21 +153,29 @@ class ReferenceBackend:
                                          noise_us=None if noise is None else noise[k])[0]
         return status
 
-    def pair_noise_us(self, X: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    def pair_noise_us(self, X: np.ndarray, prev: np.ndarray,
+                      correction: np.ndarray | None = None) -> np.ndarray:
         """(N,) int64: each row's switch-noise residual with its previous stride (prev, -1:
-        none, then 0), microseconds, as the node computes it from the bus's raw values."""
+        none, then 0), microseconds, as the node computes it from the bus's raw values: both
+        windows corrected by the row's timing-bias correction in force (non-dimensional, a
+        whole number of microseconds as the node holds it; None: none), as
+        ss_selfcal_correct does."""
         out = np.zeros(len(X), dtype=np.int64)
         k = np.flatnonzero(prev >= 0)
         if len(k):
-            P = pair_inputs(X[prev[k]], X[k], self.model.inputs)
-            out[k] = noise_residual(self.q, self.to_raw_pairs(P))
+            raw = self.to_raw(X)
+            b = np.zeros(len(X), dtype=np.int64)
+            if correction is not None:
+                per_us = input_units(self.robot, 2)[0][1]
+                b = np.rint(np.asarray(correction, dtype=np.float64) / per_us).astype(np.int64)
+            prev_raw, cur_raw = raw[prev[k]].copy(), raw[k].copy()
+            for r in (prev_raw, cur_raw):  # the flight less b, each stance plus b
+                r[:, 0] -= b[k]
+                r[:, 1] += b[k]
+                r[:, 4] += b[k]
+            pair = np.column_stack([cur_raw, prev_raw[:, [0, 4, 5, 6]]])
+            out[k] = noise_residual(self.q, pair)
         return out
-
-    def to_raw_pairs(self, P: np.ndarray) -> np.ndarray:
-        try:
-            return features_to_raw(P, PAIR_INPUTS, self.robot)
-        except ValueError as exc:
-            raise BackendError(str(exc)) from None
 
     def estimate_runs_raw(self, raw: np.ndarray,
                           runs: Runs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -284,12 +296,16 @@ def make_backend(kind: str, model: Any, robot: Robot | None = None,
 
 def with_two_window_check(backend: Backend, inputs: Sequence[str], X: np.ndarray,
                           estimates: np.ndarray, status: np.ndarray,
-                          run: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                          run: np.ndarray | None = None,
+                          correction: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(status with the two-window check's bit, each row's previous stride: previous_rows) along
-    the rows of X (of the same `run`), the rows outside the trained region teaching nothing."""
+    the rows of X (of the same `run`), the rows outside the trained region teaching nothing;
+    `correction`: each row's timing-bias correction in force (self-calibration), which the
+    switch-noise network's inputs are corrected by."""
     prev = previous_rows(X, inputs, run)
     outside = (status & STATUS_OUT_OF_REGION) != 0
-    return status | backend.innovation_status(estimates, prev, run, outside, X), prev
+    return status | backend.innovation_status(estimates, prev, run, outside, X,
+                                              correction), prev
 
 
 def estimate_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind: str,
@@ -352,7 +368,8 @@ def estimate_runs_csv(model_arg: str | Path, in_path: Path, out_path: Path, kind
     else:
         est, status, bias = backend.estimate_runs(X, runs)  # type: ignore[attr-defined]
     status, prev = with_two_window_check(backend, model.inputs, X, est,
-                                         flag_impossible(status, impossible), runs.run)
+                                         flag_impossible(status, impossible), runs.run,
+                                         correction_in_force(bias, runs.run))
     warn_outside_states(model, est, warn)
     warn_dynamics(est, status, prev, robot, warn, self_calibrated=True)
     warn_negative_bias(bias, runs, math.sqrt(robot.leg_length / robot.gravity), warn)

@@ -81,6 +81,31 @@ def offline_firmware(run: SilRun) -> tuple[list[int], np.ndarray]:
     return idx, np.array([[int(v) for v in line.split(",")] for line in out.split()])
 
 
+def raw_inputs(run: SilRun, idx: list[int]) -> np.ndarray:
+    """(N, 7) the raw inputs the robot put on the bus for the strides idx (firmware order)."""
+    recs, rows = run.records, []
+    for i in idx:
+        r, p = recs[i], recs[i - 1]
+        rows.append([(r.t_td_us - p.t_lo_us) % 2**32, (r.t_lo_us - r.t_td_us) % 2**32,
+                     r.cmd_raw[0], r.cmd_raw[1], (p.t_lo_us - p.t_td_us) % 2**32,
+                     p.cmd_raw[0], p.cmd_raw[1]])
+    return np.array(rows, dtype=np.int64)
+
+
+def pair_noise_us(q, raw: np.ndarray, bias_after: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """The switch-noise residual the node computes for each consecutive pair (k-1, k): both
+    windows' durations corrected by the bias its estimate of k used (the bias after k-1)."""
+    from slipsense.model_export.fixedpoint.qref import noise_residual
+
+    b = bias_after[k - 1]
+    prev, cur = raw[k - 1].copy(), raw[k].copy()
+    for r in (prev, cur):
+        r[:, 0] -= b
+        r[:, 1] += b
+        r[:, 4] += b
+    return noise_residual(q, np.column_stack([cur, prev[:, [0, 4, 5, 6]]]))
+
+
 def bus_outputs(run: SilRun, idx: list[int]) -> np.ndarray:
     out = []
     for i in idx:
@@ -126,6 +151,10 @@ def test_a_biased_switch_is_learned_and_the_loop_converges():
     assert s.node_timing_bias_state == "learning"
     assert abs(s.node_timing_bias_ms - 1.4) < 0.1, s.text()
     assert s.final_distance < 0.02
+    # the switch-noise network reads the durations without the learned bias, so the learned
+    # two-window limit follows the switch's 0.15 ms jitter, not its 1.4 ms bias (the card's
+    # 76.8 mm)
+    assert s.node_step_limit_m < 0.02, s.text()
 
 
 def test_an_ideal_switch_learns_nothing_at_a_gait_in_the_learn_corner():
@@ -349,7 +378,9 @@ def test_the_node_flags_a_step_between_strides_as_the_reference_does():
     two_window = np.zeros(len(idx), dtype=bool)
     outside = (want[:, 4] & 1) != 0  # the node learns only from pairs inside the region
     learn = ~outside[k - 1] & ~outside[k]
-    two_window[k] = innovation_track(q, want[k - 1, 3], want[k, 1], learn=learn)[0] != 0
+    noise = pair_noise_us(q, raw_inputs(run, idx), want[:, 5], k)
+    two_window[k] = innovation_track(q, want[k - 1, 3], want[k, 1], learn=learn,
+                                     noise_us=noise)[0] != 0
     check = (want[:, 4] & 128) != 0
     np.testing.assert_array_equal((got[:, 4] & 128) != 0, check | two_window)
     stepped = np.array([run.records[i].h != run.records[i - 1].h for i in idx])
@@ -359,8 +390,9 @@ def test_the_node_flags_a_step_between_strides_as_the_reference_does():
     # the limit the node says it has learned (NODE_RX.StepLimit, its last heartbeat) is the
     # reference's after one of the last strides
     mean, limits = innovation_start(q), []
-    for j, teach in zip(k, learn, strict=True):
-        mean = innovation_step(q, mean, int(want[j - 1, 3]), int(want[j, 1]), bool(teach))[1]
+    for j, teach, r in zip(k, learn, noise, strict=True):
+        mean = innovation_step(q, mean, int(want[j - 1, 3]), int(want[j, 1]), bool(teach),
+                               int(r))[1]
         limits.append(innovation_limit_now(q, mean))
     assert run.watch.last_step_limit_m is not None
     assert round(run.watch.last_step_limit_m * 1e4) in limits[-3:]

@@ -386,7 +386,11 @@ static void on_stride(ss_app_t *app, const ss_stride_t *s)
         send_estimate(app, s, out, status);
         /* the estimate is out: the learning networks' time is not part of its latency */
         if (pair) {
-            const int32_t noise_us = ss_innovation_pair_noise(app->model, app->prev_raw, raw);
+            /* both windows without the timing bias the estimate was corrected by */
+            int32_t prev_corr[SS_MLP_MAX_INPUTS], corr[SS_MLP_MAX_INPUTS];
+            ss_selfcal_correct(&app->selfcal, SS_MLP_MAX_INPUTS, app->prev_raw, prev_corr);
+            ss_selfcal_correct(&app->selfcal, SS_MLP_MAX_INPUTS, raw, corr);
+            const int32_t noise_us = ss_innovation_pair_noise(app->model, prev_corr, corr);
             ss_innovation_learn(&app->innovation, app->model, app->prev_y_next_raw, out[1],
                                 in_region && app->prev_in_region, noise_us);
         }
