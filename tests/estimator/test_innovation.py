@@ -216,8 +216,9 @@ def test_the_command_writes_the_limit_into_a_card_and_refuses_bad_options(model,
     for sub in ("consistency", "self_calibration"):
         name = card[sub]["weights_file"]
         (tmp_path / name).write_bytes((model.card_path.parent / name).read_bytes())
+    # without a two-window check, and so without the network that would teach it
     (tmp_path / "m.json").write_text(json.dumps({k: v for k, v in card.items()
-                                                 if k != "innovation"}))
+                                                 if k not in ("innovation", "switch_noise")}))
     assert load_model(tmp_path / "m.json").innovation_limit is None
     assert innovation.main(["--model", str(tmp_path / "m.json"), "--switch", "ideal",
                             "--runners", "20", "--write"]) == 0

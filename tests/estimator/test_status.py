@@ -105,7 +105,9 @@ def test_the_two_window_check_flags_steps_and_leaves_flat_ground(ctx):
     with the typical switch it stays within the status target."""
     m = ctx.models["history"]
     switch = status.switch_of(ctx, "typical")[1]
-    flat = status.pair_flags(m, status.terrain_windows(ctx, m, 60, 31, 0.0, switch))
+    # the report's draw size (200 runners per family): flags cluster on a few gaits, so a
+    # smaller draw's share spreads from 1.3 to 3.1% over seeds
+    flat = status.pair_flags(m, status.terrain_windows(ctx, m, 200, 31, 0.0, switch))
     assert flat.mean() < 0.03
     pairs = status.terrain_windows(ctx, m, 60, 32, 0.15)
     assert status.pair_flags(m, pairs).mean() > status._flags(m, pairs.cur).mean() + 0.1

@@ -161,7 +161,8 @@ def test_committed_default_carries_the_cards_limit_in_the_firmware():
     assert floor == math.floor(m.card["innovation"]["floor"] * 1.0 / 1e-4) < raw
     q = quantize_loaded(m, Robot())
     bare = quantize_loaded(replace(m, card={k: v for k, v in m.card.items()
-                                            if k != "innovation"}), Robot())
+                                            if k not in ("innovation", "switch_noise")},
+                                   switch_noise=None), Robot())
     assert (q.innovation_limit_raw, bare.innovation_limit_raw) == (raw, 0)
     assert q.model_id != bare.model_id
 
