@@ -218,7 +218,8 @@ def evaluate(ctx: Context, progress=None) -> Section:
                             f"{100 * data[key]['flagged']:.1f}%", "(not in the paper)"))
     sec.text = (f"{n} windows per family (seed {SEED} + family index), {m} runners x "
                 f"{N_STRIDES} strides per family for the flat-ground, terrain and missed-edge "
-                f"cases ({SPARSE_STRIDES} strides for the rarer step). Flagged = status bit 1 "
+                f"cases ({SPARSE_STRIDES} strides for the rarer step and for the runs stepping "
+                f"at every touchdown whose limit has time to learn). Flagged = status bit 1 "
                 "(an input or the estimate outside the trained region) or 128 (inconsistent: "
                 "the consistency check, or on consecutive strides the two-window check, its "
                 "limit learned along each run as the node learns it).\n\n"
