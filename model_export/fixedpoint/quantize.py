@@ -323,7 +323,7 @@ def quantize(
     for k, name in enumerate(outputs):
         out_mult[k], out_shift[k] = to_mult_shift(ostd[k] * U[k] / s_last, 31, f"output {name}")
 
-    def raw8(values: np.ndarray) -> np.ndarray:  # n firmware inputs, padded to the slots
+    def slotted(values: np.ndarray) -> np.ndarray:  # n firmware inputs, padded to the slots
         out = np.zeros(slots, dtype=np.int64)
         out[:n] = values
         return out.astype(np.int32)
@@ -331,11 +331,11 @@ def quantize(
     qm = QModel(
         n_inputs=n,
         layers=tuple(qlayers),
-        in_offset=raw8(in_offset),
+        in_offset=slotted(in_offset),
         in_mult=in_mult.astype(np.int32),
         in_shift=in_shift.astype(np.uint8),
-        in_min=raw8(np.clip(np.floor((fmin - sig_offset) / scale), INT32_MIN, INT32_MAX)),
-        in_max=raw8(np.clip(np.ceil((fmax - sig_offset) / scale), INT32_MIN, INT32_MAX)),
+        in_min=slotted(np.clip(np.floor((fmin - sig_offset) / scale), INT32_MIN, INT32_MAX)),
+        in_max=slotted(np.clip(np.ceil((fmax - sig_offset) / scale), INT32_MIN, INT32_MAX)),
         out_offset=np.pad(out_offset, (0, N_OUTPUTS - len(outputs))).astype(np.int32),
         out_mult=out_mult.astype(np.int32),
         out_shift=out_shift.astype(np.uint8),

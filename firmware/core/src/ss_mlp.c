@@ -573,7 +573,8 @@ const char *ss_model_status_str(ss_model_status_t status)
     switch (status) {
     case SS_MODEL_OK: return "ok";
     case SS_MODEL_ERR_NULL: return "NULL model, layer, weights or bias pointer";
-    case SS_MODEL_ERR_N_INPUTS: return "n_inputs not 4 or 7, or above the first layer's n_in";
+    case SS_MODEL_ERR_N_INPUTS:
+        return "n_inputs not 4 or 7 (11 for a noise net), or above the first layer's n_in";
     case SS_MODEL_ERR_N_LAYERS: return "n_layers 0 or above SS_MLP_MAX_LAYERS";
     case SS_MODEL_ERR_WIDTH: return "layer n_in/n_out 0 or above SS_MLP_MAX_WIDTH";
     case SS_MODEL_ERR_ODD_N_IN: return "layer n_in not even";
