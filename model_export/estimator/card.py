@@ -338,17 +338,9 @@ def _check_switch_noise(card: dict[str, Any], path: Path) -> None:
     limit, so the card needs one."""
     from slipsense.model_export.estimator.switch_noise import PAIR_INPUTS
 
-    sn, where = card["switch_noise"], f"{path}: field 'switch_noise'"
-    if not isinstance(sn, dict):
-        raise ModelError(f"{where} must be an object")
-    missing = [k for k in (*CHECK_KEYS, "scale") if k not in sn and k != "limit"]
-    if missing:
-        raise ModelError(f"{where}: missing key(s) {missing}")
-    if sn["inputs"] != list(PAIR_INPUTS) or sn["outputs"] != list(CHECK_OUTPUTS):
-        raise ModelError(f"{where}: inputs must be {list(PAIR_INPUTS)}, outputs "
-                         f"{list(CHECK_OUTPUTS)}")
-    _check_hidden(sn["hidden"], f"{where}: hidden")
-    _check_vectors(sn, path, len(CHECK_OUTPUTS))
+    sn = card["switch_noise"]
+    keys = tuple(k for k in (*CHECK_KEYS, "scale") if k != "limit")
+    where = _check_sub_network(sn, "switch_noise", path, PAIR_INPUTS, keys)
     if not (_number(sn["scale"]) and 0 < sn["scale"] < 1e4):
         raise ModelError(f"{where}: scale must be a number in (0, 1e4), got {sn['scale']!r}")
     if (card.get("innovation") or {}).get("floor") is None:
@@ -387,23 +379,32 @@ def _check_hidden(hidden: Any, where: str) -> None:
                          f"of at most {MAX_CARD_WIDTH}")
 
 
-def _check_consistency(c: Any, path: Path) -> None:
-    where = f"{path}: field 'consistency'"
-    if not isinstance(c, dict):
+def _check_sub_network(entry: Any, key: str, path: Path, inputs: tuple[str, ...],
+                       keys: tuple[str, ...]) -> str:
+    """What every sub-network entry (check, self-calibration, switch noise) needs: an object
+    with `keys`, these inputs and the one residual output, a hidden list and scalings. Returns
+    the entry's name for further messages."""
+    where = f"{path}: field '{key}'"
+    if not isinstance(entry, dict):
         raise ModelError(f"{where} must be an object")
-    missing = [k for k in CHECK_KEYS if k not in c]
+    missing = [k for k in keys if k not in entry]
     if missing:
         raise ModelError(f"{where}: missing key(s) {missing}")
-    if c["inputs"] != list(HISTORY_INPUTS) or c["outputs"] != list(CHECK_OUTPUTS):
-        raise ModelError(f"{where}: inputs must be {list(HISTORY_INPUTS)}, outputs "
+    if entry["inputs"] != list(inputs) or entry["outputs"] != list(CHECK_OUTPUTS):
+        raise ModelError(f"{where}: inputs must be {list(inputs)}, outputs "
                          f"{list(CHECK_OUTPUTS)}")
+    _check_hidden(entry["hidden"], f"{where}: hidden")
+    _check_vectors(entry, path, len(CHECK_OUTPUTS))
+    return where
+
+
+def _check_consistency(c: Any, path: Path) -> None:
+    where = _check_sub_network(c, "consistency", path, HISTORY_INPUTS, CHECK_KEYS)
     if c["target"] not in CHECK_TARGETS:
         raise ModelError(f"{where}: target must be one of {list(CHECK_TARGETS)}")
     lim = c["limit"]
     if not (_number(lim) and lim > 0):
         raise ModelError(f"{where}: limit must be a positive number, got {lim!r}")
-    _check_hidden(c["hidden"], f"{where}: hidden")
-    _check_vectors(c, path, len(CHECK_OUTPUTS))
 
 
 def _check_selfcal(sc: Any, path: Path) -> None:
@@ -411,19 +412,10 @@ def _check_selfcal(sc: Any, path: Path) -> None:
     the filter's constants."""
     from slipsense.model_export.estimator.selfcal import SELFCAL_MAX_WINDOW
 
-    where = f"{path}: field 'self_calibration'"
-    if not isinstance(sc, dict):
-        raise ModelError(f"{where} must be an object")
-    missing = [k for k in (*CHECK_KEYS, "window", "clip", "noise") if k not in sc and k != "limit"]
-    if missing:
-        raise ModelError(f"{where}: missing key(s) {missing}")
+    keys = tuple(k for k in (*CHECK_KEYS, "window", "clip", "noise") if k != "limit")
+    where = _check_sub_network(sc, "self_calibration", path, HISTORY_INPUTS, keys)
     if sc["target"] != "timing_bias":
         raise ModelError(f"{where}: target must be 'timing_bias'")
-    if sc["inputs"] != list(HISTORY_INPUTS) or sc["outputs"] != list(CHECK_OUTPUTS):
-        raise ModelError(f"{where}: inputs must be {list(HISTORY_INPUTS)}, outputs "
-                         f"{list(CHECK_OUTPUTS)}")
-    _check_hidden(sc["hidden"], f"{where}: hidden")
-    _check_vectors(sc, path, len(CHECK_OUTPUTS))
     w = sc["window"]
     if not (isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= SELFCAL_MAX_WINDOW):
         raise ModelError(f"{where}: window must be an integer in 1..{SELFCAL_MAX_WINDOW}")

@@ -36,6 +36,8 @@ PAIR_DEFINITIONS: dict[str, str] = {
 # window i-1's column (its own FEATURES name) for each input window i does not hold
 FROM_PREVIOUS = {"t_flight_prev": "t_flight", "t_stance_prev2": "t_stance_prev",
                  "phi_td_prev2": "phi_td_prev", "zeta_td_prev2": "zeta_td_prev"}
+# in the firmware's raw order: window i-1's slots (FEATURES) of those inputs
+PREVIOUS_SLOTS = tuple(FEATURES.index(FROM_PREVIOUS[n]) for n in PAIR_INPUTS[len(FEATURES):])
 TARGET = "t_stance"
 OUTPUT_DEFINITION = ("residual: measured T_s,i less the T_s,i the other ten inputs imply on a "
                      "damped SLIP over ground that may step at any touchdown, non-dimensional "

@@ -39,8 +39,9 @@ from slipsense.model_export.fixedpoint.qref import (
     infer,
     innovation_track,
     noise_residual,
+    pair_raw,
 )
-from slipsense.model_export.fixedpoint.qselfcal import selfcal_infer
+from slipsense.model_export.fixedpoint.qselfcal import correct, selfcal_infer
 from slipsense.model_export.fixedpoint.quantize import (
     QuantizeError,
     Robot,
@@ -168,12 +169,7 @@ class ReferenceBackend:
             if correction is not None:
                 per_us = input_units(self.robot, 2)[0][1]
                 b = np.rint(np.asarray(correction, dtype=np.float64) / per_us).astype(np.int64)
-            prev_raw, cur_raw = raw[prev[k]].copy(), raw[k].copy()
-            for r in (prev_raw, cur_raw):  # the flight less b, each stance plus b
-                r[:, 0] -= b[k]
-                r[:, 1] += b[k]
-                r[:, 4] += b[k]
-            pair = np.column_stack([cur_raw, prev_raw[:, [0, 4, 5, 6]]])
+            pair = pair_raw(correct(raw[prev[k]], b[k]), correct(raw[k], b[k]))
             out[k] = noise_residual(self.q, pair)
         return out
 

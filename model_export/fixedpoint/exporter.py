@@ -320,21 +320,21 @@ def render_c(q: QModel, name: str, card: Mapping[str, Any], robot: Robot, comman
         body += _network_c(q.check, f"{sym}_check", robot, static=True)
         body.append("")
         check = (f"{sym}_check", q.check_limit_us)
-    selfcal = None
-    if q.selfcal is not None:
-        body.append("/* The self-calibration network: the timing-bias sum left in its inputs, in "
-                    "microseconds (ss_selfcal.h). */")
-        body += _network_c(q.selfcal, f"{sym}_selfcal", robot, static=True)
-        body.append("")
-        selfcal = f"{sym}_selfcal"
-    noise = None
-    if q.noise is not None:
-        body.append("/* The switch-noise network: the residual of two consecutive windows that no "
-                    "ground step moves, in microseconds (ss_innovation.h). */")
-        body += _network_c(q.noise, f"{sym}_noise", robot, static=True)
-        body.append("")
-        noise = f"{sym}_noise"
-    body += _network_c(q, sym, robot, static=False, check=check, selfcal=selfcal, noise=noise)
+    subs: dict[str, str | None] = {}
+    for key, net, what in (
+        ("selfcal", q.selfcal, "The self-calibration network: the timing-bias sum left in its "
+         "inputs, in microseconds (ss_selfcal.h)."),
+        ("noise", q.noise, "The switch-noise network: the residual of two consecutive windows "
+         "that no ground step moves, in microseconds (ss_innovation.h)."),
+    ):
+        subs[key] = None
+        if net is not None:
+            body.append(f"/* {what} */")
+            body += _network_c(net, f"{sym}_{key}", robot, static=True)
+            body.append("")
+            subs[key] = f"{sym}_{key}"
+    body += _network_c(q, sym, robot, static=False, check=check, selfcal=subs["selfcal"],
+                       noise=subs["noise"])
     return "\n".join(head + body) + "\n"
 
 

@@ -452,6 +452,16 @@ def innovation_track(q: QModel, y_prev_next: np.ndarray, y: np.ndarray,
     return status, mean
 
 
+def pair_raw(prev_raw: np.ndarray, raw: np.ndarray) -> np.ndarray:
+    """(N, 11) raw pair inputs of consecutive windows (N, 7 each, firmware order): window i's
+    seven, then window i-1's t_flight and stance i-2 with its command, as
+    ss_innovation_pair_noise assembles them."""
+    from slipsense.model_export.estimator.switch_noise import PREVIOUS_SLOTS
+
+    return np.column_stack([np.asarray(raw, np.int64),
+                            np.asarray(prev_raw, np.int64)[:, list(PREVIOUS_SLOTS)]])
+
+
 def noise_residual(q: QModel, raw: np.ndarray) -> np.ndarray:
     """(N,) int64 switch-noise residuals in microseconds of (N, 11) raw pair inputs
     (ValueError without the network)."""

@@ -95,15 +95,11 @@ def raw_inputs(run: SilRun, idx: list[int]) -> np.ndarray:
 def pair_noise_us(q, raw: np.ndarray, bias_after: np.ndarray, k: np.ndarray) -> np.ndarray:
     """The switch-noise residual the node computes for each consecutive pair (k-1, k): both
     windows' durations corrected by the bias its estimate of k used (the bias after k-1)."""
-    from slipsense.model_export.fixedpoint.qref import noise_residual
+    from slipsense.model_export.fixedpoint.qref import noise_residual, pair_raw
+    from slipsense.model_export.fixedpoint.qselfcal import correct
 
     b = bias_after[k - 1]
-    prev, cur = raw[k - 1].copy(), raw[k].copy()
-    for r in (prev, cur):
-        r[:, 0] -= b
-        r[:, 1] += b
-        r[:, 4] += b
-    return noise_residual(q, np.column_stack([cur, prev[:, [0, 4, 5, 6]]]))
+    return noise_residual(q, pair_raw(correct(raw[k - 1], b), correct(raw[k], b)))
 
 
 def bus_outputs(run: SilRun, idx: list[int]) -> np.ndarray:
