@@ -282,17 +282,26 @@ static int run_app(run_t *r, char kind, const char *p)
     }
 }
 
+/* n int32 raw inputs named r0, r1, ..; NULL (the error line written) on a bad one. */
+static const char *read_raw(run_t *r, const char *p, uint32_t n, int32_t raw[])
+{
+    static const char *const names[SS_MLP_PAIR_INPUTS] = {"r0", "r1", "r2", "r3", "r4", "r5",
+                                                          "r6", "r7", "r8", "r9", "r10"};
+    for (uint32_t k = 0u; k < n && p != NULL; k++) {
+        int64_t v;
+        if ((p = next_field(r, p, names[k], INT32_MIN, INT32_MAX, &v)) != NULL) {
+            raw[k] = (int32_t)v;
+        }
+    }
+    return p;
+}
+
 /* 'M r0 .. r6' */
 static int run_mlp(run_t *r, const char *p)
 {
-    static const char *const names[7] = {"r0", "r1", "r2", "r3", "r4", "r5", "r6"};
     int32_t raw[7];
-    for (uint32_t k = 0u; k < 7u; k++) {
-        int64_t v;
-        if ((p = next_field(r, p, names[k], INT32_MIN, INT32_MAX, &v)) == NULL) {
-            return 1;
-        }
-        raw[k] = (int32_t)v;
+    if ((p = read_raw(r, p, 7u, raw)) == NULL) {
+        return 1;
     }
     if (!at_end(p)) {
         return fail(r, "M", "more than 7 fields");
@@ -317,19 +326,12 @@ static bool s_cal_started;
 
 static int run_selfcal(run_t *r, const char *p)
 {
-    static const char *const names[7] = {"r0", "r1", "r2", "r3", "r4", "r5", "r6"};
     const int64_t run_limit = (int64_t)1 << 40;
     int64_t run;
     int32_t raw[7];
-    if ((p = next_field(r, p, "run", -run_limit, run_limit, &run)) == NULL) {
+    if ((p = next_field(r, p, "run", -run_limit, run_limit, &run)) == NULL ||
+        (p = read_raw(r, p, 7u, raw)) == NULL) {
         return 1;
-    }
-    for (uint32_t k = 0u; k < 7u; k++) {
-        int64_t v;
-        if ((p = next_field(r, p, names[k], INT32_MIN, INT32_MAX, &v)) == NULL) {
-            return 1;
-        }
-        raw[k] = (int32_t)v;
     }
     if (!at_end(p)) {
         return fail(r, "B", "more than 8 fields");
@@ -356,15 +358,9 @@ static int run_selfcal(run_t *r, const char *p)
 /* 'N r0..r10': the linked model's switch-noise network on 11 raw inputs (ss_innovation.h). */
 static int run_noise(run_t *r, const char *p)
 {
-    static const char *const names[SS_MLP_PAIR_INPUTS] = {"r0", "r1", "r2", "r3", "r4", "r5",
-                                                          "r6", "r7", "r8", "r9", "r10"};
     int32_t raw[SS_MLP_PAIR_INPUTS];
-    for (uint32_t k = 0u; k < SS_MLP_PAIR_INPUTS; k++) {
-        int64_t v;
-        if ((p = next_field(r, p, names[k], INT32_MIN, INT32_MAX, &v)) == NULL) {
-            return 1;
-        }
-        raw[k] = (int32_t)v;
+    if ((p = read_raw(r, p, SS_MLP_PAIR_INPUTS, raw)) == NULL) {
+        return 1;
     }
     if (!at_end(p)) {
         return fail(r, "N", "more than 11 fields");
