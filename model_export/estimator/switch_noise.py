@@ -170,6 +170,17 @@ def attach_switch_noise(card_path, net, entry: dict[str, Any], log=print) -> flo
     return scale
 
 
+def _widths(text: str) -> tuple[int, ...]:
+    try:
+        widths = tuple(int(w) for w in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"comma-separated layer widths, e.g. 96,96; got "
+                                         f"{text!r}") from None
+    if not widths or min(widths) < 1:
+        raise argparse.ArgumentTypeError(f"widths must be positive, got {text!r}")
+    return widths
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line: train a model's switch-noise network and attach it, or re-measure its
     scale."""
@@ -183,8 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", required=True, help="model card (NAME.json) or a committed name")
     ap.add_argument("--runners", type=int, default=RUNNERS,
                     help=f"runners per family and step size (default {RUNNERS})")
-    ap.add_argument("--hidden", default=",".join(map(str, HIDDEN)),
-                    help=f"hidden widths (default {','.join(map(str, HIDDEN))})")
+    ap.add_argument("--hidden", type=_widths, default=HIDDEN,
+                    help=f"hidden widths, comma separated (default {','.join(map(str, HIDDEN))})")
     ap.add_argument("--epochs", type=int, default=EPOCHS, help=f"default {EPOCHS}")
     ap.add_argument("--max-seconds", type=float, default=MAX_SECONDS,
                     help=f"wall-clock cap on training (default {MAX_SECONDS:g})")
@@ -192,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="only measure the attached network's scale again and store it")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
+    if args.runners < 10:
+        ap.error("--runners must be at least 10")
     from slipsense.model_export.estimator.card import ModelError, load_model, update_card
 
     try:
@@ -205,8 +218,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"switch-noise: scale {scale:.4f} -> {model.card_path}")
             return 0
         check_teachable(model.card, model.card_path)  # before the training, not after
-        hidden = tuple(int(h) for h in args.hidden.split(","))
-        net, entry = fit_switch_noise(model.card, args.runners, SEED, hidden, args.epochs,
+        net, entry = fit_switch_noise(model.card, args.runners, SEED, args.hidden, args.epochs,
                                       args.max_seconds, progress=not args.quiet)
         m = entry["metrics"]
         print(f"switch-noise: {entry['training']['epochs']} epochs, "

@@ -134,3 +134,8 @@ def test_the_command_trains_attaches_and_the_export_runs_it(tmp_path, capsys):
     (tmp_path / "default.json").write_text(json.dumps(card))
     assert sn.main(["--model", str(tmp_path / "default.json"), "--quiet"]) == 2
     assert "no learned two-window limit to teach" in capsys.readouterr().out
+    for bad, message in ((["--hidden", "96,x"], "comma-separated layer widths"),
+                         (["--runners", "3"], "--runners must be at least 10")):
+        with pytest.raises(SystemExit) as exc:
+            sn.main(["--model", str(tmp_path / "default.json"), *bad])
+        assert exc.value.code == 2 and message in capsys.readouterr().err
